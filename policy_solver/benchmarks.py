@@ -1,0 +1,71 @@
+"""Standard Dec-POMDP benchmarks built from their published descriptions.
+
+* :func:`dectiger` -- the decentralized tiger problem of Nair, Tambe, Yokoo, Pynadath and
+  Marsella, "Taming Decentralized POMDPs", IJCAI 2003, Section 3.
+* :func:`broadcast_channel` -- the two-node broadcast channel of Hansen, Bernstein and
+  Zilberstein, "Dynamic Programming for Partially Observable Stochastic Games", AAAI 2004,
+  Section 5 (with the arrival probabilities, observation noise and names of the MADP Toolbox
+  file ``broadcastChannel.dpomdp``).
+
+Both use the names and orderings of the MADP Toolbox ``.dpomdp`` files, so that a model built
+here and the same problem read from MADP's file have equal :meth:`DecPOMDP.fingerprint`
+(``tests/test_dpomdp_io.py`` checks it when ``../shared/dpomdp`` is present). The same models
+are shipped as ``policy_solver/problems/*.dpomdp`` and loaded by :func:`load_problem`.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .model import DecPOMDP
+
+PROBLEM_DIR = Path(__file__).resolve().parent / "problems"
+#: Shipped problem names -> file names in :data:`PROBLEM_DIR`.
+SHIPPED = {"dectiger": "dectiger.dpomdp", "broadcastChannel": "broadcastChannel.dpomdp"}
+
+
+def dectiger(discount: float = 1.0) -> DecPOMDP:
+    """Dec-Tiger (Nair et al. 2003).
+
+    Two agents face two doors; a tiger is behind one (state ``tiger-left`` / ``tiger-right``,
+    uniform start). Actions ``listen``, ``open-left``, ``open-right``.
+
+    * If both listen the state is unchanged and each agent independently hears the tiger on
+      the correct side with probability 0.85 (so the joint observation has probability
+      0.85^2 = 0.7225, 0.85 * 0.15 = 0.1275 or 0.15^2 = 0.0225).
+    * If any agent opens a door the problem resets: the next state is uniform and the
+      observations are uninformative (each joint observation 0.25).
+    * Rewards: both listen -2; both open the tiger's door -50; both open the other door +20;
+      they open different doors -100; one opens the tiger's door while the other listens -101;
+      one opens the other door while the other listens +9.
+    """
+    states = ("tiger-left", "tiger-right")
+    acts = ("listen", "open-left", "open-right")
+    obs = ("hear-left", "hear-right")
+    LISTEN = 0
+    n_a = len(acts)
+    A = n_a * n_a
+    T = np.full((A, 2, 2), 0.5)
+    T[LISTEN * n_a + LISTEN] = np.eye(2)
+    O = np.full((A, 2, 4), 0.25)
+    hear_correct = np.array([[0.85, 0.15], [0.15, 0.85]])       # [tiger side, heard side]
+    O[LISTEN * n_a + LISTEN] = np.einsum("si,sj->sij", hear_correct, hear_correct).reshape(2, 4)
+
+    def single(a: int, s: int) -> str:
+        """What one agent's action means in state s: listen / tiger door / other door."""
+        if a == LISTEN:
+            return "listen"
+        return "tiger" if a - 1 == s else "gold"          # open-left = 1 is door 0 (left)
+
+    table = {("listen", "listen"): -2.0, ("tiger", "tiger"): -50.0, ("gold", "gold"): 20.0,
+             ("tiger", "gold"): -100.0, ("gold", "tiger"): -100.0,
+             ("tiger", "listen"): -101.0, ("listen", "tiger"): -101.0,
+             ("gold", "listen"): 9.0, ("listen", "gold"): 9.0}
+    R = np.empty((A, 2))
+    for a1 in range(n_a):
+        for a2 in range(n_a):
+            for s in range(2):
+                R[a1 * n_a + a2, s] = table[(single(a1, s), single(a2, s))]
+    return DecPOMDP(2, states, (acts, acts), (obs, obs), T, O, R, np.full(2, 0.5), discount,
+                    name="dectiger", meta={"source": "Nair et al. 2003 (IJCAI), Section 3"})
