@@ -1,0 +1,507 @@
+"""Reader and writer of the MADP Toolbox ``.dpomdp`` text format.
+
+Format source: MADP Toolbox ``problems/example.dpomdp`` and its parser (Oliehoek et al., "The
+MADP Toolbox", JMLR 18, 2017), summarised in ``../shared/dpomdp/README.md``. What is read:
+
+* Header keys ``agents`` (count or names, space or comma separated), ``discount``, ``values``
+  (``reward`` | ``cost``; cost negates R), ``states`` (count or names), ``start`` (``|S|``
+  probabilities, one state, ``uniform``, ``start include: ...``, ``start exclude: ...``;
+  absent -> uniform), ``actions`` / ``observations`` followed by one line per agent (count or
+  names). Each key at most once; ``agents``, ``states``, ``actions``, ``observations`` are
+  required, before any T/O/R line. Missing ``discount`` -> 1, ``values`` -> reward.
+* ``T: ja : s : s' : p``, ``T: ja : s :`` + row, ``T: ja :`` + matrix | ``uniform`` |
+  ``identity``; ``O: ja : s' : jo : p``, ``O: ja : s' :`` + row, ``O: ja :`` + matrix |
+  ``uniform``; ``R: ja : s : s' : jo : v``, ``R: ja : s : s' :`` + row over jo,
+  ``R: ja : s :`` + ``|S| x |Z|`` matrix. Values may continue on the following lines.
+* Every field may be ``*``; joint actions/observations are one element per agent (name,
+  index or ``*``) or one joint index (last agent fastest). Names are looked up first; a name
+  may not be an integer. Later lines overwrite earlier ones; unset T/O/R entries are 0.
+  ``#`` starts a comment anywhere on a line; blank lines are ignored.
+
+The result is a :class:`~policy_solver.model.DecPOMDP`. When a reward line depends on ``s'``
+or ``jo`` the reward is kept as ``R(a, s, s', jo)`` while reading and stored as its expectation
+``R(a, s) = sum_{s', jo} T(s'|s,a) O(jo|a,s') R(a, s, s', jo)`` -- the only quantity a
+finite-horizon planner needs. ``O`` (resp. ``R``) equal for every joint action is stored with
+a leading axis of length 1. Every error is a :class:`DpomdpError` ``"file:line: message"``.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .model import DecPOMDP, ModelError, mixed_radix_decode
+
+__all__ = ["DpomdpError", "read_dpomdp", "parse_dpomdp", "write_dpomdp", "dumps_dpomdp"]
+
+#: Refuse tables larger than this many entries (T, O, or the reward kept as R(a,s,s',jo)).
+MAX_ENTRIES = 60_000_000
+_KEY = re.compile(r"\s*(agents|discount|values|states|start(?:\s+(?:include|exclude))?|actions|observations"
+                  r"|T|O|R)\s*:(.*)$")
+_INT = re.compile(r"[+-]?\d+$")
+_HEADER_ORDER = ("agents", "discount", "values", "states", "start", "actions", "observations")
+_ALL = slice(None)
+
+
+class DpomdpError(ValueError):
+    """A ``.dpomdp`` text that cannot be read or a model that cannot be written."""
+
+
+def _is_int(tok: str) -> bool:
+    return _INT.match(tok) is not None
+
+
+def _records(text: str, name: str):
+    """Split the text into ``(line, key, rest, [(line, continuation text), ...])`` records."""
+    recs = []
+    for ln, raw in enumerate(text.splitlines(), 1):
+        line = raw.split("#", 1)[0] if "#" in raw else raw
+        if not line.strip():
+            continue
+        m = _KEY.match(line)
+        if m:
+            recs.append((ln, " ".join(m.group(1).split()), m.group(2), []))
+        elif recs:
+            recs[-1][3].append((ln, line))
+        else:
+            raise DpomdpError(f"{name}:{ln}: expected a header key such as 'agents:', got {line.strip()[:40]!r}")
+    return recs
+
+
+class _Parser:
+    def __init__(self, text: str, name: str):
+        self.name = name
+        self.ln = 0
+        self.head: dict[str, int] = {}
+        self.cache: dict = {}
+        self.n_agents = 0
+        self.agent_names = None
+        self.discount, self.cost = 1.0, False
+        self.states = self.b0_spec = None
+        self.actions, self.obs = [], []
+        self.T = None
+        self.text = text
+
+    # ------------------------------------------------------------ helpers
+    def err(self, msg: str, ln: int | None = None) -> DpomdpError:
+        return DpomdpError(f"{self.name}:{self.ln if ln is None else ln}: {msg}")
+
+    def floats(self, toks, what, prob):
+        if len(toks) == 1:                       # fast path: most lines carry one number
+            try:
+                x = float(toks[0])
+            except ValueError:
+                raise self.err(f"{what}: {toks[0]!r} is not a number") from None
+            if not (x == x and abs(x) != float("inf")):
+                raise self.err(f"{what}: non-finite value {toks[0]!r}")
+            if prob and not 0 <= x <= 1 + 1e-9:
+                raise self.err(f"{what}: probability {toks[0]!r} outside [0, 1]")
+            return np.array([x])
+        try:
+            v = np.array(toks, dtype=float)
+        except ValueError:
+            bad = next(t for t in toks if not _float_ok(t))
+            raise self.err(f"{what}: {bad!r} is not a number") from None
+        if not np.all(np.isfinite(v)):
+            raise self.err(f"{what}: non-finite value {toks[int(np.argmin(np.isfinite(v)))]!r}")
+        if prob and (np.any(v < 0) or np.any(v > 1 + 1e-9)):
+            raise self.err(f"{what}: probability {toks[int(np.argmax((v < 0) | (v > 1 + 1e-9)))]!r} outside [0, 1]")
+        return v
+
+    def name_list(self, toks, what):
+        """A count or a list of names -> tuple of names (count n -> '0'..'n-1')."""
+        if len(toks) == 1 and _is_int(toks[0]):
+            n = int(toks[0])
+            if n < 1:
+                raise self.err(f"{what}: count must be >= 1, got {toks[0]!r}")
+            if n > 10_000_000:
+                raise self.err(f"{what}: count {n} is too large")
+            return tuple(str(i) for i in range(n)), False
+        if not toks:
+            raise self.err(f"{what}: expected a count or a list of names")
+        seen = set()
+        for t in toks:
+            if _is_int(t) or t == "*":
+                raise self.err(f"{what}: {t!r} is not a valid name (names may not be integers or '*')")
+            if t in seen:
+                raise self.err(f"{what}: duplicate name {t!r}")
+            seen.add(t)
+        return tuple(toks), True
+
+    def one(self, tok, names, lookup, what):
+        """One element: '*' -> slice, name or index -> int."""
+        if tok == "*":
+            return _ALL
+        i = lookup.get(tok)
+        if i is not None:
+            return i
+        if _is_int(tok) and 0 <= int(tok) < len(names):
+            return int(tok)
+        raise self.err(f"{what}: unknown {'index' if _is_int(tok) else 'name'} {tok!r}")
+
+    def joint(self, field, kind):
+        """A joint action/observation field -> slice, int, or int array of joint indices."""
+        key = (kind, field)
+        hit = self.cache.get(key)
+        if hit is not None:
+            return hit
+        per_agent = self.actions if kind == "action" else self.obs
+        looks = self.act_lookup if kind == "action" else self.obs_lookup
+        radices = [len(n) for n in per_agent]
+        total = int(np.prod(radices))
+        toks = field.split()
+        if len(toks) == 1 and (toks[0] == "*" or _is_int(toks[0])):
+            res = self.one(toks[0], range(total), {}, f"joint {kind}")
+        elif len(toks) == self.n_agents:
+            parts = [self.one(t, per_agent[k], looks[k], f"{kind} of agent {k}") for k, t in enumerate(toks)]
+            if all(p is _ALL for p in parts):
+                res = _ALL
+            elif all(isinstance(p, int) for p in parts):
+                res = 0
+                for p, r in zip(parts, radices):
+                    res = res * r + p
+            else:
+                idx = np.zeros(1, dtype=np.int64)
+                for p, r in zip(parts, radices):
+                    p = np.arange(r) if p is _ALL else np.array([p])
+                    idx = (idx[:, None] * r + p[None, :]).ravel()
+                res = idx
+        else:
+            raise self.err(f"joint {kind} {field.strip()!r}: expected {self.n_agents} elements (one per agent) "
+                           f"or one joint index")
+        self.cache[key] = res
+        return res
+
+    def state(self, field):
+        hit = self.cache.get(("state", field))
+        if hit is not None:
+            return hit
+        toks = field.split()
+        if len(toks) != 1:
+            raise self.err(f"state field {field.strip()!r}: expected one state name, index or '*'")
+        res = self.cache[("state", field)] = self.one(toks[0], self.states, self.state_lookup, "state")
+        return res
+
+    # ------------------------------------------------------------- header
+    def header(self, key, toks, cont):
+        if key in self.head or (key.startswith("start") and "start" in self.head):
+            raise self.err(f"header key {key!r} given twice (first on line {self.head.get(key, self.head.get('start'))})")
+        self.head["start" if key.startswith("start") else key] = self.ln
+        if key == "agents":
+            toks = [t for t in " ".join(toks).replace(",", " ").split()]
+            names, named = self.name_list(toks, "agents")
+            self.n_agents = len(names)
+            self.agent_names = names if named else None
+        elif key == "discount":
+            if len(toks) != 1:
+                raise self.err(f"discount: expected one number, got {' '.join(toks)!r}")
+            d = self.floats(toks, "discount", False)[0]
+            if not 0 < d <= 1:
+                raise self.err(f"discount: {toks[0]!r} is not in (0, 1]")
+            self.discount = float(d)
+        elif key == "values":
+            if toks not in (["reward"], ["cost"]):
+                raise self.err(f"values: expected 'reward' or 'cost', got {' '.join(toks)!r}")
+            self.cost = toks == ["cost"]
+        elif key == "states":
+            self.states, _ = self.name_list(toks, "states")
+            self.state_lookup = {s: i for i, s in enumerate(self.states)} if _ else {}
+        elif key.startswith("start"):
+            self.b0_spec = (key, toks, self.ln)
+        else:  # actions / observations: one line per agent
+            if not self.n_agents:
+                raise self.err(f"{key}: 'agents:' must come first")
+            lines = ([(self.ln, " ".join(toks))] if toks else []) + cont
+            if len(lines) != self.n_agents:
+                raise self.err(f"{key}: expected {self.n_agents} lines (one per agent), got {len(lines)}")
+            out, looks = [], []
+            for k, (ln, text) in enumerate(lines):
+                self.ln = ln
+                names, named = self.name_list(text.split(), f"{key} of agent {k}")
+                out.append(names)
+                looks.append({n: i for i, n in enumerate(names)} if named else {})
+            if key == "actions":
+                self.actions, self.act_lookup = out, looks
+            else:
+                self.obs, self.obs_lookup = out, looks
+
+    def start(self):
+        S = len(self.states)
+        if self.b0_spec is None:
+            return np.full(S, 1.0 / S)
+        key, toks, self.ln = self.b0_spec
+        if key != "start":
+            idx = sorted({self.one(t, self.states, self.state_lookup, key) for t in toks if t != "*"} |
+                         (set(range(S)) if "*" in toks else set()))
+            if not toks:
+                raise self.err(f"{key}: expected a list of states")
+            keep = np.zeros(S, bool)
+            keep[idx] = True
+            if key == "start exclude":
+                keep = ~keep
+            if not keep.any():
+                raise self.err(f"{key}: no state left to start in")
+            return keep / keep.sum()
+        if toks == ["uniform"]:
+            return np.full(S, 1.0 / S)
+        if len(toks) == 1 and (toks[0] in self.state_lookup or (_is_int(toks[0]) and (S > 1 or toks[0] == "0"))):
+            b0 = np.zeros(S)
+            b0[self.one(toks[0], self.states, self.state_lookup, "start")] = 1.0
+            return b0
+        if len(toks) != S:
+            raise self.err(f"start: expected {S} probabilities, a state or 'uniform', got {len(toks)} tokens")
+        b0 = self.floats(toks, "start", True)
+        if abs(b0.sum() - 1) > 1e-6:
+            raise self.err(f"start: probabilities sum to {b0.sum():.6g}, not 1")
+        return b0
+
+    # --------------------------------------------------------------- body
+    def setup_tables(self):
+        for k in ("agents", "states", "actions", "observations"):
+            if k not in self.head:
+                raise self.err(f"header key '{k}:' is missing before the first T/O/R line")
+        S, A, Z = len(self.states), int(np.prod([len(a) for a in self.actions])), int(np.prod([len(o) for o in self.obs]))
+        for what, size in (("T", A * S * S), ("O", S * Z)):
+            if size > MAX_ENTRIES:
+                raise self.err(f"{what} needs {size:.3g} entries (limit {MAX_ENTRIES:.3g})")
+        self.S, self.A, self.Z = S, A, Z
+        self.T = np.zeros((A, S, S))
+        self.O = np.zeros((1, S, Z))     # kept (1, S, Z) while every O line has joint action '*'
+        self.R = np.zeros((1, S))        # likewise
+        self.R4 = None                   # R(a, s, s', jo), created by the first line that needs it
+
+    def _expand(self, arr, field):
+        """Give ``arr`` an action axis of length A once a line names a specific joint action."""
+        return np.repeat(arr, self.A, axis=0) if arr.shape[0] == 1 and field is not _ALL else arr
+
+    def values(self, toks, n, what, prob, special=()):
+        if len(toks) == 1 and toks[0] in special:
+            return toks[0]
+        if len(toks) != n:
+            raise self.err(f"{what}: expected {n} value{'s' * (n != 1)}"
+                           f"{' or ' + ' / '.join(special) if special else ''}, got {len(toks)}")
+        v = self.floats(toks, what, prob)
+        return v[0] if n == 1 else v
+
+    def body(self, key, rest, cont):
+        fields = rest.split(":")
+        toks = fields[-1].split()
+        for _, text in cont:
+            toks.extend(text.split())
+        idx = fields[:-1]
+        S, Z = self.S, self.Z
+        if key == "T":
+            if not 1 <= len(idx) <= 3:
+                raise self.err(f"T: expected 'T: ja : s : s' : p', 'T: ja : s :' or 'T: ja :', got {len(idx)} fields")
+            pos = (self.joint(idx[0], "action"),) + tuple(self.state(f) for f in idx[1:])
+            n = (S * S, S, 1)[len(idx) - 1]
+            v = self.values(toks, n, "T", True, ("uniform", "identity") if len(idx) == 1 else ())
+            if isinstance(v, str):
+                v = np.eye(S) if v == "identity" else np.full((S, S), 1.0 / S)
+            _assign(self.T, pos, v.reshape(S, S) if len(idx) == 1 else v)
+        elif key == "O":
+            if not 1 <= len(idx) <= 3:
+                raise self.err(f"O: expected 'O: ja : s' : jo : p', 'O: ja : s' :' or 'O: ja :', got {len(idx)} fields")
+            a = self.joint(idx[0], "action")
+            pos = (a,) + tuple(self.state(f) for f in idx[1:2]) + tuple(self.joint(f, "observation") for f in idx[2:])
+            n = (S * Z, Z, 1)[len(idx) - 1]
+            v = self.values(toks, n, "O", True, ("uniform",) if len(idx) == 1 else ())
+            if isinstance(v, str):
+                v = np.full((S, Z), 1.0 / Z)
+            self.O = self._expand(self.O, a)
+            _assign(self.O, (0 if self.O.shape[0] == 1 else a,) + pos[1:], v.reshape(S, Z) if len(idx) == 1 else v)
+        else:
+            if not 2 <= len(idx) <= 4:
+                raise self.err(f"R: expected 'R: ja : s : s' : jo : v', 'R: ja : s : s' :' or 'R: ja : s :', "
+                               f"got {len(idx)} fields")
+            a, s = self.joint(idx[0], "action"), self.state(idx[1])
+            rest_pos = tuple(self.state(f) for f in idx[2:3]) + tuple(self.joint(f, "observation") for f in idx[3:])
+            n = (S * Z, Z, 1)[len(idx) - 2]
+            v = self.values(toks, n, "R", False)
+            simple = len(idx) == 4 and all(p is _ALL for p in rest_pos)
+            if simple and self.R4 is None:
+                self.R = self._expand(self.R, a)
+                _assign(self.R, (0 if self.R.shape[0] == 1 else a, s), v)
+                return
+            if self.R4 is None:
+                size = self.R.shape[0] * S * S * Z
+                if size > MAX_ENTRIES:
+                    raise self.err(f"R depends on s' or jo; R(a,s,s',jo) needs {size:.3g} entries (limit {MAX_ENTRIES:.3g})")
+                self.R4 = np.broadcast_to(self.R[:, :, None, None], self.R.shape + (S, Z)).copy()
+            if self.R4.shape[0] == 1 and a is not _ALL and self.R4.shape[0] * self.A * S * S * Z > MAX_ENTRIES:
+                raise self.err(f"R(a,s,s',jo) for every joint action needs {self.A * S * S * Z:.3g} entries")
+            self.R4 = self._expand(self.R4, a)
+            _assign(self.R4, (0 if self.R4.shape[0] == 1 else a, s) + rest_pos,
+                    v.reshape(S, Z) if len(idx) == 2 else v)
+
+    def expected_reward(self) -> np.ndarray:
+        if self.R4 is None:
+            return self.R
+        A = self.A
+        out = np.empty((A, self.S))
+        for a in range(A):
+            o = self.O[a if self.O.shape[0] > 1 else 0]
+            r4 = self.R4[a if self.R4.shape[0] > 1 else 0]
+            out[a] = np.einsum("ij,jk,ijk->i", self.T[a], o, r4)
+        return out
+
+    def run(self) -> DecPOMDP:
+        for ln, key, rest, cont in _records(self.text, self.name):
+            self.ln = ln
+            if key in ("T", "O", "R"):
+                if self.T is None:
+                    self.setup_tables()
+                self.body(key, rest, cont)
+            else:
+                if self.T is not None:
+                    raise self.err(f"header key '{key}:' after the first T/O/R line")
+                toks = rest.split()
+                if key not in ("actions", "observations"):
+                    for _, text in cont:
+                        toks.extend(text.split())
+                self.header(key, toks, cont)
+        if self.T is None:
+            self.setup_tables()
+        b0 = self.start()
+        R = self.expected_reward()
+        if self.cost:
+            R = -R
+        O = self.O
+        if O.shape[0] > 1 and np.array_equal(O, np.broadcast_to(O[:1], O.shape)):
+            O = O[:1].copy()
+        if R.shape[0] > 1 and np.array_equal(R, np.broadcast_to(R[:1], R.shape)):
+            R = R[:1].copy()
+        meta = {"source": self.name}
+        if self.agent_names:
+            meta["agent_names"] = self.agent_names
+        try:
+            return DecPOMDP(self.n_agents, self.states, tuple(self.actions), tuple(self.obs), self.T, O, R, b0,
+                            self.discount, name=Path(self.name).stem, meta=meta)
+        except ModelError as e:
+            raise DpomdpError(f"{self.name}: {e}") from None
+
+
+def _float_ok(tok: str) -> bool:
+    try:
+        float(tok)
+        return True
+    except ValueError:
+        return False
+
+
+def _assign(arr: np.ndarray, pos: tuple, value) -> None:
+    """``arr[pos] = value`` where ``pos`` holds ints, slices and index arrays (outer product)."""
+    if sum(isinstance(p, np.ndarray) for p in pos) >= 2:
+        pos = np.ix_(*[np.arange(n)[p] if isinstance(p, slice) else np.atleast_1d(p)
+                       for p, n in zip(pos, arr.shape)])
+    arr[pos] = value
+
+
+def parse_dpomdp(text: str, name: str = "<text>") -> DecPOMDP:
+    """Parse ``.dpomdp`` text; ``name`` (a file name) is used in error messages and as model name."""
+    p = _Parser(text, name)
+    try:
+        return p.run()
+    except DpomdpError:
+        raise
+    except (ValueError, IndexError, KeyError, TypeError, OverflowError) as e:   # defensive: never leak others
+        raise p.err(f"cannot read this line ({type(e).__name__}: {e})") from None
+
+
+def read_dpomdp(path_or_text) -> DecPOMDP:
+    """Read a ``.dpomdp`` file (a path) or text (a string holding a newline)."""
+    if isinstance(path_or_text, str) and "\n" in path_or_text:
+        return parse_dpomdp(path_or_text)
+    path = Path(path_or_text)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise DpomdpError(f"{path}: cannot read file ({e.strerror or e})") from None
+    except UnicodeDecodeError as e:
+        raise DpomdpError(f"{path}: not a text file ({e.reason} at byte {e.start})") from None
+    return parse_dpomdp(text, name=str(path))
+
+
+# ------------------------------------------------------------------- writer
+def _check_names(names, what) -> None:
+    for n in names:
+        if not n or _is_int(n) or n == "*" or any(c in n for c in " \t\r\n:#,"):
+            raise DpomdpError(f"cannot write {what} name {n!r}: names must be non-empty, not integers or '*', "
+                              f"and contain no whitespace, ':', '#' or ','")
+    if len(set(names)) != len(names):
+        raise DpomdpError(f"cannot write {what}: duplicate names")
+
+
+def _names_line(names, what) -> str:
+    if tuple(names) == tuple(str(i) for i in range(len(names))):
+        return str(len(names))
+    _check_names(names, what)
+    return " ".join(names)
+
+
+def _fmt(x) -> str:
+    return repr(float(x))
+
+
+def _row(v) -> str:
+    return " ".join(map(repr, np.asarray(v, dtype=float).tolist()))
+
+
+def dumps_dpomdp(model: DecPOMDP) -> str:
+    """The model as ``.dpomdp`` text with repr-exact floats (read back by :func:`parse_dpomdp`).
+
+    Joint actions/observations are written one index per agent; sparse rows (at most a quarter
+    non-zero) as single entries, others as rows; R as ``R: ja : s : * : * : v`` for non-zero v.
+    """
+    m = model.dense()
+    N, S = m.n_agents, m.n_states
+    out = [f"# {m.name}: written by policy_solver.dpomdp_io (MADP .dpomdp format)"]
+    agent_names = m.meta.get("agent_names") if isinstance(m.meta, dict) else None
+    if agent_names and len(agent_names) == N:
+        _check_names(agent_names, "agent")
+        out.append("agents: " + " ".join(agent_names))
+    else:
+        out.append(f"agents: {N}")
+    out += [f"discount: {_fmt(m.discount)}", "values: reward", "states: " + _names_line(m.states, "state"),
+            "start:", _row(m.b0), "actions:"]
+    out += [_names_line(a, f"action (agent {k})") for k, a in enumerate(m.actions)]
+    out.append("observations:")
+    out += [_names_line(o, f"observation (agent {k})") for k, o in enumerate(m.observations)]
+
+    def ja_str(a):
+        return " ".join(str(int(x)) for x in mixed_radix_decode(a, m.n_actions))
+
+    eye = np.eye(S)
+    for a in range(m.n_joint_actions):
+        Ta, js = m.T[a], ja_str(a)
+        if np.array_equal(Ta, eye):
+            out += [f"T: {js} :", "identity"]
+            continue
+        for s in range(S):
+            nz = np.flatnonzero(Ta[s])
+            if len(nz) * 4 <= S:
+                out += [f"T: {js} : {s} : {t} : {_fmt(Ta[s, t])}" for t in nz.tolist()]
+            else:
+                out += [f"T: {js} : {s} :", _row(Ta[s])]
+    jo_parts = mixed_radix_decode(np.arange(m.n_joint_obs), m.n_obs)
+    jo_str = [" ".join(map(str, p)) for p in jo_parts.tolist()]
+    for a in range(m.O.shape[0]):
+        js = "*" if m.O.shape[0] == 1 else ja_str(a)
+        for s in range(S):
+            nz = np.flatnonzero(m.O[a, s])
+            if len(nz) * 4 <= m.n_joint_obs:
+                out += [f"O: {js} : {s} : {jo_str[z]} : {_fmt(m.O[a, s, z])}" for z in nz.tolist()]
+            else:
+                out += [f"O: {js} : {s} :", _row(m.O[a, s])]
+    for a in range(m.R.shape[0]):
+        js = "*" if m.R.shape[0] == 1 else ja_str(a)
+        out += [f"R: {js} : {s} : * : * : {_fmt(m.R[a, s])}" for s in np.flatnonzero(m.R[a]).tolist()]
+    return "\n".join(out) + "\n"
+
+
+def write_dpomdp(model: DecPOMDP, path) -> Path:
+    """Write :func:`dumps_dpomdp` of ``model`` to ``path``; returns the path."""
+    path = Path(path)
+    path.write_text(dumps_dpomdp(model))
+    return path
