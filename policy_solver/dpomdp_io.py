@@ -448,15 +448,17 @@ def _row(v) -> str:
     return " ".join(map(repr, np.asarray(v, dtype=float).tolist()))
 
 
-def dumps_dpomdp(model: DecPOMDP) -> str:
+def dumps_dpomdp(model: DecPOMDP, comment: str = "") -> str:
     """The model as ``.dpomdp`` text with repr-exact floats (read back by :func:`parse_dpomdp`).
 
     Joint actions/observations are written one index per agent; sparse rows (at most a quarter
     non-zero) as single entries, others as rows; R as ``R: ja : s : * : * : v`` for non-zero v.
+    ``comment`` (may span lines) is written as ``#`` lines at the top.
     """
     m = model.dense()
     N, S = m.n_agents, m.n_states
     out = [f"# {m.name}: written by policy_solver.dpomdp_io (MADP .dpomdp format)"]
+    out += [f"# {line}" for line in comment.splitlines()]
     agent_names = m.meta.get("agent_names") if isinstance(m.meta, dict) else None
     if agent_names and len(agent_names) == N:
         _check_names(agent_names, "agent")
@@ -500,8 +502,8 @@ def dumps_dpomdp(model: DecPOMDP) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_dpomdp(model: DecPOMDP, path) -> Path:
+def write_dpomdp(model: DecPOMDP, path, comment: str = "") -> Path:
     """Write :func:`dumps_dpomdp` of ``model`` to ``path``; returns the path."""
     path = Path(path)
-    path.write_text(dumps_dpomdp(model))
+    path.write_text(dumps_dpomdp(model, comment))
     return path
