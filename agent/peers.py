@@ -1,0 +1,187 @@
+"""The peer table: neighbours' position estimates received over the radio (docs/sitl.md).
+
+Peers broadcast their own estimate as MAVLink GLOBAL_POSITION_INT (their system id, component
+191, ``time_boot_ms`` = the vehicle time the estimate refers to). The table decodes the bytes
+with pymavlink's parser, keeps the freshest estimate per peer system id, rejects impossible
+content with a counter per reason, and hands the guidance ``peer_pos (1, M, 3)`` and
+``peer_valid (1, M)``: slot ``j`` belongs to the ``j``-th fleet system id other than our own
+(ascending), and a peer older than ``stale_after`` seconds of vehicle time is not valid (it
+leaves N_i).
+
+Rejected, with the counter named in brackets: undecodable bytes [bad_data], messages other than
+GLOBAL_POSITION_INT [other_msg], our own system id [own_sysid], a system id outside the fleet
+[unknown_sysid], NaN / out-of-range lat, lon or alt [bad_value], a position farther than
+``max_distance`` from our own estimate or from home [too_far], a time more than ``max_future``
+seconds ahead of ours [future], a time older than the estimate held [old] or equal to it
+[duplicate].
+"""
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from dataclasses import dataclass
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+ToNed = Callable[[float, float, float], np.ndarray]
+
+REJECT_REASONS = ("bad_data", "other_msg", "own_sysid", "unknown_sysid", "bad_value", "too_far",
+                  "future", "old", "duplicate")
+
+
+def default_to_ned(home: Sequence[float]) -> ToNed:
+    """Geodetic (deg, deg, m AMSL) -> NED metres about ``home`` via agent.geo."""
+    from agent.geo import geodetic_to_ned
+    home = tuple(float(h) for h in home)
+
+    def to_ned(lat: float, lon: float, alt: float) -> np.ndarray:
+        return np.asarray(geodetic_to_ned(lat, lon, alt, home), dtype=float).reshape(3)
+    return to_ned
+
+
+@dataclass
+class PeerEstimate:
+    sysid: int
+    t: float               # vehicle time of the estimate (s)
+    pos: np.ndarray        # NED (3,)
+    received: float        # our vehicle time when it arrived (s)
+
+
+class PeerTable:
+    """Freshest estimate per peer; see the module docstring for what is rejected."""
+
+    def __init__(self, own_sysid: int, fleet_sysids: Iterable[int], to_ned: ToNed,
+                 stale_after: float, max_distance: float = 5000.0, max_future: float = 1.0):
+        self.own_sysid = int(own_sysid)
+        fleet = sorted({int(s) for s in fleet_sysids})
+        if self.own_sysid not in fleet:
+            raise ValueError(f"own system id {own_sysid} is not in the fleet {fleet}")
+        self.peer_ids = [s for s in fleet if s != self.own_sysid]
+        self.slot = {s: j for j, s in enumerate(self.peer_ids)}
+        self.to_ned = to_ned
+        self.stale_after = float(stale_after)
+        self.max_distance = float(max_distance)
+        self.max_future = float(max_future)
+        self.latest: dict[int, PeerEstimate] = {}
+        self.rejected: Counter[str] = Counter()
+        self.accepted = 0
+
+    @property
+    def m(self) -> int:
+        return len(self.peer_ids)
+
+    # ---------------------------------------------------------------- input
+    def feed_bytes(self, data: bytes, now: float, own_pos: np.ndarray | None = None) -> int:
+        """Parse one datagram (may hold several messages); returns how many were accepted.
+
+        Each datagram is parsed on its own (a UDP datagram carries whole frames), so a corrupt
+        or truncated datagram cannot spoil the next one.
+        """
+        parser = mavlink2.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # pymavlink raises on some corrupt input even when robust
+            self.rejected["bad_data"] += 1
+            return 0
+        return sum(self.update(m, now, own_pos) for m in msgs)
+
+    def update(self, msg, now: float, own_pos: np.ndarray | None = None) -> bool:
+        """Consider one decoded message at our vehicle time ``now`` (s); True when accepted."""
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
+            return self._reject("bad_data")
+        if mtype != "GLOBAL_POSITION_INT":
+            return self._reject("other_msg")
+        sysid = msg.get_srcSystem()
+        if sysid == self.own_sysid:
+            return self._reject("own_sysid")
+        if sysid not in self.slot:
+            return self._reject("unknown_sysid")
+        lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
+        if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and -1000.0 < alt < 50000.0):
+            return self._reject("bad_value")
+        pos = np.asarray(self.to_ned(lat, lon, alt), dtype=float)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            return self._reject("bad_value")
+        if np.linalg.norm(pos) > self.max_distance * 10.0:
+            return self._reject("too_far")
+        if own_pos is not None and np.all(np.isfinite(own_pos)) and \
+                np.linalg.norm(pos - np.asarray(own_pos, dtype=float)) > self.max_distance:
+            return self._reject("too_far")
+        t = msg.time_boot_ms * 1e-3
+        if t > now + self.max_future:
+            return self._reject("future")
+        held = self.latest.get(sysid)
+        if held is not None:
+            if t < held.t:
+                return self._reject("old")
+            if t == held.t:
+                return self._reject("duplicate")
+        self.latest[sysid] = PeerEstimate(sysid, t, pos, float(now))
+        self.accepted += 1
+        return True
+
+    def put(self, sysid: int, t: float, pos: np.ndarray, now: float) -> bool:
+        """Insert an already-decoded NED estimate (same checks as :meth:`update` minus geodesy)."""
+        pos = np.asarray(pos, dtype=float)
+        if sysid == self.own_sysid:
+            return self._reject("own_sysid")
+        if sysid not in self.slot:
+            return self._reject("unknown_sysid")
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)) or not math.isfinite(t):
+            return self._reject("bad_value")
+        if t > now + self.max_future:
+            return self._reject("future")
+        held = self.latest.get(sysid)
+        if held is not None and t <= held.t:
+            return self._reject("old" if t < held.t else "duplicate")
+        self.latest[sysid] = PeerEstimate(int(sysid), float(t), pos, float(now))
+        self.accepted += 1
+        return True
+
+    def _reject(self, reason: str) -> bool:
+        self.rejected[reason] += 1
+        return False
+
+    # ---------------------------------------------------------------- output
+    def arrays(self, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """``peer_pos (1, M, 3)`` (NaN where unknown) and ``peer_valid (1, M)`` at time ``now``."""
+        pos = np.full((1, self.m, 3), np.nan)
+        valid = np.zeros((1, self.m), dtype=bool)
+        for sysid, est in self.latest.items():
+            j = self.slot[sysid]
+            pos[0, j] = est.pos
+            valid[0, j] = (now - est.t) <= self.stale_after + 1e-9
+        return pos, valid
+
+    def n_valid(self, now: float) -> int:
+        return int(self.arrays(now)[1].sum())
+
+    def counters(self) -> dict[str, int]:
+        out = {"accepted": self.accepted}
+        out.update({r: int(self.rejected.get(r, 0)) for r in REJECT_REASONS})
+        return out
+
+
+def encode_estimate(mav: "mavlink2.MAVLink", t: float, lat: float, lon: float, alt: float,
+                    rel_alt: float, vel_ned: Sequence[float] = (0.0, 0.0, 0.0),
+                    hdg_rad: float | None = None) -> bytes:
+    """Pack one GLOBAL_POSITION_INT (our estimate) with ``mav``'s system and component ids."""
+    hdg = 65535 if hdg_rad is None or not math.isfinite(hdg_rad) else \
+        int(round(math.degrees(hdg_rad) % 360.0 * 100)) % 36000
+    vn, ve, vd = (int(round(max(-32767.0, min(32767.0, v * 100.0)))) for v in vel_ned)
+    msg = mav.global_position_int_encode(
+        int(round(t * 1000.0)) & 0xFFFFFFFF, int(round(lat * 1e7)), int(round(lon * 1e7)),
+        int(round(alt * 1000.0)), int(round(rel_alt * 1000.0)), vn, ve, vd, hdg)
+    return msg.pack(mav)
+
+
+def make_encoder(sysid: int, compid: int = 191) -> "mavlink2.MAVLink":
+    """A pymavlink MAVLink 2 encoder with our ids (no file; use ``msg.pack``)."""
+    return mavlink2.MAVLink(None, srcSystem=int(sysid), srcComponent=int(compid))
