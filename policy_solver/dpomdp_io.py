@@ -62,6 +62,9 @@ def _records(text: str, name: str):
         m = _KEY.match(line)
         if m:
             recs.append((ln, " ".join(m.group(1).split()), m.group(2), []))
+        elif ":" in line:              # value and name lines never hold ':'
+            raise DpomdpError(f"{name}:{ln}: unknown key {line.split(':', 1)[0].strip()[:40]!r} "
+                              f"(expected agents, discount, values, states, start, actions, observations, T, O, R)")
         elif recs:
             recs[-1][3].append((ln, line))
         else:
@@ -80,12 +83,17 @@ class _Parser:
         self.discount, self.cost = 1.0, False
         self.states = self.b0_spec = None
         self.actions, self.obs = [], []
-        self.T = None
+        self.T = self.tok_lines = None
         self.text = text
 
     # ------------------------------------------------------------ helpers
     def err(self, msg: str, ln: int | None = None) -> DpomdpError:
         return DpomdpError(f"{self.name}:{self.ln if ln is None else ln}: {msg}")
+
+    def tok_err(self, toks, i, msg) -> DpomdpError:
+        """Error about token ``i`` of ``toks``, on the line that holds it."""
+        ln = self.ln if self.tok_lines is None or len(self.tok_lines) != len(toks) else self.tok_lines[i]
+        return self.err(msg, ln)
 
     def floats(self, toks, what, prob):
         if len(toks) == 1:                       # fast path: most lines carry one number
@@ -101,12 +109,14 @@ class _Parser:
         try:
             v = np.array(toks, dtype=float)
         except ValueError:
-            bad = next(t for t in toks if not _float_ok(t))
-            raise self.err(f"{what}: {bad!r} is not a number") from None
+            i = next(i for i, t in enumerate(toks) if not _float_ok(t))
+            raise self.tok_err(toks, i, f"{what}: {toks[i]!r} is not a number") from None
         if not np.all(np.isfinite(v)):
-            raise self.err(f"{what}: non-finite value {toks[int(np.argmin(np.isfinite(v)))]!r}")
+            i = int(np.argmin(np.isfinite(v)))
+            raise self.tok_err(toks, i, f"{what}: non-finite value {toks[i]!r}")
         if prob and (np.any(v < 0) or np.any(v > 1 + 1e-9)):
-            raise self.err(f"{what}: probability {toks[int(np.argmax((v < 0) | (v > 1 + 1e-9)))]!r} outside [0, 1]")
+            i = int(np.argmax((v < 0) | (v > 1 + 1e-9)))
+            raise self.tok_err(toks, i, f"{what}: probability {toks[i]!r} outside [0, 1]")
         return v
 
     def name_list(self, toks, what):
@@ -287,8 +297,13 @@ class _Parser:
     def body(self, key, rest, cont):
         fields = rest.split(":")
         toks = fields[-1].split()
-        for _, text in cont:
-            toks.extend(text.split())
+        self.tok_lines = None
+        if cont:
+            self.tok_lines = [self.ln] * len(toks)
+            for ln, text in cont:
+                more = text.split()
+                toks.extend(more)
+                self.tok_lines.extend([ln] * len(more))
         idx = fields[:-1]
         S, Z = self.S, self.Z
         if key == "T":
