@@ -237,3 +237,38 @@ def policy_value(model_or_view, policy: JointPolicy) -> float:
     """
     view = model_or_view if isinstance(model_or_view, View) else View(model_or_view)
     return solve_agent(view, policy.trees, 0, policy.horizon, fixed=policy.trees[0])[1]
+
+
+#: history_probabilities stops before building a belief array larger than this.
+MAX_BELIEF_ENTRIES = 20_000_000
+
+
+def history_probabilities(model_or_view, policy: JointPolicy, agent: int, depth: int) -> list[np.ndarray]:
+    """``P(q)`` of each own observation history ``q`` of ``agent`` of length ``t = 0..depth``
+    under ``policy`` from b0 (forward update of Nair Eq. 4 with every tree fixed).
+
+    Returns fewer levels than asked when the next belief array would exceed ``MAX_BELIEF_ENTRIES``.
+    """
+    view = model_or_view if isinstance(model_or_view, View) else View(model_or_view)
+    depth = min(depth, policy.horizon - 1)
+    i, N, S, Z = agent, view.N, view.S, view.n_obs[agent]
+    hist, Zm, others = _other_histories(view, i, depth)
+    B = view.b0[None, :, None]
+    out = [np.ones(1)]
+    for t in range(depth):
+        n, Q = B.shape[0], len(hist[t])
+        if n * Z * S * Q * Zm > MAX_BELIEF_ENTRIES:
+            break
+        parts = np.empty((n, Q, N), dtype=np.int64)
+        parts[:, :, i] = policy.trees[i].actions[t][:, None]
+        for k, j in enumerate(others):
+            parts[:, :, j] = policy.trees[j].actions[t][hist[t][:, k]][None, :]
+        flat = parts.reshape(-1, N)
+        P = np.einsum("nsq,nqst->ntq", B, view.trans(flat).reshape(n, Q, S, S))
+        if not view.obs_dep:
+            child = np.einsum("nsq,szm->nzsqm", P, view.obs(i))
+        else:
+            child = np.einsum("nsq,nqszm->nzsqm", P, view.obs(i, flat).reshape(n, Q, S, Z, Zm))
+        B = child.reshape(n * Z, S, Q * Zm)
+        out.append(B.sum(axis=(1, 2)))
+    return out
