@@ -1,7 +1,7 @@
 """The shipped default policies for the paper's model (``policy_solver/data/paper_N{N}_h{h}.json``).
 
 Each file is JESP (DP best response) on ``paper_model(N)`` (discount 0.9, b0 = state 0) with
-the settings in :data:`DEFAULT_SETTINGS`; ``tests/test_defaults.py`` re-solves and compares the
+the settings in :data:`DEFAULT_SETTINGS`; ``tests/test_policy_file.py`` re-solves and compares the
 trees and the value.  Regenerate with ``python -m policy_solver.defaults`` (writes every file
 listed in :data:`SHIPPED`).
 """
