@@ -42,6 +42,12 @@ _KEY = re.compile(r"\s*(agents|discount|values|states|start(?:\s+(?:include|excl
 _INT = re.compile(r"[+-]?\d+$")
 _HEADER_ORDER = ("agents", "discount", "values", "states", "start", "actions", "observations")
 _ALL = slice(None)
+_FIELDS = {"T": ("action", "state", "state"), "O": ("action", "state", "observation"),
+           "R": ("action", "state", "state", "observation")}
+_SPECIAL = {"T": ("uniform", "identity"), "O": ("uniform",)}
+_FORMS = {"T": "'T: ja : s : s' : p', 'T: ja : s :' + row or 'T: ja :' + matrix/uniform/identity",
+          "O": "'O: ja : s' : jo : p', 'O: ja : s' :' + row or 'O: ja :' + matrix/uniform",
+          "R": "'R: ja : s : s' : jo : v', 'R: ja : s : s' :' + row or 'R: ja : s :' + matrix"}
 
 
 class DpomdpError(ValueError):
@@ -96,27 +102,24 @@ class _Parser:
         return self.err(msg, ln)
 
     def floats(self, toks, what, prob):
+        """Tokens -> float array; an error names the first bad token and its line."""
         if len(toks) == 1:                       # fast path: most lines carry one number
             try:
                 x = float(toks[0])
+                if x == x and abs(x) != float("inf") and (not prob or 0 <= x <= 1 + 1e-9):
+                    return np.array([x])
             except ValueError:
-                raise self.err(f"{what}: {toks[0]!r} is not a number") from None
-            if not (x == x and abs(x) != float("inf")):
-                raise self.err(f"{what}: non-finite value {toks[0]!r}")
-            if prob and not 0 <= x <= 1 + 1e-9:
-                raise self.err(f"{what}: probability {toks[0]!r} outside [0, 1]")
-            return np.array([x])
+                pass
         try:
             v = np.array(toks, dtype=float)
         except ValueError:
             i = next(i for i, t in enumerate(toks) if not _float_ok(t))
             raise self.tok_err(toks, i, f"{what}: {toks[i]!r} is not a number") from None
-        if not np.all(np.isfinite(v)):
-            i = int(np.argmin(np.isfinite(v)))
-            raise self.tok_err(toks, i, f"{what}: non-finite value {toks[i]!r}")
-        if prob and (np.any(v < 0) or np.any(v > 1 + 1e-9)):
-            i = int(np.argmax((v < 0) | (v > 1 + 1e-9)))
-            raise self.tok_err(toks, i, f"{what}: probability {toks[i]!r} outside [0, 1]")
+        for bad, msg in ((~np.isfinite(v), "non-finite value"),
+                         ((v < 0) | (v > 1 + 1e-9) if prob else None, "probability")):
+            if bad is not None and bad.any():
+                i = int(np.argmax(bad))
+                raise self.tok_err(toks, i, f"{what}: {msg} {toks[i]!r}" + (" outside [0, 1]" if msg == "probability" else ""))
         return v
 
     def name_list(self, toks, what):
@@ -276,6 +279,8 @@ class _Parser:
             if size > MAX_ENTRIES:
                 raise self.err(f"{what} needs {size:.3g} entries (limit {MAX_ENTRIES:.3g})")
         self.S, self.A, self.Z = S, A, Z
+        dims = {"action": A, "state": S, "observation": Z}
+        self.tails = {k: [tuple(dims[f] for f in kinds[n:]) for n in range(len(kinds) + 1)] for k, kinds in _FIELDS.items()}
         self.T = np.zeros((A, S, S))
         self.O = np.zeros((1, S, Z))     # kept (1, S, Z) while every O line has joint action '*'
         self.R = np.zeros((1, S))        # likewise
@@ -295,6 +300,7 @@ class _Parser:
         return v[0] if n == 1 else v
 
     def body(self, key, rest, cont):
+        """One T/O/R record: index fields, then the value(s) for the remaining axes."""
         fields = rest.split(":")
         toks = fields[-1].split()
         self.tok_lines = None
@@ -304,51 +310,37 @@ class _Parser:
                 more = text.split()
                 toks.extend(more)
                 self.tok_lines.extend([ln] * len(more))
-        idx = fields[:-1]
-        S, Z = self.S, self.Z
+        idx, kinds = fields[:-1], _FIELDS[key]
+        if not (2 if key == "R" else 1) <= len(idx) <= len(kinds):
+            raise self.err(f"{key}: expected {_FORMS[key]}, got {len(idx)} index field{'s' * (len(idx) != 1)}")
+        pos = tuple(self.state(f) if k == "state" else self.joint(f, k) for k, f in zip(kinds, idx))
+        tail = self.tails[key][len(idx)]
+        special = _SPECIAL.get(key, ()) if len(idx) == 1 else ()
+        v = self.values(toks, _prod(tail), key, key != "R", special)
+        if isinstance(v, str):
+            v = np.eye(self.S) if v == "identity" else np.full(tail, 1.0 / tail[-1])
+        elif tail:
+            v = v.reshape(tail)
+        a = pos[0]
         if key == "T":
-            if not 1 <= len(idx) <= 3:
-                raise self.err(f"T: expected 'T: ja : s : s' : p', 'T: ja : s :' or 'T: ja :', got {len(idx)} fields")
-            pos = (self.joint(idx[0], "action"),) + tuple(self.state(f) for f in idx[1:])
-            n = (S * S, S, 1)[len(idx) - 1]
-            v = self.values(toks, n, "T", True, ("uniform", "identity") if len(idx) == 1 else ())
-            if isinstance(v, str):
-                v = np.eye(S) if v == "identity" else np.full((S, S), 1.0 / S)
-            _assign(self.T, pos, v.reshape(S, S) if len(idx) == 1 else v)
-        elif key == "O":
-            if not 1 <= len(idx) <= 3:
-                raise self.err(f"O: expected 'O: ja : s' : jo : p', 'O: ja : s' :' or 'O: ja :', got {len(idx)} fields")
-            a = self.joint(idx[0], "action")
-            pos = (a,) + tuple(self.state(f) for f in idx[1:2]) + tuple(self.joint(f, "observation") for f in idx[2:])
-            n = (S * Z, Z, 1)[len(idx) - 1]
-            v = self.values(toks, n, "O", True, ("uniform",) if len(idx) == 1 else ())
-            if isinstance(v, str):
-                v = np.full((S, Z), 1.0 / Z)
+            _assign(self.T, pos, v)
+            return
+        if key == "O":
             self.O = self._expand(self.O, a)
-            _assign(self.O, (0 if self.O.shape[0] == 1 else a,) + pos[1:], v.reshape(S, Z) if len(idx) == 1 else v)
-        else:
-            if not 2 <= len(idx) <= 4:
-                raise self.err(f"R: expected 'R: ja : s : s' : jo : v', 'R: ja : s : s' :' or 'R: ja : s :', "
-                               f"got {len(idx)} fields")
-            a, s = self.joint(idx[0], "action"), self.state(idx[1])
-            rest_pos = tuple(self.state(f) for f in idx[2:3]) + tuple(self.joint(f, "observation") for f in idx[3:])
-            n = (S * Z, Z, 1)[len(idx) - 2]
-            v = self.values(toks, n, "R", False)
-            simple = len(idx) == 4 and all(p is _ALL for p in rest_pos)
-            if simple and self.R4 is None:
-                self.R = self._expand(self.R, a)
-                _assign(self.R, (0 if self.R.shape[0] == 1 else a, s), v)
-                return
-            if self.R4 is None:
-                size = self.R.shape[0] * S * S * Z
-                if size > MAX_ENTRIES:
-                    raise self.err(f"R depends on s' or jo; R(a,s,s',jo) needs {size:.3g} entries (limit {MAX_ENTRIES:.3g})")
-                self.R4 = np.broadcast_to(self.R[:, :, None, None], self.R.shape + (S, Z)).copy()
-            if self.R4.shape[0] == 1 and a is not _ALL and self.R4.shape[0] * self.A * S * S * Z > MAX_ENTRIES:
-                raise self.err(f"R(a,s,s',jo) for every joint action needs {self.A * S * S * Z:.3g} entries")
-            self.R4 = self._expand(self.R4, a)
-            _assign(self.R4, (0 if self.R4.shape[0] == 1 else a, s) + rest_pos,
-                    v.reshape(S, Z) if len(idx) == 2 else v)
+            _assign(self.O, (0 if self.O.shape[0] == 1 else a,) + pos[1:], v)
+            return
+        if self.R4 is None and len(idx) == 4 and pos[2] is _ALL and pos[3] is _ALL:
+            self.R = self._expand(self.R, a)                 # the usual R(a, s) line
+            _assign(self.R, (0 if self.R.shape[0] == 1 else a, pos[1]), v)
+            return
+        if self.R4 is None:                                  # first line that needs R(a, s, s', jo)
+            self.R4 = np.broadcast_to(self.R[:, :, None, None], self.R.shape + (self.S, self.Z))
+        n_a = self.A if (self.R4.shape[0] > 1 or a is not _ALL) else 1
+        if n_a * self.S * self.S * self.Z > MAX_ENTRIES:
+            raise self.err(f"R depends on s' or jo: R(a,s,s',jo) needs {n_a * self.S ** 2 * self.Z:.3g} entries "
+                           f"(limit {MAX_ENTRIES:.3g})")
+        self.R4 = np.array(np.broadcast_to(self.R4, (n_a,) + self.R4.shape[1:]))
+        _assign(self.R4, (0 if n_a == 1 else a,) + pos[1:], v)
 
     def expected_reward(self) -> np.ndarray:
         if self.R4 is None:
@@ -395,6 +387,13 @@ class _Parser:
                             self.discount, name=Path(self.name).stem, meta=meta)
         except ModelError as e:
             raise DpomdpError(f"{self.name}: {e}") from None
+
+
+def _prod(shape) -> int:
+    n = 1
+    for d in shape:
+        n *= d
+    return n
 
 
 def _float_ok(tok: str) -> bool:

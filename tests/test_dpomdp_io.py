@@ -138,6 +138,15 @@ def test_reward_on_next_state_and_observation_is_expected():
     assert m.b0.tolist() == [0, 1] and m.O.shape == (1, 2, 2)
 
 
+def test_reward_row_and_matrix_forms():
+    text = ("agents: 1\nstates: 2\nactions:\nu v\nobservations:\n2\nT: * :\nidentity\nO: * :\nuniform\n"
+            "R: u : 0 :\n1 2\n3 4\nR: v : 1 : 1 :\n10\n20\n")
+    m = parse_dpomdp(text)
+    # identity T: s' = s; uniform O: each observation 1/2
+    assert m.R.tolist() == [[1.5, 0], [0, 15]]
+    assert m.discount == 1 and m.b0.tolist() == [0.5, 0.5]
+
+
 @pytest.mark.parametrize("start, expected", [
     ("start: b", [0, 1, 0]), ("start: 2", [0, 0, 1]), ("start:\n0.2 0.3 0.5", [0.2, 0.3, 0.5]),
     ("start include: a c", [0.5, 0, 0.5]), ("start exclude: a", [0, 0.5, 0.5]), ("start:\nuniform", [1 / 3] * 3)])
