@@ -1,0 +1,174 @@
+"""The guidance system of Fig. 5, composed: navigation -> (PID | policy + integrator |
+heuristic) -> multiplexer, for a batch of agents (docs/interfaces.md, docs/guidance.md).
+
+Methods (``GuidanceConfig.method``): ``hybrid`` (the paper: policy when s_s = -1, PID
+otherwise), ``pid`` (PID only), ``heuristic`` (Sec. 5.3 heuristic when s_s = -1), ``decpomdp``
+(the [17] baseline: the policy acts all the time, restarting its tree at the horizon).
+
+The PID runs at every step whatever the mode (Fig. 5 runs the blocks in parallel): its
+derivative filter stays current, and its integral is held while another block flies.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import multiplexer as mx
+from .heuristic import heuristic_command, turn_direction
+from .integrator import action_accelerations, integrator_step
+from .navigation import NavInput, navigate, neighbour_distances
+from .pid import PIDGains, PIDState, init_pid, pid_step
+from .policy_executor import ExecutorState, compile_policy, executor_step, init_executor
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Everything ``guidance_step`` needs, gathered from a Scenario (:meth:`from_scenario`)."""
+    method: str
+    gains: PIDGains
+    alpha_vb: float
+    alpha_wb: float
+    decision_period: float
+    heuristic_omega: float
+    heuristic_dv: float
+    bumpless_tau: float
+    r_r: float
+    r_d: float
+    r_p: float
+    r_c: float
+    comm_loss_rule: str
+    v_min: float
+    v_max: float
+    omega_max: float
+
+    @classmethod
+    def from_scenario(cls, scn, method: str | None = None) -> "GuidanceConfig":
+        g, fm, af = scn.guidance, scn.formation, scn.airframe
+        cfg = cls(g.method, PIDGains.from_params(g), g.alpha_vb, g.alpha_wb, g.decision_period,
+                  g.heuristic_omega, g.heuristic_dv, g.bumpless_tau, fm.r_r, fm.r_d, fm.r_p, fm.r_c,
+                  g.comm_loss_rule, af.v_min, af.v_max, af.omega_max)
+        return cfg if method is None else replace(cfg, method=method)
+
+    @property
+    def lo(self) -> np.ndarray:
+        return np.array([self.v_min, -self.omega_max])
+
+    @property
+    def hi(self) -> np.ndarray:
+        return np.array([self.v_max, self.omega_max])
+
+
+def as_config(params) -> GuidanceConfig:
+    """A :class:`GuidanceConfig` as is, or one built from a Scenario."""
+    return params if isinstance(params, GuidanceConfig) else GuidanceConfig.from_scenario(params)
+
+
+@dataclass
+class GuidanceInputs:
+    """One step's inputs (docs/interfaces.md); arrays have the leading batch axis B.
+
+    ``peer_pos (B, M, 3)`` / ``peer_valid (B, M)``: slot m is the m-th other agent in index order.
+    """
+    t: float | np.ndarray
+    pos: np.ndarray         # (B, 3) own position estimate
+    psi: np.ndarray         # (B,) own heading estimate
+    peer_pos: np.ndarray    # (B, M, 3)
+    peer_valid: np.ndarray  # (B, M) bool
+    ref_pos: np.ndarray     # (B, 3) x_r
+    ref_psi: np.ndarray     # (B,) psi_r
+    v_r: np.ndarray         # (B,) feed-forward speed
+    omega_r: np.ndarray     # (B,) feed-forward turn rate
+    f: np.ndarray           # (B, 2) formation offset f_i (NE, rotated by psi_r)
+
+
+@dataclass
+class GuidanceOutput:
+    v_cmd: np.ndarray
+    omega_cmd: np.ndarray
+    alt_cmd: np.ndarray
+    z: np.ndarray
+    s_s: np.ndarray       # Algorithm 1's selecting signal (whatever the method)
+    e_d: np.ndarray
+    e_psi: np.ndarray
+    action: np.ndarray    # Dec-POMDP action in force, -1 when the policy is not flying
+    mode: np.ndarray      # block flying: 0 PID, 1 policy, 2 heuristic (agent/multiplexer.py)
+
+
+@dataclass
+class GuidanceState:
+    agent_index: np.ndarray   # (B,) int, 0-based
+    pid: PIDState
+    executor: ExecutorState
+    integ: np.ndarray         # (B, 2) Eq. 2 integrator state (v, omega)
+    mux: mx.MuxState
+    turn_dir: np.ndarray      # (B,) heuristic direction latched at take-over
+
+
+def init_guidance(params, batch: int, agent_index, v0, omega0) -> GuidanceState:
+    """Initial state: every block starts bumplessly from the initial ``(v0, omega0)``."""
+    agent_index = np.asarray(agent_index, dtype=np.int64).reshape(-1)
+    if agent_index.shape != (batch,):
+        raise ValueError(f"agent_index: expected shape ({batch},), got {agent_index.shape}")
+    mux = mx.init_mux(np.broadcast_to(np.asarray(v0, float), (batch,)),
+                      np.broadcast_to(np.asarray(omega0, float), (batch,)))
+    return GuidanceState(agent_index, init_pid(batch), init_executor(batch), mux.prev_cmd.copy(), mux,
+                         np.ones(batch, np.int64))
+
+
+def guidance_step(params, policy, state: GuidanceState, inp: GuidanceInputs,
+                  dt: float) -> tuple[GuidanceState, GuidanceOutput]:
+    """One guidance period of Fig. 5 for the batch (module docstring).
+
+    ``params``: a :class:`GuidanceConfig` or a Scenario; ``policy``: a ``JointPolicy`` or a
+    compiled ``PolicyTable`` (``compile_policy``, cheaper), or None for ``pid``/``heuristic``.
+    """
+    cfg = as_config(params)
+    B = state.agent_index.shape[0]
+    nav = navigate(NavInput(inp.pos, inp.psi, inp.peer_pos, inp.peer_valid, inp.ref_pos, inp.ref_psi,
+                            inp.f, cfg.r_r, cfg.r_d, cfg.r_p, cfg.r_c, cfg.comm_loss_rule))
+    mode = mx.select_mode(cfg.method, nav.s_s)
+    ff = np.stack([np.broadcast_to(np.asarray(inp.v_r, float), (B,)),
+                   np.broadcast_to(np.asarray(inp.omega_r, float), (B,))], axis=-1)
+    lo, hi = cfg.lo, cfg.hi
+
+    # PID (Eq. 6) as a correction on the feed-forward; integrates only while it flies.
+    offset = mx.decayed_offset(state.mux, dt, cfg.bumpless_tau)
+    pid_mode = mode == mx.PID
+    steady = pid_mode & (state.mux.prev_mode == mx.PID)
+    pid_state, y = pid_step(cfg.gains, state.pid, np.stack([nav.e_d, nav.e_psi], axis=-1), dt,
+                            lo - ff - offset, hi - ff - offset, integrate=steady)
+
+    # Policy (per-agent tree) + Eq. 2 integrator, started from the command in force.
+    pol_mode = mode == mx.POLICY
+    if np.any(pol_mode) or np.any(state.executor.active):
+        if policy is None:
+            raise ValueError(f"method {cfg.method!r} needs a policy, got None")
+        table = compile_policy(policy)
+        if table.n_obs != 8:
+            raise ValueError(f"policy has {table.n_obs} observations per agent, the navigation gives 8")
+        if int(state.agent_index.max()) >= table.n_agents:
+            raise ValueError(f"agent index {int(state.agent_index.max())} beyond the policy's {table.n_agents} agents")
+        ex_state, action = executor_step(table, state.executor, state.agent_index, nav.z, pol_mode, dt,
+                                         cfg.decision_period)
+    else:
+        ex_state, action = init_executor(B), np.full(B, -1, np.int64)
+    enter_pol = pol_mode & (state.mux.prev_mode != mx.POLICY)
+    acc = action_accelerations(action, cfg.alpha_vb, cfg.alpha_wb)
+    integ = integrator_step(state.integ, acc, dt, lo, hi, start=enter_pol, start_from=state.mux.prev_cmd)
+    integ = np.where(pol_mode[:, None], integ, state.mux.prev_cmd)
+
+    # Heuristic (Sec. 5.3), direction latched at take-over.
+    heur_mode = mode == mx.HEURISTIC
+    turn_dir = state.turn_dir
+    if np.any(heur_mode):
+        enter_h = heur_mode & (state.mux.prev_mode != mx.HEURISTIC)
+        _, member = neighbour_distances(inp.pos, inp.peer_pos, inp.peer_valid, cfg.r_c)
+        turn_dir = np.where(enter_h, turn_direction(inp.pos, inp.psi, inp.peer_pos, member), turn_dir)
+    heur = heuristic_command(ff[:, 0], turn_dir, cfg.heuristic_omega, cfg.heuristic_dv, lo, hi)
+
+    mux, cmd = mx.multiplex(state.mux, mode, ff, y, offset, integ, heur, lo, hi, cfg.bumpless_tau)
+    alt = -np.asarray(inp.ref_pos, float).reshape(-1, 3)[:, 2]
+    out = GuidanceOutput(cmd[:, 0].copy(), cmd[:, 1].copy(), alt, nav.z, nav.s_s, nav.e_d, nav.e_psi,
+                         action, mode)
+    return GuidanceState(state.agent_index, pid_state, ex_state, integ, mux, turn_dir), out

@@ -1,0 +1,37 @@
+"""Acceleration integrator between the policy and the multiplexer (paper Sec. 4.1.1, Eq. 2).
+
+The policy's action gives ``a_i = [beta_v alpha_vb, beta_w alpha_wb]`` (Eq. 2, Table 4),
+held constant over the step; "the acceleration a(t) is integrated before being forwarded to
+the multiplexer". Exact for piecewise-constant accelerations:
+``(v, omega)_{k+1} = clip((v, omega)_k + a_k dt, lo, hi)``. **Bumpless**: for an agent that
+enters policy mode at this step, the integrator first takes the command in force (the last
+multiplexer output) as its state (PAPER_NOTES §3).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from policy_solver.formation import action_betas
+
+
+def action_accelerations(action, alpha_vb: float, alpha_wb: float) -> np.ndarray:
+    """Eq. 2 with Table 4 (``policy_solver.formation.action_betas``): ``(B, 2)`` accelerations.
+
+    A negative action (no policy action in force) gives zero acceleration.
+    """
+    a = np.asarray(action, dtype=np.int64)
+    bv, bw = action_betas(np.maximum(a, 0))
+    acc = np.stack([bv * float(alpha_vb), bw * float(alpha_wb)], axis=-1).astype(float)
+    return np.where((a >= 0)[..., None], acc, 0.0)
+
+
+def integrator_step(vw, accel, dt: float, lo, hi, start=None, start_from=None) -> np.ndarray:
+    """One step of the Eq. 2 integrator: ``clip(vw + accel dt, lo, hi)``, ``(B, 2)``.
+
+    ``start (B,)`` bool marks agents entering policy mode; their state is first replaced by
+    ``start_from (B, 2)``, the command in force at the switch (bumpless transfer).
+    """
+    vw = np.asarray(vw, dtype=float)
+    if start is not None:
+        vw = np.where(np.asarray(start, dtype=bool)[:, None], np.asarray(start_from, dtype=float), vw)
+    return np.clip(vw + np.asarray(accel, dtype=float) * dt, lo, hi)

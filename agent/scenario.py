@@ -1,0 +1,332 @@
+"""Scenario: every parameter of one experiment (docs/interfaces.md "Scenario", docs/guidance.md).
+
+``load_scenario(name_or_path)`` reads a TOML file (shipped names: ``paper-tracking`` Sec. 5.2,
+``paper-collision`` Sec. 5.3, ``zhang`` Sec. 5.4, in ``agent/scenarios/``) into frozen
+dataclasses. Unknown keys, wrong types and out-of-range values raise :class:`ScenarioError`
+with one line naming the dotted key and the value. ``Scenario.override({"a.b": v})`` returns a
+re-validated copy. Arrays are read-only numpy arrays.
+"""
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from policy_solver.formation import ALPHA_VB, ALPHA_WB
+
+from . import scenario_schema as S
+from .scenario_schema import REQUIRED, ScenarioError
+
+__all__ = ["ScenarioError", "Scenario", "ReferenceSpec", "OmegaSine", "FormationSpec", "Swap",
+           "GuidanceParams", "AirframeSpec", "FleetSpec", "SensorSpec", "NetworkSpec",
+           "MetricsSpec", "load_scenario", "scenario_from_dict", "shipped_scenarios", "piecewise_linear"]
+
+METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
+
+
+def piecewise_linear(points: np.ndarray, t) -> np.ndarray:
+    """Breakpoints ``[[t, v], ...]`` evaluated at ``t`` (vectorised), held outside the range.
+
+    A repeated time is a step; the function is right-continuous there (the later value holds).
+    """
+    tt = np.asarray(t, dtype=float)
+    times, vals = points[:, 0], points[:, 1]
+    k = np.clip(np.searchsorted(times, tt, side="right") - 1, 0, len(times) - 1)
+    k1 = np.minimum(k + 1, len(times) - 1)
+    span = times[k1] - times[k]
+    frac = np.where(span > 0, (tt - times[k]) / np.where(span > 0, span, 1.0), 0.0)
+    frac = np.clip(frac, 0.0, 1.0)
+    return vals[k] + frac * (vals[k1] - vals[k])
+
+
+@dataclass(frozen=True)
+class OmegaSine:
+    """``amplitude * sin(frequency * t)`` added for ``t > start`` (Sec. 5.2: 0.05 sin(0.23 t), t > 25).
+
+    ``frequency`` is an angular frequency in rad/s, as in the paper's ``sin(0.23 t)``.
+    """
+    amplitude: float
+    frequency: float
+    start: float
+
+    def __call__(self, t) -> np.ndarray:
+        tt = np.asarray(t, dtype=float)
+        return np.where(tt > self.start, self.amplitude * np.sin(self.frequency * tt), 0.0)
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """Virtual leader inputs (Sec. 2): initial pose and v_r(t), omega_r(t)."""
+    psi0: float
+    pos0: np.ndarray
+    v_r_points: np.ndarray
+    omega_r_points: np.ndarray
+    omega_sine: OmegaSine | None = None
+
+    def v_r(self, t) -> np.ndarray:
+        return piecewise_linear(self.v_r_points, t)
+
+    def omega_r(self, t) -> np.ndarray:
+        w = piecewise_linear(self.omega_r_points, t)
+        return w + self.omega_sine(t) if self.omega_sine is not None else w
+
+
+@dataclass(frozen=True)
+class Swap:
+    """At time ``t`` the agents ``agents`` (1-based, as in the paper) exchange formation places."""
+    t: float
+    agents: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """Sec. 2 radii and the places theta_i (from the East axis when the formation points North)."""
+    r_r: float
+    r_d: float
+    r_p: float
+    r_c: float
+    r_s: float
+    thetas: np.ndarray
+    swaps: tuple[Swap, ...] = ()
+
+    def thetas_at(self, t) -> np.ndarray:
+        """Places in force at time ``t`` (swaps with ``swap.t <= t`` applied in order): (N,) or (T, N)."""
+        tt = np.asarray(t, dtype=float)
+        out = np.broadcast_to(self.thetas, tt.shape + self.thetas.shape).copy()
+        for sw in sorted(self.swaps, key=lambda s: s.t):
+            i, j = sw.agents[0] - 1, sw.agents[1] - 1
+            on = tt >= sw.t
+            a, b = out[..., i].copy(), out[..., j].copy()
+            out[..., i] = np.where(on, b, a)
+            out[..., j] = np.where(on, a, b)
+        return out
+
+
+@dataclass(frozen=True)
+class GuidanceParams:
+    """Guidance choices (Secs. 4.1-4.3, 5.2-5.4); extras documented in docs/guidance.md."""
+    method: str
+    kp_v: float
+    ki_v: float
+    kd_v: float
+    kp_w: float
+    ki_w: float
+    kd_w: float
+    d_filter_n: float = 100.0
+    alpha_vb: float = ALPHA_VB
+    alpha_wb: float = ALPHA_WB
+    decision_period: float = 0.1
+    horizon: int = 3
+    policy: str = "default"
+    heuristic_omega: float = 0.9
+    heuristic_dv: float = 10.0
+    anti_windup: str = "clamp"
+    bumpless_tau: float = 0.5
+    comm_loss_rule: str = "none_heard"
+
+
+@dataclass(frozen=True)
+class AirframeSpec:
+    """Aircraft model name, guidance output limits and model parameters (simplant/airframes.py)."""
+    model: str
+    v_min: float
+    v_max: float
+    omega_max: float
+    params: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FleetSpec:
+    """Initial conditions: NED positions (N, 3), headings (N,), speeds (N,), formation altitude."""
+    positions: np.ndarray
+    headings: np.ndarray
+    speeds: np.ndarray
+    altitude: float
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    sigma_pos: float = 0.0
+    sigma_psi: float = 0.0
+    rate: float = 100.0
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    loss: float = 0.0
+    delay: float = 0.0
+    stale_after: float = 0.2
+
+
+@dataclass(frozen=True)
+class MetricsSpec:
+    """Windows of the metrics (paper silent): SSE over the last ``sse_window`` s; settling band (m)."""
+    sse_window: float = 50.0
+    settle_band: float = 2.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration: float
+    dt: float
+    guidance_dt: float
+    reference: ReferenceSpec
+    formation: FormationSpec
+    guidance: GuidanceParams
+    airframe: AirframeSpec
+    fleet: FleetSpec
+    sensors: SensorSpec
+    network: NetworkSpec
+    metrics: MetricsSpec
+    raw: dict = field(repr=False, compare=False, default_factory=dict)
+
+    @property
+    def n_agents(self) -> int:
+        return int(self.formation.thetas.shape[0])
+
+    def v_r(self, t) -> np.ndarray:
+        return self.reference.v_r(t)
+
+    def omega_r(self, t) -> np.ndarray:
+        return self.reference.omega_r(t)
+
+    def thetas_at(self, t) -> np.ndarray:
+        return self.formation.thetas_at(t)
+
+    def override(self, changes: dict[str, Any]) -> "Scenario":
+        """A copy with dotted keys replaced (``{"guidance.method": "pid"}``), validated again."""
+        raw = copy.deepcopy(self.raw)
+        for key, value in changes.items():
+            *head, last = key.split(".")
+            node = raw
+            for h in head:
+                node = node.setdefault(h, {})
+                if not isinstance(node, dict):
+                    raise ScenarioError(f"{key} = {value!r}: {h} is not a table")
+            node[last] = value
+        return scenario_from_dict(raw, source=f"{self.name} (overridden)")
+
+
+_TOP = {"name": (S.string, REQUIRED), "duration": (S.positive, REQUIRED), "dt": (S.positive, 0.01),
+        "guidance_dt": (S.positive, 0.02), "reference": (None, REQUIRED), "formation": (None, REQUIRED),
+        "guidance": (None, REQUIRED), "airframe": (None, REQUIRED), "fleet": (None, REQUIRED),
+        "sensors": (None, {}), "network": (None, {}), "metrics": (None, {})}
+_REFERENCE = {"psi0": (S.number, REQUIRED), "pos0": (S.array((3,)), REQUIRED),
+              "v_r": (S.breakpoints, REQUIRED), "omega_r": (S.breakpoints, REQUIRED),
+              "omega_sine": (lambda p, v: S.section(p, v, _SINE), None)}
+_SINE = {"amplitude": (S.number, REQUIRED), "frequency": (S.number, REQUIRED), "start": (S.nonneg, 0.0)}
+_FORMATION = {"r_r": (S.positive, REQUIRED), "r_d": (S.positive, REQUIRED), "r_p": (S.positive, REQUIRED),
+              "r_c": (S.positive, REQUIRED), "r_s": (S.positive, REQUIRED), "thetas": (S.array((None,)), REQUIRED),
+              "swaps": (None, [])}
+_SWAP = {"t": (S.nonneg, REQUIRED), "agents": (None, REQUIRED)}
+_GUIDANCE = {"method": (S.choice(*METHODS), "hybrid"), "d_filter_n": (S.positive, 100.0),
+             "alpha_vb": (S.positive, ALPHA_VB), "alpha_wb": (S.positive, ALPHA_WB),
+             "decision_period": (S.positive, 0.1), "horizon": (S.pos_int, 3), "policy": (S.string, "default"),
+             "heuristic_omega": (S.positive, 0.9), "heuristic_dv": (S.nonneg, 10.0),
+             "anti_windup": (S.choice("clamp", "none"), "clamp"), "bumpless_tau": (S.nonneg, 0.5),
+             "comm_loss_rule": (S.choice("none_heard", "any_missing"), "none_heard"),
+             **{k: (S.nonneg, REQUIRED) for k in ("kp_v", "ki_v", "kd_v", "kp_w", "ki_w", "kd_w")}}
+_AIRFRAME = {"model": (S.choice("yf22", "zhang", "jsbsim"), REQUIRED), "v_min": (S.positive, REQUIRED),
+             "v_max": (S.positive, REQUIRED), "omega_max": (S.positive, REQUIRED), "params": (S.free_table, {})}
+_FLEET = {"positions": (None, REQUIRED), "headings": (None, REQUIRED), "speeds": (None, REQUIRED),
+          "altitude": (S.number, REQUIRED)}
+_SENSORS = {"sigma_pos": (S.nonneg, 0.0), "sigma_psi": (S.nonneg, 0.0), "rate": (S.positive, 100.0)}
+_NETWORK = {"loss": (S.unit_interval, 0.0), "delay": (S.nonneg, 0.0), "stale_after": (S.positive, 0.2)}
+_METRICS = {"sse_window": (S.positive, 50.0), "settle_band": (S.positive, 2.0)}
+
+
+def _passthrough(spec: dict) -> dict:
+    return {k: ((lambda p, v: v) if r is None else r, d) for k, (r, d) in spec.items()}
+
+
+def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
+    """Validate a parsed TOML document and build the :class:`Scenario` (module docstring)."""
+    top = S.section("", raw, _passthrough(_TOP))
+    ref = S.section("reference", top["reference"], _REFERENCE)
+    sine = OmegaSine(**ref["omega_sine"]) if ref["omega_sine"] is not None else None
+    reference = ReferenceSpec(ref["psi0"], ref["pos0"], ref["v_r"], ref["omega_r"], sine)
+
+    fm = S.section("formation", top["formation"], _passthrough(_FORMATION))
+    n = fm["thetas"].shape[0]
+    if n < 1:
+        raise S.fail("formation.thetas", raw["formation"]["thetas"], "needs at least one agent")
+    if fm["r_c"] <= fm["r_r"]:
+        raise S.fail("formation.r_c", fm["r_c"], f"must exceed r_r = {fm['r_r']} (the formation must fit in range)")
+    if fm["r_s"] > fm["r_p"]:
+        raise S.fail("formation.r_s", fm["r_s"], f"must not exceed r_p = {fm['r_p']} (collision inside danger zone)")
+    if not isinstance(fm["swaps"], list):
+        raise S.fail("formation.swaps", fm["swaps"], "expected a list of tables {t, agents}")
+    swaps = []
+    for k, sw in enumerate(fm["swaps"]):
+        d = S.section(f"formation.swaps[{k}]", sw, _passthrough(_SWAP))
+        ag = d["agents"]
+        if (not isinstance(ag, list) or len(ag) != 2 or any(isinstance(a, bool) or not isinstance(a, int) for a in ag)
+                or not all(1 <= a <= n for a in ag) or ag[0] == ag[1]):
+            raise S.fail(f"formation.swaps[{k}].agents", ag, f"expected two different agents in 1..{n}")
+        swaps.append(Swap(d["t"], (ag[0], ag[1])))
+    formation = FormationSpec(fm["r_r"], fm["r_d"], fm["r_p"], fm["r_c"], fm["r_s"], fm["thetas"], tuple(swaps))
+
+    g = S.section("guidance", top["guidance"], _GUIDANCE)
+    guidance = GuidanceParams(**g)
+    dt, gdt = top["dt"], top["guidance_dt"]
+    ratio = gdt / dt
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+        raise S.fail("guidance_dt", gdt, f"must be a whole multiple of dt = {dt}")
+    if guidance.decision_period < gdt - 1e-12:
+        raise S.fail("guidance.decision_period", guidance.decision_period, f"must be >= guidance_dt = {gdt}")
+    if top["duration"] < dt:
+        raise S.fail("duration", top["duration"], f"must be >= dt = {dt}")
+
+    af = S.section("airframe", top["airframe"], _AIRFRAME)
+    if af["v_max"] <= af["v_min"]:
+        raise S.fail("airframe.v_max", af["v_max"], f"must exceed v_min = {af['v_min']}")
+    airframe = AirframeSpec(**af)
+
+    fl = S.section("fleet", top["fleet"], _passthrough(_FLEET))
+    fleet = FleetSpec(S.array((n, 3))("fleet.positions", fl["positions"]),
+                      S.array((n,))("fleet.headings", fl["headings"]),
+                      S.array((n,), S.positive)("fleet.speeds", fl["speeds"]), fl["altitude"])
+    if abs(fleet.altitude + reference.pos0[2]) > 1e-9:
+        raise S.fail("fleet.altitude", fleet.altitude,
+                     f"must equal the reference altitude -reference.pos0[2] = {-reference.pos0[2]}")
+
+    return Scenario(top["name"], top["duration"], dt, gdt, reference, formation, guidance, airframe, fleet,
+                    SensorSpec(**S.section("sensors", top["sensors"], _SENSORS)),
+                    NetworkSpec(**S.section("network", top["network"], _NETWORK)),
+                    MetricsSpec(**S.section("metrics", top["metrics"], _METRICS)),
+                    raw=copy.deepcopy(raw))
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenario files shipped in ``agent/scenarios/``."""
+    d = resources.files("agent") / "scenarios"
+    return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a shipped scenario by name or a TOML file by path; errors are :class:`ScenarioError`."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ScenarioError(f"scenario file {str(p)!r}: not found")
+        text, source = p.read_text(encoding="utf-8"), str(p)
+    else:
+        res = resources.files("agent") / "scenarios" / f"{name_or_path}.toml"
+        if not res.is_file():
+            raise ScenarioError(f"scenario {str(name_or_path)!r}: no such shipped scenario "
+                                f"(known: {', '.join(shipped_scenarios())})")
+        text, source = res.read_text(encoding="utf-8"), str(name_or_path)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{source}: not valid TOML ({e})") from None
+    try:
+        return scenario_from_dict(raw, source)
+    except ScenarioError as e:
+        raise ScenarioError(f"{source}: {e}") from None
