@@ -1,0 +1,102 @@
+"""tools.sim.metrics on constructed trajectories with hand-computed answers."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from tools.sim import metrics as M
+
+
+def test_formation_error_is_horizontal():
+    x_bar = np.array([[[3.0, 4.0, -100.0], [0.0, 0.0, 0.0]]])
+    x = np.array([[[0.0, 0.0, -50.0], [1.0, 1.0, 7.0]]])
+    assert np.allclose(M.formation_error(x_bar, x), [[5.0, math.sqrt(2.0)]])
+
+
+def test_pair_distances_order_and_values():
+    pos = np.array([[0.0, 0.0, 0.0], [3.0, 4.0, 0.0], [0.0, 0.0, 2.0]])
+    assert M.pairs(3) == [(0, 1), (0, 2), (1, 2)]
+    assert np.allclose(M.pair_distances(pos), [5.0, 2.0, math.sqrt(29.0)])
+
+
+def test_sse_mse_settling_on_a_ramp():
+    t = np.arange(11.0)                              # 0..10 s, 1 s samples
+    e = np.stack([10.0 - t, np.full(11, 3.0)], axis=-1)[None]   # (1, 11, 2)
+    # SSE over the last 2 s: samples t = 8, 9, 10
+    assert np.allclose(M.sse(t, e, 2.0), [[(2 + 1 + 0) / 3, 3.0]])
+    assert np.allclose(M.mse(t, e), [[sum(k * k for k in range(11)) / 11, 9.0]])
+    assert np.allclose(M.mse(t, e, t_start=9.0), [[(1 + 0) / 2, 9.0]])
+    st = M.settling_time(t, e, band=2.0)
+    assert st[0, 0] == 8.0                           # last sample above 2 m is t = 7 (e = 3)
+    assert np.isnan(st[0, 1])                        # 3 m at the end: never settles
+    assert M.settling_time(t, e, band=20.0)[0, 0] == 0.0
+
+
+def test_settling_after_a_late_excursion():
+    t = np.arange(0, 10.01, 0.5)
+    e = np.zeros((t.size, 1))
+    e[t == 6.0] = 5.0
+    assert M.settling_time(t, e, 1.0)[0] == 6.5
+
+
+def test_runs_and_activations():
+    m = np.array([[0, 1, 1, 0, 1, 1, 1, 0], [1, 1, 0, 0, 0, 0, 0, 1]], bool)
+    assert list(M.longest_run(m)) == [3, 2]
+    assert list(M.count_runs(m)) == [2, 2]
+    assert M.longest_run(np.zeros((2, 0), bool)).tolist() == [0, 0]
+
+
+def head_on(dt=0.01, T=10.0, lateral=1.0):
+    """Agents 1 and 2 fly head-on along North at 10 m/s each, ``lateral`` m apart in East;
+    agent 3 far away. Closest approach at t = 5 s, distance = lateral."""
+    t = np.arange(0.0, T + dt / 2, dt)
+    pos = np.zeros((t.size, 3, 3))
+    pos[:, 0, 0] = -50 + 10 * t
+    pos[:, 1, 0] = 50 - 10 * t
+    pos[:, 1, 1] = lateral
+    pos[:, 2, 1] = 1000.0
+    return t, pos
+
+
+def test_collision_metrics_on_head_on_pass():
+    t, pos = head_on()
+    d = M.pair_distances(pos)[None]                   # (1, T, 3)
+    n_g = t.size // 2
+    s_s = np.ones((1, n_g, 3), np.int8)
+    s_s[0, 240:262, 0] = -1                           # 22 guidance steps = 0.44 s
+    s_s[0, 300:305, 0] = -1                           # a second, 0.10 s activation
+    e = np.zeros((1, t.size, 3))
+    out = M.summarize(t, e, d, s_s, 0.01, 0.02, M.MetricParams(r_p=5.0, r_s=3.0))
+    assert out["mdba"][0] == pytest.approx(1.0, abs=1e-9)
+    assert out["mdba_pair"][0, 0] == pytest.approx(1.0, abs=1e-9)
+    assert bool(out["collision"][0])
+    # danger: sqrt((100 - 20 t)^2 + 1) < 5  <=>  |t - 5| < sqrt(24) / 20 = 0.24495 s
+    # samples 4.76 .. 5.24 -> 49 samples of 0.01 s
+    assert out["danger_time_max"][0] == pytest.approx(0.49, abs=1e-9)
+    assert out["danger_time_agent"][0].tolist() == pytest.approx([0.49, 0.49, 0.0])
+    assert out["decpomdp_time"][0, 0] == pytest.approx(0.54)
+    assert out["decpomdp_longest"][0, 0] == pytest.approx(0.44)
+    assert out["decpomdp_activations"][0].tolist() == [2, 0, 0]
+    assert out["pid_time"][0, 1] == pytest.approx(n_g * 0.02)
+    # passing 4.2 m apart: danger (4.2 < 5) but no collision (4.2 > 3)
+    t, pos = head_on(lateral=4.2)
+    out = M.summarize(t, e, M.pair_distances(pos)[None], s_s, 0.01, 0.02, M.MetricParams())
+    assert out["mdba"][0] == pytest.approx(4.2) and not bool(out["collision"][0])
+    # |t - 5| < sqrt(25 - 4.2^2) / 20 = 0.1357 s: samples 4.87 .. 5.13 -> 27 samples
+    assert out["danger_time_max"][0] == pytest.approx(0.27, abs=1e-9)
+
+
+def test_json_and_table_render():
+    t, pos = head_on()
+    d = M.pair_distances(pos)[None]
+    e = np.full((1, t.size, 3), 9.0)                 # never within the 2 m band
+    out = M.summarize(t, e, d, np.ones((1, 10, 3)), 0.01, 0.02, M.MetricParams(settle_band=2.0))
+    js = M.to_jsonable(out, M.MetricParams(settle_band=2.0))
+    text = json.dumps(js, allow_nan=False)
+    assert json.loads(text)["settling_time"] == [[None, None, None]]
+    assert js["params"]["band"] == 2.0
+    tab = M.table(out)
+    assert "collision yes" in tab and tab.count("\n") == 4

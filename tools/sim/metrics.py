@@ -1,0 +1,174 @@
+"""Flight metrics of the paper's Sec. 5 (Tables 5-8), each defined precisely (docs/metrics.md).
+
+Arrays carry any leading axes (runs, ...), then time, then agent or pair:
+``e (..., T, N)`` formation errors, ``d (..., T, P)`` pair distances, ``s_s (..., Tg, N)``.
+Samples are uniform in time (plant step ``dt`` for e and d, ``guidance_dt`` for s_s); a
+sample stands for the interval of length dt that starts at it.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from itertools import combinations
+
+import numpy as np
+
+
+@dataclass
+class MetricParams:
+    """Windows and thresholds. The paper gives r_d, r_p, r_s; it does not give the SSE window
+    or the settling band: ``sse_window`` (s, the final stretch of the flight averaged for the
+    SSE) and ``settle_band`` (m; None = r_d, the paper's "formation achieved" radius)."""
+
+    r_d: float = 7.0
+    r_p: float = 5.0
+    r_s: float = 3.0
+    sse_window: float = 30.0
+    settle_band: float | None = None
+    mse_start: float = 0.0
+
+    @property
+    def band(self) -> float:
+        return self.r_d if self.settle_band is None else float(self.settle_band)
+
+
+def pairs(n: int) -> list[tuple[int, int]]:
+    """Agent pairs (i, j), i < j, in the order pair_distances uses."""
+    return list(combinations(range(n), 2))
+
+
+def formation_error(x_bar: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """e_i(t) = ||x̄_i(t) - x_i(t)|| in the horizontal (North-East) plane, true positions."""
+    dx = np.asarray(x_bar)[..., :2] - np.asarray(x)[..., :2]
+    return np.hypot(dx[..., 0], dx[..., 1])
+
+
+def pair_distances(pos: np.ndarray) -> np.ndarray:
+    """||x_i - x_j|| (3-D, true positions) for every pair i < j: (..., N, 3) -> (..., P)."""
+    pos = np.asarray(pos)
+    ii, jj = np.triu_indices(pos.shape[-2], k=1)
+    return np.linalg.norm(pos[..., ii, :] - pos[..., jj, :], axis=-1)
+
+
+def sse(t: np.ndarray, e: np.ndarray, window: float) -> np.ndarray:
+    """Steady-state error: the mean of e_i over the samples with t >= t_end - window."""
+    t = np.asarray(t)
+    sel = t >= t[-1] - window - 1e-9
+    return np.mean(np.asarray(e)[..., sel, :], axis=-2)
+
+
+def mse(t: np.ndarray, e: np.ndarray, t_start: float = 0.0) -> np.ndarray:
+    """Mean squared error: the mean of e_i^2 over the samples with t >= t_start (m^2)."""
+    sel = np.asarray(t) >= t_start - 1e-9
+    ee = np.asarray(e, dtype=float)[..., sel, :]
+    return np.mean(ee * ee, axis=-2)
+
+
+def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> np.ndarray:
+    """Settling time: the first sample time after which e_i stays <= band to the end.
+
+    t[k+1] where k is the last sample with e_i > band; t[0] if e_i never exceeds the band;
+    NaN if the last sample exceeds it (not settled).
+    """
+    t = np.asarray(t, dtype=float)
+    out_band = np.asarray(e) > band                       # (..., T, N)
+    T = t.size
+    idx = np.arange(T).reshape((T, 1))
+    last = np.max(np.where(out_band, idx, -1), axis=-2)   # (..., N)
+    res = np.where(last < 0, t[0], t[np.minimum(last + 1, T - 1)])
+    return np.where(last == T - 1, np.nan, res)
+
+
+def longest_run(mask: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Length (in samples) of the longest run of True along ``axis``."""
+    m = np.moveaxis(np.asarray(mask, bool), axis, -1)
+    T = m.shape[-1]
+    if T == 0:
+        return np.zeros(m.shape[:-1], dtype=np.int64)
+    ar = np.arange(1, T + 1)
+    last_false = np.maximum.accumulate(np.where(m, 0, ar), axis=-1)
+    return np.max((ar - last_false) * m, axis=-1)
+
+
+def count_runs(mask: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Number of separate runs of True along ``axis`` (activations)."""
+    m = np.moveaxis(np.asarray(mask, bool), axis, -1)
+    starts = m[..., :1].astype(int)
+    return starts[..., 0] + np.sum(m[..., 1:] & ~m[..., :-1], axis=-1)
+
+
+def agent_danger(d: np.ndarray, n: int, r_p: float) -> np.ndarray:
+    """(..., T, N) bool: agent i is in the danger zone when some ||x_i - x_j|| < r_p (Sec. 2)."""
+    d = np.asarray(d)
+    out = np.zeros(d.shape[:-1] + (n,), bool)
+    for p, (i, j) in enumerate(pairs(n)):
+        close = d[..., p] < r_p
+        out[..., i] |= close
+        out[..., j] |= close
+    return out
+
+
+def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams) -> dict:
+    """Every metric for arrays with a leading run axis: e (R,T,N), d (R,T,P), s_s (R,Tg,N).
+
+    Returns a dict of numpy arrays (per run, per agent or per run):
+    sse, mse, settling_time, settled (R,N); mdba (R,), mdba_pair (R,P) minima per pair;
+    collision (R,) bool (some distance < r_s); danger_time_max (R,) longest stretch any agent
+    spends in the danger zone (s), danger_time_agent (R,N); decpomdp_time / pid_time (R,N)
+    total time with s_s = -1 / +1 (s); decpomdp_longest (R,N) longest s_s = -1 stretch (s);
+    decpomdp_activations (R,N) how many separate stretches.
+    """
+    e = np.asarray(e, dtype=float)
+    d = np.asarray(d, dtype=float)
+    s_s = np.asarray(s_s)
+    n = e.shape[-1]
+    st = settling_time(t, e, params.band)
+    danger = agent_danger(d, n, params.r_p)
+    dec = s_s == -1
+    return {
+        "sse": sse(t, e, params.sse_window),
+        "mse": mse(t, e, params.mse_start),
+        "settling_time": st,
+        "settled": np.isfinite(st),
+        "mdba": d.min(axis=(-2, -1)),
+        "mdba_pair": d.min(axis=-2),
+        "collision": d.min(axis=(-2, -1)) < params.r_s,
+        "danger_time_agent": longest_run(danger, axis=-2) * dt,
+        "danger_time_max": longest_run(danger, axis=-2).max(axis=-1) * dt,
+        "decpomdp_time": dec.sum(axis=-2) * guidance_dt,
+        "pid_time": (s_s == 1).sum(axis=-2) * guidance_dt,
+        "decpomdp_longest": longest_run(dec, axis=-2) * guidance_dt,
+        "decpomdp_activations": count_runs(dec, axis=-2),
+    }
+
+
+def to_jsonable(summary: dict, params: MetricParams | None = None) -> dict:
+    """Lists instead of arrays, NaN -> None (JSON has no NaN)."""
+    def conv(v):
+        a = np.asarray(v)
+        if a.dtype == bool:
+            return a.tolist()
+        a = a.astype(float)
+        return [conv(x) for x in a] if a.ndim else (None if not np.isfinite(a) else float(a))
+
+    out = {k: conv(v) for k, v in summary.items()}
+    if params is not None:
+        out["params"] = {**asdict(params), "band": params.band}
+    return out
+
+
+def table(summary: dict, run: int = 0) -> str:
+    """Human-readable table of one run's metrics."""
+    n = len(summary["sse"][run])
+    rows = [f"{'agent':>6} {'SSE m':>9} {'MSE m2':>10} {'settle s':>9} {'danger s':>9} "
+            f"{'DecPOMDP s':>11} {'longest s':>10} {'activ':>6}"]
+    for i in range(n):
+        rows.append(f"{i + 1:>6} {summary['sse'][run][i]:9.3f} {summary['mse'][run][i]:10.2f} "
+                    f"{summary['settling_time'][run][i]:9.2f} "
+                    f"{summary['danger_time_agent'][run][i]:9.2f} "
+                    f"{summary['decpomdp_time'][run][i]:11.2f} "
+                    f"{summary['decpomdp_longest'][run][i]:10.2f} "
+                    f"{int(summary['decpomdp_activations'][run][i]):6d}")
+    rows.append(f"MDBA {float(summary['mdba'][run]):.3f} m, collision "
+                f"{'yes' if summary['collision'][run] else 'no'}, longest time in danger zone "
+                f"{float(summary['danger_time_max'][run]):.2f} s")
+    return "\n".join(rows)
