@@ -1,6 +1,7 @@
 """The .dpomdp reader/writer (policy_solver.dpomdp_io) and the shipped benchmarks."""
 from __future__ import annotations
 
+import functools
 import os
 import re
 import time
@@ -20,6 +21,11 @@ BENCHMARKS = ["dectiger", "broadcastChannel", "GridSmall", "recycling", "boxPush
 DECTIGER_TEXT = (load_problem.__globals__["PROBLEM_DIR"] / "dectiger.dpomdp").read_text()
 
 
+@functools.lru_cache(maxsize=None)
+def _read_shared(path) -> DecPOMDP:
+    return read_dpomdp(path)
+
+
 def _header_count(text: str, key: str) -> int:
     """Number of items declared on a header line, read independently of the parser."""
     m = re.search(rf"^{key}:[ \t]*(.*)$", text, re.M)
@@ -32,7 +38,7 @@ def _header_count(text: str, key: str) -> int:
 def test_benchmark_file_round_trip(shared_dpomdp, name):
     path = shared_dpomdp / f"{name}.dpomdp"
     text = path.read_text()
-    m = read_dpomdp(path)
+    m = _read_shared(path)
     assert m.n_agents == _header_count(text, "agents")
     assert m.n_states == _header_count(text, "states")
     assert np.allclose(m.T.sum(axis=2), 1) and np.allclose(m.O.sum(axis=2), 1)
@@ -64,7 +70,7 @@ def test_madp_dectiger_entries(shared_dpomdp):
 
 
 def test_fire_fighting_start_include(shared_dpomdp):
-    m = read_dpomdp(shared_dpomdp / "fireFighting_2_3_3.dpomdp")
+    m = _read_shared(shared_dpomdp / "fireFighting_2_3_3.dpomdp")
     starts = [i for i, s in enumerate(m.states) if s.endswith("_start_start")]
     assert len(starts) == 27
     assert np.allclose(m.b0[starts], 1 / 27) and m.b0.sum() == pytest.approx(1)
