@@ -22,6 +22,7 @@ value) are dropped for good: the threshold only rises during the A* search.
 from __future__ import annotations
 
 import heapq
+import time
 
 import numpy as np
 
@@ -29,6 +30,8 @@ from .model import mixed_radix_decode
 
 #: Refuse to enumerate more outer policies than this (clear error instead of a hang).
 MAX_OUTER = 3_000_000
+#: Above this many outer policies :func:`solve_best` switches to branch and bound.
+EXHAUSTIVE_OUTER = 200_000
 #: Floats per vectorised chunk.
 CHUNK_FLOATS = 6_000_000
 
@@ -119,10 +122,20 @@ class _Outer:
         return out
 
 
-def solve_best(W: np.ndarray, n_types, n_actions, max_outer: int = MAX_OUTER):
-    """Optimal solution of one CBG: ``(value, rule)``, ``rule[i]`` = action per type of agent i."""
+def solve_best(W: np.ndarray, n_types, n_actions, max_outer: int = MAX_OUTER,
+               threshold: float = -np.inf, deadline: float | None = None):
+    """Optimal solution of one CBG: ``(value, rule, complete)``.
+
+    ``rule[i]`` is the action per type of agent ``i``. Small games are enumerated (vectorised);
+    above :data:`EXHAUSTIVE_OUTER` outer policies :func:`solve_best_bnb` is used, which may return
+    ``(-inf, None, True)`` when no solution beats ``threshold`` and ``complete=False`` when the
+    ``deadline`` (a ``time.perf_counter()`` value) stopped it with the best found so far.
+    """
     n_types, n_actions = tuple(n_types), tuple(n_actions)
-    out = _Outer(n_types, n_actions, best_responder(n_types, n_actions), max_outer)
+    br = best_responder(n_types, n_actions)
+    if n_outer_policies(n_types, n_actions, br) > min(max_outer, EXHAUSTIVE_OUTER):
+        return solve_best_bnb(W, n_types, n_actions, threshold, deadline)
+    out = _Outer(n_types, n_actions, br, max_outer)
     Wp = out.permute(W)
     step = out.chunk()
     best, arg = -np.inf, None
@@ -133,7 +146,79 @@ def solve_best(W: np.ndarray, n_types, n_actions, max_outer: int = MAX_OUTER):
         j = int(np.argmax(vals))
         if vals[j] > best:
             best, arg = float(vals[j]), (lo + j, C[j].argmax(axis=1))
-    return best, out.rule(*arg)
+    return best, out.rule(*arg), True
+
+
+def solve_best_bnb(W: np.ndarray, n_types, n_actions, threshold: float = -np.inf,
+                   deadline: float | None = None):
+    """Depth-first branch and bound for one CBG (in the spirit of BaGaBaB, Oliehoek et al.,
+    AAMAS 2010; JAIR 2013 Section 4.3), returning ``(value, rule, complete)``.
+
+    The outer agents' types are assigned one agent at a time, largest payoff spread first; a
+    finished agent is summed out of ``W`` (its actions are fixed). The bound of a partial
+    assignment replaces every unassigned action by its maximum and gives the best responder its
+    best response: ``sum_{theta_N} max_{a_N} sum_{theta_-N} max_{unassigned} W``, which is >= the
+    value of every completion. Children are visited best bound first; bounds <= the incumbent
+    (initially ``threshold``) are pruned.
+    """
+    n_types, n_actions = tuple(n_types), tuple(n_actions)
+    N = len(n_types)
+    br = best_responder(n_types, n_actions)
+    order = [k for k in range(N) if k != br] + [br]
+    Wf = W.reshape(n_types + n_actions).transpose(order + [N + k for k in order])
+    nt = [n_types[k] for k in order]
+    na = [n_actions[k] for k in order]
+    best = [float(threshold), None]
+    rules = [np.zeros(nt[j], dtype=np.int64) for j in range(N - 1)]
+    state = {"complete": True, "nodes": 0}
+
+    def agent(j: int, Wj: np.ndarray) -> None:
+        if j == N - 1:
+            Wj = Wj.reshape(nt[j], na[j])
+            v = float(Wj.max(axis=1).sum())
+            if v > best[0]:
+                best[0], best[1] = v, [r.copy() for r in rules] + [Wj.argmax(axis=1)]
+            return
+        nj, aj, nN, aN = nt[j], na[j], nt[-1], na[-1]
+        R = int(np.prod(nt[j + 1:-1]))
+        Am = int(np.prod(na[j + 1:-1]))
+        Wr = Wj.reshape(nj, R * nN, aj, Am * aN)
+        Wm = Wr.reshape(nj, R, nN, aj, Am, aN).max(axis=4).transpose(0, 3, 1, 2, 4)   # (nj, aj, R, nN, aN)
+        relax = Wm.max(axis=1)
+        tord = np.argsort(-(Wm.max(axis=(1, 2, 3, 4)) - Wm.min(axis=(1, 2, 3, 4))), kind="stable")
+        suf = np.zeros((nj + 1, R, nN, aN))
+        for i in range(nj - 1, -1, -1):
+            suf[i] = suf[i + 1] + relax[tord[i]]
+
+        def rec(i: int, S: np.ndarray) -> None:
+            if not state["complete"]:
+                return
+            state["nodes"] += 1
+            if deadline is not None and state["nodes"] % 256 == 0 and time.perf_counter() > deadline:
+                state["complete"] = False
+                return
+            if i == nj:
+                Wn = Wr[np.arange(nj), :, rules[j], :].sum(axis=0)
+                agent(j + 1, Wn)
+                return
+            th = tord[i]
+            cand = S[None] + Wm[th] + suf[i + 1][None]                 # (aj, R, nN, aN)
+            bounds = cand.sum(axis=1).max(axis=-1).sum(axis=-1)
+            for a in np.argsort(-bounds, kind="stable"):
+                if bounds[a] <= best[0] or not state["complete"]:
+                    break
+                rules[j][th] = a
+                rec(i + 1, S + Wm[th, a])
+
+        rec(0, np.zeros((R, nN, aN)))
+
+    agent(0, Wf)
+    if best[1] is None:
+        return -np.inf, None, state["complete"]
+    rule: list = [None] * N
+    for j, k in enumerate(order):
+        rule[k] = np.asarray(best[1][j], dtype=np.int64)
+    return best[0], rule, state["complete"]
 
 
 def solve_best_batch(W: np.ndarray, n_types, n_actions, max_outer: int = MAX_OUTER) -> np.ndarray:

@@ -145,11 +145,16 @@ def solve_optimal(model, horizon: int, *, heuristic: str = "qbg", time_limit: fl
         disc = gamma ** t
         if t == L:                                    # exact payoff: only the best completion
             W = H.weighted(t, node.P.reshape(-1, S))
-            v, rule = solve_best(W, n_types, model.n_actions, max_outer)
+            deadline = None if time_limit is None else start + time_limit
+            v, rule, complete = solve_best(W, n_types, model.n_actions, max_outer,
+                                           threshold=(lb - node.g) / disc, deadline=deadline)
             stats["last_stage_bgs"] += 1
             value = node.g + disc * v
-            if value > lb:
+            if rule is not None and value > lb:
                 lb, incumbent = value, (node, rule)
+            if not complete:                          # deadline inside the BG: bound stays f
+                heapq.heappush(open_list, (negf, -t, next(counter), node))
+                break
             continue
         if node.bg is None:
             W = H.weighted(t, node.P.reshape(-1, S))
