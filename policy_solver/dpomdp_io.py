@@ -15,7 +15,8 @@ MADP Toolbox", JMLR 18, 2017), summarised in ``../shared/dpomdp/README.md``. Wha
   ``R: ja : s :`` + ``|S| x |Z|`` matrix. Values may continue on the following lines.
 * Every field may be ``*``; joint actions/observations are one element per agent (name,
   index or ``*``) or one joint index (last agent fastest). Names are looked up first; a name
-  may not be an integer. Later lines overwrite earlier ones; unset T/O/R entries are 0.
+  may not be an integer; a count ``n`` gives the names ``'0'..'n-1'``. Later lines overwrite
+  earlier ones; unset T/O/R entries are 0.
   ``#`` starts a comment anywhere on a line; blank lines are ignored.
 
 The result is a :class:`~policy_solver.model.DecPOMDP`. When a reward line depends on ``s'``
@@ -467,7 +468,10 @@ def dumps_dpomdp(model: DecPOMDP, comment: str = "") -> str:
 
     Joint actions/observations are written one index per agent; sparse rows (at most a quarter
     non-zero) as single entries, others as rows; R as ``R: ja : s : * : * : v`` for non-zero v.
-    ``comment`` (may span lines) is written as ``#`` lines at the top.
+    ``comment`` (may span lines) is written as ``#`` lines at the top. Reading the text back
+    gives the same fingerprint, except that an O or R stored per joint action with identical
+    slices comes back compressed to a leading axis of 1 (the reader's canonical form).
+    Raises DpomdpError for names the format cannot hold (integers, '*', whitespace, ':', '#').
     """
     m = model.dense()
     N, S = m.n_agents, m.n_states
