@@ -1,0 +1,87 @@
+"""The world's peer radio (docs/sitl.md, "Peer link"): range-limited relay of MAVLink packets.
+
+Agents send their own packets (their system id; in practice GLOBAL_POSITION_INT, component
+191) to the radio's UDP port. Each decodable packet whose system id belongs to the fleet is
+forwarded, byte for byte as pymavlink decoded it (``msg.get_msgbuf()``), to every *other* agent
+whose true position lies within ``r_c`` of the sender's true position (``r_c = inf`` disables
+the range limit), at the address that agent's own radio packets came from. Agents that never
+sent anything are not reachable (the radio learns addresses as a router learns routes).
+Impairments (loss, delay, ...) belong to the sender, not here. SYSTEM_TIME packets are the
+agents' lockstep end-of-step markers (time_boot_ms = t_k): recorded in :attr:`marker_ms`, never
+relayed.
+
+Socket-free: :meth:`Radio.receive` takes a datagram, :meth:`Radio.relay` returns
+``(bytes, addr)`` pairs to send for the given true positions. In real time the world relays on
+receipt; in lockstep it relays everything received for step k before step k+1.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from .mavlink_vehicle import mavlink
+
+
+class Radio:
+    def __init__(self, n: int, r_c: float):
+        self.n = int(n)
+        self.r_c = float(r_c)
+        if not self.r_c > 0:
+            raise ValueError(f"radio range r_c = {r_c} must be > 0 (inf for unlimited)")
+        self.addr: dict[int, tuple] = {}          # sysid -> last source address
+        self.pending: deque = deque()             # (sysid, msg) not yet relayed
+        self.marker_ms: dict[int, int] = {}       # sysid -> time_boot_ms of its last marker
+        self.counts = {"rx": 0, "rejected": 0, "relayed": 0, "out_of_range": 0, "unreachable": 0}
+
+    def receive(self, data: bytes, addr) -> int:
+        """Decode one datagram; queue the fleet's packets. Returns the number queued."""
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # pymavlink can raise on hostile bytes; never let it out
+            self.counts["rejected"] += 1
+            return 0
+        if parser.buf_len() > 0:                 # trailing truncated packet
+            self.counts["rejected"] += 1
+        queued = 0
+        for m in msgs:
+            sysid = m.get_srcSystem()
+            if m.get_type() == "BAD_DATA" or not 1 <= sysid <= self.n:
+                self.counts["rejected"] += 1
+                continue
+            self.counts["rx"] += 1
+            self.addr[sysid] = addr
+            if m.get_type() == "SYSTEM_TIME":      # lockstep end-of-step marker: not relayed
+                self.marker_ms[sysid] = int(m.time_boot_ms)
+                continue
+            self.pending.append((sysid, m))
+            queued += 1
+        return queued
+
+    def relay(self, pos: np.ndarray) -> list:
+        """Everything pending -> list of (bytes, addr) for receivers within r_c of the sender.
+
+        ``pos`` is the fleet's true NED positions (N, 3); receivers are visited in system-id
+        order, so the output is a deterministic function of the arrival order.
+        """
+        out = []
+        pos = np.asarray(pos, dtype=float)
+        while self.pending:
+            src, m = self.pending.popleft()
+            buf = m.get_msgbuf()
+            for dst in range(1, self.n + 1):
+                if dst == src:
+                    continue
+                if dst not in self.addr:
+                    self.counts["unreachable"] += 1
+                    continue
+                if math.isfinite(self.r_c) and \
+                        float(np.linalg.norm(pos[dst - 1] - pos[src - 1])) > self.r_c:
+                    self.counts["out_of_range"] += 1
+                    continue
+                out.append((bytes(buf), self.addr[dst]))
+                self.counts["relayed"] += 1
+        return out

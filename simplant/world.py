@@ -1,0 +1,387 @@
+"""The SITL world: N emulated fixed-wing autopilots in one asyncio process (docs/sitl.md).
+
+One airframe batch of N integrated with RK4 at the scenario's ``dt``; vehicle ``i`` (system id
+``i + 1``) has its own UDP socket that sends to ``host:base_port + port_step * i`` and takes
+the replies (ArduPilot multi-vehicle SITL style); an optional ground-station socket sees every
+vehicle; the radio (:mod:`simplant.radio`) relays peer packets within r_c.
+
+Clock: real time by default (``speed`` = 1; 0 runs as fast as the CPU allows). Lockstep: at
+each guidance period t_k the world sends every agent GLOBAL_POSITION_INT stamped t_k (repeated
+every ``resend`` s of wall time while it waits), waits until every vehicle took a setpoint whose
+``time_boot_ms`` is t_k and (``peer_wait = "marker"``, the default) every agent's end-of-step
+marker (SYSTEM_TIME, time_boot_ms = t_k) came on the radio port, drains the radio socket,
+relays the peer packets, steps the physics by one guidance period and repeats. ATTITUDE and
+GLOBAL_POSITION_INT are sent stamped t_k once per period (not streamed) in lockstep. ``time_boot_ms`` is simulated time in both modes.
+
+Every datagram is parsed by a fresh pymavlink parser with robust parsing; bad, truncated or
+hostile packets are counted as rejected and dropped. Traffic is optionally recorded per vehicle
+as a MAVProxy-style ``.tlog`` (8-byte big-endian microseconds since the epoch + raw packet).
+"""
+from __future__ import annotations
+
+import asyncio
+import math
+import socket
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from agent.geo import DEFAULT_HOME, ned_to_mavlink
+from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState, mavlink
+from .radio import Radio
+
+GPI = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+ATT = mavlink.MAVLINK_MSG_ID_ATTITUDE
+
+
+@dataclass
+class WorldOptions:
+    n: int = 3
+    lockstep: bool = False
+    host: str = "127.0.0.1"
+    base_port: int = 14550
+    port_step: int = 10
+    radio_port: int | None = 15550       # None: no radio
+    radio_range: float | None = None     # None: scenario's r_c; inf: unlimited
+    gcs: tuple | None = None             # (host, port) for a ground station
+    setpoint_timeout: float = 1.0
+    speed: float = 1.0                   # real-time factor; 0 = as fast as possible
+    duration: float | None = None        # simulated seconds, None = until stopped
+    tlog_dir: str | None = None
+    peer_wait: str = "marker"            # lockstep: "marker" (docs/sitl.md) or "setpoint" only
+    home: tuple | None = None
+    resend: float = 0.25                 # lockstep: wall s between repeats of t_k
+    epoch_us: int = field(default_factory=lambda: int(time.time() * 1e6))
+
+
+def fleet_initial(scn, n: int):
+    """(pos (n,3), psi (n,), v (n,)) from the scenario's fleet; vehicles beyond it are put on
+    a grid 100 m behind the first (40 m spacing, 5 abreast) with its heading and speed."""
+    f = scn.fleet
+    pos = np.array(f.positions, dtype=float).reshape(-1, 3)
+    psi, v = np.array(f.headings, dtype=float), np.array(f.speeds, dtype=float)
+    m = len(pos)
+    if n > m:
+        k = np.arange(n - m)
+        fwd = np.array([math.cos(psi[0]), math.sin(psi[0]), 0.0])
+        right = np.array([-math.sin(psi[0]), math.cos(psi[0]), 0.0])
+        extra = pos[0] - (100.0 + 40.0 * (k // 5))[:, None] * fwd + (40.0 * (k % 5 - 2))[:, None] * right
+        pos = np.concatenate([pos, extra])
+        psi = np.concatenate([psi, np.full(n - m, psi[0])])
+        v = np.concatenate([v, np.full(n - m, v[0])])
+    return pos[:n], psi[:n], v[:n]
+
+
+class _Link:
+    """A non-blocking UDP socket with a fixed default peer (None: reply to the sender)."""
+
+    def __init__(self, bind: tuple, peer: tuple | None):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.sock.bind(bind)
+        self.peer = peer
+        self.dropped = 0
+
+    def send(self, data: bytes, addr=None) -> None:
+        try:
+            self.sock.sendto(data, addr or self.peer)
+        except OSError:  # buffer full / unreachable: UDP semantics, count and go on
+            self.dropped += 1
+
+    def drain(self, limit: int = 10000):
+        for _ in range(limit):
+            try:
+                yield self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue
+
+
+class World:
+    def __init__(self, scn, opts: WorldOptions, airframe=None):
+        from simplant.airframes import make_airframe  # late: tests may pass a stand-in
+        self.scn, self.o = scn, opts
+        self.n = int(opts.n)
+        self.af = airframe if airframe is not None else make_airframe(scn.airframe)
+        self.dt_us = int(round(scn.dt * 1e6))
+        self.period_steps = int(round(scn.guidance_dt / scn.dt))
+        if self.dt_us <= 0 or abs(self.period_steps * scn.dt - scn.guidance_dt) > 1e-9:
+            raise ValueError(f"guidance_dt = {scn.guidance_dt} must be a multiple of dt = {scn.dt}")
+        self.home = tuple(opts.home or getattr(scn, "home", None) or DEFAULT_HOME)
+        pos, psi, v = fleet_initial(scn, self.n)
+        self.X = self.af.init_state(pos, psi, v)
+        self._step_fn = getattr(self.af, "step", None)
+        self.t_us, self.steps, self.periods = 0, 0, 0
+        rates = dict(DEFAULT_RATES)
+        rates[GPI] = 1.0 / scn.guidance_dt
+        alt0 = -pos[:, 2]
+        self.vehicles = [MavlinkVehicle(VehicleConfig(
+            sysid=i + 1, home=self.home, setpoint_timeout=opts.setpoint_timeout, rates=dict(rates),
+            max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i])
+            for i in range(self.n)]
+        r_c = opts.radio_range if opts.radio_range is not None else scn.formation.r_c
+        self.radio = Radio(self.n, r_c) if opts.radio_port is not None else None
+        self.prev_pos = pos.copy()
+        self.answered = [False] * self.n
+        self.links: list[_Link] = []
+        self.radio_link = self.gcs_link = None
+        self.tlogs: list = []
+        self._stop = None
+        self._wake = None
+        self.stats = {"overruns": 0, "wall_time": 0.0, "gpi_resends": 0, "gcs_rejected": 0}
+        self.ports: dict = {}
+
+    # ------------------------------------------------------------------ state and physics
+    def states(self) -> list[VehicleState]:
+        out = self.af.outputs(self.X)
+        pos = np.asarray(out["pos"], dtype=float)
+        climb = (self.prev_pos[:, 2] - pos[:, 2]) / (self.dt_us * 1e-6) if self.steps else \
+            np.zeros(self.n)
+        la, lo, am, ra = ned_to_mavlink(pos, self.home)
+        psi, v = np.asarray(out["psi"]), np.asarray(out["v"])
+        om, phi = np.asarray(out.get("omega", np.zeros(self.n))), np.asarray(out.get("phi", np.zeros(self.n)))
+        return [VehicleState(pos[i], float(psi[i]), float(v[i]), float(om[i]), float(phi[i]),
+                             float(climb[i]), int(la[i]), int(lo[i]), int(am[i]), int(ra[i]))
+                for i in range(self.n)]
+
+    def true_positions(self) -> np.ndarray:
+        return np.asarray(self.af.outputs(self.X)["pos"], dtype=float)
+
+    def tick(self, stream_gpi: bool = True) -> list[VehicleState]:
+        sts = self.states()
+        for i, (veh, st) in enumerate(zip(self.vehicles, sts)):
+            self.emit(i, veh.tick(self.t_us, st, stream_gpi=stream_gpi))
+        return sts
+
+    def advance(self) -> None:
+        """One RK4 step of the whole fleet with each vehicle's current command."""
+        U = np.array([veh.command() for veh in self.vehicles])
+        self.prev_pos = np.asarray(self.af.outputs(self.X)["pos"], dtype=float).copy()
+        if self._step_fn is not None:
+            self.X = self._step_fn(self.X, U, self.dt_us * 1e-6)
+        else:
+            from simplant.integrators import rk4_step
+            self.X = rk4_step(self.af.derivatives, self.X, U, self.dt_us * 1e-6)
+        self.t_us += self.dt_us
+        self.steps += 1
+
+    # ------------------------------------------------------------------ I/O
+    def emit(self, i: int, msgs) -> None:
+        veh = self.vehicles[i]
+        for m in msgs:
+            if m is None:
+                continue
+            data = veh.encode(m)
+            if self.links:
+                self.links[i].send(data)
+            if self.gcs_link is not None:
+                self.gcs_link.send(data)
+            self._tlog(i, data)
+
+    def _tlog(self, i: int, data: bytes) -> None:
+        if self.tlogs:
+            self.tlogs[i].write(struct.pack(">Q", self.o.epoch_us + self.t_us) + data)
+
+    def on_datagram(self, i: int, data: bytes) -> None:
+        """Bytes that arrived for vehicle ``i``: parse, handle, answer; never raises."""
+        veh = self.vehicles[i]
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # hostile bytes may trip pymavlink's decoder
+            veh.reject()
+            return
+        if parser.buf_len() > 0:
+            veh.reject()  # truncated trailing packet
+        for m in msgs:
+            before = veh.counts["setpoints"]
+            try:
+                replies = veh.handle(m, self.t_us)
+            except Exception:
+                veh.reject()
+                continue
+            if m.get_type() != "BAD_DATA":
+                self._tlog(i, bytes(m.get_msgbuf()))
+            self.emit(i, replies)
+            if veh.counts["setpoints"] > before and self.o.lockstep and \
+                    getattr(m, "time_boot_ms", -1) == self.t_us // 1000:
+                self.answered[i] = True
+                self._check_answered()
+
+    def on_gcs_datagram(self, data: bytes) -> None:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:
+            self.stats["gcs_rejected"] += 1
+            return
+        for m in msgs:
+            target = getattr(m, "target_system", None)
+            if m.get_type() == "BAD_DATA" or target is None:
+                self.stats["gcs_rejected"] += m.get_type() == "BAD_DATA"
+                continue
+            for i in range(self.n) if target == 0 else [target - 1] if 1 <= target <= self.n else []:
+                try:
+                    self.emit(i, self.vehicles[i].handle(m, self.t_us))
+                except Exception:
+                    self.vehicles[i].reject()
+
+    def on_radio(self) -> None:
+        for data, addr in self.radio_link.drain():
+            self.radio.receive(data, addr)
+        if not self.o.lockstep:
+            self.relay()
+        else:
+            self._check_answered()
+
+    def relay(self) -> None:
+        for data, addr in self.radio.relay(self.true_positions()):
+            self.radio_link.send(data, addr)
+
+    def _check_answered(self) -> None:
+        if self._wake is not None and all(self.answered) and self._peers_done():
+            self._wake.set()
+
+    def _peers_done(self) -> bool:
+        if self.o.peer_wait != "marker" or self.radio is None:
+            return True
+        ms = self.t_us // 1000
+        return all(self.radio.marker_ms.get(i + 1) == ms for i in range(self.n))
+
+    # ------------------------------------------------------------------ run
+    def open(self, loop) -> None:
+        o = self.o
+        for i in range(self.n):
+            link = _Link((o.host, 0), (o.host, o.base_port + o.port_step * i))
+            loop.add_reader(link.sock.fileno(), self._reader(i, link))
+            self.links.append(link)
+        if self.radio is not None:
+            self.radio_link = _Link((o.host, o.radio_port), None)
+            loop.add_reader(self.radio_link.sock.fileno(), self.on_radio)
+        if o.gcs is not None:
+            self.gcs_link = _Link((o.host, 0), tuple(o.gcs))
+            loop.add_reader(self.gcs_link.sock.fileno(), self._gcs_reader)
+        if o.tlog_dir:
+            d = Path(o.tlog_dir)
+            d.mkdir(parents=True, exist_ok=True)
+            self.tlogs = [open(d / f"vehicle{i + 1}.tlog", "wb") for i in range(self.n)]
+        self.ports = {"vehicles": [link.sock.getsockname()[1] for link in self.links],
+                      "radio": self.radio_link.sock.getsockname()[1] if self.radio_link else None}
+
+    def _reader(self, i, link):
+        def cb():
+            for data, _ in link.drain():
+                self.on_datagram(i, data)
+        return cb
+
+    def _gcs_reader(self):
+        for data, _ in self.gcs_link.drain():
+            self.on_gcs_datagram(data)
+
+    def close(self, loop) -> None:
+        for link in self.links + [x for x in (self.radio_link, self.gcs_link) if x]:
+            try:
+                loop.remove_reader(link.sock.fileno())
+            except Exception:
+                pass
+            link.sock.close()
+        for f in self.tlogs:
+            f.close()
+        self.links, self.radio_link, self.gcs_link, self.tlogs = [], None, None, []
+
+    def stop(self) -> None:
+        """Ask :meth:`run` to finish (call from the loop's thread or via call_soon_threadsafe)."""
+        if self._stop is not None:
+            self._stop.set()
+        if self._wake is not None:
+            self._wake.set()
+
+    def _done(self) -> bool:
+        return self._stop.is_set() or (self.o.duration is not None and
+                                       self.t_us >= round(self.o.duration * 1e6))
+
+    async def run(self) -> dict:
+        loop = asyncio.get_running_loop()
+        self._stop, self._wake = asyncio.Event(), asyncio.Event()
+        self.open(loop)
+        t0 = time.perf_counter()
+        try:
+            await (self._run_lockstep() if self.o.lockstep else self._run_realtime())
+        finally:
+            self.stats["wall_time"] = time.perf_counter() - t0
+            self.close(loop)
+        return self.summary()
+
+    async def _run_realtime(self) -> None:
+        loop = asyncio.get_running_loop()
+        start, k0, speed = loop.time(), self.steps, self.o.speed
+        while not self._done():
+            self.tick()
+            self.advance()
+            if speed <= 0:
+                if self.steps % 10 == 0:
+                    await asyncio.sleep(0)
+                continue
+            delay = start + (self.steps - k0) * self.dt_us * 1e-6 / speed - loop.time()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            else:
+                self.stats["overruns"] += 1
+                if delay < -0.5:  # far behind (debugger, overload): re-anchor, don't burst
+                    start, k0 = loop.time(), self.steps
+                await asyncio.sleep(0)
+
+    async def _run_lockstep(self) -> None:
+        while not self._done():
+            self.answered = [False] * self.n
+            self._wake.clear()
+            sts = self.tick(stream_gpi=False)
+            self._send_gpi(sts)
+            self._check_answered()
+            while not self._wake.is_set():
+                try:
+                    await asyncio.wait_for(self._wake.wait(), timeout=self.o.resend)
+                except asyncio.TimeoutError:
+                    self.stats["gpi_resends"] += 1
+                    self._send_gpi(None, resend=True)
+            if self._stop.is_set():
+                break
+            if self.radio_link is not None:
+                for data, addr in self.radio_link.drain():
+                    self.radio.receive(data, addr)
+                self.relay()
+            for s in range(self.period_steps):
+                if s:
+                    self.tick(stream_gpi=False)
+                self.advance()
+            self.periods += 1
+
+    def _send_gpi(self, sts, resend: bool = False) -> None:
+        """Lockstep: ATTITUDE then GLOBAL_POSITION_INT stamped t_k to every agent (repeats go
+        only to the vehicles whose setpoint for t_k has not come)."""
+        if not resend:
+            self._gpi_msgs = [[veh.message(ATT), veh.message(GPI)] for veh in self.vehicles]
+        for i, msgs in enumerate(self._gpi_msgs):
+            if not self.answered[i] or not resend:
+                self.emit(i, msgs)
+
+    def summary(self) -> dict:
+        wall = self.stats["wall_time"]
+        return {
+            "steps": self.steps, "periods": self.periods, "sim_time": self.t_us * 1e-6,
+            "wall_time": round(wall, 6), "steps_per_s": round(self.steps / wall, 1) if wall > 0 else None,
+            "lockstep": self.o.lockstep, "n": self.n, "home": list(self.home),
+            "overruns": self.stats["overruns"], "gpi_resends": self.stats["gpi_resends"],
+            "gcs_rejected": self.stats["gcs_rejected"],
+            "vehicles": [{"sysid": v.sysid, "received": v.counts["rx"], "rejected": v.counts["rejected"],
+                          "sent": v.counts["tx"], "setpoints": v.counts["setpoints"],
+                          "commands": v.counts["commands"], "failsafe_events": v.counts["failsafe_events"],
+                          "failsafe": v.failsafe} for v in self.vehicles],
+            "radio": dict(self.radio.counts) if self.radio else None,
+        }

@@ -1,0 +1,133 @@
+"""``simplant-world``: run the SITL world (docs/sitl.md). Bad options give one line on stderr
+and exit status 2; SIGINT/SIGTERM stop it cleanly; ``--json`` prints the summary on exit."""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import signal
+import sys
+
+from .world import World, WorldOptions
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, not the usage block
+        self.exit(2, f"simplant-world: error: {message}\n")
+
+
+def _port(text: str) -> int:
+    p = int(text)
+    if not 0 < p < 65536:
+        raise argparse.ArgumentTypeError(f"port {text} outside 1..65535")
+    return p
+
+
+def _positive(text: str) -> float:
+    x = float(text)
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number > 0")
+    return x
+
+
+def _range(text: str) -> float:
+    if text.lower() in ("unlimited", "inf", "none"):
+        return math.inf
+    return _positive(text)
+
+
+def _gcs(text: str) -> tuple:
+    parts = text.split(":")
+    if len(parts) != 3 or parts[0] != "udpout" or not parts[1]:
+        raise argparse.ArgumentTypeError(f"--gcs {text!r}: expected udpout:HOST:PORT")
+    return parts[1], _port(parts[2])
+
+
+def _home(text: str) -> tuple:
+    try:
+        lat, lon, alt = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--home {text!r}: expected LAT,LON,ALT") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+        raise argparse.ArgumentTypeError(f"--home {text!r}: latitude/longitude out of range")
+    return lat, lon, alt
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="simplant-world", description="N emulated fixed-wing autopilots (MAVLink 2 over UDP)")
+    p.add_argument("--n", type=int, default=3, help="number of vehicles (system ids 1..n)")
+    p.add_argument("--scenario", default="paper-collision", help="scenario name or TOML path")
+    p.add_argument("--lockstep", action="store_true", help="advance only when every agent answered")
+    p.add_argument("--host", default="127.0.0.1", help="address of the agents (and sockets bound)")
+    p.add_argument("--base-port", type=_port, default=14550)
+    p.add_argument("--port-step", type=int, default=10)
+    p.add_argument("--radio-port", type=_port, default=15550)
+    p.add_argument("--no-radio", action="store_true", help="no peer radio")
+    p.add_argument("--radio-range", type=_range, default=None,
+                   help="metres, or 'unlimited' (default: the scenario's r_c)")
+    p.add_argument("--gcs", type=_gcs, default=None, help="udpout:HOST:PORT for a ground station")
+    p.add_argument("--seed", type=int, default=0, help="recorded in the summary (the world draws no noise)")
+    p.add_argument("--setpoint-timeout", type=_positive, default=1.0, help="s without setpoint -> failsafe")
+    p.add_argument("--speed", type=float, default=1.0, help="real-time factor (0: as fast as possible)")
+    p.add_argument("--duration", type=_positive, default=None, help="stop after this simulated time (s)")
+    p.add_argument("--peer-wait", choices=("marker", "setpoint"), default="marker",
+                   help="lockstep barrier: setpoint + radio end-of-step marker (default), or setpoint only")
+    p.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT (default: agent.geo.DEFAULT_HOME)")
+    p.add_argument("--tlog-dir", default=None, help="write vehicle<sysid>.tlog files here")
+    p.add_argument("--json", action="store_true", help="print a JSON summary on exit")
+    return p
+
+
+def make_world(args) -> World:
+    from agent.scenario import load_scenario
+    if args.n < 1:
+        raise ValueError(f"--n {args.n} must be >= 1")
+    if args.port_step < 1:
+        raise ValueError(f"--port-step {args.port_step} must be >= 1")
+    last = args.base_port + args.port_step * (args.n - 1)
+    if last > 65535:
+        raise ValueError(f"--base-port {args.base_port} + --port-step {args.port_step} x {args.n - 1} "
+                         f"= {last} exceeds 65535")
+    vports = {args.base_port + args.port_step * i for i in range(args.n)}
+    if not args.no_radio and args.radio_port in vports:
+        raise ValueError(f"--radio-port {args.radio_port} collides with a vehicle port")
+    if not (math.isfinite(args.speed) and args.speed >= 0):
+        raise ValueError(f"--speed {args.speed} must be >= 0")
+    scn = load_scenario(args.scenario)
+    opts = WorldOptions(n=args.n, lockstep=args.lockstep, host=args.host, base_port=args.base_port,
+                        port_step=args.port_step, radio_port=None if args.no_radio else args.radio_port,
+                        radio_range=args.radio_range, gcs=args.gcs, setpoint_timeout=args.setpoint_timeout,
+                        speed=args.speed, duration=args.duration, tlog_dir=args.tlog_dir,
+                        peer_wait=args.peer_wait, home=args.home)
+    return World(scn, opts)
+
+
+async def _main(world: World) -> dict:
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, world.stop)
+    return await world.run()
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        world = make_world(args)
+    except Exception as exc:  # ScenarioError, ValueError from the airframe or the checks above
+        print(f"simplant-world: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        summary = asyncio.run(_main(world))
+    except OSError as exc:  # e.g. the radio port is taken
+        print(f"simplant-world: error: {exc}", file=sys.stderr)
+        return 1
+    summary["seed"] = args.seed
+    summary["scenario"] = args.scenario
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
