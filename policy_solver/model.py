@@ -177,7 +177,7 @@ class DecPOMDP:
         bad = np.argwhere(np.abs(rows - 1.0) > ATOL)
         if len(bad):
             a, s = (int(x) for x in bad[0])
-            raise ModelError(f"T: row for joint action {a} ({self.describe_joint_action(a)}), state "
+            raise ModelError(f"T: row for joint action {a} {self.describe_joint_action(a)}, state "
                              f"{s} ({self.states[s]}) sums to {rows[a, s]:.6g}, not 1")
         cols = self.O.sum(axis=2)
         bad = np.argwhere(np.abs(cols - 1.0) > ATOL)
