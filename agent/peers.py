@@ -151,8 +151,12 @@ class PeerTable:
 
     # ---------------------------------------------------------------- output
     def arrays(self, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """``peer_pos (1, M, 3)`` (NaN where unknown) and ``peer_valid (1, M)`` at time ``now``."""
-        pos = np.full((1, self.m, 3), np.nan)
+        """``peer_pos (1, M, 3)`` and ``peer_valid (1, M)`` at time ``now``.
+
+        A stale peer keeps its last estimate (not valid); a peer never heard is zeros (not
+        valid), as tools/sim/network.py holds them.
+        """
+        pos = np.zeros((1, self.m, 3))
         valid = np.zeros((1, self.m), dtype=bool)
         for sysid, est in self.latest.items():
             j = self.slot[sysid]

@@ -85,7 +85,7 @@ def test_rejections_are_counted():
     mav = make_encoder(3)
     bad = mav.global_position_int_encode(1000, int(100e7), 0, 0, 0, 0, 0, 0, 0).pack(mav)
     assert tab.feed_bytes(bad, now=1.0) == 0 and tab.counters()["bad_value"] == 1
-    assert not tab.arrays(1.0)[1].any() and np.isnan(tab.arrays(1.0)[0]).all()
+    assert not tab.arrays(1.0)[1].any() and (tab.arrays(1.0)[0] == 0).all()
     # a converter returning NaN is refused too
     nan_tab = PeerTable(1, [1, 2], lambda *a: np.array([np.nan, 0.0, 0.0]), stale_after=1.0)
     assert nan_tab.feed_bytes(packet(2, 1.0, [0.0, 0.0, 0.0]), now=1.0) == 0

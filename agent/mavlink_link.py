@@ -1,0 +1,183 @@
+"""MAVLink I/O of one agent: its vehicle link (pymavlink ``mavutil``) and its peer-radio socket.
+
+Connection strings are MAVProxy's (``--master``): ``udpin:HOST:PORT`` (listen; replies go to the
+last sender), ``udpout:HOST:PORT`` / ``udp:HOST:PORT`` (send to), ``udpbcast:ADDR:PORT``,
+``tcp:HOST:PORT`` (connect), ``tcpin:HOST:PORT`` (listen), or a serial device
+``/dev/ttyUSB0[,BAUD]`` / ``COM3[,BAUD]``. MAVLink 2 is used throughout; the agent's system id
+is its vehicle's, its component id 191 (MAV_COMP_ID_ONBOARD_COMPUTER).
+
+A ``.tlog`` (MAVProxy format: big-endian uint64 microseconds since the epoch, then the raw
+frame) records every message received from and sent to the vehicle.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import socket
+import struct
+import time
+from typing import Callable
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+mavlink = mavutil.mavlink
+COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+AUTOPILOT_COMP = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
+
+#: use z, vx, vy and yaw_rate; ignore x, y, vz, accelerations and yaw (docs/sitl.md)
+SETPOINT_TYPE_MASK = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                      | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                      | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                      | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+
+_HOSTPORT = r"[A-Za-z0-9_.\-]+:\d{1,5}"
+_CONN = re.compile(rf"^(?:(?:udpin|udpout|udp|udpbcast|tcp|tcpin):{_HOSTPORT}"
+                   r"|(?:/dev/\S+|COM\d+)(?:,\d+)?)$")
+
+
+def check_connection_string(s: str, what: str = "--connect") -> str:
+    """Raise ValueError (naming ``what`` and the value) unless ``s`` is a MAVProxy-style address."""
+    if not isinstance(s, str) or not _CONN.match(s):
+        raise ValueError(f"{what} {s!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+                         f"tcpin:HOST:PORT or a serial device /dev/...[,BAUD]")
+    if ":" in s and not s.startswith(("/dev/", "COM")):
+        port = int(s.rsplit(":", 1)[1])
+        if not 0 < port < 65536:
+            raise ValueError(f"{what} {s!r}: port {port} outside 1..65535")
+    return s
+
+
+def parse_hostport(s: str, what: str) -> tuple[str, int]:
+    """``HOST:PORT`` -> (host, port); ValueError naming ``what`` otherwise."""
+    m = re.match(r"^([A-Za-z0-9_.\-]+):(\d{1,5})$", str(s))
+    if not m or not 0 <= int(m.group(2)) < 65536:
+        raise ValueError(f"{what} {s!r}: expected HOST:PORT")
+    return m.group(1), int(m.group(2))
+
+
+class TlogWriter:
+    """Append frames to a MAVProxy-style telemetry log."""
+
+    def __init__(self, path):
+        self.f = open(path, "wb")
+
+    def write(self, msgbuf: bytes, t: float | None = None) -> None:
+        usec = int((time.time() if t is None else t) * 1e6)
+        self.f.write(struct.pack(">Q", usec) + bytes(msgbuf))
+
+    def close(self) -> None:
+        if not self.f.closed:
+            self.f.flush()
+            self.f.close()
+
+
+class VehicleLink:
+    """The agent's MAVLink connection to its own vehicle (non-blocking)."""
+
+    def __init__(self, connect: str, sysid: int, tlog_path=None, compid: int = COMP_ID):
+        check_connection_string(connect)
+        baud = 57600
+        dev = connect
+        if dev.startswith(("/dev/", "COM")) and "," in dev:
+            dev, b = dev.split(",", 1)
+            baud = int(b)
+        self.sysid = int(sysid)
+        self.conn = mavutil.mavlink_connection(dev, baud=baud, source_system=self.sysid,
+                                               source_component=compid, autoreconnect=True)
+        self.mav = self.conn.mav
+        self.tlog = TlogWriter(tlog_path) if tlog_path else None
+        if self.tlog is not None:
+            self.mav.set_send_callback(lambda m: self.tlog.write(m.get_msgbuf()))
+        self.sent = 0
+
+    def fileno(self) -> int | None:
+        return self.conn.fd
+
+    def poll(self) -> list:
+        """Every message waiting now (never blocks)."""
+        out = []
+        while True:
+            m = self.conn.recv_msg()
+            if m is None:
+                return out
+            if m.get_type() == "BAD_DATA":
+                continue
+            if self.tlog is not None:
+                self.tlog.write(m.get_msgbuf())
+            out.append(m)
+
+    def send_setpoint(self, time_boot_ms: int, v_cmd: float, course: float, omega_cmd: float,
+                      alt_cmd: float) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED: speed |(vx, vy)| = v_cmd along ``course``, z = -alt."""
+        vx, vy = v_cmd * math.cos(course), v_cmd * math.sin(course)
+        self.mav.set_position_target_local_ned_send(
+            int(time_boot_ms) & 0xFFFFFFFF, self.sysid, AUTOPILOT_COMP, mavlink.MAV_FRAME_LOCAL_NED,
+            SETPOINT_TYPE_MASK, 0.0, 0.0, -float(alt_cmd), vx, vy, 0.0, 0.0, 0.0, 0.0, 0.0,
+            float(omega_cmd))
+        self.sent += 1
+
+    def send_heartbeat(self, state: int = mavlink.MAV_STATE_ACTIVE) -> None:
+        self.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+                                0, 0, state)
+
+    def request_interval(self, msg_id: int, rate_hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for one stream of our vehicle."""
+        interval_us = -1 if rate_hz <= 0 else int(round(1e6 / rate_hz))
+        self.mav.command_long_send(self.sysid, AUTOPILOT_COMP, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                   0, float(msg_id), float(interval_us), 0, 0, 0, 0, 0)
+
+    def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        self.mav.statustext_send(severity, text.encode()[:50])
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        finally:
+            if self.tlog is not None:
+                self.tlog.close()
+
+
+class PeerRadio:
+    """A UDP socket to the world's radio port: send our estimate, receive the peers' ones."""
+
+    def __init__(self, radio: tuple[str, int], bind_host: str = "127.0.0.1", bind_port: int = 0):
+        self.radio = (socket.gethostbyname(radio[0]), int(radio[1]))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind((bind_host, int(bind_port)))
+        self.sock.setblocking(False)
+        self.sent = 0
+        self.received = 0
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    def send(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.radio)
+            self.sent += 1
+        except OSError:        # radio not up yet, or ICMP port unreachable from a previous send
+            pass
+
+    def drain(self, on_datagram: Callable[[bytes], None]) -> int:
+        """Hand every datagram waiting now to ``on_datagram``; returns how many."""
+        n = 0
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                return n
+            except ConnectionRefusedError:
+                continue
+            n += 1
+            self.received += 1
+            on_datagram(data)
+
+    def close(self) -> None:
+        self.sock.close()

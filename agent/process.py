@@ -1,0 +1,325 @@
+"""One UAV agent process: MAVLink in, pure guidance core (B = 1), MAVLink out (docs/sitl.md).
+
+Per guidance step, on the vehicle's GLOBAL_POSITION_INT stamped ``t`` (paired with the ATTITUDE
+of the same time when the vehicle sends one):
+
+1. drain the peer-radio socket into the :class:`~agent.peers.PeerTable` (lockstep: the world
+   relayed the peers' packets of the previous step before sending ``t``);
+2. run :class:`~agent.runner.GuidanceRunner` (wraps ``agent.guidance.guidance_step``; no
+   guidance logic here);
+3. broadcast our estimate (the vehicle's GLOBAL_POSITION_INT fields, re-sent with our system id
+   and component 191) through the sender-side :class:`~agent.impairment.Impairer`;
+4. send SET_POSITION_TARGET_LOCAL_NED with ``time_boot_ms = t`` (the lockstep echo);
+5. log one CSV row (truth-free: our estimate, the commands, z, s_s, e_d, e_psi, ...).
+
+Lockstep impairment runs in vehicle time: a packet due at ``d`` is released at the first step
+``t_k`` with ``d <= t_k + guidance_dt`` so that it is relayed before ``t_{k+1}``: a delay ``D``
+reaches the peers ``max(1, ceil(D / guidance_dt))`` steps later, as tools/sim/network.py models.
+In real time it runs on the monotonic clock with an event-loop timer.
+"""
+from __future__ import annotations
+
+import asyncio
+import csv
+import json
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from agent.impairment import ImpairmentConfig, Impairer
+from agent.mavlink_link import PeerRadio, VehicleLink, mavlink
+from agent.peers import PeerTable, make_encoder
+from agent.runner import GuidanceRunner, PolicyLoadError  # noqa: F401  (re-exported for the CLI)
+
+LOG_FIELDS = ("t", "time_boot_ms", "north", "east", "down", "psi", "v_cmd", "omega_cmd", "alt_cmd",
+              "z", "s_s", "e_d", "e_psi", "action", "n_peers", "latency_us")
+
+
+@dataclass
+class AgentConfig:
+    connect: str
+    sysid: int
+    scenario: object
+    method: str | None = None
+    policy: str | None = None
+    impairment: ImpairmentConfig = field(default_factory=ImpairmentConfig)
+    lockstep: bool = False
+    log_dir: str | None = None
+    tlog: bool = True
+    peer_radio: tuple[str, int] = ("127.0.0.1", 15550)
+    peer_port: int = 0
+    seed: int = 0
+    duration: float | None = None
+    silence_timeout: float = 5.0
+    startup_timeout: float = 60.0
+    quiet: bool = False
+    home: tuple[float, float, float] | None = None
+
+
+class AgentProcess:
+    def __init__(self, cfg: AgentConfig):
+        from agent.geo import DEFAULT_HOME, geodetic_to_ned
+        self.cfg = cfg
+        scn = cfg.scenario
+        self.scn = scn
+        self.index = cfg.sysid - 1
+        self.gdt = float(scn.guidance_dt)
+        self.home = tuple(cfg.home or getattr(scn, "home", None) or DEFAULT_HOME)
+        self._g2n = geodetic_to_ned
+        self.runner = GuidanceRunner(scn, self.index, method=cfg.method, policy=cfg.policy)
+        self.peers = PeerTable(cfg.sysid, range(1, scn.n_agents + 1), self._to_ned,
+                               stale_after=scn.network.stale_after,
+                               max_distance=max(5000.0, 10.0 * float(scn.formation.r_c)
+                                                if math.isfinite(scn.formation.r_c) else 5000.0))
+        rng = np.random.default_rng([int(cfg.seed), int(cfg.sysid)])
+        self.imp = None if cfg.impairment.is_null else Impairer(cfg.impairment, rng)
+        self.log_dir = Path(cfg.log_dir) if cfg.log_dir else None
+        tlog = None
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            if cfg.tlog:
+                tlog = self.log_dir / f"vehicle{cfg.sysid}.tlog"
+        self.vehicle = VehicleLink(cfg.connect, cfg.sysid, tlog_path=tlog)
+        try:
+            self.radio = PeerRadio(cfg.peer_radio, bind_port=cfg.peer_port)
+        except OSError:
+            self.vehicle.close()
+            raise
+        self.enc = make_encoder(cfg.sysid)
+        self._csv_file = None
+        self._csv = None
+        if self.log_dir is not None:
+            self._csv_file = open(self.log_dir / f"agent{cfg.sysid}.csv", "w", newline="")
+            self._csv = csv.writer(self._csv_file)
+            self._csv.writerow(LOG_FIELDS)
+        self.att = None            # latest ATTITUDE of our vehicle
+        self.t_last = None         # vehicle time of the last guidance step (s)
+        self._last_sp = None       # arguments of the last setpoint sent
+        self.steps = 0
+        self.latencies: list[float] = []
+        self.error: BaseException | None = None
+        self.exit_code = 0
+        self.t_start = time.monotonic()
+        self.last_rx = None
+        self._stop: asyncio.Event | None = None
+        self._loop = None
+        self._release_handle = None
+
+    # ------------------------------------------------------------------ helpers
+    def _to_ned(self, lat: float, lon: float, alt: float) -> np.ndarray:
+        return np.asarray(self._g2n(lat, lon, alt, self.home), dtype=float).reshape(3)
+
+    def _say(self, text: str) -> None:
+        if not self.cfg.quiet:
+            print(f"uav-agent[{self.cfg.sysid}]: {text}", file=sys.stderr, flush=True)
+
+    def _fail(self, exc: BaseException) -> None:
+        if self.error is None:
+            self.error = exc
+            self.exit_code = 1
+            self._say(f"error: {type(exc).__name__}: {exc}")
+        if self._stop is not None:
+            self._stop.set()
+
+    def _request_stop(self, code: int = 0) -> None:
+        if code and not self.exit_code:
+            self.exit_code = code
+        if self._stop is not None:
+            self._stop.set()
+
+    # ------------------------------------------------------------------ inputs
+    def _on_vehicle(self) -> None:
+        try:
+            t_rx = time.perf_counter()
+            for m in self.vehicle.poll():
+                if m.get_srcSystem() != self.cfg.sysid:
+                    continue
+                if self.last_rx is None:
+                    self._first_contact()
+                self.last_rx = time.monotonic()
+                mt = m.get_type()
+                if mt == "ATTITUDE":
+                    self.att = m
+                elif mt == "GLOBAL_POSITION_INT":
+                    self._on_position(m, t_rx)
+        except Exception as e:  # noqa: BLE001 - any failure ends the process cleanly, logs flushed
+            self._fail(e)
+
+    def _first_contact(self) -> None:
+        """Ask for the streams we use (udpin can only answer once the vehicle has spoken).
+
+        GLOBAL_POSITION_INT at the guidance rate; ATTITUDE at the guidance rate in real time,
+        at the plant rate in lockstep so that one is stamped with every t_k (the world ticks
+        its streams at every plant step, and a 20 ms stream could be out of phase).
+        """
+        att_rate = 1.0 / float(self.scn.dt) if self.cfg.lockstep else 1.0 / self.gdt
+        self.vehicle.request_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 1.0 / self.gdt)
+        self.vehicle.request_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, att_rate)
+        self.vehicle.send_heartbeat()
+
+    def _on_position(self, gpi, t_rx: float) -> None:
+        t = gpi.time_boot_ms * 1e-3
+        if self.t_last is not None and t < self.t_last + (0.5 if self.cfg.lockstep else 0.9) * self.gdt:
+            if self.cfg.lockstep and self._last_sp is not None and gpi.time_boot_ms == self._last_sp[0]:
+                self.vehicle.send_setpoint(*self._last_sp)   # the world repeats t_k: answer again
+            return                                   # faster than the guidance rate, or a repeat
+        self.step(gpi, t_rx)
+
+    def _heading(self, gpi) -> float:
+        att = self.att
+        if att is not None and (self.cfg.lockstep and att.time_boot_ms == gpi.time_boot_ms
+                                or not self.cfg.lockstep and abs(att.time_boot_ms - gpi.time_boot_ms) < 200):
+            return float(att.yaw)
+        if gpi.hdg != 65535:
+            h = math.radians(gpi.hdg / 100.0)
+            return h - 2 * math.pi if h > math.pi else h
+        return math.atan2(gpi.vy, gpi.vx)
+
+    # ------------------------------------------------------------------ one guidance step
+    def step(self, gpi, t_rx: float) -> None:
+        t_ms = int(gpi.time_boot_ms)
+        t = self.runner.step_time(t_ms, self.cfg.lockstep)
+        pos = self._to_ned(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3)
+        psi = self._heading(gpi)
+        self.radio.drain(lambda d: self.peers.feed_bytes(d, t, own_pos=pos))
+        peer_pos, peer_valid = self.peers.arrays(t)
+        dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
+            min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
+        out = self.runner.step(t, pos, psi, peer_pos, peer_valid, dt)
+        self.t_last = t
+        self._broadcast(gpi, t)
+        self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
+        self.vehicle.send_setpoint(*self._last_sp)
+        lat_s = time.perf_counter() - t_rx
+        self.latencies.append(lat_s)
+        self.steps += 1
+        if self._csv is not None:
+            self._csv.writerow([repr(t), t_ms, f"{pos[0]:.4f}", f"{pos[1]:.4f}", f"{pos[2]:.4f}",
+                                f"{psi:.7f}", repr(out["v_cmd"]), repr(out["omega_cmd"]),
+                                repr(out["alt_cmd"]), out["z"], out["s_s"], f"{out['e_d']:.5f}",
+                                f"{out['e_psi']:.6f}", out["action"], int(peer_valid.sum()),
+                                int(lat_s * 1e6)])
+        if self.cfg.duration is not None and t >= self.cfg.duration - 1e-9:
+            self._request_stop()
+
+    def _broadcast(self, gpi, t: float) -> None:
+        msg = self.enc.global_position_int_encode(gpi.time_boot_ms, gpi.lat, gpi.lon, gpi.alt,
+                                                  gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg)
+        pkt = msg.pack(self.enc)
+        if self.imp is None:
+            self.radio.send(pkt)
+        elif self.cfg.lockstep:
+            self.imp.submit(pkt, t)
+            for p in self.imp.pop_due(t + self.gdt + 1e-9):
+                self.radio.send(p)
+        if self.cfg.lockstep:            # end-of-step marker (docs/sitl.md, "Peer link")
+            self.radio.send(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
+        elif self.imp is not None:
+            self.imp.submit(pkt, time.monotonic())
+            self._release()
+
+    def _release(self) -> None:
+        for p in self.imp.pop_due(time.monotonic()):
+            self.radio.send(p)
+        nxt = self.imp.next_due()
+        if self._release_handle is not None:
+            self._release_handle.cancel()
+            self._release_handle = None
+        if nxt is not None and self._loop is not None:
+            self._release_handle = self._loop.call_at(nxt, self._release_safe)
+
+    def _release_safe(self) -> None:
+        try:
+            self._release_handle = None
+            self._release()
+        except Exception as e:  # noqa: BLE001
+            self._fail(e)
+
+    def _on_radio(self) -> None:
+        try:
+            now = self.t_last if self.t_last is not None else 0.0
+            self.radio.drain(lambda d: self.peers.feed_bytes(d, now + self.gdt))
+        except Exception as e:  # noqa: BLE001
+            self._fail(e)
+
+    # ------------------------------------------------------------------ main loop
+    async def _heartbeat(self) -> None:
+        while True:
+            self.vehicle.send_heartbeat()
+            await asyncio.sleep(1.0)
+
+    async def _watchdog(self) -> None:
+        while True:
+            await asyncio.sleep(0.1)
+            now = time.monotonic()
+            if self.last_rx is None:
+                if now - self.t_start > self.cfg.startup_timeout:
+                    self._say(f"no message from vehicle {self.cfg.sysid} within "
+                              f"{self.cfg.startup_timeout:g} s; exiting")
+                    self._request_stop(3)
+            elif now - self.last_rx > self.cfg.silence_timeout:
+                self._say(f"vehicle silent for {self.cfg.silence_timeout:g} s; exiting")
+                self._request_stop()
+
+    async def _main(self) -> None:
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        self._stop = asyncio.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, self._request_stop)
+        loop.add_reader(self.vehicle.fileno(), self._on_vehicle)
+        if not self.cfg.lockstep:
+            loop.add_reader(self.radio.fileno(), self._on_radio)
+        tasks = [asyncio.create_task(self._heartbeat()), asyncio.create_task(self._watchdog())]
+        self._say(f"up: vehicle {self.cfg.connect}, radio {self.cfg.peer_radio[0]}:{self.cfg.peer_radio[1]} "
+                  f"from {self.radio.address[0]}:{self.radio.address[1]}, "
+                  f"{'lockstep' if self.cfg.lockstep else 'real time'}, method {self.runner.method}")
+        try:
+            await self._stop.wait()
+        finally:
+            for tk in tasks:
+                tk.cancel()
+            loop.remove_reader(self.vehicle.fileno())
+            if not self.cfg.lockstep:
+                loop.remove_reader(self.radio.fileno())
+
+    def summary(self) -> dict:
+        lat = np.asarray(self.latencies) * 1e6
+        return {"sysid": self.cfg.sysid, "steps": self.steps, "method": self.runner.method,
+                "t_last": self.t_last, "peers": self.peers.counters(),
+                "impairment": self.imp.counters.as_dict() if self.imp else None,
+                "radio_sent": self.radio.sent, "radio_received": self.radio.received,
+                "latency_us_p50": float(np.percentile(lat, 50)) if lat.size else None,
+                "latency_us_p99": float(np.percentile(lat, 99)) if lat.size else None,
+                "exit_code": self.exit_code,
+                "error": None if self.error is None else f"{type(self.error).__name__}: {self.error}"}
+
+    def close(self) -> None:
+        try:
+            if self._csv_file is not None and not self._csv_file.closed:
+                self._csv_file.flush()
+                os.fsync(self._csv_file.fileno())
+                self._csv_file.close()
+            if self.log_dir is not None:
+                (self.log_dir / f"agent{self.cfg.sysid}.json").write_text(json.dumps(self.summary(), indent=1))
+        finally:
+            self.vehicle.close()
+            self.radio.close()
+
+    def run(self) -> int:
+        try:
+            asyncio.run(self._main())
+        except KeyboardInterrupt:
+            pass
+        except Exception as e:  # noqa: BLE001
+            self._fail(e)
+        finally:
+            self.close()
+        self._say(f"stopped after {self.steps} steps (t = {self.t_last}), exit {self.exit_code}")
+        return self.exit_code

@@ -1,0 +1,119 @@
+"""The agent process's handle on the pure guidance core, B = 1 (docs/interfaces.md).
+
+:class:`GuidanceRunner` holds one agent's ``GuidanceState`` and, per guidance step, builds the
+contract's ``GuidanceInputs`` exactly as the in-process simulator does (tools/sim/engine.py):
+the virtual leader from ``agent.reference.reference_trajectory`` on the plant grid
+``k * dt``, the formation offsets from ``agent.navigation.formation_offsets`` of the places in
+force, then ``agent.guidance.guidance_step``. No guidance logic lives here.
+"""
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+from agent.navigation import formation_offsets
+from agent.reference import reference_trajectory
+
+
+class PolicyLoadError(ValueError):
+    """The Dec-POMDP policy named on the command line cannot be loaded."""
+
+
+class GuidanceRunner:
+    #: the reference is precomputed this far past the scenario's duration, then extended
+    MARGIN = 60.0
+
+    def __init__(self, scn, agent_index: int, method: str | None = None, policy: str | None = None,
+                 guidance_module=None):
+        changes = {}
+        if method is not None and method != scn.guidance.method:
+            changes["guidance.method"] = method
+        if policy is not None and policy != scn.guidance.policy:
+            changes["guidance.policy"] = policy
+        if changes:
+            try:
+                scn = scn.override(changes)
+            except ValueError as e:
+                raise PolicyLoadError(str(e)) from None
+        self.scn = scn
+        self.i = int(agent_index)
+        self.method = scn.guidance.method
+        self.dt = float(scn.dt)
+        self.gdt = float(scn.guidance_dt)
+        self.g = guidance_module or importlib.import_module("agent.guidance")
+        g = self.g
+        self.params = (g.make_params(scn) if hasattr(g, "make_params")
+                       else g.as_config(scn) if hasattr(g, "as_config") else scn)
+        try:
+            self.policy = self._load_policy(scn)
+        except (OSError, ValueError) as e:
+            raise PolicyLoadError(str(e)) from None
+        from simplant.airframes import make_airframe   # initial (v, omega) as the simulator's
+        af = make_airframe(scn.airframe)
+        fl = scn.fleet
+        y = af.outputs(af.init_state(np.asarray(fl.positions)[self.i:self.i + 1],
+                                     np.asarray(fl.headings)[self.i:self.i + 1],
+                                     np.asarray(fl.speeds)[self.i:self.i + 1]))
+        self.state = g.init_guidance(self.params, 1, np.array([self.i]), y["v"].copy(),
+                                     y["omega"].copy())
+        self._extend(float(scn.duration))
+
+    def _load_policy(self, scn):
+        """The guidance core's own loader when it has one, else the policy_solver files."""
+        if hasattr(self.g, "load_policy"):
+            pol = self.g.load_policy(scn)
+        elif scn.guidance.method in ("pid", "heuristic"):
+            return None
+        else:
+            from policy_solver.formation import paper_model
+            model = paper_model(scn.n_agents)
+            if scn.guidance.policy == "default":
+                from policy_solver.defaults import load_default_policy
+                pol, _ = load_default_policy(scn.n_agents, scn.guidance.horizon, model)
+            else:
+                from policy_solver.policy_file import load_policy
+                pol, _ = load_policy(scn.guidance.policy, model)
+        if pol is not None and hasattr(self.g, "compile_policy"):
+            pol = self.g.compile_policy(pol)
+        elif pol is not None:
+            from agent.policy_executor import compile_policy
+            pol = compile_policy(pol)
+        return pol
+
+    def _extend(self, t_end: float) -> None:
+        """(Re)compute the reference and this agent's formation offset on the plant grid."""
+        scn, N = self.scn, self.scn.n_agents
+        n = int(round(t_end / self.dt)) + 1
+        t = np.arange(n) * self.dt
+        ref = reference_trajectory(scn, t)
+        f = formation_offsets(scn.thetas_at(t), ref.psi[:, None], np.full((t.size, N), scn.formation.r_r))
+        self.t_grid, self.ref, self.f = t, ref, f[:, self.i, :].copy()
+
+    def step_time(self, time_boot_ms: int, lockstep: bool) -> float:
+        """Guidance time of a vehicle stamp: the plant grid time ``k * dt`` nearest to it."""
+        return int(round(time_boot_ms * 1e-3 / self.dt)) * self.dt
+
+    def index(self, t: float) -> int:
+        k = int(round(t / self.dt))
+        if k >= self.t_grid.size:
+            self._extend(max(t, self.t_grid[-1]) + self.MARGIN)
+        return max(0, k)
+
+    def step(self, t: float, pos, psi: float, peer_pos, peer_valid, dt: float) -> dict:
+        """One guidance period; returns the scalar outputs of ``GuidanceOutput`` as a dict."""
+        k = self.index(t)
+        ref = self.ref
+        inp = self.g.GuidanceInputs(
+            t=float(t), pos=np.asarray(pos, dtype=float).reshape(1, 3), psi=np.array([float(psi)]),
+            peer_pos=peer_pos, peer_valid=peer_valid,
+            ref_pos=np.broadcast_to(ref.pos[k], (1, 3)), ref_psi=np.full(1, ref.psi[k]),
+            v_r=np.full(1, ref.v[k]), omega_r=np.full(1, ref.omega[k]), f=self.f[k:k + 1])
+        self.state, out = self.g.guidance_step(self.params, self.policy, self.state, inp, dt)
+        res = {}
+        for name in ("v_cmd", "omega_cmd", "alt_cmd", "e_d", "e_psi"):
+            res[name] = float(np.asarray(getattr(out, name)).reshape(-1)[0])
+        for name in ("z", "s_s", "action"):
+            v = getattr(out, name, None)
+            res[name] = -1 if v is None else int(np.asarray(v).reshape(-1)[0])
+        return res
