@@ -201,8 +201,22 @@ def test_cluster_merges_equivalent_and_drops_zero_types():
 def test_time_limit_returns_bound_and_incumbent():
     m = dectiger()
     res = solve_optimal(m, 4, heuristic="qmdp", time_limit=0.0)
-    assert not res.optimal and res.upper_bound >= 4.802755 - 1e-6 >= res.value - 1e-9
+    assert not res.optimal and res.upper_bound >= 4.802755 - 1e-6 and res.value <= 4.802755 + 1e-6
     assert res.value == pytest.approx(evaluate(m, res.policy, 4))
+
+
+def test_time_limit_mid_search_keeps_a_sound_bound():
+    res = solve_optimal(dectiger(), 6, time_limit=0.3)
+    assert not res.optimal and res.upper_bound >= 10.381625 - 1e-6 and res.value <= 10.381625 + 1e-6
+
+
+def test_bnb_deadline_returns_best_so_far():
+    import time
+    W = np.random.default_rng(1).normal(size=(10 * 10, 3 * 3))
+    v, rule, complete = solve_best_bnb(W, (10, 10), (3, 3), deadline=time.perf_counter() - 1)
+    assert not complete
+    v2, _, complete2 = solve_best_bnb(W, (10, 10), (3, 3))
+    assert complete2 and v2 >= v and v2 == pytest.approx(solve_best(W, (10, 10), (3, 3))[0])
 
 
 def test_progress_and_stats():
