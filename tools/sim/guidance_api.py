@@ -45,6 +45,22 @@ class StubGuidance:
                           nav.e_psi, np.full(B, -1))
 
 
+def load_scenario_policy(scn):
+    """The scenario's Dec-POMDP policy (``guidance.policy``: "default" or a file path);
+    None for the methods that fly no policy (``pid``, ``heuristic``)."""
+    g = scn.guidance
+    if g.method in ("pid", "heuristic"):
+        return None
+    if g.policy == "default":
+        from policy_solver.defaults import load_default_policy
+
+        return load_default_policy(scn.n_agents, g.horizon)[0]
+    from policy_solver.formation import paper_model
+    from policy_solver.policy_file import load_policy
+
+    return load_policy(g.policy, paper_model(scn.n_agents))[0]
+
+
 class Guidance:
     """Batched guidance of B agents (``agent_index`` (B,) = each row's place 0..N-1)."""
 
@@ -58,9 +74,16 @@ class Guidance:
         g = importlib.import_module("agent.guidance") if impl is None else impl
         self.g = g
         y = airframe.outputs(X0)
-        self.params = g.make_params(scn) if hasattr(g, "make_params") else scn
-        if policy is None and hasattr(g, "load_policy"):
-            policy = g.load_policy(scn)
+        if hasattr(g, "make_params"):
+            self.params = g.make_params(scn)
+        elif hasattr(g, "GuidanceConfig"):       # built once, not per step
+            self.params = g.GuidanceConfig.from_scenario(scn)
+        else:
+            self.params = scn
+        if policy is None:
+            policy = g.load_policy(scn) if hasattr(g, "load_policy") else load_scenario_policy(scn)
+        if policy is not None and hasattr(g, "compile_policy"):
+            policy = g.compile_policy(policy)
         self.policy = policy
         self.state = g.init_guidance(self.params, B, np.asarray(agent_index), y["v"].copy(),
                                      y["omega"].copy())

@@ -1,0 +1,134 @@
+"""``fleet-sim``: fly one scenario in-process and write its metrics and figures.
+
+    fleet-sim paper-collision --method hybrid --out runs/collision
+    fleet-sim paper-tracking --json                       # one JSON object on stdout
+    fleet-sim paper-collision --sigma 0:2:101 --json      # the paper's sigma sweep, one batch
+
+The scenario is a shipped name or a TOML path. ``--sigma`` is a number (every run) or
+``start:stop:count`` (one run per value, ``numpy.linspace``). With ``--out DIR``: DIR/metrics.json,
+DIR/metrics.txt (table of run 0) and the figures of run 0 (tools/sim/figures.py). Bad input:
+one line on stderr, exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise _BadInput(message)
+
+
+class _BadInput(Exception):
+    pass
+
+
+def _sigma(text: str) -> np.ndarray:
+    try:
+        if ":" in text:
+            a, b, n = text.split(":")
+            n = int(n)
+            if n < 1:
+                raise ValueError
+            return np.linspace(float(a), float(b), n)
+        return np.array([float(text)])
+    except ValueError:
+        raise _BadInput(f"--sigma {text!r}: expected a number or start:stop:count") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="fleet-sim", description="In-process formation-flight simulator "
+                "(hybrid Dec-POMDP/PID guidance).")
+    p.add_argument("scenario", help="shipped scenario name (paper-tracking, paper-collision, "
+                   "zhang) or a TOML path")
+    p.add_argument("--method", choices=METHODS, help="guidance method (default: the scenario's)")
+    p.add_argument("--out", type=Path, help="directory for metrics.json, metrics.txt and figures")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--sigma", type=str, help="GPS sigma (m): a number or start:stop:count")
+    p.add_argument("--sigma-psi", type=float, help="heading noise sigma (rad)")
+    p.add_argument("--duration", type=float, help="flight duration (s)")
+    p.add_argument("--runs", type=int, help="independent runs in the batch (default 1)")
+    p.add_argument("--record-dt", type=float, default=0.1, help="figure-channel decimation (s)")
+    p.add_argument("--no-figures", action="store_true", help="with --out: metrics only")
+    p.add_argument("--progress", action="store_true", help="progress bar on stderr")
+    return p
+
+
+def run(args) -> dict:
+    from agent.scenario import ScenarioError  # noqa: F401  (import errors surface early)
+
+    from .engine import simulate
+    from .metrics import table, to_jsonable
+
+    sig = _sigma(args.sigma) if args.sigma is not None else None
+    runs = args.runs
+    if runs is not None and runs < 1:
+        raise _BadInput(f"--runs {runs}: must be >= 1")
+    if sig is not None and sig.size > 1:
+        if runs not in (None, sig.size):
+            raise _BadInput(f"--runs {runs} disagrees with --sigma ({sig.size} values)")
+        runs = sig.size
+    runs = runs or 1
+    if sig is not None and np.any(sig < 0):
+        raise _BadInput(f"--sigma {args.sigma!r}: must be >= 0")
+    if args.duration is not None and not args.duration > 0:
+        raise _BadInput(f"--duration {args.duration}: must be > 0")
+    if args.sigma_psi is not None and args.sigma_psi < 0:
+        raise _BadInput(f"--sigma-psi {args.sigma_psi}: must be >= 0")
+    res = simulate(args.scenario, method=args.method, runs=runs, seed=args.seed,
+                   sigma_pos=None if sig is None else (sig if sig.size > 1 else float(sig[0])),
+                   sigma_psi=args.sigma_psi, duration=args.duration, record_dt=args.record_dt,
+                   progress=args.progress)
+    summary = res.metrics()
+    params = res.metric_params()
+    doc = {"scenario": res.scenario.name, "method": res.method, "seed": args.seed,
+           "runs": res.runs, "duration": res.scenario.duration,
+           "sigma_pos": res.sigma_pos.tolist(), "wall_s": round(res.wall_s, 3),
+           "realtime_factor": round(res.scenario.duration * res.runs / max(res.wall_s, 1e-9), 1),
+           "metrics": to_jsonable(summary, params)}
+    text = table(summary)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "metrics.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+        (args.out / "metrics.txt").write_text(
+            f"{res.scenario.name} / {res.method} / seed {args.seed} / run 0 of {res.runs}\n" + text + "\n")
+        if not args.no_figures:
+            from .figures import write_figures
+
+            write_figures(res, args.out)
+    if args.json:
+        print(json.dumps(doc, allow_nan=False))
+    else:
+        print(f"{res.scenario.name} / {res.method}: {res.runs} run(s) of {res.scenario.duration:g} s "
+              f"in {res.wall_s:.1f} s")
+        print(text)
+        if args.out is not None:
+            print(f"wrote {args.out}/metrics.json, metrics.txt" +
+                  ("" if args.no_figures else " and figures"))
+    return doc
+
+
+def main(argv=None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        run(args)
+        return 0
+    except _BadInput as e:
+        print(f"fleet-sim: error: {e}", file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError, OSError) as e:   # ScenarioError is a ValueError
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"fleet-sim: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
