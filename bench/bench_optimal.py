@@ -5,7 +5,7 @@
 
 Published optima are undiscounted, so the benchmarks run with discount 1; the paper's formation
 model keeps its discount 0.9 (Section 5). GridSmall is read from ``../shared/dpomdp`` (skipped
-when absent). Nothing here is gated on time; ``--time-limit`` only caps each run (a capped run
+when absent), and so is Recycling. Nothing here is gated on time; ``--time-limit`` only caps each run (a capped run
 reports ``optimal: false`` and its remaining upper bound).
 """
 from __future__ import annotations
@@ -25,6 +25,7 @@ PUBLISHED = {
     "dectiger": {2: -4.0, 3: 5.190812, 4: 4.802755, 5: 7.026451, 6: 10.381625},
     "broadcastChannel": {2: 2.00, 3: 2.99, 4: 3.89, 5: 4.79, 6: 5.69},
     "GridSmall": {2: 0.91, 3: 1.550444, 4: 2.241577, 5: 2.970496},
+    "recycling": {2: 7.0, 3: 10.660125, 4: 13.38, 5: 16.486},
 }
 
 
@@ -43,6 +44,9 @@ def problems():
     if d is not None and (d / "GridSmall.dpomdp").exists():
         from policy_solver.dpomdp_io import read_dpomdp
         out.append(("GridSmall", lambda: read_dpomdp(d / "GridSmall.dpomdp").with_discount(1.0), [2, 3, 4], "qbg"))
+        if (d / "recycling.dpomdp").exists():
+            out.append(("recycling", lambda: read_dpomdp(d / "recycling.dpomdp").with_discount(1.0),
+                        [2, 3, 4, 5], "qbg"))
     # Q_BG's per-belief game (3 agents x 8 observations x 9 actions) is too large: use Q_POMDP
     out.append(("formation", lambda: paper_model(), [2, 3], "qpomdp"))
     return out

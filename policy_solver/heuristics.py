@@ -150,7 +150,7 @@ class Heuristic:
                 a1 = min(A, a0 + ac)
                 if Qnext is None:                         # next stage is L: exact linear payoff
                     Y = _successors(m, B[i0:i1], a0, a1)                 # (c, ac, S', Z)
-                    U = np.einsum("iasz,sb->iazb", Y, self.Qlast)
+                    U = np.swapaxes(Y, 2, 3) @ self.Qlast                  # (c, ac, Z, A), BLAS
                 else:
                     s, p = succ[i0:i1, a0:a1], prob[i0:i1, a0:a1]
                     U = p[..., None] * Qnext[np.maximum(s, 0)]
