@@ -14,6 +14,10 @@ GLOBAL_POSITION_INT [other_msg], our own system id [own_sysid], a system id outs
 ``max_distance`` from our own estimate or from home [too_far], a time more than ``max_future``
 seconds ahead of ours [future], a time older than the estimate held [old] or equal to it
 [duplicate].
+
+Geodesy is batched: accepted messages wait as raw (lat, lon, alt) until :meth:`resolve`
+converts all of them, and optionally our own fix, in one ``to_ned`` call (one call costs
+about as much as twenty); only then is the distance gate applied and the estimate replaced.
 """
 from __future__ import annotations
 
@@ -28,7 +32,8 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-ToNed = Callable[[float, float, float], np.ndarray]
+#: (lat (K,), lon (K,), alt (K,)) degrees / m AMSL -> NED (K, 3)
+ToNed = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 REJECT_REASONS = ("bad_data", "other_msg", "own_sysid", "unknown_sysid", "bad_value", "too_far",
                   "future", "old", "duplicate")
@@ -39,8 +44,8 @@ def default_to_ned(home: Sequence[float]) -> ToNed:
     from agent.geo import geodetic_to_ned
     home = tuple(float(h) for h in home)
 
-    def to_ned(lat: float, lon: float, alt: float) -> np.ndarray:
-        return np.asarray(geodetic_to_ned(lat, lon, alt, home), dtype=float).reshape(3)
+    def to_ned(lat, lon, alt) -> np.ndarray:
+        return np.asarray(geodetic_to_ned(lat, lon, alt, home), dtype=float).reshape(-1, 3)
     return to_ned
 
 
@@ -68,6 +73,7 @@ class PeerTable:
         self.max_distance = float(max_distance)
         self.max_future = float(max_future)
         self.latest: dict[int, PeerEstimate] = {}
+        self._pending: dict[int, tuple] = {}
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
 
@@ -76,11 +82,14 @@ class PeerTable:
         return len(self.peer_ids)
 
     # ---------------------------------------------------------------- input
-    def feed_bytes(self, data: bytes, now: float, own_pos: np.ndarray | None = None) -> int:
-        """Parse one datagram (may hold several messages); returns how many were accepted.
+    def feed_bytes(self, data: bytes, now: float, own_pos: np.ndarray | None = None,
+                   defer: bool = False) -> int:
+        """Parse one datagram (may hold several messages).
 
         Each datagram is parsed on its own (a UDP datagram carries whole frames), so a corrupt
-        or truncated datagram cannot spoil the next one.
+        or truncated datagram cannot spoil the next one. Returns how many messages were
+        accepted (``defer=False``: converted and gated now) or queued (``defer=True``: wait
+        for :meth:`resolve`).
         """
         parser = mavlink2.MAVLink(None)
         parser.robust_parsing = True
@@ -89,10 +98,15 @@ class PeerTable:
         except Exception:  # pymavlink raises on some corrupt input even when robust
             self.rejected["bad_data"] += 1
             return 0
-        return sum(self.update(m, now, own_pos) for m in msgs)
+        queued = sum(self.update(m, now) for m in msgs)
+        if defer or not queued:
+            return queued
+        before = self.accepted
+        self.resolve(own_pos=own_pos)
+        return self.accepted - before
 
-    def update(self, msg, now: float, own_pos: np.ndarray | None = None) -> bool:
-        """Consider one decoded message at our vehicle time ``now`` (s); True when accepted."""
+    def update(self, msg, now: float) -> bool:
+        """Check one decoded message at our vehicle time ``now`` (s); True when queued."""
         mtype = msg.get_type()
         if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
             return self._reject("bad_data")
@@ -106,26 +120,47 @@ class PeerTable:
         lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
         if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and -1000.0 < alt < 50000.0):
             return self._reject("bad_value")
-        pos = np.asarray(self.to_ned(lat, lon, alt), dtype=float)
-        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            return self._reject("bad_value")
-        if np.linalg.norm(pos) > self.max_distance * 10.0:
-            return self._reject("too_far")
-        if own_pos is not None and np.all(np.isfinite(own_pos)) and \
-                np.linalg.norm(pos - np.asarray(own_pos, dtype=float)) > self.max_distance:
-            return self._reject("too_far")
         t = msg.time_boot_ms * 1e-3
         if t > now + self.max_future:
             return self._reject("future")
-        held = self.latest.get(sysid)
+        held = self._pending.get(sysid) or self.latest.get(sysid)
         if held is not None:
-            if t < held.t:
+            ht = held[0] if isinstance(held, tuple) else held.t
+            if t < ht:
                 return self._reject("old")
-            if t == held.t:
+            if t == ht:
                 return self._reject("duplicate")
-        self.latest[sysid] = PeerEstimate(sysid, t, pos, float(now))
-        self.accepted += 1
+        self._pending[sysid] = (t, lat, lon, alt, float(now))
         return True
+
+    def resolve(self, own_geo: tuple | None = None, own_pos: np.ndarray | None = None):
+        """Convert the queued estimates (and ``own_geo`` = our (lat, lon, alt), if given) in
+        one call, gate them by distance and take them. Returns our NED position or None."""
+        items = sorted(self._pending.items())
+        self._pending.clear()
+        if not items and own_geo is None:
+            return None
+        lat = [it[1][1] for it in items]
+        lon = [it[1][2] for it in items]
+        alt = [it[1][3] for it in items]
+        if own_geo is not None:
+            lat.append(own_geo[0])
+            lon.append(own_geo[1])
+            alt.append(own_geo[2])
+        ned = np.asarray(self.to_ned(np.array(lat), np.array(lon), np.array(alt)),
+                         dtype=float).reshape(-1, 3)
+        own = ned[-1] if own_geo is not None else (None if own_pos is None else np.asarray(own_pos, float))
+        for (sysid, (t, _, _, _, now)), pos in zip(items, ned):
+            if not np.all(np.isfinite(pos)):
+                self._reject("bad_value")
+            elif np.linalg.norm(pos) > self.max_distance * 10.0 or (
+                    own is not None and np.all(np.isfinite(own))
+                    and np.linalg.norm(pos - own) > self.max_distance):
+                self._reject("too_far")
+            else:
+                self.latest[sysid] = PeerEstimate(sysid, t, pos.copy(), now)
+                self.accepted += 1
+        return ned[-1].copy() if own_geo is not None else None
 
     def put(self, sysid: int, t: float, pos: np.ndarray, now: float) -> bool:
         """Insert an already-decoded NED estimate (same checks as :meth:`update` minus geodesy)."""
@@ -156,6 +191,8 @@ class PeerTable:
         A stale peer keeps its last estimate (not valid); a peer never heard is zeros (not
         valid), as tools/sim/network.py holds them.
         """
+        if self._pending:
+            self.resolve()
         pos = np.zeros((1, self.m, 3))
         valid = np.zeros((1, self.m), dtype=bool)
         for sysid, est in self.latest.items():

@@ -112,8 +112,8 @@ class AgentProcess:
         self._release_handle = None
 
     # ------------------------------------------------------------------ helpers
-    def _to_ned(self, lat: float, lon: float, alt: float) -> np.ndarray:
-        return np.asarray(self._g2n(lat, lon, alt, self.home), dtype=float).reshape(3)
+    def _to_ned(self, lat, lon, alt) -> np.ndarray:
+        return np.asarray(self._g2n(lat, lon, alt, self.home), dtype=float).reshape(-1, 3)
 
     def _say(self, text: str) -> None:
         if not self.cfg.quiet:
@@ -185,9 +185,10 @@ class AgentProcess:
     def step(self, gpi, t_rx: float) -> None:
         t_ms = int(gpi.time_boot_ms)
         t = self.runner.step_time(t_ms, self.cfg.lockstep)
-        pos = self._to_ned(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3)
         psi = self._heading(gpi)
-        self.radio.drain(lambda d: self.peers.feed_bytes(d, t, own_pos=pos))
+        self.radio.drain(lambda d: self.peers.feed_bytes(d, t, defer=True))
+        # one geodesy call for our fix and every peer estimate received since the last step
+        pos = self.peers.resolve(own_geo=(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3))
         peer_pos, peer_valid = self.peers.arrays(t)
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
@@ -244,7 +245,7 @@ class AgentProcess:
     def _on_radio(self) -> None:
         try:
             now = self.t_last if self.t_last is not None else 0.0
-            self.radio.drain(lambda d: self.peers.feed_bytes(d, now + self.gdt))
+            self.radio.drain(lambda d: self.peers.feed_bytes(d, now + self.gdt, defer=True))
         except Exception as e:  # noqa: BLE001
             self._fail(e)
 

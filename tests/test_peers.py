@@ -14,10 +14,11 @@ R = 6378137.0
 
 
 def flat_to_ned(lat, lon, alt):
-    """Spherical local tangent plane: enough for a test independent of agent.geo."""
-    n = math.radians(lat - HOME[0]) * R
-    e = math.radians(lon - HOME[1]) * R * math.cos(math.radians(HOME[0]))
-    return np.array([n, e, -(alt - HOME[2])])
+    """Spherical local tangent plane: enough for a test independent of agent.geo; (K, 3)."""
+    lat, lon, alt = (np.atleast_1d(np.asarray(x, float)) for x in (lat, lon, alt))
+    n = np.radians(lat - HOME[0]) * R
+    e = np.radians(lon - HOME[1]) * R * math.cos(math.radians(HOME[0]))
+    return np.stack([n, e, -(alt - HOME[2])], axis=-1)
 
 
 def ned_to_geo(ned):
@@ -87,7 +88,7 @@ def test_rejections_are_counted():
     assert tab.feed_bytes(bad, now=1.0) == 0 and tab.counters()["bad_value"] == 1
     assert not tab.arrays(1.0)[1].any() and (tab.arrays(1.0)[0] == 0).all()
     # a converter returning NaN is refused too
-    nan_tab = PeerTable(1, [1, 2], lambda *a: np.array([np.nan, 0.0, 0.0]), stale_after=1.0)
+    nan_tab = PeerTable(1, [1, 2], lambda *a: np.array([[np.nan, 0.0, 0.0]]), stale_after=1.0)
     assert nan_tab.feed_bytes(packet(2, 1.0, [0.0, 0.0, 0.0]), now=1.0) == 0
     assert nan_tab.counters()["bad_value"] == 1
     assert not tab.put(2, math.nan, np.zeros(3), now=1.0)
@@ -104,6 +105,26 @@ def test_several_messages_in_one_datagram_and_datagrams_independent():
     corrupt = bytearray(packet(2, 2.2, [3.0, 4.0, -90.0]))
     corrupt[-1] ^= 0xFF                              # CRC error
     assert tab.feed_bytes(bytes(corrupt), now=2.2) == 0 and tab.counters()["bad_data"] >= 1
+
+
+def test_deferred_batch_conversion_with_own_fix():
+    calls = []
+
+    def counting(lat, lon, alt):
+        calls.append(len(np.atleast_1d(lat)))
+        return flat_to_ned(lat, lon, alt)
+
+    tab = PeerTable(2, [1, 2, 3, 4], counting, stale_after=1.0, max_distance=1000.0)
+    assert tab.feed_bytes(packet(1, 5.0, [10.0, 0.0, -100.0]), now=5.0, defer=True) == 1
+    assert tab.feed_bytes(packet(3, 5.0, [20.0, 0.0, -100.0]), now=5.0, defer=True) == 1
+    assert tab.feed_bytes(packet(4, 5.0, [5000.0, 0.0, -100.0]), now=5.0, defer=True) == 1
+    assert calls == [] and tab.counters()["accepted"] == 0
+    own = tab.resolve(own_geo=ned_to_geo([0.0, 0.0, -100.0]))
+    assert calls == [4]                                   # one conversion for 3 peers + own fix
+    np.testing.assert_allclose(own, [0.0, 0.0, -100.0], atol=1e-6)
+    pos, valid = tab.arrays(5.0)
+    assert valid.tolist() == [[True, True, False]] and tab.counters()["too_far"] == 1
+    np.testing.assert_allclose(pos[0, 1], [20.0, 0.0, -100.0], atol=0.02)
 
 
 def test_bad_construction():

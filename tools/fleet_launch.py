@@ -1,0 +1,314 @@
+"""``fleet-launch``: fly a scenario in SITL: the world and N ``uav-agent`` processes.
+
+    fleet-launch --n 3 --loss 0.1                       # paper-collision, shipped policy, real time
+    fleet-launch --n 3 --loss 0.1 --delay 5ms --lockstep --duration 60 --json
+
+Starts the agents (each in its own process group), waits until they listen, starts the world
+(``simplant-world``) with a ground-station stream to us, shows a live status line (sim time,
+per-agent vehicle mode / guidance block and formation error, minimum separation so far), and
+stops everything at the end, on Ctrl-C or on a failure, leaving no process behind. Then it
+writes the run folder (``--out``; default ``runs/fleet-<time>``): ``agents/agentN.csv|json``
+(the agents' truth-free logs), ``tlog/vehicleN.tlog`` (each vehicle's MAVLink traffic),
+``truth.csv``, ``estimates.csv``, ``metrics.json``, ``figures/`` (tools/sim/figures.py), the
+processes' stderr; and prints the metrics (tools/sim/metrics.py), or one JSON object with
+``--json``. Bad options: one line on stderr, exit status 2.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agent.cli import METHODS, OneLineParser, add_impairment_options, impairment_from_args
+from tools.launch import procs, runfolder
+
+
+def _positive(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{text!r}: not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{text!r}: must be a finite number > 0")
+    return v
+
+
+def build_parser() -> OneLineParser:
+    from agent.cli import _typed
+    p = OneLineParser(prog="fleet-launch", description="Fly a formation scenario in SITL (world + N agents).")
+    p.add_argument("--n", type=_typed(lambda s, o: _int_at_least(s, o, 1), "--n"), default=3)
+    p.add_argument("--scenario", default="paper-collision", help="shipped name or TOML path")
+    p.add_argument("--method", choices=METHODS, default=None, help="override the scenario's method")
+    p.add_argument("--policy", default=None, help='policy file or "default"')
+    p.add_argument("--duration", type=_typed(lambda s, o: _positive(s), "--duration"), default=None,
+                   help="simulated seconds (default: the scenario's)")
+    p.add_argument("--lockstep", action="store_true", help="world-driven simulated time, as fast as the agents")
+    p.add_argument("--speed", type=_typed(lambda s, o: _positive(s), "--speed"), default=1.0,
+                   help="real-time factor of the world when not in lockstep")
+    p.add_argument("--seed", type=_typed(lambda s, o: _int_at_least(s, o, 0), "--seed"), default=0,
+                   help="seed of the agents' impairment generators")
+    p.add_argument("--out", default=None, help="run folder (default runs/fleet-YYYYmmdd-HHMMSS)")
+    p.add_argument("--json", action="store_true", help="print one JSON object of the summary")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--wall-timeout", type=_typed(lambda s, o: _positive(s), "--wall-timeout"), default=None,
+                   help="give up after this many wall seconds")
+    p.add_argument("--base-port", type=_typed(lambda s, o: _int_at_least(s, o, 1), "--base-port"), default=None,
+                   help="first vehicle port (default 14550 if free, else a free block)")
+    add_impairment_options(p)
+    return p
+
+
+def _int_at_least(text, option, lo):
+    try:
+        v = int(text)
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: not an integer") from None
+    if v < lo:
+        raise ValueError(f"{option} {text!r}: must be >= {lo}")
+    return v
+
+
+def _impairment_argv(a) -> list[str]:
+    out = []
+    for name in ("loss", "delay", "jitter", "duplicate", "reorder", "reorder_extra", "burst_enter",
+                 "burst_exit", "burst_loss"):
+        out += [f"--{name.replace('_', '-')}", repr(float(getattr(a, name)))]
+    return out
+
+
+class Launch:
+    def __init__(self, a, scn, scn_arg: str, out: Path):
+        self.a, self.scn, self.scn_arg, self.out = a, scn, scn_arg, out
+        self.children: list[procs.Child] = []
+        self.world: procs.Child | None = None
+        self.agents: list[procs.Child] = []
+        self.gcs = None
+        self.status_last = 0.0
+        self.interrupted = False
+        self.failure: str | None = None
+        self._tty = sys.stderr.isatty()
+
+    def start(self) -> None:
+        a, n, out = self.a, self.a.n, self.out
+        ports = procs.pick_ports(n, a.base_port, 10, None, None)
+        self.ports = ports
+        from agent.geo import DEFAULT_HOME, geodetic_to_ned
+        home = tuple(getattr(self.scn, "home", None) or DEFAULT_HOME)
+        self.home = home
+        from tools.launch.gcs import GroundStation
+        self.gcs = GroundStation(ports["gcs"], n, lambda la, lo, al: np.asarray(
+            geodetic_to_ned(la, lo, al, home), dtype=float).reshape(3))
+        common = ["--scenario", self.scn_arg, "--peer-radio", f"127.0.0.1:{ports['radio']}",
+                  "--log", str(out / "agents"), "--no-tlog", "--seed", str(a.seed),
+                  "--silence-timeout", "30", *_impairment_argv(a)]
+        if a.method:
+            common += ["--method", a.method]
+        if a.policy:
+            common += ["--policy", a.policy]
+        if a.lockstep:
+            common.append("--lockstep")
+        for i in range(n):
+            c = procs.Child(f"agent{i + 1}", procs.python_module(
+                "agent.cli", "--connect", f"udpin:127.0.0.1:{ports['vehicles'][i]}", "--sysid", str(i + 1),
+                *common), out)
+            self.children.append(c)
+            self.agents.append(c)
+        for c in self.agents:
+            if not procs.wait_for_text(c, "up:", timeout=90.0):
+                raise RuntimeError(f"{c.name} did not start: {c.stderr_text().strip()[-300:]}")
+        wargv = ["--n", str(n), "--scenario", self.scn_arg, "--base-port", str(ports["base"]),
+                 "--port-step", "10", "--radio-port", str(ports["radio"]),
+                 "--gcs", f"udpout:127.0.0.1:{ports['gcs']}", "--duration", repr(self.duration),
+                 "--tlog-dir", str(out / "tlog"), "--json", "--seed", str(a.seed)]
+        wargv += ["--lockstep"] if a.lockstep else ["--speed", repr(a.speed)]
+        self.world = procs.Child("world", procs.python_module("simplant.world_cli", *wargv), out)
+        self.children.append(self.world)
+        self.t0 = time.monotonic()
+
+    @property
+    def duration(self) -> float:
+        return float(self.a.duration if self.a.duration is not None else self.scn.duration)
+
+    def status(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if self.a.quiet or (not force and now - self.status_last < (0.5 if self._tty else 5.0)):
+            return
+        self.status_last = now
+        g = self.gcs
+        t = g.sim_time()
+        parts = [f"t={t:7.2f}s"]
+        e = self._live_errors(t)
+        for i in range(self.a.n):
+            mode = g.mode[i] or "?"
+            blk = self._agent_block(i)
+            parts.append(f"{i + 1}:{mode[:6]}/{blk} e={e[i]:6.2f}" if np.isfinite(e[i]) else f"{i + 1}:{mode[:6]}/{blk}")
+        parts.append(f"min sep {g.min_sep:6.2f} m" if math.isfinite(g.min_sep) else "min sep -")
+        line = "  ".join(parts)
+        if self._tty:
+            sys.stderr.write("\r" + line[:200].ljust(120))
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+    def _live_errors(self, t: float) -> np.ndarray:
+        """Formation error of each vehicle's last reported position against its place now."""
+        if not hasattr(self, "_ref"):
+            from agent.reference import reference_trajectory
+            grid = np.arange(int(round(self.duration / self.scn.guidance_dt)) + 2) * self.scn.guidance_dt
+            self._ref = (grid, reference_trajectory(self.scn, grid))
+        from agent.navigation import formation_offsets
+        from tools.sim.metrics import formation_error
+        grid, ref = self._ref
+        k = min(int(round(t / self.scn.guidance_dt)), grid.size - 1)
+        th = np.asarray(self.scn.thetas_at(grid[k]))
+        f = formation_offsets(th, np.full(th.shape, ref.psi[k]), np.full(th.shape, self.scn.formation.r_r))
+        return formation_error(ref.pos[k][None, :2] + f, self.gcs.pos)
+
+    def _agent_block(self, i: int) -> str:
+        try:
+            with open(self.out / "agents" / f"agent{i + 1}.csv", "rb") as f:
+                f.seek(0, 2)
+                f.seek(max(0, f.tell() - 400))
+                lines = f.read().decode(errors="replace").strip().splitlines()
+            s_s = lines[-1].split(",")[10] if len(lines) > 1 else ""
+            return {"-1": "DEC", "1": "PID"}.get(s_s, "-")
+        except (OSError, IndexError):
+            return "-"
+
+    def wait(self) -> None:
+        a = self.a
+        while True:
+            self.gcs.poll()
+            self.status()
+            if self.world.poll() is not None:
+                self.gcs.poll()
+                break
+            for c in self.agents:
+                rc = c.poll()
+                if rc is not None:
+                    self.failure = f"{c.name} exited with status {rc}: {c.stderr_text().strip()[-300:]}"
+                    return
+            if a.wall_timeout is not None and time.monotonic() - self.t0 > a.wall_timeout:
+                self.failure = f"wall timeout of {a.wall_timeout:g} s"
+                return
+            time.sleep(0.02)
+
+    def stop(self) -> None:
+        if self.world is not None:
+            procs.stop_all([self.world])                 # world first: it flushes its tlogs
+        procs.stop_all(self.agents)
+        if self.gcs is not None:
+            self.gcs.close()
+        if not self.a.quiet:
+            self.status(force=True)
+            if self._tty:
+                sys.stderr.write("\n")
+
+
+def summarize_run(launch: Launch) -> dict:
+    from tools.sim.metrics import table, to_jsonable
+    a, scn, out = launch.a, launch.scn, launch.out
+    world = {}
+    try:
+        txt = (out / "world.out").read_text().strip()
+        world = json.loads(txt.splitlines()[-1]) if txt else {}
+    except (OSError, ValueError, IndexError):
+        pass
+    agents = []
+    for i in range(a.n):
+        try:
+            agents.append(json.loads((out / "agents" / f"agent{i + 1}.json").read_text()))
+        except (OSError, ValueError):
+            agents.append({"sysid": i + 1, "missing": True})
+    data = runfolder.collect(out, a.n, lambda la, lo, al: np.asarray(
+        __import__("agent.geo", fromlist=["x"]).geodetic_to_ned(la, lo, al, launch.home)).reshape(3),
+        scn.guidance_dt)
+    res = {"run_dir": str(out), "scenario": scn.name, "n": a.n, "method": a.method or scn.guidance.method,
+           "lockstep": a.lockstep, "seed": a.seed, "impairment": impairment_from_args(a).__dict__,
+           "ports": launch.ports, "interrupted": launch.interrupted, "failure": launch.failure,
+           "world": world, "agents": agents, "samples": int(data["t"].size)}
+    wall = world.get("wall_time")
+    sim = float(data["t"][-1]) if data["t"].size else 0.0
+    res.update(sim_time=sim, wall_time=wall, speedup=(sim / wall) if wall else None)
+    if data["t"].size > 1:
+        summ, params = runfolder.metrics(scn, data)
+        runfolder.write_csvs(out, data)
+        m = to_jsonable(summ, params)
+        e_end = data["e"][-1]
+        res["metrics"] = m
+        res["final_error"] = [float(x) for x in e_end]
+        res["formation_achieved"] = bool(np.all(e_end <= scn.formation.r_d))
+        res["collision"] = bool(m["collision"][0])
+        res["mdba"] = m["mdba"][0]
+        res["table"] = table(summ)
+        if not a.no_figures:
+            try:
+                res["figures"] = runfolder.figures(out, scn, data)
+            except Exception as e:  # noqa: BLE001 - figures never fail a flight
+                res["figures_error"] = f"{type(e).__name__}: {e}"
+    (out / "metrics.json").write_text(json.dumps({k: v for k, v in res.items() if k != "table"}, indent=1))
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
+    a = p.parse_args(argv)
+    try:
+        impairment_from_args(a)
+    except ValueError as e:
+        p.error(str(e))
+    from agent.scenario import ScenarioError, load_scenario
+    try:
+        scn = load_scenario(a.scenario)
+    except ScenarioError as e:
+        p.error(f"--scenario {a.scenario!r}: {e}")
+    out = Path(a.out) if a.out else Path("runs") / time.strftime("fleet-%Y%m%d-%H%M%S")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "agents").mkdir(exist_ok=True)
+    except OSError as e:
+        p.error(f"--out {str(out)!r}: {e}")
+    scn_arg = a.scenario
+    if a.n != scn.n_agents:
+        from tools.launch.scaled import scaled_scenario
+        method = a.method or scn.guidance.method
+        if method in ("hybrid", "decpomdp") and a.policy in (None, "default"):
+            p.error(f"--n {a.n}: scenario {scn.name!r} is for {scn.n_agents} agents and method {method!r} "
+                    f"needs a policy for {a.n}; give --policy FILE or --method pid/heuristic")
+        scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml"))
+        scn = load_scenario(scn_arg)
+    launch = Launch(a, scn, scn_arg, out)
+    code = 0
+    try:
+        launch.start()
+        launch.wait()
+    except KeyboardInterrupt:
+        launch.interrupted = True
+    except (RuntimeError, OSError) as e:
+        launch.failure = str(e)
+    finally:
+        try:
+            launch.stop()
+        except KeyboardInterrupt:
+            procs.stop_all(launch.children, grace=0.5)
+    if launch.failure:
+        print(f"fleet-launch: error: {launch.failure}", file=sys.stderr)
+        code = 1
+    res = summarize_run(launch)
+    if a.json:
+        print(json.dumps({k: v for k, v in res.items() if k != "table"}))
+    else:
+        print(res.get("table", "(no samples)"))
+        if res.get("speedup"):
+            print(f"sim {res['sim_time']:.2f} s in {res['wall_time']:.2f} s wall ({res['speedup']:.2f}x), "
+                  f"formation {'achieved' if res.get('formation_achieved') else 'NOT achieved'}; run folder {out}")
+    return code if not launch.interrupted else 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,138 @@
+"""The run folder of fleet-launch, after the flight: truth and estimate CSVs from the vehicles'
+.tlogs and the agents' logs, the metrics (tools/sim/metrics.py) and figures (tools/sim/figures.py).
+
+Truth: the world draws no sensor noise, so the GLOBAL_POSITION_INT each vehicle sends (degE7 /
+mm, about 1 cm resolution) is its true position; the heading is the ATTITUDE yaw stamped with
+the same time. Samples are the guidance-period stamps every vehicle reported.
+"""
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+
+def read_tlog_truth(path: Path, sysid: int) -> dict[int, dict]:
+    """time_boot_ms -> {lat, lon, alt, yaw, mode} of vehicle ``sysid`` (component 1) in a .tlog."""
+    out: dict[int, dict] = {}
+    yaw: dict[int, float] = {}
+    mlog = mavutil.mavlink_connection(str(path), robust_parsing=True)
+    try:
+        while True:
+            m = mlog.recv_match(type=["GLOBAL_POSITION_INT", "ATTITUDE"])
+            if m is None:
+                break
+            if m.get_srcSystem() != sysid or m.get_srcComponent() != 1:
+                continue
+            if m.get_type() == "ATTITUDE":
+                yaw[m.time_boot_ms] = float(m.yaw)
+            elif m.time_boot_ms not in out:
+                out[m.time_boot_ms] = {"lat": m.lat * 1e-7, "lon": m.lon * 1e-7, "alt": m.alt * 1e-3,
+                                       "hdg": m.hdg}
+    finally:
+        mlog.close()
+    for ms, rec in out.items():
+        rec["yaw"] = yaw.get(ms, np.radians(rec["hdg"] / 100.0) if rec["hdg"] != 65535 else np.nan)
+    return out
+
+
+def read_agent_csv(path: Path) -> dict[int, dict]:
+    """time_boot_ms -> row (strings) of one agent's log; {} when absent."""
+    if not path.is_file():
+        return {}
+    with open(path, newline="") as f:
+        return {int(r["time_boot_ms"]): r for r in csv.DictReader(f) if r.get("time_boot_ms")}
+
+
+def collect(run: Path, n: int, to_ned, guidance_dt: float) -> dict:
+    """Truth (T, N, 3) on the stamps every vehicle reported, headings, s_s and estimates."""
+    truth = [read_tlog_truth(run / "tlog" / f"vehicle{i + 1}.tlog", i + 1) for i in range(n)]
+    agents = [read_agent_csv(run / "agents" / f"agent{i + 1}.csv") for i in range(n)]
+    common = set(truth[0]) if truth else set()
+    for tr in truth[1:]:
+        common &= set(tr)
+    step_ms = max(1, int(round(guidance_dt * 1000)))
+    stamps = np.array(sorted(ms for ms in common if ms % step_ms == 0), dtype=np.int64)
+    T = stamps.size
+    pos = np.full((T, n, 3), np.nan)
+    psi = np.full((T, n), np.nan)
+    s_s = np.ones((T, n), dtype=np.int8)
+    est = np.full((T, n, 3), np.nan)
+    for i in range(n):
+        for k, ms in enumerate(stamps):
+            r = truth[i][int(ms)]
+            pos[k, i] = to_ned(r["lat"], r["lon"], r["alt"])
+            psi[k, i] = r["yaw"]
+            a = agents[i].get(int(ms))
+            if a is not None:
+                s_s[k, i] = int(a["s_s"])
+                est[k, i] = (float(a["north"]), float(a["east"]), float(a["down"]))
+    return {"t": stamps * 1e-3, "ms": stamps, "pos": pos, "psi": psi, "s_s": s_s, "est": est,
+            "agents": agents}
+
+
+def write_csvs(run: Path, data: dict) -> None:
+    t, pos, psi, est = data["t"], data["pos"], data["psi"], data["est"]
+    n = pos.shape[1]
+    with open(run / "truth.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "sysid", "north", "east", "down", "psi"])
+        for k in range(t.size):
+            for i in range(n):
+                w.writerow([f"{t[k]:.3f}", i + 1, *(f"{x:.4f}" for x in pos[k, i]), f"{psi[k, i]:.7f}"])
+    fields = None
+    with open(run / "estimates.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        for i, rows in enumerate(data["agents"]):
+            for ms in sorted(rows):
+                r = rows[ms]
+                if fields is None:
+                    fields = list(r.keys())
+                    w.writerow(["sysid", *fields])
+                w.writerow([i + 1, *(r[c] for c in fields)])
+
+
+def metrics(scn, data: dict) -> tuple[dict, object]:
+    """tools.sim.metrics.summarize of the flight (one run), and its MetricParams."""
+    from agent.navigation import formation_offsets
+    from agent.reference import reference_trajectory
+    from tools.sim.metrics import MetricParams, formation_error, pair_distances, summarize
+
+    t, pos = data["t"], data["pos"]
+    n = pos.shape[1]
+    grid = t if t.size and t[0] == 0.0 else np.concatenate([[0.0], t])
+    ref = reference_trajectory(scn, grid)
+    sl = slice(grid.size - t.size, None)
+    thetas = np.asarray(scn.thetas_at(t))
+    if thetas.shape[-1] != n:
+        raise ValueError(f"scenario has {thetas.shape[-1]} places for {n} vehicles")
+    f = formation_offsets(thetas, ref.psi[sl][:, None], np.full((t.size, n), scn.formation.r_r))
+    x_bar = ref.pos[sl][:, None, :2] + f
+    e = formation_error(x_bar, pos)
+    d = pair_distances(pos)
+    fm, m = scn.formation, scn.metrics
+    params = MetricParams(r_d=fm.r_d, r_p=fm.r_p, r_s=fm.r_s, sse_window=m.sse_window,
+                          settle_band=m.settle_band)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else scn.guidance_dt
+    summ = summarize(t, e[None], d[None], data["s_s"][None], dt, scn.guidance_dt, params)
+    data["e"], data["d"], data["x_bar"] = e, d, x_bar
+    return summ, params
+
+
+def figures(run: Path, scn, data: dict) -> list[str]:
+    """Figures through tools/sim/figures.py when it offers a SITL entry point; else none."""
+    try:
+        from tools.sim import figures as figs
+    except ImportError:
+        return []
+    fn = getattr(figs, "sitl_figures", None) or getattr(figs, "flight_figures", None)
+    if fn is None:
+        return []
+    out = fn(run / "figures", scn, t=data["t"], pos=data["pos"], psi=data["psi"], e=data["e"],
+             d=data["d"], s_s=data["s_s"], x_bar=data["x_bar"])
+    return [str(p) for p in (out or [])]

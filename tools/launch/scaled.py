@@ -1,0 +1,65 @@
+"""A scenario for N agents other than the file's own: TOML written into the run folder.
+
+The places are ``policy_solver.formation.default_thetas(N)`` (the roles' documented
+generalisation), the extra aircraft start where the world puts them
+(``simplant.world.fleet_initial``), swaps naming agents beyond N are dropped. Nothing else
+changes. Only the shipped N = 3 policies exist: for other N the method must not need a policy
+unless one is given.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        x = float(v)
+        return "inf" if x == math.inf else "-inf" if x == -math.inf else "nan" if x != x else repr(x)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(doc: dict) -> str:
+    """Enough TOML for scenario files: top-level scalars, then one table per dict value."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, dict)]
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"]
+            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items() if not isinstance(vv, dict)]
+            for kk, vv in v.items():
+                if isinstance(vv, dict):
+                    lines.append(f"{kk} = {_toml_value(vv)}")
+    return "\n".join(lines) + "\n"
+
+
+def scaled_scenario(scn, n: int, out_path: Path) -> Path:
+    """Write ``scn`` re-made for ``n`` agents to ``out_path`` and return the path."""
+    from policy_solver.formation import default_thetas
+    from simplant.world import fleet_initial
+
+    raw = copy.deepcopy(scn.raw)
+    pos, psi, v = fleet_initial(scn, n)
+    fm = raw.setdefault("formation", {})
+    fm["thetas"] = [float(x) for x in default_thetas(n)]
+    fm["swaps"] = [s for s in fm.get("swaps", []) if max(s["agents"]) <= n]
+    fl = raw.setdefault("fleet", {})
+    fl["positions"] = [[float(x) for x in p] for p in pos]
+    fl["headings"] = [float(x) for x in psi]
+    fl["speeds"] = [float(x) for x in v]
+    raw["name"] = f"{scn.name}-n{n}"
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(dumps_toml(raw))
+    return out_path
