@@ -38,6 +38,7 @@ class GuidanceConfig:
     r_p: float
     r_c: float
     comm_loss_rule: str
+    policy_start: str
     v_min: float
     v_max: float
     omega_max: float
@@ -47,7 +48,7 @@ class GuidanceConfig:
         g, fm, af = scn.guidance, scn.formation, scn.airframe
         cfg = cls(g.method, PIDGains.from_params(g), g.alpha_vb, g.alpha_wb, g.decision_period,
                   g.heuristic_omega, g.heuristic_dv, g.bumpless_tau, fm.r_r, fm.r_d, fm.r_p, fm.r_c,
-                  g.comm_loss_rule, af.v_min, af.v_max, af.omega_max)
+                  g.comm_loss_rule, g.policy_start, af.v_min, af.v_max, af.omega_max)
         return cfg if method is None else replace(cfg, method=method)
 
     @property
@@ -57,6 +58,29 @@ class GuidanceConfig:
     @property
     def hi(self) -> np.ndarray:
         return np.array([self.v_max, self.omega_max])
+
+
+def make_params(scn, method: str | None = None) -> GuidanceConfig:
+    """The :class:`GuidanceConfig` of a Scenario (hook used by tools/sim/guidance_api.py)."""
+    return GuidanceConfig.from_scenario(scn, method)
+
+
+def load_policy(scn):
+    """The scenario's compiled policy (``guidance.policy``: "default" = the shipped solved
+    policy for (N, horizon), else a policy file path), checked against the paper's model with
+    the scenario's formation places; None for the methods that fly no policy."""
+    if scn.guidance.method in ("pid", "heuristic"):
+        return None
+    from policy_solver.defaults import load_default_policy
+    from policy_solver.formation import paper_model
+    from policy_solver.policy_file import load_policy as load_file
+
+    model = paper_model(scn.n_agents, thetas=tuple(float(t) for t in scn.formation.thetas))
+    if scn.guidance.policy == "default":
+        policy, _ = load_default_policy(scn.n_agents, scn.guidance.horizon, model=model)
+    else:
+        policy, _ = load_file(scn.guidance.policy, model)
+    return compile_policy(policy)
 
 
 def as_config(params) -> GuidanceConfig:
@@ -136,8 +160,12 @@ def guidance_step(params, policy, state: GuidanceState, inp: GuidanceInputs,
     offset = mx.decayed_offset(state.mux, dt, cfg.bumpless_tau)
     pid_mode = mode == mx.PID
     steady = pid_mode & (state.mux.prev_mode == mx.PID)
+    # limits of the correction: airframe limits less feed-forward and offset; unlimited at the
+    # take-over step, where the offset is then set from the unclipped output (multiplexer.py)
+    free = (pid_mode & ~steady)[:, None] & (cfg.bumpless_tau > 0)
     pid_state, y = pid_step(cfg.gains, state.pid, np.stack([nav.e_d, nav.e_psi], axis=-1), dt,
-                            lo - ff - offset, hi - ff - offset, integrate=steady)
+                            np.where(free, -np.inf, lo - ff - offset), np.where(free, np.inf, hi - ff - offset),
+                            integrate=steady)
 
     # Policy (per-agent tree) + Eq. 2 integrator, started from the command in force.
     pol_mode = mode == mx.POLICY
@@ -155,7 +183,8 @@ def guidance_step(params, policy, state: GuidanceState, inp: GuidanceInputs,
         ex_state, action = init_executor(B), np.full(B, -1, np.int64)
     enter_pol = pol_mode & (state.mux.prev_mode != mx.POLICY)
     acc = action_accelerations(action, cfg.alpha_vb, cfg.alpha_wb)
-    integ = integrator_step(state.integ, acc, dt, lo, hi, start=enter_pol, start_from=state.mux.prev_cmd)
+    start_from = state.mux.prev_cmd if cfg.policy_start == "command" else np.clip(ff, lo, hi)
+    integ = integrator_step(state.integ, acc, dt, lo, hi, start=enter_pol, start_from=start_from)
     integ = np.where(pol_mode[:, None], integ, state.mux.prev_cmd)
 
     # Heuristic (Sec. 5.3), direction latched at take-over.

@@ -8,11 +8,12 @@ initial ``(v0, omega0)``.
 Bumpless transfer (PAPER_NOTES §3, docs/guidance.md):
 
 - to POLICY: the Eq. 2 integrator starts from the command in force (agent/integrator.py);
-- to PID: a **decaying output offset**. At the take-over step ``offset = u_prev - (ff + y_pid)``,
-  so the command equals the one in force (no jump, whatever K_I is, even K_I = 0); the offset
-  then decays as ``exp(-t / bumpless_tau)`` (``bumpless_tau = 0`` disables it: a hard
-  switch). The PID's limits are shifted by the offset so its anti-windup sees the true
-  saturation.
+- to PID: a **decaying output offset**. At the take-over step ``offset = u_prev - (ff + y_pid)``
+  with ``y_pid`` left unclipped at that step, so the command equals the one in force (no
+  jump, whatever K_I is, even K_I = 0); the offset then decays as ``exp(-t / bumpless_tau)``
+  (``bumpless_tau = 0`` disables it: a hard switch). Afterwards the PID's limits are the
+  airframe limits less ``ff + offset``, so the command is ``clip(ff + PID + offset)``, moves
+  only with the PID's own change and the decay, and the anti-windup sees the true saturation.
 - to HEURISTIC: no smoothing; the baseline steps to its fixed command as the paper describes.
 """
 from __future__ import annotations

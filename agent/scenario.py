@@ -128,6 +128,7 @@ class GuidanceParams:
     anti_windup: str = "clamp"
     bumpless_tau: float = 0.5
     comm_loss_rule: str = "none_heard"
+    policy_start: str = "command"
 
 
 @dataclass(frozen=True)
@@ -231,6 +232,7 @@ _GUIDANCE = {"method": (S.choice(*METHODS), "hybrid"), "d_filter_n": (S.positive
              "heuristic_omega": (S.positive, 0.9), "heuristic_dv": (S.nonneg, 10.0),
              "anti_windup": (S.choice("clamp", "none"), "clamp"), "bumpless_tau": (S.nonneg, 0.5),
              "comm_loss_rule": (S.choice("none_heard", "any_missing"), "none_heard"),
+             "policy_start": (S.choice("command", "feedforward"), "command"),
              **{k: (S.nonneg, REQUIRED) for k in ("kp_v", "ki_v", "kd_v", "kp_w", "ki_w", "kd_w")}}
 _AIRFRAME = {"model": (S.choice("yf22", "zhang", "jsbsim"), REQUIRED), "v_min": (S.positive, REQUIRED),
              "v_max": (S.positive, REQUIRED), "omega_max": (S.positive, REQUIRED), "params": (S.free_table, {})}
