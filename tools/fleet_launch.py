@@ -59,6 +59,8 @@ def build_parser() -> OneLineParser:
                    help="give up after this many wall seconds")
     p.add_argument("--base-port", type=_typed(lambda s, o: _int_at_least(s, o, 1), "--base-port"), default=None,
                    help="first vehicle port (default 14550 if free, else a free block)")
+    p.add_argument("--free-ports", action="store_true",
+                   help="pick random free ports instead of the docs' defaults 14550/15550/14600")
     add_impairment_options(p)
     return p
 
@@ -95,7 +97,7 @@ class Launch:
 
     def start(self) -> None:
         a, n, out = self.a, self.a.n, self.out
-        ports = procs.pick_ports(n, a.base_port, 10, None, None)
+        ports = procs.pick_ports(n, a.base_port, 10, None, None, defaults=not a.free_ports)
         self.ports = ports
         from agent.geo import DEFAULT_HOME, geodetic_to_ned
         home = tuple(getattr(self.scn, "home", None) or DEFAULT_HOME)

@@ -31,17 +31,17 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
     return port
 
 
-def pick_ports(n: int, base: int | None, step: int, radio: int | None, gcs: int | None,
-               rng: random.Random | None = None) -> dict:
+def pick_ports(n: int, base: int | None = None, step: int = 10, radio: int | None = None,
+               gcs: int | None = None, rng: random.Random | None = None, defaults: bool = True) -> dict:
     """Vehicle port block ``base + step * i``, radio and GCS ports, all free (chosen at runtime
-    when not given; the docs' defaults 14550 / 15550 / 14600 when those are free)."""
+    when not given; with ``defaults`` the docs' 14550 / 15550 / 14600 when those are free)."""
     rng = rng or random.Random()
 
     def block_free(b):
         return b + step * (n - 1) < 65536 and all(udp_port_free(b + step * i) for i in range(n))
 
     if base is None:
-        base = 14550 if block_free(14550) else None
+        base = 14550 if defaults and block_free(14550) else None
         for _ in range(200):
             if base is not None:
                 break
@@ -53,7 +53,7 @@ def pick_ports(n: int, base: int | None, step: int, radio: int | None, gcs: int 
     taken = set(vehicle)
 
     def other(default):
-        if default not in taken and udp_port_free(default):
+        if defaults and default not in taken and udp_port_free(default):
             return default
         while True:
             p = free_udp_port()
