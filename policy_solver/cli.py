@@ -1,0 +1,234 @@
+"""``policy-solve``: solve the paper's formation Dec-POMDP (or a ``.dpomdp`` problem) and write a policy file.
+
+Examples::
+
+    policy-solve                                   # paper's model, N = 3, h = 3, JESP -> policy.json
+    policy-solve --agents 3 --horizon 2 -o h2.json --plot tree.png
+    policy-solve dectiger --horizon 4 --solver optimal --json
+    policy-solve problems/foo.dpomdp --horizon 3 --solver jesp --restarts 50 --seed 7
+
+``--json`` prints exactly one JSON object on stdout (``value, bound, seconds, solver, horizon,
+output, ...``); progress bars go to stderr and appear only for solves longer than a second.
+Bad arguments, missing or malformed problem files give one line on stderr and exit code 2;
+a solver that cannot finish (memory) exits 1.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+SOLVERS = ("jesp", "jesp-exhaustive", "optimal", "bruteforce")
+
+
+class UsageError(Exception):
+    """A bad argument: one line on stderr, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):          # one line, no usage dump
+        raise UsageError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .defaults import DEFAULT_SETTINGS
+
+    p = _Parser(prog="policy-solve", description="Solve a finite-horizon Dec-POMDP and write a policy file.")
+    p.add_argument("problem", nargs="?", default=None,
+                   help="a .dpomdp file or a shipped problem name (dectiger, broadcastChannel); "
+                        "default: the paper's formation model")
+    p.add_argument("--agents", type=int, default=None, help="number of UAVs of the formation model (default 3)")
+    p.add_argument("--horizon", type=int, default=3, help="planning horizon h >= 1 (default 3)")
+    p.add_argument("-o", "--output", default="policy.json", help="policy file to write (default policy.json)")
+    p.add_argument("--solver", default="jesp", help=f"one of {', '.join(SOLVERS)} (default jesp)")
+    p.add_argument("--restarts", type=int, default=DEFAULT_SETTINGS["restarts"],
+                   help=f"JESP random restarts (default {DEFAULT_SETTINGS['restarts']})")
+    p.add_argument("--seed", type=int, default=DEFAULT_SETTINGS["seed"], help="JESP seed (default 0)")
+    p.add_argument("--discount", type=float, default=None, help="override the model's discount, in (0, 1]")
+    p.add_argument("--time-limit", type=float, default=None, help="seconds (optimal: search limit; "
+                                                                  "JESP: no new restart after it)")
+    p.add_argument("--heuristic", default="qbg", choices=("qbg", "qpomdp", "qmdp"),
+                   help="heuristic of --solver optimal (default qbg)")
+    p.add_argument("--plot", metavar="PNG", default=None, help="draw the policy trees (paper Fig. 19)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    return p
+
+
+def _check_args(a) -> None:
+    if a.solver not in SOLVERS:
+        raise UsageError(f"--solver: unknown solver {a.solver!r} (choose from {', '.join(SOLVERS)})")
+    if a.horizon < 1:
+        raise UsageError(f"--horizon: must be >= 1, got {a.horizon}")
+    if a.restarts < 1:
+        raise UsageError(f"--restarts: must be >= 1, got {a.restarts}")
+    if a.seed < 0:
+        raise UsageError(f"--seed: must be >= 0, got {a.seed}")
+    if a.discount is not None and not (0.0 < a.discount <= 1.0):
+        raise UsageError(f"--discount: must be in (0, 1], got {a.discount}")
+    if a.time_limit is not None and not (a.time_limit > 0 and math.isfinite(a.time_limit)):
+        raise UsageError(f"--time-limit: must be a positive number of seconds, got {a.time_limit}")
+    if a.agents is not None and a.problem is not None:
+        raise UsageError("--agents: applies to the formation model only, not to a .dpomdp problem")
+    if a.agents is not None and a.agents < 2:
+        raise UsageError(f"--agents: the formation model needs >= 2 agents, got {a.agents}")
+    if not a.output:
+        raise UsageError("--output: empty file name")
+
+
+def load_model(a):
+    """The model named by the arguments (formation model unless a problem is given)."""
+    from .model import ModelError
+
+    if a.problem is None:
+        from .formation import paper_model
+        try:
+            return paper_model(a.agents or 3, discount=0.9 if a.discount is None else a.discount)
+        except ModelError as e:
+            raise UsageError(f"formation model: {e}") from None
+    try:
+        from .benchmarks import load_problem
+    except ImportError:                      # before benchmarks.py existed
+        load_problem = None
+    try:
+        from .dpomdp_io import DpomdpError, read_dpomdp
+    except ImportError:
+        raise UsageError("reading .dpomdp files needs policy_solver.dpomdp_io, which is not installed") from None
+    from pathlib import Path
+    try:
+        if load_problem is not None:
+            model = load_problem(a.problem)
+        elif Path(a.problem).is_file():
+            model = read_dpomdp(Path(a.problem))
+        else:
+            raise UsageError(f"problem {a.problem!r}: no such file")
+    except (DpomdpError, ModelError, OSError, UnicodeDecodeError) as e:
+        raise UsageError(str(e).splitlines()[0] if str(e) else type(e).__name__) from None
+    if a.discount is not None:
+        model = model.with_discount(a.discount)
+    return model
+
+
+def _progress_bar(a, total, unit):
+    if a.no_progress:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, unit=unit, file=sys.stderr, delay=1.0, leave=False, dynamic_ncols=True)
+
+
+def run_solver(a, model):
+    """Dispatch to the chosen solver; returns (SolveResult, settings dict)."""
+    h = a.horizon
+    if a.solver in ("jesp", "jesp-exhaustive"):
+        from .jesp import solve_jesp
+        br = "dp" if a.solver == "jesp" else "exhaustive"
+        bar = _progress_bar(a, a.restarts, "restart")
+        try:
+            res = solve_jesp(model, h, best_response=br, restarts=a.restarts, seed=a.seed,
+                             time_limit=a.time_limit, progress=(lambda d, t: bar.update(1)) if bar else None)
+        finally:
+            if bar is not None:
+                bar.close()
+        st = res.stats
+        return res, {k: st[k] for k in ("restarts", "best_response", "seed_derivation", "last_level_rule")}
+    dense = model.dense()
+    if a.solver == "optimal":
+        try:
+            from .optimal import solve_optimal
+        except ImportError:
+            raise UsageError("--solver optimal: policy_solver.optimal is not available in this checkout") from None
+        bar = _progress_bar(a, None, "node")
+
+        def progress(info):
+            if bar is not None and isinstance(info, dict):
+                bar.set_postfix(lower=f"{info.get('lower', float('nan')):.4g}",
+                                upper=f"{info.get('upper', float('nan')):.4g}", refresh=False)
+                bar.update(max(0, int(info.get("expanded", bar.n)) - bar.n))   # honours tqdm's delay
+        try:
+            res = solve_optimal(dense, h, heuristic=a.heuristic, time_limit=a.time_limit, progress=progress)
+        finally:
+            if bar is not None:
+                bar.close()
+        return res, {"heuristic": a.heuristic, "time_limit": a.time_limit}
+    try:
+        from .bruteforce import solve_bruteforce
+    except ImportError:
+        raise UsageError("--solver bruteforce: policy_solver.bruteforce is not available in this checkout") from None
+    return solve_bruteforce(dense, h), {}
+
+
+def upper_bound_for(model, horizon, result):
+    """(bound, kind): the solver's own bound, else Q_BG, else Q_MDP (policy_solver.heuristics)."""
+    if result.upper_bound is not None:
+        return float(result.upper_bound), result.solver
+    try:
+        from .heuristics import upper_bound
+    except ImportError:                      # before heuristics.py existed
+        return None, None
+    for kind in ("qbg", "qmdp"):
+        try:
+            return float(upper_bound(model, horizon, kind)), kind
+        except (MemoryError, ValueError):
+            continue
+    return None, None
+
+
+def _main(argv) -> int:
+    a = build_parser().parse_args(argv)
+    _check_args(a)
+    model = load_model(a)
+    from .jesp import JespError
+    from .model import ModelError
+    try:
+        res, settings = run_solver(a, model)
+    except (JespError, ModelError, ValueError) as e:     # solver refusals: one line, exit 2
+        raise UsageError(f"--solver {a.solver}: {e}") from None
+    bound, bound_kind = upper_bound_for(model, a.horizon, res)
+    from .policy_file import save_policy
+    try:
+        save_policy(a.output, res, model, settings)
+    except OSError as e:
+        raise UsageError(f"--output: cannot write {a.output!r} ({e.strerror or e})") from None
+    if a.plot:
+        from .plot_tree import plot_policy
+        plot_policy(res.policy, a.plot, model=model)
+    out = {"value": res.value, "bound": bound, "bound_kind": bound_kind, "seconds": res.seconds,
+           "solver": res.solver, "horizon": res.horizon, "output": str(a.output), "plot": a.plot,
+           "model": getattr(model, "name", "dec-pomdp"), "n_agents": int(model.n_agents),
+           "discount": float(model.discount), "seed": res.seed, "optimal": bool(res.optimal),
+           "restarts": settings.get("restarts"), "fingerprint": model.fingerprint()}
+    if a.json:
+        print(json.dumps(out, allow_nan=False))
+    else:
+        btxt = "n/a" if bound is None else f"{bound:.6f} ({bound_kind})"
+        print(f"model {out['model']} ({out['n_agents']} agents, discount {out['discount']:g}), horizon "
+              f"{res.horizon}, solver {res.solver}" + (f", {a.restarts} restarts, seed {a.seed}"
+                                                        if res.solver.startswith("jesp") else ""))
+        print(f"value: {res.value:.6f}")
+        print(f"bound: {btxt}")
+        print(f"time:  {res.seconds:.3f} s")
+        print(f"policy written to {a.output}" + (f", trees drawn in {a.plot}" if a.plot else ""))
+    return 0
+
+
+def main(argv=None) -> int:
+    """Entry point of ``policy-solve``; returns the exit code (0 ok, 2 bad arguments, 1 failure)."""
+    try:
+        return _main(sys.argv[1:] if argv is None else list(argv))
+    except UsageError as e:
+        msg = " ".join(str(e).split())
+        print(f"policy-solve: error: {msg}", file=sys.stderr)
+        return 2
+    except SystemExit as e:                 # --help
+        return int(e.code or 0) if isinstance(e.code, int) else 0
+    except MemoryError as e:
+        print(f"policy-solve: error: out of memory ({e})", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("policy-solve: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
