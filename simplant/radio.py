@@ -68,20 +68,28 @@ class Radio:
         order, so the output is a deterministic function of the arrival order.
         """
         out = []
+        if not self.pending:
+            return out
         pos = np.asarray(pos, dtype=float)
+        if math.isfinite(self.r_c):  # one distance matrix per call, not one norm per pair
+            d2 = ((pos[:, None, :] - pos[None, :, :]) ** 2).sum(axis=-1)
+            reach = d2 <= self.r_c * self.r_c
+        else:
+            reach = np.ones((self.n, self.n), dtype=bool)
+        known = [(dst, self.addr[dst]) for dst in range(1, self.n + 1) if dst in self.addr]
+        unknown = self.n - len(known)
+        c = self.counts
         while self.pending:
             src, m = self.pending.popleft()
-            buf = m.get_msgbuf()
-            for dst in range(1, self.n + 1):
+            buf = bytes(m.get_msgbuf())
+            row = reach[src - 1]
+            c["unreachable"] += unknown - (src not in self.addr)
+            for dst, addr in known:
                 if dst == src:
                     continue
-                if dst not in self.addr:
-                    self.counts["unreachable"] += 1
-                    continue
-                if math.isfinite(self.r_c) and \
-                        float(np.linalg.norm(pos[dst - 1] - pos[src - 1])) > self.r_c:
-                    self.counts["out_of_range"] += 1
-                    continue
-                out.append((bytes(buf), self.addr[dst]))
-                self.counts["relayed"] += 1
+                if row[dst - 1]:
+                    out.append((buf, addr))
+                    c["relayed"] += 1
+                else:
+                    c["out_of_range"] += 1
         return out
