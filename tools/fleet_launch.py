@@ -233,7 +233,8 @@ def summarize_run(launch: Launch) -> dict:
     res = {"run_dir": str(out), "scenario": scn.name, "n": a.n, "method": a.method or scn.guidance.method,
            "lockstep": a.lockstep, "seed": a.seed, "impairment": impairment_from_args(a).__dict__,
            "ports": launch.ports, "interrupted": launch.interrupted, "failure": launch.failure,
-           "world": world, "agents": agents, "samples": int(data["t"].size)}
+           "world": world, "agents": agents, "samples": int(data["t"].size),
+           "pids": {c.name: c.pid for c in launch.children}}
     wall = world.get("wall_time")
     sim = float(data["t"][-1]) if data["t"].size else 0.0
     res.update(sim_time=sim, wall_time=wall, speedup=(sim / wall) if wall else None)

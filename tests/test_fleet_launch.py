@@ -1,0 +1,92 @@
+"""fleet-launch end to end (lockstep, impaired peer link) and its option errors."""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tools import fleet_launch
+from tools.launch import procs
+from tools.launch.scaled import dumps_toml
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--n", "0"], "--n '0'"),
+    (["--loss", "x"], "--loss: cannot read 'x'"),
+    (["--delay", "-5ms"], "--delay"),
+    (["--duration", "0"], "--duration"),
+    (["--scenario", "nope"], "--scenario 'nope'"),
+    (["--method", "magic"], "--method"),
+    (["--n", "5"], "--n 5"),                     # hybrid needs a policy for 5 agents
+])
+def test_bad_options_one_line_exit_2(argv, needle, capsys, tmp_path):
+    with pytest.raises(SystemExit) as ei:
+        fleet_launch.main([*argv, "--out", str(tmp_path / "run")])
+    assert ei.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fleet-launch: error:") and needle in err, err
+
+
+def launch(args, tmp_path, timeout=55):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "tools.fleet_launch", *args, "--out", str(out), "--json",
+                        "--quiet", "--free-ports", "--no-figures", "--wall-timeout", str(timeout - 10)],
+                       capture_output=True, text=True, timeout=timeout, env=ENV)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    for name, pid in res["pids"].items():
+        assert not procs.alive(pid), f"{name} (pid {pid}) left behind"
+    return res, out
+
+
+def in_formation_scenario(tmp_path):
+    """paper-collision with the fleet starting on its places (so 'achieved' shows in 15 s)."""
+    from agent.navigation import formation_offsets
+    from agent.scenario import load_scenario
+    scn = load_scenario("paper-collision")
+    raw = copy.deepcopy(scn.raw)
+    f = formation_offsets(scn.formation.thetas, np.full(3, scn.reference.psi0), np.full(3, scn.formation.r_r))
+    pos = np.column_stack([scn.reference.pos0[0] + f[:, 0], scn.reference.pos0[1] + f[:, 1],
+                           np.full(3, scn.reference.pos0[2])])
+    raw["fleet"]["positions"] = pos.tolist()
+    raw["name"] = "paper-collision-in-formation"
+    path = tmp_path / "in_formation.toml"
+    path.write_text(dumps_toml(raw))
+    return path
+
+
+def test_lockstep_impaired_flight_holds_formation_no_collision(tmp_path):
+    scn = in_formation_scenario(tmp_path)
+    res, out = launch(["--n", "3", "--loss", "0.1", "--delay", "5ms", "--lockstep", "--duration", "15",
+                       "--scenario", str(scn)], tmp_path)
+    assert res["failure"] is None and not res["interrupted"]
+    assert res["samples"] == 750 and res["world"]["periods"] == 750
+    assert res["formation_achieved"] and max(res["final_error"]) < 7.0
+    assert not res["collision"] and res["mdba"] > 3.0
+    for a in res["agents"]:
+        imp = a["impairment"]
+        assert imp["submitted"] == 750 and 0.05 < imp["lost"] / imp["submitted"] < 0.15
+        assert a["peers"]["accepted"] > 0.8 * 2 * 749
+    for p in ("truth.csv", "estimates.csv", "metrics.json", "agents/agent1.csv", "tlog/vehicle3.tlog"):
+        assert (out / p).is_file() and (out / p).stat().st_size > 0, p
+    assert len((out / "truth.csv").read_text().splitlines()) == 1 + 3 * 750
+
+
+def test_paper_collision_default_start_short(tmp_path):
+    res, out = launch(["--n", "3", "--loss", "0.1", "--delay", "5ms", "--lockstep", "--duration", "10"],
+                      tmp_path)
+    assert res["scenario"] == "paper-collision" and res["samples"] == 500
+    assert not res["collision"] and res["mdba"] > 3.0
+    e = np.loadtxt(out / "truth.csv", delimiter=",", skiprows=1, usecols=(0,))
+    assert e.size == 1500
+    m = res["metrics"]
+    assert len(m["sse"][0]) == 3 and m["params"]["r_d"] == 7.0
+    # converging: each final error is below its starting error (27-45 m, PAPER_NOTES / scenario)
+    assert max(res["final_error"]) < 42.0
