@@ -58,6 +58,7 @@ class SimResult:
     ref_psi: np.ndarray | None = None         # (Tr,)
     x_bar: np.ndarray | None = None           # (Tr, N, 2) target places, NE
     wall_s: float = 0.0
+    timing: dict = field(default_factory=dict)  # seconds in guidance / plant (+ metrics rows)
     net_stats: dict = field(default_factory=dict)
 
     @property
@@ -171,6 +172,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
         d[:, i] = np.sqrt(np.einsum("rpk,rpk->rp", dd, dd))
 
     held = None
+    clock = time.perf_counter
+    t_guid = t_plant = 0.0
     wall0 = time.perf_counter()
     errors(0, X[:, 0:3])
     tiles = (R, 1)
@@ -185,8 +188,11 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
         pos_hat, psi_hat, held = sensors.measure(sens_rng, tk, y["pos"], y["psi"], held)
         net.deliver(k)
         peer_pos, peer_valid = net.view(tk)
+        c0 = clock()
         out = gd.step(tk, pos_hat, psi_hat, peer_pos, peer_valid, ref.pos[i0], ref.psi[i0],
                       ref.v[i0], ref.omega[i0], np.tile(f_t[i0], tiles))
+        c1 = clock()
+        t_guid += c1 - c0
         net.send(k, tk, pos_hat, y["pos"])
         z[:, k] = out.z.reshape(R, N)
         s_s[:, k] = out.s_s.reshape(R, N)
@@ -202,13 +208,17 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                              ("omega_cmd", out.omega_cmd), ("alt_cmd", out.alt_cmd),
                              ("e_psi", out.e_psi)):
                 rec[key][:, j] = np.asarray(val).reshape(rec[key].shape[:1] + rec[key].shape[2:])
+        c0 = clock()
         for s in range(min(ratio, nsteps - i0)):
             X = af.step(X, U, dt)
             errors(i0 + s + 1, X[:, 0:3])
+        t_plant += clock() - c0
     wall = time.perf_counter() - wall0
     ridx = np.arange(n_rec) * rec_every * ratio
     return SimResult(scenario=scn, method=scn.guidance.method, seed=int(seed), first_run=first_run,
                      sigma_pos=sp, t=t, e=e, d=d, gt=t[np.arange(n_g) * ratio], z=z, s_s=s_s,
                      e_d=e_d, action=act, rt=t[ridx], rec=rec, ref_pos=ref.pos[ridx],
                      ref_psi=ref.psi[ridx], x_bar=x_bar[ridx], wall_s=wall,
+                     timing={"guidance": t_guid, "plant": t_plant,
+                             "sensors_network_rec": wall - t_guid - t_plant},
                      net_stats={"sent": net.sent, "delivered": net.delivered})
