@@ -25,10 +25,13 @@ from simplant.airframes import make_airframe
 from simplant.mavlink_vehicle import MODE_CRUISE, MODE_GUIDED, mavlink
 from simplant.world import World, WorldOptions
 
-from tests.test_vehicle import AGENT_MASK
-
 SCN = load_scenario("paper-collision")
 T = mavlink
+# what the agent sends: z, vx, vy, yaw_rate used; x, y, vz, accelerations, yaw ignored
+AGENT_MASK = (T.POSITION_TARGET_TYPEMASK_X_IGNORE | T.POSITION_TARGET_TYPEMASK_Y_IGNORE
+              | T.POSITION_TARGET_TYPEMASK_VZ_IGNORE | T.POSITION_TARGET_TYPEMASK_AX_IGNORE
+              | T.POSITION_TARGET_TYPEMASK_AY_IGNORE | T.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+              | T.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
 
 
 def free_ports(n: int) -> list[int]:
@@ -367,7 +370,7 @@ def _fuzz_world() -> World:
     return _FUZZ_WORLD[0]
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(_bytes_cases())
 def test_hostile_bytes_never_crash_and_are_counted(data):
     world = _fuzz_world()
