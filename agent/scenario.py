@@ -20,14 +20,12 @@ import numpy as np
 from policy_solver.formation import ALPHA_VB, ALPHA_WB
 
 from . import scenario_schema as S
-from .scenario_schema import REQUIRED, ScenarioError
+from .scenario_schema import (AIRFRAME, FLEET, FORMATION, GUIDANCE, METRICS, NETWORK,
+                              REFERENCE, SENSORS, SWAP, TOP, METHODS, ScenarioError)
 
 __all__ = ["ScenarioError", "Scenario", "ReferenceSpec", "OmegaSine", "FormationSpec", "Swap",
            "GuidanceParams", "AirframeSpec", "FleetSpec", "SensorSpec", "NetworkSpec",
            "MetricsSpec", "load_scenario", "scenario_from_dict", "shipped_scenarios", "piecewise_linear"]
-
-METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
-
 
 def piecewise_linear(points: np.ndarray, t) -> np.ndarray:
     """Breakpoints ``[[t, v], ...]`` evaluated at ``t`` (vectorised), held outside the range.
@@ -214,47 +212,18 @@ class Scenario:
         return scenario_from_dict(raw, source=f"{self.name} (overridden)")
 
 
-_TOP = {"name": (S.string, REQUIRED), "duration": (S.positive, REQUIRED), "dt": (S.positive, 0.01),
-        "guidance_dt": (S.positive, 0.02), "reference": (None, REQUIRED), "formation": (None, REQUIRED),
-        "guidance": (None, REQUIRED), "airframe": (None, REQUIRED), "fleet": (None, REQUIRED),
-        "sensors": (None, {}), "network": (None, {}), "metrics": (None, {})}
-_REFERENCE = {"psi0": (S.number, REQUIRED), "pos0": (S.array((3,)), REQUIRED),
-              "v_r": (S.breakpoints, REQUIRED), "omega_r": (S.breakpoints, REQUIRED),
-              "omega_sine": (lambda p, v: S.section(p, v, _SINE), None)}
-_SINE = {"amplitude": (S.number, REQUIRED), "frequency": (S.number, REQUIRED), "start": (S.nonneg, 0.0)}
-_FORMATION = {"r_r": (S.positive, REQUIRED), "r_d": (S.positive, REQUIRED), "r_p": (S.positive, REQUIRED),
-              "r_c": (S.positive, REQUIRED), "r_s": (S.positive, REQUIRED), "thetas": (S.array((None,)), REQUIRED),
-              "swaps": (None, [])}
-_SWAP = {"t": (S.nonneg, REQUIRED), "agents": (None, REQUIRED)}
-_GUIDANCE = {"method": (S.choice(*METHODS), "hybrid"), "d_filter_n": (S.positive, 100.0),
-             "alpha_vb": (S.positive, ALPHA_VB), "alpha_wb": (S.positive, ALPHA_WB),
-             "decision_period": (S.positive, 0.1), "horizon": (S.pos_int, 3), "policy": (S.string, "default"),
-             "heuristic_omega": (S.positive, 0.9), "heuristic_dv": (S.nonneg, 10.0),
-             "anti_windup": (S.choice("clamp", "none"), "clamp"), "bumpless_tau": (S.nonneg, 0.5),
-             "comm_loss_rule": (S.choice("none_heard", "any_missing"), "none_heard"),
-             "policy_start": (S.choice("command", "feedforward"), "command"),
-             **{k: (S.nonneg, REQUIRED) for k in ("kp_v", "ki_v", "kd_v", "kp_w", "ki_w", "kd_w")}}
-_AIRFRAME = {"model": (S.choice("yf22", "zhang", "jsbsim"), REQUIRED), "v_min": (S.positive, REQUIRED),
-             "v_max": (S.positive, REQUIRED), "omega_max": (S.positive, REQUIRED), "params": (S.free_table, {})}
-_FLEET = {"positions": (None, REQUIRED), "headings": (None, REQUIRED), "speeds": (None, REQUIRED),
-          "altitude": (S.number, REQUIRED)}
-_SENSORS = {"sigma_pos": (S.nonneg, 0.0), "sigma_psi": (S.nonneg, 0.0), "rate": (S.positive, 100.0)}
-_NETWORK = {"loss": (S.unit_interval, 0.0), "delay": (S.nonneg, 0.0), "stale_after": (S.positive, 0.2)}
-_METRICS = {"sse_window": (S.positive, 50.0), "settle_band": (S.positive, 2.0)}
-
-
 def _passthrough(spec: dict) -> dict:
     return {k: ((lambda p, v: v) if r is None else r, d) for k, (r, d) in spec.items()}
 
 
 def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
     """Validate a parsed TOML document and build the :class:`Scenario` (module docstring)."""
-    top = S.section("", raw, _passthrough(_TOP))
-    ref = S.section("reference", top["reference"], _REFERENCE)
+    top = S.section("", raw, _passthrough(TOP))
+    ref = S.section("reference", top["reference"], REFERENCE)
     sine = OmegaSine(**ref["omega_sine"]) if ref["omega_sine"] is not None else None
     reference = ReferenceSpec(ref["psi0"], ref["pos0"], ref["v_r"], ref["omega_r"], sine)
 
-    fm = S.section("formation", top["formation"], _passthrough(_FORMATION))
+    fm = S.section("formation", top["formation"], _passthrough(FORMATION))
     n = fm["thetas"].shape[0]
     if n < 1:
         raise S.fail("formation.thetas", raw["formation"]["thetas"], "needs at least one agent")
@@ -266,7 +235,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
         raise S.fail("formation.swaps", fm["swaps"], "expected a list of tables {t, agents}")
     swaps = []
     for k, sw in enumerate(fm["swaps"]):
-        d = S.section(f"formation.swaps[{k}]", sw, _passthrough(_SWAP))
+        d = S.section(f"formation.swaps[{k}]", sw, _passthrough(SWAP))
         ag = d["agents"]
         if (not isinstance(ag, list) or len(ag) != 2 or any(isinstance(a, bool) or not isinstance(a, int) for a in ag)
                 or not all(1 <= a <= n for a in ag) or ag[0] == ag[1]):
@@ -274,7 +243,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
         swaps.append(Swap(d["t"], (ag[0], ag[1])))
     formation = FormationSpec(fm["r_r"], fm["r_d"], fm["r_p"], fm["r_c"], fm["r_s"], fm["thetas"], tuple(swaps))
 
-    g = S.section("guidance", top["guidance"], _GUIDANCE)
+    g = S.section("guidance", top["guidance"], GUIDANCE)
     guidance = GuidanceParams(**g)
     dt, gdt = top["dt"], top["guidance_dt"]
     ratio = gdt / dt
@@ -285,12 +254,12 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
     if top["duration"] < dt:
         raise S.fail("duration", top["duration"], f"must be >= dt = {dt}")
 
-    af = S.section("airframe", top["airframe"], _AIRFRAME)
+    af = S.section("airframe", top["airframe"], AIRFRAME)
     if af["v_max"] <= af["v_min"]:
         raise S.fail("airframe.v_max", af["v_max"], f"must exceed v_min = {af['v_min']}")
     airframe = AirframeSpec(**af)
 
-    fl = S.section("fleet", top["fleet"], _passthrough(_FLEET))
+    fl = S.section("fleet", top["fleet"], _passthrough(FLEET))
     fleet = FleetSpec(S.array((n, 3))("fleet.positions", fl["positions"]),
                       S.array((n,))("fleet.headings", fl["headings"]),
                       S.array((n,), S.positive)("fleet.speeds", fl["speeds"]), fl["altitude"])
@@ -299,9 +268,9 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                      f"must equal the reference altitude -reference.pos0[2] = {-reference.pos0[2]}")
 
     return Scenario(top["name"], top["duration"], dt, gdt, reference, formation, guidance, airframe, fleet,
-                    SensorSpec(**S.section("sensors", top["sensors"], _SENSORS)),
-                    NetworkSpec(**S.section("network", top["network"], _NETWORK)),
-                    MetricsSpec(**S.section("metrics", top["metrics"], _METRICS)),
+                    SensorSpec(**S.section("sensors", top["sensors"], SENSORS)),
+                    NetworkSpec(**S.section("network", top["network"], NETWORK)),
+                    MetricsSpec(**S.section("metrics", top["metrics"], METRICS)),
                     raw=copy.deepcopy(raw))
 
 

@@ -10,6 +10,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from policy_solver.formation import ALPHA_VB, ALPHA_WB
+
 
 class ScenarioError(ValueError):
     """A scenario file or override is malformed: the message names the key and the value."""
@@ -146,3 +148,35 @@ def section(path: str, raw: Any, spec: dict) -> dict:
 
 def _join(path: str, key: str) -> str:
     return f"{path}.{key}" if path else key
+
+
+# ------------------------------------------------------------------ the scenario's tables
+METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
+#: {key: (reader, default)}; reader None = checked by agent.scenario (nested tables, shapes)
+TOP = {"name": (string, REQUIRED), "duration": (positive, REQUIRED), "dt": (positive, 0.01),
+        "guidance_dt": (positive, 0.02), "reference": (None, REQUIRED), "formation": (None, REQUIRED),
+        "guidance": (None, REQUIRED), "airframe": (None, REQUIRED), "fleet": (None, REQUIRED),
+        "sensors": (None, {}), "network": (None, {}), "metrics": (None, {})}
+REFERENCE = {"psi0": (number, REQUIRED), "pos0": (array((3,)), REQUIRED),
+              "v_r": (breakpoints, REQUIRED), "omega_r": (breakpoints, REQUIRED),
+              "omega_sine": (lambda p, v: section(p, v, SINE), None)}
+SINE = {"amplitude": (number, REQUIRED), "frequency": (number, REQUIRED), "start": (nonneg, 0.0)}
+FORMATION = {"r_r": (positive, REQUIRED), "r_d": (positive, REQUIRED), "r_p": (positive, REQUIRED),
+              "r_c": (positive, REQUIRED), "r_s": (positive, REQUIRED), "thetas": (array((None,)), REQUIRED),
+              "swaps": (None, [])}
+SWAP = {"t": (nonneg, REQUIRED), "agents": (None, REQUIRED)}
+GUIDANCE = {"method": (choice(*METHODS), "hybrid"), "d_filter_n": (positive, 100.0),
+             "alpha_vb": (positive, ALPHA_VB), "alpha_wb": (positive, ALPHA_WB),
+             "decision_period": (positive, 0.1), "horizon": (pos_int, 3), "policy": (string, "default"),
+             "heuristic_omega": (positive, 0.9), "heuristic_dv": (nonneg, 10.0),
+             "anti_windup": (choice("clamp", "none"), "clamp"), "bumpless_tau": (nonneg, 0.5),
+             "comm_loss_rule": (choice("none_heard", "any_missing"), "none_heard"),
+             "policy_start": (choice("command", "feedforward"), "command"),
+             **{k: (nonneg, REQUIRED) for k in ("kp_v", "ki_v", "kd_v", "kp_w", "ki_w", "kd_w")}}
+AIRFRAME = {"model": (choice("yf22", "zhang", "jsbsim"), REQUIRED), "v_min": (positive, REQUIRED),
+             "v_max": (positive, REQUIRED), "omega_max": (positive, REQUIRED), "params": (free_table, {})}
+FLEET = {"positions": (None, REQUIRED), "headings": (None, REQUIRED), "speeds": (None, REQUIRED),
+          "altitude": (number, REQUIRED)}
+SENSORS = {"sigma_pos": (nonneg, 0.0), "sigma_psi": (nonneg, 0.0), "rate": (positive, 100.0)}
+NETWORK = {"loss": (unit_interval, 0.0), "delay": (nonneg, 0.0), "stale_after": (positive, 0.2)}
+METRICS = {"sse_window": (positive, 50.0), "settle_band": (positive, 2.0)}
