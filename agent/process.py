@@ -152,15 +152,11 @@ class AgentProcess:
             self._fail(e)
 
     def _first_contact(self) -> None:
-        """Ask for the streams we use (udpin can only answer once the vehicle has spoken).
-
-        GLOBAL_POSITION_INT at the guidance rate; ATTITUDE at the guidance rate in real time,
-        at the plant rate in lockstep so that one is stamped with every t_k (the world ticks
-        its streams at every plant step, and a 20 ms stream could be out of phase).
-        """
-        att_rate = 1.0 / float(self.scn.dt) if self.cfg.lockstep else 1.0 / self.gdt
-        self.vehicle.request_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 1.0 / self.gdt)
-        self.vehicle.request_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, att_rate)
+        """Ask for GLOBAL_POSITION_INT and ATTITUDE at the guidance rate (real time; udpin can
+        only answer once the vehicle has spoken)."""
+        if not self.cfg.lockstep:      # lockstep: the world sends both, stamped t_k, itself
+            for mid in (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE):
+                self.vehicle.request_interval(mid, 1.0 / self.gdt)
         self.vehicle.send_heartbeat()
 
     def _on_position(self, gpi, t_rx: float) -> None:

@@ -251,7 +251,7 @@ def summarize_run(launch: Launch) -> dict:
         res["table"] = table(summ)
         if not a.no_figures:
             try:
-                res["figures"] = runfolder.figures(out, scn, data)
+                res["figures"] = runfolder.figures(out, scn, data, res["method"])
             except Exception as e:  # noqa: BLE001 - figures never fail a flight
                 res["figures_error"] = f"{type(e).__name__}: {e}"
     (out / "metrics.json").write_text(json.dumps({k: v for k, v in res.items() if k != "table"}, indent=1))

@@ -120,19 +120,21 @@ def metrics(scn, data: dict) -> tuple[dict, object]:
                           settle_band=m.settle_band)
     dt = float(np.median(np.diff(t))) if t.size > 1 else scn.guidance_dt
     summ = summarize(t, e[None], d[None], data["s_s"][None], dt, scn.guidance_dt, params)
-    data["e"], data["d"], data["x_bar"] = e, d, x_bar
+    data["e"], data["d"], data["x_bar"], data["ref_pos"] = e, d, x_bar, ref.pos[sl]
     return summ, params
 
 
-def figures(run: Path, scn, data: dict) -> list[str]:
-    """Figures through tools/sim/figures.py when it offers a SITL entry point; else none."""
-    try:
-        from tools.sim import figures as figs
-    except ImportError:
-        return []
-    fn = getattr(figs, "sitl_figures", None) or getattr(figs, "flight_figures", None)
-    if fn is None:
-        return []
-    out = fn(run / "figures", scn, t=data["t"], pos=data["pos"], psi=data["psi"], e=data["e"],
-             d=data["d"], s_s=data["s_s"], x_bar=data["x_bar"])
-    return [str(p) for p in (out or [])]
+def figures(run: Path, scn, data: dict, method: str) -> list[str]:
+    """The simulator's figures (tools/sim/figures.py) of the SITL flight: the flight is handed
+    over as a one-run, SimResult-shaped record sampled at the guidance period."""
+    from types import SimpleNamespace
+
+    from tools.sim import figures as figs
+    from tools.sim.metrics import pairs
+
+    n = data["pos"].shape[1]
+    res = SimpleNamespace(
+        scenario=scn, method=method, t=data["t"], e=data["e"][None], d=data["d"][None],
+        gt=data["t"], s_s=data["s_s"][None], rec={"pos": data["pos"][None]},
+        ref_pos=data["ref_pos"], x_bar=data["x_bar"], n_agents=n, pairs=pairs(n))
+    return [str(p) for p in figs.write_figures(res, run / "figures")]
