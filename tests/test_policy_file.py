@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 from policy_solver.defaults import DEFAULT_SETTINGS, default_policy_path, load_default_policy, solve_default
