@@ -302,9 +302,12 @@ class MavlinkVehicle:
                 result = R.MAV_RESULT_DENIED
         elif cmd == R.MAV_CMD_GET_MESSAGE_INTERVAL:
             mid = int(p[0])
-            result = R.MAV_RESULT_ACCEPTED
-            iv = self.interval_us.get(mid, 0)
-            extra = [self.mav.message_interval_encode(mid, -1 if iv < 0 else iv)]
+            if 0 <= mid <= 0xFFFF:  # MESSAGE_INTERVAL.message_id is a uint16
+                result = R.MAV_RESULT_ACCEPTED
+                iv = self.interval_us.get(mid, 0)
+                extra = [self.mav.message_interval_encode(mid, -1 if iv < 0 else iv)]
+            else:
+                result = R.MAV_RESULT_DENIED
         elif cmd in (R.MAV_CMD_REQUEST_MESSAGE, R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             mid = int(p[0]) if cmd == R.MAV_CMD_REQUEST_MESSAGE else R.MAVLINK_MSG_ID_AUTOPILOT_VERSION
             reply = self.message(mid) if (mid in self.interval_us or

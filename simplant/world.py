@@ -175,7 +175,11 @@ class World:
         for m in msgs:
             if m is None:
                 continue
-            data = veh.encode(m)
+            try:
+                data = veh.encode(m)
+            except Exception:  # a reply that cannot be packed (hostile request): drop it
+                veh.reject()
+                continue
             if self.links:
                 self.links[i].send(data)
             if self.gcs_link is not None:

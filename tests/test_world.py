@@ -390,6 +390,31 @@ def test_hostile_bytes_never_crash_and_are_counted(data):
     assert np.isfinite(world.X).all()
 
 
+_F = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
+               st.sampled_from([0.0, 1.0, -1.0, 21196.0, 33.0, 148.0, 65536.0, 1e30, -1e30]))
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 65535), st.lists(_F, min_size=7, max_size=7), st.integers(0, 255),
+       st.integers(0, 4095), st.integers(0, 255), st.lists(_F, min_size=11, max_size=11))
+def test_hostile_content_in_valid_packets(command, params, target, mask, frame, sp):
+    """Well-formed packets with arbitrary field values: handled or rejected, never raised."""
+    world = _fuzz_world()
+    enc = mavlink.MAVLink(None, 255, 190)
+    pkts = [enc.command_long_encode(target % 3, 1, command, 0, *params).pack(enc),
+            enc.command_int_encode(1, 0, frame, command, 0, 0, *params[:4], 5, -5, params[6]).pack(enc),
+            enc.set_position_target_local_ned_encode(0, 1, 1, frame, mask, *sp).pack(enc),
+            enc.set_position_target_global_int_encode(0, 1, 0, frame, mask, 7, -7, *sp[2:]).pack(enc)]
+    veh = world.vehicles[0]
+    n_cmd = veh.counts["commands"]
+    for b in pkts:
+        world.on_datagram(0, b)
+    world.advance()
+    world.tick()
+    assert np.isfinite(world.X).all()
+    assert veh.counts["commands"] >= n_cmd
+
+
 def test_hostile_traffic_on_live_ports():
     rng = random.Random(5)
     with running_world(n=1, setpoint_timeout=30.0) as (world, ports), agents(ports, 1) as (a,):
