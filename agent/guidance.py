@@ -45,6 +45,7 @@ class GuidanceConfig:
 
     @classmethod
     def from_scenario(cls, scn, method: str | None = None) -> "GuidanceConfig":
+        """Gather Secs. 5.2-5.4 parameters (gains, radii, limits) from a Scenario."""
         g, fm, af = scn.guidance, scn.formation, scn.airframe
         cfg = cls(g.method, PIDGains.from_params(g), g.alpha_vb, g.alpha_wb, g.decision_period,
                   g.heuristic_omega, g.heuristic_dv, g.bumpless_tau, fm.r_r, fm.r_d, fm.r_p, fm.r_c,
@@ -53,10 +54,12 @@ class GuidanceConfig:
 
     @property
     def lo(self) -> np.ndarray:
+        """Lower airframe limits (v_min, -omega_max)."""
         return np.array([self.v_min, -self.omega_max])
 
     @property
     def hi(self) -> np.ndarray:
+        """Upper airframe limits (v_max, omega_max)."""
         return np.array([self.v_max, self.omega_max])
 
 
@@ -108,6 +111,7 @@ class GuidanceInputs:
 
 @dataclass
 class GuidanceOutput:
+    """Fig. 5 outputs to the flight controller (v, omega, altitude) and the navigation signals."""
     v_cmd: np.ndarray
     omega_cmd: np.ndarray
     alt_cmd: np.ndarray
@@ -121,6 +125,7 @@ class GuidanceOutput:
 
 @dataclass
 class GuidanceState:
+    """State of every Fig. 5 block for the batch."""
     agent_index: np.ndarray   # (B,) int, 0-based
     pid: PIDState
     executor: ExecutorState

@@ -27,12 +27,14 @@ NONE, PID, POLICY, HEURISTIC = -1, 0, 1, 2
 
 @dataclass
 class MuxState:
+    """Multiplexer memory for bumpless transfer (module docstring)."""
     prev_cmd: np.ndarray    # (B, 2) (v, omega) output at the previous step
     prev_mode: np.ndarray   # (B,) int mode at the previous step (NONE at start)
     offset: np.ndarray      # (B, 2) PID take-over offset in force (0 outside PID mode)
 
 
 def init_mux(v0, omega0) -> MuxState:
+    """Command in force = the initial (v0, omega0); mode NONE so any block starts bumplessly."""
     cmd = np.stack([np.asarray(v0, float).reshape(-1), np.asarray(omega0, float).reshape(-1)], axis=-1)
     return MuxState(cmd, np.full(cmd.shape[0], NONE, np.int64), np.zeros_like(cmd))
 

@@ -66,6 +66,7 @@ class NavInput:
 
 @dataclass
 class NavOutput:
+    """Algorithm 1 line 35 outputs (``s_s, z_i, e_d, e_psi``) plus ``f_d`` and ``psi_e``."""
     z: np.ndarray       # (B,) int, Dec-POMDP observation (Table 1 numbering)
     s_s: np.ndarray     # (B,) int, -1 = Dec-POMDP acts, +1 = PID acts (lines 30-34)
     e_d: np.ndarray     # (B,) line 24

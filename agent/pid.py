@@ -38,6 +38,7 @@ class PIDGains:
 
 @dataclass
 class PIDState:
+    """Eq. 6 memory: integral, previous error, filtered derivative."""
     integral: np.ndarray   # (B, 2) I term (already multiplied by K_I)
     e_prev: np.ndarray     # (B, 2)
     d: np.ndarray          # (B, 2) filtered D term
@@ -45,6 +46,7 @@ class PIDState:
 
 
 def init_pid(batch: int) -> PIDState:
+    """Zero integral and derivative; the first :func:`pid_step` takes e_{k-1} = e_k."""
     z = np.zeros((batch, 2))
     return PIDState(z.copy(), z.copy(), z.copy(), np.zeros(batch, dtype=bool))
 

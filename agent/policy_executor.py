@@ -34,9 +34,11 @@ class PolicyTable:
 
     @property
     def n_agents(self) -> int:
+        """Number of trees (agents) in the policy."""
         return int(self.flat.shape[0])
 
     def lookup(self, agent, depth, q) -> np.ndarray:
+        """``actions[depth][q]`` of each agent's tree (policy.py layout), batched."""
         return self.flat[agent, self.offsets[depth] + q]
 
 
@@ -57,6 +59,7 @@ def compile_policy(policy) -> PolicyTable:
 
 @dataclass
 class ExecutorState:
+    """Per-agent position in its tree (module docstring rules)."""
     active: np.ndarray    # (B,) bool, in policy mode at the previous step
     depth: np.ndarray     # (B,) int, tree level of the action in force
     q: np.ndarray         # (B,) int, history index at that level
@@ -65,6 +68,7 @@ class ExecutorState:
 
 
 def init_executor(batch: int) -> ExecutorState:
+    """All agents inactive: the first step in policy mode starts at the root."""
     return ExecutorState(np.zeros(batch, bool), np.zeros(batch, np.int64), np.zeros(batch, np.int64),
                          np.full(batch, -1, np.int64), np.zeros(batch))
 

@@ -17,11 +17,13 @@ from .navigation import wrap_angle
 
 @dataclass
 class ReferenceState:
+    """Virtual leader pose (x_r, psi_r) of Sec. 2 for a batch."""
     pos: np.ndarray   # (B, 3) NED
     psi: np.ndarray   # (B,) wrapped to (-pi, pi]
 
 
 def _deriv(psi, v, w):
+    """Unicycle right-hand side (Sec. 2: "the same dynamics as the UAVs")."""
     return v * np.cos(psi), v * np.sin(psi), w
 
 
@@ -51,6 +53,7 @@ def reference_step(state: ReferenceState, v, w, dt: float, v_mid=None, w_mid=Non
 
 @dataclass
 class ReferenceTrajectory:
+    """x_r(t), psi_r(t), v_r(t), omega_r(t) on a time grid (precomputed, Sec. 2)."""
     t: np.ndarray       # (T,)
     pos: np.ndarray     # (T, 3)
     psi: np.ndarray     # (T,)

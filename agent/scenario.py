@@ -53,6 +53,7 @@ class OmegaSine:
     start: float
 
     def __call__(self, t) -> np.ndarray:
+        """The Sec. 5.2 sine term at ``t`` (vectorised)."""
         tt = np.asarray(t, dtype=float)
         return np.where(tt > self.start, self.amplitude * np.sin(self.frequency * tt), 0.0)
 
@@ -67,9 +68,11 @@ class ReferenceSpec:
     omega_sine: OmegaSine | None = None
 
     def v_r(self, t) -> np.ndarray:
+        """Reference speed v_r(t) (Sec. 2), vectorised."""
         return piecewise_linear(self.v_r_points, t)
 
     def omega_r(self, t) -> np.ndarray:
+        """Reference turn rate omega_r(t) (Sec. 2), breakpoints plus the optional sine."""
         w = piecewise_linear(self.omega_r_points, t)
         return w + self.omega_sine(t) if self.omega_sine is not None else w
 
@@ -150,6 +153,7 @@ class FleetSpec:
 
 @dataclass(frozen=True)
 class SensorSpec:
+    """Sec. 2 measurement noise (x̂ = x + n_x, ψ̂ = ψ + n_ψ) and the GPS update rate."""
     sigma_pos: float = 0.0
     sigma_psi: float = 0.0
     rate: float = 100.0
@@ -157,6 +161,7 @@ class SensorSpec:
 
 @dataclass(frozen=True)
 class NetworkSpec:
+    """Peer link (Sec. 5.6 guideline: loss <= 10 %, delay <= 5 ms); stale peers leave N_i."""
     loss: float = 0.0
     delay: float = 0.0
     stale_after: float = 0.2
@@ -171,6 +176,7 @@ class MetricsSpec:
 
 @dataclass(frozen=True)
 class Scenario:
+    """One experiment of Sec. 5 (docs/interfaces.md); ``raw`` is the validated TOML document."""
     name: str
     duration: float
     dt: float
@@ -187,15 +193,19 @@ class Scenario:
 
     @property
     def n_agents(self) -> int:
+        """N, the number of formation places."""
         return int(self.formation.thetas.shape[0])
 
     def v_r(self, t) -> np.ndarray:
+        """Shortcut for ``reference.v_r``."""
         return self.reference.v_r(t)
 
     def omega_r(self, t) -> np.ndarray:
+        """Shortcut for ``reference.omega_r``."""
         return self.reference.omega_r(t)
 
     def thetas_at(self, t) -> np.ndarray:
+        """Shortcut for ``formation.thetas_at`` (Sec. 5.3 swaps)."""
         return self.formation.thetas_at(t)
 
     def override(self, changes: dict[str, Any]) -> "Scenario":
@@ -213,6 +223,7 @@ class Scenario:
 
 
 def _passthrough(spec: dict) -> dict:
+    """Spec with reader None replaced by identity (value checked later by the caller)."""
     return {k: ((lambda p, v: v) if r is None else r, d) for k, (r, d) in spec.items()}
 
 

@@ -21,6 +21,7 @@ REQUIRED = object()   # marker: the key has no default
 
 
 def fail(path: str, value: Any, why: str) -> ScenarioError:
+    """The one-line error ``key = value: why`` (value shortened to 60 characters)."""
     text = repr(value)
     if len(text) > 60:
         text = text[:57] + "..."
