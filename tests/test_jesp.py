@@ -178,3 +178,10 @@ def test_fill_last_level_rule():
     np.testing.assert_array_equal(f.actions[2], np.repeat(t.actions[1], 3))
     assert fill_last_level(t, False) == t
     assert fill_last_level(PolicyTree.random(3, 1, 4, np.random.default_rng(0)), True).actions[0][0] == 0
+
+
+def test_time_limit_stops_new_restarts_and_progress_is_called():
+    calls = []
+    r = solve_jesp(random_model(2), 3, restarts=50, time_limit=1e-9, progress=lambda d, t: calls.append((d, t)))
+    assert r.stats["restarts_done"] == 1 == len(r.stats["values"])
+    assert calls == [(1, 50)]
