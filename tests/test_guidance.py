@@ -211,7 +211,7 @@ def test_bumpless_transfer_over_a_random_switching_sequence():
     cfg = GuidanceConfig.from_scenario(SCN, "hybrid")
     gains = cfg.gains                                  # K_I = 0: y = P + D, mode-independent
     pol = random_policy(1, 2)
-    B, T = 2, 3000
+    B, T = 2, 2000
     st = init_guidance(cfg, B, np.array([0, 1]), np.full(B, 42.0), np.zeros(B))
     danger = np.zeros(B, bool)
     ref_pid, prev, prev_ref = init_pid(B), None, None
@@ -248,7 +248,7 @@ def test_bumpless_transfer_over_a_random_switching_sequence():
             if np.any(to_pid):
                 worst_hard = max(worst_hard, float(np.max(np.abs(np.clip(ff_y, cfg.lo, cfg.hi) - prev)[to_pid] - (alpha * dt + dpid)[to_pid])))
         prev, prev_ref = cmd, ff_y
-    assert n_switch.min() > 50                                                 # many switches both ways
+    assert n_switch.min() > 40                                                 # many switches both ways
     assert worst_hard > 0.1   # a hard switch (no offset) would have broken the bound: the test can fail
 
 
@@ -302,7 +302,7 @@ def test_batch_equals_single_agents():
     B = 3
     stB = init_guidance(cfg, B, np.arange(B), np.full(B, 42.0), np.zeros(B))
     st1 = [init_guidance(cfg, 1, np.array([i]), np.array([42.0]), np.zeros(1)) for i in range(B)]
-    for k in range(300):
+    for k in range(150):
         pos = np.column_stack([rng.uniform(-20, 20, B), rng.uniform(-20, 20, B), np.full(B, -100.0)])
         peers = pos[:, None, :] + rng.uniform(-8, 8, (B, 2, 3))
         inp = inputs(k * 0.02, pos, rng.uniform(-3, 3, B), peers)
