@@ -138,11 +138,19 @@ def test_make_airframe_rejects_bad_specs():
 
 
 def test_jsbsim_plant_optional():
+    """6-DoF cross-check (extra `jsbsim`): the autopilot holds speed and altitude and turns."""
     pytest.importorskip("jsbsim")
     af = make_airframe({"model": "jsbsim"})
-    X = af.init_state(np.array([[0.0, 0.0, -300.0]]), np.zeros(1), np.full(1, 42.0))
-    y = af.outputs(X)
-    assert y["v"][0] == pytest.approx(42.0, rel=0.05)
+    with pytest.raises(NotImplementedError):
+        af.derivatives(None, None)
+    X = af.init_state(np.array([[0.0, 0.0, -100.0]]), np.zeros(1), np.full(1, 42.0))
+    H = fly(af, X, np.array([[45.0, 0.0, 100.0]]), 30.0)
+    assert H[-1, 0, 4] == pytest.approx(45.0, abs=0.3)
+    assert np.max(np.abs(H[:, 0, 2] + 100.0)) < 5.0
+    assert H[-1, 0, 0] > 30 * 42.0                       # flew North
+    H = fly(af, H[-1], np.array([[45.0, 0.1, 100.0]]), 20.0)
+    assert af.outputs(H[-1])["omega"][0] == pytest.approx(0.1, rel=0.2)
+    assert H[-1, 0, 4] == pytest.approx(45.0, abs=0.5)
 
 
 # ---- sensors ---------------------------------------------------------------------------

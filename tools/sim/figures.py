@@ -51,10 +51,13 @@ def plot_formation_error(res, run: int = 0, ax=None, sse_window: float | None = 
     for i in range(res.n_agents):
         ax.plot(res.t[::step], res.e[run, ::step, i], lw=1, label=f"UAV {i + 1}")
     fm = res.scenario.formation
-    ax.axhline(fm.r_d, color="k", ls=":", lw=1, label="r_d")
+    ax.axhline(fm.r_d, color="k", ls=":", lw=1, label=f"r_d = {fm.r_d:g} m")
+    band = res.metric_params().band
+    ax.axhline(band, color="0.4", ls="--", lw=0.8, label=f"settling band {band:g} m")
     w = res.scenario.metrics.sse_window if sse_window is None else sse_window
     ax.axvspan(res.t[-1] - w, res.t[-1], color="0.9", zorder=0, label="SSE window")
     ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_ylim(bottom=0.0)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("e_i = ||x̄_i - x_i|| (m)")
     ax.set_title("Formation error")
@@ -73,6 +76,7 @@ def plot_distances(res, run: int = 0, ax=None):
     ax.axhline(fm.r_s, color="r", ls="--", lw=1, label=f"r_s = {fm.r_s:g} m")
     ax.axhline(fm.r_p, color="orange", ls=":", lw=1, label=f"r_p = {fm.r_p:g} m")
     ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_ylim(bottom=0.0)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("||x_i - x_j|| (m)")
     ax.set_title(f"Inter-agent distances (MDBA {float(res.d[run].min()):.2f} m)")
