@@ -115,8 +115,8 @@ class AgentProcess:
     def _to_ned(self, lat, lon, alt) -> np.ndarray:
         return np.asarray(self._g2n(lat, lon, alt, self.home), dtype=float).reshape(-1, 3)
 
-    def _say(self, text: str) -> None:
-        if not self.cfg.quiet:
+    def _say(self, text: str, always: bool = False) -> None:
+        if always or not self.cfg.quiet:
             print(f"uav-agent[{self.cfg.sysid}]: {text}", file=sys.stderr, flush=True)
 
     def _fail(self, exc: BaseException) -> None:
@@ -152,11 +152,12 @@ class AgentProcess:
             self._fail(e)
 
     def _first_contact(self) -> None:
-        """Ask for GLOBAL_POSITION_INT and ATTITUDE at the guidance rate (real time; udpin can
-        only answer once the vehicle has spoken)."""
+        """Ask for ATTITUDE at the guidance rate (real time; udpin can only answer once the
+        vehicle has spoken)."""
         if not self.cfg.lockstep:      # lockstep: the world sends both, stamped t_k, itself
-            for mid in (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE):
-                self.vehicle.request_interval(mid, 1.0 / self.gdt)
+            # GLOBAL_POSITION_INT already streams at the guidance rate by default (asking again
+            # would re-phase this vehicle's stream against the others'); ATTITUDE is 10 Hz
+            self.vehicle.request_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 1.0 / self.gdt)
         self.vehicle.send_heartbeat()
 
     def _on_position(self, gpi, t_rx: float) -> None:
@@ -209,15 +210,18 @@ class AgentProcess:
         msg = self.enc.global_position_int_encode(gpi.time_boot_ms, gpi.lat, gpi.lon, gpi.alt,
                                                   gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg)
         pkt = msg.pack(self.enc)
-        if self.imp is None:
+        if self.cfg.lockstep:
+            # released packets then the end-of-step marker (docs/sitl.md), in one datagram
+            if self.imp is None:
+                out = [pkt]
+            else:
+                self.imp.submit(pkt, t)
+                out = self.imp.pop_due(t + self.gdt + 1e-9)
+            out.append(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
+            self.radio.send(b"".join(out))
+        elif self.imp is None:
             self.radio.send(pkt)
-        elif self.cfg.lockstep:
-            self.imp.submit(pkt, t)
-            for p in self.imp.pop_due(t + self.gdt + 1e-9):
-                self.radio.send(p)
-        if self.cfg.lockstep:            # end-of-step marker (docs/sitl.md, "Peer link")
-            self.radio.send(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
-        elif self.imp is not None:
+        else:
             self.imp.submit(pkt, time.monotonic())
             self._release()
 
@@ -249,6 +253,8 @@ class AgentProcess:
     async def _heartbeat(self) -> None:
         while True:
             self.vehicle.send_heartbeat()
+            if self._csv_file is not None:
+                self._csv_file.flush()       # a live reader (fleet-launch status) sees recent rows
             await asyncio.sleep(1.0)
 
     async def _watchdog(self) -> None:
@@ -276,7 +282,8 @@ class AgentProcess:
         tasks = [asyncio.create_task(self._heartbeat()), asyncio.create_task(self._watchdog())]
         self._say(f"up: vehicle {self.cfg.connect}, radio {self.cfg.peer_radio[0]}:{self.cfg.peer_radio[1]} "
                   f"from {self.radio.address[0]}:{self.radio.address[1]}, "
-                  f"{'lockstep' if self.cfg.lockstep else 'real time'}, method {self.runner.method}")
+                  f"{'lockstep' if self.cfg.lockstep else 'real time'}, method {self.runner.method}",
+                  always=True)            # launchers wait for this line
         try:
             await self._stop.wait()
         finally:

@@ -90,3 +90,29 @@ def test_paper_collision_default_start_short(tmp_path):
     assert len(m["sse"][0]) == 3 and m["params"]["r_d"] == 7.0
     # converging: each final error is below its starting error (27-45 m, PAPER_NOTES / scenario)
     assert max(res["final_error"]) < 42.0
+
+
+def test_ctrl_c_stops_everything_and_still_writes_the_summary(tmp_path):
+    import signal
+    import time
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "tools.fleet_launch", "--n", "3", "--duration", "60",
+                          "--out", str(out), "--json", "--free-ports", "--no-figures"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    try:
+        deadline = time.monotonic() + 40
+        while time.monotonic() < deadline and not (out / "tlog" / "vehicle1.tlog").exists():
+            time.sleep(0.2)
+        time.sleep(3.0)                                   # a few seconds of real-time flight
+        p.send_signal(signal.SIGINT)
+        stdout, stderr = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == 130, stderr[-1500:]
+    res = json.loads(stdout.strip().splitlines()[-1])
+    assert res["interrupted"] and res["samples"] > 50
+    for name, pid in res["pids"].items():
+        assert not procs.alive(pid), f"{name} (pid {pid}) left behind"
+    assert "t=" in stderr                                 # the live status line was shown

@@ -94,14 +94,17 @@ class Launch:
         self.interrupted = False
         self.failure: str | None = None
         self._tty = sys.stderr.isatty()
+        from agent.geo import DEFAULT_HOME
+        self.home = tuple(getattr(scn, "home", None) or DEFAULT_HOME)
+        self.ports: dict = {}
+        self.t0 = time.monotonic()
 
     def start(self) -> None:
         a, n, out = self.a, self.a.n, self.out
         ports = procs.pick_ports(n, a.base_port, 10, None, None, defaults=not a.free_ports)
         self.ports = ports
-        from agent.geo import DEFAULT_HOME, geodetic_to_ned
-        home = tuple(getattr(self.scn, "home", None) or DEFAULT_HOME)
-        self.home = home
+        from agent.geo import geodetic_to_ned
+        home = self.home
         from tools.launch.gcs import GroundStation
         self.gcs = GroundStation(ports["gcs"], n, lambda la, lo, al: np.asarray(
             geodetic_to_ned(la, lo, al, home), dtype=float).reshape(3))
@@ -227,9 +230,9 @@ def summarize_run(launch: Launch) -> dict:
             agents.append(json.loads((out / "agents" / f"agent{i + 1}.json").read_text()))
         except (OSError, ValueError):
             agents.append({"sysid": i + 1, "missing": True})
-    data = runfolder.collect(out, a.n, lambda la, lo, al: np.asarray(
-        __import__("agent.geo", fromlist=["x"]).geodetic_to_ned(la, lo, al, launch.home)).reshape(3),
-        scn.guidance_dt)
+    from agent.geo import geodetic_to_ned
+    data = runfolder.collect(out, a.n, lambda la, lo, al: geodetic_to_ned(la, lo, al, launch.home),
+                             scn.guidance_dt)
     res = {"run_dir": str(out), "scenario": scn.name, "n": a.n, "method": a.method or scn.guidance.method,
            "lockstep": a.lockstep, "seed": a.seed, "impairment": impairment_from_args(a).__dict__,
            "ports": launch.ports, "interrupted": launch.interrupted, "failure": launch.failure,

@@ -3,7 +3,9 @@
 
 Truth: the world draws no sensor noise, so the GLOBAL_POSITION_INT each vehicle sends (degE7 /
 mm, about 1 cm resolution) is its true position; the heading is the ATTITUDE yaw stamped with
-the same time. Samples are the guidance-period stamps every vehicle reported.
+the same time. Samples are on the guidance-period grid over the span every vehicle reported
+(lockstep: exactly its stamps; real time: positions interpolated linearly between reports,
+heading, s_s and estimates the latest at or before each grid time).
 """
 from __future__ import annotations
 
@@ -53,25 +55,36 @@ def collect(run: Path, n: int, to_ned, guidance_dt: float) -> dict:
     """Truth (T, N, 3) on the stamps every vehicle reported, headings, s_s and estimates."""
     truth = [read_tlog_truth(run / "tlog" / f"vehicle{i + 1}.tlog", i + 1) for i in range(n)]
     agents = [read_agent_csv(run / "agents" / f"agent{i + 1}.csv") for i in range(n)]
-    common = set(truth[0]) if truth else set()
-    for tr in truth[1:]:
-        common &= set(tr)
     step_ms = max(1, int(round(guidance_dt * 1000)))
-    stamps = np.array(sorted(ms for ms in common if ms % step_ms == 0), dtype=np.int64)
+    if not all(truth):
+        stamps = np.zeros(0, dtype=np.int64)
+    else:   # guidance-period grid over the span every vehicle covers
+        lo = max(min(tr) for tr in truth)
+        hi = min(max(tr) for tr in truth)
+        stamps = np.arange(-(-lo // step_ms) * step_ms, hi + 1, step_ms, dtype=np.int64)
     T = stamps.size
     pos = np.full((T, n, 3), np.nan)
     psi = np.full((T, n), np.nan)
     s_s = np.ones((T, n), dtype=np.int8)
     est = np.full((T, n, 3), np.nan)
     for i in range(n):
-        for k, ms in enumerate(stamps):
-            r = truth[i][int(ms)]
-            pos[k, i] = to_ned(r["lat"], r["lon"], r["alt"])
-            psi[k, i] = r["yaw"]
-            a = agents[i].get(int(ms))
-            if a is not None:
-                s_s[k, i] = int(a["s_s"])
-                est[k, i] = (float(a["north"]), float(a["east"]), float(a["down"]))
+        ms = np.array(sorted(truth[i]), dtype=np.int64)
+        if T == 0 or ms.size == 0:
+            continue
+        geo = np.array([[truth[i][int(m)][k] for k in ("lat", "lon", "alt", "yaw")] for m in ms])
+        ned = np.asarray(to_ned(geo[:, 0], geo[:, 1], geo[:, 2]), dtype=float).reshape(-1, 3)
+        # lockstep: the stamps are the grid, exact; real time: linear between the 50 Hz reports
+        for c in range(3):
+            pos[:, i, c] = np.interp(stamps, ms, ned[:, c])
+        psi[:, i] = geo[np.clip(np.searchsorted(ms, stamps, side="right") - 1, 0, ms.size - 1), 3]
+        a_ms = np.array(sorted(agents[i]), dtype=np.int64)
+        if a_ms.size:
+            j = np.clip(np.searchsorted(a_ms, stamps, side="right") - 1, 0, a_ms.size - 1)
+            for k, m in enumerate(a_ms[j]):
+                if m <= stamps[k]:
+                    a = agents[i][int(m)]
+                    s_s[k, i] = int(a["s_s"])
+                    est[k, i] = (float(a["north"]), float(a["east"]), float(a["down"]))
     return {"t": stamps * 1e-3, "ms": stamps, "pos": pos, "psi": psi, "s_s": s_s, "est": est,
             "agents": agents}
 

@@ -1,0 +1,187 @@
+"""SITL speed figures: world + N uav-agent processes over loopback (not run by CI).
+
+    python bench/bench_sitl.py [--json] [--max-n 20] [--rt-duration 10] [--lockstep-duration 20]
+
+1. real time, N = 3: CPU used by the world and by each agent (% of one core, /proc utime+stime
+   over a window after start-up);
+2. the largest N that holds real time (method pid: only N = 3 has a shipped policy; the per-step
+   work differs little): N is held when the world kept its clock (sim time / wall >= 0.97 over
+   the window, few overruns) and every agent answered >= 97 % of the guidance periods;
+3. lockstep speed-up, N = 3 (simulated / wall time of the world's run);
+4. latency from GLOBAL_POSITION_INT received to setpoint sent, p50 / p99 (agents' own
+   measurement, real time N = 3 and lockstep N = 3).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tools.launch import procs  # noqa: E402
+
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / TICK
+    except (OSError, IndexError):
+        return float("nan")
+
+
+def fleet(tmp: Path, n: int, lockstep: bool, duration: float, method: str | None, scenario: str):
+    ports = procs.pick_ports(n, defaults=False)
+    agents = []
+    extra = ["--method", method] if method else []
+    for i in range(n):
+        agents.append(procs.Child(f"agent{i + 1}", procs.python_module(
+            "agent.cli", "--connect", f"udpin:127.0.0.1:{ports['vehicles'][i]}", "--sysid", str(i + 1),
+            "--scenario", scenario, "--peer-radio", f"127.0.0.1:{ports['radio']}", "--log",
+            str(tmp / "agents"), "--no-tlog", "--silence-timeout", "3", "--quiet", *extra,
+            *(["--lockstep"] if lockstep else [])), tmp))
+    for c in agents:
+        if not procs.wait_for_text(c, "up:", 180):
+            procs.stop_all(agents)
+            raise RuntimeError(f"{c.name} did not start: {c.stderr_text()[-300:]}")
+    wargv = ["--n", str(n), "--scenario", scenario, "--base-port", str(ports["base"]),
+             "--radio-port", str(ports["radio"]), "--duration", str(duration), "--json"]
+    wargv += ["--lockstep"] if lockstep else []
+    world = procs.Child("world", procs.python_module("simplant.world_cli", *wargv), tmp)
+    return world, agents
+
+
+def finish(tmp: Path, world, agents, timeout: float) -> dict:
+    try:
+        world.p.wait(timeout=timeout)
+    except Exception:  # noqa: BLE001
+        pass
+    procs.stop_all([world, *agents], grace=5)
+    try:
+        ws = json.loads((tmp / "world.out").read_text().strip().splitlines()[-1])
+    except (OSError, ValueError, IndexError):
+        ws = {}
+    infos = []
+    for i in range(len(agents)):
+        try:
+            infos.append(json.loads((tmp / "agents" / f"agent{i + 1}.json").read_text()))
+        except (OSError, ValueError):
+            infos.append({})
+    return {"world": ws, "agents": infos}
+
+
+def realtime(n: int, duration: float, method: str | None, scenario: str, window=(2.0, None)) -> dict:
+    with tempfile.TemporaryDirectory(prefix=f"bench_sitl_rt{n}_") as d:
+        tmp = Path(d)
+        world, agents = fleet(tmp, n, False, duration, method, scenario)
+        t_start = time.monotonic()
+        w0, w1 = window[0], window[1] if window[1] is not None else duration - 1.0
+        time.sleep(w0)
+        c0 = {c.name: cpu_seconds(c.pid) for c in [world, *agents]}
+        t0 = time.monotonic()
+        time.sleep(max(0.5, w1 - w0))
+        c1 = {c.name: cpu_seconds(c.pid) for c in [world, *agents]}
+        t1 = time.monotonic()
+        r = finish(tmp, world, agents, timeout=duration * 3 + 30)
+        wall = t1 - t0
+        cpu = {k: 100.0 * (c1[k] - c0[k]) / wall for k in c0}
+        ws = r["world"]
+        periods = ws.get("periods") or int(round(ws.get("sim_time", 0) / 0.02))
+        sp = [v.get("setpoints", 0) for v in ws.get("vehicles", [])]
+        expect = ws.get("sim_time", 0) / 0.02
+        lat50 = [a.get("latency_us_p50") for a in r["agents"] if a.get("latency_us_p50") is not None]
+        lat99 = [a.get("latency_us_p99") for a in r["agents"] if a.get("latency_us_p99") is not None]
+        return {"n": n, "sim_time": ws.get("sim_time"), "world_wall": ws.get("wall_time"),
+                "overruns": ws.get("overruns"), "steps": ws.get("steps"), "periods": periods,
+                "answered_min": (min(sp) / expect) if sp and expect else 0.0,
+                "failsafe_events": sum(v.get("failsafe_events", 0) for v in ws.get("vehicles", [])),
+                "cpu_world_pct": cpu["world"],
+                "cpu_agents_pct": [cpu[f"agent{i + 1}"] for i in range(n)],
+                "cpu_total_pct": sum(cpu.values()),
+                "latency_us_p50": float(np.median(lat50)) if lat50 else None,
+                "latency_us_p99": float(max(lat99)) if lat99 else None,
+                "elapsed": time.monotonic() - t_start}
+
+
+def holds_real_time(r: dict) -> bool:
+    ok_clock = r["sim_time"] and r["world_wall"] and r["sim_time"] / r["world_wall"] >= 0.97
+    return bool(ok_clock and r["answered_min"] >= 0.97 and r["failsafe_events"] == 0)
+
+
+def lockstep(n: int, duration: float, scenario: str) -> dict:
+    with tempfile.TemporaryDirectory(prefix="bench_sitl_ls_") as d:
+        tmp = Path(d)
+        world, agents = fleet(tmp, n, True, duration, None, scenario)
+        r = finish(tmp, world, agents, timeout=duration * 20 + 60)
+        ws = r["world"]
+        lat50 = [a.get("latency_us_p50") for a in r["agents"] if a.get("latency_us_p50") is not None]
+        lat99 = [a.get("latency_us_p99") for a in r["agents"] if a.get("latency_us_p99") is not None]
+        return {"n": n, "sim_time": ws.get("sim_time"), "wall_time": ws.get("wall_time"),
+                "speedup": ws["sim_time"] / ws["wall_time"] if ws.get("wall_time") else None,
+                "periods_per_s": ws["periods"] / ws["wall_time"] if ws.get("wall_time") else None,
+                "latency_us_p50": float(np.median(lat50)) if lat50 else None,
+                "latency_us_p99": float(max(lat99)) if lat99 else None}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--max-n", type=int, default=20)
+    p.add_argument("--rt-duration", type=float, default=12.0)
+    p.add_argument("--lockstep-duration", type=float, default=20.0)
+    p.add_argument("--ns", default="3,5,8,10,12,15,20", help="N tried for the real-time limit")
+    a = p.parse_args(argv)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    out = {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg()}
+    say = (lambda *x: None) if a.json else (lambda *x: print(*x, flush=True))
+
+    rt3 = realtime(3, a.rt_duration, None, "paper-collision")
+    out["realtime_n3"] = rt3
+    say(f"real time N=3 (hybrid): world {rt3['cpu_world_pct']:.1f} % CPU, agents "
+        f"{', '.join(f'{x:.1f}' for x in rt3['cpu_agents_pct'])} %, total {rt3['cpu_total_pct']:.1f} % "
+        f"of one core; answered {100 * rt3['answered_min']:.1f} %; latency p50 "
+        f"{rt3['latency_us_p50']:.0f} us, p99 {rt3['latency_us_p99']:.0f} us")
+
+    ls = lockstep(3, a.lockstep_duration, "paper-collision")
+    out["lockstep_n3"] = ls
+    say(f"lockstep N=3: {ls['sim_time']:.1f} s simulated in {ls['wall_time']:.2f} s = "
+        f"{ls['speedup']:.2f}x real time ({ls['periods_per_s']:.0f} guidance periods/s); latency "
+        f"p50 {ls['latency_us_p50']:.0f} us, p99 {ls['latency_us_p99']:.0f} us")
+
+    from agent.scenario import load_scenario
+    from tools.launch.scaled import scaled_scenario
+    trials, best = [], None
+    with tempfile.TemporaryDirectory(prefix="bench_sitl_scn_") as d:
+        for n in [int(x) for x in a.ns.split(",") if int(x) <= a.max_n]:
+            scn = "paper-collision" if n == 3 else str(
+                scaled_scenario(load_scenario("paper-collision"), n, Path(d) / f"n{n}.toml"))
+            r = realtime(n, a.rt_duration, "pid", scn)
+            r["holds"] = holds_real_time(r)
+            trials.append(r)
+            say(f"real time N={n:2d} (pid): sim/wall {r['sim_time'] / r['world_wall']:.3f}, "
+                f"answered {100 * r['answered_min']:5.1f} %, overruns {r['overruns']}, CPU total "
+                f"{r['cpu_total_pct']:.0f} %, p99 {r['latency_us_p99'] or 0:.0f} us -> "
+                f"{'holds' if r['holds'] else 'does NOT hold'}")
+            if r["holds"]:
+                best = n
+            else:
+                break
+    out["realtime_trials"] = trials
+    out["largest_n_real_time"] = best
+    out["loadavg_end"] = os.getloadavg()
+    say(f"largest N holding real time: {best} (target 20); load average {out['loadavg_start'][0]:.1f} -> "
+        f"{out['loadavg_end'][0]:.1f} on {out['cpus']} CPUs")
+    if a.json:
+        print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
