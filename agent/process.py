@@ -8,8 +8,10 @@ of the same time when the vehicle sends one):
 2. run :class:`~agent.runner.GuidanceRunner` (wraps ``agent.guidance.guidance_step``; no
    guidance logic here);
 3. broadcast our estimate (the vehicle's GLOBAL_POSITION_INT fields, re-sent with our system id
-   and component 191) through the sender-side :class:`~agent.impairment.Impairer`;
-4. send SET_POSITION_TARGET_LOCAL_NED with ``time_boot_ms = t`` (the lockstep echo);
+   and component 191) through the sender-side :class:`~agent.impairment.Impairer`, with the
+   lockstep end-of-step marker in the same datagram;
+4. send SET_POSITION_TARGET_LOCAL_NED with ``time_boot_ms = t`` (the lockstep echo); in real
+   time the setpoint goes out before the broadcast (it is the latency path);
 5. log one CSV row (truth-free: our estimate, the commands, z, s_s, e_d, e_psi, ...).
 
 Lockstep impairment runs in vehicle time: a packet due at ``d`` is released at the first step
@@ -191,10 +193,15 @@ class AgentProcess:
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
         out = self.runner.step(t, pos, psi, peer_pos, peer_valid, dt)
         self.t_last = t
-        self._broadcast(gpi, t)
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
-        self.vehicle.send_setpoint(*self._last_sp)
-        lat_s = time.perf_counter() - t_rx
+        if self.cfg.lockstep:        # peers + marker before the setpoint (docs/sitl.md)
+            self._broadcast(gpi, t)
+            self.vehicle.send_setpoint(*self._last_sp)
+            lat_s = time.perf_counter() - t_rx
+        else:                        # real time: the setpoint first, it is the latency path
+            self.vehicle.send_setpoint(*self._last_sp)
+            lat_s = time.perf_counter() - t_rx
+            self._broadcast(gpi, t)
         self.latencies.append(lat_s)
         self.steps += 1
         if self._csv is not None:
