@@ -100,3 +100,18 @@ def test_json_and_table_render():
     assert js["params"]["band"] == 2.0
     tab = M.table(out)
     assert "collision yes" in tab and tab.count("\n") == 4
+
+
+def test_hybrid_tracking_settles_within_r_d():
+    """Sec. 5.2 with the shipped guidance and policy, sigma = 0: every agent settles (2 m band of
+    the scenario) and its SSE is below r_d = 7 m; no collision. (Here rather than in
+    test_simulator.py to keep each file's run time down: a 200 s flight.)"""
+    pytest.importorskip("agent.guidance", reason="guidance core absent")
+    from agent.scenario import load_scenario
+    from tools.sim.engine import simulate
+
+    scn = load_scenario("paper-tracking")
+    m = simulate(scn, method="hybrid", record_dt=1.0).metrics()
+    assert np.all(m["settled"][0]), m["settling_time"]
+    assert np.all(m["sse"][0] < scn.formation.r_d), m["sse"]
+    assert not bool(m["collision"][0])

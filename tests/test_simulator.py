@@ -162,12 +162,3 @@ def test_hybrid_avoids_collision_when_agents_swap():
     scn = quick()
     m = simulate(scn, method="hybrid").metrics()
     assert m["mdba"][0] > scn.formation.r_s
-
-
-def test_hybrid_tracking_settles_within_r_d():
-    scn = load_scenario("paper-tracking")
-    r = simulate(scn, method="hybrid", record_dt=1.0)
-    m = r.metrics()
-    assert np.all(m["settled"][0]), m["settling_time"]
-    assert np.all(m["sse"][0] < scn.formation.r_d), m["sse"]
-    assert not bool(m["collision"][0])
