@@ -69,7 +69,12 @@ def test_collision_metrics_on_head_on_pass():
     s_s[0, 240:262, 0] = -1                           # 22 guidance steps = 0.44 s
     s_s[0, 300:305, 0] = -1                           # a second, 0.10 s activation
     e = np.zeros((1, t.size, 3))
-    out = M.summarize(t, e, d, s_s, 0.01, 0.02, M.MetricParams(r_p=5.0, r_s=3.0))
+    mode = np.where(s_s == -1, 1, 0)
+    mode[0, 300:305, 0] = 2                           # the second stretch flown by the heuristic
+    out = M.summarize(t, e, d, s_s, 0.01, 0.02, M.MetricParams(r_p=5.0, r_s=3.0), mode=mode)
+    assert out["flying_policy"][0].tolist() == pytest.approx([0.44, 0.0, 0.0])
+    assert out["flying_heuristic"][0].tolist() == pytest.approx([0.10, 0.0, 0.0])
+    assert out["flying_pid"][0, 1] == pytest.approx(n_g * 0.02)
     assert out["mdba"][0] == pytest.approx(1.0, abs=1e-9)
     assert out["mdba_pair"][0, 0] == pytest.approx(1.0, abs=1e-9)
     assert bool(out["collision"][0])
@@ -99,7 +104,7 @@ def test_json_and_table_render():
     assert json.loads(text)["settling_time"] == [[None, None, None]]
     assert js["params"]["band"] == 2.0
     tab = M.table(out)
-    assert "collision yes" in tab and tab.count("\n") == 4
+    assert "collision yes" in tab and tab.count("\n") == 4   # no mode: no "time flying" row
 
 
 def test_hybrid_tracking_settles_within_r_d():

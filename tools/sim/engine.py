@@ -54,6 +54,7 @@ class SimResult:
     action: np.ndarray               # (R, Tg, N) int8 (-1 where the PID acts)
     rt: np.ndarray                   # (Tr,) recording times
     rec: dict = field(default_factory=dict)   # REC_KEYS -> (R, Tr, N[, 3]) float32
+    mode: np.ndarray | None = None            # (R, Tg, N) int8: 0 PID, 1 policy, 2 heuristic flying
     ref_pos: np.ndarray | None = None         # (Tr, 3)
     ref_psi: np.ndarray | None = None         # (Tr,)
     x_bar: np.ndarray | None = None           # (Tr, N, 2) target places, NE
@@ -84,7 +85,7 @@ class SimResult:
     def metrics(self, **over) -> dict:
         """:func:`tools.sim.metrics.summarize` of this batch (arrays with a leading run axis)."""
         return summarize(self.t, self.e, self.d, self.s_s, self.scenario.dt,
-                         self.scenario.guidance_dt, self.metric_params(**over))
+                         self.scenario.guidance_dt, self.metric_params(**over), mode=self.mode)
 
 
 def run_seeds(seed: int, runs: int, first_run: int = 0) -> list[np.random.SeedSequence]:
@@ -159,6 +160,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     s_s = np.empty((R, n_g, N), np.int8)
     e_d = np.empty((R, n_g, N), np.float32)
     act = np.empty((R, n_g, N), np.int8)
+    mode = np.full((R, n_g, N), -1, np.int8)
     n_rec = -(-n_g // rec_every)
     rec = {k: np.empty((R, n_rec, N, 3) if k in ("pos", "pos_hat") else (R, n_rec, N), np.float32)
            for k in REC_KEYS}
@@ -199,6 +201,9 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
         e_d[:, k] = out.e_d.reshape(R, N)
         a = getattr(out, "action", None)
         act[:, k] = -1 if a is None else np.asarray(a).reshape(R, N)
+        md = getattr(out, "mode", None)
+        if md is not None:
+            mode[:, k] = np.asarray(md).reshape(R, N)
         U = np.stack([out.v_cmd, out.omega_cmd, out.alt_cmd], axis=1)
         if k % rec_every == 0:
             j = k // rec_every
@@ -217,7 +222,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     ridx = np.arange(n_rec) * rec_every * ratio
     return SimResult(scenario=scn, method=scn.guidance.method, seed=int(seed), first_run=first_run,
                      sigma_pos=sp, t=t, e=e, d=d, gt=t[np.arange(n_g) * ratio], z=z, s_s=s_s,
-                     e_d=e_d, action=act, rt=t[ridx], rec=rec, ref_pos=ref.pos[ridx],
+                     e_d=e_d, action=act, mode=None if np.all(mode == -1) else mode, rt=t[ridx], rec=rec, ref_pos=ref.pos[ridx],
                      ref_psi=ref.psi[ridx], x_bar=x_bar[ridx], wall_s=wall,
                      timing={"guidance": t_guid, "plant": t_plant,
                              "sensors_network_rec": wall - t_guid - t_plant},

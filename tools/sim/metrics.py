@@ -107,7 +107,8 @@ def agent_danger(d: np.ndarray, n: int, r_p: float) -> np.ndarray:
     return out
 
 
-def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams) -> dict:
+def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams,
+              mode=None) -> dict:
     """Every metric for arrays with a leading run axis: e (R,T,N), d (R,T,P), s_s (R,Tg,N).
 
     Returns a dict of numpy arrays (per run, per agent or per run):
@@ -115,7 +116,9 @@ def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams)
     collision (R,) bool (some distance < r_s); danger_time_max (R,) longest stretch any agent
     spends in the danger zone (s), danger_time_agent (R,N); decpomdp_time / pid_time (R,N)
     total time with s_s = -1 / +1 (s); decpomdp_longest (R,N) longest s_s = -1 stretch (s);
-    decpomdp_activations (R,N) how many separate stretches.
+    decpomdp_activations (R,N) how many separate stretches. With ``mode`` (R,Tg,N), the block
+    that actually flew (0 PID, 1 policy, 2 heuristic; GuidanceOutput.mode): flying_pid,
+    flying_policy, flying_heuristic (R,N) total times (s).
     """
     e = np.asarray(e, dtype=float)
     d = np.asarray(d, dtype=float)
@@ -138,6 +141,9 @@ def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams)
         "pid_time": (s_s == 1).sum(axis=-2) * guidance_dt,
         "decpomdp_longest": longest_run(dec, axis=-2) * guidance_dt,
         "decpomdp_activations": count_runs(dec, axis=-2),
+        **({} if mode is None else {
+            f"flying_{name}": (np.asarray(mode) == code).sum(axis=-2) * guidance_dt
+            for code, name in ((0, "pid"), (1, "policy"), (2, "heuristic"))}),
     }
 
 
@@ -168,6 +174,10 @@ def table(summary: dict, run: int = 0) -> str:
                     f"{summary['decpomdp_time'][run][i]:11.2f} "
                     f"{summary['decpomdp_longest'][run][i]:10.2f} "
                     f"{int(summary['decpomdp_activations'][run][i]):6d}")
+    if "flying_policy" in summary:
+        fly = " / ".join(f"{name} " + ", ".join(f"{x:.2f}" for x in summary[f"flying_{name}"][run])
+                         for name in ("pid", "policy", "heuristic"))
+        rows.append(f"time flying (s): {fly}")
     rows.append(f"MDBA {float(summary['mdba'][run]):.3f} m, collision "
                 f"{'yes' if summary['collision'][run] else 'no'}, longest time in danger zone "
                 f"{float(summary['danger_time_max'][run]):.2f} s")
