@@ -29,8 +29,11 @@ def _typed(fn, option: str):
     def conv(text):
         try:
             return fn(text, option)
-        except ValueError as e:
-            raise argparse.ArgumentTypeError(str(e)) from None
+        except ValueError as e:     # argparse prefixes "argument OPTION: " itself
+            msg = str(e)
+            if msg.startswith(option):
+                msg = msg[len(option):].lstrip(":").strip()
+            raise argparse.ArgumentTypeError(msg) from None
     conv.__name__ = option
     return conv
 

@@ -25,16 +25,16 @@ ENV = {"OMP_NUM_THREADS": "1"}
 
 # ---------------------------------------------------------------- options
 @pytest.mark.parametrize("argv, needle", [
-    (["--sysid", "0"], "--sysid '0'"),
+    (["--sysid", "0"], "--sysid: '0': must lie in 1..255"),
     (["--sysid", "4"], "--sysid 4"),
-    (["--sysid", "1", "--connect", "bogus:1"], "--connect 'bogus:1'"),
+    (["--sysid", "1", "--connect", "bogus:1"], "--connect: 'bogus:1'"),
     (["--sysid", "1", "--connect", "udpin:0.0.0.0:99999"], "99999"),
     (["--sysid", "1", "--loss", "1.5"], "--loss: '1.5'"),
     (["--sysid", "1", "--delay", "5parsecs"], "--delay: cannot read '5parsecs'"),
     (["--sysid", "1", "--jitter", "-1ms"], "--jitter"),
     (["--sysid", "1", "--scenario", "no-such-scenario"], "--scenario 'no-such-scenario'"),
     (["--sysid", "1", "--method", "magic"], "--method"),
-    (["--sysid", "1", "--peer-radio", "localhost"], "--peer-radio 'localhost'"),
+    (["--sysid", "1", "--peer-radio", "localhost"], "--peer-radio: 'localhost'"),
 ])
 def test_bad_options_one_line_exit_2(argv, needle, capsys):
     with pytest.raises(SystemExit) as ei:

@@ -18,8 +18,9 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["--n", "0"], "--n '0'"),
+    (["--n", "0"], "--n: '0': must be >= 1"),
     (["--loss", "x"], "--loss: cannot read 'x'"),
+    (["--loss", "2"], "--loss: '2' must lie in [0, 1]"),
     (["--delay", "-5ms"], "--delay"),
     (["--duration", "0"], "--duration"),
     (["--scenario", "nope"], "--scenario 'nope'"),

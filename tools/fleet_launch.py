@@ -274,6 +274,10 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as e:
         p.error(f"--scenario {a.scenario!r}: {e}")
     out = Path(a.out) if a.out else Path("runs") / time.strftime("fleet-%Y%m%d-%H%M%S")
+    method = a.method or scn.guidance.method
+    if a.n != scn.n_agents and method in ("hybrid", "decpomdp") and a.policy in (None, "default"):
+        p.error(f"--n {a.n}: scenario {scn.name!r} is for {scn.n_agents} agents and method {method!r} "
+                f"needs a policy for {a.n}; give --policy FILE or --method pid/heuristic")
     try:
         out.mkdir(parents=True, exist_ok=True)
         (out / "agents").mkdir(exist_ok=True)
@@ -282,10 +286,6 @@ def main(argv: list[str] | None = None) -> int:
     scn_arg = a.scenario
     if a.n != scn.n_agents:
         from tools.launch.scaled import scaled_scenario
-        method = a.method or scn.guidance.method
-        if method in ("hybrid", "decpomdp") and a.policy in (None, "default"):
-            p.error(f"--n {a.n}: scenario {scn.name!r} is for {scn.n_agents} agents and method {method!r} "
-                    f"needs a policy for {a.n}; give --policy FILE or --method pid/heuristic")
         scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml"))
         scn = load_scenario(scn_arg)
     launch = Launch(a, scn, scn_arg, out)
