@@ -48,8 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--discount", type=float, default=None, help="override the model's discount, in (0, 1]")
     p.add_argument("--time-limit", type=float, default=None, help="seconds (optimal: search limit; "
                                                                   "JESP: no new restart after it)")
-    p.add_argument("--heuristic", default="qbg", choices=("qbg", "qpomdp", "qmdp"),
-                   help="heuristic of --solver optimal (default qbg)")
+    p.add_argument("--heuristic", default="auto", choices=("auto", "qbg", "qpomdp", "qmdp"),
+                   help="heuristic of --solver optimal (default auto: Q_BG, else Q_POMDP, else Q_MDP)")
     p.add_argument("--plot", metavar="PNG", default=None, help="draw the policy trees (paper Fig. 19)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")

@@ -85,7 +85,20 @@ def _extract(model, horizon: int, node: _Node, last_rule) -> JointPolicy:
     return JointPolicy(trees)
 
 
-def solve_optimal(model, horizon: int, *, heuristic: str = "qbg", time_limit: float | None = None,
+def _build_heuristic(model, horizon: int, heuristic: str) -> "Heuristic":
+    """The requested heuristic; ``auto`` takes the tightest that fits: Q_BG, else Q_POMDP, else Q_MDP."""
+    if heuristic != "auto":
+        return Heuristic(model, horizon, heuristic)
+    err = None
+    for kind in ("qbg", "qpomdp", "qmdp"):
+        try:
+            return Heuristic(model, horizon, kind)
+        except (ValueError, MemoryError) as e:      # too large a BG or belief table: loosen
+            err = e
+    raise err
+
+
+def solve_optimal(model, horizon: int, *, heuristic: str = "auto", time_limit: float | None = None,
                   progress=None, cluster_types: bool = True, max_outer: int = MAX_OUTER) -> SolveResult:
     """Optimal joint policy by GMAA*-ICE (module docstring); ``progress(dict)`` is called now and then."""
     start = time.perf_counter()
@@ -93,7 +106,8 @@ def solve_optimal(model, horizon: int, *, heuristic: str = "qbg", time_limit: fl
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1, got {horizon}")
     N, S, gamma = model.n_agents, model.n_states, model.discount
-    H = Heuristic(model, horizon, heuristic)
+    H = _build_heuristic(model, horizon, heuristic)
+    heuristic = H.kind
     L = H.L
     t_heur = time.perf_counter() - start
     stats = {"heuristic": heuristic, "heuristic_seconds": t_heur, "heuristic_beliefs": H.n_beliefs(),
