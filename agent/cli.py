@@ -115,8 +115,34 @@ def build_parser() -> OneLineParser:
     p.add_argument("--startup-timeout", default=60.0, type=_typed(_positive, "--startup-timeout"),
                    help="exit when nothing is heard from the vehicle for this long after start (s)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--key", default=None, metavar="PATH",
+                   help="fleet signing key file (fleet-key new PATH): sign and require MAVLink 2 signing")
+    p.add_argument("--ref-time-offset", default=0.0, type=_typed(_finite_seconds, "--ref-time-offset"),
+                   help="s added to our clock when computing the virtual leader (clock-offset studies)")
     add_impairment_options(p)
     return p
+
+
+def _finite_seconds(text, option):
+    import math
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: not a number") from None
+    if not math.isfinite(v) or abs(v) > 3600.0:
+        raise ValueError(f"{option} {text!r}: must be a finite number of seconds within +-3600")
+    return v
+
+
+def key_from_args(p, path):
+    """The key in ``--key PATH`` or None; a bad file is a one-line option error."""
+    if path is None:
+        return None
+    from simplant.signing import KeyFileError, load_key
+    try:
+        return load_key(path)
+    except KeyFileError as e:
+        p.error(f"--key {e}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         scn = load_scenario(a.scenario)
     except ScenarioError as e:
         p.error(f"--scenario {a.scenario!r}: {e}")
+    key = key_from_args(p, a.key)
     if a.sysid > scn.n_agents:
         p.error(f"--sysid {a.sysid}: scenario {scn.name!r} has {scn.n_agents} agents (ids 1..{scn.n_agents})")
     from agent.process import AgentConfig, AgentProcess, PolicyLoadError
@@ -138,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
                       policy=a.policy, impairment=imp, lockstep=a.lockstep, log_dir=a.log,
                       tlog=a.tlog, peer_radio=a.peer_radio, peer_port=a.peer_port, seed=a.seed,
                       duration=a.duration, silence_timeout=a.silence_timeout,
-                      startup_timeout=a.startup_timeout, quiet=a.quiet)
+                      startup_timeout=a.startup_timeout, quiet=a.quiet, key=key,
+                      ref_time_offset=a.ref_time_offset)
     try:
         proc = AgentProcess(cfg)
     except PolicyLoadError as e:

@@ -87,6 +87,8 @@ class VehicleLink:
         self.conn = mavutil.mavlink_connection(dev, baud=baud, source_system=self.sysid,
                                                source_component=compid, autoreconnect=True)
         self.mav = self.conn.mav
+        self.signing = None       # simplant.signing.LinkSigning (use_signing)
+        self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "replayed": 0}
         self.tlog = TlogWriter(tlog_path) if tlog_path else None
         if self.tlog is not None:
             self.mav.set_send_callback(lambda m: self.tlog.write(m.get_msgbuf()))
@@ -94,6 +96,11 @@ class VehicleLink:
 
     def fileno(self) -> int | None:
         return self.conn.fd
+
+    def use_signing(self, signing) -> None:
+        """Sign what we send and require signed packets from the vehicle (docs/network.md)."""
+        self.signing = signing
+        signing.attach(self.mav)
 
     def poll(self) -> list:
         """Every message waiting now (never blocks)."""
@@ -103,6 +110,8 @@ class VehicleLink:
             if m is None:
                 return out
             if m.get_type() == "BAD_DATA":
+                why = self.signing.classify(m) if self.signing is not None else None
+                self.rejected[why or "bad_data"] += 1
                 continue
             if self.tlog is not None:
                 self.tlog.write(m.get_msgbuf())

@@ -36,7 +36,8 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 ToNed = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 REJECT_REASONS = ("bad_data", "other_msg", "own_sysid", "unknown_sysid", "bad_value", "too_far",
-                  "future", "old", "duplicate")
+                  "future", "old", "duplicate", "unsigned", "bad_signature", "replayed")
+#: the last three only with a signing state (simplant/signing.py, docs/network.md)
 
 
 def default_to_ned(home: Sequence[float]) -> ToNed:
@@ -76,6 +77,7 @@ class PeerTable:
         self._pending: dict[int, tuple] = {}
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
+        self.signing = None    # simplant.signing.LinkSigning: require signed packets
 
     @property
     def m(self) -> int:
@@ -91,13 +93,18 @@ class PeerTable:
         accepted (``defer=False``: converted and gated now) or queued (``defer=True``: wait
         for :meth:`resolve`).
         """
-        parser = mavlink2.MAVLink(None)
-        parser.robust_parsing = True
+        if self.signing is not None:
+            parser = self.signing.parser()
+        else:
+            parser = mavlink2.MAVLink(None)
+            parser.robust_parsing = True
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some corrupt input even when robust
             self.rejected["bad_data"] += 1
             return 0
+        if parser.buf_len() > 0:               # a truncated frame at the end of the datagram
+            self.rejected["bad_data"] += 1
         queued = sum(self.update(m, now) for m in msgs)
         if defer or not queued:
             return queued
@@ -109,7 +116,8 @@ class PeerTable:
         """Check one decoded message at our vehicle time ``now`` (s); True when queued."""
         mtype = msg.get_type()
         if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
-            return self._reject("bad_data")
+            why = self.signing.classify(msg) if self.signing is not None and mtype == "BAD_DATA" else None
+            return self._reject(why or "bad_data")
         if mtype != "GLOBAL_POSITION_INT":
             return self._reject("other_msg")
         sysid = msg.get_srcSystem()

@@ -62,6 +62,8 @@ class AgentConfig:
     startup_timeout: float = 60.0
     quiet: bool = False
     home: tuple[float, float, float] | None = None
+    key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
+    ref_time_offset: float = 0.0         # s added to our clock for the virtual leader (docs/network.md)
 
 
 class AgentProcess:
@@ -94,6 +96,11 @@ class AgentProcess:
             self.vehicle.close()
             raise
         self.enc = make_encoder(cfg.sysid)
+        if cfg.key is not None:          # signed links (docs/network.md)
+            from simplant.signing import LINK_AGENT, LINK_PEER, LinkSigning
+            self.vehicle.use_signing(LinkSigning(cfg.key, LINK_AGENT))
+            self.peers.signing = LinkSigning(cfg.key, LINK_PEER)
+            self.peers.signing.attach(self.enc)     # our peer packets signed, theirs checked
         self._csv_file = None
         self._csv = None
         if self.log_dir is not None:
@@ -191,7 +198,7 @@ class AgentProcess:
         peer_pos, peer_valid = self.peers.arrays(t)
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
-        out = self.runner.step(t, pos, psi, peer_pos, peer_valid, dt)
+        out = self.runner.step(t + self.cfg.ref_time_offset, pos, psi, peer_pos, peer_valid, dt)
         self.t_last = t
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
         if self.cfg.lockstep:        # peers + marker before the setpoint (docs/sitl.md)
@@ -306,6 +313,9 @@ class AgentProcess:
                 "t_last": self.t_last, "peers": self.peers.counters(),
                 "impairment": self.imp.counters.as_dict() if self.imp else None,
                 "radio_sent": self.radio.sent, "radio_received": self.radio.received,
+                "vehicle_rejected": dict(self.vehicle.rejected),
+                "signing": None if self.cfg.key is None else {
+                    "vehicle": self.vehicle.signing.counters(), "peer": self.peers.signing.counters()},
                 "latency_us_p50": float(np.percentile(lat, 50)) if lat.size else None,
                 "latency_us_p99": float(np.percentile(lat, 99)) if lat.size else None,
                 "exit_code": self.exit_code,

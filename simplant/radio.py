@@ -25,8 +25,9 @@ from .mavlink_vehicle import mavlink
 
 
 class Radio:
-    def __init__(self, n: int, r_c: float):
+    def __init__(self, n: int, r_c: float, signing=None):
         self.n = int(n)
+        self.signing = signing                    # simplant.signing.LinkSigning or None
         self.r_c = float(r_c)
         if not self.r_c > 0:
             raise ValueError(f"radio range r_c = {r_c} must be > 0 (inf for unlimited)")
@@ -37,8 +38,11 @@ class Radio:
 
     def receive(self, data: bytes, addr) -> int:
         """Decode one datagram; queue the fleet's packets. Returns the number queued."""
-        parser = mavlink.MAVLink(None)
-        parser.robust_parsing = True
+        if self.signing is not None:
+            parser = self.signing.parser()
+        else:
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # pymavlink can raise on hostile bytes; never let it out
@@ -50,6 +54,8 @@ class Radio:
         for m in msgs:
             sysid = m.get_srcSystem()
             if m.get_type() == "BAD_DATA" or not 1 <= sysid <= self.n:
+                if self.signing is not None and m.get_type() == "BAD_DATA":
+                    self.signing.classify(m)
                 self.counts["rejected"] += 1
                 continue
             self.counts["rx"] += 1

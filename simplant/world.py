@@ -54,6 +54,7 @@ class WorldOptions:
     peer_wait: str = "marker"            # lockstep: "marker" (docs/sitl.md) or "setpoint" only
     home: tuple | None = None
     resend: float = 0.25                 # lockstep: wall s between repeats of t_k
+    key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
     epoch_us: int = field(default_factory=lambda: int(time.time() * 1e6))
 
 
@@ -123,8 +124,14 @@ class World:
             sysid=i + 1, home=self.home, setpoint_timeout=opts.setpoint_timeout, rates=dict(rates),
             max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i])
             for i in range(self.n)]
+        from .signing import LINK_AGENT, LINK_PEER, LINK_VEHICLE, LinkSigning
+        self.signing = [LinkSigning(opts.key, LINK_VEHICLE) for _ in self.vehicles] if opts.key else None
+        for veh, sg in zip(self.vehicles, self.signing or []):
+            sg.attach(veh.mav)   # signs what the vehicle sends, checks what its agent sends
+        self.gcs_signing = LinkSigning(opts.key, LINK_AGENT, sign_outgoing=False) if opts.key else None
         r_c = opts.radio_range if opts.radio_range is not None else scn.formation.r_c
-        self.radio = Radio(self.n, r_c) if opts.radio_port is not None else None
+        self.radio = Radio(self.n, r_c, signing=LinkSigning(opts.key, LINK_PEER, sign_outgoing=False)
+                           if opts.key else None) if opts.radio_port is not None else None
         self.prev_pos = pos.copy()
         self.answered = [False] * self.n
         self.links: list[_Link] = []
@@ -193,8 +200,11 @@ class World:
     def on_datagram(self, i: int, data: bytes) -> None:
         """Bytes that arrived for vehicle ``i``: parse, handle, answer; never raises."""
         veh = self.vehicles[i]
-        parser = mavlink.MAVLink(None)
-        parser.robust_parsing = True
+        if self.signing:
+            parser = self.signing[i].parser()
+        else:
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # hostile bytes may trip pymavlink's decoder
@@ -204,6 +214,8 @@ class World:
             veh.reject()  # truncated trailing packet
         for m in msgs:
             before = veh.counts["setpoints"]
+            if self.signing and m.get_type() == "BAD_DATA":
+                self.signing[i].classify(m)      # counted by cause, then rejected as bad data
             try:
                 replies = veh.handle(m, self.t_us)
             except Exception:
@@ -218,8 +230,11 @@ class World:
                 self._check_answered()
 
     def on_gcs_datagram(self, data: bytes) -> None:
-        parser = mavlink.MAVLink(None)
-        parser.robust_parsing = True
+        if self.gcs_signing is not None:
+            parser = self.gcs_signing.parser()
+        else:
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:
@@ -388,4 +403,8 @@ class World:
                           "commands": v.counts["commands"], "failsafe_events": v.counts["failsafe_events"],
                           "failsafe": v.failsafe} for v in self.vehicles],
             "radio": dict(self.radio.counts) if self.radio else None,
+            "signing": None if not self.signing else {
+                "vehicles": [sg.counters() for sg in self.signing],
+                "gcs": self.gcs_signing.counters(),
+                "radio": self.radio.signing.counters() if self.radio else None},
         }

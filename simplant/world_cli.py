@@ -76,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT (default: agent.geo.DEFAULT_HOME)")
     p.add_argument("--tlog-dir", default=None, help="write vehicle<sysid>.tlog files here")
     p.add_argument("--json", action="store_true", help="print a JSON summary on exit")
+    p.add_argument("--key", default=None, metavar="PATH",
+                   help="fleet signing key file (fleet-key new PATH): sign and require MAVLink 2 signing")
     return p
 
 
@@ -94,8 +96,15 @@ def make_world(args) -> World:
         raise ValueError(f"--radio-port {args.radio_port} collides with a vehicle port")
     if not (math.isfinite(args.speed) and args.speed >= 0):
         raise ValueError(f"--speed {args.speed} must be >= 0")
+    key = None
+    if args.key is not None:
+        from .signing import KeyFileError, load_key
+        try:
+            key = load_key(args.key)
+        except KeyFileError as e:
+            raise ValueError(f"--key {e}") from None
     scn = load_scenario(args.scenario)
-    opts = WorldOptions(n=args.n, lockstep=args.lockstep, host=args.host, base_port=args.base_port,
+    opts = WorldOptions(key=key, n=args.n, lockstep=args.lockstep, host=args.host, base_port=args.base_port,
                         port_step=args.port_step, radio_port=None if args.no_radio else args.radio_port,
                         radio_range=args.radio_range, gcs=args.gcs, setpoint_timeout=args.setpoint_timeout,
                         speed=args.speed, duration=args.duration, tlog_dir=args.tlog_dir,

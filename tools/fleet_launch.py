@@ -61,8 +61,21 @@ def build_parser() -> OneLineParser:
                    help="first vehicle port (default 14550 if free, else a free block)")
     p.add_argument("--free-ports", action="store_true",
                    help="pick random free ports instead of the docs' defaults 14550/15550/14600")
+    p.add_argument("--key", default=None, metavar="PATH",
+                   help="fleet signing key file (fleet-key new PATH), given to the world and every agent")
+    p.add_argument("--ref-time-offset", action="append", default=[], metavar="SYSID=S",
+                   type=_typed(_sysid_offset, "--ref-time-offset"),
+                   help="agent SYSID's virtual-leader clock runs S seconds ahead (repeatable)")
     add_impairment_options(p)
     return p
+
+
+def _sysid_offset(text, option):
+    from agent.cli import _finite_seconds
+    sid, sep, sec = str(text).partition("=")
+    if not sep or not sid.strip().isdigit() or not 1 <= int(sid) <= 255:
+        raise ValueError(f"{option} {text!r}: expected SYSID=SECONDS, e.g. 2=0.5")
+    return int(sid), _finite_seconds(sec, option)
 
 
 def _int_at_least(text, option, lo):
@@ -117,10 +130,14 @@ class Launch:
             common += ["--policy", a.policy]
         if a.lockstep:
             common.append("--lockstep")
+        if a.key:
+            common += ["--key", a.key]
+        offsets = dict(a.ref_time_offset)
         for i in range(n):
+            extra = ["--ref-time-offset", repr(offsets[i + 1])] if i + 1 in offsets else []
             c = procs.Child(f"agent{i + 1}", procs.python_module(
                 "agent.cli", "--connect", f"udpin:127.0.0.1:{ports['vehicles'][i]}", "--sysid", str(i + 1),
-                *common), out)
+                *common, *extra), out)
             self.children.append(c)
             self.agents.append(c)
         for c in self.agents:
@@ -131,6 +148,8 @@ class Launch:
                  "--gcs", f"udpout:127.0.0.1:{ports['gcs']}", "--duration", repr(self.duration),
                  "--tlog-dir", str(out / "tlog"), "--json", "--seed", str(a.seed)]
         wargv += ["--lockstep"] if a.lockstep else ["--speed", repr(a.speed)]
+        if a.key:
+            wargv += ["--key", a.key]
         self.world = procs.Child("world", procs.python_module("simplant.world_cli", *wargv), out)
         self.children.append(self.world)
         self.t0 = time.monotonic()
@@ -273,6 +292,13 @@ def main(argv: list[str] | None = None) -> int:
         scn = load_scenario(a.scenario)
     except ScenarioError as e:
         p.error(f"--scenario {a.scenario!r}: {e}")
+    if a.key:
+        from agent.cli import key_from_args
+        key_from_args(p, a.key)
+        a.key = str(Path(a.key).resolve())
+    for sid, _ in a.ref_time_offset:
+        if sid > a.n:
+            p.error(f"--ref-time-offset {sid}=...: no agent {sid} in a fleet of {a.n}")
     out = Path(a.out) if a.out else Path("runs") / time.strftime("fleet-%Y%m%d-%H%M%S")
     method = a.method or scn.guidance.method
     if a.n != scn.n_agents and method in ("hybrid", "decpomdp") and a.policy in (None, "default"):
