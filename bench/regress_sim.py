@@ -59,17 +59,27 @@ ARRAYS = ("t", "e", "d", "gt", "z", "s_s", "e_d", "action", "mode", "rt", "ref_p
           "x_bar", "sigma_pos")
 
 
+_PROBE = ("import sys, tools.sim.engine, agent.guidance, policy_solver.defaults, "
+          "policy_solver.formation, policy_solver.policy_file, simplant.yf22, simplant.zhang; "
+          "print('\\n'.join(sorted(m.__file__ for m in list(sys.modules.values()) "
+          "if getattr(m, '__file__', None))))")
+
+
 def _tree_key() -> str:
-    """Hash of every non-owned source/data file the simulator can read."""
-    h = hashlib.sha256(BASE.encode())
+    """Hash of the non-owned files the simulator reads: the modules it imports (found by
+    importing it in a child), the scenarios and the shipped policies."""
+    out = subprocess.run([sys.executable, "-c", _PROBE], check=True, capture_output=True, text=True,
+                         cwd=str(ROOT)).stdout.split()
+    files = {Path(f).resolve() for f in out if Path(f).resolve().is_relative_to(ROOT)}
+    files |= set((ROOT / "agent" / "scenarios").glob("*.toml"))
+    files |= set((ROOT / "policy_solver" / "data").glob("*.json"))
     skip = set(OWNED) | set(NEW)
-    for top in ("agent", "policy_solver", "simplant", "tools"):
-        for p in sorted((ROOT / top).rglob("*")):
-            rel = p.relative_to(ROOT).as_posix()
-            if p.is_file() and p.suffix in (".py", ".toml", ".json", ".dpomdp") and rel not in skip \
-                    and "__pycache__" not in rel:
-                h.update(rel.encode())
-                h.update(p.read_bytes())
+    h = hashlib.sha256(BASE.encode())
+    for p in sorted(files):
+        rel = p.relative_to(ROOT).as_posix()
+        if rel not in skip and not rel.startswith("bench/"):
+            h.update(rel.encode())
+            h.update(p.read_bytes())
     return h.hexdigest()[:16]
 
 

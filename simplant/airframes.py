@@ -119,6 +119,19 @@ class Airframe:
         """
         return rk4_step(self._f, X, self._prepare(U), dt)
 
+    def held_step(self, U: np.ndarray, dt: float):
+        """``X -> step(X, U, dt)`` for a command held over several plant steps.
+
+        The simulator flies one guidance command for guidance_dt / dt plant steps: the
+        command-only work (:meth:`_prepare`) is then done once per command instead of once
+        per step. Same arithmetic as :meth:`step`, so the same result bit for bit. A subclass
+        that overrides :meth:`step` (e.g. the JSBSim plant) is called through it.
+        """
+        if type(self).step is not Airframe.step:
+            return lambda X: self.step(X, U, dt)
+        f, P = self._f, self._prepare(U)
+        return lambda X: rk4_step(f, X, P, dt)
+
     def turn_rate_limit(self, v) -> np.ndarray:
         """Largest steady turn rate the autopilot can fly at speed ``v`` (rad/s)."""
         raise NotImplementedError
@@ -139,11 +152,18 @@ class Airframe:
 
         n' = v cos(gamma) cos(psi), e' = v cos(gamma) sin(psi), d' = -hdot with
         sin(gamma) = hdot / v (heading = course: no wind, no sideslip).
+
+        Written into ``dX[:, 0:3]`` with ``out=`` (no temporaries for the products); the
+        transcendental functions keep contiguous outputs, as their SIMD loops may depend
+        on the layout.
         """
-        vh = np.sqrt(np.maximum(v * v - hdot * hdot, 0.0))
-        dX[:, 0] = vh * np.cos(psi)
-        dX[:, 1] = vh * np.sin(psi)
-        dX[:, 2] = -hdot
+        vh = v * v
+        np.subtract(vh, hdot * hdot, out=vh)
+        np.maximum(vh, 0.0, out=vh)
+        np.sqrt(vh, out=vh)
+        np.multiply(vh, np.cos(psi), out=dX[:, 0])
+        np.multiply(vh, np.sin(psi), out=dX[:, 1])
+        np.negative(hdot, out=dX[:, 2])
 
     def _altitude_hold(self, h, hdot, h_cmd):
         """Second-order altitude hold (Beard & McLain ch. 9 altitude design model).

@@ -83,6 +83,13 @@ def draw_uniform(rng, B: int, per_row: int) -> np.ndarray:
     return rng.random((B, per_row))
 
 
+def _nonzero(sigma) -> bool:
+    """``np.any(sigma)`` for a float or an array, without the np.any dispatch per call."""
+    if isinstance(sigma, np.ndarray):
+        return bool(sigma.any())
+    return sigma != 0 if isinstance(sigma, float) else bool(np.any(sigma))
+
+
 @dataclass
 class SensorHold:
     """What the receiver holds between fixes: the last fix and when the next one is due."""
@@ -144,7 +151,7 @@ class Sensors:
         psi = np.asarray(psi, dtype=float)
         B = pos.shape[0]
         sp, sh = self.sigma_pos, self.sigma_psi
-        if np.any(sp) or np.any(sh):
+        if _nonzero(sp) or _nonzero(sh):
             n = draw_normal(rng, B, 4)
             pos_hat = pos + (sp if np.ndim(sp) == 0 else sp[:, None]) * n[:, 0:3]
             psi_hat = wrap_pi(psi + sh * n[:, 3])

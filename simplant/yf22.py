@@ -58,7 +58,12 @@ class YF22(Airframe):
         return X
 
     def _prepare(self, U: np.ndarray):
-        """Per-step command work: saturated v_c, omega_c / g, h_c, and lag bounds."""
+        """Per-command work: saturated v_c, omega_c / g, h_c, lag bounds, a scratch block.
+
+        The scratch ``C`` holds the three lag targets [v_c, phi_c, hdot_c]; its v_c column
+        is filled here once per command (it does not change between RK4 stages or plant
+        steps under a held command), the other two by every :meth:`_f` call.
+        """
         if getattr(self, "_lag_consts", None) is None:
             self._lag_consts = (
                 np.array([1.0 / self._tau_v, 1.0 / self._tau_phi, 1.0 / self._tau_h]),
@@ -66,7 +71,9 @@ class YF22(Airframe):
                 np.array([self._a_max, self._p_max, np.inf]))
         v_c = np.minimum(np.maximum(U[:, 0], self._v_min), self._v_max)
         w_c = np.minimum(np.maximum(U[:, 1], -self._omega_max), self._omega_max)
-        return v_c, w_c * (1.0 / G), U[:, 2]
+        C = np.empty((U.shape[0], 3))
+        C[:, 0] = v_c
+        return w_c * (1.0 / G), U[:, 2], C, C[:, 1], C[:, 2]
 
     def _f(self, X: np.ndarray, P) -> np.ndarray:
         """dX/dt of the closed loop (module docstring equations).
@@ -74,18 +81,26 @@ class YF22(Airframe):
         The three first-order holds (airspeed, roll, climb rate) are evaluated as one block:
         [v', phi', hddot] = sat(([v_c, phi_c, hdot_c] - [v, phi, hdot]) / tau, lo, hi).
         """
-        v_c, w_g, h_c = P
+        w_g, h_c, C, phi_c, hdot_c = P
         inv_tau, lo, hi = self._lag_consts
-        psi, v, phi, hdot = X[:, 3], X[:, 4], X[:, 5], X[:, 6]
+        v, phi = X[:, 4], X[:, 5]
         pm, hm = self._phi_max, self._hdot_max
-        C = np.empty((X.shape[0], 3))
-        C[:, 0] = v_c
-        C[:, 1] = np.minimum(np.maximum(np.arctan(v * w_g), -pm), pm)
-        C[:, 2] = np.minimum(np.maximum(self._k_h * (h_c + X[:, 2]), -hm), hm)
+        a = np.arctan(v * w_g)                       # phi_c = sat(atan(v omega_c / g), +-phi_max)
+        np.maximum(a, -pm, out=a)
+        np.minimum(a, pm, out=phi_c)
+        b = h_c + X[:, 2]                            # hdot_c = sat(k_h (h_c - h), +-hdot_max)
+        np.multiply(self._k_h, b, out=b)
+        np.maximum(b, -hm, out=b)
+        np.minimum(b, hm, out=hdot_c)
         dX = np.empty_like(X)
-        self._kinematics(dX, psi, v, hdot)
-        dX[:, 3] = G * np.tan(phi) / v
-        dX[:, 4:7] = np.minimum(np.maximum((C - X[:, 4:7]) * inv_tau, lo), hi)
+        self._kinematics(dX, X[:, 3], v, X[:, 6])
+        r = np.tan(phi)                              # psi' = g tan(phi) / v
+        np.multiply(G, r, out=r)
+        np.divide(r, v, out=dX[:, 3])
+        lag = C - X[:, 4:7]
+        np.multiply(lag, inv_tau, out=lag)
+        np.maximum(lag, lo, out=lag)
+        np.minimum(lag, hi, out=dX[:, 4:7])
         return dX
 
     def outputs(self, X: np.ndarray) -> dict:

@@ -58,13 +58,17 @@ class Zhang(Airframe):
     def _f(self, X: np.ndarray, P) -> np.ndarray:
         """dX/dt of the lagged unicycle (module docstring equations)."""
         v_c, w_c, h_c = P
-        psi, v, w, hdot = X[:, 3], X[:, 4], X[:, 5], X[:, 6]
+        v, w, hdot = X[:, 4], X[:, 5], X[:, 6]
         am = self._a_max
         dX = np.empty_like(X)
-        self._kinematics(dX, psi, v, hdot)
+        self._kinematics(dX, X[:, 3], v, hdot)
         dX[:, 3] = w
-        dX[:, 4] = np.minimum(np.maximum((v_c - v) * (1.0 / self._tau_v), -am), am)
-        dX[:, 5] = (w_c - w) * (1.0 / self._tau_w)
+        a = v_c - v
+        np.multiply(a, 1.0 / self._tau_v, out=a)
+        np.maximum(a, -am, out=a)
+        np.minimum(a, am, out=dX[:, 4])
+        a = w_c - w
+        np.multiply(a, 1.0 / self._tau_w, out=dX[:, 5])
         dX[:, 6] = self._altitude_hold(-X[:, 2], hdot, h_c)
         return dX
 

@@ -31,6 +31,8 @@ from . import guidance_api
 from .metrics import MetricParams, pair_distances, pairs, summarize
 from .network import PeerNetwork
 
+_CHUNK = 256   # guidance steps per chunk of precomputed inputs / deferred error rows
+
 REC_KEYS = ("pos", "pos_hat", "psi", "psi_hat", "v", "omega", "phi", "v_cmd", "omega_cmd",
             "alt_cmd", "e_psi")
 
@@ -116,18 +118,24 @@ def prepare_scenario(scenario, method=None, duration=None) -> Scenario:
 def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
              sigma_pos=None, sigma_psi=None, duration: float | None = None,
              first_run: int = 0, record_dt: float = 0.1, policy=None,
-             progress: bool = False, guidance_impl=None) -> SimResult:
+             progress: bool = False, guidance_impl=None, workers: int = 1) -> SimResult:
     """Fly ``runs`` independent runs of ``scenario`` (name, path or Scenario) in one batch.
 
     ``sigma_pos`` / ``sigma_psi`` (scalar or one per run) override the scenario's sensors;
     ``record_dt`` (a multiple of guidance_dt) decimates the figure channels; ``policy`` is
     passed to the guidance (default: the scenario's policy file); ``guidance_impl="stub"``
     flies :class:`tools.sim.guidance_api.StubGuidance` instead of ``agent.guidance``.
+    ``workers > 1`` splits the runs into that many contiguous chunks flown in child processes
+    (:func:`simulate_parallel`); the result is the same, bit for bit, as ``workers=1``.
     """
     scn = prepare_scenario(scenario, method, duration)
     R, N = int(runs), scn.n_agents
     if R < 1:
         raise ValueError(f"runs = {runs} must be >= 1")
+    if int(workers) > 1 and R > 1:
+        return simulate_parallel(scn, runs=R, seed=seed, sigma_pos=sigma_pos, sigma_psi=sigma_psi,
+                                 first_run=first_run, record_dt=record_dt, policy=policy,
+                                 guidance_impl=guidance_impl, workers=int(workers))
     B, dt, gdt = R * N, scn.dt, scn.guidance_dt
     ratio = int(round(gdt / dt))
     nsteps = int(round(scn.duration / dt))
@@ -154,31 +162,48 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     gd = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy, guidance_impl)
 
     P = len(pairs(N))
-    e = np.empty((R, nsteps + 1, N), np.float32)
-    d = np.empty((R, nsteps + 1, P), np.float32)
-    z = np.empty((R, n_g, N), np.int8)
-    s_s = np.empty((R, n_g, N), np.int8)
-    e_d = np.empty((R, n_g, N), np.float32)
-    act = np.empty((R, n_g, N), np.int8)
-    mode = np.full((R, n_g, N), -1, np.int8)
+    T = nsteps + 1
     n_rec = -(-n_g // rec_every)
-    rec = {k: np.empty((R, n_rec, N, 3) if k in ("pos", "pos_hat") else (R, n_rec, N), np.float32)
-           for k in REC_KEYS}
+    # time-major buffers (one row per step: a single write per step), transposed at the end
+    e_tm = np.empty((T, R, N), np.float32)
+    d_tm = np.empty((T, R, P), np.float32)
+    z_tm = np.empty((n_g, B), np.int8)
+    s_tm = np.empty((n_g, B), np.int8)
+    ed_tm = np.empty((n_g, B), np.float32)
+    act_tm = np.empty((n_g, B), np.int8)
+    mode_tm = np.full((n_g, B), -1, np.int8)
+    rec_tm = {k: np.empty((n_rec, B, 3) if k in ("pos", "pos_hat") else (n_rec, B), np.float32)
+              for k in REC_KEYS}
     ii, jj = np.triu_indices(N, k=1)
 
-    def errors(i, pos):
-        p = pos.reshape(R, N, 3)
-        dx = x_bar[i] - p[:, :, :2]
-        e[:, i] = np.hypot(dx[..., 0], dx[..., 1])
-        dd = p[:, ii] - p[:, jj]
-        d[:, i] = np.sqrt(np.einsum("rpk,rpk->rp", dd, dd))
+    # true positions of every plant step since the last flush; e and d are computed from
+    # them a chunk at a time (same element-wise arithmetic as one step at a time)
+    chunk = _CHUNK
+    pos_buf = np.empty((chunk * ratio + 1, B, 3))
+    n_buf = 0
+    i_buf = 0                                                        # plant index of pos_buf[0]
+
+    def flush():
+        nonlocal n_buf, i_buf
+        if n_buf:
+            p = pos_buf[:n_buf].reshape(n_buf, R, N, 3)
+            dx = x_bar[i_buf:i_buf + n_buf, None] - p[..., :2]
+            e_tm[i_buf:i_buf + n_buf] = np.hypot(dx[..., 0], dx[..., 1])
+            dd = p[:, :, ii] - p[:, :, jj]
+            d_tm[i_buf:i_buf + n_buf] = np.sqrt(np.einsum("trpk,trpk->trp", dd, dd))
+            i_buf += n_buf
+            n_buf = 0
 
     held = None
     clock = time.perf_counter
     t_guid = t_plant = 0.0
     wall0 = time.perf_counter()
-    errors(0, X[:, 0:3])
-    tiles = (R, 1)
+    pos_buf[0] = X[:, 0:3]
+    n_buf = 1
+    gstep = gd.step_batched if gd.batched else None
+    # the reference and the formation offsets per guidance step, B rows each, a chunk at a
+    # time (every row is handed to the guidance once and never reused)
+    ref_rows = None
     it = range(n_g)
     if progress:
         from tqdm import tqdm
@@ -186,25 +211,37 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     for k in it:
         i0 = k * ratio
         tk = t[i0]
+        jc = k % chunk
+        if jc == 0:
+            gi = np.arange(k, min(k + chunk, n_g)) * ratio
+            if gstep is not None:
+                ref_rows = (np.broadcast_to(ref.pos[gi][:, None, :], (gi.size, B, 3)),
+                            np.repeat(ref.psi[gi][:, None], B, axis=1),
+                            np.repeat(ref.v[gi][:, None], B, axis=1),
+                            np.repeat(ref.omega[gi][:, None], B, axis=1))
+            f_rows = np.tile(f_t[gi], (1, R, 1))
         y = af.outputs(X)
         pos_hat, psi_hat, held = sensors.measure(sens_rng, tk, y["pos"], y["psi"], held)
         net.deliver(k)
         peer_pos, peer_valid = net.view(tk)
         c0 = clock()
-        out = gd.step(tk, pos_hat, psi_hat, peer_pos, peer_valid, ref.pos[i0], ref.psi[i0],
-                      ref.v[i0], ref.omega[i0], np.tile(f_t[i0], tiles))
+        if gstep is not None:
+            out = gstep(tk, pos_hat, psi_hat, peer_pos, peer_valid, ref_rows[0][jc], ref_rows[1][jc],
+                        ref_rows[2][jc], ref_rows[3][jc], f_rows[jc])
+        else:
+            out = gd.step(tk, pos_hat, psi_hat, peer_pos, peer_valid, ref.pos[i0], ref.psi[i0],
+                          ref.v[i0], ref.omega[i0], f_rows[jc])
         c1 = clock()
         t_guid += c1 - c0
         net.send(k, tk, pos_hat, y["pos"])
-        z[:, k] = out.z.reshape(R, N)
-        s_s[:, k] = out.s_s.reshape(R, N)
-        e_d[:, k] = out.e_d.reshape(R, N)
+        z_tm[k] = out.z
+        s_tm[k] = out.s_s
+        ed_tm[k] = out.e_d
         a = getattr(out, "action", None)
-        act[:, k] = -1 if a is None else np.asarray(a).reshape(R, N)
+        act_tm[k] = -1 if a is None else a
         md = getattr(out, "mode", None)
         if md is not None:
-            mode[:, k] = np.asarray(md).reshape(R, N)
-        U = np.stack([out.v_cmd, out.omega_cmd, out.alt_cmd], axis=1)
+            mode_tm[k] = md
         if k % rec_every == 0:
             j = k // rec_every
             for key, val in (("pos", y["pos"]), ("pos_hat", pos_hat), ("psi", y["psi"]),
@@ -212,13 +249,31 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                              ("phi", y["phi"]), ("v_cmd", out.v_cmd),
                              ("omega_cmd", out.omega_cmd), ("alt_cmd", out.alt_cmd),
                              ("e_psi", out.e_psi)):
-                rec[key][:, j] = np.asarray(val).reshape(rec[key].shape[:1] + rec[key].shape[2:])
+                rec_tm[key][j] = val
         c0 = clock()
+        fly = af.held_step(np.array([out.v_cmd, out.omega_cmd, out.alt_cmd], dtype=float).T, dt)
         for s in range(min(ratio, nsteps - i0)):
-            X = af.step(X, U, dt)
-            errors(i0 + s + 1, X[:, 0:3])
+            X = fly(X)
+            pos_buf[n_buf] = X[:, 0:3]
+            n_buf += 1
+        if n_buf > chunk * ratio - ratio:
+            flush()
         t_plant += clock() - c0
+    c0 = clock()
+    flush()
+    t_plant += clock() - c0
     wall = time.perf_counter() - wall0
+
+    def runs_first(a, split=True):
+        """Time-major (steps, B, ...) [or (steps, R, K) with split=False] -> (R, steps, N, ...)."""
+        if split:
+            a = a.reshape(a.shape[0], R, N, *a.shape[2:])
+        return np.ascontiguousarray(np.swapaxes(a, 0, 1))
+
+    e, d = runs_first(e_tm, False), runs_first(d_tm, False)
+    del e_tm, d_tm
+    z, s_s, e_d, act, mode = (runs_first(a) for a in (z_tm, s_tm, ed_tm, act_tm, mode_tm))
+    rec = {k: runs_first(v) for k, v in rec_tm.items()}
     ridx = np.arange(n_rec) * rec_every * ratio
     return SimResult(scenario=scn, method=scn.guidance.method, seed=int(seed), first_run=first_run,
                      sigma_pos=sp, t=t, e=e, d=d, gt=t[np.arange(n_g) * ratio], z=z, s_s=s_s,
@@ -227,3 +282,56 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                      timing={"guidance": t_guid, "plant": t_plant,
                              "sensors_network_rec": wall - t_guid - t_plant},
                      net_stats={"sent": net.sent, "delivered": net.delivered})
+
+
+def _simulate_chunk(kw: dict) -> SimResult:
+    return simulate(**kw)
+
+
+def simulate_parallel(scenario, runs: int, workers: int = 2, seed: int = 0, sigma_pos=None,
+                      sigma_psi=None, first_run: int = 0, **kw) -> SimResult:
+    """:func:`simulate` with the runs split into ``workers`` contiguous chunks, one process each.
+
+    Run r of the batch uses the streams of run ``first_run + r`` whatever chunk flies it, and
+    a batch equals its runs flown one by one, so the joined result equals ``simulate(...,
+    workers=1)`` bit for bit. ``wall_s`` is the parent's wall time (process start, transfer
+    and join included); ``timing`` sums the children's splits.
+    """
+    import multiprocessing as mp
+
+    scn = prepare_scenario(scenario)
+    R = int(runs)
+    sp = _per_run(scn.sensors.sigma_pos if sigma_pos is None else sigma_pos, R, "sigma_pos")
+    sh = _per_run(scn.sensors.sigma_psi if sigma_psi is None else sigma_psi, R, "sigma_psi")
+    bounds = np.linspace(0, R, min(int(workers), R) + 1).round().astype(int)
+    jobs = [dict(scenario=scn, runs=int(b - a), seed=seed, sigma_pos=sp[a:b], sigma_psi=sh[a:b],
+                 first_run=first_run + int(a), workers=1, **kw)
+            for a, b in zip(bounds[:-1], bounds[1:])]
+    wall0 = time.perf_counter()
+    methods = mp.get_all_start_methods()
+    ctx = mp.get_context("fork" if "fork" in methods else None)
+    with ctx.Pool(len(jobs)) as pool:
+        parts = pool.map(_simulate_chunk, jobs, chunksize=1)
+    return join_results(parts, wall=time.perf_counter() - wall0)
+
+
+def join_results(parts: list[SimResult], wall: float | None = None) -> SimResult:
+    """Concatenate SimResults of consecutive run chunks (same scenario and settings)."""
+    first = parts[0]
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts], axis=0)
+    modes = [p.mode for p in parts]
+    if all(m is None for m in modes):
+        mode = None
+    else:
+        mode = np.concatenate([np.full(p.z.shape, -1, np.int8) if m is None else m
+                               for p, m in zip(parts, modes)], axis=0)
+    timing = {k: sum(p.timing.get(k, 0.0) for p in parts) for k in first.timing}
+    net = {k: sum(p.net_stats.get(k, 0) for p in parts) for k in first.net_stats}
+    return SimResult(scenario=first.scenario, method=first.method, seed=first.seed,
+                     first_run=first.first_run, sigma_pos=cat("sigma_pos"), t=first.t, e=cat("e"),
+                     d=cat("d"), gt=first.gt, z=cat("z"), s_s=cat("s_s"), e_d=cat("e_d"),
+                     action=cat("action"), rt=first.rt,
+                     rec={k: np.concatenate([p.rec[k] for p in parts], axis=0) for k in first.rec},
+                     mode=mode, ref_pos=first.ref_pos, ref_psi=first.ref_psi, x_bar=first.x_bar,
+                     wall_s=sum(p.wall_s for p in parts) if wall is None else wall,
+                     timing=timing, net_stats=net)

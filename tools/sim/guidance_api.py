@@ -67,10 +67,12 @@ class Guidance:
     def __init__(self, scn, B: int, agent_index: np.ndarray, X0: np.ndarray, airframe,
                  policy=None, impl=None):
         self.scn, self.B = scn, B
+        self.batched = False     # True: step_batched takes the reference as (B, ...) rows
         if impl == "stub":
             self._stub = StubGuidance(scn)
             return
         self._stub = None
+        self.batched = True
         g = importlib.import_module("agent.guidance") if impl is None else impl
         self.g = g
         y = airframe.outputs(X0)
@@ -88,6 +90,7 @@ class Guidance:
         self.state = g.init_guidance(self.params, B, np.asarray(agent_index), y["v"].copy(),
                                      y["omega"].copy())
         self._inputs = g.GuidanceInputs
+        self._dt = scn.guidance_dt
 
     def step(self, t, pos, psi, peer_pos, peer_valid, ref_pos, ref_psi, v_r, omega_r, f):
         """One guidance period for every row; returns the contract's ``GuidanceOutput``."""
@@ -99,4 +102,13 @@ class Guidance:
                            v_r=np.full(B, v_r), omega_r=np.full(B, omega_r), f=f)
         self.state, out = self.g.guidance_step(self.params, self.policy, self.state, inp,
                                                self.scn.guidance_dt)
+        return out
+
+    def step_batched(self, t, pos, psi, peer_pos, peer_valid, ref_pos, ref_psi, v_r, omega_r, f):
+        """:meth:`step` with the reference already given per row: ``ref_pos (B, 3)``,
+        ``ref_psi``, ``v_r``, ``omega_r`` ``(B,)`` (fresh arrays or read-only views)."""
+        inp = self._inputs(t=float(t), pos=pos, psi=psi, peer_pos=peer_pos, peer_valid=peer_valid,
+                           ref_pos=ref_pos, ref_psi=ref_psi, v_r=v_r, omega_r=omega_r, f=f)
+        self.state, out = self.g.guidance_step(self.params, self.policy, self.state, inp,
+                                               self._dt)
         return out
