@@ -120,6 +120,8 @@ def build_parser() -> OneLineParser:
     p.add_argument("--ref-time-offset", default=0.0, type=_typed(_finite_seconds, "--ref-time-offset"),
                    help="s added to our clock when computing the virtual leader (clock-offset studies)")
     add_impairment_options(p)
+    from agent.adapters.options import add_hardware_options
+    add_hardware_options(p)             # --autopilot, safety gates, --time-source (docs/hardware.md)
     return p
 
 
@@ -167,6 +169,11 @@ def main(argv: list[str] | None = None) -> int:
                       duration=a.duration, silence_timeout=a.silence_timeout,
                       startup_timeout=a.startup_timeout, quiet=a.quiet, key=key,
                       ref_time_offset=a.ref_time_offset)
+    from agent.adapters.options import hardware_from_args
+    try:
+        cfg.hardware = hardware_from_args(a)
+    except ValueError as e:
+        p.error(str(e))
     try:
         proc = AgentProcess(cfg)
     except PolicyLoadError as e:

@@ -127,6 +127,12 @@ class VehicleLink:
             float(omega_cmd))
         self.sent += 1
 
+    def send(self, msg) -> None:
+        """Send one pymavlink message (an adapter's output, agent/adapters/) through this link's
+        encoder: header, sequence number and signing (use_signing) as for every packet we send."""
+        self.mav.send(msg)
+        self.sent += 1
+
     def send_heartbeat(self, state: int = mavlink.MAV_STATE_ACTIVE) -> None:
         self.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
                                 0, 0, state)

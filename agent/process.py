@@ -64,6 +64,7 @@ class AgentConfig:
     home: tuple[float, float, float] | None = None
     key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
     ref_time_offset: float = 0.0         # s added to our clock for the virtual leader (docs/network.md)
+    hardware: object = None              # agent.adapters.control.HardwareOptions; None: defaults
 
 
 class AgentProcess:
@@ -96,6 +97,13 @@ class AgentProcess:
             self.vehicle.close()
             raise
         self.enc = make_encoder(cfg.sysid)
+        from agent.adapters import limits_from_scenario
+        from agent.adapters.control import HardwareControl, HardwareOptions
+        hw = cfg.hardware or HardwareOptions()
+        if hw.limits is None:
+            hw.limits = limits_from_scenario(scn, home_alt=self.home[2])
+        self.hw = HardwareControl(hw, cfg.sysid, self.vehicle, self._say, lockstep=cfg.lockstep,
+                                  grid_dt=float(scn.dt))   # docs/hardware.md: adapters, gates, clock
         if cfg.key is not None:          # signed links (docs/network.md)
             from simplant.signing import LINK_AGENT, LINK_PEER, LinkSigning
             self.vehicle.use_signing(LinkSigning(cfg.key, LINK_AGENT))
@@ -129,6 +137,12 @@ class AgentProcess:
             print(f"uav-agent[{self.cfg.sysid}]: {text}", file=sys.stderr, flush=True)
 
     def _fail(self, exc: BaseException) -> None:
+        hw = getattr(self, "hw", None)
+        if hw is not None:
+            try:
+                hw.handback(("internal error",))
+            except Exception:  # noqa: BLE001 - the error being reported matters more
+                pass
         if self.error is None:
             self.error = exc
             self.exit_code = 1
@@ -152,6 +166,7 @@ class AgentProcess:
                 if self.last_rx is None:
                     self._first_contact()
                 self.last_rx = time.monotonic()
+                self.hw.observe(m)
                 mt = m.get_type()
                 if mt == "ATTITUDE":
                     self.att = m
@@ -173,7 +188,7 @@ class AgentProcess:
         t = gpi.time_boot_ms * 1e-3
         if self.t_last is not None and t < self.t_last + (0.5 if self.cfg.lockstep else 0.9) * self.gdt:
             if self.cfg.lockstep and self._last_sp is not None and gpi.time_boot_ms == self._last_sp[0]:
-                self.vehicle.send_setpoint(*self._last_sp)   # the world repeats t_k: answer again
+                self.hw.resend_last()                        # the world repeats t_k: answer again
             return                                   # faster than the guidance rate, or a repeat
         self.step(gpi, t_rx)
 
@@ -195,18 +210,24 @@ class AgentProcess:
         self.radio.drain(lambda d: self.peers.feed_bytes(d, t, defer=True))
         # one geodesy call for our fix and every peer estimate received since the last step
         pos = self.peers.resolve(own_geo=(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3))
+        if not self.hw.ready(pos):       # safety gates (agent/safety.py): no setpoint yet
+            if self.hw.state == "released":
+                self._request_stop(self.hw.exit_code)
+            return
         peer_pos, peer_valid = self.peers.arrays(t)
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
-        out = self.runner.step(t + self.cfg.ref_time_offset, pos, psi, peer_pos, peer_valid, dt)
+        t_ref = self.hw.leader_time(t_ms, t)     # --time-source (docs/hardware.md, "Time")
+        out = self.runner.step(t_ref + self.cfg.ref_time_offset, pos, psi, peer_pos, peer_valid, dt)
         self.t_last = t
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
+        vst = self.hw.vehicle_state(gpi, pos, psi)
         if self.cfg.lockstep:        # peers + marker before the setpoint (docs/sitl.md)
             self._broadcast(gpi, t)
-            self.vehicle.send_setpoint(*self._last_sp)
+            self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
         else:                        # real time: the setpoint first, it is the latency path
-            self.vehicle.send_setpoint(*self._last_sp)
+            self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
             self._broadcast(gpi, t)
         self.latencies.append(lat_s)
@@ -280,6 +301,13 @@ class AgentProcess:
                     self._say(f"no message from vehicle {self.cfg.sysid} within "
                               f"{self.cfg.startup_timeout:g} s; exiting")
                     self._request_stop(3)
+            verdict = self.hw.check(now)
+            if verdict is not None:          # safety monitor (agent/safety.py)
+                action, reasons = verdict
+                (self.hw.release if action == "release" else self.hw.handback)(reasons)
+                self._request_stop(5 if action == "handback" else 0)
+            if self.last_rx is None:
+                pass
             elif now - self.last_rx > self.cfg.silence_timeout:
                 self._say(f"vehicle silent for {self.cfg.silence_timeout:g} s; exiting")
                 self._request_stop()

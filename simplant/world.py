@@ -56,6 +56,7 @@ class WorldOptions:
     resend: float = 0.25                 # lockstep: wall s between repeats of t_k
     key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
     epoch_us: int = field(default_factory=lambda: int(time.time() * 1e6))
+    autopilot: str | tuple = "generic"   # personality of every vehicle, or one per vehicle (docs/hardware.md)
 
 
 def fleet_initial(scn, n: int):
@@ -120,9 +121,17 @@ class World:
         rates = dict(DEFAULT_RATES)
         rates[GPI] = 1.0 / scn.guidance_dt
         alt0 = -pos[:, 2]
-        self.vehicles = [MavlinkVehicle(VehicleConfig(
+        from .personalities import make_vehicle
+        kinds = ([opts.autopilot] * self.n if isinstance(opts.autopilot, str) else list(opts.autopilot))
+        if len(kinds) != self.n:
+            raise ValueError(f"autopilot: {len(kinds)} personalities for {self.n} vehicles")
+        lim = {"v_min": getattr(self.af, "params", {}).get("v_min", 25.0),
+               "v_max": getattr(self.af, "params", {}).get("v_max", 60.0),
+               "roll_max": getattr(self.af, "params", {}).get("phi_max", math.radians(45.0))}
+        self.vehicles = [make_vehicle(kinds[i], VehicleConfig(
             sysid=i + 1, home=self.home, setpoint_timeout=opts.setpoint_timeout, rates=dict(rates),
-            max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i])
+            max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i],
+            pos0=(pos[i, 0], pos[i, 1]), limits=lim)
             for i in range(self.n)]
         from .signing import LINK_AGENT, LINK_PEER, LINK_VEHICLE, LinkSigning
         self.signing = [LinkSigning(opts.key, LINK_VEHICLE) for _ in self.vehicles] if opts.key else None

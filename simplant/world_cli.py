@@ -54,6 +54,15 @@ def _home(text: str) -> tuple:
     return lat, lon, alt
 
 
+def _autopilots(text: str):
+    from .personalities import KINDS
+    kinds = [k.strip() for k in text.split(",")]
+    bad = [k for k in kinds if k not in KINDS]
+    if bad or not kinds:
+        raise argparse.ArgumentTypeError(f"--autopilot {text!r}: expected {' | '.join(KINDS)} (comma list per vehicle)")
+    return kinds[0] if len(kinds) == 1 else tuple(kinds)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="simplant-world", description="N emulated fixed-wing autopilots (MAVLink 2 over UDP)")
     p.add_argument("--n", type=int, default=3, help="number of vehicles (system ids 1..n)")
@@ -76,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT (default: agent.geo.DEFAULT_HOME)")
     p.add_argument("--tlog-dir", default=None, help="write vehicle<sysid>.tlog files here")
     p.add_argument("--json", action="store_true", help="print a JSON summary on exit")
+    p.add_argument("--autopilot", type=_autopilots, default="generic",
+                   help="vehicle personality: generic | ardupilot | px4, or one per vehicle "
+                        "(comma-separated), docs/hardware.md")
     p.add_argument("--key", default=None, metavar="PATH",
                    help="fleet signing key file (fleet-key new PATH): sign and require MAVLink 2 signing")
     return p
@@ -104,7 +116,9 @@ def make_world(args) -> World:
         except KeyFileError as e:
             raise ValueError(f"--key {e}") from None
     scn = load_scenario(args.scenario)
-    opts = WorldOptions(key=key, n=args.n, lockstep=args.lockstep, host=args.host, base_port=args.base_port,
+    if not isinstance(args.autopilot, str) and len(args.autopilot) != args.n:
+        raise ValueError(f"--autopilot: {len(args.autopilot)} personalities for --n {args.n}")
+    opts = WorldOptions(autopilot=args.autopilot, key=key, n=args.n, lockstep=args.lockstep, host=args.host, base_port=args.base_port,
                         port_step=args.port_step, radio_port=None if args.no_radio else args.radio_port,
                         radio_range=args.radio_range, gcs=args.gcs, setpoint_timeout=args.setpoint_timeout,
                         speed=args.speed, duration=args.duration, tlog_dir=args.tlog_dir,

@@ -63,6 +63,9 @@ def build_parser() -> OneLineParser:
                    help="pick random free ports instead of the docs' defaults 14550/15550/14600")
     p.add_argument("--key", default=None, metavar="PATH",
                    help="fleet signing key file (fleet-key new PATH), given to the world and every agent")
+    p.add_argument("--autopilot", default="generic", choices=("generic", "ardupilot", "px4"),
+                   help="personality of the emulated vehicles; the agents pick their adapter from "
+                        "its HEARTBEAT (docs/hardware.md)")
     p.add_argument("--ref-time-offset", action="append", default=[], metavar="SYSID=S",
                    type=_typed(_sysid_offset, "--ref-time-offset"),
                    help="agent SYSID's virtual-leader clock runs S seconds ahead (repeatable)")
@@ -150,6 +153,8 @@ class Launch:
         wargv += ["--lockstep"] if a.lockstep else ["--speed", repr(a.speed)]
         if a.key:
             wargv += ["--key", a.key]
+        if getattr(a, "autopilot", "generic") != "generic":
+            wargv += ["--autopilot", a.autopilot]
         self.world = procs.Child("world", procs.python_module("simplant.world_cli", *wargv), out)
         self.children.append(self.world)
         self.t0 = time.monotonic()
