@@ -1,0 +1,151 @@
+"""Every experiment of the reproduction as a small declarative spec (docs/reproduce.md).
+
+An :class:`Experiment` names a shipped scenario, the variants flown (method / horizon /
+overrides), an optional sweep and the metrics its table or figure shows. A sweep over
+``sigma_pos`` / ``sigma_psi`` is a *run axis*: its points share one scenario and are batched
+into one vectorised ``simulate(runs=...)`` call; a sweep over ``r_r`` or ``n_agents`` is a
+*scenario axis*: one scenario per value. ``reps`` replicates every point with independent
+random streams (confidence intervals). Adding an experiment is a few lines in
+:data:`EXPERIMENTS`; the profile (full / quick / tiny) picks the sweep values and flight
+lengths.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+RUN_AXES = ("sigma_pos", "sigma_psi")
+SCENARIO_AXES = ("r_r", "n_agents")
+
+
+@dataclass(frozen=True)
+class Variant:
+    label: str
+    method: str | None = None          # None: the scenario's method
+    horizon: int | None = None         # None: the scenario's guidance.horizon
+    overrides: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    param: str                          # one of RUN_AXES + SCENARIO_AXES
+    full: tuple
+    quick: tuple
+    tiny: tuple
+
+    def values(self, profile: str) -> tuple:
+        return tuple(getattr(self, profile))
+
+    @property
+    def batched(self) -> bool:
+        return self.param in RUN_AXES
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    title: str
+    scenario: str
+    paper: str                          # where in the paper
+    variants: tuple = (Variant("hybrid", "hybrid"),)
+    overrides: dict = field(default_factory=dict)
+    sweep: Sweep | None = None
+    reps: dict = field(default_factory=lambda: {"full": 1, "quick": 1, "tiny": 1})
+    metrics: tuple = ()
+    figures: bool = False               # per-flight figures of each variant's nominal run
+    start_on_places: bool = False       # fleet starts on its formation places (any profile)
+
+
+@dataclass(frozen=True)
+class Profile:
+    """How big a reproduction is. ``flights``: per-scenario overrides that shorten flights
+    (quick/tiny also start the fleet on its places so a short flight is past its transient)."""
+    name: str
+    flights: dict
+    start_on_places: bool
+    restarts: int                       # JESP restarts (Sec. 5.1 table, policies for N != 3)
+    chunk: int                          # max runs per simulate() call
+
+
+def _lin(a, b, n):
+    return tuple(float(x) for x in np.round(np.linspace(a, b, n), 10))
+
+
+SIGMA = Sweep("sigma_pos", _lin(0, 2, 101), _lin(0, 2, 11), (0.0, 1.0))
+HYBRID = Variant("hybrid", "hybrid")
+PID = Variant("pid", "pid")
+HEUR = Variant("heuristic", "heuristic")
+DEC = Variant("decpomdp", "decpomdp")
+H2 = Variant("h2", "hybrid", horizon=2)
+H3 = Variant("h3", "hybrid", horizon=3)
+
+PROFILES = {
+    "full": Profile("full", {}, False, 20, 26),
+    "quick": Profile("quick", {
+        "paper-tracking": {"duration": 100.0},
+        "paper-collision": {"duration": 120.0, "formation.swaps": [{"t": 50.0, "agents": [1, 3]}]},
+        "zhang": {"duration": 300.0}}, True, 5, 11),
+    "tiny": Profile("tiny", {
+        "paper-tracking": {"duration": 8.0},
+        "paper-collision": {"duration": 10.0, "formation.swaps": [{"t": 3.0, "agents": [1, 3]}]},
+        "zhang": {"duration": 8.0}}, True, 2, 11),
+}
+
+#: Policies for N != 3 (Sec. 5.1 extended): h = 3 where one JESP restart costs <= ~2 s on
+#: this machine (N = 4, 5), h = 2 beyond (docs/reproduce.md has the measured costs). N = 10
+#: is left out: one h = 2 DP-JESP restart grew past 12 GB of memory (N = 9: 61 s, 1.5 GB).
+H_FOR_N = {4: 3, 5: 3}
+DEFAULT_H_LARGE_N = 2
+
+EXPERIMENTS: tuple[Experiment, ...] = (
+    Experiment("table5", "Table 5: reference tracking, hybrid vs Dec-POMDP only", "paper-tracking",
+               "Sec. 5.2, Table 5, Figs. 8-9", variants=(HYBRID, DEC),
+               metrics=("sse", "settling_time", "mse"), figures=True),
+    Experiment("table6", "Table 6: collision avoidance, four methods", "paper-collision",
+               "Sec. 5.3, Table 6, Figs. 12-14", variants=(PID, HEUR, DEC, HYBRID),
+               metrics=("mdba", "collision", "danger_time_max", "decpomdp_longest"), figures=True),
+    Experiment("table7", "Table 7: MSE on the Zhang-model flight", "zhang",
+               "Sec. 5.4, Table 7, Fig. 17", metrics=("mse", "sse"), figures=True),
+    Experiment("table8-tracking", "Table 8: h = 2 vs h = 3, tracking", "paper-tracking",
+               "Sec. 5.5, Table 8", variants=(H2, H3), metrics=("sse", "mse", "settling_time"),
+               figures=True),
+    Experiment("table8-collision", "Table 8: h = 2 vs h = 3, collision", "paper-collision",
+               "Sec. 5.5, Table 8", variants=(H2, H3),
+               metrics=("danger_time_max", "mdba", "collision"), figures=True),
+    Experiment("fig10", "Fig. 10: tracking errors vs GPS sigma", "paper-tracking", "Sec. 5.2.1, Fig. 10",
+               sweep=SIGMA, metrics=("sse", "mse")),
+    Experiment("fig11", "Fig. 11: tracking errors vs formation radius r_r", "paper-tracking",
+               "Sec. 5.2.2, Fig. 11", sweep=Sweep("r_r", _lin(10, 60, 11), (10.0, 25.0, 40.0, 60.0),
+                                                  (15.0, 40.0)), metrics=("sse", "mse")),
+    Experiment("fig15", "Fig. 15: collision scenario vs sigma, hybrid", "paper-collision",
+               "Sec. 5.3.1, Fig. 15", sweep=SIGMA, metrics=("sse", "mdba", "collision")),
+    Experiment("fig16", "Fig. 16: MDBA vs sigma, PID only / heuristic / hybrid", "paper-collision",
+               "Sec. 5.3.1, Fig. 16", variants=(PID, HEUR, HYBRID), sweep=SIGMA,
+               metrics=("mdba", "collision")),
+    Experiment("fig18", "Fig. 18: Zhang-model SSE vs sigma", "zhang", "Sec. 5.4.1, Fig. 18",
+               sweep=SIGMA, metrics=("sse",)),
+    Experiment("fig20", "Fig. 20: MDBA vs sigma, h = 2 vs h = 3", "paper-collision",
+               "Sec. 5.5.1, Fig. 20", variants=(H2, H3), sweep=SIGMA, metrics=("mdba", "collision")),
+    # ---- beyond the paper ----
+    Experiment("agents", "N = 3..9 agents, collision scenario (Sec. 6 future work)", "paper-collision",
+               "beyond the paper", sweep=Sweep("n_agents", tuple(range(3, 10)), (3, 4, 5), (3, 4)),
+               overrides={"sensors.sigma_psi": 1e-3}, reps={"full": 10, "quick": 3, "tiny": 1},
+               metrics=("sse", "mdba", "collision", "danger_time_max"), start_on_places=True),
+    Experiment("seeds", "Swap with the mirror symmetry broken (sigma_psi = 1e-3 rad), over seeds",
+               "paper-collision", "beyond the paper (Table 6 with confidence intervals)",
+               variants=(PID, HEUR, HYBRID), overrides={"sensors.sigma_psi": 1e-3},
+               reps={"full": 20, "quick": 5, "tiny": 2},
+               metrics=("mdba", "collision", "danger_time_max", "sse")),
+)
+
+
+def by_name(names=None) -> tuple[Experiment, ...]:
+    """The experiments named (all when ``names`` is empty); ValueError on an unknown name."""
+    if not names:
+        return EXPERIMENTS
+    known = {e.name: e for e in EXPERIMENTS}
+    bad = [n for n in names if n not in known]
+    if bad:
+        raise ValueError(f"unknown experiment {bad[0]!r} (known: {', '.join(known)})")
+    return tuple(known[n] for n in names)
