@@ -119,10 +119,24 @@ def build_parser() -> OneLineParser:
                    help="fleet signing key file (fleet-key new PATH): sign and require MAVLink 2 signing")
     p.add_argument("--ref-time-offset", default=0.0, type=_typed(_finite_seconds, "--ref-time-offset"),
                    help="s added to our clock when computing the virtual leader (clock-offset studies)")
+    p.add_argument("--partition", default=None, metavar="T0:T1", type=_typed(_window, "--partition"),
+                   help="cut our peer link both ways for vehicle time T0 <= t < T1 (s)")
     add_impairment_options(p)
     from agent.adapters.options import add_hardware_options
     add_hardware_options(p)             # --autopilot, safety gates, --time-source (docs/hardware.md)
     return p
+
+
+def _window(text, option):
+    a, sep, b = str(text).partition(":")
+    try:
+        t0, t1 = float(a), float(b)
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: expected T0:T1 in seconds, e.g. 60:80") from None
+    import math
+    if not sep or not (math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1):
+        raise ValueError(f"{option} {text!r}: expected 0 <= T0 < T1, e.g. 60:80")
+    return t0, t1
 
 
 def _finite_seconds(text, option):
@@ -168,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
                       tlog=a.tlog, peer_radio=a.peer_radio, peer_port=a.peer_port, seed=a.seed,
                       duration=a.duration, silence_timeout=a.silence_timeout,
                       startup_timeout=a.startup_timeout, quiet=a.quiet, key=key,
-                      ref_time_offset=a.ref_time_offset)
+                      ref_time_offset=a.ref_time_offset, partition=a.partition)
     from agent.adapters.options import hardware_from_args
     try:
         cfg.hardware = hardware_from_args(a)

@@ -64,6 +64,7 @@ class AgentConfig:
     home: tuple[float, float, float] | None = None
     key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
     ref_time_offset: float = 0.0         # s added to our clock for the virtual leader (docs/network.md)
+    partition: tuple[float, float] | None = None   # (t0, t1) vehicle s: peer link cut both ways
     hardware: object = None              # agent.adapters.control.HardwareOptions; None: defaults
 
 
@@ -207,7 +208,9 @@ class AgentProcess:
         t_ms = int(gpi.time_boot_ms)
         t = self.runner.step_time(t_ms, self.cfg.lockstep)
         psi = self._heading(gpi)
-        self.radio.drain(lambda d: self.peers.feed_bytes(d, t, defer=True))
+        cut = self.cfg.partition is not None and self.cfg.partition[0] <= t < self.cfg.partition[1]
+        self._cut = cut
+        self.radio.drain((lambda d: None) if cut else (lambda d: self.peers.feed_bytes(d, t, defer=True)))
         # one geodesy call for our fix and every peer estimate received since the last step
         pos = self.peers.resolve(own_geo=(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3))
         if not self.hw.ready(pos):       # safety gates (agent/safety.py): no setpoint yet
@@ -245,6 +248,10 @@ class AgentProcess:
         msg = self.enc.global_position_int_encode(gpi.time_boot_ms, gpi.lat, gpi.lon, gpi.alt,
                                                   gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg)
         pkt = msg.pack(self.enc)
+        if getattr(self, "_cut", False):          # partitioned (--partition): only the marker
+            if self.cfg.lockstep:
+                self.radio.send(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
+            return
         if self.cfg.lockstep:
             # released packets then the end-of-step marker (docs/sitl.md), in one datagram
             if self.imp is None:

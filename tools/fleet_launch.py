@@ -69,8 +69,18 @@ def build_parser() -> OneLineParser:
     p.add_argument("--ref-time-offset", action="append", default=[], metavar="SYSID=S",
                    type=_typed(_sysid_offset, "--ref-time-offset"),
                    help="agent SYSID's virtual-leader clock runs S seconds ahead (repeatable)")
+    p.add_argument("--partition", default=None, metavar="SYSID=T0:T1", type=_typed(_sysid_window, "--partition"),
+                   help="cut agent SYSID's peer link both ways for T0 <= t < T1 (s)")
     add_impairment_options(p)
     return p
+
+
+def _sysid_window(text, option):
+    from agent.cli import _window
+    sid, sep, win = str(text).partition("=")
+    if not sep or not sid.strip().isdigit() or not 1 <= int(sid) <= 255:
+        raise ValueError(f"{option} {text!r}: expected SYSID=T0:T1, e.g. 2=60:80")
+    return int(sid), _window(win, option)
 
 
 def _sysid_offset(text, option):
@@ -138,6 +148,8 @@ class Launch:
         offsets = dict(a.ref_time_offset)
         for i in range(n):
             extra = ["--ref-time-offset", repr(offsets[i + 1])] if i + 1 in offsets else []
+            if a.partition and a.partition[0] == i + 1:
+                extra += ["--partition", f"{a.partition[1][0]!r}:{a.partition[1][1]!r}"]
             c = procs.Child(f"agent{i + 1}", procs.python_module(
                 "agent.cli", "--connect", f"udpin:127.0.0.1:{ports['vehicles'][i]}", "--sysid", str(i + 1),
                 *common, *extra), out)
@@ -301,6 +313,8 @@ def main(argv: list[str] | None = None) -> int:
         from agent.cli import key_from_args
         key_from_args(p, a.key)
         a.key = str(Path(a.key).resolve())
+    if a.partition and a.partition[0] > a.n:
+        p.error(f"--partition {a.partition[0]}=...: no agent {a.partition[0]} in a fleet of {a.n}")
     for sid, _ in a.ref_time_offset:
         if sid > a.n:
             p.error(f"--ref-time-offset {sid}=...: no agent {sid} in a fleet of {a.n}")

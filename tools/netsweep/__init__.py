@@ -1,0 +1,1 @@
+"""net-sweep: the network-impairment suite (docs/network.md)."""
