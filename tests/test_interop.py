@@ -106,3 +106,37 @@ def test_mavsdk_sees_position_mode_and_armed(tmp_path):
         del sdk
     for c in (world, agent):
         assert not procs.alive(c.pid)
+
+
+def test_serial_link_over_a_pty():
+    """uav-agent's serial path (/dev/...,BAUD through pymavlink/pyserial) on a pty pair."""
+    pytest.importorskip("serial", reason="pyserial not installed (pymavlink needs it for serial links)")
+    import select
+    from agent.adapters import Command, State, make_adapter
+    from agent.mavlink_link import VehicleLink, mavlink
+    master, slave = os.openpty()
+    link = VehicleLink(f"{os.ttyname(slave)},921600", 1)
+    try:
+        enc = mavlink.MAVLink(None, 1, 1)                  # the autopilot's side of the wire
+        os.write(master, enc.heartbeat_encode(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                              mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 15, 4).pack(enc))
+        got, deadline = [], time.monotonic() + 5
+        while not got and time.monotonic() < deadline:
+            got = [m for m in link.poll() if m.get_type() == "HEARTBEAT"]
+            time.sleep(0.02)
+        assert got and got[0].custom_mode == 15 and got[0].get_srcSystem() == 1
+        ad = make_adapter("ardupilot", 1)
+        for m in ad.messages(Command(40, 42.0, 0.1, 100.0), State((0, 0, -100), 0.0, 42.0, 684.0)):
+            link.send(m)
+        parser, seen, deadline = mavlink.MAVLink(None), [], time.monotonic() + 5
+        while len(seen) < 3 and time.monotonic() < deadline:
+            if select.select([master], [], [], 0.2)[0]:
+                seen += [m.get_type() for m in parser.parse_buffer(os.read(master, 4096)) or []]
+        assert seen == ["COMMAND_INT", "COMMAND_INT", "SET_ATTITUDE_TARGET"], seen
+    finally:
+        link.close()
+        os.close(master)
+        try:
+            os.close(slave)
+        except OSError:
+            pass
