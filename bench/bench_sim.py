@@ -12,7 +12,11 @@ Baseline in the same process: ``--baseline REV`` (default: the commit before the
 also imports the simulator's own files (simplant/, tools/) as they were at REV -- the guidance
 core, scenarios and policies stay the current ones -- and flies the same workloads with it,
 one process, interleaved with the current code (``--repeat`` rounds; best of the rounds),
-so both see the same machine load; the ratios baseline / current are printed. The two must
+so both see the same machine load; the ratios baseline / current are printed, on wall time
+and on CPU time (this process + its children; "expected wall" = own CPU + children's CPU /
+workers, what the run takes with that many free cores: on a machine shared with other
+sessions, Linux autogroup scheduling gives a session a share of the cores however many
+processes it runs, so there the wall time of --workers 2 says little). The two must
 compute the same thing: the bench checks that their results are equal (bitwise) and says so.
 Run with OMP_NUM_THREADS=1:
 
@@ -26,10 +30,12 @@ import importlib
 import json
 import os
 import platform
+import resource
 import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -107,19 +113,33 @@ class BaselineEngine:
 
 
 def _run(simulate, scenario, method, duration, runs, guidance_impl, workers):
+    """Fly the workload; also record the CPU seconds it took (this process + its children)."""
     sig = np.linspace(0.0, 2.0, runs) if runs > 1 else 0.0
     kw = dict(method=method, runs=runs, sigma_pos=sig, duration=duration, record_dt=1.0,
               guidance_impl=guidance_impl)
     if workers > 1:
         kw["workers"] = workers
-    return simulate(scenario, **kw)
+    c0 = time.process_time()
+    k0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    r = simulate(scenario, **kw)
+    k1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    r.bench_cpu = (time.process_time() - c0,
+                   (k1.ru_utime + k1.ru_stime) - (k0.ru_utime + k0.ru_stime), max(1, workers))
+    return r
 
 
 def _summary(r, duration) -> dict:
     m = r.metrics()
+    own, kids, w = getattr(r, "bench_cpu", (float("nan"), 0.0, 1))
+    # on a machine shared with other sessions (Linux autogroup scheduling) wall time depends
+    # on their load; CPU time much less: "cpu_wall_est_s" = own CPU + children's CPU / workers
+    # is the wall time to expect with `workers` free cores
+    est = own + kids / w
     return {"runs": r.runs, "agents": r.n_agents, "sim_seconds": duration,
             "wall_s": round(r.wall_s, 3),
             "realtime_factor": round(duration * r.runs / r.wall_s, 1),
+            "cpu_s": round(own + kids, 3), "cpu_wall_est_s": round(est, 3),
+            "cpu_realtime_factor_est": round(duration * r.runs / est, 1),
             "timing_s": {k: round(v, 3) for k, v in r.timing.items()},
             "collisions": int(np.sum(m["collision"])),
             "mdba_min_m": round(float(np.min(m["mdba"])), 3)}
@@ -187,6 +207,9 @@ def main(argv=None) -> int:
         doc["ratio_baseline_over_current"] = {
             what: round(doc["baseline"][what]["wall_s"] / doc["current"][what]["wall_s"], 2)
             for what in ("single", "batch")}
+        doc["ratio_baseline_over_current_cpu_est"] = {
+            what: round(doc["baseline"][what]["cpu_wall_est_s"] / doc["current"][what]["cpu_wall_est_s"], 2)
+            for what in ("single", "batch")}
         doc["identical_to_baseline"] = same
     doc["targets"] = {"single_realtime_factor": 1000, "batch_wall_s": 10}
     doc["machine"] = {"python": platform.python_version(), "numpy": np.__version__,
@@ -200,13 +223,16 @@ def main(argv=None) -> int:
         tag = f"{who} ({a.baseline})" if who == "baseline" else who
         print(f"{tag}:")
         print(f"  single {a.duration:g} s flight of {s['agents']} agents: {s['wall_s']} s wall, "
-              f"{s['realtime_factor']}x real time (target 1000x); split {s['timing_s']}")
+              f"{s['realtime_factor']}x real time (target 1000x); split {s['timing_s']}; "
+              f"CPU {s['cpu_s']} s ({s['cpu_realtime_factor_est']}x real time per CPU second)")
         print(f"  batch of {a.runs} ({b['workers']} process(es)): {b['wall_s']} s wall (target < 10 s), "
-              f"{b['realtime_factor']}x real time in total; split {b['timing_s']}")
+              f"{b['realtime_factor']}x real time in total; split {b['timing_s']}; CPU {b['cpu_s']} s, "
+              f"{b['cpu_wall_est_s']} s wall expected with {b['workers']} free core(s)")
     if base:
-        rt = doc["ratio_baseline_over_current"]
-        print(f"speed-up vs {a.baseline} (same process, interleaved): single x{rt['single']}, "
-              f"batch x{rt['batch']}; results identical: {same}")
+        rt, rc = doc["ratio_baseline_over_current"], doc["ratio_baseline_over_current_cpu_est"]
+        print(f"speed-up vs {a.baseline} (same process, interleaved): wall single x{rt['single']}, "
+              f"batch x{rt['batch']}; CPU-based single x{rc['single']}, batch x{rc['batch']}; "
+              f"results identical: {same}")
     print(f"load average {doc['machine']['load_avg']:.2f} on {doc['machine']['cpus']} cpus")
     return 0
 

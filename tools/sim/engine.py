@@ -134,13 +134,14 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     passed to the guidance (default: the scenario's policy file); ``guidance_impl="stub"``
     flies :class:`tools.sim.guidance_api.StubGuidance` instead of ``agent.guidance``.
     ``workers > 1`` splits the runs into that many contiguous chunks flown in child processes
-    (:func:`simulate_parallel`); the result is the same, bit for bit, as ``workers=1``.
+    (:func:`simulate_parallel`); the result is the same, bit for bit, as ``workers=1``
+    (a ``guidance_impl`` module object, which cannot be sent to a child, flies in-process).
     """
     scn = prepare_scenario(scenario, method, duration)
     R, N = int(runs), scn.n_agents
     if R < 1:
         raise ValueError(f"runs = {runs} must be >= 1")
-    if int(workers) > 1 and R > 1:
+    if int(workers) > 1 and R > 1 and (guidance_impl is None or isinstance(guidance_impl, str)):
         return simulate_parallel(scn, runs=R, seed=seed, sigma_pos=sigma_pos, sigma_psi=sigma_psi,
                                  first_run=first_run, record_dt=record_dt, policy=policy,
                                  guidance_impl=guidance_impl, workers=int(workers))
