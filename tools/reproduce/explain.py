@@ -43,13 +43,31 @@ def explain(data, claims) -> list[str]:
                    "docs/metrics.md finding 1): integrated accelerations with no feedback drift away; the paper's "
                    "[17] baseline had its own tuned policy.")
     for exp, cid in (("fig10", "F10-rd"), ("fig15", "F15-rd"), ("fig18", "F18-rd")):
-        rows = data.get(exp, {}).get("hybrid", [])
-        if _status(claims, cid) == "does not hold" and rows:
-            bad = sorted(r["sigma_pos"] for r in rows if float(np.nanmax(r["sse"])) >= (60.0 if exp == "fig18" else 7.0))
+        rows = sorted(data.get(exp, {}).get("hybrid", []), key=lambda r: r["sigma_pos"])
+        if _status(claims, cid) != "does not hold" or not rows:
+            continue
+        r_d = 60.0 if exp == "fig18" else 7.0
+        bad = [r["sigma_pos"] for r in rows if float(np.nanmax(r["sse"])) >= r_d]
+        if rows[0]["sigma_pos"] == 0 and float(np.nanmax(rows[0]["sse"])) >= r_d:
+            out.append(f"**{exp}: SSE is above r_d = {r_d:g} m already at sigma = 0** "
+                       f"({float(np.nanmax(rows[0]['sse'])):.1f} m): the noise-free flight itself ends outside the "
+                       "margin (for a shortened flight the SSE window may still hold a reference manoeuvre), so "
+                       "the sweep cannot stay inside it.")
+        elif exp == "fig18":
+            out.append(f"**fig18: SSE leaves r_d from sigma = {bad[0]:g} m** (paper: inside up to 2 m); the Zhang "
+                       "branch is PI only (no D term), so here the noise enters through the heading and e_d errors.")
+        else:
             out.append(f"**{exp}: SSE leaves r_d from sigma = {bad[0]:g} m** (paper: inside r_d up to 2 m). The D terms "
                        "(K_Dv = 1, K_Dw = 3, filter N = 100/s) differentiate a fresh GPS sample every step; the saturated "
                        "command noise is rectified into a speed bias by the airframe's asymmetric acceleration limits "
                        "(docs/metrics.md finding 3). The paper does not give its noise model or sample rate.")
+    p6 = _row(data, "table6", "pid")
+    if p6 is not None and not p6["collision"]:
+        sse = np.atleast_1d(p6["sse"])
+        if sse.size >= 3 and min(sse[0], sse[2]) > 7.0:
+            out.append(f"**PID only does not collide (MDBA {p6['mdba']:.2f} m; paper 0.31 m, collision)** because "
+                       f"agents 1 and 3 never reach their swapped places (SSE {sse[0]:.1f} / {sse[2]:.1f} m): they "
+                       "hold station abeam of them, where e_d ~ 0 (docs/metrics.md finding 2), so they never cross.")
     t8 = [_row(data, "table8-collision", v) for v in ("h2", "h3")] + [_row(data, "table8-tracking", v) for v in ("h2", "h3")]
     if all(r is not None for r in t8) and abs(t8[0]["mdba"] - t8[1]["mdba"]) < 1e-9 and \
             np.allclose(t8[2]["sse"], t8[3]["sse"], rtol=0, atol=1e-9, equal_nan=True):
@@ -66,7 +84,7 @@ def explain(data, claims) -> list[str]:
         st = np.atleast_1d(t["settling_time"])
         out.append(f"**Settling times** ({', '.join('not settled' if not np.isfinite(x) else f'{x:.1f} s' for x in st)}; "
                    "paper 85.5 / 50.0 / 87.8 s) depend on two choices the paper does not state: the settling band "
-                   "(scenario [metrics] settle_band, 2 m) and the initial positions (line abreast 30 m behind). "
+                   "(scenario [metrics] settle_band, 2 m) and the initial positions (the scenario's fleet; the formation places in the quick and tiny profiles). "
                    "Neither was tuned to the paper's number.")
     s = data.get("solver", {})
     if s:

@@ -48,6 +48,8 @@ def _per_agent(ax, rows, x, metric):
 def _finish(fig, path: Path) -> Path:
     for ax in fig.axes:
         ax.grid(alpha=0.3)
+        if ax.get_yscale() == "symlog":
+            ax.set_ylim(bottom=0.0)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
     fig.tight_layout()

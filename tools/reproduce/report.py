@@ -90,7 +90,7 @@ def tables(data) -> tuple[list[str], dict]:
                      _n(r and float(np.nanmax(r["decpomdp_longest"])))])
         J["table6"][v] = None if r is None else {"mdba": r["mdba"], "collision": bool(r["collision"]),
                                                  "danger_time_max": r["danger_time_max"]}
-    L += _tbl(["method", "MDBA m", "paper", "collision", "paper", "danger s", "paper", "longest policy stint s"], rows)
+    L += _tbl(["method", "MDBA m", "paper", "collision", "paper", "danger s", "paper", "longest s_s = -1 stretch s"], rows)
     L += [""]
     r7 = _row(data, "table7", "hybrid")
     L += ["## Table 7: MSE on the Zhang-model flight", ""]

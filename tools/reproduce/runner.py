@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -222,7 +223,7 @@ class Runner:
                         self._flown(res)
                     if self.on_result is not None:
                         self.on_result(task, res)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, BrokenProcessPool):     # Ctrl-C reaches the workers too
             for f in self.pending:
                 f.cancel()
             self.ex.close(cancel=True)
