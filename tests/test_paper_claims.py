@@ -59,7 +59,7 @@ def test_hybrid_avoids_collision_at_sigma_zero(collision):
 @pytest.mark.xfail(strict=True, reason=(
     "paper claim does not hold (docs/findings.md): with the exact symmetry broken by heading "
     "noise sigma_psi = 1e-3 rad the hybrid still collides in every run (20/20 in the study, "
-    "MDBA <= 0.3 m): MDBA follows the longitudinal offset of agents 1 and 3 at the swap, which "
+    "MDBA <= 0.95 m): MDBA follows the longitudinal offset of agents 1 and 3 at the swap, which "
     "the policy's accelerations cannot widen in time"))
 def test_hybrid_avoids_collision_with_symmetry_broken(collision):
     m = simulate(collision, method="hybrid", runs=3, seed=0, sigma_psi=1e-3, record_dt=1.0).metrics()
