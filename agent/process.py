@@ -120,6 +120,7 @@ class AgentProcess:
         self.t_last = None         # vehicle time of the last guidance step (s)
         self._last_sp = None       # arguments of the last setpoint sent
         self.steps = 0
+        self.time_rejected = {"out_of_range": 0}   # vehicle stamps refused (corrupt / hostile)
         self.latencies: list[float] = []
         self.error: BaseException | None = None
         self.exit_code = 0
@@ -193,6 +194,12 @@ class AgentProcess:
             return                                   # faster than the guidance rate, or a repeat
         self.step(gpi, t_rx)
 
+    def _reject_time(self, why: str, text: str) -> None:
+        self.time_rejected[why] = self.time_rejected.get(why, 0) + 1
+        n = self.time_rejected[why]
+        if n & (n - 1) == 0:                  # 1st, 2nd, 4th, 8th, ...: say it, do not flood
+            self._say(f"vehicle stamp rejected ({why}, {n} so far): {text}")
+
     def _heading(self, gpi) -> float:
         att = self.att
         if att is not None and (self.cfg.lockstep and att.time_boot_ms == gpi.time_boot_ms
@@ -207,6 +214,11 @@ class AgentProcess:
     def step(self, gpi, t_rx: float) -> None:
         t_ms = int(gpi.time_boot_ms)
         t = self.runner.step_time(t_ms, self.cfg.lockstep)
+        t_ref = self.hw.leader_time(t_ms, t) + self.cfg.ref_time_offset   # --time-source (docs/hardware.md)
+        if not self.runner.accepts(t_ref):           # corrupt / hostile stamp: never build for it
+            self._reject_time("out_of_range", f"time {t_ref!r} s beyond the reference's "
+                                              f"{self.runner.t_max:g} s")
+            return
         psi = self._heading(gpi)
         cut = self.cfg.partition is not None and self.cfg.partition[0] <= t < self.cfg.partition[1]
         self._cut = cut
@@ -220,8 +232,7 @@ class AgentProcess:
         peer_pos, peer_valid = self.peers.arrays(t)
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
-        t_ref = self.hw.leader_time(t_ms, t)     # --time-source (docs/hardware.md, "Time")
-        out = self.runner.step(t_ref + self.cfg.ref_time_offset, pos, psi, peer_pos, peer_valid, dt)
+        out = self.runner.step(t_ref, pos, psi, peer_pos, peer_valid, dt)
         self.t_last = t
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
         vst = self.hw.vehicle_state(gpi, pos, psi)
@@ -349,6 +360,7 @@ class AgentProcess:
                 "impairment": self.imp.counters.as_dict() if self.imp else None,
                 "radio_sent": self.radio.sent, "radio_received": self.radio.received,
                 "vehicle_rejected": dict(self.vehicle.rejected),
+                "time_rejected": dict(self.time_rejected),
                 "signing": None if self.cfg.key is None else {
                     "vehicle": self.vehicle.signing.counters(), "peer": self.peers.signing.counters()},
                 "latency_us_p50": float(np.percentile(lat, 50)) if lat.size else None,

@@ -9,6 +9,7 @@ force, then ``agent.guidance.guidance_step``. No guidance logic lives here.
 from __future__ import annotations
 
 import importlib
+import math
 
 import numpy as np
 
@@ -20,9 +21,17 @@ class PolicyLoadError(ValueError):
     """The Dec-POMDP policy named on the command line cannot be loaded."""
 
 
+class TimeRangeError(ValueError):
+    """A guidance time outside what the reference may be built for (hostile or corrupt stamp)."""
+
+
 class GuidanceRunner:
     #: the reference is precomputed this far past the scenario's duration, then extended
     MARGIN = 60.0
+    #: never built past ``duration + MAX_OVERRUN`` (s): a stamp beyond it is refused
+    #: (TimeRangeError), so a corrupt time_boot_ms (near 2**32 ms = 49.7 days) cannot make the
+    #: reference allocate ~4e8 samples; one hour past the scenario is ~360k samples (~30 MB)
+    MAX_OVERRUN = 3600.0
 
     def __init__(self, scn, agent_index: int, method: str | None = None, policy: str | None = None,
                  guidance_module=None):
@@ -57,6 +66,7 @@ class GuidanceRunner:
                                      np.asarray(fl.speeds)[self.i:self.i + 1]))
         self.state = g.init_guidance(self.params, 1, np.array([self.i]), y["v"].copy(),
                                      y["omega"].copy())
+        self.t_max = float(scn.duration) + self.MAX_OVERRUN
         self._extend(float(scn.duration))
 
     def _load_policy(self, scn):
@@ -94,10 +104,23 @@ class GuidanceRunner:
         """Guidance time of a vehicle stamp: the plant grid time ``k * dt`` nearest to it."""
         return int(round(time_boot_ms * 1e-3 / self.dt)) * self.dt
 
+    def accepts(self, t: float) -> bool:
+        """True when ``t`` is a guidance time the reference may be built for (finite, at most
+        ``t_max``); negative times are clamped to the start of the reference by :meth:`index`."""
+        return math.isfinite(t) and t <= self.t_max
+
+    def reset(self, v: float, omega: float) -> None:
+        """Bumpless restart of the guidance state from the vehicle's current speed and turn
+        rate (a vehicle clock reset, or joining a flight in progress)."""
+        self.state = self.g.init_guidance(self.params, 1, np.array([self.i]), np.array([float(v)]),
+                                          np.array([float(omega)]))
+
     def index(self, t: float) -> int:
+        if not self.accepts(t):
+            raise TimeRangeError(f"guidance time {t!r} s outside [0, {self.t_max:g}] s")
         k = int(round(t / self.dt))
         if k >= self.t_grid.size:
-            self._extend(max(t, self.t_grid[-1]) + self.MARGIN)
+            self._extend(min(max(t, self.t_grid[-1]) + self.MARGIN, self.t_max))
         return max(0, k)
 
     def step(self, t: float, pos, psi: float, peer_pos, peer_valid, dt: float) -> dict:

@@ -1,0 +1,141 @@
+"""The agent against a hand-driven vehicle: hostile stamps, vehicle clock resets, udpin peer.
+
+One ``AgentProcess`` in this process (no event loop: ``_on_vehicle`` is called by hand) and a
+fake vehicle socket on loopback that sends pymavlink-encoded HEARTBEAT / GPS_RAW_INT /
+ATTITUDE / GLOBAL_POSITION_INT as the world's vehicle 1 would, and reads the setpoints back.
+"""
+from __future__ import annotations
+
+import math
+import select
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from agent.geo import DEFAULT_HOME, ned_to_mavlink
+from agent.mavlink_link import mavlink
+from agent.peers import make_encoder
+from agent.process import AgentConfig, AgentProcess
+from agent.runner import GuidanceRunner, TimeRangeError
+from agent.scenario import load_scenario
+from tools.launch import procs
+
+
+class FakeVehicle:
+    """Vehicle 1 (component 1) on a loopback socket, talking to an agent's udpin port."""
+
+    def __init__(self, agent_port: int, sysid: int = 1, signing=None):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.dst = ("127.0.0.1", agent_port)
+        self.enc = make_encoder(sysid, 1)
+        if signing is not None:
+            signing.attach(self.enc)
+        self.scn = load_scenario("paper-collision")
+
+    def send(self, msg) -> None:
+        self.sock.sendto(msg.pack(self.enc), self.dst)
+
+    def hello(self) -> None:
+        m = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        self.send(self.enc.heartbeat_encode(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC,
+                                            m, 15, mavlink.MAV_STATE_ACTIVE))
+        self.send(self.enc.gps_raw_int_encode(0, 3, 0, 0, 0, 65535, 65535, 0, 0, 10))
+
+    def position(self, t_ms: int, yawspeed: float = 0.0, v: float | None = None) -> None:
+        fl = self.scn.fleet
+        pos = np.asarray(fl.positions[0], float)
+        psi, v0 = float(fl.headings[0]), float(fl.speeds[0]) if v is None else v
+        pos = pos + v0 * (t_ms % 2**32) * 1e-3 * np.array([math.cos(psi), math.sin(psi), 0.0]) \
+            if t_ms < 10**7 else pos
+        la, lo, am, ra = ned_to_mavlink(pos[None, :], DEFAULT_HOME)
+        t_ms = int(t_ms) & 0xFFFFFFFF
+        self.send(self.enc.attitude_encode(t_ms, 0.0, 0.0, psi, 0.0, 0.0, yawspeed))
+        hdg = int(round(math.degrees(psi) % 360 * 100)) % 36000
+        self.send(self.enc.global_position_int_encode(
+            t_ms, int(la[0]), int(lo[0]), int(am[0]), int(ra[0]), int(v0 * 100 * math.cos(psi)),
+            int(v0 * 100 * math.sin(psi)), 0, hdg))
+
+    def setpoints(self) -> list:
+        out = []
+        while True:
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except BlockingIOError:
+                return out
+            p = mavlink.MAVLink(None)
+            p.robust_parsing = True
+            out += [m for m in (p.parse_buffer(data) or []) if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def pump(proc: AgentProcess, wait: float = 0.2) -> None:
+    """Let the agent read what is waiting on its vehicle socket."""
+    deadline = time.monotonic() + wait
+    while time.monotonic() < deadline:
+        r, _, _ = select.select([proc.vehicle.fileno()], [], [], 0.02)
+        if not r:
+            return
+        proc._on_vehicle()
+
+
+@pytest.fixture
+def agent(tmp_path):
+    port = procs.free_udp_port()
+    made = []
+
+    def make(lockstep=True, **kw):
+        cfg = AgentConfig(connect=f"udpin:127.0.0.1:{port}", sysid=1, scenario=load_scenario("paper-collision"),
+                          lockstep=lockstep, peer_radio=("127.0.0.1", procs.free_udp_port()), quiet=True, **kw)
+        proc = AgentProcess(cfg)
+        veh = FakeVehicle(port, signing=kw.get("_veh_signing"))
+        made.append((proc, veh))
+        veh.hello()
+        pump(proc)
+        return proc, veh
+    yield make
+    for proc, veh in made:
+        proc.close()
+        veh.close()
+
+
+def fly(proc, veh, t_ms_list, **kw):
+    for t in t_ms_list:
+        veh.position(t, **kw)
+        pump(proc)
+    return veh.setpoints()
+
+
+# ---------------------------------------------------------------- fix 1: hostile stamps
+def test_runner_refuses_a_stamp_near_2_32_without_allocating():
+    scn = load_scenario("paper-collision")
+    r = GuidanceRunner(scn, 0)
+    size = r.t_grid.size
+    t0 = time.perf_counter()
+    with pytest.raises(TimeRangeError):
+        r.index((2**32 - 1) * 1e-3)
+    with pytest.raises(TimeRangeError):
+        r.index(float("nan"))
+    assert r.t_grid.size == size and time.perf_counter() - t0 < 0.5
+    # inside the bound the reference still extends, never past duration + MAX_OVERRUN
+    k = r.index(scn.duration + 10.0)
+    assert k == round((scn.duration + 10.0) / scn.dt) and r.t_grid.size > k
+    r.index(r.t_max)
+    assert r.t_grid[-1] <= r.t_max + 1e-9
+
+
+def test_agent_rejects_and_counts_a_hostile_position_stamp(agent):
+    proc, veh = agent()
+    sp = fly(proc, veh, [0, 20, 40])
+    assert proc.steps == 3 and [m.time_boot_ms for m in sp] == [0, 20, 40]
+    size = proc.runner.t_grid.size
+    sp = fly(proc, veh, [2**32 - 1, 60, 80])        # one corrupt stamp (49.7 days) then normal
+    assert [m.time_boot_ms for m in sp] == [60, 80]
+    assert proc.runner.t_grid.size == size
+    assert sum(proc.time_rejected.values()) >= 1
+    assert proc.summary()["time_rejected"] == proc.time_rejected
