@@ -120,7 +120,10 @@ class AgentProcess:
         self.t_last = None         # vehicle time of the last guidance step (s)
         self._last_sp = None       # arguments of the last setpoint sent
         self.steps = 0
-        self.time_rejected = {"out_of_range": 0}   # vehicle stamps refused (corrupt / hostile)
+        self.time_rejected = {"out_of_range": 0, "jump": 0}   # vehicle stamps refused
+        self.resyncs: list[dict] = []       # vehicle clock resets / jumps followed, joins
+        self._jump = None                   # (latest stamp, count) of a clock not yet confirmed
+        self._joined = False
         self.latencies: list[float] = []
         self.error: BaseException | None = None
         self.exit_code = 0
@@ -186,13 +189,67 @@ class AgentProcess:
             self.vehicle.request_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 1.0 / self.gdt)
         self.vehicle.send_heartbeat()
 
+    #: vehicle clock discontinuity (docs/fleet.md, "Vehicle clock"): a stamp more than JUMP_BACK
+    #: s behind our last step or JUMP_AHEAD s ahead of it is not a reorder or a late packet; it
+    #: is ignored and counted ("jump") unless RESYNC_AFTER positions in a row agree on the new
+    #: clock (same or advancing stamps, < 1 s apart): then the vehicle's clock was reset (world
+    #: restart, autopilot reboot) or jumped, and the agent resynchronises to it
+    JUMP_BACK = 1.0
+    JUMP_AHEAD = 10.0
+    RESYNC_AFTER = 3
+    #: a first position later than this (s) means joining a flight in progress (agent restart)
+    JOIN_AFTER = 1.0
+
     def _on_position(self, gpi, t_rx: float) -> None:
         t = gpi.time_boot_ms * 1e-3
+        back = self.t_last - (1e-9 if self.cfg.lockstep else self.JUMP_BACK) if self.t_last is not None else 0.0
+        if self.t_last is not None and not back <= t <= self.t_last + self.JUMP_AHEAD:   # lockstep never goes back
+            if not self._clock_jump(gpi, t):
+                return
+        else:
+            self._jump = None
+        if self.t_last is None and self.steps == 0 and t > self.JOIN_AFTER and not self._joined:
+            self._joined = True
+            self._resync(gpi, t, f"joining a flight in progress at t = {t:.2f} s")
         if self.t_last is not None and t < self.t_last + (0.5 if self.cfg.lockstep else 0.9) * self.gdt:
             if self.cfg.lockstep and self._last_sp is not None and gpi.time_boot_ms == self._last_sp[0]:
                 self.hw.resend_last()                        # the world repeats t_k: answer again
             return                                   # faster than the guidance rate, or a repeat
         self.step(gpi, t_rx)
+
+    def _clock_jump(self, gpi, t: float) -> bool:
+        """A stamp outside the window around our last step: True once the new clock is
+        confirmed (and the guidance resynchronised to it), False while it is ignored."""
+        c = self._jump
+        if c is not None and c[0] - 1e-9 <= t <= c[0] + 1.0:
+            c = (t, c[1] + 1)
+        else:
+            c = (t, 1)
+            self._reject_time("jump", f"time {t:.3f} s, last step {self.t_last:.3f} s")
+        self._jump = c
+        if c[1] < self.RESYNC_AFTER:
+            return False
+        self._jump = None
+        self._resync(gpi, t, f"vehicle clock {'reset' if t < self.t_last else 'jumped'}: "
+                             f"{self.t_last:.3f} s -> {t:.3f} s")
+        return True
+
+    def _resync(self, gpi, t: float, why: str) -> None:
+        """Restart the guidance bumplessly from the vehicle's current speed and turn rate, drop
+        the peer estimates and held peer packets of the old clock, and go on from ``t``."""
+        v = math.hypot(gpi.vx, gpi.vy) / 100.0
+        att = self.att
+        omega = float(att.yawspeed) if att is not None and abs(att.time_boot_ms - gpi.time_boot_ms) < 200 else 0.0
+        self.runner.reset(v, omega)
+        self.peers.latest.clear()
+        self.peers._pending.clear()
+        if self.imp is not None:
+            self.imp.flush()
+        self.t_last = None
+        self._last_sp = None
+        self.resyncs.append({"t": t, "why": why, "v": v, "omega": omega, "step": self.steps})
+        self._say(f"resynchronised: {why}; guidance restarted from v = {v:.2f} m/s, "
+                  f"omega = {omega:.4f} rad/s", always=True)
 
     def _reject_time(self, why: str, text: str) -> None:
         self.time_rejected[why] = self.time_rejected.get(why, 0) + 1
@@ -360,7 +417,7 @@ class AgentProcess:
                 "impairment": self.imp.counters.as_dict() if self.imp else None,
                 "radio_sent": self.radio.sent, "radio_received": self.radio.received,
                 "vehicle_rejected": dict(self.vehicle.rejected),
-                "time_rejected": dict(self.time_rejected),
+                "time_rejected": dict(self.time_rejected), "resyncs": list(self.resyncs),
                 "signing": None if self.cfg.key is None else {
                     "vehicle": self.vehicle.signing.counters(), "peer": self.peers.signing.counters()},
                 "latency_us_p50": float(np.percentile(lat, 50)) if lat.size else None,

@@ -139,3 +139,40 @@ def test_agent_rejects_and_counts_a_hostile_position_stamp(agent):
     assert proc.runner.t_grid.size == size
     assert sum(proc.time_rejected.values()) >= 1
     assert proc.summary()["time_rejected"] == proc.time_rejected
+
+
+# ---------------------------------------------------------------- fix 2: vehicle clock reset
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_vehicle_clock_reset_resynchronises_bumplessly(agent, lockstep):
+    proc, veh = agent(lockstep=lockstep)
+    sp = fly(proc, veh, range(0, 3001, 20))            # 3 s of flight
+    assert len(sp) == 151 and proc.steps == 151
+    # world restart: the vehicle clock starts again at 0 (lockstep: t_0 repeated until answered),
+    # flying at 27 m/s and turning at 0.05 rad/s now
+    sp = fly(proc, veh, [0, 0, 0, 20, 40, 60] if lockstep else [0, 20, 40, 60, 80, 100],
+             v=27.0, yawspeed=0.05)
+    got = [m.time_boot_ms for m in sp]
+    assert got[-3:] == ([20, 40, 60] if lockstep else [60, 80, 100]), got
+    assert len(proc.resyncs) == 1 and "reset" in proc.resyncs[0]["why"]
+    assert proc.resyncs[0]["v"] == pytest.approx(27.0, abs=0.02) and proc.resyncs[0]["omega"] == pytest.approx(0.05)
+    assert proc.time_rejected["jump"] == 1
+    # bumpless: the first speed command after the restart starts from the vehicle's speed
+    # (the guidance state of before would have carried the old integrators and command)
+    v_first = math.hypot(sp[0].vx, sp[0].vy)
+    assert abs(v_first - 27.0) < 3.0, v_first
+
+
+def test_one_stale_or_far_stamp_is_ignored_not_followed(agent):
+    proc, veh = agent(lockstep=False)
+    fly(proc, veh, range(0, 3001, 20))
+    sp = fly(proc, veh, [0, 3020, 200_000, 3040, 3060])   # a replayed old one, a far one
+    assert [m.time_boot_ms for m in sp] == [3020, 3040, 3060]
+    assert proc.time_rejected["jump"] == 2 and proc.resyncs == []
+
+
+def test_agent_joining_a_flight_in_progress_starts_from_the_vehicle_state(agent):
+    proc, veh = agent(lockstep=True)
+    sp = fly(proc, veh, [30_000, 30_020], v=26.0, yawspeed=-0.02)
+    assert [m.time_boot_ms for m in sp] == [30_000, 30_020]
+    assert len(proc.resyncs) == 1 and "joining" in proc.resyncs[0]["why"]
+    assert proc.resyncs[0]["v"] == pytest.approx(26.0, abs=0.02)
