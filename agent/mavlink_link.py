@@ -17,6 +17,7 @@ import re
 import socket
 import struct
 import time
+from collections import deque
 from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -87,6 +88,18 @@ class VehicleLink:
         self.conn = mavutil.mavlink_connection(dev, baud=baud, source_system=self.sysid,
                                                source_component=compid, autoreconnect=True)
         self.mav = self.conn.mav
+        # udpin: pymavlink answers every address a datagram ever came from (mavudp.clients), so
+        # one junk datagram to our port gets our setpoints sent to its sender too. We read the
+        # socket ourselves and learn the peer only from packets that decoded (and, signed,
+        # authenticated) as our vehicle's (docs/network.md, "Vehicle link peer")
+        self.udpin = isinstance(self.conn, mavutil.mavudp) and self.conn.udp_server
+        self.peer = None          # udpin: address of the last authentic packet of our vehicle
+        self.peer_changes = 0
+        self.unsent = 0           # udpin: packets dropped because no vehicle was heard yet
+        self._queue: deque = deque()
+        if self.udpin:
+            self.mav.robust_parsing = True
+            self.conn.write = self._write_udpin      # pymavlink's encoder calls file.write(buf)
         self.signing = None       # simplant.signing.LinkSigning (use_signing)
         self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "replayed": 0}
         self.tlog = TlogWriter(tlog_path) if tlog_path else None
@@ -102,11 +115,48 @@ class VehicleLink:
         self.signing = signing
         signing.attach(self.mav)
 
+    def _write_udpin(self, buf) -> None:
+        if self.peer is None:
+            self.unsent += 1
+            return
+        try:
+            self.conn.port.sendto(buf, self.peer)
+        except OSError:          # buffer full / unreachable: UDP semantics
+            pass
+
+    def _recv_udpin(self):
+        """Next message of the udpin socket; each datagram parsed on its own, its source
+        address kept with each of its messages; the peer learned from authentic ones."""
+        mav = self.mav
+        while not self._queue:
+            try:
+                data, addr = self.conn.port.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return None
+            except OSError:      # ICMP port unreachable of an earlier send
+                continue
+            try:
+                msgs = mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - pymavlink raises on some hostile input
+                msgs = None
+            if msgs is None or mav.buf_len() > 0:        # undecodable or truncated tail
+                self.rejected["bad_data"] += 1
+                mav.buf, mav.buf_index = bytearray(), 0
+                mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            for m in msgs or []:
+                self._queue.append((m, addr))
+        m, addr = self._queue.popleft()
+        if m.get_type() != "BAD_DATA" and m.get_srcSystem() == self.sysid and addr != self.peer:
+            self.peer = addr             # decoded, signature checked (use_signing), our vehicle
+            self.peer_changes += 1
+        self.conn.post_message(m)
+        return m
+
     def poll(self) -> list:
         """Every message waiting now (never blocks)."""
         out = []
         while True:
-            m = self.conn.recv_msg()
+            m = self._recv_udpin() if self.udpin else self.conn.recv_msg()
             if m is None:
                 return out
             if m.get_type() == "BAD_DATA":
@@ -157,8 +207,10 @@ class VehicleLink:
 class PeerRadio:
     """A UDP socket to the world's radio port: send our estimate, receive the peers' ones."""
 
-    def __init__(self, radio: tuple[str, int], bind_host: str = "127.0.0.1", bind_port: int = 0):
+    def __init__(self, radio: tuple[str, int], bind_host: str | None = None, bind_port: int = 0):
         self.radio = (socket.gethostbyname(radio[0]), int(radio[1]))
+        if bind_host is None:   # loopback radio: stay on loopback; any other: the routed interface
+            bind_host = "127.0.0.1" if self.radio[0].startswith("127.") else "0.0.0.0"
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind((bind_host, int(bind_port)))

@@ -176,3 +176,72 @@ def test_agent_joining_a_flight_in_progress_starts_from_the_vehicle_state(agent)
     assert [m.time_boot_ms for m in sp] == [30_000, 30_020]
     assert len(proc.resyncs) == 1 and "joining" in proc.resyncs[0]["why"]
     assert proc.resyncs[0]["v"] == pytest.approx(26.0, abs=0.02)
+
+
+# ---------------------------------------------------------------- fix 3: udpin peer address
+def _recv_all(sock, wait=0.2):
+    out, deadline = [], time.monotonic() + wait
+    while time.monotonic() < deadline:
+        r, _, _ = select.select([sock], [], [], 0.02)
+        if r:
+            out.append(sock.recvfrom(65535)[0])
+    return out
+
+
+def _link_and_vehicle(signed: bool):
+    from agent.mavlink_link import VehicleLink
+    port = procs.free_udp_port()
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", 1)
+    vsign = None
+    if signed:
+        from simplant.signing import LINK_AGENT, LINK_VEHICLE, LinkSigning
+        key = bytes(range(32))
+        link.use_signing(LinkSigning(key, LINK_AGENT))
+        vsign = LinkSigning(key, LINK_VEHICLE)
+    return link, FakeVehicle(port, signing=vsign)
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_junk_datagram_does_not_redirect_the_vehicle_link(signed):
+    link, veh = _link_and_vehicle(signed)
+    atk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    atk.bind(("127.0.0.1", 0))
+    try:
+        veh.hello()
+        _recv_all(link.conn.port, 0.0)
+        time.sleep(0.05)
+        assert any(m.get_type() == "HEARTBEAT" for m in link.poll())
+        link.send_heartbeat()
+        assert len(_recv_all(veh.sock)) == 1
+        # junk, a truncated frame, a well-formed packet of another system, and (signed) an
+        # unsigned packet claiming to be our vehicle: none may become the link's peer
+        other = make_encoder(77, 1)
+        forged = make_encoder(1, 1)
+        hb = (mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, 0, 15, 4)
+        junk = [b"\x00junk\xfe\xfd" * 7, forged.heartbeat_encode(*hb).pack(forged)[:9],
+                other.heartbeat_encode(*hb).pack(other)]
+        if signed:
+            junk.append(forged.heartbeat_encode(*hb).pack(forged))
+        for d in junk:
+            atk.sendto(d, veh.dst)
+        time.sleep(0.05)
+        link.poll()
+        link.send_heartbeat()
+        assert _recv_all(atk, 0.1) == [], "the junk sender got our packets"
+        assert len(_recv_all(veh.sock)) == 1, "the vehicle lost its setpoint stream"
+        assert link.rejected["bad_data"] + link.rejected["unsigned"] >= 2
+        assert link.peer == veh.sock.getsockname() and link.peer_changes == 1
+        # the vehicle moving to another address (world restart) is followed
+        veh2 = FakeVehicle(veh.dst[1], signing=None)
+        if signed:
+            veh2.enc = veh.enc                     # same signing stream, new socket
+        veh2.hello()
+        time.sleep(0.05)
+        link.poll()
+        link.send_heartbeat()
+        assert len(_recv_all(veh2.sock)) == 1 and link.peer_changes == 2
+        veh2.close()
+    finally:
+        atk.close()
+        veh.close()
+        link.close()
