@@ -57,6 +57,7 @@ class WorldOptions:
     key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
     epoch_us: int = field(default_factory=lambda: int(time.time() * 1e6))
     autopilot: str | tuple = "generic"   # personality of every vehicle, or one per vehicle (docs/hardware.md)
+    agent_hosts: tuple | None = None     # per-vehicle agent address (None: ``host`` for all); netns mode
 
 
 def fleet_initial(scn, n: int):
@@ -286,7 +287,8 @@ class World:
     def open(self, loop) -> None:
         o = self.o
         for i in range(self.n):
-            link = _Link((o.host, 0), (o.host, o.base_port + o.port_step * i))
+            dst = o.agent_hosts[i] if o.agent_hosts else o.host
+            link = _Link((o.host, 0), (dst, o.base_port + o.port_step * i))
             loop.add_reader(link.sock.fileno(), self._reader(i, link))
             self.links.append(link)
         if self.radio is not None:

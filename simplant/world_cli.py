@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="paper-collision", help="scenario name or TOML path")
     p.add_argument("--lockstep", action="store_true", help="advance only when every agent answered")
     p.add_argument("--host", default="127.0.0.1", help="address of the agents (and sockets bound)")
+    p.add_argument("--agent-host", default=None, metavar="H[,H...]",
+                   help="address of agent i's vehicle port, one per vehicle (default: --host for all); "
+                        "used by net-sweep --engine netns")
     p.add_argument("--base-port", type=_port, default=14550)
     p.add_argument("--port-step", type=int, default=10)
     p.add_argument("--radio-port", type=_port, default=15550)
@@ -103,6 +106,17 @@ def make_world(args) -> World:
     if last > 65535:
         raise ValueError(f"--base-port {args.base_port} + --port-step {args.port_step} x {args.n - 1} "
                          f"= {last} exceeds 65535")
+    agent_hosts = None
+    if args.agent_host is not None:
+        import ipaddress
+        agent_hosts = tuple(h.strip() for h in args.agent_host.split(","))
+        try:
+            for h in agent_hosts:
+                ipaddress.IPv4Address(h)
+        except ValueError:
+            raise ValueError(f"--agent-host {args.agent_host!r}: expected IPv4 addresses, comma-separated") from None
+        if len(agent_hosts) != args.n:
+            raise ValueError(f"--agent-host: {len(agent_hosts)} addresses for --n {args.n}")
     vports = {args.base_port + args.port_step * i for i in range(args.n)}
     if not args.no_radio and args.radio_port in vports:
         raise ValueError(f"--radio-port {args.radio_port} collides with a vehicle port")
@@ -122,7 +136,7 @@ def make_world(args) -> World:
                         port_step=args.port_step, radio_port=None if args.no_radio else args.radio_port,
                         radio_range=args.radio_range, gcs=args.gcs, setpoint_timeout=args.setpoint_timeout,
                         speed=args.speed, duration=args.duration, tlog_dir=args.tlog_dir,
-                        peer_wait=args.peer_wait, home=args.home)
+                        peer_wait=args.peer_wait, home=args.home, agent_hosts=agent_hosts)
     return World(scn, opts)
 
 
