@@ -11,12 +11,13 @@ derivative filter stays current, and its integral is held while another block fl
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
 from . import multiplexer as mx
 from .heuristic import heuristic_command, turn_direction
-from .integrator import action_accelerations, integrator_step
+from .integrator import acceleration_table, integrator_step
 from .navigation import NavInput, navigate, neighbour_distances
 from .pid import PIDGains, PIDState, init_pid, pid_step
 from .policy_executor import ExecutorState, compile_policy, executor_step, init_executor
@@ -52,15 +53,20 @@ class GuidanceConfig:
                   g.comm_loss_rule, g.policy_start, af.v_min, af.v_max, af.omega_max)
         return cfg if method is None else replace(cfg, method=method)
 
-    @property
+    @cached_property
     def lo(self) -> np.ndarray:
-        """Lower airframe limits (v_min, -omega_max)."""
-        return np.array([self.v_min, -self.omega_max])
+        """Lower airframe limits (v_min, -omega_max), read-only, built once."""
+        return _frozen(np.array([self.v_min, -self.omega_max]))
 
-    @property
+    @cached_property
     def hi(self) -> np.ndarray:
-        """Upper airframe limits (v_max, omega_max)."""
-        return np.array([self.v_max, self.omega_max])
+        """Upper airframe limits (v_max, omega_max), read-only, built once."""
+        return _frozen(np.array([self.v_max, self.omega_max]))
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 def make_params(scn, method: str | None = None) -> GuidanceConfig:
@@ -157,8 +163,8 @@ def guidance_step(params, policy, state: GuidanceState, inp: GuidanceInputs,
     nav = navigate(NavInput(inp.pos, inp.psi, inp.peer_pos, inp.peer_valid, inp.ref_pos, inp.ref_psi,
                             inp.f, cfg.r_r, cfg.r_d, cfg.r_p, cfg.r_c, cfg.comm_loss_rule))
     mode = mx.select_mode(cfg.method, nav.s_s)
-    ff = np.stack([np.broadcast_to(np.asarray(inp.v_r, float), (B,)),
-                   np.broadcast_to(np.asarray(inp.omega_r, float), (B,))], axis=-1)
+    ff = np.empty((B, 2))                          # feed-forward (v_r, omega_r)
+    ff[:, 0], ff[:, 1] = inp.v_r, inp.omega_r
     lo, hi = cfg.lo, cfg.hi
 
     # PID (Eq. 6) as a correction on the feed-forward; integrates only while it flies.
@@ -168,13 +174,16 @@ def guidance_step(params, policy, state: GuidanceState, inp: GuidanceInputs,
     # limits of the correction: airframe limits less feed-forward and offset; unlimited at the
     # take-over step, where the offset is then set from the unclipped output (multiplexer.py)
     free = (pid_mode & ~steady)[:, None] & (cfg.bumpless_tau > 0)
-    pid_state, y = pid_step(cfg.gains, state.pid, np.stack([nav.e_d, nav.e_psi], axis=-1), dt,
+    e = np.empty((B, 2))                           # Eq. 6 input u = [e_d, e_psi]
+    e[:, 0], e[:, 1] = nav.e_d, nav.e_psi
+    pid_state, y = pid_step(cfg.gains, state.pid, e, dt,
                             np.where(free, -np.inf, lo - ff - offset), np.where(free, np.inf, hi - ff - offset),
                             integrate=steady)
 
     # Policy (per-agent tree) + Eq. 2 integrator, started from the command in force.
     pol_mode = mode == mx.POLICY
-    if np.any(pol_mode) or np.any(state.executor.active):
+    any_pol = pol_mode.any()
+    if any_pol or state.executor.active.any():
         if policy is None:
             raise ValueError(f"method {cfg.method!r} needs a policy, got None")
         table = compile_policy(policy)
@@ -184,22 +193,28 @@ def guidance_step(params, policy, state: GuidanceState, inp: GuidanceInputs,
             raise ValueError(f"agent index {int(state.agent_index.max())} beyond the policy's {table.n_agents} agents")
         ex_state, action = executor_step(table, state.executor, state.agent_index, nav.z, pol_mode, dt,
                                          cfg.decision_period)
-    else:
-        ex_state, action = init_executor(B), np.full(B, -1, np.int64)
-    enter_pol = pol_mode & (state.mux.prev_mode != mx.POLICY)
-    acc = action_accelerations(action, cfg.alpha_vb, cfg.alpha_wb)
-    start_from = state.mux.prev_cmd if cfg.policy_start == "command" else np.clip(ff, lo, hi)
-    integ = integrator_step(state.integ, acc, dt, lo, hi, start=enter_pol, start_from=start_from)
-    integ = np.where(pol_mode[:, None], integ, state.mux.prev_cmd)
+    else:   # nobody in policy mode now or at the previous step: the executor stays inactive
+        ex_state, action = state.executor, np.full(B, -1, np.int64)
+    if any_pol:
+        enter_pol = pol_mode & (state.mux.prev_mode != mx.POLICY)
+        acc = acceleration_table(cfg.alpha_vb, cfg.alpha_wb, table.n_actions)[action + 1]   # Eq. 2
+        start_from = (state.mux.prev_cmd if cfg.policy_start == "command"
+                      else np.minimum(np.maximum(ff, lo), hi))
+        integ = integrator_step(state.integ, acc, dt, lo, hi, start=enter_pol, start_from=start_from)
+        integ = np.where(pol_mode[:, None], integ, state.mux.prev_cmd)
+    else:   # the integrator tracks the command in force
+        integ = state.mux.prev_cmd.copy()
 
     # Heuristic (Sec. 5.3), direction latched at take-over.
     heur_mode = mode == mx.HEURISTIC
     turn_dir = state.turn_dir
-    if np.any(heur_mode):
+    if heur_mode.any():
         enter_h = heur_mode & (state.mux.prev_mode != mx.HEURISTIC)
         _, member = neighbour_distances(inp.pos, inp.peer_pos, inp.peer_valid, cfg.r_c)
         turn_dir = np.where(enter_h, turn_direction(inp.pos, inp.psi, inp.peer_pos, member), turn_dir)
-    heur = heuristic_command(ff[:, 0], turn_dir, cfg.heuristic_omega, cfg.heuristic_dv, lo, hi)
+        heur = heuristic_command(ff[:, 0], turn_dir, cfg.heuristic_omega, cfg.heuristic_dv, lo, hi)
+    else:   # every agent is in PID or policy mode: the multiplexer never selects this
+        heur = ff
 
     mux, cmd = mx.multiplex(state.mux, mode, ff, y, offset, integ, heur, lo, hi, cfg.bumpless_tau)
     alt = -np.asarray(inp.ref_pos, float).reshape(-1, 3)[:, 2]

@@ -9,6 +9,8 @@ multiplexer output) as its state (PAPER_NOTES §3).
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from policy_solver.formation import action_betas
@@ -25,6 +27,15 @@ def action_accelerations(action, alpha_vb: float, alpha_wb: float) -> np.ndarray
     return np.where((a >= 0)[..., None], acc, 0.0)
 
 
+@lru_cache(maxsize=64)
+def acceleration_table(alpha_vb: float, alpha_wb: float, n_actions: int) -> np.ndarray:
+    """:func:`action_accelerations` of actions ``-1 .. n_actions - 1``, ``(n_actions + 1, 2)``
+    read-only: row ``action + 1`` is the acceleration of ``action`` (row 0, no action: zero)."""
+    table = action_accelerations(np.arange(-1, n_actions), alpha_vb, alpha_wb)
+    table.flags.writeable = False
+    return table
+
+
 def integrator_step(vw, accel, dt: float, lo, hi, start=None, start_from=None) -> np.ndarray:
     """One step of the Eq. 2 integrator: ``clip(vw + accel dt, lo, hi)``, ``(B, 2)``.
 
@@ -34,4 +45,4 @@ def integrator_step(vw, accel, dt: float, lo, hi, start=None, start_from=None) -
     vw = np.asarray(vw, dtype=float)
     if start is not None:
         vw = np.where(np.asarray(start, dtype=bool)[:, None], np.asarray(start_from, dtype=float), vw)
-    return np.clip(vw + np.asarray(accel, dtype=float) * dt, lo, hi)
+    return np.minimum(np.maximum(vw + np.asarray(accel, dtype=float) * dt, lo), hi)   # clip(.., lo, hi)

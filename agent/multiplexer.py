@@ -44,13 +44,13 @@ def select_mode(method: str, s_s) -> np.ndarray:
     always runs the policy; heuristic replaces the policy by the Sec. 5.3 heuristic."""
     s_s = np.asarray(s_s)
     if method == "hybrid":
-        return np.where(s_s < 0, POLICY, PID).astype(np.int64)
+        return np.where(s_s < 0, POLICY, PID).astype(np.int64, copy=False)
     if method == "pid":
         return np.full(s_s.shape, PID, np.int64)
     if method == "decpomdp":
         return np.full(s_s.shape, POLICY, np.int64)
     if method == "heuristic":
-        return np.where(s_s < 0, HEURISTIC, PID).astype(np.int64)
+        return np.where(s_s < 0, HEURISTIC, PID).astype(np.int64, copy=False)
     raise ValueError(f"method must be hybrid, pid, heuristic or decpomdp, got {method!r}")
 
 
@@ -73,7 +73,7 @@ def multiplex(mux: MuxState, mode, ff, y_pid, offset, policy_cmd, heuristic_cmd,
     takeover = pid_mode & (mux.prev_mode != PID)
     if tau > 0:
         offset = np.where(takeover[:, None], mux.prev_cmd - (ff + y_pid), offset)
-    pid_cmd = np.clip(ff + y_pid + offset, lo, hi)
+    pid_cmd = np.minimum(np.maximum(ff + y_pid + offset, lo), hi)    # clip(ff + PID + offset)
     cmd = np.where(pid_mode[:, None], pid_cmd,
                    np.where((mode == POLICY)[:, None], policy_cmd, heuristic_cmd))
     new = MuxState(cmd, mode.copy(), np.where(pid_mode[:, None], offset, 0.0))

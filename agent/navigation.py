@@ -94,16 +94,21 @@ def classify(member, d_peer, fd_norm, fdp_norm, d_r, r_r, r_d, r_p, comm_loss_ru
     ||f_d|| > ||f'_d||`` -> 2; 20 else -> 0 (reached only for d_r == r_r or NaN input).
     """
     if comm_loss_rule == "none_heard":
-        lost = ~np.any(member, axis=1)
+        lost = ~member.any(axis=1)
     elif comm_loss_rule == "any_missing":
-        lost = ~np.all(member, axis=1) if member.shape[1] else np.ones(member.shape[0], bool)
+        lost = ~member.all(axis=1) if member.shape[1] else np.ones(member.shape[0], bool)
     else:
         raise ValueError(f"comm_loss_rule must be 'none_heard' or 'any_missing', got {comm_loss_rule!r}")
-    dmin = np.min(d_peer, axis=1, initial=np.inf)
+    dmin = d_peer.min(axis=1, initial=np.inf)
     north = fd_norm <= fdp_norm
-    conds = [lost, dmin <= r_p, fd_norm <= r_d, fdp_norm <= r_d,
-             (d_r > r_r) & north, (d_r > r_r) & ~north, (d_r < r_r) & north, (d_r < r_r) & ~north]
-    return np.select(conds, [7, 0, 3, 4, 5, 6, 1, 2], default=0).astype(np.int64)
+    # The if / else-if chain read bottom-up (each np.where overrides the lower-priority
+    # branches below it), which equals "first matching branch wins" and is cheaper than np.select.
+    z = np.where(d_r < r_r, np.where(north, 1, 2), 0)          # lines 16-18, else line 20
+    z = np.where(d_r > r_r, np.where(north, 5, 6), z)          # lines 12-14
+    z = np.where(fdp_norm <= r_d, 4, z)                        # line 10
+    z = np.where(fd_norm <= r_d, 3, z)                         # line 8
+    z = np.where(dmin <= r_p, 0, z)                            # line 6
+    return np.where(lost, 7, z).astype(np.int64, copy=False)   # line 4
 
 
 def tracking_errors(f_d, psi, psi_r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -140,5 +145,5 @@ def navigate(inp: NavInput) -> NavOutput:
                  d_r, inp.r_r, inp.r_d, inp.r_p, inp.comm_loss_rule)
     psi_e, e_d, e_psi = tracking_errors(f_d, np.asarray(inp.psi, dtype=float).reshape(-1),
                                         np.asarray(inp.ref_psi, dtype=float).reshape(-1))
-    s_s = np.where(z <= 2, -1, 1).astype(np.int64)
+    s_s = np.where(z <= 2, -1, 1).astype(np.int64, copy=False)
     return NavOutput(z=z, s_s=s_s, e_d=e_d, e_psi=e_psi, f_d=f_d, psi_e=psi_e)

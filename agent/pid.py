@@ -17,6 +17,7 @@ Discrete form at the guidance period ``dt`` (docs/guidance.md):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -34,6 +35,14 @@ class PIDGains:
     def from_params(cls, g) -> "PIDGains":
         """From :class:`agent.scenario.GuidanceParams`."""
         return cls((g.kp_v, g.kp_w), (g.ki_v, g.ki_w), (g.kd_v, g.kd_w), g.d_filter_n, g.anti_windup)
+
+    @cached_property
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(K_P, K_I, K_D)`` diagonals as read-only float arrays ``(2,)``, built once."""
+        out = tuple(np.asarray(k, dtype=float) for k in (self.kp, self.ki, self.kd))
+        for k in out:
+            k.flags.writeable = False
+        return out
 
 
 @dataclass
@@ -59,22 +68,23 @@ def pid_step(gains: PIDGains, state: PIDState, e, dt: float, lo=None, hi=None,
     ``integrate``: ``(B,)`` bool, False holds the integral (default: integrate everywhere).
     """
     e = np.asarray(e, dtype=float)
-    kp, ki, kd = (np.asarray(k, dtype=float) for k in (gains.kp, gains.ki, gains.kd))
+    kp, ki, kd = gains.arrays
     e_prev = np.where(state.started[:, None], state.e_prev, e)
     d = (state.d + kd * gains.n * (e - e_prev)) / (1.0 + gains.n * dt)
     p = kp * e
-    lo = np.full_like(e, -np.inf) if lo is None else np.broadcast_to(np.asarray(lo, float), e.shape)
-    hi = np.full_like(e, np.inf) if hi is None else np.broadcast_to(np.asarray(hi, float), e.shape)
+    lo = -np.inf if lo is None else lo          # broadcast against e by the operations below
+    hi = np.inf if hi is None else hi
     step = ki * e * dt
     cand = state.integral + step
-    y_cand = p + cand + d
-    take = np.ones(e.shape, dtype=bool)
     if gains.anti_windup == "clamp":
+        y_cand = p + cand + d
         take = ~(((y_cand > hi) & (step > 0)) | ((y_cand < lo) & (step < 0)))
-    elif gains.anti_windup != "none":
+    elif gains.anti_windup == "none":
+        take = np.ones(e.shape, dtype=bool)
+    else:
         raise ValueError(f"anti_windup must be 'clamp' or 'none', got {gains.anti_windup!r}")
     if integrate is not None:
         take &= np.asarray(integrate, dtype=bool)[:, None]
     integral = np.where(take, cand, state.integral)
-    y = np.clip(p + integral + d, lo, hi)
+    y = np.minimum(np.maximum(p + integral + d, lo), hi)      # clip(P + I + D, lo, hi)
     return PIDState(integral, e.copy(), d, np.ones(e.shape[0], dtype=bool)), y

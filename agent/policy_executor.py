@@ -16,6 +16,7 @@ index first-observation-most-significant, child ``q * |Z| + z``). One tree step 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -37,6 +38,11 @@ class PolicyTable:
         """Number of trees (agents) in the policy."""
         return int(self.flat.shape[0])
 
+    @cached_property
+    def n_actions(self) -> int:
+        """Number of actions the trees use: ``1 + `` the largest action index (0 if empty)."""
+        return int(self.flat.max()) + 1 if self.flat.size else 0
+
     def lookup(self, agent, depth, q) -> np.ndarray:
         """``actions[depth][q]`` of each agent's tree (policy.py layout), batched."""
         return self.flat[agent, self.offsets[depth] + q]
@@ -52,6 +58,8 @@ def compile_policy(policy) -> PolicyTable:
     if len(n_obs) != 1:
         raise ValueError(f"policy trees have different observation counts {sorted(n_obs)}")
     flat = np.stack([np.concatenate(t.actions) for t in policy.trees]).astype(np.int64)
+    if flat.size and flat.min() < 0:
+        raise ValueError(f"policy has a negative action {int(flat.min())} (Table 4 actions are 0..8)")
     sizes = [len(a) for a in policy.trees[0].actions]
     offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
     return PolicyTable(flat, offsets, n_obs.pop(), policy.horizon)
