@@ -20,7 +20,7 @@ from pathlib import Path
 from agent.cli import OneLineParser, _typed
 from tools.netsweep import sweep as sw
 
-ENGINES = ("sitl", "sim")
+ENGINES = ("sitl", "sim", "netns", "rt")
 
 
 def _list(kind_of: str, conv):
@@ -87,7 +87,9 @@ def build_parser() -> OneLineParser:
     p = OneLineParser(prog="net-sweep", description="Peer-link impairment sweep of the paper scenarios.")
     p.add_argument("--engine", default="sitl", type=_typed(_name_in(ENGINES), "--engine"),
                    help="sitl (lockstep world + agent processes), sim (in-process, fast: loss and delay "
-                        "only)")
+                        "only), netns (real time, agents in network namespaces, kernel impairment: "
+                        "root + iproute2), rt (real time over loopback, sender-side impairment: netns's "
+                        "reference)")
     p.add_argument("--scenarios", default=",".join(sw.SCENARIOS),
                    type=_typed(_list("scenario", _name_in(sw.SCENARIOS)), "--scenarios"))
     p.add_argument("--kinds", default="loss,delay,jitter,burst,partition",
@@ -132,10 +134,25 @@ def main(argv=None) -> int:
         p.error(f"--out {str(out)!r}: {e}")
     pts = sw.points(a.scenarios, a.kinds, grids)
     skipped = []
+    backend = None
+    if a.engine == "netns":
+        from tools.netsweep import netns
+        ks = netns.kernel_support()
+        if ks["backend"] is None:
+            print(f"net-sweep: --engine netns skipped: {ks['reason']}", file=sys.stderr)
+            return 0
+        backend = ks["backend"]
+        if ks["reason"]:
+            print(f"net-sweep: netns backend {backend}: {ks['reason']}", file=sys.stderr)
+    if a.engine in ("netns", "rt") and duration is None:
+        duration = 30.0                 # real-time flights: short by default
     t0 = time.monotonic()
     for i, pt in enumerate(pts):
         if a.engine == "sim" and not pt.sim_ok:
             skipped.append(f"{pt.scenario}/{pt.kind}={pt.value:g}")
+            continue
+        if a.engine in ("netns", "rt") and (pt.partition or (backend == "bpf" and pt.burst_enter > 0)):
+            skipped.append(f"{pt.scenario}/{pt.kind}={pt.value:g}")     # not modelled in this mode
             continue
         todo = [s for s in seeds if not log.has(a.engine, pt, s, duration if a.engine != "sim" else
                                                duration or _scn_duration(pt.scenario))]
@@ -143,6 +160,11 @@ def main(argv=None) -> int:
             continue
         if a.engine == "sim":
             rows = sw.run_sim(pt, todo, duration)
+        elif a.engine == "netns":
+            rows = [netns.run_point(pt, s, duration, timeout=a.run_timeout, backend=backend) for s in todo]
+        elif a.engine == "rt":
+            from tools.netsweep import netns as _nn
+            rows = [_nn.run_point_sender(pt, s, duration, timeout=a.run_timeout) for s in todo]
         else:
             rows = [sw.run_sitl(pt, s, duration, key=a.key, timeout=a.run_timeout) for s in todo]
         for r in rows:
@@ -172,7 +194,7 @@ def main(argv=None) -> int:
                 print(f"breaking point ({eng}, {scn}): " + ", ".join(
                     f"{k} {'none in grid' if v is None else v if isinstance(v, str) else f'{v:g}'}" for k, v in d.items()))
         if skipped:
-            print(f"skipped (the sim engine models loss and fixed delay only): {', '.join(skipped)}")
+            print(f"skipped (not modelled by the {a.engine} engine): {', '.join(skipped)}")
         print(f"rows in {log.path}")
     return 0
 

@@ -96,7 +96,7 @@ def kernel_support() -> dict:
             _tc(ns, "qdisc", "add", "dev", "lo", "parent", "1:3", "handle", "30:", "netem", "delay", "1ms")
             return {"backend": "netem", "reason": None}
         except (OSError, subprocess.TimeoutExpired) as e:
-            no_netem = f"the kernel has no sch_netem/sch_prio ({str(e).split(': ', 1)[-1]})"
+            no_netem = f"the kernel has no sch_netem/sch_prio (tc: {str(e).rsplit('Error: ', 1)[-1]})"
         try:
             _tc(ns, "qdisc", "add", "dev", "lo", "clsact")
             _tc(ns, "filter", "add", "dev", "lo", "egress", "bpf", "da", "bytecode", bpf_drop_bytecode(0.5, RADIO_PORT))
@@ -421,7 +421,30 @@ def peer_loss(res: dict) -> dict:
     return out
 
 
-def run_point(p, seed: int, duration: float | None, timeout: float = 300.0, keep: Path | None = None) -> dict:
+def _imp(p):
+    from agent.impairment import ImpairmentConfig
+    return ImpairmentConfig(loss=p.loss, delay=p.delay, jitter=p.jitter, burst_enter=p.burst_enter,
+                            burst_exit=p.burst_exit, burst_loss=p.burst_loss)
+
+
+def run_point_sender(p, seed: int, duration: float, timeout: float = 300.0) -> dict:
+    """One net-sweep row of engine ``rt``: the real-time flight with sender-side impairment."""
+    from tools.netsweep import sweep as sw
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="netsweep-rt-") as tmp:
+        try:
+            res = fly_sender_side(p.scenario, _imp(p), seed, duration, Path(tmp) / "run", timeout=timeout)
+        except (RuntimeError, OSError, subprocess.TimeoutExpired) as e:
+            return sw._row("rt", p, seed, duration, error=str(e)[-300:], wall_s=round(time.perf_counter() - t0, 3))
+    row = sw.result_row("rt", p, seed, res, time.perf_counter() - t0)
+    pl = res["peer_loss"]
+    if pl.get("at_receivers") is not None:
+        row["peer_delivery"] = 1.0 - pl["at_receivers"]
+    return row
+
+
+def run_point(p, seed: int, duration: float | None, timeout: float = 300.0, keep: Path | None = None,
+              backend: str | None = None) -> dict:
     """One net-sweep row (tools/netsweep/sweep.py) flown in kernel mode."""
     from agent.impairment import ImpairmentConfig
     from tools.netsweep import sweep as sw
@@ -434,7 +457,7 @@ def run_point(p, seed: int, duration: float | None, timeout: float = 300.0, keep
     with tempfile.TemporaryDirectory(prefix="netsweep-netns-") as tmp:
         out = keep or Path(tmp) / "run"
         try:
-            res = fly(p.scenario, imp, seed, duration, out, timeout=timeout)
+            res = fly(p.scenario, imp, seed, duration, out, timeout=timeout, backend=backend)
         except (RuntimeError, OSError, ValueError) as e:
             return sw._row("netns", p, seed, duration, error=str(e)[-300:],
                            wall_s=round(time.perf_counter() - t0, 3))
