@@ -263,6 +263,9 @@ class MavlinkVehicle:
 
     def _set_mode(self, mode: int) -> list:
         self.mode = mode
+        if mode == MODE_GUIDED and self.failsafe:     # re-commanded GUIDED (a restarted agent's
+            self.failsafe = False                     # --set-mode): the setpoint timer restarts
+            self.last_setpoint_us = self.t_us
         if mode == MODE_CRUISE:
             s = self.state
             self._turn = ("hold", s.psi if s else self._turn[1])

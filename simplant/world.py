@@ -23,6 +23,7 @@ import asyncio
 import math
 import socket
 import struct
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,6 +55,8 @@ class WorldOptions:
     peer_wait: str = "marker"            # lockstep: "marker" (docs/sitl.md) or "setpoint" only
     home: tuple | None = None
     resend: float = 0.25                 # lockstep: wall s between repeats of t_k
+    barrier_timeout: float | None = None  # lockstep: wall s before an agent that has not answered
+    #                                       t_k is dropped from the barrier (None: wait forever)
     key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
     epoch_us: int = field(default_factory=lambda: int(time.time() * 1e6))
     autopilot: str | tuple = "generic"   # personality of every vehicle, or one per vehicle (docs/hardware.md)
@@ -149,7 +152,9 @@ class World:
         self.tlogs: list = []
         self._stop = None
         self._wake = None
-        self.stats = {"overruns": 0, "wall_time": 0.0, "gpi_resends": 0, "gcs_rejected": 0}
+        self.stats = {"overruns": 0, "wall_time": 0.0, "gpi_resends": 0, "gcs_rejected": 0,
+                      "barrier_drops": 0, "barrier_rejoins": 0}
+        self.dropped: set[int] = set()     # lockstep: vehicles whose agent the barrier no longer waits for
         self.ports: dict = {}
 
     # ------------------------------------------------------------------ state and physics
@@ -274,14 +279,40 @@ class World:
             self.radio_link.send(data, addr)
 
     def _check_answered(self) -> None:
-        if self._wake is not None and all(self.answered) and self._peers_done():
+        if self._wake is not None and all(a or i in self.dropped for i, a in enumerate(self.answered)) \
+                and self._peers_done():
             self._wake.set()
 
     def _peers_done(self) -> bool:
         if self.o.peer_wait != "marker" or self.radio is None:
             return True
         ms = self.t_us // 1000
-        return all(self.radio.marker_ms.get(i + 1) == ms for i in range(self.n))
+        return all(self.radio.marker_ms.get(i + 1) == ms for i in range(self.n) if i not in self.dropped)
+
+    def _marker_ok(self, i: int) -> bool:
+        return self.o.peer_wait != "marker" or self.radio is None or \
+            self.radio.marker_ms.get(i + 1) == self.t_us // 1000
+
+    def _drop_late(self) -> None:
+        """Lockstep barrier timeout: stop waiting for the agents that have not answered t_k
+        (a dead agent must not stall the world; its vehicle's failsafe then engages in
+        simulated time). A dropped agent rejoins once it answers a t_k in time again."""
+        for i in range(self.n):
+            if i not in self.dropped and not (self.answered[i] and self._marker_ok(i)):
+                self.dropped.add(i)
+                self.stats["barrier_drops"] += 1
+                print(f"simplant-world: agent of vehicle {i + 1} did not answer t = {self.t_us * 1e-6:.2f} s "
+                      f"within {self.o.barrier_timeout:g} s; dropped from the lockstep barrier",
+                      file=sys.stderr, flush=True)
+        self._check_answered()
+
+    def _rejoin(self) -> None:
+        for i in sorted(self.dropped):
+            if self.answered[i] and self._marker_ok(i):
+                self.dropped.discard(i)
+                self.stats["barrier_rejoins"] += 1
+                print(f"simplant-world: agent of vehicle {i + 1} answered t = {self.t_us * 1e-6:.2f} s; "
+                      f"back in the lockstep barrier", file=sys.stderr, flush=True)
 
     # ------------------------------------------------------------------ run
     def open(self, loop) -> None:
@@ -374,12 +405,18 @@ class World:
             sts = self.tick(stream_gpi=False)
             self._send_gpi(sts)
             self._check_answered()
+            t_wait = time.monotonic()
             while not self._wake.is_set():
                 try:
                     await asyncio.wait_for(self._wake.wait(), timeout=self.o.resend)
                 except asyncio.TimeoutError:
                     self.stats["gpi_resends"] += 1
                     self._send_gpi(None, resend=True)
+                    bt = self.o.barrier_timeout
+                    if bt is not None and bt > 0 and time.monotonic() - t_wait > bt:
+                        self._drop_late()
+            if self.dropped:
+                self._rejoin()
             if self._stop.is_set():
                 break
             if self.radio_link is not None:
@@ -409,6 +446,8 @@ class World:
             "lockstep": self.o.lockstep, "n": self.n, "home": list(self.home),
             "overruns": self.stats["overruns"], "gpi_resends": self.stats["gpi_resends"],
             "gcs_rejected": self.stats["gcs_rejected"],
+            "barrier_drops": self.stats["barrier_drops"], "barrier_rejoins": self.stats["barrier_rejoins"],
+            "barrier_dropped": sorted(i + 1 for i in self.dropped),
             "vehicles": [{"sysid": v.sysid, "received": v.counts["rx"], "rejected": v.counts["rejected"],
                           "sent": v.counts["tx"], "setpoints": v.counts["setpoints"],
                           "commands": v.counts["commands"], "failsafe_events": v.counts["failsafe_events"],

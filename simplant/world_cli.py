@@ -31,6 +31,13 @@ def _positive(text: str) -> float:
     return x
 
 
+def _nonneg_s(text: str) -> float:
+    x = float(text)
+    if not (math.isfinite(x) and x >= 0):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number >= 0")
+    return x
+
+
 def _range(text: str) -> float:
     if text.lower() in ("unlimited", "inf", "none"):
         return math.inf
@@ -83,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--setpoint-timeout", type=_positive, default=1.0, help="s without setpoint -> failsafe")
     p.add_argument("--speed", type=float, default=1.0, help="real-time factor (0: as fast as possible)")
     p.add_argument("--duration", type=_positive, default=None, help="stop after this simulated time (s)")
+    p.add_argument("--barrier-timeout", type=_nonneg_s, default=10.0, metavar="S",
+                   help="lockstep: drop an agent that has not answered within S wall seconds from the "
+                        "barrier (it rejoins when it answers in time again); 0 waits forever")
     p.add_argument("--peer-wait", choices=("marker", "setpoint"), default="marker",
                    help="lockstep barrier: setpoint + radio end-of-step marker (default), or setpoint only")
     p.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT (default: agent.geo.DEFAULT_HOME)")
@@ -137,6 +147,7 @@ def make_world(args) -> World:
                         radio_range=args.radio_range, gcs=args.gcs, setpoint_timeout=args.setpoint_timeout,
                         speed=args.speed, duration=args.duration, tlog_dir=args.tlog_dir,
                         peer_wait=args.peer_wait, home=args.home, agent_hosts=agent_hosts)
+    opts.barrier_timeout = args.barrier_timeout or None
     return World(scn, opts)
 
 

@@ -69,10 +69,23 @@ def build_parser() -> OneLineParser:
     p.add_argument("--ref-time-offset", action="append", default=[], metavar="SYSID=S",
                    type=_typed(_sysid_offset, "--ref-time-offset"),
                    help="agent SYSID's virtual-leader clock runs S seconds ahead (repeatable)")
+    p.add_argument("--barrier-timeout", type=_typed(lambda s, o: _nonneg(s), "--barrier-timeout"), default=None,
+                   metavar="S", help="lockstep: the world drops an agent silent for S wall seconds from "
+                                     "its barrier (simplant-world --barrier-timeout; default its 10 s)")
     p.add_argument("--partition", default=None, metavar="SYSID=T0:T1", type=_typed(_sysid_window, "--partition"),
                    help="cut agent SYSID's peer link both ways for T0 <= t < T1 (s)")
     add_impairment_options(p)
     return p
+
+
+def _nonneg(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{text!r}: not a number") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"{text!r}: must be a finite number >= 0")
+    return v
 
 
 def _sysid_window(text, option):
@@ -163,6 +176,8 @@ class Launch:
                  "--gcs", f"udpout:127.0.0.1:{ports['gcs']}", "--duration", repr(self.duration),
                  "--tlog-dir", str(out / "tlog"), "--json", "--seed", str(a.seed)]
         wargv += ["--lockstep"] if a.lockstep else ["--speed", repr(a.speed)]
+        if getattr(a, "barrier_timeout", None) is not None:
+            wargv += ["--barrier-timeout", repr(a.barrier_timeout)]
         if a.key:
             wargv += ["--key", a.key]
         if getattr(a, "autopilot", "generic") != "generic":
