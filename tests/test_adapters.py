@@ -6,7 +6,6 @@ Loopback only, free ports, every child in its own process group, bounded in time
 """
 from __future__ import annotations
 
-import copy
 import json
 import math
 import subprocess
@@ -20,6 +19,7 @@ from agent.adapters.ardupilot import ROLL_ONLY_MASK, bank_for_turn, quaternion_r
 from agent.adapters.generic import SETPOINT_TYPE_MASK
 from agent.adapters.px4 import PATH_MASK, arc_point
 from tools.launch import procs
+from tools.launch.scaled import on_place_scenario
 
 ENV = {"OMP_NUM_THREADS": "1"}
 ST = State(pos=(10.0, -5.0, -100.0), psi=0.3, speed=42.0, alt_amsl=684.0)
@@ -95,23 +95,6 @@ def test_px4_path_setpoint_point_tangent_curvature():
 
 
 # ---------------------------------------------------------------- flights
-def on_place_scenario(tmp_path):
-    """paper-collision with the fleet starting on its places (the on-place start)."""
-    from agent.navigation import formation_offsets
-    from agent.scenario import load_scenario
-    from tools.launch.scaled import dumps_toml
-    scn = load_scenario("paper-collision")
-    raw = copy.deepcopy(scn.raw)
-    f = formation_offsets(scn.formation.thetas, np.full(3, scn.reference.psi0), np.full(3, scn.formation.r_r))
-    pos = np.column_stack([scn.reference.pos0[0] + f[:, 0], scn.reference.pos0[1] + f[:, 1],
-                           np.full(3, scn.reference.pos0[2])])
-    raw["fleet"]["positions"] = pos.tolist()
-    raw["name"] = "paper-collision-on-place"
-    path = tmp_path / "on_place.toml"
-    path.write_text(dumps_toml(raw))
-    return path
-
-
 def generic_reference(path, duration):
     """Final formation error and minimum separation of the generic path (in-process simulator)."""
     from agent.navigation import formation_offsets
@@ -145,7 +128,7 @@ def fly(tmp_path, autopilot, path, duration):
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_adapter_flies_the_paper_scenario_like_the_generic_path(tmp_path, autopilot):
     duration = 15.0
-    path = on_place_scenario(tmp_path)
+    path = on_place_scenario("paper-collision", tmp_path / "on_place.toml")
     e_gen, d_gen, _ = generic_reference(path, duration)
     res, out = fly(tmp_path, autopilot, path, duration)
     assert res["failure"] is None and res["samples"] == int(duration / 0.02)

@@ -7,7 +7,6 @@ after ``--barrier-timeout`` wall seconds (simplant/world.py), so the others keep
 """
 from __future__ import annotations
 
-import copy
 import csv
 import json
 import os
@@ -16,34 +15,19 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from tools import fleet_launch
 from tools.launch import procs
-from tools.launch.scaled import dumps_toml
+from tools.launch.scaled import on_place_scenario
 
 os.environ["OMP_NUM_THREADS"] = "1"
 R_D = 7.0
 
 
-def on_place_scenario(tmp: Path, name: str = "paper-collision") -> Path:
-    from agent.navigation import formation_offsets
-    from agent.scenario import load_scenario
-    scn = load_scenario(name)
-    raw = copy.deepcopy(scn.raw)
-    f = formation_offsets(scn.formation.thetas, np.full(3, scn.reference.psi0), np.full(3, scn.formation.r_r))
-    raw["fleet"]["positions"] = np.column_stack([scn.reference.pos0[0] + f[:, 0], scn.reference.pos0[1] + f[:, 1],
-                                                 np.full(3, scn.reference.pos0[2])]).tolist()
-    raw["name"] = f"{name}-on-place"
-    path = tmp / f"{name}_on_place.toml"
-    path.write_text(dumps_toml(raw))
-    return path
-
-
 class Flight:
     def __init__(self, tmp: Path, duration: float, scenario: str = "paper-collision"):
         from agent.scenario import load_scenario
-        path = on_place_scenario(tmp, scenario)
+        path = on_place_scenario(scenario, tmp / f"{scenario}_on_place.toml")
         self.out = tmp / "run"
         a = fleet_launch.build_parser().parse_args(
             ["--n", "3", "--scenario", str(path), "--lockstep", "--duration", str(duration), "--free-ports",

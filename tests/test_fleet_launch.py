@@ -1,7 +1,6 @@
 """fleet-launch end to end (lockstep, impaired peer link) and its option errors."""
 from __future__ import annotations
 
-import copy
 import json
 import os
 import subprocess
@@ -12,7 +11,7 @@ import pytest
 
 from tools import fleet_launch
 from tools.launch import procs
-from tools.launch.scaled import dumps_toml
+from tools.launch.scaled import on_place_scenario
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -47,24 +46,8 @@ def launch(args, tmp_path, timeout=55):
     return res, out
 
 
-def in_formation_scenario(tmp_path):
-    """paper-collision with the fleet starting on its places (so 'achieved' shows in 15 s)."""
-    from agent.navigation import formation_offsets
-    from agent.scenario import load_scenario
-    scn = load_scenario("paper-collision")
-    raw = copy.deepcopy(scn.raw)
-    f = formation_offsets(scn.formation.thetas, np.full(3, scn.reference.psi0), np.full(3, scn.formation.r_r))
-    pos = np.column_stack([scn.reference.pos0[0] + f[:, 0], scn.reference.pos0[1] + f[:, 1],
-                           np.full(3, scn.reference.pos0[2])])
-    raw["fleet"]["positions"] = pos.tolist()
-    raw["name"] = "paper-collision-in-formation"
-    path = tmp_path / "in_formation.toml"
-    path.write_text(dumps_toml(raw))
-    return path
-
-
 def test_lockstep_impaired_flight_holds_formation_no_collision(tmp_path):
-    scn = in_formation_scenario(tmp_path)
+    scn = on_place_scenario("paper-collision", tmp_path / "on_place.toml")
     res, out = launch(["--n", "3", "--loss", "0.1", "--delay", "5ms", "--lockstep", "--duration", "15",
                        "--scenario", str(scn)], tmp_path)
     assert res["failure"] is None and not res["interrupted"]

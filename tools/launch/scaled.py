@@ -63,3 +63,35 @@ def scaled_scenario(scn, n: int, out_path: Path) -> Path:
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(dumps_toml(raw))
     return out_path
+
+
+def places_start(raw: dict) -> dict:
+    """Fleet overrides that start every agent on its place at t = 0 (heading psi_r(0), v_r(0))."""
+    from agent.navigation import formation_offsets
+
+    ref, fm = raw["reference"], raw["formation"]
+    th = np.asarray(fm["thetas"], float)
+    f = formation_offsets(th[None], np.array([[float(ref["psi0"])]]),
+                          np.full((1, th.size), float(fm["r_r"])))[0]
+    p0 = np.asarray(ref["pos0"], float)
+    pos = [[float(p0[0] + n), float(p0[1] + e), float(p0[2])] for n, e in f]
+    return {"fleet.positions": pos, "fleet.headings": [float(ref["psi0"])] * th.size,
+            "fleet.speeds": [float(ref["v_r"][0][1])] * th.size}
+
+
+def on_place_scenario(name: str, out_path: Path) -> Path:
+    """Write scenario ``name`` with the fleet starting on its formation places at t = 0.
+
+    The short-flight start of the tests and quick profiles: formation is "achieved" from the
+    first second, so a flight of a few seconds exercises everything after convergence.
+    """
+    from agent.scenario import load_scenario
+
+    raw = copy.deepcopy(load_scenario(name).raw)
+    for key, value in places_start(raw).items():
+        section, field = key.split(".")
+        raw[section][field] = value
+    raw["name"] = f"{raw.get('name', name)}-on-place"
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(dumps_toml(raw))
+    return out_path

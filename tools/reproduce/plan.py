@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tools.launch.scaled import places_start
+
 from .specs import DEFAULT_H_LARGE_N, H_FOR_N, Experiment, Profile, Variant
 
 
@@ -79,20 +81,6 @@ def _set(raw: dict, key: str, value) -> None:
     for h in head:
         node = node.setdefault(h, {})
     node[last] = value
-
-
-def places_start(raw: dict) -> dict:
-    """Fleet overrides that start every agent on its place at t = 0 (heading psi_r(0), v_r(0))."""
-    from agent.navigation import formation_offsets
-
-    ref, fm = raw["reference"], raw["formation"]
-    th = np.asarray(fm["thetas"], float)
-    f = formation_offsets(th[None], np.array([[float(ref["psi0"])]]),
-                          np.full((1, th.size), float(fm["r_r"])))[0]
-    p0 = np.asarray(ref["pos0"], float)
-    pos = [[float(p0[0] + n), float(p0[1] + e), float(p0[2])] for n, e in f]
-    return {"fleet.positions": pos, "fleet.headings": [float(ref["psi0"])] * th.size,
-            "fleet.speeds": [float(ref["v_r"][0][1])] * th.size}
 
 
 def build_config(exp: Experiment, var: Variant, axis_value, profile: Profile) -> FlightConfig:
