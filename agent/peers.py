@@ -1,7 +1,8 @@
 """The peer table: neighbours' position estimates received over the radio (docs/sitl.md).
 
 Peers broadcast their own estimate as MAVLink GLOBAL_POSITION_INT (their system id, component
-191, ``time_boot_ms`` = the vehicle time the estimate refers to). The table decodes the bytes
+191, ``time_boot_ms`` = the vehicle time the estimate refers to; with ``--time-source vehicle``
+the fleet time, vehicle UTC minus t0, docs/hardware.md "Time"). The table decodes the bytes
 with pymavlink's parser, keeps the freshest estimate per peer system id, rejects impossible
 content with a counter per reason, and hands the guidance ``peer_pos (1, M, 3)`` and
 ``peer_valid (1, M)``: slot ``j`` belongs to the ``j``-th fleet system id other than our own

@@ -118,6 +118,8 @@ class AgentProcess:
             self._csv.writerow(LOG_FIELDS)
         self.att = None            # latest ATTITUDE of our vehicle
         self.t_last = None         # vehicle time of the last guidance step (s)
+        self._t_peer = None        # peer-link time of the last step (s): t_last (boot) / fleet time (vehicle)
+        self.peer_unstamped = 0    # broadcasts not sent: fleet time not representable (before t0)
         self._last_sp = None       # arguments of the last setpoint sent
         self.steps = 0
         self.time_rejected = {"out_of_range": 0, "jump": 0}   # vehicle stamps refused
@@ -272,6 +274,8 @@ class AgentProcess:
         t_ms = int(gpi.time_boot_ms)
         t = self.runner.step_time(t_ms, self.cfg.lockstep)
         t_ref = self.hw.leader_time(t_ms, t) + self.cfg.ref_time_offset   # --time-source (docs/hardware.md)
+        # the peer link's time base: t (boot) or the fleet time (vehicle; None: clock unknown)
+        t_peer = self._t_peer = self.hw.peer_time(t_ms, t)
         if not self.runner.accepts(t_ref):           # corrupt / hostile stamp: never build for it
             self._reject_time("out_of_range", f"time {t_ref!r} s beyond the reference's "
                                               f"{self.runner.t_max:g} s")
@@ -279,14 +283,15 @@ class AgentProcess:
         psi = self._heading(gpi)
         cut = self.cfg.partition is not None and self.cfg.partition[0] <= t < self.cfg.partition[1]
         self._cut = cut
-        self.radio.drain((lambda d: None) if cut else (lambda d: self.peers.feed_bytes(d, t, defer=True)))
+        self.radio.drain((lambda d: None) if cut or t_peer is None
+                         else (lambda d: self.peers.feed_bytes(d, t_peer, defer=True)))
         # one geodesy call for our fix and every peer estimate received since the last step
         pos = self.peers.resolve(own_geo=(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3))
         if not self.hw.ready(pos):       # safety gates (agent/safety.py): no setpoint yet
             if self.hw.state == "released":
                 self._request_stop(self.hw.exit_code)
             return
-        peer_pos, peer_valid = self.peers.arrays(t)
+        peer_pos, peer_valid = self.peers.arrays(t if t_peer is None else t_peer)
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
         out = self.runner.step(t_ref, pos, psi, peer_pos, peer_valid, dt)
@@ -313,26 +318,37 @@ class AgentProcess:
             self._request_stop()
 
     def _broadcast(self, gpi, t: float) -> None:
-        msg = self.enc.global_position_int_encode(gpi.time_boot_ms, gpi.lat, gpi.lon, gpi.alt,
-                                                  gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg)
-        pkt = msg.pack(self.enc)
+        # stamp: the vehicle's time_boot_ms (--time-source boot) or the fleet time in ms
+        # (vehicle: UTC - t0, what every peer compares with; docs/hardware.md, "Time")
+        stamp = self.hw.peer_stamp_ms(gpi.time_boot_ms)
+        if stamp is None:                         # before t0 / clock unknown: no estimate sent
+            self.peer_unstamped += 1
+            pkt = None
+        else:
+            msg = self.enc.global_position_int_encode(stamp, gpi.lat, gpi.lon, gpi.alt,
+                                                      gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg)
+            pkt = msg.pack(self.enc)
         if getattr(self, "_cut", False):          # partitioned (--partition): only the marker
             if self.cfg.lockstep:
                 self.radio.send(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
             return
         if self.cfg.lockstep:
             # released packets then the end-of-step marker (docs/sitl.md), in one datagram
+            # (the marker keeps the vehicle's time_boot_ms: it is the world's barrier)
             if self.imp is None:
-                out = [pkt]
+                out = [] if pkt is None else [pkt]
             else:
-                self.imp.submit(pkt, t)
+                if pkt is not None:
+                    self.imp.submit(pkt, t)
                 out = self.imp.pop_due(t + self.gdt + 1e-9)
             out.append(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
             self.radio.send(b"".join(out))
         elif self.imp is None:
-            self.radio.send(pkt)
+            if pkt is not None:
+                self.radio.send(pkt)
         else:
-            self.imp.submit(pkt, time.monotonic())
+            if pkt is not None:
+                self.imp.submit(pkt, time.monotonic())
             self._release()
 
     def _release(self) -> None:
@@ -354,7 +370,13 @@ class AgentProcess:
 
     def _on_radio(self) -> None:
         try:
-            now = self.t_last if self.t_last is not None else 0.0
+            if self.hw.o.time_source == "vehicle":      # fleet time of the last step
+                now = self._t_peer
+            else:
+                now = self.t_last if self.t_last is not None else 0.0
+            if now is None:                            # vehicle clock not known yet: cannot judge
+                self.radio.drain(lambda d: None)
+                return
             self.radio.drain(lambda d: self.peers.feed_bytes(d, now + self.gdt, defer=True))
         except Exception as e:  # noqa: BLE001
             self._fail(e)
@@ -418,6 +440,7 @@ class AgentProcess:
                 "radio_sent": self.radio.sent, "radio_received": self.radio.received,
                 "vehicle_rejected": dict(self.vehicle.rejected),
                 "time_rejected": dict(self.time_rejected), "resyncs": list(self.resyncs),
+                "peer_unstamped": self.peer_unstamped,
                 "signing": None if self.cfg.key is None else {
                     "vehicle": self.vehicle.signing.counters(), "peer": self.peers.signing.counters()},
                 "latency_us_p50": float(np.percentile(lat, 50)) if lat.size else None,

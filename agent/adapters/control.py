@@ -95,6 +95,27 @@ class HardwareControl:
         us = int(time_boot_ms) * 1000 + self.clock_off_us - self.t0_us
         return int(round(us * 1e-6 / self.grid_dt)) * self.grid_dt
 
+    def peer_time(self, time_boot_ms: int, t_boot: float) -> float | None:
+        """The peer link's time base for a vehicle stamp (s): ``t_boot`` with ``--time-source
+        boot``; the fleet time (vehicle UTC minus t0, = :meth:`leader_time`) with ``vehicle``,
+        None while the vehicle's UTC clock is unknown (peer packets cannot be judged yet)."""
+        if self.o.time_source != "vehicle":
+            return t_boot
+        if self.clock_off_us is None or self.t0_us is None:
+            return None
+        return self.leader_time(time_boot_ms, t_boot)
+
+    def peer_stamp_ms(self, time_boot_ms: int) -> int | None:
+        """``time_boot_ms`` field of our peer broadcast: the vehicle's time_boot_ms (boot), or
+        the fleet time in ms (vehicle; uint32, so valid 0 .. ~49.7 days after t0). None when
+        it cannot be stamped (clock unknown, before t0, or past the uint32 range)."""
+        if self.o.time_source != "vehicle":
+            return int(time_boot_ms)
+        if self.clock_off_us is None or self.t0_us is None:
+            return None
+        ms = (int(time_boot_ms) * 1000 + self.clock_off_us - self.t0_us + 500) // 1000
+        return ms if 0 <= ms <= 0xFFFFFFFF else None
+
     # ------------------------------------------------------------------ gates
     def ready(self, pos) -> bool:
         """Before a step: may we compute and stream? Sends arm / mode requests when allowed."""
