@@ -12,6 +12,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tools.reproduce import claims as C
 from tools.reproduce import cli, executors, plan, specs, stats
@@ -179,3 +181,13 @@ def test_bad_options_exit_2(capsys, tmp_path):
         assert cli.main(argv + ["--out", str(tmp_path)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("reproduce-paper: error:")
+
+
+@given(st.integers(min_value=1, max_value=2000), st.data())
+@settings(max_examples=300, deadline=None)
+def test_wilson_interval_contains_the_rate(n, data):
+    """The Wilson interval is inside [0, 1] and contains k/n (it fed matplotlib's yerr, which must be >= 0)."""
+    from tools.reproduce.stats import wilson
+    k = data.draw(st.integers(min_value=0, max_value=n))
+    p, lo, hi = wilson(k, n)
+    assert 0.0 <= lo <= p <= hi <= 1.0

@@ -35,7 +35,8 @@ def wilson(k: int, n: int, level: float = 0.95) -> tuple[float, float, float]:
     den = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (p, max(0.0, centre - half), min(1.0, centre + half))
+    # the interval contains p exactly (rounding can put centre + half a hair below p = 1)
+    return (p, min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half)))
 
 
 def fmt_ci(ci, digits: int = 2) -> str:
