@@ -164,32 +164,44 @@ def beyond(data, out: Path) -> tuple[list[str], dict]:
 
 
 def figures(data, out: Path) -> list[str]:
+    """Draw the sweep figures; a figure that fails is named in the report, the others still drawn."""
     fd = out / "figures"
     fd.mkdir(parents=True, exist_ok=True)
-    made = []
     d = lambda e, v="hybrid": data.get(e, {}).get(v, [])      # noqa: E731
+    jobs = []                                                 # (name, thunk) of the figures to draw
     if d("fig10"):
-        made.append(plots.error_sweep(d("fig10"), "sigma_pos", "Fig. 10: tracking vs sigma", 7.0, fd / "fig10_tracking_sigma.png"))
+        jobs.append(("fig10", lambda: plots.error_sweep(d("fig10"), "sigma_pos", "Fig. 10: tracking vs sigma", 7.0,
+                                                        fd / "fig10_tracking_sigma.png")))
     if d("fig11"):
-        made.append(plots.error_sweep(d("fig11"), "r_r", "Fig. 11: tracking vs r_r", 7.0, fd / "fig11_tracking_rr.png"))
+        jobs.append(("fig11", lambda: plots.error_sweep(d("fig11"), "r_r", "Fig. 11: tracking vs r_r", 7.0,
+                                                        fd / "fig11_tracking_rr.png")))
     if d("fig15"):
-        made.append(plots.mdba_sweep({"hybrid": d("fig15")}, "Fig. 15: collision scenario vs sigma",
-                                     fd / "fig15_collision_sigma.png", sse_rows=d("fig15")))
+        jobs.append(("fig15", lambda: plots.mdba_sweep({"hybrid": d("fig15")}, "Fig. 15: collision scenario vs sigma",
+                                                       fd / "fig15_collision_sigma.png", sse_rows=d("fig15"))))
     for exp, name, title in (("fig16", "fig16_methods_sigma.png", "Fig. 16: MDBA vs sigma"),
                              ("fig20", "fig20_horizon_sigma.png", "Fig. 20: MDBA vs sigma, h = 2 / 3")):
         if any(data.get(exp, {}).values()):
-            made.append(plots.mdba_sweep({v: r for v, r in data[exp].items() if r}, title, fd / name))
+            jobs.append((exp, lambda exp=exp, name=name, title=title: plots.mdba_sweep(
+                {v: r for v, r in data[exp].items() if r}, title, fd / name)))
     if d("fig18"):
-        made.append(plots.error_sweep(d("fig18"), "sigma_pos", "Fig. 18: Zhang model vs sigma", 60.0,
-                                      fd / "fig18_zhang_sigma.png", metrics=("sse",)))
+        jobs.append(("fig18", lambda: plots.error_sweep(d("fig18"), "sigma_pos", "Fig. 18: Zhang model vs sigma", 60.0,
+                                                        fd / "fig18_zhang_sigma.png", metrics=("sse",))))
     if d("agents"):
-        made.append(plots.agents_figure(d("agents"), fd / "agents_N.png"))
+        jobs.append(("agents", lambda: plots.agents_figure(d("agents"), fd / "agents_N.png")))
     if any(data.get("seeds", {}).values()):
-        made.append(plots.seeds_figure({v: r for v, r in data["seeds"].items() if r}, fd / "seeds_table6.png"))
+        jobs.append(("seeds", lambda: plots.seeds_figure({v: r for v, r in data["seeds"].items() if r},
+                                                         fd / "seeds_table6.png")))
     if data.get("solver"):
-        made.append(plots.solver_figure(data["solver"], fd / "solver_jesp.png"))
+        jobs.append(("solver", lambda: plots.solver_figure(data["solver"], fd / "solver_jesp.png")))
+    made, failed = [], []
+    for name, draw in jobs:
+        try:
+            made.append(draw())
+        except Exception as e:                                # keep the report and the other figures
+            failed.append(f"- figure `{name}` could not be drawn: {type(e).__name__}: {e}")
     lines = ["## Figures", ""]
     lines += [f"![{p.stem}](figures/{p.name})" for p in made]
+    lines += ([""] + failed) if failed else []
     flights = sorted(p for p in fd.iterdir() if p.is_dir())
     lines += ["", "Per-flight figures (Figs. 8, 9, 12, 13, 14, 17; tools/sim/figures.py): "
               + ", ".join(f"[{p.name}](figures/{p.name}/)" for p in flights), ""]
