@@ -116,8 +116,8 @@ def fly(tmp_path, autopilot, path, duration):
     out = tmp_path / f"run_{autopilot}"
     r = subprocess.run([sys.executable, "-m", "tools.fleet_launch", "--n", "3", "--lockstep", "--duration",
                         str(duration), "--scenario", str(path), "--autopilot", autopilot, "--out", str(out),
-                        "--json", "--quiet", "--free-ports", "--no-figures", "--wall-timeout", "45"],
-                       capture_output=True, text=True, timeout=55, env={**__import__("os").environ, **ENV})
+                        "--json", "--quiet", "--free-ports", "--no-figures", "--wall-timeout", "100"],
+                       capture_output=True, text=True, timeout=110, env={**__import__("os").environ, **ENV})
     assert r.returncode == 0, r.stderr[-2000:]
     res = json.loads(r.stdout.strip().splitlines()[-1])
     for name, pid in res["pids"].items():
@@ -125,10 +125,18 @@ def fly(tmp_path, autopilot, path, duration):
     return res, out
 
 
-@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
-def test_adapter_flies_the_paper_scenario_like_the_generic_path(tmp_path, autopilot):
-    duration = 15.0
-    path = on_place_scenario("paper-collision", tmp_path / "on_place.toml")
+ARDUPLANE_TURN = pytest.mark.xfail(strict=True, reason=(
+    "measured 2026-12-14: on the turning reference (40 s, omega_r sine from 25 s) the ArduPlane "
+    "adapter ends at 2.3 / 7.1 / 9.1 m (generic 2.1 / 1.7 / 5.3 m, PX4 1.4 / 3.8 / 5.3 m): the roll-only "
+    "attitude target with rate-limited GUIDED_CHANGE_SPEED lags the turn; open in issue 7"))
+
+
+@pytest.mark.parametrize("autopilot,scenario,duration", [
+    ("ardupilot", "paper-collision", 15.0), ("px4", "paper-collision", 15.0),
+    pytest.param("ardupilot", "paper-tracking", 40.0, marks=ARDUPLANE_TURN), ("px4", "paper-tracking", 40.0)])
+def test_adapter_flies_the_paper_scenario_like_the_generic_path(tmp_path, autopilot, scenario, duration):
+    """paper-tracking for 40 s includes 15 s of the turning reference (omega_r = 0.05 sin(0.23 t), t > 25 s)."""
+    path = on_place_scenario(scenario, tmp_path / "on_place.toml")
     e_gen, d_gen, _ = generic_reference(path, duration)
     res, out = fly(tmp_path, autopilot, path, duration)
     assert res["failure"] is None and res["samples"] == int(duration / 0.02)
