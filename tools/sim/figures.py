@@ -1,7 +1,7 @@
 """Figures of one run of a :class:`tools.sim.engine.SimResult` (paper Figs. 8, 9, 12, 13, 14).
 
 - ``trajectories.png``: true paths in the North-East plane (East on x, North on y), with the
-  virtual leader and the end places (Figs. 8, 12);
+  virtual leader and the end places (Figs. 8, 12), beside the same paths seen from the leader;
 - ``formation_error.png``: e_i(t) with the r_d line and the SSE window shaded (Fig. 9);
 - ``distances.png``: inter-agent distances with r_s and r_p lines (Fig. 13);
 - ``selecting_signal.png``: s_s per agent, -1 = Dec-POMDP, +1 = PID (Fig. 14).
@@ -26,9 +26,11 @@ def _save(fig, path: Path) -> Path:
 
 
 def plot_trajectories(res, run: int = 0, ax=None):
+    """Paths in the North-East plane (Figs. 8, 12); alone on ``ax``, or beside :func:`plot_relative`."""
     fig = None
     if ax is None:
-        fig, ax = plt.subplots(figsize=(6.5, 6))
+        fig, (ax, ax_rel) = plt.subplots(1, 2, figsize=(12, 5.6))
+        plot_relative(res, run, ax_rel)
     pos = res.rec["pos"][run]                           # (Tr, N, 3)
     ax.plot(res.ref_pos[:, 1], res.ref_pos[:, 0], "k--", lw=1, label="reference")
     for i in range(pos.shape[1]):
@@ -38,6 +40,41 @@ def plot_trajectories(res, run: int = 0, ax=None):
     ax.set_xlabel("East (m)")
     ax.set_ylabel("North (m)")
     ax.set_title(f"{res.scenario.name}, {res.method}: North-East trajectories")
+    ax.axis("equal")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def plot_relative(res, run: int = 0, ax=None):
+    """Paths seen from the virtual leader: (right, forward) of psi_r, with the r_r circle.
+
+    A 12 km straight flight hides a 15 m formation in the North-East plane; in the leader's
+    frame the formation, its convergence and the swap of Sec. 5.3 are visible.
+    """
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6.5, 6))
+    pos = res.rec["pos"][run][:, :, :2]                 # (Tr, N, 2) NE
+    d = pos - res.ref_pos[:, None, :2]
+    db = res.x_bar - res.ref_pos[:, None, :2]
+    c, s = np.cos(res.ref_psi)[:, None], np.sin(res.ref_psi)[:, None]
+
+    def frame(v):                                       # NE offset -> (right, forward)
+        return -s * v[..., 0] + c * v[..., 1], c * v[..., 0] + s * v[..., 1]
+
+    right, fwd = frame(d)
+    b_right, b_fwd = frame(db)
+    r_r = res.scenario.formation.r_r
+    th = np.linspace(0, 2 * np.pi, 181)
+    ax.plot(r_r * np.cos(th), r_r * np.sin(th), color="0.7", lw=0.8, label=f"r_r = {r_r:g} m")
+    ax.plot(0, 0, "k+", ms=10, label="virtual leader")
+    for i in range(pos.shape[1]):
+        ln, = ax.plot(right[:, i], fwd[:, i], lw=1.0, label=f"UAV {i + 1}")
+        ax.plot(right[0, i], fwd[0, i], "o", color=ln.get_color(), ms=4)
+        ax.plot(b_right[-1, i], b_fwd[-1, i], "x", color=ln.get_color(), ms=8)
+    ax.set_xlabel("right of the leader's heading (m)")
+    ax.set_ylabel("ahead of the leader (m)")
+    ax.set_title("seen from the virtual leader (o start, x final place)")
     ax.axis("equal")
     ax.legend(fontsize=8)
     return fig
