@@ -127,8 +127,14 @@ def fly(tmp_path, autopilot, path, duration):
 
 ARDUPLANE_TURN = pytest.mark.xfail(strict=True, reason=(
     "measured 2026-12-14: on the turning reference (40 s, omega_r sine from 25 s) the ArduPlane "
-    "adapter ends at 2.3 / 7.1 / 9.1 m (generic 2.1 / 1.7 / 5.3 m, PX4 1.4 / 3.8 / 5.3 m): the roll-only "
-    "attitude target with rate-limited GUIDED_CHANGE_SPEED lags the turn; open in issue 7"))
+    "adapter ends at 2.3 / 7.1 / 9.1 m, min separation 11.8 m (in-process generic 2.1 / 1.7 / 5.3 m, "
+    "21.0 m). Not the turn: roll = atan(v omega / g) is undone exactly by the personality and the airframe "
+    "(same 45 deg bank saturation and roll lag as the generic path). The speed channel: v_cmd dithers "
+    "0.22 m/s rms step to step and the 10 Hz / 0.1 m/s GUIDED_CHANGE_SPEED rate limit holds it (0.19 m/s "
+    "rms); the generic adapter with that same hold ends at 2.1 / 7.0 / 11.8 m, the ArduPlane adapter "
+    "sending speed every step at 2.9 / 0.9 / 2.0 m but min separation 6.6 m, and generic lockstep at "
+    "3.0 / 1.6 / 2.5 m, 9.1 m: the turning case is sensitive to 0.1 m/s command perturbations, no "
+    "adapter rate makes it meet the in-process targets; open in issue 7"))
 
 
 @pytest.mark.parametrize("autopilot,scenario,duration", [
