@@ -150,6 +150,15 @@ def _finite_seconds(text, option):
     return v
 
 
+def scenario_from_args(p, name):
+    """The scenario named by ``--scenario``, or a one-line parser error naming it."""
+    from agent.scenario import ScenarioError, load_scenario
+    try:
+        return load_scenario(name)
+    except ScenarioError as e:
+        p.error(f"--scenario {name!r}: {e}")
+
+
 def key_from_args(p, path):
     """The key in ``--key PATH`` or None; a bad file is a one-line option error."""
     if path is None:
@@ -168,11 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         imp = impairment_from_args(a)
     except ValueError as e:
         p.error(str(e))
-    from agent.scenario import ScenarioError, load_scenario
-    try:
-        scn = load_scenario(a.scenario)
-    except ScenarioError as e:
-        p.error(f"--scenario {a.scenario!r}: {e}")
+    scn = scenario_from_args(p, a.scenario)
     key = key_from_args(p, a.key)
     if a.sysid > scn.n_agents:
         p.error(f"--sysid {a.sysid}: scenario {scn.name!r} has {scn.n_agents} agents (ids 1..{scn.n_agents})")

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.cli import METHODS, OneLineParser, add_impairment_options, impairment_from_args
+from agent.cli import (METHODS, OneLineParser, add_impairment_options, impairment_from_args, key_from_args,
+                       scenario_from_args)
 from tools.launch import procs, runfolder
 
 
@@ -319,13 +320,8 @@ def main(argv: list[str] | None = None) -> int:
         impairment_from_args(a)
     except ValueError as e:
         p.error(str(e))
-    from agent.scenario import ScenarioError, load_scenario
-    try:
-        scn = load_scenario(a.scenario)
-    except ScenarioError as e:
-        p.error(f"--scenario {a.scenario!r}: {e}")
+    scn = scenario_from_args(p, a.scenario)
     if a.key:
-        from agent.cli import key_from_args
         key_from_args(p, a.key)
         a.key = str(Path(a.key).resolve())
     if a.partition and a.partition[0] > a.n:
@@ -345,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--out {str(out)!r}: {e}")
     scn_arg = a.scenario
     if a.n != scn.n_agents:
+        from agent.scenario import load_scenario
         from tools.launch.scaled import scaled_scenario
         scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml"))
         scn = load_scenario(scn_arg)
