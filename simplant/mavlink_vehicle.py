@@ -319,7 +319,11 @@ class MavlinkVehicle:
             extra = [reply] if reply is not None else []
         else:
             result = R.MAV_RESULT_UNSUPPORTED
-        ack = self.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        return self._ack(msg, result, extra)
+
+    def _ack(self, msg, result: int, extra: list) -> list:
+        """COMMAND_ACK (MAVLink common.xml) to the sender of COMMAND_LONG/INT ``msg``, then ``extra``."""
+        ack = self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         return [ack] + extra
 
     def _setpoint(self, msg) -> list:

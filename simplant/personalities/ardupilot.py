@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 
-from ..mavlink_vehicle import FORCE_DISARM_MAGIC, mavlink, wrap_pi  # noqa: F401
+from ..mavlink_vehicle import mavlink, wrap_pi
 from . import PersonalityBase, course_rate, orbit_course
 
 G = 9.80665
@@ -225,8 +225,7 @@ class ArduPlaneVehicle(PersonalityBase):
         if result is None:
             return super()._command(msg)
         self.counts["commands"] += 1
-        ack = self.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        return [ack] + extra
+        return self._ack(msg, result, extra)
 
     # ------------------------------------------------------------------ flying
     def tick(self, t_us: int, state, stream_gpi: bool = True) -> list:

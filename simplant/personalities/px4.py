@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from ..mavlink_vehicle import mavlink, wrap_pi
+from ..mavlink_vehicle import mavlink
 from . import PersonalityBase, course_rate, orbit_course
 
 MAIN_AUTO, MAIN_OFFBOARD = 4, 6
@@ -147,8 +147,7 @@ class PX4Vehicle(PersonalityBase):
         if result is None:
             return super()._command(msg)
         self.counts["commands"] += 1
-        ack = self.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        return [ack] + extra
+        return self._ack(msg, result, extra)
 
     def _setpoint(self, msg) -> list:
         if not self._for_me(msg):
