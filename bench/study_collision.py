@@ -12,6 +12,10 @@ Parts (``--parts``, comma separated, default all):
   where the choice touches the PID path): decision period, policy (JESP shipped / GMAA*-ICE,
   which differ only at the tree's last level), derivative filter N, sensor rate,
   acceleration limits, guidance turn-rate limit.
+- ``localopt`` the paper's solver run as the paper ran it: one JESP run (one random start, as
+  MADP's JESP does) for each of ``--jesp-runs`` seeds; every distinct local optimum found is
+  flown (hybrid). The paper reports an "optimized value of 0": the most frequent single-run
+  optimum of the model has value 0.79, so the paper's policy may well be one of these.
 - ``diagnostics`` paper values changed on purpose (NOT candidates for defaults): the policy
   integrator started from the feed-forward instead of the command in force, and alpha_vb /
   alpha_wb x10 and x30, to measure how much authority the Dec-POMDP branch would need.
@@ -41,7 +45,7 @@ import numpy as np
 from tools.sim.engine import prepare_scenario, simulate
 
 SWAP_T = 150.0
-ALL_PARTS = ("methods", "choices", "diagnostics", "starts", "offset", "tracking", "sweep")
+ALL_PARTS = ("methods", "choices", "localopt", "diagnostics", "starts", "offset", "tracking", "sweep")
 
 
 def gmaa_policy():
@@ -127,6 +131,23 @@ def part_choices(args, base):
     for label, ch, methods in CHOICES:
         scn = base.override(ch)
         rows += [fly_collision(label, scn, m, args) for m in methods]
+    return rows
+
+
+def part_localopt(args, base):
+    """Every distinct local optimum of single-start JESP runs (seeds 0..jesp_runs-1), flown."""
+    from policy_solver.formation import paper_model
+    from policy_solver.jesp import solve_jesp
+    model = paper_model(3)
+    found: dict = {}                         # trees -> (value, seeds, policy)
+    for s in range(args.jesp_runs):
+        r = solve_jesp(model, 3, restarts=1, seed=s)
+        key = tuple(tuple(int(a) for lvl in t.actions for a in lvl) for t in r.policy.trees)
+        found.setdefault(key, [float(r.value), [], r.policy])[1].append(s)
+    rows = []
+    for value, seeds, policy in sorted(found.values(), key=lambda v: -v[0]):
+        rows.append(fly_collision(f"JESP 1 start, value {value:.3f} ({len(seeds)} of {args.jesp_runs} runs)",
+                                  base, "hybrid", args, policy=policy, jesp_value=value, jesp_seeds=seeds))
     return rows
 
 
@@ -301,6 +322,7 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=200.0)
     ap.add_argument("--starts", type=int, default=12)
     ap.add_argument("--sweep-points", type=int, default=101)
+    ap.add_argument("--jesp-runs", type=int, default=20, help="single-start JESP runs for --parts localopt")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--from-json", metavar="FILE", action="append", default=[],
                     help="print the tables of saved --json output(s) instead of flying")
@@ -317,7 +339,7 @@ def main(argv=None):
         ap.error(f"--parts: unknown {bad} (known: {', '.join(ALL_PARTS)})")
     base = prepare_scenario("paper-collision", duration=args.duration)
     out = {"settings": vars(args)}
-    fns = {"methods": part_methods, "choices": part_choices, "diagnostics": part_diagnostics,
+    fns = {"methods": part_methods, "choices": part_choices, "localopt": part_localopt, "diagnostics": part_diagnostics,
            "starts": part_starts, "offset": part_offset, "tracking": part_tracking, "sweep": part_sweep}
     for p in parts:
         log(f"part {p}")
