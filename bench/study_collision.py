@@ -16,6 +16,9 @@ Parts (``--parts``, comma separated, default all):
   MADP's JESP does) for each of ``--jesp-runs`` seeds; every distinct local optimum found is
   flown (hybrid). The paper reports an "optimized value of 0": the most frequent single-run
   optimum of the model has value 0.79, so the paper's policy may well be one of these.
+- ``roles``    a departure from the paper on purpose (NOT a candidate default): agent 3's speed
+  factors mirrored like agent 2's (T_v^3 = T_v^2 instead of T_v^1), which makes the model
+  asymmetric between the wings; solved by JESP (20 restarts) and flown (hybrid).
 - ``diagnostics`` paper values changed on purpose (NOT candidates for defaults): the policy
   integrator started from the feed-forward instead of the command in force, and alpha_vb /
   alpha_wb x10 and x30, to measure how much authority the Dec-POMDP branch would need.
@@ -45,7 +48,7 @@ import numpy as np
 from tools.sim.engine import prepare_scenario, simulate
 
 SWAP_T = 150.0
-ALL_PARTS = ("methods", "choices", "localopt", "diagnostics", "starts", "offset", "tracking", "sweep")
+ALL_PARTS = ("methods", "choices", "localopt", "roles", "diagnostics", "starts", "offset", "tracking", "sweep")
 
 
 def gmaa_policy():
@@ -149,6 +152,27 @@ def part_localopt(args, base):
         rows.append(fly_collision(f"JESP 1 start, value {value:.3f} ({len(seeds)} of {args.jesp_runs} runs)",
                                   base, "hybrid", args, policy=policy, jesp_value=value, jesp_seeds=seeds))
     return rows
+
+
+def part_roles(args, base):
+    """The model with T_v^3 = T_v^2 (agent 3 speeds up where agent 1 slows down), solved, flown."""
+    from policy_solver import formation as F
+    from policy_solver.jesp import solve_jesp
+    mats = F.appendix_matrices()
+
+    def factor(v_role, w_role):
+        out = np.empty((9, 8, 8))
+        for a in range(9):
+            bv, bw = F.action_betas(a)
+            out[a] = mats[("v", v_role, int(bv))] * mats[("w", w_role, int(bw))]
+        return F._normalise_rows(out, f"T_i (v role {v_role}, w role {w_role})")
+
+    model = F.paper_model(3)
+    model.factors = np.stack([factor(1, 1), factor(2, 2), factor(2, 3)])
+    r = solve_jesp(model, 3, restarts=20, seed=0)
+    first = [int(t.actions[0][0]) for t in r.policy.trees]
+    return [fly_collision(f"T_v^3 = T_v^2, JESP value {float(r.value):.3f}, first actions {first}",
+                          base, "hybrid", args, policy=r.policy, jesp_value=float(r.value))]
 
 
 def part_diagnostics(args, base):
@@ -339,7 +363,7 @@ def main(argv=None):
         ap.error(f"--parts: unknown {bad} (known: {', '.join(ALL_PARTS)})")
     base = prepare_scenario("paper-collision", duration=args.duration)
     out = {"settings": vars(args)}
-    fns = {"methods": part_methods, "choices": part_choices, "localopt": part_localopt, "diagnostics": part_diagnostics,
+    fns = {"methods": part_methods, "choices": part_choices, "localopt": part_localopt, "roles": part_roles, "diagnostics": part_diagnostics,
            "starts": part_starts, "offset": part_offset, "tracking": part_tracking, "sweep": part_sweep}
     for p in parts:
         log(f"part {p}")
