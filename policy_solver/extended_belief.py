@@ -118,9 +118,11 @@ def _other_histories(view: View, i: int, depth: int) -> tuple[list[np.ndarray], 
     others = [j for j in range(view.N) if j != i]
     oZ = tuple(view.n_obs[j] for j in others)
     Zm = int(np.prod(oZ)) if others else 1
-    zparts = mixed_radix_decode(np.arange(Zm), oZ) if others else np.zeros((1, 0), dtype=np.int64)
     hist = [np.zeros((1, len(others)), dtype=np.int64)]
-    for _ in range(max(depth, 0)):
+    if depth <= 0:          # only the root: the others' joint observations are never listed
+        return hist, Zm, others  # (h = 2 under R(s): N = 10 would need a 9 GiB table here)
+    zparts = mixed_radix_decode(np.arange(Zm), oZ) if others else np.zeros((1, 0), dtype=np.int64)
+    for _ in range(depth):
         prev = hist[-1]
         hist.append(np.repeat(prev, Zm, axis=0) * np.asarray(oZ, dtype=np.int64)
                     + np.tile(zparts, (len(prev), 1)))

@@ -84,6 +84,35 @@ def test_five_agents_h3_best_response_consistent():
     assert policy_value(view, q) == pytest.approx(v, abs=1e-9)
 
 
+@pytest.mark.parametrize("n", [4, 10])
+def test_h2_value_is_the_one_step_formula_up_to_ten_agents(n):
+    """h = 2 under R(s): only level 0 decides, value = R(s0) + gamma sum_s' T(a0)[s0, s'] R(s').
+    The solver must get there without listing the others' 8^(N-1) joint observations (N = 10
+    once needed a 9 GiB table); checked against the factored Eq. 4 directly, for the JESP
+    result and for random joint policies."""
+    from policy_solver.formation import default_thetas
+    m = paper_model(n, thetas=default_thetas(n))
+    view = View(m)
+    R = view.R_state
+    s0 = int(np.argmax(view.b0))
+
+    def formula(p):
+        a0 = np.array([[int(t.actions[0][0]) for t in p.trees]])
+        return float(R[s0] + m.discount * m.transition(a0)[0, s0] @ R)
+
+    r = solve_jesp(m, 2, restarts=2, seed=0)
+    assert r.value == pytest.approx(formula(r.policy), abs=1e-9)
+    for seed in range(3):
+        p = random_policy(m, 2, seed)
+        assert policy_value(view, p) == pytest.approx(formula(p), abs=1e-9)
+    # JESP's result is an equilibrium: no single agent's level-0 action does better
+    a0 = [int(t.actions[0][0]) for t in r.policy.trees]
+    for i in range(n):
+        for b in range(9):
+            ja = np.array([a0[:i] + [b] + a0[i + 1:]])
+            assert R[s0] + m.discount * m.transition(ja)[0, s0] @ R <= r.value + 1e-9
+
+
 # --------------------------------------------------------------- best responses
 @pytest.mark.parametrize("h", [1, 2, 3])
 def test_dp_and_exhaustive_best_responses_agree(h):
