@@ -44,7 +44,7 @@ def test_generic_is_the_old_velocity_yawrate_setpoint():
     assert m.z == -120.0 and m.yaw_rate == 0.1
 
 
-def test_ardupilot_roll_only_attitude_and_rate_limited_commands():
+def test_ardupilot_roll_only_attitude_and_speed_at_the_guidance_rate():
     lim = Limits(v_min=25.0, v_max=60.0, roll_max=math.radians(45))
     ad = make_adapter("ardupilot", 1, limits=lim)
     assert ROLL_ONLY_MASK == 198          # pitch-rate, yaw-rate, throttle, attitude ignored
@@ -58,12 +58,26 @@ def test_ardupilot_roll_only_attitude_and_rate_limited_commands():
     assert alt.frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
     assert att.type_mask == 198 and att.time_boot_ms == 0
     assert math.isclose(quaternion_roll(att.q), math.atan(42.0 * 0.1 / 9.80665), rel_tol=1e-6)
-    # next step, nothing changed: only the attitude target (commands are rate-limited)
+    # next step, nothing changed: only the attitude target
     assert [m.get_type() for m in ad.messages(Command(20, 70.0, 0.1, 100.0), ST)] == ["SET_ATTITUDE_TARGET"]
-    # a speed change inside the minimum interval waits; after it, goes
-    assert [m.get_type() for m in ad.messages(Command(40, 50.0, 0.0, 100.0), ST)] == ["SET_ATTITUDE_TARGET"]
-    out = ad.messages(Command(120, 50.0, 0.0, 100.0), ST)
-    assert out[0].command == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED and out[0].param2 == 50.0
+    # default speed channel: every change of >= 0.01 m/s goes at once, at the guidance rate
+    # (ArduPlane has no rate limit of its own on GUIDED_CHANGE_SPEED)
+    out = ad.messages(Command(40, 59.99, 0.0, 100.0), ST)
+    assert [m.get_type() for m in out] == ["COMMAND_INT", "SET_ATTITUDE_TARGET"]
+    assert out[0].command == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED and out[0].param2 == pytest.approx(59.99)
+    out = ad.messages(Command(60, 59.98, 0.0, 100.0), ST)
+    assert out[0].command == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED and out[0].param2 == pytest.approx(59.98)
+    # below the quantum (cm/s): nothing; the unchanged value is refreshed after 2 s (a lost command heals)
+    assert [m.get_type() for m in ad.messages(Command(80, 59.982, 0.0, 100.0), ST)] == ["SET_ATTITUDE_TARGET"]
+    out = ad.messages(Command(2060, 59.98, 0.0, 100.0), ST)
+    assert [m.command for m in out[:-1]] == [mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE]
+    # a lighter link (docs/hardware.md, link budget): a 0.1 m/s quantum and >= 0.1 s between commands
+    held = make_adapter("ardupilot", 1, limits=lim, speed_quantum=0.1, speed_interval=0.1)
+    held.messages(Command(0, 50.0, 0.0, 100.0), ST)
+    assert [m.get_type() for m in held.messages(Command(20, 50.05, 0.0, 100.0), ST)] == ["SET_ATTITUDE_TARGET"]
+    assert [m.get_type() for m in held.messages(Command(40, 50.5, 0.0, 100.0), ST)] == ["SET_ATTITUDE_TARGET"]
+    out = held.messages(Command(120, 50.5, 0.0, 100.0), ST)
+    assert out[0].command == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED and out[0].param2 == 50.5
     # roll limited to the vehicle's limit; ArduPlane refuses altitude 0 (asks the floor instead)
     assert bank_for_turn(42.0, 5.0, math.radians(45)) == pytest.approx(math.radians(45))
     ad2 = make_adapter("ardupilot", 1, limits=Limits(alt_min=10.0))
@@ -131,16 +145,9 @@ def generic_sitl(tmp_path_factory):
     return get
 
 
-ARDUPLANE_TURN = pytest.mark.xfail(strict=True, reason=(
-    "measured: on the turning reference (40 s, omega_r sine from 25 s) the ArduPlane adapter with its "
-    "GUIDED_CHANGE_SPEED hold (re-sent on >= 0.1 m/s change, >= 0.1 s apart) ends at 2.3 / 7.1 / 9.1 m, "
-    "above r_d = 7 m (generic SITL path 3.0 / 1.6 / 2.5 m); ArduPlane itself puts no rate limit on the "
-    "command, issue 7"))
-
-
 @pytest.mark.parametrize("autopilot,scenario,duration", [
     ("ardupilot", "paper-collision", 15.0), ("px4", "paper-collision", 15.0),
-    pytest.param("ardupilot", "paper-tracking", 40.0, marks=ARDUPLANE_TURN), ("px4", "paper-tracking", 40.0)])
+    ("ardupilot", "paper-tracking", 40.0), ("px4", "paper-tracking", 40.0)])
 def test_adapter_flies_the_paper_scenario_like_the_generic_path(tmp_path, generic_sitl, autopilot, scenario,
                                                                  duration):
     """paper-tracking for 40 s includes 15 s of the turning reference (omega_r = 0.05 sin(0.23 t), t > 25 s).

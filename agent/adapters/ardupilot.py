@@ -18,9 +18,17 @@ of the guided waypoint). So, in GUIDED:
   MAV_FRAME_GLOBAL_RELATIVE_ALT (accepted by every version that has the command), z = metres
   above home (0 and -1 are refused by ArduPlane), param3 = climb rate (0 = max).
 
-Both commands are rate-limited (a quantum and a minimum interval, plus a slow refresh so a
-lost command heals) and sent before the SET_ATTITUDE_TARGET, which carries the step's
-time_boot_ms (the lockstep barrier).
+Speed: ArduPlane puts no rate limit of its own on GUIDED_CHANGE_SPEED
+(GCS_MAVLINK_Plane::handle_command_int_guided_slew_commands -> ModeGuided::handle_change_airspeed
+checks the mode, the speed type and AIRSPEED_MIN..MAX, and returns ACCEPTED without effect when
+the speed equals the current guided target), so by default the speed goes whenever it changed
+by ``speed_quantum`` = 0.01 m/s, at the guidance rate (``speed_interval`` = 0), as the guidance
+asks for it (the former 0.1 m/s / >= 0.1 s hold ended the 40 s turning test flight at 9.1 m,
+above r_d; docs/hardware.md). Lower the link load with ``speed_quantum`` / ``speed_interval``
+(docs/hardware.md, "Link budget").
+Altitude: re-sent when it moved >= ``alt_quantum`` and ``alt_interval`` s passed. Both are
+refreshed every ``refresh`` s (a lost command heals) and sent before the SET_ATTITUDE_TARGET,
+which carries the step's time_boot_ms (the lockstep barrier).
 """
 from __future__ import annotations
 
@@ -58,7 +66,7 @@ class ArduPlaneAdapter(Adapter):
     kind = "ardupilot"
 
     def __init__(self, target_system: int, target_component: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
-                 limits: Limits | None = None, speed_quantum: float = 0.1, speed_interval: float = 0.1,
+                 limits: Limits | None = None, speed_quantum: float = 0.01, speed_interval: float = 0.0,
                  alt_quantum: float = 0.5, alt_interval: float = 0.5, refresh: float = 2.0,
                  accel: float = 0.0, climb_rate: float = 0.0):
         super().__init__(target_system, target_component, limits)
