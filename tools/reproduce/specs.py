@@ -93,8 +93,8 @@ PROFILES = {
 }
 
 #: Policies for N != 3 (Sec. 5.1 extended): h = 3 where one JESP restart costs <= ~2 s on
-#: this machine (N = 4, 5), h = 2 beyond (docs/reproduce.md has the measured costs). N = 10
-#: is left out: one h = 2 DP-JESP restart grew past 12 GB of memory (N = 9: 61 s, 1.5 GB).
+#: this machine (N = 4, 5), h = 2 beyond (docs/reproduce.md has the measured costs; under R(s)
+#: an h = 2 restart decides level 0 only and costs ~0.01 s up to N = 10).
 H_FOR_N = {4: 3, 5: 3}
 DEFAULT_H_LARGE_N = 2
 
@@ -128,8 +128,8 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("fig20", "Fig. 20: MDBA vs sigma, h = 2 vs h = 3", "paper-collision",
                "Sec. 5.5.1, Fig. 20", variants=(H2, H3), sweep=SIGMA, metrics=("mdba", "collision")),
     # ---- beyond the paper ----
-    Experiment("agents", "N = 3..9 agents, collision scenario (Sec. 6 future work)", "paper-collision",
-               "beyond the paper", sweep=Sweep("n_agents", tuple(range(3, 10)), (3, 4, 5), (3, 4)),
+    Experiment("agents", "N = 3..10 agents, collision scenario (Sec. 6 future work)", "paper-collision",
+               "beyond the paper", sweep=Sweep("n_agents", tuple(range(3, 11)), (3, 4, 5), (3, 4)),
                overrides={"sensors.sigma_psi": 1e-3}, reps={"full": 10, "quick": 3, "tiny": 1},
                metrics=("sse", "mdba", "collision", "danger_time_max"), start_on_places=True),
     Experiment("seeds", "Swap with the mirror symmetry broken (sigma_psi = 1e-3 rad), over seeds",
