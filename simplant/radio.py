@@ -12,7 +12,18 @@ relayed.
 
 Socket-free: :meth:`Radio.receive` takes a datagram, :meth:`Radio.relay` returns
 ``(bytes, addr)`` pairs to send for the given true positions. In real time the world relays on
-receipt; in lockstep it relays everything received for step k before step k+1.
+receipt (everything waiting on the radio socket at that moment); in lockstep it relays
+everything received for step k before step k+1.
+
+Bundling: one relay call sends each destination **one datagram** holding all of its packets,
+concatenated in arrival order (MAVLink over UDP allows several frames per datagram, as
+ArduPilot's UDP output sends them; every receiver here parses every frame of a datagram). A
+bundle is cut before a frame that would take it past :data:`MAX_DATAGRAM` = 1400 bytes (a
+typical 1500-byte Ethernet MTU less IP/UDP headers, and within the 2048-byte receive buffers
+common in C MAVLink clients); frames are never split (a MAVLink 2 frame is at most 280 bytes).
+Sends cost per datagram, not per byte, so this turns the N (N - 1) sends of a broadcast round
+into N. ``counts["relayed"]`` still counts packets (one per packet and receiver);
+``counts["datagrams"]`` counts the bundles.
 """
 from __future__ import annotations
 
@@ -22,6 +33,26 @@ from collections import deque
 import numpy as np
 
 from .mavlink_vehicle import mavlink
+
+MAX_DATAGRAM = 1400     # bytes: cap of one bundled datagram (module docstring)
+
+
+def bundle(frames, limit: int = MAX_DATAGRAM) -> list:
+    """Concatenate MAVLink frames, in order, into datagrams of at most ``limit`` bytes.
+
+    A frame is never split; a frame longer than ``limit`` (impossible for MAVLink) goes alone.
+    ``b"".join(bundle(frames)) == b"".join(frames)`` always.
+    """
+    out, cur, size = [], [], 0
+    for f in frames:
+        if cur and size + len(f) > limit:
+            out.append(b"".join(cur))
+            cur, size = [], 0
+        cur.append(f)
+        size += len(f)
+    if cur:
+        out.append(b"".join(cur))
+    return out
 
 
 class Radio:
@@ -34,7 +65,8 @@ class Radio:
         self.addr: dict[int, tuple] = {}          # sysid -> last source address
         self.pending: deque = deque()             # (sysid, msg) not yet relayed
         self.marker_ms: dict[int, int] = {}       # sysid -> time_boot_ms of its last marker
-        self.counts = {"rx": 0, "rejected": 0, "relayed": 0, "out_of_range": 0, "unreachable": 0}
+        self.counts = {"rx": 0, "rejected": 0, "relayed": 0, "out_of_range": 0, "unreachable": 0,
+                       "datagrams": 0}
 
     def receive(self, data: bytes, addr) -> int:
         """Decode one datagram; queue the fleet's packets. Returns the number queued."""
@@ -68,9 +100,11 @@ class Radio:
         return queued
 
     def relay(self, pos: np.ndarray) -> list:
-        """Everything pending -> list of (bytes, addr) for receivers within r_c of the sender.
+        """Everything pending -> list of (bytes, addr): for each receiver within r_c of a
+        packet's sender, one datagram holding all of its packets in arrival order (split only
+        beyond :data:`MAX_DATAGRAM`).
 
-        ``pos`` is the fleet's true NED positions (N, 3); receivers are visited in system-id
+        ``pos`` is the fleet's true NED positions (N, 3); receivers are listed in system-id
         order, so the output is a deterministic function of the arrival order.
         """
         out = []
@@ -84,18 +118,24 @@ class Radio:
             reach = np.ones((self.n, self.n), dtype=bool)
         known = [(dst, self.addr[dst]) for dst in range(1, self.n + 1) if dst in self.addr]
         unknown = self.n - len(known)
+        frames: dict[int, list] = {dst: [] for dst, _ in known}
         c = self.counts
         while self.pending:
             src, m = self.pending.popleft()
             buf = bytes(m.get_msgbuf())
             row = reach[src - 1]
             c["unreachable"] += unknown - (src not in self.addr)
-            for dst, addr in known:
+            for dst, _ in known:
                 if dst == src:
                     continue
                 if row[dst - 1]:
-                    out.append((buf, addr))
+                    frames[dst].append(buf)
                     c["relayed"] += 1
                 else:
                     c["out_of_range"] += 1
+        for dst, addr in known:
+            if frames[dst]:
+                for data in bundle(frames[dst]):
+                    out.append((data, addr))
+        c["datagrams"] += len(out)
         return out

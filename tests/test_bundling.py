@@ -1,0 +1,107 @@
+"""Several MAVLink frames per UDP datagram (issue #5): the radio sends each destination one
+datagram per relay call."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agent.scenario import load_scenario
+from simplant.mavlink_vehicle import mavlink
+from simplant.radio import MAX_DATAGRAM, Radio, bundle
+
+SCN = load_scenario("paper-collision")
+
+
+def enc(sysid):
+    return mavlink.MAVLink(None, sysid, 191)
+
+
+def gpi(e, t_ms, lat=0):
+    return e.global_position_int_encode(t_ms, lat, 2, 3, 4, 0, 0, 0, 0).pack(e)
+
+
+def parse(data):
+    p = mavlink.MAVLink(None)
+    msgs = p.parse_buffer(data) or []
+    assert p.buf_len() == 0
+    return msgs
+
+
+# ---------------------------------------------------------------- bundle()
+def test_bundle_concatenates_in_order_and_caps_the_size():
+    frames = [bytes([k]) * (100 + 7 * k) for k in range(30)]        # 100..303 bytes, 6045 in all
+    out = bundle(frames)
+    assert b"".join(out) == b"".join(frames)
+    assert all(len(d) <= MAX_DATAGRAM for d in out)
+    assert [len(d) for d in out] == [1315, 1337, 1165, 1340, 888]   # greedy cut, never mid-frame
+    assert bundle([]) == [] and bundle([b"x" * 2000]) == [b"x" * 2000]
+    assert bundle(frames, limit=10 ** 6) == [b"".join(frames)]
+
+
+# ---------------------------------------------------------------- radio
+def _radio(r_c=40.0):
+    """Vehicles 1, 2, 3 on a line 30 m apart, r_c = 40: 1-2 and 2-3 in range, 1-3 not."""
+    radio = Radio(3, r_c)
+    for s in (1, 2, 3):                         # every agent makes its address known (marker)
+        e = enc(s)
+        radio.receive(e.system_time_encode(0, 0).pack(e), ("127.0.0.1", 1000 + s))
+    pos = np.array([[0.0, 0.0, -100.0], [30.0, 0.0, -100.0], [60.0, 0.0, -100.0]])
+    return radio, pos
+
+
+def test_relay_bundles_per_destination_in_arrival_order_with_range_rule():
+    radio, pos = _radio()
+    e = {s: enc(s) for s in (1, 2, 3)}
+    sent = [(1, gpi(e[1], 100)), (2, gpi(e[2], 101)), (1, gpi(e[1], 102)), (3, gpi(e[3], 103)),
+            (2, gpi(e[2], 104))]
+    for s, pkt in sent:
+        assert radio.receive(pkt, ("127.0.0.1", 1000 + s)) == 1
+    out = radio.relay(pos)
+    a1, b2, c1, d3, e2 = (pkt for _, pkt in sent)
+    # one datagram per destination, sysid order, its packets concatenated in arrival order
+    assert out == [(b2 + e2, ("127.0.0.1", 1001)),           # to 1: 2's two packets (3 out of range)
+                   (a1 + c1 + d3, ("127.0.0.1", 1002)),      # to 2: everybody else's, in order
+                   (b2 + e2, ("127.0.0.1", 1003))]           # to 3: 2's (1 out of range)
+    assert [m.time_boot_ms for m in parse(out[1][0])] == [100, 102, 103]
+    c = radio.counts
+    assert c["relayed"] == 7                      # packets x receivers, as before bundling
+    assert c["out_of_range"] == 3                 # 1->3 twice, 3->1 once
+    assert c["datagrams"] == 3                    # 7 sends before bundling
+    assert c["unreachable"] == 0 and not radio.pending
+    assert radio.relay(pos) == []                 # nothing pending: nothing sent
+
+
+def test_relay_unlimited_range_and_determinism():
+    outs = []
+    for _ in range(2):
+        radio, pos = _radio(float("inf"))
+        e = {s: enc(s) for s in (1, 2, 3)}
+        for k in range(6):
+            s = 1 + k % 3
+            radio.receive(gpi(e[s], k), ("127.0.0.1", 1000 + s))
+        outs.append(radio.relay(pos))
+        assert radio.counts["relayed"] == 12 and radio.counts["datagrams"] == 3
+    assert outs[0] == outs[1]
+    assert [[m.time_boot_ms for m in parse(d)] for d, _ in outs[0]] == [[1, 2, 4, 5], [0, 2, 3, 5],
+                                                                        [0, 1, 3, 4]]
+
+
+def test_relay_splits_beyond_the_cap_and_agent_parses_every_frame():
+    from agent.peers import PeerTable
+    radio, pos = _radio(float("inf"))
+    e = enc(1)
+    pkts = [gpi(e, k, lat=-335000000 + k) for k in range(100)]        # 29 bytes each (zeros trimmed)
+    for pkt in pkts:
+        radio.receive(pkt, ("127.0.0.1", 1001))
+    out = radio.relay(pos)
+    to2 = [d for d, a in out if a == ("127.0.0.1", 1002)]
+    assert b"".join(to2) == b"".join(pkts)
+    assert {len(p) for p in pkts} == {29} and [len(d) for d in to2] == [1392, 1392, 116]  # 48+48+4
+    assert radio.counts["relayed"] == 200
+    assert radio.counts["datagrams"] == 2 * len(to2)
+    tab = PeerTable(2, [1, 2, 3], lambda *a: np.zeros((1, 3)), stale_after=10.0)
+    frames = []
+    tab.update = lambda m, now: frames.append(m.time_boot_ms) or False   # what the table is fed
+    for d in to2:                                   # the agent's own datagram parser
+        tab.feed_bytes(d, 0.2)
+    assert frames == list(range(100)) and tab.rejected["bad_data"] == 0
