@@ -13,6 +13,12 @@ marker (SYSTEM_TIME, time_boot_ms = t_k) came on the radio port, drains the radi
 relays the peer packets, steps the physics by one guidance period and repeats. ATTITUDE and
 GLOBAL_POSITION_INT are sent stamped t_k once per period (not streamed) in lockstep. ``time_boot_ms`` is simulated time in both modes.
 
+Datagrams: the messages one vehicle emits at one moment (a tick's telemetry, in lockstep
+followed by that period's ATTITUDE and GLOBAL_POSITION_INT; the replies to one request) go
+out as **one** datagram to its link and one to the ground station, several MAVLink frames in
+it, as ArduPilot's UDP output sends its buffered bytes (cut beyond
+:data:`simplant.radio.MAX_DATAGRAM` bytes). The ``.tlog`` keeps one record per message.
+
 Every datagram is parsed by a fresh pymavlink parser with robust parsing; bad, truncated or
 hostile packets are counted as rejected and dropped. Traffic is optionally recorded per vehicle
 as a MAVProxy-style ``.tlog`` (8-byte big-endian microseconds since the epoch + raw packet).
@@ -32,7 +38,7 @@ import numpy as np
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
 from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState, mavlink
-from .radio import Radio
+from .radio import Radio, bundle
 
 GPI = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 ATT = mavlink.MAVLINK_MSG_ID_ATTITUDE
@@ -90,10 +96,12 @@ class _Link:
         self.sock.bind(bind)
         self.peer = peer
         self.dropped = 0
+        self.sent = 0                            # datagrams handed to the kernel
 
     def send(self, data: bytes, addr=None) -> None:
         try:
             self.sock.sendto(data, addr or self.peer)
+            self.sent += 1
         except OSError:  # buffer full / unreachable: UDP semantics, count and go on
             self.dropped += 1
 
@@ -154,6 +162,8 @@ class World:
         self._wake = None
         self.stats = {"overruns": 0, "wall_time": 0.0, "gpi_resends": 0, "gcs_rejected": 0,
                       "barrier_drops": 0, "barrier_rejoins": 0}
+        self.datagrams = {"vehicles": 0, "gcs": 0, "radio": 0}   # sent, kept past close()
+        self._gpi_msgs: list = []
         self.dropped: set[int] = set()     # lockstep: vehicles whose agent the barrier no longer waits for
         self.ports: dict = {}
 
@@ -173,10 +183,20 @@ class World:
     def true_positions(self) -> np.ndarray:
         return np.asarray(self.af.outputs(self.X)["pos"], dtype=float)
 
-    def tick(self, stream_gpi: bool = True) -> list[VehicleState]:
+    def tick(self, stream_gpi: bool = True, fix: bool = False) -> list[VehicleState]:
+        """Each vehicle's messages due now, one datagram per vehicle. ``fix`` (lockstep, at
+        t_k): ATTITUDE then GLOBAL_POSITION_INT stamped t_k follow the due messages in the same
+        datagram and are kept for :meth:`_send_gpi`'s repeats."""
         sts = self.states()
+        if fix:
+            self._gpi_msgs = []
         for i, (veh, st) in enumerate(zip(self.vehicles, sts)):
-            self.emit(i, veh.tick(self.t_us, st, stream_gpi=stream_gpi))
+            msgs = veh.tick(self.t_us, st, stream_gpi=stream_gpi)
+            if fix:
+                fx = [veh.message(ATT), veh.message(GPI)]
+                self._gpi_msgs.append(fx)
+                msgs = [*msgs, *fx]
+            self.emit(i, msgs)
         return sts
 
     def advance(self) -> None:
@@ -193,7 +213,10 @@ class World:
 
     # ------------------------------------------------------------------ I/O
     def emit(self, i: int, msgs) -> None:
+        """Encode ``msgs`` for vehicle ``i``; send them as one datagram (several frames; cut
+        beyond MAX_DATAGRAM) to its link and one to the ground station; one tlog record each."""
         veh = self.vehicles[i]
+        frames = []
         for m in msgs:
             if m is None:
                 continue
@@ -202,11 +225,15 @@ class World:
             except Exception:  # a reply that cannot be packed (hostile request): drop it
                 veh.reject()
                 continue
+            frames.append(data)
+            self._tlog(i, data)
+        if not frames or not (self.links or self.gcs_link is not None):
+            return
+        for data in bundle(frames):
             if self.links:
                 self.links[i].send(data)
             if self.gcs_link is not None:
                 self.gcs_link.send(data)
-            self._tlog(i, data)
 
     def _tlog(self, i: int, data: bytes) -> None:
         if self.tlogs:
@@ -352,6 +379,9 @@ class World:
             except Exception:
                 pass
             link.sock.close()
+        self.datagrams = {"vehicles": sum(link.sent for link in self.links),
+                          "gcs": self.gcs_link.sent if self.gcs_link else 0,
+                          "radio": self.radio_link.sent if self.radio_link else 0}
         for f in self.tlogs:
             f.close()
         self.links, self.radio_link, self.gcs_link, self.tlogs = [], None, None, []
@@ -402,8 +432,7 @@ class World:
         while not self._done():
             self.answered = [False] * self.n
             self._wake.clear()
-            sts = self.tick(stream_gpi=False)
-            self._send_gpi(sts)
+            self.tick(stream_gpi=False, fix=True)    # due telemetry + ATTITUDE + GPI at t_k
             self._check_answered()
             t_wait = time.monotonic()
             while not self._wake.is_set():
@@ -429,14 +458,22 @@ class World:
                 self.advance()
             self.periods += 1
 
-    def _send_gpi(self, sts, resend: bool = False) -> None:
-        """Lockstep: ATTITUDE then GLOBAL_POSITION_INT stamped t_k to every agent (repeats go
-        only to the vehicles whose setpoint for t_k has not come)."""
+    def _send_gpi(self, sts=None, resend: bool = False) -> None:
+        """Lockstep: ATTITUDE then GLOBAL_POSITION_INT stamped t_k (one datagram) to every
+        agent; repeats go only to the vehicles whose setpoint for t_k has not come. The first
+        sending of a period is :meth:`tick` with ``fix=True`` (with the due telemetry)."""
         if not resend:
             self._gpi_msgs = [[veh.message(ATT), veh.message(GPI)] for veh in self.vehicles]
         for i, msgs in enumerate(self._gpi_msgs):
             if not self.answered[i] or not resend:
                 self.emit(i, msgs)
+
+    def _datagram_counts(self) -> dict:
+        if not self.links:                       # closed (or never opened): the kept counts
+            return dict(self.datagrams)
+        return {"vehicles": sum(link.sent for link in self.links),
+                "gcs": self.gcs_link.sent if self.gcs_link else 0,
+                "radio": self.radio_link.sent if self.radio_link else 0}
 
     def summary(self) -> dict:
         wall = self.stats["wall_time"]
@@ -445,7 +482,7 @@ class World:
             "wall_time": round(wall, 6), "steps_per_s": round(self.steps / wall, 1) if wall > 0 else None,
             "lockstep": self.o.lockstep, "n": self.n, "home": list(self.home),
             "overruns": self.stats["overruns"], "gpi_resends": self.stats["gpi_resends"],
-            "gcs_rejected": self.stats["gcs_rejected"],
+            "gcs_rejected": self.stats["gcs_rejected"], "datagrams_sent": self._datagram_counts(),
             "barrier_drops": self.stats["barrier_drops"], "barrier_rejoins": self.stats["barrier_rejoins"],
             "barrier_dropped": sorted(i + 1 for i in self.dropped),
             "vehicles": [{"sysid": v.sysid, "received": v.counts["rx"], "rejected": v.counts["rejected"],

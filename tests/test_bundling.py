@@ -1,13 +1,19 @@
 """Several MAVLink frames per UDP datagram (issue #5): the radio sends each destination one
-datagram per relay call."""
+datagram per relay call, the world one datagram per vehicle per tick; the .tlog keeps one
+record per message. Socket-level checks use an in-process World on loopback (no subprocess)."""
 from __future__ import annotations
+
+import asyncio
+import socket
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 
 from agent.scenario import load_scenario
 from simplant.mavlink_vehicle import mavlink
 from simplant.radio import MAX_DATAGRAM, Radio, bundle
+from simplant.world import World, WorldOptions
 
 SCN = load_scenario("paper-collision")
 
@@ -105,3 +111,101 @@ def test_relay_splits_beyond_the_cap_and_agent_parses_every_frame():
     for d in to2:                                   # the agent's own datagram parser
         tab.feed_bytes(d, 0.2)
     assert frames == list(range(100)) and tab.rejected["bad_data"] == 0
+
+
+# ---------------------------------------------------------------- world
+@pytest.fixture
+def world_on_sockets(tmp_path):
+    """World n = 2 (lockstep options, tlog on) whose links point at our sockets; not run."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(1.0)
+    gcs = socks[2]
+    w = World(SCN, WorldOptions(n=2, lockstep=True, radio_port=None, tlog_dir=str(tmp_path),
+                                gcs=gcs.getsockname(), epoch_us=10 ** 15))
+    loop = asyncio.new_event_loop()
+    w.open(loop)
+    for link, s in zip(w.links, socks):
+        link.peer = s.getsockname()
+    try:
+        yield w, socks[:2], gcs, loop
+    finally:
+        w.close(loop)
+        loop.close()
+        for s in socks:
+            s.close()
+
+
+def datagrams(sock, first: float = 1.0):
+    """Every datagram waiting on ``sock`` (waits up to ``first`` s for the first one)."""
+    out = []
+    sock.settimeout(first)
+    try:
+        out.append(sock.recv(65535))
+        sock.setblocking(False)
+        while True:
+            out.append(sock.recv(65535))
+    except (BlockingIOError, socket.timeout):
+        pass
+    return out
+
+
+def tlog_msgs(path):
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    while (m := log.recv_match()) is not None:
+        out.append(m)
+    return out
+
+
+def test_lockstep_tick_one_datagram_per_vehicle_and_tlog_one_record_per_message(world_on_sockets, tmp_path):
+    w, agents, gcs, loop = world_on_sockets
+    w.tick(stream_gpi=False, fix=True)              # t_0: due telemetry + ATTITUDE + GPI
+    got = [datagrams(s) for s in agents]
+    assert [len(g) for g in got] == [1, 1]          # one datagram per vehicle (7 sends before)
+    types = [m.get_type() for m in parse(got[0][0])]
+    assert types[-2:] == ["ATTITUDE", "GLOBAL_POSITION_INT"]
+    assert types[0] == "HEARTBEAT" and len(types) == w.vehicles[0].counts["tx"] == 7
+    assert all(m.get_srcSystem() == 1 for m in parse(got[0][0]))
+    assert all(m.get_srcSystem() == 2 for m in parse(got[1][0]))
+    g = datagrams(gcs)
+    assert sorted(g) == sorted([got[0][0], got[1][0]])  # the ground station: the same 2 datagrams
+    w._send_gpi(resend=True)                        # a repeat of t_0: ATTITUDE + GPI, one datagram
+    rep = [datagrams(s) for s in agents]
+    assert [[m.get_type() for m in parse(d)] for d in rep[0]] == [["ATTITUDE", "GLOBAL_POSITION_INT"]]
+    w.answered[1] = True                            # answered agents get no repeat
+    w._send_gpi(resend=True)
+    assert len(datagrams(agents[0])) == 1 and datagrams(agents[1]) == []
+    gcs_count = len(datagrams(gcs))
+    assert gcs_count == 3
+    sent = w.summary()["datagrams_sent"]
+    assert sent == {"vehicles": 5, "gcs": 5, "radio": 0}
+    tx = w.vehicles[0].counts["tx"]
+    w.close(loop)
+    assert w.summary()["datagrams_sent"] == sent   # kept after close
+    recs = tlog_msgs(tmp_path / "vehicle1.tlog")
+    assert len(recs) == tx == 7 + 2 + 2             # one record per message, not per datagram
+    wire = got[0][0] + rep[0][0] + b""
+    assert b"".join(m.get_msgbuf() for m in recs[:9]) == wire
+    assert all(m._timestamp == 1e9 for m in recs)   # epoch_us + t_us, microseconds -> s
+
+
+def test_realtime_tick_sends_its_due_messages_as_one_datagram(world_on_sockets):
+    w, agents, gcs, loop = world_on_sockets
+    veh, seen = w.vehicles[0], []
+    for _ in range(20):                             # 0.2 s of 10 ms ticks, real-time streaming
+        tx = veh.counts["tx"]
+        w.tick()
+        w.advance()
+        due = veh.counts["tx"] - tx
+        d = datagrams(agents[0], first=1.0 if due else 0.05)
+        assert len(d) == (1 if due else 0)          # every tick's messages in one datagram
+        seen.append([m.get_type() for m in parse(d[0])] if d else [])
+        assert len(seen[-1]) == due
+        datagrams(agents[1], first=0.05)
+    assert seen[0] == ["HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "GPS_RAW_INT", "ATTITUDE", "VFR_HUD",
+                       "GLOBAL_POSITION_INT"]               # 7 frames, one datagram (7 sends before)
+    gpi_only, att_gpi = ["GLOBAL_POSITION_INT"], ["ATTITUDE", "GLOBAL_POSITION_INT"]  # 50 / 10 Hz
+    assert seen[1::2] == [[]] * 10 and seen[2::2] == [gpi_only] * 4 + [att_gpi] + [gpi_only] * 4
+    assert sum(map(len, seen)) == veh.counts["tx"] == 7 + 9 + 1
