@@ -1,6 +1,7 @@
 """SITL speed figures: world + N uav-agent processes over loopback (not run by CI).
 
     python bench/bench_sitl.py [--json] [--max-n 20] [--rt-duration 10] [--lockstep-duration 20]
+        [--parts rt3,lockstep,rtn] [--ns 3,5,...] [--keep-going] [--tree DIR]
 
 1. real time, N = 3: CPU used by the world and by each agent (% of one core, /proc utime+stime
    over a window after start-up);
@@ -10,12 +11,20 @@
 3. lockstep speed-up, N = 3 (simulated / wall time of the world's run);
 4. latency from GLOBAL_POSITION_INT received to setpoint sent, p50 / p99 (agents' own
    measurement, real time N = 3 and lockstep N = 3).
+
+``--parts`` runs only some of them (rt3 = 1 and 4, lockstep = 3, rtn = 2); ``--keep-going``
+tries every N of ``--ns`` instead of stopping at the first that does not hold. ``--tree DIR``
+runs the world and agents of another checkout (a ``git worktree`` of an older commit, for
+before / after figures in one session): the children start in DIR with PYTHONPATH=DIR, which
+the bench checks. When the world reports ``datagrams_sent`` the figures include the
+datagrams it sent per guidance period.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -77,6 +86,26 @@ def finish(tmp: Path, world, agents, timeout: float) -> dict:
     return {"world": ws, "agents": infos}
 
 
+def datagrams_per_period(ws: dict):
+    d, periods = ws.get("datagrams_sent"), ws.get("periods") or round(ws.get("sim_time", 0) / 0.02)
+    return {k: v / periods for k, v in d.items()} if d and periods else None
+
+
+def use_tree(tree: str) -> dict:
+    """Make children import the world and agents from ``tree`` (cwd and PYTHONPATH)."""
+    tree = str(Path(tree).resolve())
+    os.chdir(tree)
+    os.environ["PYTHONPATH"] = tree + (os.pathsep + os.environ["PYTHONPATH"] if os.environ.get("PYTHONPATH") else "")
+    got = subprocess.run([sys.executable, "-c", "import simplant.world, agent.process as a; "
+                          "print(simplant.world.__file__); print(a.__file__)"],
+                         capture_output=True, text=True, check=True).stdout.split()
+    if not all(f.startswith(tree + os.sep) for f in got):
+        raise SystemExit(f"--tree {tree}: children would import {got}")
+    rev = subprocess.run(["git", "-C", tree, "rev-parse", "--short", "HEAD"], capture_output=True,
+                         text=True).stdout.strip()
+    return {"tree": tree, "rev": rev or None}
+
+
 def realtime(n: int, duration: float, method: str | None, scenario: str, window=(2.0, None)) -> dict:
     with tempfile.TemporaryDirectory(prefix=f"bench_sitl_rt{n}_") as d:
         tmp = Path(d)
@@ -107,6 +136,7 @@ def realtime(n: int, duration: float, method: str | None, scenario: str, window=
                 "cpu_total_pct": sum(cpu.values()),
                 "latency_us_p50": float(np.median(lat50)) if lat50 else None,
                 "latency_us_p99": float(max(lat99)) if lat99 else None,
+                "datagrams_per_period": datagrams_per_period(ws),
                 "elapsed": time.monotonic() - t_start}
 
 
@@ -127,7 +157,8 @@ def lockstep(n: int, duration: float, scenario: str) -> dict:
                 "speedup": ws["sim_time"] / ws["wall_time"] if ws.get("wall_time") else None,
                 "periods_per_s": ws["periods"] / ws["wall_time"] if ws.get("wall_time") else None,
                 "latency_us_p50": float(np.median(lat50)) if lat50 else None,
-                "latency_us_p99": float(max(lat99)) if lat99 else None}
+                "latency_us_p99": float(max(lat99)) if lat99 else None,
+                "datagrams_per_period": datagrams_per_period(ws)}
 
 
 def main(argv=None) -> int:
@@ -137,11 +168,33 @@ def main(argv=None) -> int:
     p.add_argument("--rt-duration", type=float, default=12.0)
     p.add_argument("--lockstep-duration", type=float, default=20.0)
     p.add_argument("--ns", default="3,5,8,10,12,15,20", help="N tried for the real-time limit")
+    p.add_argument("--parts", default="rt3,lockstep,rtn",
+                   help="comma list of rt3 (real time N = 3, CPU and latency), lockstep (N = 3 speed-up), "
+                        "rtn (largest N holding real time)")
+    p.add_argument("--keep-going", action="store_true", help="rtn: try every N of --ns")
+    p.add_argument("--tree", help="run the world and agents of this checkout (e.g. a git worktree)")
     a = p.parse_args(argv)
+    parts = set(a.parts.split(","))
+    if parts - {"rt3", "lockstep", "rtn"}:
+        p.error(f"--parts: unknown {sorted(parts - {'rt3', 'lockstep', 'rtn'})}")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     out = {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg()}
+    if a.tree:
+        out.update(use_tree(a.tree))
     say = (lambda *x: None) if a.json else (lambda *x: print(*x, flush=True))
+    if "rt3" in parts:
+        rt3_part(a, out, say)
+    if "lockstep" in parts:
+        lockstep_part(a, out, say)
+    if "rtn" in parts:
+        rtn_part(a, out, say)
+    out["loadavg_end"] = os.getloadavg()
+    if a.json:
+        print(json.dumps(out))
+    return 0
 
+
+def rt3_part(a, out, say) -> None:
     rt3 = realtime(3, a.rt_duration, None, "paper-collision")
     out["realtime_n3"] = rt3
     say(f"real time N=3 (hybrid): world {rt3['cpu_world_pct']:.1f} % CPU, agents "
@@ -149,12 +202,18 @@ def main(argv=None) -> int:
         f"of one core; answered {100 * rt3['answered_min']:.1f} %; latency p50 "
         f"{rt3['latency_us_p50']:.0f} us, p99 {rt3['latency_us_p99']:.0f} us")
 
+
+def lockstep_part(a, out, say) -> None:
     ls = lockstep(3, a.lockstep_duration, "paper-collision")
     out["lockstep_n3"] = ls
     say(f"lockstep N=3: {ls['sim_time']:.1f} s simulated in {ls['wall_time']:.2f} s = "
         f"{ls['speedup']:.2f}x real time ({ls['periods_per_s']:.0f} guidance periods/s); latency "
-        f"p50 {ls['latency_us_p50']:.0f} us, p99 {ls['latency_us_p99']:.0f} us")
+        f"p50 {ls['latency_us_p50']:.0f} us, p99 {ls['latency_us_p99']:.0f} us"
+        + (f"; {sum(ls['datagrams_per_period'].values()):.1f} datagrams/period"
+           if ls["datagrams_per_period"] else ""))
 
+
+def rtn_part(a, out, say) -> None:
     from agent.scenario import load_scenario
     from tools.launch.scaled import scaled_scenario
     trials, best = [], None
@@ -170,17 +229,13 @@ def main(argv=None) -> int:
                 f"{r['cpu_total_pct']:.0f} %, p99 {r['latency_us_p99'] or 0:.0f} us -> "
                 f"{'holds' if r['holds'] else 'does NOT hold'}")
             if r["holds"]:
-                best = n
-            else:
+                best = n if best is None else max(best, n)
+            elif not a.keep_going:
                 break
     out["realtime_trials"] = trials
     out["largest_n_real_time"] = best
-    out["loadavg_end"] = os.getloadavg()
     say(f"largest N holding real time: {best} (target 20); load average {out['loadavg_start'][0]:.1f} -> "
-        f"{out['loadavg_end'][0]:.1f} on {out['cpus']} CPUs")
-    if a.json:
-        print(json.dumps(out))
-    return 0
+        f"{os.getloadavg()[0]:.1f} on {out['cpus']} CPUs")
 
 
 if __name__ == "__main__":
