@@ -157,6 +157,9 @@ class SensorSpec:
     sigma_pos: float = 0.0
     sigma_psi: float = 0.0
     rate: float = 100.0
+    nav_filter: str = "none"      # beyond the paper: "complementary" (simplant/sensors.py)
+    filter_tau: float = 1.0       # s
+    sigma_vel: float = 0.1        # m/s per axis, receiver velocity noise (filter only)
 
 
 @dataclass(frozen=True)

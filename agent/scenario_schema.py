@@ -178,6 +178,8 @@ AIRFRAME = {"model": (choice("yf22", "zhang", "jsbsim"), REQUIRED), "v_min": (po
              "v_max": (positive, REQUIRED), "omega_max": (positive, REQUIRED), "params": (free_table, {})}
 FLEET = {"positions": (None, REQUIRED), "headings": (None, REQUIRED), "speeds": (None, REQUIRED),
           "altitude": (number, REQUIRED)}
-SENSORS = {"sigma_pos": (nonneg, 0.0), "sigma_psi": (nonneg, 0.0), "rate": (positive, 100.0)}
+SENSORS = {"sigma_pos": (nonneg, 0.0), "sigma_psi": (nonneg, 0.0), "rate": (positive, 100.0),
+           "nav_filter": (choice("none", "complementary"), "none"), "filter_tau": (positive, 1.0),
+           "sigma_vel": (nonneg, 0.1)}
 NETWORK = {"loss": (unit_interval, 0.0), "delay": (nonneg, 0.0), "stale_after": (positive, 0.2)}
 METRICS = {"sse_window": (positive, 50.0), "settle_band": (positive, 2.0)}

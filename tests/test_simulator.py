@@ -122,10 +122,20 @@ def test_cli_json_and_errors(tmp_path, capsys):
     assert json.loads((out / "metrics.json").read_text())["method"] == "pid"
     assert {p.name for p in out.glob("*.png")} == {"trajectories.png", "formation_error.png",
                                                    "distances.png", "selecting_signal.png"}
+    # --set overrides any scenario key with a TOML value (bare words are strings)
+    capsys.readouterr()
+    assert cli.main(["paper-tracking", "--duration", "1", "--set", "sensors.nav_filter=complementary",
+                     "--set", "formation.r_r=20", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["runs"] == 1
+    assert cli._overrides(["a.b=complementary", "c=20", "d=[1, 2]", "e='x y'"]) == \
+        {"a.b": "complementary", "c": 20, "d": [1, 2], "e": "x y"}
     capsys.readouterr()
     for bad in (["no-such-scenario"], ["paper-collision", "--sigma", "x"],
                 ["paper-collision", "--method", "magic"], ["paper-collision", "--runs", "0"],
-                [str(tmp_path / "missing.toml")]):
+                [str(tmp_path / "missing.toml")], ["paper-collision", "--set", "bogus"],
+                ["paper-collision", "--set", "sensors.nav_filter=ekf"],
+                ["paper-collision", "--set", "sensors.no_such_key=1"],
+                ["paper-collision", "--set", "formation.r_r=-3"]):
         assert cli.main(bad) == 2
         err = capsys.readouterr().err
         assert err.startswith("fleet-sim: error:") and err.count("\n") == 1, err

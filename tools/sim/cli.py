@@ -59,7 +59,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record-dt", type=float, default=0.1, help="figure-channel decimation (s)")
     p.add_argument("--no-figures", action="store_true", help="with --out: metrics only")
     p.add_argument("--progress", action="store_true", help="progress bar on stderr")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key (dotted, TOML value; bare words are strings), e.g. "
+                        "--set sensors.nav_filter=complementary --set formation.r_r=20; repeatable")
     return p
+
+
+def _overrides(items: list[str]) -> dict:
+    """``--set KEY=VALUE`` -> {dotted key: value}; VALUE is read as TOML, else as a string."""
+    import tomllib
+
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise _BadInput(f"--set {item!r}: expected KEY=VALUE")
+        try:
+            out[key] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = text.strip()
+    return out
 
 
 def run(args) -> dict:
@@ -83,7 +103,11 @@ def run(args) -> dict:
         raise _BadInput(f"--duration {args.duration}: must be > 0")
     if args.sigma_psi is not None and args.sigma_psi < 0:
         raise _BadInput(f"--sigma-psi {args.sigma_psi}: must be >= 0")
-    res = simulate(args.scenario, method=args.method, runs=runs, seed=args.seed,
+    scenario = args.scenario
+    if args.set:
+        from agent.scenario import load_scenario
+        scenario = load_scenario(scenario).override(_overrides(args.set))
+    res = simulate(scenario, method=args.method, runs=runs, seed=args.seed,
                    sigma_pos=None if sig is None else (sig if sig.size > 1 else float(sig[0])),
                    sigma_psi=args.sigma_psi, duration=args.duration, record_dt=args.record_dt,
                    progress=args.progress)

@@ -165,7 +165,9 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     seqs = [s.spawn(2) for s in run_seeds(seed, R, first_run)]
     sens_rng = RunStreams([np.random.default_rng(s[0]) for s in seqs], N)
     net_rng = RunStreams([np.random.default_rng(s[1]) for s in seqs], N)
-    sensors = Sensors(np.repeat(sp, N), np.repeat(sh, N), scn.sensors.rate)
+    sn = scn.sensors
+    sensors = Sensors(np.repeat(sp, N), np.repeat(sh, N), sn.rate, nav_filter=sn.nav_filter,
+                      filter_tau=sn.filter_tau, sigma_vel=sn.sigma_vel)
     nw = scn.network
     net = PeerNetwork(R, N, fm.r_c, gdt, nw.loss, nw.delay, nw.stale_after, net_rng)
     gd = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy, guidance_impl)
