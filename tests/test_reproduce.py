@@ -48,7 +48,8 @@ def test_end_to_end_writes_report_tables_and_figures(e2e, capsys):
     figs = {p.name for p in (out / "figures").iterdir()}
     for name in ("fig10_tracking_sigma.png", "fig11_tracking_rr.png", "fig15_collision_sigma.png",
                  "fig16_methods_sigma.png", "fig18_zhang_sigma.png", "fig20_horizon_sigma.png",
-                 "agents_N.png", "seeds_table6.png", "solver_jesp.png"):
+                 "agents_N.png", "seeds_table6.png", "solver_jesp.png", "fig10_tracking_sigma_navfilter.png",
+                 "fig15_collision_sigma_navfilter.png"):
         assert name in figs and (out / "figures" / name).stat().st_size > 5000
     for d in ("table5-hybrid", "table6-pid", "table6-hybrid", "table7-hybrid", "table8-collision-h2"):
         assert {p.name for p in (out / "figures" / d).iterdir()} >= {"trajectories.png", "distances.png",
@@ -169,7 +170,7 @@ def test_dask_local_cluster_gives_the_local_pool_rows(e2e, tmp_path):
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         st = Runner(tmp_path, specs.by_name(["fig15"]), TINY, executors.DaskPool(client), progress=False,
                     solver=False, chunk=1).run()
-    assert st.flown == 2
+    assert st.flown == 4                     # 2 sigma points x (hybrid, hybrid-navfilter)
     local, dask_rows = Store(out / "runs.csv").rows, Store(tmp_path / "runs.csv").rows
     assert set(dask_rows) <= set(local)
     assert all(_same(dask_rows[k], local[k]) for k in dask_rows)

@@ -229,6 +229,10 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("T8-track", "h = 3 tracks better than h = 2 (SSE, MSE, settling, every agent)", "Table 8", h3_tracking_better),
     Claim("F20", "h = 3 collides at fewer sigma points than h = 2", "Fig. 20", h3_fewer_sweep_collisions),
     Claim("S51-value", "The optimised policy value is 0", "Sec. 5.1", value_zero),
+    Claim("X-navfilter", "With a navigation filter (not the paper's raw fixes), tracking SSE stays < r_d up to 2 m",
+          "beyond (Fig. 10, docs/findings.md 3(f))", below_rd("fig10", "hybrid-navfilter", "paper-tracking")),
+    Claim("X-navfilter-swap", "With a navigation filter the hybrid collides at <= 2 % of the sigma points",
+          "beyond (Fig. 15)", collision_rate("fig15", "hybrid-navfilter", 2 / 101)),
     Claim("X-seeds", "With the swap's symmetry broken, the hybrid collides less often than PID only",
           "beyond (Table 6 over seeds)", seeds_hybrid_safer),
 )

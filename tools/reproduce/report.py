@@ -172,12 +172,20 @@ def figures(data, out: Path) -> list[str]:
     if d("fig10"):
         jobs.append(("fig10", lambda: plots.error_sweep(d("fig10"), "sigma_pos", "Fig. 10: tracking vs sigma", 7.0,
                                                         fd / "fig10_tracking_sigma.png")))
+    if d("fig10", "hybrid-navfilter"):
+        jobs.append(("fig10-navfilter", lambda: plots.error_sweep(
+            d("fig10", "hybrid-navfilter"), "sigma_pos", "Fig. 10 with a navigation filter (beyond the paper)", 7.0,
+            fd / "fig10_tracking_sigma_navfilter.png")))
     if d("fig11"):
         jobs.append(("fig11", lambda: plots.error_sweep(d("fig11"), "r_r", "Fig. 11: tracking vs r_r", 7.0,
                                                         fd / "fig11_tracking_rr.png")))
     if d("fig15"):
         jobs.append(("fig15", lambda: plots.mdba_sweep({"hybrid": d("fig15")}, "Fig. 15: collision scenario vs sigma",
                                                        fd / "fig15_collision_sigma.png", sse_rows=d("fig15"))))
+    if d("fig15", "hybrid-navfilter"):
+        jobs.append(("fig15-navfilter", lambda: plots.mdba_sweep(
+            {v: r for v, r in data["fig15"].items() if r}, "Fig. 15: raw fixes vs a navigation filter",
+            fd / "fig15_collision_sigma_navfilter.png", sse_rows=d("fig15", "hybrid-navfilter"))))
     for exp, name, title in (("fig16", "fig16_methods_sigma.png", "Fig. 16: MDBA vs sigma"),
                              ("fig20", "fig20_horizon_sigma.png", "Fig. 20: MDBA vs sigma, h = 2 / 3")):
         if any(data.get(exp, {}).values()):

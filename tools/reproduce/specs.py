@@ -79,6 +79,9 @@ HEUR = Variant("heuristic", "heuristic")
 DEC = Variant("decpomdp", "decpomdp")
 H2 = Variant("h2", "hybrid", horizon=2)
 H3 = Variant("h3", "hybrid", horizon=3)
+#: beyond the paper: the hybrid fed by a navigation filter instead of raw fixes
+#: (simplant/sensors.py, docs/findings.md §3(f)), flown beside the paper's sweeps
+NAV = Variant("hybrid-navfilter", "hybrid", overrides={"sensors.nav_filter": "complementary"})
 
 PROFILES = {
     "full": Profile("full", {}, False, 20, 26),
@@ -114,12 +117,12 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                "Sec. 5.5, Table 8", variants=(H2, H3),
                metrics=("danger_time_max", "mdba", "collision"), figures=True),
     Experiment("fig10", "Fig. 10: tracking errors vs GPS sigma", "paper-tracking", "Sec. 5.2.1, Fig. 10",
-               sweep=SIGMA, metrics=("sse", "mse")),
+               variants=(HYBRID, NAV), sweep=SIGMA, metrics=("sse", "mse")),
     Experiment("fig11", "Fig. 11: tracking errors vs formation radius r_r", "paper-tracking",
                "Sec. 5.2.2, Fig. 11", sweep=Sweep("r_r", _lin(10, 60, 11), (10.0, 25.0, 40.0, 60.0),
                                                   (15.0, 40.0)), metrics=("sse", "mse")),
     Experiment("fig15", "Fig. 15: collision scenario vs sigma, hybrid", "paper-collision",
-               "Sec. 5.3.1, Fig. 15", sweep=SIGMA, metrics=("sse", "mdba", "collision")),
+               "Sec. 5.3.1, Fig. 15", variants=(HYBRID, NAV), sweep=SIGMA, metrics=("sse", "mdba", "collision")),
     Experiment("fig16", "Fig. 16: MDBA vs sigma, PID only / heuristic / hybrid", "paper-collision",
                "Sec. 5.3.1, Fig. 16", variants=(PID, HEUR, HYBRID), sweep=SIGMA,
                metrics=("mdba", "collision")),
