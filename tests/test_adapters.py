@@ -84,6 +84,33 @@ def test_ardupilot_roll_only_attitude_and_speed_at_the_guidance_rate():
     assert ad2.messages(Command(0, 40.0, 0.0, 0.0), ST)[1].z == 10.0
 
 
+def test_speed_rule_options_reach_the_adapter_from_the_command_line():
+    """--speed-quantum / --speed-interval (uav-agent) set the airspeed re-send rule of the
+    ArduPlane and PX4 adapters; unset, each keeps its own default; bad values are refused."""
+    import argparse
+
+    from agent.adapters.control import HardwareControl
+    from agent.adapters.options import add_hardware_options, hardware_from_args
+
+    def control(*argv, kind):
+        p = argparse.ArgumentParser()
+        add_hardware_options(p)
+        opts = hardware_from_args(p.parse_args(["--autopilot", kind, *argv]))
+        return HardwareControl(opts, 1, link=None, say=lambda s: None).adapter.speed_rl
+
+    rl = control("--speed-quantum", "0.1", "--speed-interval", "0.1", kind="ardupilot")
+    assert (rl.quantum, rl.min_interval) == (0.1, 0.1)
+    rl = control(kind="ardupilot")
+    assert (rl.quantum, rl.min_interval) == (0.01, 0.0)
+    rl = control("--speed-interval", "1", kind="px4")
+    assert (rl.quantum, rl.min_interval) == (0.1, 1.0)
+    p = argparse.ArgumentParser()
+    add_hardware_options(p)
+    for bad in (["--speed-quantum", "-1"], ["--speed-interval", "nan"]):
+        with pytest.raises(SystemExit):
+            p.parse_args(bad)
+
+
 def test_px4_path_setpoint_point_tangent_curvature():
     ad = make_adapter("px4", 3, limits=Limits(home_alt=584.0), lookahead=1.0)
     out = ad.messages(Command(500, 45.0, 0.2, 110.0), ST)

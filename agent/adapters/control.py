@@ -26,6 +26,8 @@ class HardwareOptions:
     t0_unix: float | None = None         # mission epoch for time_source = vehicle (s, UTC)
     px4_speed: str = "param"
     limits: Limits | None = None
+    speed_quantum: float | None = None   # airspeed re-send rule (ArduPlane / PX4); None: adapter default
+    speed_interval: float | None = None
 
 
 class HardwareControl:
@@ -56,6 +58,9 @@ class HardwareControl:
     def _setup(self) -> None:
         lim = self.o.limits or Limits()
         kw = {"speed_mode": self.o.px4_speed} if self.kind == "px4" else {}
+        if self.kind in ("ardupilot", "px4"):
+            kw.update({k: v for k, v in (("speed_quantum", self.o.speed_quantum),
+                                         ("speed_interval", self.o.speed_interval)) if v is not None})
         self.adapter = make_adapter(self.kind, self.sysid, limits=lim, **kw)
         cfg = self.o.safety or SafetyConfig()
         cfg.autopilot = self.kind

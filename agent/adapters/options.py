@@ -34,6 +34,13 @@ def _positive(text: str) -> float:
     return v
 
 
+def _nonneg(text: str) -> float:
+    v = _finite(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 0")
+    return v
+
+
 def add_hardware_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("real autopilots and safety (docs/hardware.md)")
     g.add_argument("--autopilot", default="auto", choices=("auto", "ardupilot", "px4", "generic"),
@@ -61,6 +68,12 @@ def add_hardware_options(p: argparse.ArgumentParser) -> None:
                    help="mission epoch for --time-source vehicle (UTC seconds; every agent the same)")
     g.add_argument("--px4-speed", default="param", choices=("param", "none"),
                    help="PX4 airspeed channel: FW_AIRSPD_TRIM by PARAM_SET (param) or none (trim)")
+    g.add_argument("--speed-quantum", default=None, type=_nonneg, metavar="M_S",
+                   help="re-send the airspeed command (ArduPlane GUIDED_CHANGE_SPEED, PX4 FW_AIRSPD_TRIM) only "
+                        "after it moved this much (default: ArduPlane 0.01, PX4 0.1 m/s)")
+    g.add_argument("--speed-interval", default=None, type=_nonneg, metavar="S",
+                   help="and at most once per this many seconds (default: ArduPlane 0 = every guidance step, "
+                        "PX4 0.2 s); 0.1 with --speed-quantum 0.1 fits a 57600-baud radio (docs/hardware.md)")
 
 
 def hardware_from_args(a: argparse.Namespace):
@@ -77,7 +90,8 @@ def hardware_from_args(a: argparse.Namespace):
         if name is not None and not any(_known(k, name) for k in kinds):
             raise ValueError(f"{opt} {name!r}: not a mode of {' / '.join(kinds)}")
     return HardwareOptions(autopilot=a.autopilot, safety=safety, time_source=a.time_source,
-                           t0_unix=a.t0, px4_speed=a.px4_speed)
+                           t0_unix=a.t0, px4_speed=a.px4_speed, speed_quantum=a.speed_quantum,
+                           speed_interval=a.speed_interval)
 
 
 def _known(kind: str, name: str) -> bool:
