@@ -11,9 +11,10 @@ agents' lockstep end-of-step markers (time_boot_ms = t_k): recorded in :attr:`ma
 relayed.
 
 Socket-free: :meth:`Radio.receive` takes a datagram, :meth:`Radio.relay` returns
-``(bytes, addr)`` pairs to send for the given true positions. In real time the world relays on
-receipt (everything waiting on the radio socket at that moment); in lockstep it relays
-everything received for step k before step k+1.
+``(bytes, addr)`` pairs to send for the given true positions. In real time the world relays
+once per physics step what came in that step (``WorldOptions.realtime_io = "receipt"``: on
+receipt, whatever is waiting on the radio socket then); in lockstep it relays everything
+received for step k before step k+1.
 
 Bundling: one relay call sends each destination **one datagram** holding all of its packets,
 concatenated in arrival order (MAVLink over UDP allows several frames per datagram, as

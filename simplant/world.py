@@ -13,6 +13,14 @@ marker (SYSTEM_TIME, time_boot_ms = t_k) came on the radio port, drains the radi
 relays the peer packets, steps the physics by one guidance period and repeats. ATTITUDE and
 GLOBAL_POSITION_INT are sent stamped t_k once per period (not streamed) in lockstep. ``time_boot_ms`` is simulated time in both modes.
 
+Real-time I/O (``realtime_io``): ``"step"`` (default) reads every socket once per physics step,
+before that step's telemetry: the datagrams waiting are handled at the simulated time they
+would have been handled on receipt (``t_us`` only moves in :meth:`World.advance`), so a setpoint
+acts from the same physics step as before; replies and relayed peer packets leave up to one
+step (``dt``, 10 ms) later, the relay as one bundle per receiver of everything that came in the
+step. The world is then woken by its clock only, not by each of the ~2 N datagrams per guidance
+period. ``"receipt"`` handles each datagram when it arrives (loop readers, as lockstep does).
+
 Datagrams: the messages one vehicle emits at one moment (a tick's telemetry, in lockstep
 followed by that period's ATTITUDE and GLOBAL_POSITION_INT; the replies to one request) go
 out as **one** datagram to its link and one to the ground station, several MAVLink frames in
@@ -67,6 +75,8 @@ class WorldOptions:
     epoch_us: int = field(default_factory=lambda: int(time.time() * 1e6))
     autopilot: str | tuple = "generic"   # personality of every vehicle, or one per vehicle (docs/hardware.md)
     agent_hosts: tuple | None = None     # per-vehicle agent address (None: ``host`` for all); netns mode
+    realtime_io: str = "step"            # real time: read every socket once per physics step ("step")
+    #                                      or on receipt ("receipt", as lockstep does); module docstring
 
 
 def fleet_initial(scn, n: int):
@@ -409,10 +419,32 @@ class World:
             self.close(loop)
         return self.summary()
 
+    def poll(self) -> None:
+        """Real time, ``realtime_io = "step"``: everything waiting on the vehicle, ground-station
+        and radio sockets, handled now, then one relay round."""
+        for i, link in enumerate(self.links):
+            for data, _ in link.drain():
+                self.on_datagram(i, data)
+        if self.gcs_link is not None:
+            for data, _ in self.gcs_link.drain():
+                self.on_gcs_datagram(data)
+        if self.radio_link is not None:
+            for data, addr in self.radio_link.drain():
+                self.radio.receive(data, addr)
+            self.relay()
+
     async def _run_realtime(self) -> None:
         loop = asyncio.get_running_loop()
+        if self.o.realtime_io not in ("step", "receipt"):
+            raise ValueError(f"realtime_io = {self.o.realtime_io!r}: 'step' or 'receipt'")
+        per_step = self.o.realtime_io == "step"
+        if per_step:                   # no wake-up per datagram: the step reads the sockets
+            for link in self.links + [x for x in (self.radio_link, self.gcs_link) if x]:
+                loop.remove_reader(link.sock.fileno())
         start, k0, speed = loop.time(), self.steps, self.o.speed
         while not self._done():
+            if per_step:
+                self.poll()
             self.tick()
             self.advance()
             if speed <= 0:

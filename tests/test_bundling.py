@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
+import time
 
 import numpy as np
 import pytest
@@ -209,3 +210,48 @@ def test_realtime_tick_sends_its_due_messages_as_one_datagram(world_on_sockets):
     gpi_only, att_gpi = ["GLOBAL_POSITION_INT"], ["ATTITUDE", "GLOBAL_POSITION_INT"]  # 50 / 10 Hz
     assert seen[1::2] == [[]] * 10 and seen[2::2] == [gpi_only] * 4 + [att_gpi] + [gpi_only] * 4
     assert sum(map(len, seen)) == veh.counts["tx"] == 7 + 9 + 1
+
+
+def test_realtime_step_reads_every_socket_once_and_relays_one_bundle_per_receiver(tmp_path):
+    """realtime_io = "step": three agents' broadcasts and setpoints wait on the sockets; one
+    World.poll() handles all of them at the step's time and sends each agent one datagram."""
+    w = World(SCN, WorldOptions(n=3, radio_port=0, radio_range=float("inf"), setpoint_timeout=30.0))
+    loop = asyncio.new_event_loop()
+    w.open(loop)
+    veh_socks, radio_socks = [], []
+    try:
+        for link in w.links:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            link.peer = s.getsockname()
+            veh_socks.append(s)
+        radio = w.radio_link.sock.getsockname()
+        sent = {}
+        for k in range(2):                      # two broadcasts each, interleaved by sender
+            for s in (1, 2, 3):
+                if k == 0:
+                    r = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                    r.bind(("127.0.0.1", 0))
+                    radio_socks.append(r)
+                pkt = gpi(enc(s), 20 * k + s)
+                sent.setdefault(s, []).append(pkt)
+                radio_socks[s - 1].sendto(pkt, radio)
+        e = mavlink.MAVLink(None, 1, 191)
+        sp = e.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 1507, 0, 0, -100,
+                                                    30, 0, 0, 0, 0, 0, 0, 0.1).pack(e)
+        veh_socks[0].sendto(sp, w.links[0].sock.getsockname())
+        time.sleep(0.05)                        # everything is on the world's sockets now
+        w.poll()
+        assert w.vehicles[0].counts["setpoints"] == 1
+        assert w.radio.counts["rx"] == 6 and w.radio.counts["relayed"] == 12
+        for s in (1, 2, 3):
+            got = datagrams(radio_socks[s - 1])
+            others = [o for o in (1, 2, 3) if o != s]
+            # one datagram, arrival order (k = 0 of both senders, then k = 1)
+            assert got == [sent[others[0]][0] + sent[others[1]][0] + sent[others[0]][1] + sent[others[1]][1]]
+        assert w.radio.counts["datagrams"] == 3
+    finally:
+        w.close(loop)
+        loop.close()
+        for s in veh_socks + radio_socks:
+            s.close()
