@@ -78,6 +78,7 @@ class PeerTable:
         self._pending: dict[int, tuple] = {}
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
+        self.frames = 0           # MAVLink frames parsed from the peer datagrams (a datagram may bundle several)
         self.signing = None    # simplant.signing.LinkSigning: require signed packets
 
     @property
@@ -106,6 +107,7 @@ class PeerTable:
             return 0
         if parser.buf_len() > 0:               # a truncated frame at the end of the datagram
             self.rejected["bad_data"] += 1
+        self.frames += len(msgs)
         queued = sum(self.update(m, now) for m in msgs)
         if defer or not queued:
             return queued

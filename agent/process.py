@@ -438,6 +438,7 @@ class AgentProcess:
                 "t_last": self.t_last, "peers": self.peers.counters(),
                 "impairment": self.imp.counters.as_dict() if self.imp else None,
                 "radio_sent": self.radio.sent, "radio_received": self.radio.received,
+                "radio_packets": self.peers.frames,
                 "vehicle_rejected": dict(self.vehicle.rejected),
                 "time_rejected": dict(self.time_rejected), "resyncs": list(self.resyncs),
                 "peer_unstamped": self.peer_unstamped,

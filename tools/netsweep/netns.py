@@ -406,12 +406,13 @@ def peer_loss(res: dict) -> dict:
     ``submitted``: peer packets the agents' guidance handed to the link (the impairer's
     ``submitted``; without an impairer every packet is sent: ``radio_sent``). ``at_radio`` =
     1 - packets the radio received / submitted. ``at_receivers`` = 1 - peer packets the agents
-    received / ((N - 1) submitted) (the radio relays each packet to N - 1 agents; a few at the
-    start reach no one: ``unreachable``, counted by the world)."""
+    received / ((N - 1) submitted) (the radio relays each packet to N - 1 agents, several in one
+    datagram, so the agents count frames: ``radio_packets``; a few at the start reach no one:
+    ``unreachable``, counted by the world)."""
     ags = [a for a in res.get("agents", []) if not a.get("missing")]
     n = max(1, int(res.get("n", len(ags) or 1)))
     sub = sum((a.get("impairment") or {}).get("submitted", a.get("radio_sent", 0)) for a in ags)
-    rcv = sum(a.get("radio_received", 0) for a in ags)
+    rcv = sum(a.get("radio_packets", a.get("radio_received", 0)) for a in ags)
     radio = (res.get("world") or {}).get("radio") or {}
     out = {"submitted": sub, "received": rcv, "radio_rx": radio.get("rx"),
            "unreachable": radio.get("unreachable", 0)}
