@@ -18,7 +18,8 @@ Parts (``--parts``, comma separated, default all):
   optimum of the model has value 0.79, so the paper's policy may well be one of these.
 - ``roles``    a departure from the paper on purpose (NOT a candidate default): agent 3's speed
   factors mirrored like agent 2's (T_v^3 = T_v^2 instead of T_v^1), which makes the model
-  asymmetric between the wings; solved by JESP (20 restarts) and flown (hybrid).
+  asymmetric between the wings; solved by JESP (20 restarts) and flown (hybrid), also with
+  alpha_vb / alpha_wb x10 and x30 as in ``diagnostics``.
 - ``diagnostics`` paper values changed on purpose (NOT candidates for defaults): the policy
   integrator started from the feed-forward instead of the command in force, and alpha_vb /
   alpha_wb x10 and x30, to measure how much authority the Dec-POMDP branch would need.
@@ -171,8 +172,12 @@ def part_roles(args, base):
     model.factors = np.stack([factor(1, 1), factor(2, 2), factor(2, 3)])
     r = solve_jesp(model, 3, restarts=20, seed=0)
     first = [int(t.actions[0][0]) for t in r.policy.trees]
-    return [fly_collision(f"T_v^3 = T_v^2, JESP value {float(r.value):.3f}, first actions {first}",
+    rows = [fly_collision(f"T_v^3 = T_v^2, JESP value {float(r.value):.3f}, first actions {first}",
                           base, "hybrid", args, policy=r.policy, jesp_value=float(r.value))]
+    for k in (10, 30):     # and with the diagnostics' extra authority (NOT candidates either)
+        scn = base.override({"guidance.alpha_vb": 1.0 * k, "guidance.alpha_wb": 2 * np.pi / 100 * k})
+        rows.append(fly_collision(f"T_v^3 = T_v^2 and alpha x{k}", scn, "hybrid", args, policy=r.policy))
+    return rows
 
 
 def part_diagnostics(args, base):
