@@ -299,7 +299,10 @@ class MavlinkVehicle:
             if mid in self.interval_us and (iv >= 0 or iv == -1):
                 self.interval_us[mid] = (self.default_interval_us[mid] if iv == 0 else
                                          -1 if iv == -1 else max(int(iv), int(1e6 / self.cfg.max_rate)))
-                self.next_due_us[mid] = self.t_us
+                # next slot on the interval's own grid from t = 0, so streams of one interval go
+                # out together (ArduPilot schedules equal-interval messages in one bucket)
+                new = self.interval_us[mid]
+                self.next_due_us[mid] = -(-self.t_us // new) * new if new > 0 else self.t_us
                 result = R.MAV_RESULT_ACCEPTED
             else:
                 result = R.MAV_RESULT_DENIED

@@ -131,6 +131,23 @@ def test_command_side_effects():
     assert veh.interval_us[30] == 100_000
 
 
+def test_a_requested_stream_joins_the_grid_of_its_interval():
+    """A rate asked for mid-flight starts on the interval's grid from t = 0, not at the request:
+    ATTITUDE asked at 50 Hz at t = 10 ms (between two 50 Hz slots) goes out in the same ticks as
+    the 50 Hz GLOBAL_POSITION_INT (ArduPilot sends equal-interval streams from one bucket), so
+    one tick's messages make one datagram; started at the request it went out at 10, 30, 50 ms."""
+    veh = make()
+    veh.tick(10_000, state())
+    cmd(veh, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 20_000)
+    seen = {"ATTITUDE": [], "GLOBAL_POSITION_INT": []}
+    for k in range(2, 31):                                     # 20 .. 300 ms, 100 Hz ticks
+        for m in veh.tick(k * 10_000, state()):
+            if m.get_type() in seen:
+                seen[m.get_type()].append(k * 10)
+    assert seen["ATTITUDE"] == list(range(20, 301, 20))
+    assert seen["ATTITUDE"] == seen["GLOBAL_POSITION_INT"]
+
+
 def test_commands_for_another_system_are_not_acked_but_counted():
     veh = make()
     assert cmd(veh, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=5) == []
