@@ -5,13 +5,12 @@ One airframe batch of N integrated with RK4 at the scenario's ``dt``; vehicle ``
 the replies (ArduPilot multi-vehicle SITL style); an optional ground-station socket sees every
 vehicle; the radio (:mod:`simplant.radio`) relays peer packets within r_c.
 
-Clock: real time by default (``speed`` = 1; 0 runs as fast as the CPU allows). Lockstep: at
-each guidance period t_k the world sends every agent GLOBAL_POSITION_INT stamped t_k (repeated
-every ``resend`` s of wall time while it waits), waits until every vehicle took a setpoint whose
-``time_boot_ms`` is t_k and (``peer_wait = "marker"``, the default) every agent's end-of-step
-marker (SYSTEM_TIME, time_boot_ms = t_k) came on the radio port, drains the radio socket,
-relays the peer packets, steps the physics by one guidance period and repeats. ATTITUDE and
-GLOBAL_POSITION_INT are sent stamped t_k once per period (not streamed) in lockstep. ``time_boot_ms`` is simulated time in both modes.
+This module owns the options, the fleet's state and physics, the real-time loop and the
+summary; the sockets, datagrams and tlogs are :mod:`simplant.world_io`, the lockstep barrier
+:mod:`simplant.lockstep`.
+
+Clock: real time by default (``speed`` = 1; 0 runs as fast as the CPU allows), or lockstep
+(:mod:`simplant.lockstep`). ``time_boot_ms`` is simulated time in both modes.
 
 Real-time I/O (``realtime_io``): ``"step"`` (default) reads every socket once per physics step,
 before that step's telemetry: the datagrams waiting are handled at the simulated time they
@@ -20,36 +19,21 @@ acts from the same physics step as before; replies and relayed peer packets leav
 step (``dt``, 10 ms) later, the relay as one bundle per receiver of everything that came in the
 step. The world is then woken by its clock only, not by each of the ~2 N datagrams per guidance
 period. ``"receipt"`` handles each datagram when it arrives (loop readers, as lockstep does).
-
-Datagrams: the messages one vehicle emits at one moment (a tick's telemetry, in lockstep
-followed by that period's ATTITUDE and GLOBAL_POSITION_INT; the replies to one request) go
-out as **one** datagram to its link and one to the ground station, several MAVLink frames in
-it, as ArduPilot's UDP output sends its buffered bytes (cut beyond
-:data:`simplant.radio.MAX_DATAGRAM` bytes). The ``.tlog`` keeps one record per message.
-
-Every datagram is parsed by a fresh pymavlink parser with robust parsing; bad, truncated or
-hostile packets are counted as rejected and dropped. Traffic is optionally recorded per vehicle
-as a MAVProxy-style ``.tlog`` (8-byte big-endian microseconds since the epoch + raw packet).
 """
 from __future__ import annotations
 
 import asyncio
 import math
-import socket
-import struct
-import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
-from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState, mavlink
-from .radio import Radio, bundle
-
-GPI = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
-ATT = mavlink.MAVLINK_MSG_ID_ATTITUDE
+from .lockstep import ATT, GPI, Lockstep
+from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState
+from .radio import Radio
+from .world_io import _Link, WorldIO  # noqa: F401  (_Link: importable from here as before)
 
 
 @dataclass
@@ -97,35 +81,7 @@ def fleet_initial(scn, n: int):
     return pos[:n], psi[:n], v[:n]
 
 
-class _Link:
-    """A non-blocking UDP socket with a fixed default peer (None: reply to the sender)."""
-
-    def __init__(self, bind: tuple, peer: tuple | None):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        self.sock.bind(bind)
-        self.peer = peer
-        self.dropped = 0
-        self.sent = 0                            # datagrams handed to the kernel
-
-    def send(self, data: bytes, addr=None) -> None:
-        try:
-            self.sock.sendto(data, addr or self.peer)
-            self.sent += 1
-        except OSError:  # buffer full / unreachable: UDP semantics, count and go on
-            self.dropped += 1
-
-    def drain(self, limit: int = 10000):
-        for _ in range(limit):
-            try:
-                yield self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                continue
-
-
-class World:
+class World(Lockstep, WorldIO):
     def __init__(self, scn, opts: WorldOptions, airframe=None):
         from simplant.airframes import make_airframe  # late: tests may pass a stand-in
         self.scn, self.o = scn, opts
@@ -221,181 +177,7 @@ class World:
         self.t_us += self.dt_us
         self.steps += 1
 
-    # ------------------------------------------------------------------ I/O
-    def emit(self, i: int, msgs) -> None:
-        """Encode ``msgs`` for vehicle ``i``; send them as one datagram (several frames; cut
-        beyond MAX_DATAGRAM) to its link and one to the ground station; one tlog record each."""
-        veh = self.vehicles[i]
-        frames = []
-        for m in msgs:
-            if m is None:
-                continue
-            try:
-                data = veh.encode(m)
-            except Exception:  # a reply that cannot be packed (hostile request): drop it
-                veh.reject()
-                continue
-            frames.append(data)
-            self._tlog(i, data)
-        if not frames or not (self.links or self.gcs_link is not None):
-            return
-        for data in bundle(frames):
-            if self.links:
-                self.links[i].send(data)
-            if self.gcs_link is not None:
-                self.gcs_link.send(data)
-
-    def _tlog(self, i: int, data: bytes) -> None:
-        if self.tlogs:
-            self.tlogs[i].write(struct.pack(">Q", self.o.epoch_us + self.t_us) + data)
-
-    def on_datagram(self, i: int, data: bytes) -> None:
-        """Bytes that arrived for vehicle ``i``: parse, handle, answer; never raises."""
-        veh = self.vehicles[i]
-        if self.signing:
-            parser = self.signing[i].parser()
-        else:
-            parser = mavlink.MAVLink(None)
-            parser.robust_parsing = True
-        try:
-            msgs = parser.parse_buffer(data) or []
-        except Exception:  # hostile bytes may trip pymavlink's decoder
-            veh.reject()
-            return
-        if parser.buf_len() > 0:
-            veh.reject()  # truncated trailing packet
-        for m in msgs:
-            before = veh.counts["setpoints"]
-            if self.signing and m.get_type() == "BAD_DATA":
-                self.signing[i].classify(m)      # counted by cause, then rejected as bad data
-            try:
-                replies = veh.handle(m, self.t_us)
-            except Exception:
-                veh.reject()
-                continue
-            if m.get_type() != "BAD_DATA":
-                self._tlog(i, bytes(m.get_msgbuf()))
-            self.emit(i, replies)
-            if veh.counts["setpoints"] > before and self.o.lockstep and \
-                    getattr(m, "time_boot_ms", -1) == self.t_us // 1000:
-                self.answered[i] = True
-                self._check_answered()
-
-    def on_gcs_datagram(self, data: bytes) -> None:
-        if self.gcs_signing is not None:
-            parser = self.gcs_signing.parser()
-        else:
-            parser = mavlink.MAVLink(None)
-            parser.robust_parsing = True
-        try:
-            msgs = parser.parse_buffer(data) or []
-        except Exception:
-            self.stats["gcs_rejected"] += 1
-            return
-        for m in msgs:
-            target = getattr(m, "target_system", None)
-            if m.get_type() == "BAD_DATA" or target is None:
-                self.stats["gcs_rejected"] += m.get_type() == "BAD_DATA"
-                continue
-            for i in range(self.n) if target == 0 else [target - 1] if 1 <= target <= self.n else []:
-                try:
-                    self.emit(i, self.vehicles[i].handle(m, self.t_us))
-                except Exception:
-                    self.vehicles[i].reject()
-
-    def on_radio(self) -> None:
-        for data, addr in self.radio_link.drain():
-            self.radio.receive(data, addr)
-        if not self.o.lockstep:
-            self.relay()
-        else:
-            self._check_answered()
-
-    def relay(self) -> None:
-        for data, addr in self.radio.relay(self.true_positions()):
-            self.radio_link.send(data, addr)
-
-    def _check_answered(self) -> None:
-        if self._wake is not None and all(a or i in self.dropped for i, a in enumerate(self.answered)) \
-                and self._peers_done():
-            self._wake.set()
-
-    def _peers_done(self) -> bool:
-        if self.o.peer_wait != "marker" or self.radio is None:
-            return True
-        ms = self.t_us // 1000
-        return all(self.radio.marker_ms.get(i + 1) == ms for i in range(self.n) if i not in self.dropped)
-
-    def _marker_ok(self, i: int) -> bool:
-        return self.o.peer_wait != "marker" or self.radio is None or \
-            self.radio.marker_ms.get(i + 1) == self.t_us // 1000
-
-    def _drop_late(self) -> None:
-        """Lockstep barrier timeout: stop waiting for the agents that have not answered t_k
-        (a dead agent must not stall the world; its vehicle's failsafe then engages in
-        simulated time). A dropped agent rejoins once it answers a t_k in time again."""
-        for i in range(self.n):
-            if i not in self.dropped and not (self.answered[i] and self._marker_ok(i)):
-                self.dropped.add(i)
-                self.stats["barrier_drops"] += 1
-                print(f"simplant-world: agent of vehicle {i + 1} did not answer t = {self.t_us * 1e-6:.2f} s "
-                      f"within {self.o.barrier_timeout:g} s; dropped from the lockstep barrier",
-                      file=sys.stderr, flush=True)
-        self._check_answered()
-
-    def _rejoin(self) -> None:
-        for i in sorted(self.dropped):
-            if self.answered[i] and self._marker_ok(i):
-                self.dropped.discard(i)
-                self.stats["barrier_rejoins"] += 1
-                print(f"simplant-world: agent of vehicle {i + 1} answered t = {self.t_us * 1e-6:.2f} s; "
-                      f"back in the lockstep barrier", file=sys.stderr, flush=True)
-
     # ------------------------------------------------------------------ run
-    def open(self, loop) -> None:
-        o = self.o
-        for i in range(self.n):
-            dst = o.agent_hosts[i] if o.agent_hosts else o.host
-            link = _Link((o.host, 0), (dst, o.base_port + o.port_step * i))
-            loop.add_reader(link.sock.fileno(), self._reader(i, link))
-            self.links.append(link)
-        if self.radio is not None:
-            self.radio_link = _Link((o.host, o.radio_port), None)
-            loop.add_reader(self.radio_link.sock.fileno(), self.on_radio)
-        if o.gcs is not None:
-            self.gcs_link = _Link((o.host, 0), tuple(o.gcs))
-            loop.add_reader(self.gcs_link.sock.fileno(), self._gcs_reader)
-        if o.tlog_dir:
-            d = Path(o.tlog_dir)
-            d.mkdir(parents=True, exist_ok=True)
-            self.tlogs = [open(d / f"vehicle{i + 1}.tlog", "wb") for i in range(self.n)]
-        self.ports = {"vehicles": [link.sock.getsockname()[1] for link in self.links],
-                      "radio": self.radio_link.sock.getsockname()[1] if self.radio_link else None}
-
-    def _reader(self, i, link):
-        def cb():
-            for data, _ in link.drain():
-                self.on_datagram(i, data)
-        return cb
-
-    def _gcs_reader(self):
-        for data, _ in self.gcs_link.drain():
-            self.on_gcs_datagram(data)
-
-    def close(self, loop) -> None:
-        for link in self.links + [x for x in (self.radio_link, self.gcs_link) if x]:
-            try:
-                loop.remove_reader(link.sock.fileno())
-            except Exception:
-                pass
-            link.sock.close()
-        self.datagrams = {"vehicles": sum(link.sent for link in self.links),
-                          "gcs": self.gcs_link.sent if self.gcs_link else 0,
-                          "radio": self.radio_link.sent if self.radio_link else 0}
-        for f in self.tlogs:
-            f.close()
-        self.links, self.radio_link, self.gcs_link, self.tlogs = [], None, None, []
-
     def stop(self) -> None:
         """Ask :meth:`run` to finish (call from the loop's thread or via call_soon_threadsafe)."""
         if self._stop is not None:
@@ -418,20 +200,6 @@ class World:
             self.stats["wall_time"] = time.perf_counter() - t0
             self.close(loop)
         return self.summary()
-
-    def poll(self) -> None:
-        """Real time, ``realtime_io = "step"``: everything waiting on the vehicle, ground-station
-        and radio sockets, handled now, then one relay round."""
-        for i, link in enumerate(self.links):
-            for data, _ in link.drain():
-                self.on_datagram(i, data)
-        if self.gcs_link is not None:
-            for data, _ in self.gcs_link.drain():
-                self.on_gcs_datagram(data)
-        if self.radio_link is not None:
-            for data, addr in self.radio_link.drain():
-                self.radio.receive(data, addr)
-            self.relay()
 
     async def _run_realtime(self) -> None:
         loop = asyncio.get_running_loop()
@@ -459,53 +227,6 @@ class World:
                 if delay < -0.5:  # far behind (debugger, overload): re-anchor, don't burst
                     start, k0 = loop.time(), self.steps
                 await asyncio.sleep(0)
-
-    async def _run_lockstep(self) -> None:
-        while not self._done():
-            self.answered = [False] * self.n
-            self._wake.clear()
-            self.tick(stream_gpi=False, fix=True)    # due telemetry + ATTITUDE + GPI at t_k
-            self._check_answered()
-            t_wait = time.monotonic()
-            while not self._wake.is_set():
-                try:
-                    await asyncio.wait_for(self._wake.wait(), timeout=self.o.resend)
-                except asyncio.TimeoutError:
-                    self.stats["gpi_resends"] += 1
-                    self._send_gpi(None, resend=True)
-                    bt = self.o.barrier_timeout
-                    if bt is not None and bt > 0 and time.monotonic() - t_wait > bt:
-                        self._drop_late()
-            if self.dropped:
-                self._rejoin()
-            if self._stop.is_set():
-                break
-            if self.radio_link is not None:
-                for data, addr in self.radio_link.drain():
-                    self.radio.receive(data, addr)
-                self.relay()
-            for s in range(self.period_steps):
-                if s:
-                    self.tick(stream_gpi=False)
-                self.advance()
-            self.periods += 1
-
-    def _send_gpi(self, sts=None, resend: bool = False) -> None:
-        """Lockstep: ATTITUDE then GLOBAL_POSITION_INT stamped t_k (one datagram) to every
-        agent; repeats go only to the vehicles whose setpoint for t_k has not come. The first
-        sending of a period is :meth:`tick` with ``fix=True`` (with the due telemetry)."""
-        if not resend:
-            self._gpi_msgs = [[veh.message(ATT), veh.message(GPI)] for veh in self.vehicles]
-        for i, msgs in enumerate(self._gpi_msgs):
-            if not self.answered[i] or not resend:
-                self.emit(i, msgs)
-
-    def _datagram_counts(self) -> dict:
-        if not self.links:                       # closed (or never opened): the kept counts
-            return dict(self.datagrams)
-        return {"vehicles": sum(link.sent for link in self.links),
-                "gcs": self.gcs_link.sent if self.gcs_link else 0,
-                "radio": self.radio_link.sent if self.radio_link else 0}
 
     def summary(self) -> dict:
         wall = self.stats["wall_time"]

@@ -1,0 +1,217 @@
+"""The world's wire (docs/sitl.md): UDP links, one bundled datagram per vehicle and moment, tlogs,
+and the handling of every datagram that comes in (vehicle, ground-station and radio sockets).
+
+:class:`WorldIO` is a part of :class:`simplant.world.World` (which owns the state it uses:
+``vehicles``, ``radio``, ``signing``, ``t_us``, ``o``); the lockstep barrier it reports setpoints
+to is :mod:`simplant.lockstep`.
+
+Datagrams: the messages one vehicle emits at one moment (a tick's telemetry, in lockstep
+followed by that period's ATTITUDE and GLOBAL_POSITION_INT; the replies to one request) go
+out as **one** datagram to its link and one to the ground station, several MAVLink frames in
+it, as ArduPilot's UDP output sends its buffered bytes (cut beyond
+:data:`simplant.radio.MAX_DATAGRAM` bytes). The ``.tlog`` keeps one record per message.
+
+Every datagram is parsed by a fresh pymavlink parser with robust parsing; bad, truncated or
+hostile packets are counted as rejected and dropped. Traffic is optionally recorded per vehicle
+as a MAVProxy-style ``.tlog`` (8-byte big-endian microseconds since the epoch + raw packet).
+"""
+from __future__ import annotations
+
+import socket
+import struct
+from pathlib import Path
+
+from .mavlink_vehicle import mavlink
+from .radio import bundle
+
+
+class _Link:
+    """A non-blocking UDP socket with a fixed default peer (None: reply to the sender)."""
+
+    def __init__(self, bind: tuple, peer: tuple | None):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.sock.bind(bind)
+        self.peer = peer
+        self.dropped = 0
+        self.sent = 0                            # datagrams handed to the kernel
+
+    def send(self, data: bytes, addr=None) -> None:
+        try:
+            self.sock.sendto(data, addr or self.peer)
+            self.sent += 1
+        except OSError:  # buffer full / unreachable: UDP semantics, count and go on
+            self.dropped += 1
+
+    def drain(self, limit: int = 10000):
+        for _ in range(limit):
+            try:
+                yield self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue
+
+
+class WorldIO:
+    """Sockets, outgoing datagrams, tlogs and incoming datagrams of :class:`simplant.world.World`."""
+
+    def emit(self, i: int, msgs) -> None:
+        """Encode ``msgs`` for vehicle ``i``; send them as one datagram (several frames; cut
+        beyond MAX_DATAGRAM) to its link and one to the ground station; one tlog record each."""
+        veh = self.vehicles[i]
+        frames = []
+        for m in msgs:
+            if m is None:
+                continue
+            try:
+                data = veh.encode(m)
+            except Exception:  # a reply that cannot be packed (hostile request): drop it
+                veh.reject()
+                continue
+            frames.append(data)
+            self._tlog(i, data)
+        if not frames or not (self.links or self.gcs_link is not None):
+            return
+        for data in bundle(frames):
+            if self.links:
+                self.links[i].send(data)
+            if self.gcs_link is not None:
+                self.gcs_link.send(data)
+
+    def _tlog(self, i: int, data: bytes) -> None:
+        if self.tlogs:
+            self.tlogs[i].write(struct.pack(">Q", self.o.epoch_us + self.t_us) + data)
+
+    def on_datagram(self, i: int, data: bytes) -> None:
+        """Bytes that arrived for vehicle ``i``: parse, handle, answer; never raises."""
+        veh = self.vehicles[i]
+        if self.signing:
+            parser = self.signing[i].parser()
+        else:
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # hostile bytes may trip pymavlink's decoder
+            veh.reject()
+            return
+        if parser.buf_len() > 0:
+            veh.reject()  # truncated trailing packet
+        for m in msgs:
+            before = veh.counts["setpoints"]
+            if self.signing and m.get_type() == "BAD_DATA":
+                self.signing[i].classify(m)      # counted by cause, then rejected as bad data
+            try:
+                replies = veh.handle(m, self.t_us)
+            except Exception:
+                veh.reject()
+                continue
+            if m.get_type() != "BAD_DATA":
+                self._tlog(i, bytes(m.get_msgbuf()))
+            self.emit(i, replies)
+            if veh.counts["setpoints"] > before and self.o.lockstep and \
+                    getattr(m, "time_boot_ms", -1) == self.t_us // 1000:
+                self.answered[i] = True
+                self._check_answered()
+
+    def on_gcs_datagram(self, data: bytes) -> None:
+        if self.gcs_signing is not None:
+            parser = self.gcs_signing.parser()
+        else:
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:
+            self.stats["gcs_rejected"] += 1
+            return
+        for m in msgs:
+            target = getattr(m, "target_system", None)
+            if m.get_type() == "BAD_DATA" or target is None:
+                self.stats["gcs_rejected"] += m.get_type() == "BAD_DATA"
+                continue
+            for i in range(self.n) if target == 0 else [target - 1] if 1 <= target <= self.n else []:
+                try:
+                    self.emit(i, self.vehicles[i].handle(m, self.t_us))
+                except Exception:
+                    self.vehicles[i].reject()
+
+    def on_radio(self) -> None:
+        for data, addr in self.radio_link.drain():
+            self.radio.receive(data, addr)
+        if not self.o.lockstep:
+            self.relay()
+        else:
+            self._check_answered()
+
+    def relay(self) -> None:
+        for data, addr in self.radio.relay(self.true_positions()):
+            self.radio_link.send(data, addr)
+
+    def open(self, loop) -> None:
+        o = self.o
+        for i in range(self.n):
+            dst = o.agent_hosts[i] if o.agent_hosts else o.host
+            link = _Link((o.host, 0), (dst, o.base_port + o.port_step * i))
+            loop.add_reader(link.sock.fileno(), self._reader(i, link))
+            self.links.append(link)
+        if self.radio is not None:
+            self.radio_link = _Link((o.host, o.radio_port), None)
+            loop.add_reader(self.radio_link.sock.fileno(), self.on_radio)
+        if o.gcs is not None:
+            self.gcs_link = _Link((o.host, 0), tuple(o.gcs))
+            loop.add_reader(self.gcs_link.sock.fileno(), self._gcs_reader)
+        if o.tlog_dir:
+            d = Path(o.tlog_dir)
+            d.mkdir(parents=True, exist_ok=True)
+            self.tlogs = [open(d / f"vehicle{i + 1}.tlog", "wb") for i in range(self.n)]
+        self.ports = {"vehicles": [link.sock.getsockname()[1] for link in self.links],
+                      "radio": self.radio_link.sock.getsockname()[1] if self.radio_link else None}
+
+    def _reader(self, i, link):
+        def cb():
+            for data, _ in link.drain():
+                self.on_datagram(i, data)
+        return cb
+
+    def _gcs_reader(self):
+        for data, _ in self.gcs_link.drain():
+            self.on_gcs_datagram(data)
+
+    def close(self, loop) -> None:
+        for link in self.links + [x for x in (self.radio_link, self.gcs_link) if x]:
+            try:
+                loop.remove_reader(link.sock.fileno())
+            except Exception:
+                pass
+            link.sock.close()
+        self.datagrams = self._link_counts()
+        for f in self.tlogs:
+            f.close()
+        self.links, self.radio_link, self.gcs_link, self.tlogs = [], None, None, []
+
+    def poll(self) -> None:
+        """Real time, ``realtime_io = "step"``: everything waiting on the vehicle, ground-station
+        and radio sockets, handled now, then one relay round."""
+        for i, link in enumerate(self.links):
+            for data, _ in link.drain():
+                self.on_datagram(i, data)
+        if self.gcs_link is not None:
+            for data, _ in self.gcs_link.drain():
+                self.on_gcs_datagram(data)
+        if self.radio_link is not None:
+            for data, addr in self.radio_link.drain():
+                self.radio.receive(data, addr)
+            self.relay()
+
+    def _datagram_counts(self) -> dict:
+        if not self.links:                       # closed (or never opened): the kept counts
+            return dict(self.datagrams)
+        return self._link_counts()
+
+    def _link_counts(self) -> dict:
+        """Datagrams sent so far by the open sockets, per kind."""
+        return {"vehicles": sum(link.sent for link in self.links),
+                "gcs": self.gcs_link.sent if self.gcs_link else 0,
+                "radio": self.radio_link.sent if self.radio_link else 0}
