@@ -1,7 +1,8 @@
 """One UAV agent process: MAVLink in, pure guidance core (B = 1), MAVLink out (docs/sitl.md).
 
 Per guidance step, on the vehicle's GLOBAL_POSITION_INT stamped ``t`` (paired with the ATTITUDE
-of the same time when the vehicle sends one):
+of the same time when the vehicle sends one; which stamps are stepped on, and when the vehicle's
+clock is followed through a reset or jump: :class:`~agent.vehicle_clock.VehicleClock`):
 
 1. drain the peer-radio socket into the :class:`~agent.peers.PeerTable` (lockstep: the world
    relayed the peers' packets of the previous step before sending ``t``);
@@ -38,6 +39,7 @@ from agent.impairment import ImpairmentConfig, Impairer
 from agent.mavlink_link import PeerRadio, VehicleLink, mavlink
 from agent.peers import PeerTable, make_encoder
 from agent.runner import GuidanceRunner, PolicyLoadError  # noqa: F401  (re-exported for the CLI)
+from agent.vehicle_clock import EARLY, IGNORE, VehicleClock
 
 LOG_FIELDS = ("t", "time_boot_ms", "north", "east", "down", "psi", "v_cmd", "omega_cmd", "alt_cmd",
               "z", "s_s", "e_d", "e_psi", "action", "n_peers", "latency_us")
@@ -124,8 +126,7 @@ class AgentProcess:
         self.steps = 0
         self.time_rejected = {"out_of_range": 0, "jump": 0}   # vehicle stamps refused
         self.resyncs: list[dict] = []       # vehicle clock resets / jumps followed, joins
-        self._jump = None                   # (latest stamp, count) of a clock not yet confirmed
-        self._joined = False
+        self.clock = VehicleClock(self.gdt, cfg.lockstep)   # which stamps we step on
         self.latencies: list[float] = []
         self.error: BaseException | None = None
         self.exit_code = 0
@@ -191,50 +192,20 @@ class AgentProcess:
             self.vehicle.request_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 1.0 / self.gdt)
         self.vehicle.send_heartbeat()
 
-    #: vehicle clock discontinuity (docs/fleet.md, "Vehicle clock"): a stamp more than JUMP_BACK
-    #: s behind our last step or JUMP_AHEAD s ahead of it is not a reorder or a late packet; it
-    #: is ignored and counted ("jump") unless RESYNC_AFTER positions in a row agree on the new
-    #: clock (same or advancing stamps, < 1 s apart): then the vehicle's clock was reset (world
-    #: restart, autopilot reboot) or jumped, and the agent resynchronises to it
-    JUMP_BACK = 1.0
-    JUMP_AHEAD = 10.0
-    RESYNC_AFTER = 3
-    #: a first position later than this (s) means joining a flight in progress (agent restart)
-    JOIN_AFTER = 1.0
-
     def _on_position(self, gpi, t_rx: float) -> None:
         t = gpi.time_boot_ms * 1e-3
-        back = self.t_last - (1e-9 if self.cfg.lockstep else self.JUMP_BACK) if self.t_last is not None else 0.0
-        if self.t_last is not None and not back <= t <= self.t_last + self.JUMP_AHEAD:   # lockstep never goes back
-            if not self._clock_jump(gpi, t):
-                return
-        else:
-            self._jump = None
-        if self.t_last is None and self.steps == 0 and t > self.JOIN_AFTER and not self._joined:
-            self._joined = True
-            self._resync(gpi, t, f"joining a flight in progress at t = {t:.2f} s")
-        if self.t_last is not None and t < self.t_last + (0.5 if self.cfg.lockstep else 0.9) * self.gdt:
+        verdict = self.clock.judge(t, self.t_last, started=self.steps > 0)
+        if verdict.jump is not None:
+            self._reject_time("jump", verdict.jump)
+        for why in verdict.resync:
+            self._resync(gpi, t, why)
+        if verdict.action == IGNORE:                 # a clock jump not confirmed yet
+            return
+        if verdict.action == EARLY:                  # faster than the guidance rate, or a repeat
             if self.cfg.lockstep and self._last_sp is not None and gpi.time_boot_ms == self._last_sp[0]:
                 self.hw.resend_last()                        # the world repeats t_k: answer again
-            return                                   # faster than the guidance rate, or a repeat
+            return
         self.step(gpi, t_rx)
-
-    def _clock_jump(self, gpi, t: float) -> bool:
-        """A stamp outside the window around our last step: True once the new clock is
-        confirmed (and the guidance resynchronised to it), False while it is ignored."""
-        c = self._jump
-        if c is not None and c[0] - 1e-9 <= t <= c[0] + 1.0:
-            c = (t, c[1] + 1)
-        else:
-            c = (t, 1)
-            self._reject_time("jump", f"time {t:.3f} s, last step {self.t_last:.3f} s")
-        self._jump = c
-        if c[1] < self.RESYNC_AFTER:
-            return False
-        self._jump = None
-        self._resync(gpi, t, f"vehicle clock {'reset' if t < self.t_last else 'jumped'}: "
-                             f"{self.t_last:.3f} s -> {t:.3f} s")
-        return True
 
     def _resync(self, gpi, t: float, why: str) -> None:
         """Restart the guidance bumplessly from the vehicle's current speed and turn rate, drop
