@@ -32,6 +32,7 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from simplant.signing import datagram_parser  # noqa: E402
 
 #: (lat (K,), lon (K,), alt (K,)) degrees / m AMSL -> NED (K, 3)
 ToNed = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -95,11 +96,7 @@ class PeerTable:
         accepted (``defer=False``: converted and gated now) or queued (``defer=True``: wait
         for :meth:`resolve`).
         """
-        if self.signing is not None:
-            parser = self.signing.parser()
-        else:
-            parser = mavlink2.MAVLink(None)
-            parser.robust_parsing = True
+        parser = datagram_parser(self.signing, mavlink2)
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some corrupt input even when robust

@@ -34,6 +34,7 @@ from collections import deque
 import numpy as np
 
 from .mavlink_vehicle import mavlink
+from .signing import datagram_parser
 
 MAX_DATAGRAM = 1400     # bytes: cap of one bundled datagram (module docstring)
 
@@ -71,11 +72,7 @@ class Radio:
 
     def receive(self, data: bytes, addr) -> int:
         """Decode one datagram; queue the fleet's packets. Returns the number queued."""
-        if self.signing is not None:
-            parser = self.signing.parser()
-        else:
-            parser = mavlink.MAVLink(None)
-            parser.robust_parsing = True
+        parser = datagram_parser(self.signing, mavlink)
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # pymavlink can raise on hostile bytes; never let it out

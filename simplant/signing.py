@@ -131,6 +131,17 @@ def harden(mav) -> None:
     mav.check_signature = types.MethodType(_check_signature, mav)
 
 
+def datagram_parser(signing: "LinkSigning | None" = None, dialect=mavlink2):
+    """A fresh robust parser for one datagram: ``signing``'s (signature checked) when the link
+    is signed, else a plain one of ``dialect``'s MAVLink class (one per datagram, so a corrupt
+    datagram cannot spoil the next)."""
+    if signing is not None:
+        return signing.parser()
+    p = dialect.MAVLink(None)
+    p.robust_parsing = True
+    return p
+
+
 class LinkSigning:
     """Signing state of one link; see the module docstring."""
 

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from .mavlink_vehicle import mavlink
 from .radio import bundle
+from .signing import datagram_parser
 
 
 class _Link:
@@ -86,11 +87,7 @@ class WorldIO:
     def on_datagram(self, i: int, data: bytes) -> None:
         """Bytes that arrived for vehicle ``i``: parse, handle, answer; never raises."""
         veh = self.vehicles[i]
-        if self.signing:
-            parser = self.signing[i].parser()
-        else:
-            parser = mavlink.MAVLink(None)
-            parser.robust_parsing = True
+        parser = datagram_parser(self.signing[i] if self.signing else None, mavlink)
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # hostile bytes may trip pymavlink's decoder
@@ -116,11 +113,7 @@ class WorldIO:
                 self._check_answered()
 
     def on_gcs_datagram(self, data: bytes) -> None:
-        if self.gcs_signing is not None:
-            parser = self.gcs_signing.parser()
-        else:
-            parser = mavlink.MAVLink(None)
-            parser.robust_parsing = True
+        parser = datagram_parser(self.gcs_signing, mavlink)
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:

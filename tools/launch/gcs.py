@@ -10,6 +10,7 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from simplant.signing import datagram_parser  # noqa: E402
 
 MODE_NAMES = {15: "GUIDED", 7: "CRUISE"}
 
@@ -40,8 +41,7 @@ class GroundStation:
             except OSError:
                 continue
             k += 1
-            parser = mavlink2.MAVLink(None)
-            parser.robust_parsing = True
+            parser = datagram_parser(None, mavlink2)
             try:
                 msgs = parser.parse_buffer(data) or []
             except Exception:
