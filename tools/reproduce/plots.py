@@ -71,7 +71,7 @@ def error_sweep(rows, x, title, r_d, path, metrics=("sse", "mse")):
     return _finish(fig, path)
 
 
-def mdba_sweep(by_variant: dict, title, path, r_s=3.0, sse_rows=None, r_d=7.0):
+def mdba_sweep(by_variant: dict, title, path, r_s=3.0, sse_rows=None, r_d=7.0, sse_title=None):
     n = 2 if sse_rows is not None else 1
     fig, axes = plt.subplots(1, n, figsize=(5 * n, 3.6), squeeze=False)
     ax = axes[0, 0]
@@ -91,6 +91,8 @@ def mdba_sweep(by_variant: dict, title, path, r_s=3.0, sse_rows=None, r_d=7.0):
         axes[0, 1].set_yscale("symlog", linthresh=1.0)
         axes[0, 1].set_xlabel("sigma (m)")
         axes[0, 1].set_ylabel(LABELS["sse"])
+        if sse_title:
+            axes[0, 1].set_title(sse_title, fontsize=9)
     fig.suptitle(title, fontsize=10)
     return _finish(fig, path)
 

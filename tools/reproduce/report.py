@@ -185,7 +185,8 @@ def figures(data, out: Path) -> list[str]:
     if d("fig15", "hybrid-navfilter"):
         jobs.append(("fig15-navfilter", lambda: plots.mdba_sweep(
             {v: r for v, r in data["fig15"].items() if r}, "Fig. 15: raw fixes vs a navigation filter",
-            fd / "fig15_collision_sigma_navfilter.png", sse_rows=d("fig15", "hybrid-navfilter"))))
+            fd / "fig15_collision_sigma_navfilter.png", sse_rows=d("fig15", "hybrid-navfilter"),
+            sse_title="SSE, hybrid-navfilter")))
     for exp, name, title in (("fig16", "fig16_methods_sigma.png", "Fig. 16: MDBA vs sigma"),
                              ("fig20", "fig20_horizon_sigma.png", "Fig. 20: MDBA vs sigma, h = 2 / 3")):
         if any(data.get(exp, {}).values()):
