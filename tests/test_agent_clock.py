@@ -22,6 +22,8 @@ from agent.runner import GuidanceRunner, TimeRangeError
 from agent.scenario import load_scenario
 from tools.launch import procs
 
+from agent_helpers import pump
+
 
 class FakeVehicle:
     """Vehicle 1 (component 1) on a loopback socket, talking to an agent's udpin port."""
@@ -74,16 +76,6 @@ class FakeVehicle:
         self.sock.close()
 
 
-def pump(proc: AgentProcess, wait: float = 0.2) -> None:
-    """Let the agent read what is waiting on its vehicle socket."""
-    deadline = time.monotonic() + wait
-    while time.monotonic() < deadline:
-        r, _, _ = select.select([proc.vehicle.fileno()], [], [], 0.02)
-        if not r:
-            return
-        proc._on_vehicle()
-
-
 @pytest.fixture
 def agent(tmp_path):
     port = procs.free_udp_port()
@@ -116,12 +108,11 @@ def test_runner_refuses_a_stamp_near_2_32_without_allocating():
     scn = load_scenario("paper-collision")
     r = GuidanceRunner(scn, 0)
     size = r.t_grid.size
-    t0 = time.perf_counter()
     with pytest.raises(TimeRangeError):
         r.index((2**32 - 1) * 1e-3)
     with pytest.raises(TimeRangeError):
         r.index(float("nan"))
-    assert r.t_grid.size == size and time.perf_counter() - t0 < 0.5
+    assert r.t_grid.size == size                      # nothing was built for the hostile stamp
     # inside the bound the reference still extends, never past duration + MAX_OVERRUN
     k = r.index(scn.duration + 10.0)
     assert k == round((scn.duration + 10.0) / scn.dt) and r.t_grid.size > k

@@ -4,7 +4,6 @@ from __future__ import annotations
 import functools
 import os
 import re
-import time
 
 import numpy as np
 import pytest
@@ -47,12 +46,11 @@ def test_benchmark_file_round_trip(shared_dpomdp, name):
     assert m2.T.shape == m.T.shape and m2.O.shape == m.O.shape and m2.R.shape == m.R.shape
 
 
-def test_mars_parses_fast(shared_dpomdp):
-    t0 = time.perf_counter()
+def test_mars_parses(shared_dpomdp):
+    """The largest shared benchmark (its parse time is a bench figure, bench/bench_dpomdp_io.py, not a test)."""
     m = read_dpomdp(shared_dpomdp / "Mars.dpomdp")
-    elapsed = time.perf_counter() - t0
     assert m.n_states == 256 and m.n_joint_actions == 36
-    assert elapsed < 3.0, f"Mars.dpomdp took {elapsed:.2f} s"
+    assert np.allclose(m.T.sum(axis=-1), 1) and np.allclose(m.O.sum(axis=-1), 1)
 
 
 def test_constructions_equal_madp_files(shared_dpomdp):

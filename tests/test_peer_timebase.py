@@ -28,6 +28,8 @@ from agent.process import AgentConfig, AgentProcess
 from agent.scenario import load_scenario
 from tools.launch import procs
 
+from agent_helpers import pump
+
 T0 = 1_700_000_000.0            # mission epoch (UTC s), the same --t0 on every agent
 BOOT_OFFSET_MS = 37_000         # vehicle 1 booted 37 s before vehicle 2
 BOOT_AT_T0_MS = {1: 100_000 + BOOT_OFFSET_MS, 2: 100_000}   # each vehicle's time_boot_ms at t0
@@ -189,15 +191,6 @@ class Relay:
         self.sock.close()
 
 
-def _pump(proc: AgentProcess, wait: float = 0.2) -> None:
-    deadline = time.monotonic() + wait
-    while time.monotonic() < deadline:
-        r, _, _ = select.select([proc.vehicle.fileno()], [], [], 0.02)
-        if not r:
-            return
-        proc._on_vehicle()
-
-
 @pytest.fixture
 def pair():
     made = []
@@ -217,7 +210,7 @@ def pair():
             made.append((proc, veh))
             agents.append((proc, veh))
             veh.hello(10.0)
-            _pump(proc)
+            pump(proc)
         made.append(relay)
         return agents, relay
     yield make
@@ -234,7 +227,7 @@ def _fly(agents, relay, times, only=None):
         for sysid, (proc, veh) in enumerate(agents, 1):
             if only is None or sysid in only:
                 veh.position(t)
-                _pump(proc)
+                pump(proc)
         relay.forward()
 
 
