@@ -49,7 +49,7 @@ def test_end_to_end_writes_report_tables_and_figures(e2e, capsys):
     for name in ("fig10_tracking_sigma.png", "fig11_tracking_rr.png", "fig15_collision_sigma.png",
                  "fig16_methods_sigma.png", "fig18_zhang_sigma.png", "fig20_horizon_sigma.png",
                  "agents_N.png", "seeds_table6.png", "solver_jesp.png", "fig10_tracking_sigma_navfilter.png",
-                 "fig15_collision_sigma_navfilter.png"):
+                 "fig15_collision_sigma_navfilter.png", "fig18_zhang_sigma_navfilter.png"):
         assert name in figs and (out / "figures" / name).stat().st_size > 5000
     for d in ("table5-hybrid", "table6-pid", "table6-hybrid", "table7-hybrid", "table8-collision-h2"):
         assert {p.name for p in (out / "figures" / d).iterdir()} >= {"trajectories.png", "distances.png",

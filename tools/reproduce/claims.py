@@ -231,6 +231,8 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("S51-value", "The optimised policy value is 0", "Sec. 5.1", value_zero),
     Claim("X-navfilter", "With a navigation filter (not the paper's raw fixes), tracking SSE stays < r_d up to 2 m",
           "beyond (Fig. 10, docs/findings.md 3(f))", below_rd("fig10", "hybrid-navfilter", "paper-tracking")),
+    Claim("X-navfilter-zhang", "With a navigation filter, Zhang-flight SSE stays < r_d up to 2 m",
+          "beyond (Fig. 18)", below_rd("fig18", "hybrid-navfilter", "zhang")),
     Claim("X-navfilter-swap", "With a navigation filter the hybrid collides at <= 2 % of the sigma points",
           "beyond (Fig. 15)", collision_rate("fig15", "hybrid-navfilter", 2 / 101)),
     Claim("X-seeds", "With the swap's symmetry broken, the hybrid collides less often than PID only",

@@ -195,6 +195,10 @@ def figures(data, out: Path) -> list[str]:
     if d("fig18"):
         jobs.append(("fig18", lambda: plots.error_sweep(d("fig18"), "sigma_pos", "Fig. 18: Zhang model vs sigma", 60.0,
                                                         fd / "fig18_zhang_sigma.png", metrics=("sse",))))
+    if d("fig18", "hybrid-navfilter"):
+        jobs.append(("fig18-navfilter", lambda: plots.error_sweep(
+            d("fig18", "hybrid-navfilter"), "sigma_pos", "Fig. 18 with a navigation filter (beyond the paper)", 60.0,
+            fd / "fig18_zhang_sigma_navfilter.png", metrics=("sse",))))
     if d("agents"):
         jobs.append(("agents", lambda: plots.agents_figure(d("agents"), fd / "agents_N.png")))
     if any(data.get("seeds", {}).values()):

@@ -127,7 +127,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                "Sec. 5.3.1, Fig. 16", variants=(PID, HEUR, HYBRID), sweep=SIGMA,
                metrics=("mdba", "collision")),
     Experiment("fig18", "Fig. 18: Zhang-model SSE vs sigma", "zhang", "Sec. 5.4.1, Fig. 18",
-               sweep=SIGMA, metrics=("sse",)),
+               variants=(HYBRID, NAV), sweep=SIGMA, metrics=("sse",)),
     Experiment("fig20", "Fig. 20: MDBA vs sigma, h = 2 vs h = 3", "paper-collision",
                "Sec. 5.5.1, Fig. 20", variants=(H2, H3), sweep=SIGMA, metrics=("mdba", "collision")),
     # ---- beyond the paper ----
