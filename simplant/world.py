@@ -9,6 +9,11 @@ This module owns the options, the fleet's state and physics, the real-time loop 
 summary; the sockets, datagrams and tlogs are :mod:`simplant.world_io`, the lockstep barrier
 :mod:`simplant.lockstep`.
 
+Sensors: the scenario's ``[sensors]`` model (:class:`simplant.sensors.Sensors`, the in-process
+simulator's) is applied to the position and heading each vehicle reports and flies on, once
+per guidance period, seeded with ``seed`` as the simulator's run 0 (:func:`make_sensors`,
+:meth:`World.reported`; docs/sitl.md "Sensors"). Off, the true state as before.
+
 Clock: real time by default (``speed`` = 1; 0 runs as fast as the CPU allows), or lockstep
 (:mod:`simplant.lockstep`). ``time_boot_ms`` is simulated time in both modes.
 
@@ -31,9 +36,11 @@ import numpy as np
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
 from .lockstep import ATT, GPI, Lockstep
-from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState
+from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState, _i16, mavlink
 from .radio import Radio
 from .world_io import _Link, WorldIO  # noqa: F401  (_Link: importable from here as before)
+
+GPS_RAW = mavlink.MAVLINK_MSG_ID_GPS_RAW_INT
 
 
 @dataclass
@@ -61,6 +68,7 @@ class WorldOptions:
     agent_hosts: tuple | None = None     # per-vehicle agent address (None: ``host`` for all); netns mode
     realtime_io: str = "step"            # real time: read every socket once per physics step ("step")
     #                                      or on receipt ("receipt", as lockstep does); module docstring
+    seed: int = 0                        # sensor noise: the engine's sensor stream of run 0 (docs/sitl.md)
 
 
 def fleet_initial(scn, n: int):
@@ -79,6 +87,25 @@ def fleet_initial(scn, n: int):
         psi = np.concatenate([psi, np.full(n - m, psi[0])])
         v = np.concatenate([v, np.full(n - m, v[0])])
     return pos[:n], psi[:n], v[:n]
+
+
+def sensor_seed(seed: int) -> np.random.SeedSequence:
+    """The in-process simulator's sensor SeedSequence of run 0 for ``seed``
+    (``tools.sim.engine.run_seeds(seed, 1)[0].spawn(2)[0]``; tests/test_world_sensors.py)."""
+    return np.random.SeedSequence(int(seed), spawn_key=(0,)).spawn(2)[0]
+
+
+def make_sensors(scn, n: int, seed: int = 0):
+    """The scenario's :class:`simplant.sensors.Sensors`, or None when it would report the truth
+    (every sigma 0, nav_filter "none", a fix at least every guidance period): then the world
+    reports true state exactly as before (docs/sitl.md, "Sensors")."""
+    sn = scn.sensors
+    rate = sn.rate if sn.rate and sn.rate > 0 else None
+    held = rate is not None and rate * scn.guidance_dt < 1.0 - 1e-9
+    if not (sn.sigma_pos or sn.sigma_psi or sn.nav_filter != "none" or held):
+        return None
+    from .sensors import Sensors
+    return Sensors.from_spec(sn)
 
 
 class World(Lockstep, WorldIO):
@@ -132,6 +159,12 @@ class World(Lockstep, WorldIO):
         self._gpi_msgs: list = []
         self.dropped: set[int] = set()     # lockstep: vehicles whose agent the barrier no longer waits for
         self.ports: dict = {}
+        self.sensors, self._sens_rng, self._held = make_sensors(scn, self.n, opts.seed), None, None
+        if self.sensors is not None:
+            from .sensors import RunStreams
+            self._sens_rng = RunStreams([np.random.default_rng(sensor_seed(opts.seed))], self.n)
+            self._t_meas = None          # time (us) of the last measurement
+            self._true_psi = psi.copy()  # true headings of the last tick (velocities stay true)
 
     # ------------------------------------------------------------------ state and physics
     def states(self) -> list[VehicleState]:
@@ -146,6 +179,36 @@ class World(Lockstep, WorldIO):
                              float(climb[i]), int(la[i]), int(lo[i]), int(am[i]), int(ra[i]))
                 for i in range(self.n)]
 
+    def reported(self, sts: list[VehicleState]) -> list[VehicleState]:
+        """What the vehicles report and fly on: ``sts`` (true) with position and heading
+        replaced by the sensors' estimate. Measured once per guidance period, at the first tick
+        of t_k (both clocks); held between. Speed, turn rate, bank and climb stay true."""
+        if self.steps % self.period_steps == 0 and self._t_meas != self.t_us:
+            pos = np.array([s.pos for s in sts], dtype=float)
+            psi = np.array([s.psi for s in sts], dtype=float)
+            self._hat = self.sensors.measure(self._sens_rng, self.steps * self.scn.dt, pos, psi,
+                                             self._held)   # t_k as the engine computes it
+            self._held, self._t_meas = self._hat[2], self.t_us
+            ph = self._hat[0]
+            self._hat_mav = ned_to_mavlink(ph, self.home)
+        ph, sh, _ = self._hat
+        la, lo, am, ra = self._hat_mav
+        self._true_psi = np.array([s.psi for s in sts], dtype=float)
+        return [s._replace(pos=ph[i].copy(), psi=float(sh[i]), lat_e7=int(la[i]), lon_e7=int(lo[i]),
+                           alt_mm=int(am[i]), rel_alt_mm=int(ra[i])) for i, s in enumerate(sts)]
+
+    def emit(self, i: int, msgs) -> None:
+        if self.sensors is not None:   # velocities (GPI vx, vy; GPS_RAW_INT cog) stay true
+            psi = float(self._true_psi[i])
+            for m in msgs:
+                mid = m.get_msgId() if m is not None else None
+                if mid == GPI:
+                    s = self.vehicles[i].state
+                    m.vx, m.vy = _i16(s.v * math.cos(psi) * 100), _i16(s.v * math.sin(psi) * 100)
+                elif mid == GPS_RAW:
+                    m.cog = int(round(math.degrees(psi) * 100)) % 36000
+        WorldIO.emit(self, i, msgs)
+
     def true_positions(self) -> np.ndarray:
         return np.asarray(self.af.outputs(self.X)["pos"], dtype=float)
 
@@ -156,7 +219,8 @@ class World(Lockstep, WorldIO):
         sts = self.states()
         if fix:
             self._gpi_msgs = []
-        for i, (veh, st) in enumerate(zip(self.vehicles, sts)):
+        rep = sts if self.sensors is None else self.reported(sts)
+        for i, (veh, st) in enumerate(zip(self.vehicles, rep)):
             msgs = veh.tick(self.t_us, st, stream_gpi=stream_gpi)
             if fix:
                 fx = [veh.message(ATT), veh.message(GPI)]

@@ -86,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--radio-range", type=_range, default=None,
                    help="metres, or 'unlimited' (default: the scenario's r_c)")
     p.add_argument("--gcs", type=_gcs, default=None, help="udpout:HOST:PORT for a ground station")
-    p.add_argument("--seed", type=int, default=0, help="recorded in the summary (the world draws no noise)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (the scenario's [sensors]; the in-process "
+                        "simulator's sensor stream of run 0 for this seed, docs/sitl.md); recorded in the summary")
     p.add_argument("--setpoint-timeout", type=_positive, default=1.0, help="s without setpoint -> failsafe")
     p.add_argument("--speed", type=float, default=1.0, help="real-time factor (0: as fast as possible)")
     p.add_argument("--duration", type=_positive, default=None, help="stop after this simulated time (s)")
@@ -110,6 +111,8 @@ def make_world(args) -> World:
     from agent.scenario import load_scenario
     if args.n < 1:
         raise ValueError(f"--n {args.n} must be >= 1")
+    if args.seed < 0:
+        raise ValueError(f"--seed {args.seed} must be >= 0")
     if args.port_step < 1:
         raise ValueError(f"--port-step {args.port_step} must be >= 1")
     last = args.base_port + args.port_step * (args.n - 1)
@@ -146,7 +149,8 @@ def make_world(args) -> World:
                         port_step=args.port_step, radio_port=None if args.no_radio else args.radio_port,
                         radio_range=args.radio_range, gcs=args.gcs, setpoint_timeout=args.setpoint_timeout,
                         speed=args.speed, duration=args.duration, tlog_dir=args.tlog_dir,
-                        peer_wait=args.peer_wait, home=args.home, agent_hosts=agent_hosts)
+                        peer_wait=args.peer_wait, home=args.home, agent_hosts=agent_hosts,
+                        seed=args.seed)
     opts.barrier_timeout = args.barrier_timeout or None
     return World(scn, opts)
 
