@@ -51,7 +51,7 @@ def build_parser() -> OneLineParser:
     p.add_argument("--speed", type=_typed(lambda s, o: _positive(s), "--speed"), default=1.0,
                    help="real-time factor of the world when not in lockstep")
     p.add_argument("--seed", type=_typed(lambda s, o: _int_at_least(s, o, 0), "--seed"), default=0,
-                   help="seed of the agents' impairment generators")
+                   help="seed of the agents' impairment generators and of the world's sensor noise (the in-process simulator's run 0 of the same seed)")
     p.add_argument("--out", default=None, help="run folder (default runs/fleet-YYYYmmdd-HHMMSS)")
     p.add_argument("--json", action="store_true", help="print one JSON object of the summary")
     p.add_argument("--no-figures", action="store_true")
