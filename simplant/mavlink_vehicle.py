@@ -74,7 +74,9 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_
 
 
 class VehicleState(NamedTuple):
-    """True state of one aircraft at a tick (NED metres, radians, m/s; ints as MAVLink units)."""
+    """State of one aircraft at a tick as its autopilot knows it (NED metres, radians, m/s; ints
+    as MAVLink units): the truth, or with position and heading the sensors' estimate
+    (simplant/world.py, "Sensors"), ``course`` then keeping the true direction of the velocity."""
     pos: np.ndarray
     psi: float
     v: float
@@ -85,6 +87,13 @@ class VehicleState(NamedTuple):
     lon_e7: int
     alt_mm: int
     rel_alt_mm: int
+    course: float | None = None     # direction of the reported velocity; None: psi
+
+    @property
+    def vel_ne(self) -> tuple[float, float]:
+        """Horizontal velocity (north, east), m/s, along ``course`` (``psi`` when not given)."""
+        c = self.psi if self.course is None else self.course
+        return self.v * math.cos(c), self.v * math.sin(c)
 
 
 def wrap_pi(a: float) -> float:
@@ -179,7 +188,7 @@ class MavlinkVehicle:
         if s is None:
             return None
         hdg = int(round(math.degrees(s.psi) * 100)) % 36000
-        vn, ve = s.v * math.cos(s.psi), s.v * math.sin(s.psi)
+        vn, ve = s.vel_ne
         if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             return self.mav.global_position_int_encode(
                 ms, s.lat_e7, s.lon_e7, s.alt_mm, s.rel_alt_mm, _i16(vn * 100), _i16(ve * 100),
@@ -196,7 +205,7 @@ class MavlinkVehicle:
         if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
             return self.mav.gps_raw_int_encode(
                 self.t_us, mavlink.GPS_FIX_TYPE_3D_FIX, s.lat_e7, s.lon_e7, s.alt_mm, 80, 120,
-                _u16(s.v * 100), hdg, 12)
+                _u16(s.v * 100), hdg if s.course is None else int(round(math.degrees(s.course) * 100)) % 36000, 12)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
             return self.mav.system_time_encode(self.cfg.epoch_us + self.t_us, ms)
         return None

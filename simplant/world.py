@@ -36,11 +36,9 @@ import numpy as np
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
 from .lockstep import ATT, GPI, Lockstep
-from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState, _i16, mavlink
+from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState
 from .radio import Radio
 from .world_io import _Link, WorldIO  # noqa: F401  (_Link: importable from here as before)
-
-GPS_RAW = mavlink.MAVLINK_MSG_ID_GPS_RAW_INT
 
 
 @dataclass
@@ -164,7 +162,6 @@ class World(Lockstep, WorldIO):
             from .sensors import RunStreams
             self._sens_rng = RunStreams([np.random.default_rng(sensor_seed(opts.seed))], self.n)
             self._t_meas = None          # time (us) of the last measurement
-            self._true_psi = psi.copy()  # true headings of the last tick (velocities stay true)
 
     # ------------------------------------------------------------------ state and physics
     def states(self) -> list[VehicleState]:
@@ -193,21 +190,9 @@ class World(Lockstep, WorldIO):
             self._hat_mav = ned_to_mavlink(ph, self.home)
         ph, sh, _ = self._hat
         la, lo, am, ra = self._hat_mav
-        self._true_psi = np.array([s.psi for s in sts], dtype=float)
         return [s._replace(pos=ph[i].copy(), psi=float(sh[i]), lat_e7=int(la[i]), lon_e7=int(lo[i]),
-                           alt_mm=int(am[i]), rel_alt_mm=int(ra[i])) for i, s in enumerate(sts)]
-
-    def emit(self, i: int, msgs) -> None:
-        if self.sensors is not None:   # velocities (GPI vx, vy; GPS_RAW_INT cog) stay true
-            psi = float(self._true_psi[i])
-            for m in msgs:
-                mid = m.get_msgId() if m is not None else None
-                if mid == GPI:
-                    s = self.vehicles[i].state
-                    m.vx, m.vy = _i16(s.v * math.cos(psi) * 100), _i16(s.v * math.sin(psi) * 100)
-                elif mid == GPS_RAW:
-                    m.cog = int(round(math.degrees(psi) * 100)) % 36000
-        WorldIO.emit(self, i, msgs)
+                           alt_mm=int(am[i]), rel_alt_mm=int(ra[i]), course=s.psi)   # velocity stays true
+                for i, s in enumerate(sts)]
 
     def true_positions(self) -> np.ndarray:
         return np.asarray(self.af.outputs(self.X)["pos"], dtype=float)

@@ -86,7 +86,7 @@ class PX4Vehicle(PersonalityBase):
     def message(self, msg_id: int):
         if msg_id == LPN and self.state is not None:
             s = self.state
-            vn, ve = s.v * math.cos(s.psi), s.v * math.sin(s.psi)
+            vn, ve = s.vel_ne
             return self.mav.local_position_ned_encode((self.t_us // 1000) & 0xFFFFFFFF, float(s.pos[0]),
                                                       float(s.pos[1]), float(s.pos[2]), vn, ve, -s.climb)
         return super().message(msg_id)
