@@ -19,6 +19,8 @@ mm; scaling is the caller's). ``home`` is ``(lat_deg, lon_deg, alt_m)``.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 WGS84_A = 6378137.0
@@ -61,14 +63,22 @@ def ecef_to_geodetic(xyz):
 
 
 def _frame(home):
-    """ECEF origin of home and its (north, east, up) unit vectors."""
-    lat0, lon0, alt0 = (float(v) for v in home)
+    """ECEF origin of home and its (north, east, up) unit vectors (cached per home: the arrays
+    are shared, read-only)."""
+    return _frame_of(*(float(v) for v in home))
+
+
+@lru_cache(maxsize=64)
+def _frame_of(lat0: float, lon0: float, alt0: float):
     phi, lam = np.radians(lat0), np.radians(lon0)
     sp, cp, sl, cl = np.sin(phi), np.cos(phi), np.sin(lam), np.cos(lam)
     north = np.array([-sp * cl, -sp * sl, cp])
     east = np.array([-sl, cl, 0.0])
     up = np.array([cp * cl, cp * sl, sp])
-    return geodetic_to_ecef(lat0, lon0, 0.0), north, east, up, alt0
+    p0 = geodetic_to_ecef(lat0, lon0, 0.0)
+    for a in (north, east, up, p0):
+        a.flags.writeable = False
+    return p0, north, east, up, alt0
 
 
 def ned_to_geodetic(ned, home):
@@ -89,10 +99,15 @@ def geodetic_to_ned(lat, lon, alt, home):
     lat = np.asarray(lat, dtype=float)
     lon = np.asarray(lon, dtype=float)
     p0, north, east, up, alt0 = _frame(home)
-    e0 = geodetic_to_ecef(lat, lon, np.zeros_like(lat + lon))
+    # E(lat, lon, 0) (geodetic_to_ecef at h = 0, the same operations) and the normal u share
+    # their sines and cosines
     phi, lam = np.radians(lat), np.radians(lon)
-    u = np.stack(np.broadcast_arrays(np.cos(phi) * np.cos(lam), np.cos(phi) * np.sin(lam),
-                                     np.sin(phi)), axis=-1)
+    phi, lam = np.broadcast_arrays(phi, lam)
+    sp, cp, sl, cl = np.sin(phi), np.cos(phi), np.sin(lam), np.cos(lam)
+    n = WGS84_A / np.sqrt(1.0 - WGS84_E2 * sp * sp)
+    ncp = n * cp
+    e0 = np.stack((ncp * cl, ncp * sl, n * (1.0 - WGS84_E2) * sp), axis=-1)
+    u = np.stack((cp * cl, cp * sl, sp), axis=-1)
     rel = e0 - p0
     h = -(rel @ up) / (u @ up)
     q = rel + h[..., None] * u

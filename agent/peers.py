@@ -158,12 +158,16 @@ class PeerTable:
         ned = np.asarray(self.to_ned(np.array(lat), np.array(lon), np.array(alt)),
                          dtype=float).reshape(-1, 3)
         own = ned[-1] if own_geo is not None else (None if own_pos is None else np.asarray(own_pos, float))
-        for (sysid, (t, _, _, _, now)), pos in zip(items, ned):
-            if not np.all(np.isfinite(pos)):
+        if not items:
+            return ned[-1].copy()
+        finite = np.isfinite(ned).all(axis=1).tolist()        # one call for every row
+        own_ok = own is not None and bool(np.isfinite(own).all())
+        norm = np.linalg.norm
+        for (sysid, (t, _, _, _, now)), pos, fin in zip(items, ned, finite):
+            if not fin:
                 self._reject("bad_value")
-            elif np.linalg.norm(pos) > self.max_distance * 10.0 or (
-                    own is not None and np.all(np.isfinite(own))
-                    and np.linalg.norm(pos - own) > self.max_distance):
+            elif norm(pos) > self.max_distance * 10.0 or (
+                    own_ok and norm(pos - own) > self.max_distance):
                 self._reject("too_far")
             else:
                 self.latest[sysid] = PeerEstimate(sysid, t, pos.copy(), now)

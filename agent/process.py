@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import gc
 import json
 import math
 import os
@@ -280,7 +281,8 @@ class AgentProcess:
         self.latencies.append(lat_s)
         self.steps += 1
         if self._csv is not None:
-            self._csv.writerow([repr(t), t_ms, f"{pos[0]:.4f}", f"{pos[1]:.4f}", f"{pos[2]:.4f}",
+            pn, pe, pd = pos.tolist()         # Python floats: same text, cheaper formatting
+            self._csv.writerow([repr(t), t_ms, f"{pn:.4f}", f"{pe:.4f}", f"{pd:.4f}",
                                 f"{psi:.7f}", repr(out["v_cmd"]), repr(out["omega_cmd"]),
                                 repr(out["alt_cmd"]), out["z"], out["s_s"], f"{out['e_d']:.5f}",
                                 f"{out['e_psi']:.6f}", out["action"], int(peer_valid.sum()),
@@ -390,6 +392,10 @@ class AgentProcess:
         if not self.cfg.lockstep:
             loop.add_reader(self.radio.fileno(), self._on_radio)
         tasks = [asyncio.create_task(self._heartbeat()), asyncio.create_task(self._watchdog())]
+        # start-up garbage (imports, scenario, reference) is long-lived: collect it once and
+        # keep it out of later collections, so no full collection lands inside a step
+        gc.collect()
+        gc.freeze()
         self._say(f"up: vehicle {self.cfg.connect}, radio {self.cfg.peer_radio[0]}:{self.cfg.peer_radio[1]} "
                   f"from {self.radio.address[0]}:{self.radio.address[1]}, "
                   f"{'lockstep' if self.cfg.lockstep else 'real time'}, method {self.runner.method}",

@@ -17,6 +17,10 @@ from agent.navigation import formation_offsets
 from agent.reference import reference_trajectory
 
 
+_FLOAT_OUT = ("v_cmd", "omega_cmd", "alt_cmd", "e_d", "e_psi")
+_INT_OUT = ("z", "s_s", "action")
+
+
 class PolicyLoadError(ValueError):
     """The Dec-POMDP policy named on the command line cannot be loaded."""
 
@@ -99,6 +103,12 @@ class GuidanceRunner:
         ref = reference_trajectory(scn, t)
         f = formation_offsets(scn.thetas_at(t), ref.psi[:, None], np.full((t.size, N), scn.formation.r_r))
         self.t_grid, self.ref, self.f = t, ref, f[:, self.i, :].copy()
+        # read-only views for the per-step inputs (rows sliced, never copied; the core is pure)
+        self._rows = []
+        for a in (ref.pos, ref.psi, ref.v, ref.omega, self.f):
+            a = np.asarray(a, dtype=float).view()
+            a.flags.writeable = False
+            self._rows.append(a)
 
     def step_time(self, time_boot_ms: int, lockstep: bool) -> float:
         """Guidance time of a vehicle stamp: the plant grid time ``k * dt`` nearest to it."""
@@ -126,17 +136,18 @@ class GuidanceRunner:
     def step(self, t: float, pos, psi: float, peer_pos, peer_valid, dt: float) -> dict:
         """One guidance period; returns the scalar outputs of ``GuidanceOutput`` as a dict."""
         k = self.index(t)
-        ref = self.ref
+        ref_pos, ref_psi, v_r, omega_r, f = self._rows
+        k1 = k + 1
         inp = self.g.GuidanceInputs(
             t=float(t), pos=np.asarray(pos, dtype=float).reshape(1, 3), psi=np.array([float(psi)]),
             peer_pos=peer_pos, peer_valid=peer_valid,
-            ref_pos=np.broadcast_to(ref.pos[k], (1, 3)), ref_psi=np.full(1, ref.psi[k]),
-            v_r=np.full(1, ref.v[k]), omega_r=np.full(1, ref.omega[k]), f=self.f[k:k + 1])
+            ref_pos=ref_pos[k:k1], ref_psi=ref_psi[k:k1], v_r=v_r[k:k1], omega_r=omega_r[k:k1],
+            f=f[k:k1])
         self.state, out = self.g.guidance_step(self.params, self.policy, self.state, inp, dt)
         res = {}
-        for name in ("v_cmd", "omega_cmd", "alt_cmd", "e_d", "e_psi"):
-            res[name] = float(np.asarray(getattr(out, name)).reshape(-1)[0])
-        for name in ("z", "s_s", "action"):
+        for name in _FLOAT_OUT:
+            res[name] = float(np.ravel(getattr(out, name))[0])
+        for name in _INT_OUT:
             v = getattr(out, name, None)
-            res[name] = -1 if v is None else int(np.asarray(v).reshape(-1)[0])
+            res[name] = -1 if v is None else int(np.ravel(v)[0])
         return res

@@ -124,7 +124,7 @@ class HardwareControl:
     # ------------------------------------------------------------------ gates
     def ready(self, pos) -> bool:
         """Before a step: may we compute and stream? Sends arm / mode requests when allowed."""
-        self.obs.pos = tuple(float(x) for x in pos)
+        self.obs.pos = tuple(map(float, pos))
         self.obs.t_position = time.monotonic()
         if self.state == "released":
             return False
@@ -228,7 +228,7 @@ class HardwareControl:
                     a + 0.1 * (b - a) for a, b in zip(self._local_off, off))
         if self._local_off is not None:
             local = tuple(float(p) + o for p, o in zip(pos, self._local_off))
-        return State(pos=tuple(float(x) for x in pos), psi=float(psi),
+        return State(pos=tuple(map(float, pos)), psi=float(psi),
                      speed=math.hypot(gpi.vx, gpi.vy) / 100.0, alt_amsl=gpi.alt / 1000.0,
                      local_ned=local)
 
