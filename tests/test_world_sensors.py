@@ -15,7 +15,6 @@ from simplant.lockstep import ATT, GPI
 from simplant.world import World, WorldOptions, sensor_seed
 from simplant.world_io import WorldIO
 
-ENV = {"OMP_NUM_THREADS": "1"}
 
 
 def fly(monkeypatch, scn, periods: int, seed: int = 0, n: int = 3, sensors=None):
@@ -147,8 +146,7 @@ def test_same_seed_same_reports_other_seed_other(monkeypatch):
 
 # ---------------------------------------------------------------- (4) lockstep == simulator, noisy
 def test_noisy_lockstep_sitl_matches_in_process_simulator(tmp_path):
-    from tests.test_agent_process import assert_all_gone, read_log
-    from tools.launch import procs
+    from agent_helpers import assert_agents_match_simulator, run_to_end, start_fleet
     from tools.sim.engine import simulate
     src = (Path(__file__).parents[1] / "agent" / "scenarios" / "paper-collision.toml").read_text()
     assert src.count("sigma_pos = 0.0 ") == 1
@@ -156,44 +154,16 @@ def test_noisy_lockstep_sitl_matches_in_process_simulator(tmp_path):
     path.write_text(src.replace("sigma_pos = 0.0 ", "sigma_pos = 0.05 "))
     assert load_scenario(path).sensors.sigma_pos == 0.05
     duration, n = 12.0, 3
-    ports = procs.pick_ports(n, defaults=False)
-    agents = [procs.Child(f"agent{i + 1}", procs.python_module(
-        "agent.cli", "--connect", f"udpin:127.0.0.1:{ports['vehicles'][i]}", "--sysid", str(i + 1),
-        "--scenario", str(path), "--peer-radio", f"127.0.0.1:{ports['radio']}",
-        "--log", str(tmp_path / "agents"), "--silence-timeout", "3", "--startup-timeout", "60",
-        "--lockstep"), tmp_path, env=ENV) for i in range(n)]
-    world = None
-    try:
-        for c in agents:
-            assert procs.wait_for_text(c, "up:", 60), c.stderr_text()
-        world = procs.Child("world", procs.python_module(
-            "simplant.world_cli", "--n", str(n), "--scenario", str(path), "--seed", "0",
-            "--base-port", str(ports["base"]), "--radio-port", str(ports["radio"]),
-            "--duration", str(duration), "--json", "--lockstep"), tmp_path, env=ENV)
-        assert world.p.wait(timeout=60) == 0, world.stderr_text()
-        for c in agents:
-            assert c.p.wait(timeout=15) == 0, c.stderr_text()
-    finally:
-        procs.stop_all([c for c in (world, *agents) if c is not None], grace=2)
-    assert_all_gone([world, *agents])
+    world, agents, _ = start_fleet(tmp_path, n, True, duration, scenario=path, extra_world=("--seed", "0"))
+    run_to_end(world, agents)
     summary = json.loads((tmp_path / "world.out").read_text().strip().splitlines()[-1])
     assert summary["periods"] == 600 and summary["seed"] == 0
 
     res = simulate(path, sigma_pos=0.05, seed=0, duration=duration, record_dt=0.02)
     noise = np.linalg.norm(res.rec["pos_hat"][0] - res.rec["pos"][0], axis=-1)
     assert 0.05 < noise.mean() < 0.1                              # the simulator's run is noisy
-    for i in range(n):
-        log = read_log(tmp_path / "agents" / f"agent{i + 1}.csv")
-        k = log["t"].size
-        assert k == 600
-        np.testing.assert_allclose(log["t"], res.gt[:k], rtol=0, atol=1e-12)
-        est = np.stack([log["north"], log["east"], log["down"]], axis=1)
-        # the agent's estimate is the simulator's pos_hat to the degE7 / mm quantisation and its
-        # effect on the commands (as without noise, test_agent_process: max 1.5 cm seen); with
-        # --seed 1 this is 0.28-0.30 m
-        err = np.linalg.norm(est - res.rec["pos_hat"][0, :k, i], axis=1)
-        assert err.max() < 0.03, (i, err.max())
-        assert np.linalg.norm(est - res.rec["pos"][0, :k, i], axis=1).mean() > 0.05   # not the truth
-        assert np.array_equal(log["z"].astype(int), res.z[0, :k, i]), i
-        assert np.array_equal(log["s_s"].astype(int), res.s_s[0, :k, i]), i
-        np.testing.assert_allclose(log["e_d"], res.e_d[0, :k, i], atol=0.03)
+    # the agent's estimate is the simulator's pos_hat to the degE7 / mm quantisation and its
+    # effect on the commands (as without noise: max 1.5 cm seen); with --seed 1 it is 0.28-0.30 m
+    logs = assert_agents_match_simulator(tmp_path / "agents", res, n, 600, ref="pos_hat")
+    for i, log in enumerate(logs):
+        assert np.linalg.norm(log["est"] - res.rec["pos"][0, :600, i], axis=1).mean() > 0.05   # not the truth
