@@ -37,10 +37,13 @@ def geodetic_to_ecef(lat, lon, alt):
     """WGS-84 geodetic (deg, deg, m above the ellipsoid) -> ECEF (..., 3) metres."""
     phi = np.radians(np.asarray(lat, dtype=float))
     lam = np.radians(np.asarray(lon, dtype=float))
-    h = np.asarray(alt, dtype=float)
-    sp, cp = np.sin(phi), np.cos(phi)
+    return _ecef(np.sin(phi), np.cos(phi), np.sin(lam), np.cos(lam), np.asarray(alt, dtype=float))
+
+
+def _ecef(sp, cp, sl, cl, h):
+    """ECEF (..., 3) from the sines / cosines of latitude and longitude and the height h."""
     n = WGS84_A / np.sqrt(1.0 - WGS84_E2 * sp * sp)
-    return np.stack(np.broadcast_arrays((n + h) * cp * np.cos(lam), (n + h) * cp * np.sin(lam),
+    return np.stack(np.broadcast_arrays((n + h) * cp * cl, (n + h) * cp * sl,
                                         (n * (1.0 - WGS84_E2) + h) * sp), axis=-1)
 
 
@@ -99,14 +102,10 @@ def geodetic_to_ned(lat, lon, alt, home):
     lat = np.asarray(lat, dtype=float)
     lon = np.asarray(lon, dtype=float)
     p0, north, east, up, alt0 = _frame(home)
-    # E(lat, lon, 0) (geodetic_to_ecef at h = 0, the same operations) and the normal u share
-    # their sines and cosines
-    phi, lam = np.radians(lat), np.radians(lon)
-    phi, lam = np.broadcast_arrays(phi, lam)
+    # E(lat, lon, 0) and the normal u share their sines and cosines
+    phi, lam = np.broadcast_arrays(np.radians(lat), np.radians(lon))
     sp, cp, sl, cl = np.sin(phi), np.cos(phi), np.sin(lam), np.cos(lam)
-    n = WGS84_A / np.sqrt(1.0 - WGS84_E2 * sp * sp)
-    ncp = n * cp
-    e0 = np.stack((ncp * cl, ncp * sl, n * (1.0 - WGS84_E2) * sp), axis=-1)
+    e0 = _ecef(sp, cp, sl, cl, 0.0)
     u = np.stack((cp * cl, cp * sl, sp), axis=-1)
     rel = e0 - p0
     h = -(rel @ up) / (u @ up)
