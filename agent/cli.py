@@ -9,6 +9,7 @@ Bad options print one line naming the option and the value and exit with status 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from agent.impairment import ImpairmentConfig, parse_duration, parse_probability
@@ -48,6 +49,30 @@ def _int_range(lo: int, hi: int):
             raise ValueError(f"{option} {text!r}: must lie in {lo}..{hi}")
         return v
     return conv
+
+
+def int_at_least(lo: int):
+    """``(text, option) -> int`` >= ``lo`` for :func:`_typed` (shared by the tools' CLIs)."""
+    def conv(text, option):
+        try:
+            v = int(text)
+        except ValueError:
+            raise ValueError(f"{option} {text!r}: not an integer") from None
+        if v < lo:
+            raise ValueError(f"{option} {text!r}: must be >= {lo}")
+        return v
+    return conv
+
+
+def finite_positive(text, option):
+    """``(text, option) -> float``, finite and > 0, for :func:`_typed` (shared by the tools' CLIs)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{option} {text!r}: must be a finite number > 0")
+    return v
 
 
 def _positive(text, option):

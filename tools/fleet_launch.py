@@ -28,37 +28,29 @@ from agent.cli import (METHODS, OneLineParser, add_impairment_options, impairmen
 from tools.launch import procs, runfolder
 
 
-def _positive(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise ValueError(f"{text!r}: not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{text!r}: must be a finite number > 0")
-    return v
 
 
 def build_parser() -> OneLineParser:
-    from agent.cli import _typed
+    from agent.cli import _typed, finite_positive, int_at_least
     p = OneLineParser(prog="fleet-launch", description="Fly a formation scenario in SITL (world + N agents).")
-    p.add_argument("--n", type=_typed(lambda s, o: _int_at_least(s, o, 1), "--n"), default=3)
+    p.add_argument("--n", type=_typed(int_at_least(1), "--n"), default=3)
     p.add_argument("--scenario", default="paper-collision", help="shipped name or TOML path")
     p.add_argument("--method", choices=METHODS, default=None, help="override the scenario's method")
     p.add_argument("--policy", default=None, help='policy file or "default"')
-    p.add_argument("--duration", type=_typed(lambda s, o: _positive(s), "--duration"), default=None,
+    p.add_argument("--duration", type=_typed(finite_positive, "--duration"), default=None,
                    help="simulated seconds (default: the scenario's)")
     p.add_argument("--lockstep", action="store_true", help="world-driven simulated time, as fast as the agents")
-    p.add_argument("--speed", type=_typed(lambda s, o: _positive(s), "--speed"), default=1.0,
+    p.add_argument("--speed", type=_typed(finite_positive, "--speed"), default=1.0,
                    help="real-time factor of the world when not in lockstep")
-    p.add_argument("--seed", type=_typed(lambda s, o: _int_at_least(s, o, 0), "--seed"), default=0,
+    p.add_argument("--seed", type=_typed(int_at_least(0), "--seed"), default=0,
                    help="seed of the agents' impairment generators and of the world's sensor noise (the in-process simulator's run 0 of the same seed)")
     p.add_argument("--out", default=None, help="run folder (default runs/fleet-YYYYmmdd-HHMMSS)")
     p.add_argument("--json", action="store_true", help="print one JSON object of the summary")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no live status line")
-    p.add_argument("--wall-timeout", type=_typed(lambda s, o: _positive(s), "--wall-timeout"), default=None,
+    p.add_argument("--wall-timeout", type=_typed(finite_positive, "--wall-timeout"), default=None,
                    help="give up after this many wall seconds")
-    p.add_argument("--base-port", type=_typed(lambda s, o: _int_at_least(s, o, 1), "--base-port"), default=None,
+    p.add_argument("--base-port", type=_typed(int_at_least(1), "--base-port"), default=None,
                    help="first vehicle port (default 14550 if free, else a free block)")
     p.add_argument("--free-ports", action="store_true",
                    help="pick random free ports instead of the docs' defaults 14550/15550/14600")
@@ -105,14 +97,6 @@ def _sysid_offset(text, option):
     return int(sid), _finite_seconds(sec, option)
 
 
-def _int_at_least(text, option, lo):
-    try:
-        v = int(text)
-    except ValueError:
-        raise ValueError(f"{option} {text!r}: not an integer") from None
-    if v < lo:
-        raise ValueError(f"{option} {text!r}: must be >= {lo}")
-    return v
 
 
 def _impairment_argv(a) -> list[str]:

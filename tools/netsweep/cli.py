@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from agent.cli import OneLineParser, _typed
+from agent.cli import OneLineParser, _typed, finite_positive, int_at_least
 from tools.netsweep import sweep as sw
 
 ENGINES = ("sitl", "sim", "netns", "rt")
@@ -54,30 +54,8 @@ def _value(s, option):
     return v
 
 
-def _int_at_least(lo):
-    def conv(s, option):
-        try:
-            v = int(s)
-        except ValueError:
-            raise ValueError(f"{option} {s!r}: not an integer") from None
-        if v < lo:
-            raise ValueError(f"{option} {s!r}: must be >= {lo}")
-        return v
-    return conv
-
-
-def _pos(s, option):
-    try:
-        v = float(s)
-    except ValueError:
-        raise ValueError(f"{option} {s!r}: not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{option} {s!r}: must be a finite number > 0")
-    return v
-
-
 def _frac(s, option):
-    v = _pos(s, option)
+    v = finite_positive(s, option)
     if v > 1:
         raise ValueError(f"{option} {s!r}: must lie in (0, 1]")
     return v
@@ -97,9 +75,9 @@ def build_parser() -> OneLineParser:
     for k in sw.KINDS:
         p.add_argument(f"--{k}-values", default=None, type=_typed(_list(k, _value), f"--{k}-values"),
                        help=f"grid of {k} values (default {','.join(map(str, sw.GRIDS[k]))})")
-    p.add_argument("--seeds", default=3, type=_typed(_int_at_least(1), "--seeds"), help="seeds per point")
-    p.add_argument("--first-seed", default=0, type=_typed(_int_at_least(0), "--first-seed"))
-    p.add_argument("--duration", default=None, type=_typed(_pos, "--duration"),
+    p.add_argument("--seeds", default=3, type=_typed(int_at_least(1), "--seeds"), help="seeds per point")
+    p.add_argument("--first-seed", default=0, type=_typed(int_at_least(0), "--first-seed"))
+    p.add_argument("--duration", default=None, type=_typed(finite_positive, "--duration"),
                    help="simulated s per run (default: the scenario's)")
     p.add_argument("--hold-fraction", default=0.9, type=_typed(_frac, "--hold-fraction"),
                    help="a point holds when this fraction of seeds reach formation (and no extra collisions)")
@@ -108,7 +86,7 @@ def build_parser() -> OneLineParser:
     p.add_argument("--quick", action="store_true", help="two values per kind, 1 seed, 20 s: for tests")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-figures", action="store_true")
-    p.add_argument("--run-timeout", default=900.0, type=_typed(_pos, "--run-timeout"),
+    p.add_argument("--run-timeout", default=900.0, type=_typed(finite_positive, "--run-timeout"),
                    help="wall s allowed per SITL flight")
     return p
 
