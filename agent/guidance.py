@@ -16,11 +16,12 @@ from functools import cached_property
 import numpy as np
 
 from . import multiplexer as mx
-from .heuristic import heuristic_command, turn_direction
-from .integrator import acceleration_table, integrator_step
-from .navigation import NavInput, navigate, neighbour_distances
-from .pid import PIDGains, PIDState, init_pid, pid_step
-from .policy_executor import ExecutorState, compile_policy, executor_step, init_executor
+from .heuristic import heuristic_row, turn_row
+from .integrator import acceleration_table, integrator_row
+from .jit import njit
+from .navigation import comm_loss_code, navigate_row
+from .pid import PIDGains, PIDState, anti_windup_code, clip, init_pid, pid_channel
+from .policy_executor import ExecutorState, PolicyTable, compile_policy, executor_row, init_executor
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,18 @@ class GuidanceConfig:
         return cfg if method is None else replace(cfg, method=method)
 
     @cached_property
+    def vector(self) -> np.ndarray:
+        """The configuration as the compiled kernel reads it (:data:`CFG` names the slots),
+        read-only, built once; the strings become codes (their checks raise here)."""
+        g = self.gains
+        v = np.array([g.kp[0], g.kp[1], g.ki[0], g.ki[1], g.kd[0], g.kd[1], g.n, self.alpha_vb,
+                      self.alpha_wb, self.decision_period, self.heuristic_omega, self.heuristic_dv,
+                      self.bumpless_tau, self.r_r, self.r_d, self.r_p, self.r_c, self.v_min, self.v_max,
+                      self.omega_max, mx.method_code(self.method), anti_windup_code(g.anti_windup),
+                      comm_loss_code(self.comm_loss_rule), policy_start_code(self.policy_start)], float)
+        return _frozen(v)
+
+    @cached_property
     def lo(self) -> np.ndarray:
         """Lower airframe limits (v_min, -omega_max), read-only, built once."""
         return _frozen(np.array([self.v_min, -self.omega_max]))
@@ -62,6 +75,23 @@ class GuidanceConfig:
     def hi(self) -> np.ndarray:
         """Upper airframe limits (v_max, omega_max), read-only, built once."""
         return _frozen(np.array([self.v_max, self.omega_max]))
+
+
+#: slots of :attr:`GuidanceConfig.vector`
+CFG = ("kp_v", "kp_w", "ki_v", "ki_w", "kd_v", "kd_w", "d_filter_n", "alpha_vb", "alpha_wb",
+       "decision_period", "heuristic_omega", "heuristic_dv", "bumpless_tau", "r_r", "r_d", "r_p", "r_c",
+       "v_min", "v_max", "omega_max", "method", "clamp", "any_missing", "policy_start")
+(_KP, _KI, _KD, _N, _AV, _AW, _DEC, _HW, _HDV, _TAU, _RR, _RD, _RP, _RC, _VMIN, _VMAX, _WMAX, _METHOD,
+ _CLAMP, _ANYMISS, _PSTART) = (0, 2, 4, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23)
+POLICY_STARTS = ("command", "reference")
+
+
+def policy_start_code(name: str) -> int:
+    """0 for ``"command"`` (the integrator starts from the command in force), 1 for
+    ``"reference"`` (from the clipped feed-forward)."""
+    if name not in POLICY_STARTS:
+        raise ValueError(f"policy_start must be 'command' or 'reference', got {name!r}")
+    return POLICY_STARTS.index(name)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -151,73 +181,196 @@ def init_guidance(params, batch: int, agent_index, v0, omega0) -> GuidanceState:
                          np.ones(batch, np.int64))
 
 
+@njit
+def guidance_row(c, flat, offsets, n_obs, horizon, acc_table, agent,
+                 pid_i, pid_e, pid_d, pid_started, ex, ex_elapsed, integ, prev_cmd, mux_offset, mode_turn,
+                 pos, psi, peer_pos, peer_valid, ref_pos, ref_psi, v_r, omega_r, f, dt,
+                 d_scratch, out_f, out_i):
+    """One guidance period of Fig. 5 for one agent, its state updated in place (module docstring).
+
+    ``c``: :attr:`GuidanceConfig.vector`; ``flat, offsets, n_obs, horizon``: the compiled
+    policy (:class:`PolicyTable`; ``horizon = 0`` for none); ``acc_table``: Eq. 2
+    accelerations of actions -1.. (row ``action + 1``). State: PID ``pid_i, pid_e, pid_d (2,)``
+    and ``pid_started (1,)``; executor ``ex = [active, depth, q, action] (4,)`` and
+    ``ex_elapsed (1,)``; integrator ``integ (2,)``; multiplexer ``prev_cmd, mux_offset (2,)``;
+    ``mode_turn = [prev_mode, turn_dir] (2,)``. Outputs: ``out_f = [v_cmd, omega_cmd, alt,
+    e_d, e_psi]``, ``out_i = [z, s_s, action, mode]``. Returns False when the policy is
+    needed but absent (``horizon = 0``), True otherwise.
+
+    Navigation (Algorithm 1) -> mode (multiplexer.mode_row) -> PID (Eq. 6) on top of the
+    feed-forward, integrating only while it flies -> policy tree + Eq. 2 integrator started
+    from the command in force -> heuristic (Sec. 5.3), direction latched at take-over ->
+    multiplexer with bumpless transfer.
+    """
+    z, s_s, e_d, e_psi, _, _, _ = navigate_row(pos, psi, peer_pos, peer_valid, ref_pos, ref_psi, f,
+                                               c[_RR], c[_RD], c[_RP], c[_RC], c[_ANYMISS] != 0.0,
+                                               d_scratch)
+    method = int(c[_METHOD])
+    mode = mx.mode_row(method, s_s)
+    prev_mode = mode_turn[0]
+    tau = c[_TAU]
+    lo_v, lo_w, hi_v, hi_w = c[_VMIN], -c[_WMAX], c[_VMAX], c[_WMAX]
+    ff_v, ff_w = v_r, omega_r
+    off_v, off_w = mx.decay(mux_offset[0], dt, tau), mx.decay(mux_offset[1], dt, tau)
+
+    # PID (Eq. 6) as a correction on the feed-forward; integrates only while it flies. Its
+    # limits are the airframe's less feed-forward and offset; unlimited at the take-over
+    # step, where the offset is then set from the unclipped output (multiplexer.py).
+    pid_mode = mode == mx.PID
+    steady = pid_mode and prev_mode == mx.PID
+    free = pid_mode and not steady and tau > 0
+    clamp = c[_CLAMP] != 0.0
+    started = pid_started[0]
+    yv_lo, yv_hi = (-np.inf, np.inf) if free else (lo_v - ff_v - off_v, hi_v - ff_v - off_v)
+    yw_lo, yw_hi = (-np.inf, np.inf) if free else (lo_w - ff_w - off_w, hi_w - ff_w - off_w)
+    pid_i[0], pid_d[0], y_v = pid_channel(c[_KP], c[_KI], c[_KD], c[_N], clamp, pid_i[0], pid_e[0], pid_d[0],
+                                          started, e_d, dt, yv_lo, yv_hi, steady)
+    pid_i[1], pid_d[1], y_w = pid_channel(c[_KP + 1], c[_KI + 1], c[_KD + 1], c[_N], clamp, pid_i[1], pid_e[1],
+                                          pid_d[1], started, e_psi, dt, yw_lo, yw_hi, steady)
+    pid_e[0], pid_e[1] = e_d, e_psi
+    pid_started[0] = True
+
+    # Policy (the agent's tree) + Eq. 2 integrator, started from the command in force.
+    pol_mode = mode == mx.POLICY
+    if pol_mode and horizon == 0:
+        return False
+    if pol_mode or ex[0] != 0:
+        act, depth, q, action, elapsed = executor_row(flat, offsets, n_obs, horizon, agent, z, pol_mode,
+                                                      ex[0] != 0, ex[1], ex[2], ex[3], ex_elapsed[0], dt,
+                                                      c[_DEC])
+        ex[0], ex[1], ex[2], ex[3], ex_elapsed[0] = 1 if act else 0, depth, q, action, elapsed
+    action = ex[3] if pol_mode else -1
+    if pol_mode:
+        if prev_mode != mx.POLICY:                     # bumpless entry
+            if c[_PSTART] == 0.0:
+                integ[0], integ[1] = prev_cmd[0], prev_cmd[1]
+            else:
+                integ[0], integ[1] = clip(ff_v, lo_v, hi_v), clip(ff_w, lo_w, hi_w)
+        integ[0], integ[1] = integrator_row(integ[0], integ[1], acc_table[action + 1, 0],
+                                            acc_table[action + 1, 1], dt, lo_v, lo_w, hi_v, hi_w)
+    else:                                              # the integrator tracks the command in force
+        integ[0], integ[1] = prev_cmd[0], prev_cmd[1]
+
+    # Heuristic (Sec. 5.3), direction latched at take-over.
+    heur_v, heur_w = ff_v, ff_w
+    if mode == mx.HEURISTIC:
+        if prev_mode != mx.HEURISTIC:
+            mode_turn[1] = turn_row(pos, psi, peer_pos, d_scratch < np.inf)
+        heur_v, heur_w = heuristic_row(ff_v, mode_turn[1], c[_HW], c[_HDV], lo_v, lo_w, hi_v, hi_w)
+
+    # Multiplexer (Fig. 5) with bumpless transfer.
+    takeover = pid_mode and prev_mode != mx.PID
+    if pid_mode:
+        if tau > 0 and takeover:
+            off_v, off_w = prev_cmd[0] - (ff_v + y_v), prev_cmd[1] - (ff_w + y_w)
+        cmd_v, cmd_w = clip(ff_v + y_v + off_v, lo_v, hi_v), clip(ff_w + y_w + off_w, lo_w, hi_w)
+    else:
+        off_v = off_w = 0.0
+        cmd_v, cmd_w = (integ[0], integ[1]) if pol_mode else (heur_v, heur_w)
+    prev_cmd[0], prev_cmd[1] = cmd_v, cmd_w
+    mux_offset[0], mux_offset[1] = off_v, off_w
+    mode_turn[0] = mode
+    out_f[0], out_f[1], out_f[2], out_f[3], out_f[4] = cmd_v, cmd_w, -ref_pos[2], e_d, e_psi
+    out_i[0], out_i[1], out_i[2], out_i[3] = z, s_s, action, mode
+    return True
+
+
+@njit
+def guidance_kernel(c, flat, offsets, n_obs, horizon, acc_table, agent, pid_i, pid_e, pid_d, pid_started,
+                    ex, ex_elapsed, integ, prev_cmd, mux_offset, mode_turn, pos, psi, peer_pos, peer_valid,
+                    ref_pos, ref_psi, v_r, omega_r, f, dt, d_scratch, out_f, out_i) -> int:
+    """:func:`guidance_row` for every row of the batch, state arrays (leading axis B) updated
+    in place; returns the first row whose policy is missing, or -1."""
+    for b in range(agent.shape[0]):
+        if not guidance_row(c, flat, offsets, n_obs, horizon, acc_table, agent[b], pid_i[b], pid_e[b],
+                            pid_d[b], pid_started[b:b + 1], ex[b], ex_elapsed[b:b + 1], integ[b], prev_cmd[b],
+                            mux_offset[b], mode_turn[b], pos[b], psi[b], peer_pos[b], peer_valid[b],
+                            ref_pos[b], ref_psi[b], v_r[b], omega_r[b], f[b], dt, d_scratch[b], out_f[b],
+                            out_i[b]):
+            return b
+    return -1
+
+
+_NO_POLICY = (np.zeros((0, 1), np.int64), np.zeros(1, np.int64), 8, 0)
+
+
+class KernelState:
+    """The batched :class:`GuidanceState` as the contiguous arrays :func:`guidance_kernel`
+    updates in place (what the simulator's compiled loop holds)."""
+
+    __slots__ = ("agent", "pid_i", "pid_e", "pid_d", "pid_started", "ex", "ex_elapsed", "integ",
+                 "prev_cmd", "mux_offset", "mode_turn")
+
+    def __init__(self, st: GuidanceState):
+        c = lambda a, t: np.array(a, dtype=t, order="C", copy=True)
+        e = st.executor
+        self.agent = c(st.agent_index, np.int64)
+        self.pid_i, self.pid_e, self.pid_d = c(st.pid.integral, float), c(st.pid.e_prev, float), c(st.pid.d, float)
+        self.pid_started = c(st.pid.started, bool)
+        self.ex = np.stack([e.active.astype(np.int64), e.depth, e.q, e.action], axis=1).astype(np.int64)
+        self.ex_elapsed = c(e.elapsed, float)
+        self.integ, self.prev_cmd = c(st.integ, float), c(st.mux.prev_cmd, float)
+        self.mux_offset = c(st.mux.offset, float)
+        self.mode_turn = np.stack([st.mux.prev_mode, st.turn_dir], axis=1).astype(np.int64)
+
+    def arrays(self) -> tuple:
+        return tuple(getattr(self, k) for k in self.__slots__)
+
+    def state(self) -> GuidanceState:
+        """Back to the dataclass form (copies)."""
+        ex = self.ex
+        return GuidanceState(self.agent.copy(),
+                             PIDState(self.pid_i.copy(), self.pid_e.copy(), self.pid_d.copy(), self.pid_started.copy()),
+                             ExecutorState(ex[:, 0] != 0, ex[:, 1].copy(), ex[:, 2].copy(), ex[:, 3].copy(),
+                                           self.ex_elapsed.copy()),
+                             self.integ.copy(), mx.MuxState(self.prev_cmd.copy(), self.mode_turn[:, 0].copy(),
+                                                            self.mux_offset.copy()),
+                             self.mode_turn[:, 1].copy())
+
+
+def policy_arrays(cfg: GuidanceConfig, policy, n_agents_needed: int):
+    """``(flat, offsets, n_obs, horizon, acc_table)`` for :func:`guidance_kernel` (checked)."""
+    if policy is None:
+        flat, offsets, n_obs, horizon = _NO_POLICY
+        return flat, offsets, n_obs, horizon, acceleration_table(cfg.alpha_vb, cfg.alpha_wb, 0)
+    table = compile_policy(policy)
+    if table.n_obs != 8:
+        raise ValueError(f"policy has {table.n_obs} observations per agent, the navigation gives 8")
+    if n_agents_needed > table.n_agents:
+        raise ValueError(f"agent index {n_agents_needed - 1} beyond the policy's {table.n_agents} agents")
+    return (np.ascontiguousarray(table.flat, dtype=np.int64), np.ascontiguousarray(table.offsets, dtype=np.int64),
+            int(table.n_obs), int(table.horizon), acceleration_table(cfg.alpha_vb, cfg.alpha_wb, table.n_actions))
+
+
+def _f64(a, shape) -> np.ndarray:
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float).reshape(shape)
+                                                if np.size(a) == np.prod(shape) else np.asarray(a, dtype=float), shape))
+
+
 def guidance_step(params, policy, state: GuidanceState, inp: GuidanceInputs,
                   dt: float) -> tuple[GuidanceState, GuidanceOutput]:
-    """One guidance period of Fig. 5 for the batch (module docstring).
+    """One guidance period of Fig. 5 for the batch (:func:`guidance_row` per agent); ``state``
+    is not modified.
 
     ``params``: a :class:`GuidanceConfig` or a Scenario; ``policy``: a ``JointPolicy`` or a
     compiled ``PolicyTable`` (``compile_policy``, cheaper), or None for ``pid``/``heuristic``.
     """
     cfg = as_config(params)
     B = state.agent_index.shape[0]
-    nav = navigate(NavInput(inp.pos, inp.psi, inp.peer_pos, inp.peer_valid, inp.ref_pos, inp.ref_psi,
-                            inp.f, cfg.r_r, cfg.r_d, cfg.r_p, cfg.r_c, cfg.comm_loss_rule))
-    mode = mx.select_mode(cfg.method, nav.s_s)
-    ff = np.empty((B, 2))                          # feed-forward (v_r, omega_r)
-    ff[:, 0], ff[:, 1] = inp.v_r, inp.omega_r
-    lo, hi = cfg.lo, cfg.hi
-
-    # PID (Eq. 6) as a correction on the feed-forward; integrates only while it flies.
-    offset = mx.decayed_offset(state.mux, dt, cfg.bumpless_tau)
-    pid_mode = mode == mx.PID
-    steady = pid_mode & (state.mux.prev_mode == mx.PID)
-    # limits of the correction: airframe limits less feed-forward and offset; unlimited at the
-    # take-over step, where the offset is then set from the unclipped output (multiplexer.py)
-    free = (pid_mode & ~steady)[:, None] & (cfg.bumpless_tau > 0)
-    e = np.empty((B, 2))                           # Eq. 6 input u = [e_d, e_psi]
-    e[:, 0], e[:, 1] = nav.e_d, nav.e_psi
-    pid_state, y = pid_step(cfg.gains, state.pid, e, dt,
-                            np.where(free, -np.inf, lo - ff - offset), np.where(free, np.inf, hi - ff - offset),
-                            integrate=steady)
-
-    # Policy (per-agent tree) + Eq. 2 integrator, started from the command in force.
-    pol_mode = mode == mx.POLICY
-    any_pol = pol_mode.any()
-    if any_pol or state.executor.active.any():
-        if policy is None:
-            raise ValueError(f"method {cfg.method!r} needs a policy, got None")
-        table = compile_policy(policy)
-        if table.n_obs != 8:
-            raise ValueError(f"policy has {table.n_obs} observations per agent, the navigation gives 8")
-        if int(state.agent_index.max()) >= table.n_agents:
-            raise ValueError(f"agent index {int(state.agent_index.max())} beyond the policy's {table.n_agents} agents")
-        ex_state, action = executor_step(table, state.executor, state.agent_index, nav.z, pol_mode, dt,
-                                         cfg.decision_period)
-    else:   # nobody in policy mode now or at the previous step: the executor stays inactive
-        ex_state, action = state.executor, np.full(B, -1, np.int64)
-    if any_pol:
-        enter_pol = pol_mode & (state.mux.prev_mode != mx.POLICY)
-        acc = acceleration_table(cfg.alpha_vb, cfg.alpha_wb, table.n_actions)[action + 1]   # Eq. 2
-        start_from = (state.mux.prev_cmd if cfg.policy_start == "command"
-                      else np.minimum(np.maximum(ff, lo), hi))
-        integ = integrator_step(state.integ, acc, dt, lo, hi, start=enter_pol, start_from=start_from)
-        integ = np.where(pol_mode[:, None], integ, state.mux.prev_cmd)
-    else:   # the integrator tracks the command in force
-        integ = state.mux.prev_cmd.copy()
-
-    # Heuristic (Sec. 5.3), direction latched at take-over.
-    heur_mode = mode == mx.HEURISTIC
-    turn_dir = state.turn_dir
-    if heur_mode.any():
-        enter_h = heur_mode & (state.mux.prev_mode != mx.HEURISTIC)
-        _, member = neighbour_distances(inp.pos, inp.peer_pos, inp.peer_valid, cfg.r_c)
-        turn_dir = np.where(enter_h, turn_direction(inp.pos, inp.psi, inp.peer_pos, member), turn_dir)
-        heur = heuristic_command(ff[:, 0], turn_dir, cfg.heuristic_omega, cfg.heuristic_dv, lo, hi)
-    else:   # every agent is in PID or policy mode: the multiplexer never selects this
-        heur = ff
-
-    mux, cmd = mx.multiplex(state.mux, mode, ff, y, offset, integ, heur, lo, hi, cfg.bumpless_tau)
-    alt = -np.asarray(inp.ref_pos, float).reshape(-1, 3)[:, 2]
-    out = GuidanceOutput(cmd[:, 0].copy(), cmd[:, 1].copy(), alt, nav.z, nav.s_s, nav.e_d, nav.e_psi,
-                         action, mode)
-    return GuidanceState(state.agent_index, pid_state, ex_state, integ, mux, turn_dir), out
+    pa = policy_arrays(cfg, policy, int(state.agent_index.max()) + 1 if B else 0)
+    ks = KernelState(state)
+    pos = _f64(inp.pos, (B, 3))
+    peer_pos = np.ascontiguousarray(np.asarray(inp.peer_pos, dtype=float).reshape(B, -1, 3))
+    valid = np.ascontiguousarray(np.asarray(inp.peer_valid, dtype=bool).reshape(peer_pos.shape[:2]))
+    out_f = np.empty((B, 5))
+    out_i = np.empty((B, 4), np.int64)
+    bad = guidance_kernel(cfg.vector, *pa, *ks.arrays(), pos, _f64(inp.psi, (B,)), peer_pos, valid,
+                          _f64(inp.ref_pos, (B, 3)), _f64(inp.ref_psi, (B,)), _f64(inp.v_r, (B,)),
+                          _f64(inp.omega_r, (B,)), _f64(inp.f, (B, 2)), float(dt),
+                          np.empty(peer_pos.shape[:2]), out_f, out_i)
+    if bad >= 0:
+        raise ValueError(f"method {cfg.method!r} needs a policy, got None")
+    out = GuidanceOutput(out_f[:, 0].copy(), out_f[:, 1].copy(), out_f[:, 2].copy(), out_i[:, 0].copy(),
+                         out_i[:, 1].copy(), out_f[:, 3].copy(), out_f[:, 4].copy(), out_i[:, 2].copy(),
+                         out_i[:, 3].copy())
+    return ks.state(), out

@@ -12,34 +12,69 @@ direction is latched when the heuristic takes over and kept until it hands back.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from .jit import njit
+from .pid import clip
 
 LATERAL_TIE = 1e-6   # m
 
 
-def turn_direction(pos, psi, peer_pos, member) -> np.ndarray:
-    """+1 (right, omega > 0) or -1 (left) per agent: away from the nearest member of N_i.
+@njit
+def turn_row(pos, psi, peer_pos, member) -> int:
+    """+1 (right, omega > 0) or -1 (left) for one agent: away from the nearest member of N_i
+    (horizontal distance; module docstring). An empty N_i gives +1 (unused: z = 7 there)."""
+    k = -1
+    best = np.inf
+    for j in range(peer_pos.shape[0]):
+        if member[j]:
+            d = math.hypot(peer_pos[j, 0] - pos[0], peer_pos[j, 1] - pos[1])
+            if d < best:
+                k, best = j, d
+    if k < 0:
+        return 1
+    rn, re = peer_pos[k, 0] - pos[0], peer_pos[k, 1] - pos[1]
+    c, s = math.cos(psi), math.sin(psi)
+    lateral = -s * rn + c * re        # component along the agent's right axis
+    if lateral > LATERAL_TIE:
+        return -1
+    if lateral < -LATERAL_TIE:
+        return 1
+    return 1 if c * rn + s * re >= 0 else -1
 
-    ``member (B, M)`` marks N_i; agents with an empty N_i get +1 (unused: z = 7 there).
-    """
-    pos = np.asarray(pos, float)
-    peer_pos = np.asarray(peer_pos, float).reshape(pos.shape[0], -1, 3)
-    member = np.asarray(member, bool).reshape(peer_pos.shape[:2])
-    rel = peer_pos[..., :2] - pos[:, None, :2]
-    d = np.where(member, np.hypot(rel[..., 0], rel[..., 1]), np.inf)
-    out = np.ones(pos.shape[0], dtype=np.int64)
-    if rel.shape[1] == 0:
-        return out
-    k = np.argmin(d, axis=1)
-    r = rel[np.arange(pos.shape[0]), k]
-    c, s = np.cos(psi), np.sin(psi)
-    lateral = -s * r[:, 0] + c * r[:, 1]        # component along the agent's right axis
-    ahead = c * r[:, 0] + s * r[:, 1]
-    out = np.where(lateral > LATERAL_TIE, -1, np.where(lateral < -LATERAL_TIE, 1, np.where(ahead >= 0, 1, -1)))
-    return np.where(np.isfinite(d[np.arange(pos.shape[0]), k]), out, 1).astype(np.int64)
+
+@njit
+def _turn_all(pos, psi, peer_pos, member, out):
+    for b in range(pos.shape[0]):
+        out[b] = turn_row(pos[b], psi[b], peer_pos[b], member[b])
+
+
+def turn_direction(pos, psi, peer_pos, member) -> np.ndarray:
+    """:func:`turn_row` per agent; ``member (B, M)`` marks N_i."""
+    pos = np.ascontiguousarray(np.asarray(pos, float).reshape(-1, 3))
+    B = pos.shape[0]
+    peer_pos = np.ascontiguousarray(np.asarray(peer_pos, float).reshape(B, -1, 3))
+    member = np.ascontiguousarray(np.asarray(member, bool).reshape(peer_pos.shape[:2]))
+    out = np.empty(B, np.int64)
+    _turn_all(pos, np.ascontiguousarray(np.broadcast_to(np.asarray(psi, float), (B,))), peer_pos, member, out)
+    return out
+
+
+@njit
+def heuristic_row(v_r, direction, omega_h, dv, lo_v, lo_w, hi_v, hi_w):
+    """Sec. 5.3 for one agent: ``(v_r - dv, direction * omega_h)`` clipped to the limits."""
+    return clip(v_r - dv, lo_v, hi_v), clip(direction * omega_h, lo_w, hi_w)
 
 
 def heuristic_command(v_r, direction, omega_h: float, dv: float, lo, hi) -> np.ndarray:
-    """Sec. 5.3: ``(v_r - dv, direction * omega_h)`` clipped to the airframe limits, (B, 2)."""
-    cmd = np.stack([np.asarray(v_r, float) - dv, np.asarray(direction, float) * omega_h], axis=-1)
-    return np.clip(cmd, lo, hi)
+    """:func:`heuristic_row` per agent, ``(B, 2)``."""
+    v_r = np.asarray(v_r, float).reshape(-1)
+    d = np.broadcast_to(np.asarray(direction, float), v_r.shape)
+    lo = np.broadcast_to(np.asarray(lo, float), v_r.shape + (2,))
+    hi = np.broadcast_to(np.asarray(hi, float), v_r.shape + (2,))
+    out = np.empty(v_r.shape + (2,))
+    for b in range(v_r.size):
+        out[b] = heuristic_row(v_r[b], d[b], float(omega_h), float(dv), lo[b, 0], lo[b, 1], hi[b, 0], hi[b, 1])
+    return out

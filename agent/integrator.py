@@ -15,6 +15,9 @@ import numpy as np
 
 from policy_solver.formation import action_betas
 
+from .jit import njit
+from .pid import clip
+
 
 def action_accelerations(action, alpha_vb: float, alpha_wb: float) -> np.ndarray:
     """Eq. 2 with Table 4 (``policy_solver.formation.action_betas``): ``(B, 2)`` accelerations.
@@ -36,13 +39,31 @@ def acceleration_table(alpha_vb: float, alpha_wb: float, n_actions: int) -> np.n
     return table
 
 
+@njit
+def integrator_row(v, w, av, aw, dt, lo_v, lo_w, hi_v, hi_w):
+    """One Eq. 2 step for one agent: ``clip((v, omega) + a dt, lo, hi)``."""
+    return clip(v + av * dt, lo_v, hi_v), clip(w + aw * dt, lo_w, hi_w)
+
+
+@njit
+def _integrator_all(vw, acc, dt, lo, hi, start, start_from, out):
+    for b in range(vw.shape[0]):
+        v, w = (start_from[b, 0], start_from[b, 1]) if start[b] else (vw[b, 0], vw[b, 1])
+        out[b, 0], out[b, 1] = integrator_row(v, w, acc[b, 0], acc[b, 1], dt, lo[b, 0], lo[b, 1],
+                                              hi[b, 0], hi[b, 1])
+
+
 def integrator_step(vw, accel, dt: float, lo, hi, start=None, start_from=None) -> np.ndarray:
-    """One step of the Eq. 2 integrator: ``clip(vw + accel dt, lo, hi)``, ``(B, 2)``.
+    """One step of the Eq. 2 integrator (:func:`integrator_row` per agent), ``(B, 2)``.
 
     ``start (B,)`` bool marks agents entering policy mode; their state is first replaced by
     ``start_from (B, 2)``, the command in force at the switch (bumpless transfer).
     """
-    vw = np.asarray(vw, dtype=float)
-    if start is not None:
-        vw = np.where(np.asarray(start, dtype=bool)[:, None], np.asarray(start_from, dtype=float), vw)
-    return np.minimum(np.maximum(vw + np.asarray(accel, dtype=float) * dt, lo), hi)   # clip(.., lo, hi)
+    vw = np.ascontiguousarray(np.asarray(vw, dtype=float).reshape(-1, 2))
+    B = vw.shape[0]
+    rows = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (B, 2)))
+    st = np.zeros(B, bool) if start is None else np.ascontiguousarray(np.broadcast_to(np.asarray(start, bool), (B,)))
+    out = np.empty((B, 2))
+    _integrator_all(vw, rows(accel), float(dt), rows(lo), rows(hi), st,
+                    vw if start_from is None else rows(start_from), out)
+    return out

@@ -20,7 +20,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
+
+from .jit import njit
+from .pid import clip
 
 NONE, PID, POLICY, HEURISTIC = -1, 0, 1, 2
 
@@ -39,42 +44,98 @@ def init_mux(v0, omega0) -> MuxState:
     return MuxState(cmd, np.full(cmd.shape[0], NONE, np.int64), np.zeros_like(cmd))
 
 
-def select_mode(method: str, s_s) -> np.ndarray:
-    """Mode per agent: hybrid follows s_s (Sec. 4.3); pid never leaves PID; decpomdp ([17])
+METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
+
+
+def method_code(method: str) -> int:
+    """Index of ``method`` in :data:`METHODS` (anything else refused)."""
+    if method not in METHODS:
+        raise ValueError(f"method must be hybrid, pid, heuristic or decpomdp, got {method!r}")
+    return METHODS.index(method)
+
+
+@njit
+def mode_row(method: int, s_s: int) -> int:
+    """Mode of one agent: hybrid follows s_s (Sec. 4.3); pid never leaves PID; decpomdp ([17])
     always runs the policy; heuristic replaces the policy by the Sec. 5.3 heuristic."""
-    s_s = np.asarray(s_s)
-    if method == "hybrid":
-        return np.where(s_s < 0, POLICY, PID).astype(np.int64, copy=False)
-    if method == "pid":
-        return np.full(s_s.shape, PID, np.int64)
-    if method == "decpomdp":
-        return np.full(s_s.shape, POLICY, np.int64)
-    if method == "heuristic":
-        return np.where(s_s < 0, HEURISTIC, PID).astype(np.int64, copy=False)
-    raise ValueError(f"method must be hybrid, pid, heuristic or decpomdp, got {method!r}")
+    if method == 1:
+        return PID
+    if method == 3:
+        return POLICY
+    if s_s < 0:
+        return POLICY if method == 0 else HEURISTIC
+    return PID
+
+
+@njit
+def _modes(method, s_s, out):
+    for b in range(s_s.shape[0]):
+        out[b] = mode_row(method, s_s[b])
+
+
+def select_mode(method: str, s_s) -> np.ndarray:
+    """:func:`mode_row` per agent."""
+    s = np.asarray(s_s)
+    out = np.empty(s.size, np.int64)
+    _modes(method_code(method), np.ascontiguousarray(s.reshape(-1), dtype=np.int64), out)
+    return out.reshape(s.shape)
+
+
+@njit
+def decay(offset: float, dt: float, tau: float) -> float:
+    """The PID offset for this step before any take-over: ``offset * exp(-dt / tau)``
+    (0 when ``tau <= 0``)."""
+    return offset * math.exp(-dt / tau) if tau > 0 else 0.0
 
 
 def decayed_offset(mux: MuxState, dt: float, tau: float) -> np.ndarray:
-    """The PID offset for this step before any take-over: ``offset * exp(-dt / tau)``."""
+    """:func:`decay` of every agent's offset."""
     if tau <= 0:
         return np.zeros_like(mux.offset)
-    return mux.offset * np.exp(-dt / tau)
+    return mux.offset * math.exp(-dt / tau)
+
+
+@njit
+def multiplex_row(mode, prev_mode, prev_cmd, ff, y_pid, offset, policy_cmd, heuristic_cmd, lo, hi, tau,
+                  cmd_out, offset_out):
+    """Select ``(v, omega)`` by mode for one agent (Fig. 5 multiplexer, module docstring) into
+    ``cmd_out (2,)``; the offset kept for the next step into ``offset_out (2,)``.
+
+    ``ff`` is the feed-forward ``(v_r, omega_r)``, ``y_pid`` the PID correction (computed with
+    limits ``lo - ff - offset``, ``hi - ff - offset``), ``offset`` the decayed offset
+    (:func:`decay`). At a take-over ``offset = u_prev - (ff + y_pid)``: no jump.
+    """
+    pid_mode = mode == PID
+    takeover = pid_mode and prev_mode != PID
+    for c in range(2):
+        off = offset[c]
+        if tau > 0 and takeover:
+            off = prev_cmd[c] - (ff[c] + y_pid[c])
+        if pid_mode:
+            cmd_out[c] = clip(ff[c] + y_pid[c] + off, lo[c], hi[c])    # clip(ff + PID + offset)
+            offset_out[c] = off
+        else:
+            cmd_out[c] = policy_cmd[c] if mode == POLICY else heuristic_cmd[c]
+            offset_out[c] = 0.0
+
+
+@njit
+def _multiplex_all(mode, prev_mode, prev_cmd, ff, y_pid, offset, policy_cmd, heuristic_cmd, lo, hi, tau,
+                   cmd, offset_out):
+    for b in range(mode.shape[0]):
+        multiplex_row(mode[b], prev_mode[b], prev_cmd[b], ff[b], y_pid[b], offset[b], policy_cmd[b],
+                      heuristic_cmd[b], lo[b], hi[b], tau, cmd[b], offset_out[b])
 
 
 def multiplex(mux: MuxState, mode, ff, y_pid, offset, policy_cmd, heuristic_cmd, lo, hi,
               tau: float) -> tuple[MuxState, np.ndarray]:
-    """Select ``(v, omega)`` by mode (Fig. 5 multiplexer) and update the transfer state.
-
-    ``ff`` is the feed-forward ``(v_r, omega_r)``, ``y_pid`` the PID correction (computed with
-    limits ``lo - ff - offset``, ``hi - ff - offset``), ``offset`` from :func:`decayed_offset`.
-    """
-    mode = np.asarray(mode, dtype=np.int64)
-    pid_mode = mode == PID
-    takeover = pid_mode & (mux.prev_mode != PID)
-    if tau > 0:
-        offset = np.where(takeover[:, None], mux.prev_cmd - (ff + y_pid), offset)
-    pid_cmd = np.minimum(np.maximum(ff + y_pid + offset, lo), hi)    # clip(ff + PID + offset)
-    cmd = np.where(pid_mode[:, None], pid_cmd,
-                   np.where((mode == POLICY)[:, None], policy_cmd, heuristic_cmd))
-    new = MuxState(cmd, mode.copy(), np.where(pid_mode[:, None], offset, 0.0))
-    return new, cmd
+    """:func:`multiplex_row` per agent; returns the new state and the command ``(B, 2)``."""
+    mode = np.ascontiguousarray(np.asarray(mode, dtype=np.int64).reshape(-1))
+    B = mode.shape[0]
+    rows = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (B, 2)))
+    cmd = np.empty((B, 2))
+    off = np.empty((B, 2))
+    _multiplex_all(mode, np.ascontiguousarray(mux.prev_mode, dtype=np.int64), rows(mux.prev_cmd), rows(ff),
+                   rows(y_pid), rows(offset), rows(policy_cmd), rows(heuristic_cmd), rows(lo), rows(hi),
+                   float(tau), cmd, off)
+    return MuxState(cmd.copy(), mode.copy(), off), cmd

@@ -12,18 +12,35 @@ distances to neighbours are 3-D (physical separation). State 7 is "N_i is empty"
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .jit import njit
+
 TWO_PI = 2.0 * np.pi
 
 
+@njit
+def wrap(a: float) -> float:
+    """Wrap one angle to (-pi, pi] (every angle difference of Algorithm 1, PAPER_NOTES §2)."""
+    w = math.pi - np.mod(math.pi - a, TWO_PI)
+    return w + TWO_PI if w <= -math.pi else w
+
+
+@njit
+def _wrap_all(a, out):
+    for i in range(a.size):
+        out[i] = wrap(a[i])
+
+
 def wrap_angle(a) -> np.ndarray:
-    """Wrap angles to (-pi, pi] (every angle difference of Algorithm 1, PAPER_NOTES §2)."""
+    """:func:`wrap` element-wise on an array of any shape (a float array back)."""
     a = np.asarray(a, dtype=float)
-    w = np.pi - np.mod(np.pi - a, TWO_PI)
-    return np.where(w <= -np.pi, w + TWO_PI, w)
+    out = np.empty(a.size)
+    _wrap_all(np.ascontiguousarray(a).reshape(-1), out)
+    return out.reshape(a.shape)
 
 
 def formation_offsets(thetas, psi_r, r_r) -> np.ndarray:
@@ -75,75 +92,131 @@ class NavOutput:
     psi_e: np.ndarray   # (B,) line 23, atan2(East, North)
 
 
-def neighbour_distances(pos, peer_pos, peer_valid, r_c=np.inf) -> tuple[np.ndarray, np.ndarray]:
-    """3-D distances to peers (inf where not in N_i) and the membership mask of N_i (Sec. 2)."""
-    pos = np.asarray(pos, dtype=float)
-    peer_pos = np.asarray(peer_pos, dtype=float).reshape(pos.shape[0], -1, 3)
-    valid = np.asarray(peer_valid, dtype=bool).reshape(peer_pos.shape[:2])
-    d = np.sqrt(np.sum((peer_pos - pos[:, None, :]) ** 2, axis=-1))
-    member = valid & (d < r_c)
-    return np.where(member, d, np.inf), member
+@njit
+def neighbour_row(pos, peer_pos, peer_valid, r_c, d_out) -> int:
+    """3-D distances to the peers of one agent into ``d_out`` (inf where not in N_i, Sec. 2);
+    returns ``|N_i|``. A valid peer estimated at ``r_c`` or beyond is not in N_i."""
+    n = 0
+    for j in range(peer_pos.shape[0]):
+        d = math.sqrt((peer_pos[j, 0] - pos[0]) ** 2 + (peer_pos[j, 1] - pos[1]) ** 2
+                      + (peer_pos[j, 2] - pos[2]) ** 2)
+        if peer_valid[j] and d < r_c:
+            d_out[j] = d
+            n += 1
+        else:
+            d_out[j] = np.inf
+    return n
 
 
-def classify(member, d_peer, fd_norm, fdp_norm, d_r, r_r, r_d, r_p, comm_loss_rule="none_heard") -> np.ndarray:
-    """Algorithm 1 lines 4-22: the observation z_i, first matching branch wins.
+@njit
+def classify_row(n_member, n_peers, dmin, fd_norm, fdp_norm, d_r, r_r, r_d, r_p, any_missing) -> int:
+    """Algorithm 1 lines 4-22 for one agent: the observation z_i, first matching branch wins.
 
-    Line 4 ``N_i = ∅`` -> 7; 6 ``min ||x̂_i - x̂_j|| <= r_p`` -> 0; 8 ``||f_d|| <= r_d`` -> 3;
-    10 ``||f'_d|| <= r_d`` -> 4; 12 ``d_r > r_r & ||f_d|| <= ||f'_d||`` -> 5; 14 ``d_r > r_r &
-    ||f_d|| > ||f'_d||`` -> 6; 16 ``d_r < r_r & ||f_d|| <= ||f'_d||`` -> 1; 18 ``d_r < r_r &
-    ||f_d|| > ||f'_d||`` -> 2; 20 else -> 0 (reached only for d_r == r_r or NaN input).
+    Line 4 ``N_i = ∅`` -> 7 (``any_missing``: some peer not in N_i -> 7); 6 ``min ||x̂_i - x̂_j||
+    <= r_p`` -> 0; 8 ``||f_d|| <= r_d`` -> 3; 10 ``||f'_d|| <= r_d`` -> 4; 12 ``d_r > r_r &
+    ||f_d|| <= ||f'_d||`` -> 5; 14 ``d_r > r_r & ||f_d|| > ||f'_d||`` -> 6; 16 ``d_r < r_r &
+    ||f_d|| <= ||f'_d||`` -> 1; 18 ``d_r < r_r & ||f_d|| > ||f'_d||`` -> 2; 20 else -> 0
+    (reached only for d_r == r_r or NaN input).
     """
-    if comm_loss_rule == "none_heard":
-        lost = ~member.any(axis=1)
-    elif comm_loss_rule == "any_missing":
-        lost = ~member.all(axis=1) if member.shape[1] else np.ones(member.shape[0], bool)
-    else:
-        raise ValueError(f"comm_loss_rule must be 'none_heard' or 'any_missing', got {comm_loss_rule!r}")
-    dmin = d_peer.min(axis=1, initial=np.inf)
+    lost = (n_member < n_peers or n_peers == 0) if any_missing else n_member == 0
     north = fd_norm <= fdp_norm
-    # The if / else-if chain read bottom-up (each np.where overrides the lower-priority
-    # branches below it), which equals "first matching branch wins" and is cheaper than np.select.
-    z = np.where(d_r < r_r, np.where(north, 1, 2), 0)          # lines 16-18, else line 20
-    z = np.where(d_r > r_r, np.where(north, 5, 6), z)          # lines 12-14
-    z = np.where(fdp_norm <= r_d, 4, z)                        # line 10
-    z = np.where(fd_norm <= r_d, 3, z)                         # line 8
-    z = np.where(dmin <= r_p, 0, z)                            # line 6
-    return np.where(lost, 7, z).astype(np.int64, copy=False)   # line 4
+    if lost:                       # line 4
+        return 7
+    if dmin <= r_p:                # line 6
+        return 0
+    if fd_norm <= r_d:             # line 8
+        return 3
+    if fdp_norm <= r_d:            # line 10
+        return 4
+    if d_r > r_r:                  # lines 12-14
+        return 5 if north else 6
+    if d_r < r_r:                  # lines 16-18
+        return 1 if north else 2
+    return 0                       # line 20
 
 
-def tracking_errors(f_d, psi, psi_r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Algorithm 1 lines 23-29 (PAPER_NOTES §2): psi_e, e_d, e_psi.
+@njit
+def tracking_row(fdn, fde, psi, psi_r):
+    """Algorithm 1 lines 23-29 (PAPER_NOTES §2) for one agent: ``(psi_e, e_d, e_psi)``.
 
     ``psi_e = atan2(f_dE, f_dN)``; ``e_d = ||f_d|| cos(psi_e - psi)``, computed as the equal
     projection ``f_dN cos psi + f_dE sin psi``; ``e_psi = wrap(psi_r - psi)`` if ``e_d <= 0``
     else ``0.25 wrap(psi_e - psi) + wrap(psi_r - psi)``; so ``|e_psi| <= 1.25 pi``.
     """
-    psi = np.asarray(psi, dtype=float)
-    psi_e = np.arctan2(f_d[:, 1], f_d[:, 0])
-    e_d = f_d[:, 0] * np.cos(psi) + f_d[:, 1] * np.sin(psi)
-    track = wrap_angle(np.asarray(psi_r, dtype=float) - psi)
-    e_psi = np.where(e_d <= 0, track, 0.25 * wrap_angle(psi_e - psi) + track)
+    psi_e = math.atan2(fde, fdn)
+    e_d = fdn * math.cos(psi) + fde * math.sin(psi)
+    track = wrap(psi_r - psi)
+    e_psi = track if e_d <= 0 else 0.25 * wrap(psi_e - psi) + track
     return psi_e, e_d, e_psi
 
 
-def navigate(inp: NavInput) -> NavOutput:
-    """Algorithm 1 (repaired, PAPER_NOTES §2) on a batch.
+@njit
+def navigate_row(pos, psi, peer_pos, peer_valid, ref_pos, ref_psi, f, r_r, r_d, r_p, r_c,
+                 any_missing, d_scratch):
+    """Algorithm 1 (repaired, PAPER_NOTES §2) for one agent.
 
     Lines 1-3: ``f_d = x_r + f_i - x̂_i``, ``f'_d = x_r - f_i - x̂_i`` (South formation),
-    ``d_r = ||x̂_i - x_r||`` (horizontal); lines 4-22 :func:`classify`; lines 23-29
-    :func:`tracking_errors`; lines 30-34 ``s_s = -1`` iff ``z <= 2``, else ``+1``.
+    ``d_r = ||x̂_i - x_r||`` (horizontal); lines 4-22 :func:`classify_row`; lines 23-29
+    :func:`tracking_row`; lines 30-34 ``s_s = -1`` iff ``z <= 2``, else ``+1``. Returns
+    ``(z, s_s, e_d, e_psi, f_dN, f_dE, psi_e)``; ``d_scratch (M,)`` gets the peer distances.
     """
-    pos = np.asarray(inp.pos, dtype=float).reshape(-1, 3)
-    ref = np.asarray(inp.ref_pos, dtype=float).reshape(-1, 3)
-    f = np.asarray(inp.f, dtype=float).reshape(-1, 2)
-    rel = ref[:, :2] - pos[:, :2]
-    f_d = rel + f
-    f_dp = rel - f
-    d_r = np.hypot(rel[:, 0], rel[:, 1])
-    d_peer, member = neighbour_distances(pos, inp.peer_pos, inp.peer_valid, inp.r_c)
-    z = classify(member, d_peer, np.hypot(f_d[:, 0], f_d[:, 1]), np.hypot(f_dp[:, 0], f_dp[:, 1]),
-                 d_r, inp.r_r, inp.r_d, inp.r_p, inp.comm_loss_rule)
-    psi_e, e_d, e_psi = tracking_errors(f_d, np.asarray(inp.psi, dtype=float).reshape(-1),
-                                        np.asarray(inp.ref_psi, dtype=float).reshape(-1))
-    s_s = np.where(z <= 2, -1, 1).astype(np.int64, copy=False)
-    return NavOutput(z=z, s_s=s_s, e_d=e_d, e_psi=e_psi, f_d=f_d, psi_e=psi_e)
+    reln = ref_pos[0] - pos[0]
+    rele = ref_pos[1] - pos[1]
+    fdn, fde = reln + f[0], rele + f[1]
+    fpn, fpe = reln - f[0], rele - f[1]
+    d_r = math.hypot(reln, rele)
+    n_member = neighbour_row(pos, peer_pos, peer_valid, r_c, d_scratch)
+    dmin = np.inf
+    for j in range(d_scratch.shape[0]):
+        if d_scratch[j] < dmin:
+            dmin = d_scratch[j]
+    z = classify_row(n_member, peer_pos.shape[0], dmin, math.hypot(fdn, fde), math.hypot(fpn, fpe),
+                     d_r, r_r, r_d, r_p, any_missing)
+    psi_e, e_d, e_psi = tracking_row(fdn, fde, psi, ref_psi)
+    return z, (-1 if z <= 2 else 1), e_d, e_psi, fdn, fde, psi_e
+
+
+COMM_LOSS_RULES = ("none_heard", "any_missing")
+
+
+def comm_loss_code(rule: str) -> bool:
+    """``True`` for ``"any_missing"``, ``False`` for ``"none_heard"`` (anything else refused)."""
+    if rule not in COMM_LOSS_RULES:
+        raise ValueError(f"comm_loss_rule must be 'none_heard' or 'any_missing', got {rule!r}")
+    return rule == "any_missing"
+
+
+@njit
+def _navigate_all(pos, psi, peer_pos, peer_valid, ref_pos, ref_psi, f, r_r, r_d, r_p, r_c, any_missing,
+                  zi, ff, d_peer):
+    for b in range(pos.shape[0]):
+        z, s, e_d, e_psi, fdn, fde, psi_e = navigate_row(pos[b], psi[b], peer_pos[b], peer_valid[b],
+                                                        ref_pos[b], ref_psi[b], f[b], r_r, r_d, r_p,
+                                                        r_c, any_missing, d_peer[b])
+        zi[b, 0], zi[b, 1] = z, s
+        ff[b, 0], ff[b, 1], ff[b, 2], ff[b, 3], ff[b, 4] = e_d, e_psi, fdn, fde, psi_e
+
+
+def _rows(a, B: int, shape: tuple) -> np.ndarray:
+    """``a`` as a contiguous float array ``(B, *shape)``: reshaped when it holds B rows' worth,
+    else broadcast (one value for every row)."""
+    x = np.asarray(a, dtype=float)
+    if x.size == B * math.prod(shape):
+        x = x.reshape((B,) + shape)
+    return np.ascontiguousarray(np.broadcast_to(x, (B,) + shape))
+
+
+def navigate(inp: NavInput) -> NavOutput:
+    """Algorithm 1 (repaired, PAPER_NOTES §2) on a batch: :func:`navigate_row` per agent."""
+    pos = np.ascontiguousarray(np.asarray(inp.pos, dtype=float).reshape(-1, 3))
+    B = pos.shape[0]
+    peer_pos = np.ascontiguousarray(np.asarray(inp.peer_pos, dtype=float).reshape(B, -1, 3))
+    valid = np.ascontiguousarray(np.asarray(inp.peer_valid, dtype=bool).reshape(peer_pos.shape[:2]))
+    zi = np.empty((B, 2), np.int64)
+    ff = np.empty((B, 5))
+    d_peer = np.empty(peer_pos.shape[:2])
+    _navigate_all(pos, _rows(inp.psi, B, ()), peer_pos, valid, _rows(inp.ref_pos, B, (3,)),
+                  _rows(inp.ref_psi, B, ()), _rows(inp.f, B, (2,)), float(inp.r_r), float(inp.r_d),
+                  float(inp.r_p), float(inp.r_c), comm_loss_code(inp.comm_loss_rule), zi, ff, d_peer)
+    return NavOutput(z=zi[:, 0].copy(), s_s=zi[:, 1].copy(), e_d=ff[:, 0].copy(), e_psi=ff[:, 1].copy(),
+                     f_d=ff[:, 2:4].copy(), psi_e=ff[:, 4].copy())

@@ -21,6 +21,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .jit import njit
+
 
 @dataclass(frozen=True)
 class PIDGains:
@@ -60,31 +62,71 @@ def init_pid(batch: int) -> PIDState:
     return PIDState(z.copy(), z.copy(), z.copy(), np.zeros(batch, dtype=bool))
 
 
+@njit
+def clip(x: float, lo: float, hi: float) -> float:
+    """``min(max(x, lo), hi)`` as numpy's minimum/maximum: NaN in, NaN out."""
+    if x != x:
+        return x
+    return hi if x > hi else (lo if x < lo else x)
+
+
+@njit
+def pid_channel(kp, ki, kd, n, clamp, integral, e_prev, d_prev, started, e, dt, lo, hi, integrate):
+    """One channel of Eq. 6 for one agent (module docstring): returns ``(I, D, y)``.
+
+    ``e_prev`` is used only when ``started``; ``clamp`` selects clamping anti-windup;
+    ``integrate`` False holds the integral.
+    """
+    ep = e_prev if started else e
+    d = (d_prev + kd * n * (e - ep)) / (1.0 + n * dt)
+    p = kp * e
+    step = ki * e * dt
+    cand = integral + step
+    take = integrate
+    if clamp:
+        y_cand = p + cand + d
+        if (y_cand > hi and step > 0) or (y_cand < lo and step < 0):
+            take = False
+    i_new = cand if take else integral
+    return i_new, d, clip(p + i_new + d, lo, hi)
+
+
+@njit
+def _pid_all(kp, ki, kd, n, clamp, integral, e_prev, d, started, e, dt, lo, hi, integrate, y):
+    for b in range(e.shape[0]):
+        for c in range(2):
+            integral[b, c], d[b, c], y[b, c] = pid_channel(
+                kp[c], ki[c], kd[c], n, clamp, integral[b, c], e_prev[b, c], d[b, c], started[b],
+                e[b, c], dt, lo[b, c], hi[b, c], integrate[b])
+            e_prev[b, c] = e[b, c]
+        started[b] = True
+
+
+def anti_windup_code(name: str) -> bool:
+    """``True`` for ``"clamp"``, ``False`` for ``"none"`` (anything else refused)."""
+    if name not in ("clamp", "none"):
+        raise ValueError(f"anti_windup must be 'clamp' or 'none', got {name!r}")
+    return name == "clamp"
+
+
 def pid_step(gains: PIDGains, state: PIDState, e, dt: float, lo=None, hi=None,
              integrate=None) -> tuple[PIDState, np.ndarray]:
-    """One step of Eq. 6 (module docstring): returns the new state and ``y (B, 2)``.
+    """One step of Eq. 6 (module docstring, :func:`pid_channel` per agent and channel):
+    returns the new state and ``y (B, 2)``; ``state`` is not modified.
 
     ``lo``, ``hi``: output limits ``(B, 2)`` (or broadcastable; default unlimited).
     ``integrate``: ``(B,)`` bool, False holds the integral (default: integrate everywhere).
     """
-    e = np.asarray(e, dtype=float)
+    e = np.ascontiguousarray(np.asarray(e, dtype=float).reshape(-1, 2))
+    B = e.shape[0]
     kp, ki, kd = gains.arrays
-    e_prev = np.where(state.started[:, None], state.e_prev, e)
-    d = (state.d + kd * gains.n * (e - e_prev)) / (1.0 + gains.n * dt)
-    p = kp * e
-    lo = -np.inf if lo is None else lo          # broadcast against e by the operations below
-    hi = np.inf if hi is None else hi
-    step = ki * e * dt
-    cand = state.integral + step
-    if gains.anti_windup == "clamp":
-        y_cand = p + cand + d
-        take = ~(((y_cand > hi) & (step > 0)) | ((y_cand < lo) & (step < 0)))
-    elif gains.anti_windup == "none":
-        take = np.ones(e.shape, dtype=bool)
-    else:
-        raise ValueError(f"anti_windup must be 'clamp' or 'none', got {gains.anti_windup!r}")
-    if integrate is not None:
-        take &= np.asarray(integrate, dtype=bool)[:, None]
-    integral = np.where(take, cand, state.integral)
-    y = np.minimum(np.maximum(p + integral + d, lo), hi)      # clip(P + I + D, lo, hi)
-    return PIDState(integral, e.copy(), d, np.ones(e.shape[0], dtype=bool)), y
+    lo = np.ascontiguousarray(np.broadcast_to(np.asarray(-np.inf if lo is None else lo, float), (B, 2)))
+    hi = np.ascontiguousarray(np.broadcast_to(np.asarray(np.inf if hi is None else hi, float), (B, 2)))
+    integ = np.ones(B, bool) if integrate is None else np.ascontiguousarray(
+        np.broadcast_to(np.asarray(integrate, dtype=bool), (B,)))
+    new = PIDState(state.integral.astype(float, copy=True), state.e_prev.astype(float, copy=True),
+                   state.d.astype(float, copy=True), state.started.astype(bool, copy=True))
+    y = np.empty((B, 2))
+    _pid_all(kp, ki, kd, float(gains.n), anti_windup_code(gains.anti_windup), new.integral, new.e_prev,
+             new.d, new.started, e, float(dt), lo, hi, integ, y)
+    return new, y

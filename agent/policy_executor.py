@@ -22,6 +22,8 @@ import numpy as np
 
 from policy_solver.policy import JointPolicy
 
+from .jit import njit
+
 EPS_T = 1e-9
 
 
@@ -81,26 +83,50 @@ def init_executor(batch: int) -> ExecutorState:
                          np.full(batch, -1, np.int64), np.zeros(batch))
 
 
+@njit
+def executor_row(flat, offsets, n_obs, horizon, agent, z, on, active, depth, q, action, elapsed, dt,
+                 decision_period):
+    """One guidance step of the policy block for one agent (module docstring rules).
+
+    Returns the new ``(active, depth, q, action, elapsed)``; the action is held for this step
+    of ``dt``, then ``elapsed`` advances by ``dt``. Inactive: ``(False, 0, 0, -1, 0.0)``.
+    """
+    if not on:
+        return False, 0, 0, -1, 0.0
+    enter = not active
+    decide = active and elapsed >= decision_period - EPS_T
+    can_descend = depth + 1 < horizon
+    if decide and can_descend:                        # descend: q <- q |Z| + z
+        depth, q = depth + 1, q * n_obs + z
+        action = flat[agent, offsets[depth] + q]
+        elapsed = elapsed - decision_period
+    elif enter or decide:                             # entry, or the horizon ran out: root
+        depth, q = 0, 0
+        action = flat[agent, offsets[0]]
+        elapsed = 0.0 if enter else elapsed - decision_period
+    return True, depth, q, action, elapsed + dt
+
+
+@njit
+def _executor_all(flat, offsets, n_obs, horizon, agent, z, on, active, depth, q, action, elapsed, dt,
+                  decision_period):
+    for b in range(agent.shape[0]):
+        active[b], depth[b], q[b], action[b], elapsed[b] = executor_row(
+            flat, offsets, n_obs, horizon, agent[b], z[b], on[b], active[b], depth[b], q[b], action[b],
+            elapsed[b], dt, decision_period)
+
+
 def executor_step(table: PolicyTable, state: ExecutorState, agent_index, z, in_policy, dt: float,
                   decision_period: float) -> tuple[ExecutorState, np.ndarray]:
-    """One guidance step of the policy block (module docstring rules); returns the action (B,).
-
-    The returned action is held for this step of ``dt``; ``elapsed`` then advances by ``dt``.
-    """
-    agent = np.asarray(agent_index, dtype=np.int64)
-    z = np.asarray(z, dtype=np.int64)
-    on = np.asarray(in_policy, dtype=bool)
-    enter = on & ~state.active
-    decide = on & state.active & (state.elapsed >= decision_period - EPS_T)
-    can_descend = state.depth + 1 < table.horizon
-    descend = decide & can_descend
-    restart = enter | (decide & ~can_descend)
-    depth = np.where(descend, state.depth + 1, np.where(restart, 0, state.depth))
-    q = np.where(descend, state.q * table.n_obs + z, np.where(restart, 0, state.q))
-    fresh = descend | restart
-    action = np.where(fresh, table.lookup(agent, depth, q), state.action)
-    elapsed = np.where(fresh, np.where(enter, 0.0, state.elapsed - decision_period), state.elapsed) + dt
-    action = np.where(on, action, -1)
-    new = ExecutorState(active=on, depth=np.where(on, depth, 0), q=np.where(on, q, 0), action=action,
-                        elapsed=np.where(on, elapsed, 0.0))
-    return new, action
+    """:func:`executor_row` for a batch; returns the new state and the action (B,) (-1 where
+    not in policy mode). ``state`` is not modified."""
+    agent = np.ascontiguousarray(np.asarray(agent_index, dtype=np.int64).reshape(-1))
+    B = agent.shape[0]
+    z = np.ascontiguousarray(np.broadcast_to(np.asarray(z, dtype=np.int64), (B,)))
+    on = np.ascontiguousarray(np.broadcast_to(np.asarray(in_policy, dtype=bool), (B,)))
+    new = ExecutorState(state.active.astype(bool, copy=True), state.depth.astype(np.int64, copy=True),
+                        state.q.astype(np.int64, copy=True), state.action.astype(np.int64, copy=True),
+                        state.elapsed.astype(float, copy=True))
+    _executor_all(table.flat, table.offsets, table.n_obs, table.horizon, agent, z, on, new.active, new.depth,
+                  new.q, new.action, new.elapsed, float(dt), float(decision_period))
+    return new, new.action.copy()

@@ -1,0 +1,60 @@
+"""The one compiler setting of the guidance core and the plant (docs/guidance.md, "Speed").
+
+Every law of Fig. 5 and of the airframes is written once, as a numba ``@njit`` function over
+arrays with a leading batch axis (plain loops over the rows, scalar arithmetic inside). The
+in-process simulator, the SITL world and the agent process (a batch of one) all call the same
+compiled code, so they compute the same numbers bit for bit. ``NUMBA_DISABLE_JIT=1`` runs the
+very same source as plain Python (slow; for a debugger).
+
+Settings: ``cache=True`` (compiled code is kept on disk, so an agent process starts in well
+under a second once one process has compiled), ``nogil=True``, ``error_model="numpy"``
+(x / 0 gives inf or nan as numpy does, no exception), no fastmath (IEEE arithmetic, no
+reassociation).
+
+Cache location: numba checks only the source file of the function it loads, not the files of
+the functions it calls, so after an edit of ``agent/pid.py`` a cached guidance kernel would
+still hold the old PID. The cache therefore lives in a directory named after a hash of every
+source file of the compiled core (:data:`SOURCES`): any edit, checkout or upgrade starts a
+fresh cache. ``$HF_NUMBA_CACHE`` (default ``~/.cache/hybrid-formation``) is its parent;
+``NUMBA_CACHE_DIR``, when set, is used as it is.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+_ROOT = Path(__file__).resolve().parents[1]
+#: the packages whose modules hold compiled laws (their .py files form the cache key)
+SOURCES = ("agent", "simplant", "tools/sim")
+
+
+def source_key() -> str:
+    """A 16-hex-digit hash of the core's source files (names and contents)."""
+    h = hashlib.sha256(numba.__version__.encode())
+    for pkg in SOURCES:
+        for p in sorted((_ROOT / pkg).glob("*.py")):
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _cache_dir() -> str:
+    base = os.environ.get("HF_NUMBA_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "hybrid-formation")
+    return os.path.join(base, "numba-" + source_key())
+
+
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    numba.config.CACHE_DIR = _cache_dir()
+
+
+def njit(*args, **kw):
+    """``numba.njit`` with the core's settings (module docstring)."""
+    opts = dict(cache=True, nogil=True, error_model="numpy")
+    opts.update(kw)
+    if args and callable(args[0]) and len(args) == 1:
+        return numba.njit(**opts)(args[0])
+    return numba.njit(*args, **opts)
