@@ -29,11 +29,12 @@ of runs draws exactly what the same runs draw one by one).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .airframes import wrap_pi
+from agent.jit import njit
 
 
 class RunStreams:
@@ -55,19 +56,39 @@ class RunStreams:
     def batch(self) -> int:
         return len(self.gens) * self.n
 
-    def _next(self, kind: str, per_row: int) -> np.ndarray:
+    def _take(self, kind: str, per_row: int, n: int) -> list:
+        """The buffer slot ``[draws (R, calls, width), cursor]`` holding at least ``n`` calls
+        from the cursor on; a refill keeps what is left and appends whole blocks."""
         key = (kind, per_row)
         slot = self._bufs.get(key)
-        if slot is None or slot[1] >= self.block:
+        left = 0 if slot is None else slot[0].shape[1] - slot[1]
+        if left < n:
             width = self.n * per_row
-            buf = np.empty((len(self.gens), self.block, width))
+            more = -(-(n - left) // self.block) * self.block
+            buf = np.empty((len(self.gens), left + more, width))
             for r, g in enumerate(self.gens):
-                buf[r] = (g.standard_normal((self.block, width)) if kind == "normal"
-                          else g.random((self.block, width)))
+                if left:
+                    buf[r, :left] = slot[0][r, slot[1]:]
+                buf[r, left:] = (g.standard_normal((more, width)) if kind == "normal" else g.random((more, width)))
             slot = self._bufs[key] = [buf, 0]
+        return slot
+
+    def _next(self, kind: str, per_row: int) -> np.ndarray:
+        slot = self._take(kind, per_row, 1)
         out = slot[0][:, slot[1]]
         slot[1] += 1
         return out.reshape(self.batch, per_row)
+
+    def window(self, kind: str, per_row: int, n: int) -> np.ndarray:
+        """The next ``n`` (at least) calls' draws at once, ``(R, >= n, rows_per_run * per_row)``,
+        not consumed until :meth:`advance`: what a compiled loop reads call by call. A run's
+        values are those its calls would get one at a time (each Generator draws in order)."""
+        slot = self._take(kind, per_row, n)
+        return slot[0][:, slot[1]:]
+
+    def advance(self, kind: str, per_row: int, used: int) -> None:
+        """Consume ``used`` calls' draws of a :meth:`window`."""
+        self._bufs[(kind, per_row)][1] += int(used)
 
     def normal(self, per_row: int) -> np.ndarray:
         """(R * n, per_row) standard normals."""
@@ -101,6 +122,69 @@ def _nonzero(sigma) -> bool:
     if isinstance(sigma, np.ndarray):
         return bool(sigma.any())
     return sigma != 0 if isinstance(sigma, float) else bool(np.any(sigma))
+
+
+@njit
+def wrap_pi(a: float) -> float:
+    """The heading estimate's wrap to (-pi, pi]: ``pi - ((pi - a) mod 2 pi)``."""
+    return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
+
+
+#: slots of the receiver clock array of :func:`measure_batch`
+HELD, T_NEXT, N_FIX, T_FIRST, T_FIX, HAS_TRUE = range(6)
+
+
+@njit
+def measure_row(pos, psi, nz, use_noise, sp, sh, sv, filt, tau, have_prev, dt_fix, pos_true_prev,
+                pos_hat):
+    """One receiver's fix (module docstring) in place: ``pos_hat (3,)`` holds the previous
+    output on entry (used by the filter) and the new one on return; returns psi_hat.
+
+    ``x̂ = x + sigma_pos n[0:3]``, ``ψ̂ = wrap(ψ + sigma_psi n[3])``; with the filter and a
+    previous fix ``dt_fix`` ago: ``u = (x - x_prev) / dt_fix + sigma_vel n[4:7]``,
+    ``x̄ = x̂_prev + u dt_fix``, ``x̂ = x̄ + k (z - x̄)``, ``k = min(dt_fix / tau, 1)``.
+    """
+    k = min(dt_fix / tau, 1.0)
+    for a in range(3):
+        z = pos[a] + sp * nz[a] if use_noise else pos[a]
+        if filt and have_prev:
+            u = (pos[a] - pos_true_prev[a]) / dt_fix           # mean true velocity over the interval
+            if use_noise:
+                u = u + sv * nz[4 + a]
+            x = pos_hat[a] + u * dt_fix
+            z = x + k * (z - x)
+        pos_hat[a] = z
+    return wrap_pi(psi + sh * nz[3]) if use_noise else wrap_pi(psi)
+
+
+@njit
+def measure_batch(t, pos, psi, noise, cursor, rows_per_run, use_noise, width, sp, sh, sv, filt, tau, rate,
+                  clock, pos_hat, psi_hat, pos_true) -> int:
+    """One call of the sensors at time ``t`` for the batch, in place; returns the noise calls
+    used (0 or 1). ``noise (R, calls, rows_per_run * width)``: row b reads
+    ``noise[b // rows_per_run, cursor]``; ``clock``: receiver clock (:data:`HELD` ...);
+    ``pos_hat, psi_hat, pos_true``: what the receiver holds. ``rate = 0``: a fix every call.
+    """
+    held = clock[HELD] != 0.0
+    if held and rate > 0 and t < clock[T_NEXT] - 1e-9:      # between fixes: hold the last one
+        return 0
+    have_prev = held and clock[HAS_TRUE] != 0.0 and t > clock[T_FIX]
+    dt_fix = t - clock[T_FIX]
+    for b in range(pos.shape[0]):
+        nz = noise[b // rows_per_run, cursor, (b % rows_per_run) * width:(b % rows_per_run + 1) * width]
+        psi_hat[b] = measure_row(pos[b], psi[b], nz, use_noise, sp[b], sh[b], sv[b], filt, tau, have_prev,
+                                 dt_fix, pos_true[b], pos_hat[b])
+        if filt:
+            pos_true[b, :] = pos[b]
+    t_first = clock[T_FIRST] if held else t
+    clock[T_FIRST] = t_first
+    # fix k is due at t_first + k / rate; skip slots missed by a slow caller
+    clock[T_NEXT] = t if rate <= 0 else t_first + (math.floor((t - t_first) * rate + 1e-9) + 1.0) / rate
+    clock[N_FIX] = clock[N_FIX] + 1.0 if held else 1.0
+    clock[T_FIX] = t
+    clock[HAS_TRUE] = 1.0 if filt else 0.0
+    clock[HELD] = 1.0
+    return 1 if use_noise else 0
 
 
 @dataclass
@@ -166,9 +250,30 @@ class Sensors:
         """True when the call at time ``t`` produces a new fix (1e-9 s tolerance)."""
         return held is None or self.rate is None or t >= held.t_next - 1e-9
 
+    @property
+    def filtered(self) -> bool:
+        return self.nav_filter == "complementary"
+
+    @property
+    def width(self) -> int:
+        """Standard normals per row and fix: 4 (n, e, d, psi), 7 with the filter (+ velocity)."""
+        return 7 if self.filtered else 4
+
+    @property
+    def noisy(self) -> bool:
+        """Whether a fix draws noise (some sigma not zero, ``sigma_vel`` with the filter)."""
+        return bool(_nonzero(self.sigma_pos) or _nonzero(self.sigma_psi)
+                    or (self.filtered and _nonzero(self.sigma_vel)))
+
+    def row_sigmas(self, B: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``sigma_pos, sigma_psi, sigma_vel`` as contiguous ``(B,)`` arrays."""
+        return tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, float), (B,)))
+                     for v in (self.sigma_pos, self.sigma_psi, self.sigma_vel))
+
     def measure(self, rng, t: float, pos: np.ndarray, psi: np.ndarray,
                 held: SensorHold | None = None):
-        """(pos_hat (B,3), psi_hat (B,), held) at time ``t`` from true ``pos``, ``psi``.
+        """(pos_hat (B,3), psi_hat (B,), held) at time ``t`` from true ``pos``, ``psi``
+        (:func:`measure_batch`).
 
         Draws 4 standard normals per row (n, e, d, psi) at each fix when some sigma is
         not zero, none between fixes; with the navigation filter, 7 per row (the same four,
@@ -177,42 +282,21 @@ class Sensors:
         """
         if not self.fix_due(t, held):
             return held.pos_hat, held.psi_hat, held
-        pos = np.asarray(pos, dtype=float)
-        psi = np.asarray(psi, dtype=float)
+        pos = np.ascontiguousarray(np.asarray(pos, dtype=float).reshape(-1, 3))
+        psi = np.ascontiguousarray(np.asarray(psi, dtype=float).reshape(-1))
         B = pos.shape[0]
-        sp, sh = self.sigma_pos, self.sigma_psi
-        filt = self.nav_filter == "complementary"
-        n = None
-        if _nonzero(sp) or _nonzero(sh) or (filt and _nonzero(self.sigma_vel)):
-            n = draw_normal(rng, B, 7 if filt else 4)
-            pos_hat = pos + (sp if np.ndim(sp) == 0 else sp[:, None]) * n[:, 0:3]
-            psi_hat = wrap_pi(psi + sh * n[:, 3])
-        else:
-            pos_hat, psi_hat = pos.copy(), wrap_pi(psi)
-        t_first = t if held is None else held.t_first
-        if self.rate is None:
-            t_next = t
-        else:  # fix k is due at t_first + k / rate; skip slots missed by a slow caller
-            t_next = t_first + (np.floor((t - t_first) * self.rate + 1e-9) + 1.0) / self.rate
-        n_fix = 1 if held is None else held.n_fix + 1
-        pos_true = None
-        if filt:
-            pos_true = pos.copy()
-            if held is not None and held.pos_true is not None and t > held.t_fix:
-                pos_hat = self._complementary(None if n is None else n[:, 4:7], pos_hat, pos, held,
-                                              t - held.t_fix)
-        return pos_hat, psi_hat, SensorHold(pos_hat, psi_hat, float(t_next), n_fix, t_first,
-                                            float(t), pos_true)
-
-    def _complementary(self, nv, z: np.ndarray, pos: np.ndarray, held: SensorHold,
-                       dt: float) -> np.ndarray:
-        """One step of the complementary filter (module docstring): predict with the
-        receiver's velocity over ``dt`` (``nv``: its standard normals, or None), correct
-        toward the fix ``z`` with gain dt / tau."""
-        u = (pos - held.pos_true) / dt                       # mean true velocity over the interval
-        sv = self.sigma_vel
-        if nv is not None:
-            u = u + (sv if np.ndim(sv) == 0 else sv[:, None]) * nv
-        x = held.pos_hat + u * dt
-        k = min(dt / self.filter_tau, 1.0)
-        return x + k * (z - x)
+        w, noisy = self.width, self.noisy
+        noise = (draw_normal(rng, B, w) if noisy else np.zeros((B, w))).reshape(1, 1, B * w)
+        clock = np.zeros(6)
+        pos_hat, psi_hat, pos_true = np.zeros((B, 3)), np.zeros(B), np.zeros((B, 3))
+        if held is not None:
+            clock[:] = (1.0, held.t_next, held.n_fix, held.t_first, held.t_fix, held.pos_true is not None)
+            pos_hat[:], psi_hat[:] = held.pos_hat, held.psi_hat
+            if held.pos_true is not None:
+                pos_true[:] = held.pos_true
+        measure_batch(float(t), pos, psi, noise, 0, B, noisy, w, *self.row_sigmas(B), self.filtered,
+                      self.filter_tau, 0.0 if self.rate is None else self.rate, clock, pos_hat, psi_hat,
+                      pos_true)
+        return pos_hat, psi_hat, SensorHold(pos_hat, psi_hat, float(clock[T_NEXT]), int(clock[N_FIX]),
+                                            float(clock[T_FIRST]), float(t),
+                                            pos_true if self.filtered else None)
