@@ -13,23 +13,152 @@ hold. Models:
 
 Parameters and their sources: docs/airframes.md. States keep psi unwrapped (continuous for
 the integrator); :meth:`Airframe.outputs` wraps it to (-pi, pi].
+
+Compiled laws (written once, :mod:`agent.jit`): each model module holds a per-row scalar
+derivative ``deriv_row(x, c, p)`` (x the 7-tuple state, c the prepared command, p the model's
+parameter vector :attr:`Airframe.param_vector`) and three batched ``@njit`` kernels that loop
+over the rows:
+
+- ``fly(X, U, p, dt, nsteps, pos_out)``: in place, ``nsteps`` RK4 (``ode4``) steps of ``dt``
+  with U = [v_cmd, omega_cmd, alt_cmd] held (saturated once per call); after step s,
+  ``pos_out[s, b, :] = X[b, 0:3]``;
+- ``deriv(X, U, p, out)``: out = dX/dt;
+- ``outputs(X, out)``: out (B, 7) = [n, e, d, psi wrapped, v, omega, phi].
+
+The in-process simulator, the SITL world (through :meth:`Airframe.step`) and the tests call
+the same compiled code; :attr:`Airframe.kernels` = ``(fly, outputs)`` exposes the kernels to
+compiled callers.
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from .integrators import rk4_step
+from agent.jit import njit
+
+from .integrators import rk4_row
 
 G = 9.80665  # standard gravity, m/s^2 (ISO 80000-3)
 
 
 def wrap_pi(a: np.ndarray) -> np.ndarray:
-    """Wrap angles to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
+    """Wrap angles to (-pi, pi]: ``pi - ((pi - a) mod 2 pi)``.
+
+    The mod can round up to exactly 2 pi (e.g. a = the next double above pi), which would
+    give -pi; that result is mapped to +pi (the same angle), so the range holds. Same
+    arithmetic as the compiled :func:`wrap_angle`.
+    """
+    r = np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
+    if np.ndim(r):
+        r[r <= -np.pi] = np.pi
+    elif r <= -np.pi:
+        r = np.float64(np.pi)
+    return r
+
+
+# --- compiled laws shared by the models (scalar, one batch row) -------------------------
+@njit
+def sat(x, lo, hi):
+    """min(max(x, lo), hi) with numpy's NaN propagation (a NaN x stays NaN)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@njit
+def wrap_angle(a):
+    """Scalar :func:`wrap_pi`: ``pi - ((pi - a) mod 2 pi)`` in (-pi, pi] (Python/np.mod
+    semantics: the mod takes the sign of 2 pi)."""
+    r = math.pi - ((math.pi - a) % (2.0 * math.pi))
+    if r <= -math.pi:
+        r = math.pi
+    return r
+
+
+@njit
+def kinematics(psi, v, hdot):
+    """Flight-path kinematics without wind (Beard & McLain ch. 9, guidance models).
+
+    n' = v cos(gamma) cos(psi), e' = v cos(gamma) sin(psi), d' = -hdot with
+    sin(gamma) = hdot / v (heading = course: no wind, no sideslip); v cos(gamma) is
+    sqrt(max(v^2 - hdot^2, 0)). Returns (n', e', d').
+    """
+    vh = v * v - hdot * hdot
+    if vh < 0.0:
+        vh = 0.0
+    vh = math.sqrt(vh)
+    return vh * math.cos(psi), vh * math.sin(psi), -hdot
+
+
+@njit
+def altitude_hold(d, hdot, h_cmd, k_h, hdot_max, tau_h):
+    """Second-order altitude hold (Beard & McLain ch. 9 altitude design model), h = -d.
+
+    hdot_c = sat(k_h (h_c - h), +-hdot_max);  hddot = (hdot_c - hdot) / tau_h.
+    """
+    hdot_c = sat(k_h * (h_cmd - (-d)), -hdot_max, hdot_max)
+    return (hdot_c - hdot) * (1.0 / tau_h)
+
+
+@njit(inline="always")
+def fly_rows(f, cmd, X, U, p, dt, nsteps, pos_out):
+    """The body of every model's ``fly`` kernel: rows flown one by one, each with its
+    command prepared once (``c = cmd(v_cmd, omega_cmd, alt_cmd, p)``) and ``nsteps``
+    :func:`~simplant.integrators.rk4_row` steps of the row derivative ``f``; X in place,
+    ``pos_out[s, b, :]`` = position after step s.
+
+    Inlined at numba-IR level into each kernel (``inline="always"``, as are :func:`deriv_rows`
+    and ``rk4_row``): a row function passed as an argument across a compiled call boundary
+    would embed its address (numba "dynamic globals") and make the kernel uncachable
+    (``test_kernels_are_cached_on_disk``)."""
+    B = X.shape[0]
+    if X.shape[1] != 7 or U.shape[0] != B or U.shape[1] != 3:
+        raise ValueError("fly: need X (B, 7) and U (B, 3)")
+    if nsteps > 0 and (pos_out.shape[0] < nsteps or pos_out.shape[1] != B
+                       or pos_out.shape[2] != 3):
+        raise ValueError("fly: need pos_out of shape (>= nsteps, B, 3)")
+    for b in range(B):
+        c = cmd(U[b, 0], U[b, 1], U[b, 2], p)
+        x = (X[b, 0], X[b, 1], X[b, 2], X[b, 3], X[b, 4], X[b, 5], X[b, 6])
+        for s in range(nsteps):
+            x = rk4_row(f, x, c, p, dt)
+            pos_out[s, b, 0] = x[0]
+            pos_out[s, b, 1] = x[1]
+            pos_out[s, b, 2] = x[2]
+        X[b, 0], X[b, 1], X[b, 2], X[b, 3], X[b, 4], X[b, 5], X[b, 6] = x
+
+
+@njit(inline="always")
+def deriv_rows(f, cmd, X, U, p, out):
+    """The body of every model's ``deriv`` kernel: out[b] = f(X[b], cmd(U[b]), p)."""
+    B = X.shape[0]
+    if X.shape[1] != 7 or U.shape[0] != B or U.shape[1] != 3 or out.shape[0] != B \
+            or out.shape[1] != 7:
+        raise ValueError("deriv: need X (B, 7), U (B, 3) and out (B, 7)")
+    for b in range(B):
+        c = cmd(U[b, 0], U[b, 1], U[b, 2], p)
+        k = f((X[b, 0], X[b, 1], X[b, 2], X[b, 3], X[b, 4], X[b, 5], X[b, 6]), c, p)
+        out[b, 0], out[b, 1], out[b, 2], out[b, 3], out[b, 4], out[b, 5], out[b, 6] = k
+
+
+def _f64(a) -> np.ndarray:
+    """A C-contiguous float64 view (or copy when needed) of ``a``, as the kernels take."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _cmd_rows(U, X: np.ndarray) -> np.ndarray:
+    """The command as the kernels take it: (B, 3) float64, C-contiguous; a single row is
+    broadcast over the B rows of X (as the former numpy laws did)."""
+    U = np.ascontiguousarray(U, dtype=np.float64)
+    if U.ndim != 2 or U.shape[0] != X.shape[0]:
+        U = np.ascontiguousarray(np.broadcast_to(U, (X.shape[0], 3)))
+    return U
 
 
 def spec_to_dict(spec: Any) -> dict:
@@ -55,14 +184,21 @@ def spec_to_dict(spec: Any) -> dict:
 class Airframe:
     """Base class: a batched closed-loop aircraft ``dX/dt = f(X, U)``.
 
-    Subclasses set ``name``, ``nx``, ``DEFAULTS`` (parameter -> value) and implement
-    :meth:`init_state`, :meth:`derivatives` and :meth:`outputs`. Column layout common to all:
-    ``X[:, 0:3]`` = NED position, ``X[:, 3]`` = psi (unwrapped), ``X[:, 4]`` = airspeed v.
+    Subclasses set ``name``, ``nx``, ``DEFAULTS`` (parameter -> value; its order is the
+    order of :attr:`param_vector`) and :meth:`init_state`; a model with compiled laws sets
+    :attr:`kernels` = ``(fly, outputs)`` and ``_deriv_kernel`` (module docstring), from which
+    :meth:`derivatives`, :meth:`step`, :meth:`held_step`, :meth:`fly` and :meth:`outputs`
+    follow. A model without them (the JSBSim plant) overrides :meth:`step` and
+    :meth:`outputs`. Column layout common to all: ``X[:, 0:3]`` = NED position,
+    ``X[:, 3]`` = psi (unwrapped), ``X[:, 4]`` = airspeed v.
     """
 
     name = "base"
     nx = 5
     DEFAULTS: dict[str, float] = {}
+    #: ``(fly, outputs)``: the model's compiled kernels (module docstring), or None
+    kernels: tuple | None = None
+    _deriv_kernel = None      # the compiled ``deriv(X, U, p, out)`` (a staticmethod), or None
 
     def __init__(self, **params: float):
         unknown = sorted(set(params) - set(self.DEFAULTS))
@@ -74,8 +210,12 @@ class Airframe:
             if not np.isfinite(v):
                 raise ValueError(f"airframe {self.name!r}: parameter {k} = {v} is not finite")
         self._check()
-        for k, v in self.params.items():   # plain float attributes: no dict look-ups in _f
+        for k, v in self.params.items():   # plain float attributes
             setattr(self, "_" + k, v)
+        pv = np.array([self.params[k] for k in self.DEFAULTS], dtype=np.float64)
+        pv.setflags(write=False)
+        #: the parameters in the order of ``DEFAULTS``, as the compiled kernels take them
+        self.param_vector = pv
 
     def _check(self) -> None:
         p = self.params
@@ -96,41 +236,68 @@ class Airframe:
     def init_state(self, pos, psi, v) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def outputs(self, X: np.ndarray) -> dict:  # pragma: no cover - abstract
-        raise NotImplementedError
+    def outputs(self, X: np.ndarray) -> dict:
+        """pos (B, 3), psi (B,) wrapped to (-pi, pi], v, omega, phi (B,) from the compiled
+        ``outputs`` kernel; the values are columns of one fresh array (not views of X)."""
+        if self.kernels is None:  # pragma: no cover - abstract
+            raise NotImplementedError
+        X = _f64(X)
+        out = np.empty((7, X.shape[0])).T      # (B, 7), each column contiguous
+        self.kernels[1](X, out)
+        return {"pos": out[:, 0:3], "psi": out[:, 3], "v": out[:, 4], "omega": out[:, 5],
+                "phi": out[:, 6]}
 
     # --- helpers ------------------------------------------------------------------------
     def derivatives(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """dX/dt = f(X, U) (contract form); subclasses implement :meth:`_prepare`, :meth:`_f`."""
-        return self._f(X, self._prepare(U))
-
-    def _prepare(self, U: np.ndarray):
-        """Per-command work done once per step (U is held over an RK4 step)."""
-        return U
-
-    def _f(self, X: np.ndarray, P) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
+        """dX/dt = f(X, U) (contract form), from the compiled ``deriv`` kernel."""
+        if self._deriv_kernel is None:  # pragma: no cover - abstract
+            raise NotImplementedError
+        X = _f64(X)
+        out = np.empty_like(X)
+        self._deriv_kernel(X, _cmd_rows(U, X), self.param_vector, out)
+        return out
 
     def step(self, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
-        """One RK4 (``ode4``) step of the closed loop with U held over the step.
+        """One RK4 (``ode4``) step of the closed loop with U held over the step; a new array.
 
-        Identical to ``rk4_step(self.derivatives, X, U, dt)``; the command-only work
-        (saturations of U) is done once instead of four times.
+        The compiled ``fly`` kernel with nsteps = 1 on a copy of X: the same formula as
+        ``rk4_step(self.derivatives, X, U, dt)`` (simplant/integrators.py).
         """
-        return rk4_step(self._f, X, self._prepare(U), dt)
+        X = np.array(X, dtype=np.float64, order="C")
+        self.kernels[0](X, _cmd_rows(U, X), self.param_vector, float(dt), 1,
+                        np.empty((1, X.shape[0], 3)))
+        return X
 
     def held_step(self, U: np.ndarray, dt: float):
         """``X -> step(X, U, dt)`` for a command held over several plant steps.
 
-        The simulator flies one guidance command for guidance_dt / dt plant steps: the
-        command-only work (:meth:`_prepare`) is then done once per command instead of once
-        per step. Same arithmetic as :meth:`step`, so the same result bit for bit. A subclass
-        that overrides :meth:`step` (e.g. the JSBSim plant) is called through it.
+        The simulator flies one guidance command for guidance_dt / dt plant steps; U is
+        converted once. Same result as :meth:`step` bit for bit. A subclass that overrides
+        :meth:`step` (e.g. the JSBSim plant) is called through it.
         """
-        if type(self).step is not Airframe.step:
+        if self.kernels is None or type(self).step is not Airframe.step:
             return lambda X: self.step(X, U, dt)
-        f, P = self._f, self._prepare(U)
-        return lambda X: rk4_step(f, X, P, dt)
+        fly, p, U, dt = self.kernels[0], self.param_vector, _f64(U), float(dt)
+
+        def held(X):
+            X = np.array(X, dtype=np.float64, order="C")
+            fly(X, _cmd_rows(U, X), p, dt, 1, np.empty((1, X.shape[0], 3)))
+            return X
+        return held
+
+    def fly(self, X: np.ndarray, U: np.ndarray, dt: float, nsteps: int,
+            pos_out: np.ndarray) -> None:
+        """``nsteps`` plant steps of ``dt`` with U held, in place: X (B, nx) float64,
+        C-contiguous; after step s, ``pos_out[s] = X[:, 0:3]`` (pos_out (>= nsteps, B, 3)).
+
+        The compiled ``fly`` kernel; a model without kernels loops :meth:`step`.
+        """
+        if self.kernels is not None and type(self).step is Airframe.step:
+            self.kernels[0](X, _f64(U), self.param_vector, float(dt), int(nsteps), pos_out)
+            return
+        for s in range(int(nsteps)):
+            X[...] = self.step(X, U, dt)
+            pos_out[s] = X[:, 0:3]
 
     def turn_rate_limit(self, v) -> np.ndarray:
         """Largest steady turn rate the autopilot can fly at speed ``v`` (rad/s)."""
@@ -145,34 +312,6 @@ class Airframe:
         X[:, 4] = np.clip(np.broadcast_to(np.asarray(v, dtype=float), (B,)),
                           self.params["v_min"], self.params["v_max"])
         return X, B
-
-    @staticmethod
-    def _kinematics(dX: np.ndarray, psi, v, hdot) -> None:
-        """Flight-path kinematics without wind (Beard & McLain ch. 9, guidance models).
-
-        n' = v cos(gamma) cos(psi), e' = v cos(gamma) sin(psi), d' = -hdot with
-        sin(gamma) = hdot / v (heading = course: no wind, no sideslip).
-
-        Written into ``dX[:, 0:3]`` with ``out=`` (no temporaries for the products); the
-        transcendental functions keep contiguous outputs, as their SIMD loops may depend
-        on the layout.
-        """
-        vh = v * v
-        np.subtract(vh, hdot * hdot, out=vh)
-        np.maximum(vh, 0.0, out=vh)
-        np.sqrt(vh, out=vh)
-        np.multiply(vh, np.cos(psi), out=dX[:, 0])
-        np.multiply(vh, np.sin(psi), out=dX[:, 1])
-        np.negative(hdot, out=dX[:, 2])
-
-    def _altitude_hold(self, h, hdot, h_cmd):
-        """Second-order altitude hold (Beard & McLain ch. 9 altitude design model).
-
-        hdot_c = sat(k_h (h_c - h), +-hdot_max);  hddot = (hdot_c - hdot) / tau_h.
-        """
-        lim = self._hdot_max
-        hdot_c = np.minimum(np.maximum(self._k_h * (h_cmd - h), -lim), lim)
-        return (hdot_c - hdot) * (1.0 / self._tau_h)
 
 
 _REGISTRY: dict[str, str] = {

@@ -9,16 +9,25 @@ closed loop at guidance level (Beard & McLain 2012, ch. 9 design models):
   command to a bank command phi_c = sat(atan(v omega_c / g), +-phi_max),
   phi' = sat((phi_c - phi) / tau_phi, +-p_max), and psi' = g tan(phi) / v.
   Steady turn-rate limit: omega_max(v) = g tan(phi_max) / v.
-- altitude hold, second order with a climb-rate limit (:meth:`Airframe._altitude_hold`).
+- altitude hold, second order with a climb-rate limit (:func:`simplant.airframes.altitude_hold`).
 
 State X = [n, e, d, psi, v, phi, hdot] (nx = 7). Every default and its source (measured,
 published, or estimated and why) is in docs/airframes.md.
+
+The laws are compiled once (:mod:`agent.jit`): :func:`deriv_row` (one row, scalars) and the
+batched kernels :func:`fly`, :func:`deriv`, :func:`outputs` (simplant/airframes.py docstring);
+p is :attr:`YF22.param_vector`, the parameters in the order of ``YF22.DEFAULTS``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .airframes import G, Airframe, wrap_pi
+from agent.jit import njit
+
+from .airframes import G, Airframe, altitude_hold, deriv_rows, fly_rows, kinematics, sat, \
+    wrap_angle
 
 
 class YF22(Airframe):
@@ -57,59 +66,84 @@ class YF22(Airframe):
         X, _ = self._base_state(pos, psi, v)
         return X
 
-    def _prepare(self, U: np.ndarray):
-        """Per-command work: saturated v_c, omega_c / g, h_c, lag bounds, a scratch block.
-
-        The scratch ``C`` holds the three lag targets [v_c, phi_c, hdot_c]; its v_c column
-        is filled here once per command (it does not change between RK4 stages or plant
-        steps under a held command), the other two by every :meth:`_f` call.
-        """
-        if getattr(self, "_lag_consts", None) is None:
-            self._lag_consts = (
-                np.array([1.0 / self._tau_v, 1.0 / self._tau_phi, 1.0 / self._tau_h]),
-                np.array([self._a_min, -self._p_max, -np.inf]),
-                np.array([self._a_max, self._p_max, np.inf]))
-        v_c = np.minimum(np.maximum(U[:, 0], self._v_min), self._v_max)
-        w_c = np.minimum(np.maximum(U[:, 1], -self._omega_max), self._omega_max)
-        C = np.empty((U.shape[0], 3))
-        C[:, 0] = v_c
-        return w_c * (1.0 / G), U[:, 2], C, C[:, 1], C[:, 2]
-
-    def _f(self, X: np.ndarray, P) -> np.ndarray:
-        """dX/dt of the closed loop (module docstring equations).
-
-        The three first-order holds (airspeed, roll, climb rate) are evaluated as one block:
-        [v', phi', hddot] = sat(([v_c, phi_c, hdot_c] - [v, phi, hdot]) / tau, lo, hi).
-        """
-        w_g, h_c, C, phi_c, hdot_c = P
-        inv_tau, lo, hi = self._lag_consts
-        v, phi = X[:, 4], X[:, 5]
-        pm, hm = self._phi_max, self._hdot_max
-        a = np.arctan(v * w_g)                       # phi_c = sat(atan(v omega_c / g), +-phi_max)
-        np.maximum(a, -pm, out=a)
-        np.minimum(a, pm, out=phi_c)
-        b = h_c + X[:, 2]                            # hdot_c = sat(k_h (h_c - h), +-hdot_max)
-        np.multiply(self._k_h, b, out=b)
-        np.maximum(b, -hm, out=b)
-        np.minimum(b, hm, out=hdot_c)
-        dX = np.empty_like(X)
-        self._kinematics(dX, X[:, 3], v, X[:, 6])
-        r = np.tan(phi)                              # psi' = g tan(phi) / v
-        np.multiply(G, r, out=r)
-        np.divide(r, v, out=dX[:, 3])
-        lag = C - X[:, 4:7]
-        np.multiply(lag, inv_tau, out=lag)
-        np.maximum(lag, lo, out=lag)
-        np.minimum(lag, hi, out=dX[:, 4:7])
-        return dX
-
-    def outputs(self, X: np.ndarray) -> dict:
-        """pos (B,3), psi (B,) wrapped, v, omega = g tan(phi)/v, phi (all (B,))."""
-        v = X[:, 4]
-        return {"pos": X[:, 0:3], "psi": wrap_pi(X[:, 3]), "v": v,
-                "omega": G * np.tan(X[:, 5]) / v, "phi": X[:, 5]}
-
     def turn_rate_limit(self, v) -> np.ndarray:
         """omega_max(v) = min(g tan(phi_max) / v, omega_max) (coordinated turn)."""
         v = np.asarray(v, dtype=float)
         return np.minimum(G * np.tan(self.params["phi_max"]) / v, self.params["omega_max"])
+
+
+# --- compiled laws -------------------------------------------------------------------------
+#: the order of :attr:`YF22.param_vector`
+PARAMS = tuple(YF22.DEFAULTS)
+(V_MIN, V_MAX, OMEGA_MAX, TAU_V, A_MAX, A_MIN, TAU_PHI, PHI_MAX, P_MAX, K_H, HDOT_MAX,
+ TAU_H) = (PARAMS.index(k) for k in (
+    "v_min", "v_max", "omega_max", "tau_v", "a_max", "a_min", "tau_phi", "phi_max", "p_max",
+    "k_h", "hdot_max", "tau_h"))
+
+
+@njit
+def command(v_cmd, omega_cmd, alt_cmd, p):
+    """Per-command work of one row, done once per held command (not per RK4 stage):
+    (sat(v_c, v_min, v_max), sat(omega_c, +-omega_max) / g, h_c)."""
+    w_c = sat(omega_cmd, -p[OMEGA_MAX], p[OMEGA_MAX])
+    return sat(v_cmd, p[V_MIN], p[V_MAX]), w_c * (1.0 / G), alt_cmd
+
+
+@njit
+def deriv_row(x, c, p):
+    """dX/dt of one row of the closed loop (module docstring equations; Beard & McLain
+    2012, ch. 9 design models for guidance).
+
+    x = (n, e, d, psi, v, phi, hdot), c = :func:`command`'s (v_c, omega_c / g, h_c):
+
+    - phi_c = sat(atan(v omega_c / g), +-phi_max)                     turn-rate -> bank
+    - v' = sat((v_c - v) / tau_v, a_min, a_max)                       airspeed hold
+    - phi' = sat((phi_c - phi) / tau_phi, +-p_max)                    roll hold
+    - psi' = g tan(phi) / v                                           coordinated turn
+    - hdot' = (sat(k_h (h_c - h), +-hdot_max) - hdot) / tau_h         altitude hold
+    - n', e', d' from :func:`simplant.airframes.kinematics`.
+    """
+    d, psi, v, phi, hdot = x[2], x[3], x[4], x[5], x[6]
+    v_c, w_g, h_c = c
+    pm = p[PHI_MAX]
+    phi_c = sat(math.atan(v * w_g), -pm, pm)
+    dn, de, dd = kinematics(psi, v, hdot)
+    dpsi = (G * math.tan(phi)) / v
+    dv = sat((v_c - v) * (1.0 / p[TAU_V]), p[A_MIN], p[A_MAX])
+    dphi = sat((phi_c - phi) * (1.0 / p[TAU_PHI]), -p[P_MAX], p[P_MAX])
+    dhdot = altitude_hold(d, hdot, h_c, p[K_H], p[HDOT_MAX], p[TAU_H])
+    return dn, de, dd, dpsi, dv, dphi, dhdot
+
+
+@njit
+def fly(X, U, p, dt, nsteps, pos_out):
+    """In place: ``nsteps`` RK4 steps of ``dt`` of every row of X (B, 7) with U (B, 3) held;
+    ``pos_out[s, b, :]`` = X[b, 0:3] after step s (pos_out (>= nsteps, B, 3))."""
+    fly_rows(deriv_row, command, X, U, p, dt, nsteps, pos_out)
+
+
+@njit
+def deriv(X, U, p, out):
+    """out (B, 7) = dX/dt of every row."""
+    deriv_rows(deriv_row, command, X, U, p, out)
+
+
+@njit
+def outputs(X, out):
+    """out (B, 7) = [n, e, d, psi wrapped to (-pi, pi], v, omega = g tan(phi) / v, phi]."""
+    B = X.shape[0]
+    if X.shape[1] != 7 or out.shape[0] != B or out.shape[1] != 7:
+        raise ValueError("outputs: need X (B, 7) and out (B, 7)")
+    for b in range(B):
+        v, phi = X[b, 4], X[b, 5]
+        out[b, 0] = X[b, 0]
+        out[b, 1] = X[b, 1]
+        out[b, 2] = X[b, 2]
+        out[b, 3] = wrap_angle(X[b, 3])
+        out[b, 4] = v
+        out[b, 5] = (G * math.tan(phi)) / v
+        out[b, 6] = phi
+
+
+YF22.kernels = (fly, outputs)
+YF22._deriv_kernel = staticmethod(deriv)

@@ -8,16 +8,25 @@ lags, both saturated:
     n' = v cos(psi),  e' = v sin(psi)                      (level flight, no wind)
     v' = sat((sat(v_c, v_min, v_max) - v) / tau_v, +-a_max)
     omega' = (sat(omega_c, +-omega_max) - omega) / tau_w,  psi' = omega
-    altitude: second-order hold (:meth:`Airframe._altitude_hold`)
+    altitude: second-order hold (:func:`simplant.airframes.altitude_hold`)
 
 State X = [n, e, d, psi, v, omega, hdot] (nx = 7). The Sec. 5.4 reference spans 2..12 m/s.
 Which parameter values [61] used is not in the paper; ours are estimates (docs/airframes.md).
+
+The laws are compiled once (:mod:`agent.jit`): :func:`deriv_row` (one row, scalars) and the
+batched kernels :func:`fly`, :func:`deriv`, :func:`outputs` (simplant/airframes.py docstring);
+p is :attr:`Zhang.param_vector`, the parameters in the order of ``Zhang.DEFAULTS``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .airframes import G, Airframe, wrap_pi
+from agent.jit import njit
+
+from .airframes import G, Airframe, altitude_hold, deriv_rows, fly_rows, kinematics, sat, \
+    wrap_angle
 
 
 class Zhang(Airframe):
@@ -49,35 +58,74 @@ class Zhang(Airframe):
         X, _ = self._base_state(pos, psi, v)
         return X
 
-    def _prepare(self, U: np.ndarray):
-        """Saturated commands v_c, omega_c and the altitude command."""
-        v_c = np.minimum(np.maximum(U[:, 0], self._v_min), self._v_max)
-        w_c = np.minimum(np.maximum(U[:, 1], -self._omega_max), self._omega_max)
-        return v_c, w_c, U[:, 2]
-
-    def _f(self, X: np.ndarray, P) -> np.ndarray:
-        """dX/dt of the lagged unicycle (module docstring equations)."""
-        v_c, w_c, h_c = P
-        v, w, hdot = X[:, 4], X[:, 5], X[:, 6]
-        am = self._a_max
-        dX = np.empty_like(X)
-        self._kinematics(dX, X[:, 3], v, hdot)
-        dX[:, 3] = w
-        a = v_c - v
-        np.multiply(a, 1.0 / self._tau_v, out=a)
-        np.maximum(a, -am, out=a)
-        np.minimum(a, am, out=dX[:, 4])
-        a = w_c - w
-        np.multiply(a, 1.0 / self._tau_w, out=dX[:, 5])
-        dX[:, 6] = self._altitude_hold(-X[:, 2], hdot, h_c)
-        return dX
-
-    def outputs(self, X: np.ndarray) -> dict:
-        """pos, psi (wrapped), v, omega and the equivalent coordinated-turn bank angle."""
-        v, w = X[:, 4], X[:, 5]
-        return {"pos": X[:, 0:3], "psi": wrap_pi(X[:, 3]), "v": v, "omega": w,
-                "phi": np.arctan(v * w / G)}
-
     def turn_rate_limit(self, v) -> np.ndarray:
         """omega_max, independent of speed."""
         return np.full_like(np.asarray(v, dtype=float), self.params["omega_max"])
+
+
+# --- compiled laws -------------------------------------------------------------------------
+#: the order of :attr:`Zhang.param_vector`
+PARAMS = tuple(Zhang.DEFAULTS)
+V_MIN, V_MAX, OMEGA_MAX, TAU_V, A_MAX, TAU_W, K_H, HDOT_MAX, TAU_H = (PARAMS.index(k) for k in (
+    "v_min", "v_max", "omega_max", "tau_v", "a_max", "tau_w", "k_h", "hdot_max", "tau_h"))
+
+
+@njit
+def command(v_cmd, omega_cmd, alt_cmd, p):
+    """Saturated commands of one row, once per held command: (v_c, omega_c, h_c)."""
+    return (sat(v_cmd, p[V_MIN], p[V_MAX]), sat(omega_cmd, -p[OMEGA_MAX], p[OMEGA_MAX]),
+            alt_cmd)
+
+
+@njit
+def deriv_row(x, c, p):
+    """dX/dt of one row of the lagged unicycle (module docstring equations; altitude hold and
+    kinematics as the Beard & McLain 2012 ch. 9 design models).
+
+    x = (n, e, d, psi, v, omega, hdot), c = :func:`command`'s (v_c, omega_c, h_c):
+    v' = sat((v_c - v) / tau_v, +-a_max), omega' = (omega_c - omega) / tau_w, psi' = omega,
+    hdot' from :func:`simplant.airframes.altitude_hold`, n', e', d' from
+    :func:`simplant.airframes.kinematics`.
+    """
+    d, psi, v, w, hdot = x[2], x[3], x[4], x[5], x[6]
+    v_c, w_c, h_c = c
+    am = p[A_MAX]
+    dn, de, dd = kinematics(psi, v, hdot)
+    dv = sat((v_c - v) * (1.0 / p[TAU_V]), -am, am)
+    dw = (w_c - w) * (1.0 / p[TAU_W])
+    dhdot = altitude_hold(d, hdot, h_c, p[K_H], p[HDOT_MAX], p[TAU_H])
+    return dn, de, dd, w, dv, dw, dhdot
+
+
+@njit
+def fly(X, U, p, dt, nsteps, pos_out):
+    """In place: ``nsteps`` RK4 steps of ``dt`` of every row of X (B, 7) with U (B, 3) held;
+    ``pos_out[s, b, :]`` = X[b, 0:3] after step s (pos_out (>= nsteps, B, 3))."""
+    fly_rows(deriv_row, command, X, U, p, dt, nsteps, pos_out)
+
+
+@njit
+def deriv(X, U, p, out):
+    """out (B, 7) = dX/dt of every row."""
+    deriv_rows(deriv_row, command, X, U, p, out)
+
+
+@njit
+def outputs(X, out):
+    """out (B, 7) = [n, e, d, psi wrapped to (-pi, pi], v, omega, phi = atan(v omega / g)]."""
+    B = X.shape[0]
+    if X.shape[1] != 7 or out.shape[0] != B or out.shape[1] != 7:
+        raise ValueError("outputs: need X (B, 7) and out (B, 7)")
+    for b in range(B):
+        v, w = X[b, 4], X[b, 5]
+        out[b, 0] = X[b, 0]
+        out[b, 1] = X[b, 1]
+        out[b, 2] = X[b, 2]
+        out[b, 3] = wrap_angle(X[b, 3])
+        out[b, 4] = v
+        out[b, 5] = w
+        out[b, 6] = math.atan(v * w / G)
+
+
+Zhang.kernels = (fly, outputs)
+Zhang._deriv_kernel = staticmethod(deriv)

@@ -1,14 +1,25 @@
-"""simplant: RK4 order, airframe step responses against their documented parameters, sensors."""
+"""simplant: RK4 order, airframe step responses against their documented parameters, the
+compiled airframe kernels against the generic RK4 and against their own pure-Python run,
+sensors."""
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
-from simplant.airframes import G, make_airframe, wrap_pi
+from simplant.airframes import G, Airframe, make_airframe, wrap_pi
 from simplant.integrators import euler_step, integrate, rk4_step
 from simplant.sensors import RunStreams, Sensors
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def oscillator(X, U):
@@ -151,6 +162,234 @@ def test_jsbsim_plant_optional():
     H = fly(af, H[-1], np.array([[45.0, 0.1, 100.0]]), 20.0)
     assert af.outputs(H[-1])["omega"][0] == pytest.approx(0.1, rel=0.2)
     assert H[-1, 0, 4] == pytest.approx(45.0, abs=0.5)
+
+
+# ---- compiled kernels (simplant/airframes.py docstring) --------------------------------
+def mixed_flight(model):
+    """Four rows of one model in varied flight (turning, climbing, descending, fast, slow)
+    with commands that saturate some limits and not others."""
+    af = make_airframe(model)
+    v0 = 42.0 if model == "yf22" else 8.0
+    pos = np.array([[0.0, 0.0, -100.0], [50.0, -20.0, -120.0], [-30.0, 10.0, -80.0],
+                    [5.0, 5.0, -100.0]])
+    X = af.init_state(pos, np.array([0.3, 3.1, -2.9, 1.0]), np.array([v0, v0 + 4, v0 - 3, v0]))
+    X[:, 5] = [0.1, -0.2, 0.05, 0.0]     # bank (yf22) / turn rate (zhang)
+    X[:, 6] = [1.0, -0.5, 0.0, 0.3]      # climb rate
+    U = np.array([[v0 + 2.0, 0.05, 105.0],      # inside every limit
+                  [v0 + 30.0, 0.9, 200.0],      # speed, turn-rate, climb limits
+                  [0.0, -0.9, 20.0],            # v_min, left limit, descent limit
+                  [v0, 0.0, 100.0]])            # hold
+    return af, X, U
+
+
+@pytest.mark.parametrize("model", ["yf22", "zhang"])
+def test_compiled_fly_equals_steps_and_generic_rk4(model):
+    """``fly`` over n steps = n calls of ``step`` (bit for bit, with the positions after every
+    step) = the generic Python ``integrate(af.derivatives, ...)`` RK4 to 1e-12 relative."""
+    af, X0, U = mixed_flight(model)
+    n, dt = 300, 0.01
+    X = X0.copy()
+    pos = np.full((n + 5, 4, 3), np.nan)
+    assert af.fly(X, U, dt, n, pos) is None
+    Xs, ps = X0, []
+    for _ in range(n):
+        Xs = af.step(Xs, U, dt)
+        ps.append(Xs[:, 0:3])
+    assert np.array_equal(X, Xs)
+    assert np.array_equal(pos[:n], np.array(ps))
+    assert np.all(np.isnan(pos[n:]))                 # rows beyond nsteps untouched
+    ref = integrate(af.derivatives, X0, U, dt, n)
+    assert np.abs(X - ref).max() <= 1e-12 * np.abs(ref).max()
+    assert np.allclose(X, ref, rtol=1e-12, atol=1e-12)
+    assert not np.array_equal(X, X0)                 # it flew: 3 s at 8..45 m/s
+    assert np.abs(X[:, 0:2] - X0[:, 0:2]).max() > 20.0
+
+
+@pytest.mark.parametrize("model", ["yf22", "zhang"])
+def test_step_and_held_step_are_new_arrays_with_the_same_numbers(model):
+    af, X0, U = mixed_flight(model)
+    keep = X0.copy()
+    a = af.step(X0, U, 0.01)
+    f = af.held_step(U, 0.01)
+    b = f(X0)
+    assert np.array_equal(X0, keep)                  # neither modifies its input
+    assert a is not X0 and b is not X0 and np.array_equal(a, b)
+    for _ in range(20):
+        a, b = af.step(a, U, 0.01), f(b)
+    assert np.array_equal(a, b)
+    # a single command row is broadcast over the batch (as the numpy laws did)
+    one = af.step(X0, U[3:4], 0.01)
+    assert np.array_equal(one, af.step(X0, np.repeat(U[3:4], 4, axis=0), 0.01))
+
+
+@pytest.mark.parametrize("model", ["yf22", "zhang"])
+def test_batch_equals_its_rows_flown_one_by_one(model):
+    af, X0, U = mixed_flight(model)
+    X = X0.copy()
+    pos = np.empty((50, 4, 3))
+    af.fly(X, U, 0.01, 50, pos)
+    for b in range(4):
+        Xb, pb = X0[b:b + 1].copy(), np.empty((50, 1, 3))
+        af.fly(Xb, U[b:b + 1], 0.01, 50, pb)
+        assert np.array_equal(Xb[0], X[b]) and np.array_equal(pb[:, 0], pos[:, b])
+    y, y1 = af.outputs(X), af.outputs(X[1:2])
+    assert all(np.array_equal(np.asarray(y[k])[1:2], y1[k]) for k in y)
+
+
+def test_outputs_values_from_the_kernel():
+    af, X, _ = mixed_flight("yf22")
+    X[:, 3] = [0.3, 3.5, -7.0, 2 * math.pi]
+    y = af.outputs(X)
+    assert sorted(y) == ["omega", "phi", "pos", "psi", "v"]
+    assert np.array_equal(y["pos"], X[:, 0:3]) and np.array_equal(y["v"], X[:, 4])
+    assert np.array_equal(y["phi"], X[:, 5])
+    assert y["psi"] == pytest.approx([0.3, 3.5 - 2 * math.pi, -7.0 + 2 * math.pi, 0.0], abs=1e-15)
+    assert y["omega"] == pytest.approx(G * np.tan(X[:, 5]) / X[:, 4], rel=1e-15)
+    y["pos"][0, 0] = 1e9                              # a fresh array, not a view of X
+    assert X[0, 0] == 0.0
+    az, Z, _ = mixed_flight("zhang")
+    yz = az.outputs(Z)
+    assert np.array_equal(yz["omega"], Z[:, 5])
+    assert yz["phi"] == pytest.approx(np.arctan(Z[:, 4] * Z[:, 5] / G), rel=1e-15)
+    assert yz["phi"][1] == pytest.approx(math.atan(12.0 * -0.2 / G), rel=1e-15)
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e12, max_value=1e12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(psi=st.one_of(finite, st.sampled_from([math.pi, -math.pi, 3 * math.pi, 0.0, -0.0])),
+       rest=st.lists(st.floats(-1e3, 1e3), min_size=6, max_size=6),
+       model=st.sampled_from(["yf22", "zhang"]))
+@example(psi=math.nextafter(math.pi, 4.0), rest=[0.0, 0.0, -100.0, 42.0, 0.1, 0.0],
+         model="yf22")
+def test_outputs_psi_is_in_minus_pi_pi(psi, rest, model):
+    """For any finite state psi is wrapped into (-pi, pi], the same as ``wrap_pi``. The
+    formula pi - ((pi - a) mod 2 pi) alone gives -pi for a = the double after pi (the mod
+    rounds up to 2 pi): that value is mapped to +pi."""
+    af = make_airframe(model)
+    X = np.array([[rest[0], rest[1], rest[2], psi, rest[3], rest[4], rest[5]]])
+    out = af.outputs(X)["psi"][0]
+    assert -math.pi < out <= math.pi
+    assert out == wrap_pi(np.array([psi]))[0] == wrap_pi(psi)
+    if abs(psi) < 1e6:
+        assert math.isclose(math.cos(out), math.cos(psi), abs_tol=1e-9)
+        assert math.isclose(math.sin(out), math.sin(psi), abs_tol=1e-9)
+
+
+def test_wrap_pi_edge_after_pi():
+    a = math.nextafter(math.pi, 4.0)
+    assert np.pi - np.mod(np.pi - a, 2 * np.pi) == -math.pi     # the bare formula's edge
+    assert wrap_pi(a) == math.pi and wrap_pi(np.array([a, -math.pi]))[0] == math.pi
+
+
+_FLY_SCRIPT = """
+import json, numpy as np
+from simplant.airframes import make_airframe
+out = {}
+for m, v0 in (("yf22", 42.0), ("zhang", 8.0)):
+    af = make_airframe(m)
+    X = af.init_state(np.array([[0, 0, -100.0], [30, 5, -90]]), np.array([3.1, -2.0]),
+                      np.full(2, v0))
+    U = np.array([[v0 + 3, 0.2, 110.0], [v0 - 30, -0.9, 80.0]])
+    pos = np.empty((40, 2, 3))
+    for _ in range(5):
+        af.fly(X, U, 0.01, 40, pos)
+    y = af.outputs(X)
+    out[m] = [X.tolist(), pos.tolist(),
+              np.column_stack([np.reshape(y[k], (2, -1)) for k in sorted(y)]).tolist(),
+              af.derivatives(X, U).tolist()]
+from simplant import yf22
+out["compiled"] = hasattr(yf22.fly, "py_func")     # a numba dispatcher, not the plain function
+print(json.dumps(out))
+"""
+
+
+def _run_fly_script(**env):
+    r = subprocess.run([sys.executable, "-c", _FLY_SCRIPT], capture_output=True, text=True,
+                       cwd=ROOT, env={**os.environ, **env}, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def test_disable_jit_runs_the_same_source_to_the_same_numbers():
+    """NUMBA_DISABLE_JIT=1 runs the kernels as plain Python: same numbers to 1e-12."""
+    compiled = _run_fly_script()
+    python = _run_fly_script(NUMBA_DISABLE_JIT="1")
+    assert compiled["compiled"] and not python["compiled"]
+    for m in ("yf22", "zhang"):
+        for a, b in zip(compiled[m], python[m]):
+            a, b = np.array(a), np.array(b)
+            assert a.shape == b.shape
+            assert np.allclose(a, b, rtol=1e-12, atol=1e-12), (m, np.abs(a - b).max())
+        X = np.array(compiled[m][0])                             # flew 2 s
+        assert np.hypot(X[:, 0] - [0.0, 30.0], X[:, 1] - [0.0, 5.0]).min() > 10.0
+
+
+def test_kernels_are_cached_on_disk(tmp_path):
+    """Every kernel is cacheable (no 'dynamic globals': the higher-order helpers are inlined),
+    so a second process loads them instead of compiling."""
+    probe = ("import warnings, numpy as np\n"
+             "warnings.simplefilter('error', category=__import__('numba').NumbaWarning)\n"
+             "from simplant import yf22, zhang\n"
+             "from simplant.airframes import make_airframe\n"
+             "for m in ('yf22', 'zhang'):\n"
+             "    af = make_airframe(m)\n"
+             "    X = af.init_state(np.zeros((2, 3)), np.zeros(2), np.full(2, 10.0))\n"
+             "    U = np.tile([12.0, 0.1, 5.0], (2, 1))\n"
+             "    af.fly(X, U, 0.01, 2, np.empty((2, 2, 3))); af.outputs(X)\n"
+             "    af.derivatives(X, U)\n"
+             "print(sum(len(f.stats.cache_hits) for mod in (yf22, zhang)\n"
+             "          for f in (mod.fly, mod.outputs, mod.deriv)))\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    hits = []
+    for _ in range(2):
+        r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                           cwd=ROOT, env=env, timeout=300)
+        assert r.returncode == 0, r.stderr
+        hits.append(int(r.stdout.split()[-1]))
+    assert hits == [0, 6]
+
+
+def test_param_vector_and_kernel_contract():
+    af = make_airframe({"model": "yf22", "params": {"tau_v": 3.0}})
+    p = af.param_vector
+    assert p.dtype == np.float64 and p.ndim == 1 and not p.flags.writeable
+    assert list(p) == [af.params[k] for k in type(af).DEFAULTS]
+    assert p[list(af.DEFAULTS).index("tau_v")] == 3.0
+    fly, outputs = af.kernels
+    X = af.init_state(np.zeros((2, 3)), np.zeros(2), np.full(2, 40.0))
+    U = np.array([[40.0, 0.0, 0.0], [40.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="pos_out"):
+        fly(X, U, p, 0.01, 3, np.empty((2, 2, 3)))
+    with pytest.raises(ValueError, match="U"):
+        fly(X, U[:1], p, 0.01, 1, np.empty((1, 2, 3)))
+    with pytest.raises(ValueError, match="out"):
+        outputs(X, np.empty((3, 7)))
+    fly(X, U, p, 0.01, 0, np.empty((0, 2, 3)))        # nsteps = 0: nothing to do
+    assert np.array_equal(X, af.init_state(np.zeros((2, 3)), np.zeros(2), np.full(2, 40.0)))
+
+
+class _Stepper(Airframe):
+    """A plant without compiled kernels (like the JSBSim one): only ``step``."""
+
+    name = "stepper"
+    nx = 7
+    DEFAULTS = {"v_min": 1.0, "v_max": 2.0}
+
+    def step(self, X, U, dt):
+        Y = np.array(X, dtype=float)
+        Y[:, 0] += dt * U[:, 0]
+        return Y
+
+
+def test_fly_of_a_plant_without_kernels_loops_its_step():
+    af = _Stepper()
+    assert af.kernels is None and list(af.param_vector) == [1.0, 2.0]
+    X, pos = np.zeros((2, 7)), np.empty((3, 2, 3))
+    af.fly(X, np.array([[1.0, 0, 0], [2.0, 0, 0]]), 0.5, 3, pos)
+    assert list(X[:, 0]) == [1.5, 3.0] and list(pos[:, 1, 0]) == [1.0, 2.0, 3.0]
+    assert list(af.held_step(np.array([[1.0, 0, 0], [2.0, 0, 0]]), 0.5)(X)[:, 0]) == [2.0, 4.0]
 
 
 # ---- sensors ---------------------------------------------------------------------------
