@@ -5,12 +5,13 @@
 2. a batch of 101 such flights, the paper's sigma sweep 0..2 m (Sec. 5.3.1): wall time
    (target < 10 s on the 2-core machine), flown with ``--workers`` processes (default 2).
 
-Each figure is split into guidance core / plant (+ per-step metric rows) / the rest
-(sensors, network, recording).
+Wall times are whole ``simulate`` calls (reference precomputation, set-up and the results'
+assembly included); ``timing_s`` is the engine's own split of its loop.
 
-Baseline in the same process: ``--baseline REV`` (default: the commit before the speed work)
-also imports the simulator's own files (simplant/, tools/) as they were at REV -- the guidance
-core, scenarios and policies stay the current ones -- and flies the same workloads with it,
+Baseline in the same process: ``--baseline REV`` (default: the last commit of the numpy core,
+before the compiled one) also imports the simulator's own files (the guidance core in agent/,
+simplant/, tools/sim/) as they were at REV -- scenarios and policies stay the current ones --
+and flies the same workloads with it,
 one process, interleaved with the current code (``--repeat`` rounds; best of the rounds),
 so both see the same machine load; the ratios baseline / current are printed, on wall time
 and on CPU time (this process + its children; "expected wall" = own CPU + children's CPU /
@@ -41,13 +42,15 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-BASELINE_REV = "4ae4beb"      # before the speed work
-SWAPPED = ("simplant", "tools")   # packages imported from the baseline tree
+BASELINE_REV = "41ebacc"      # the numpy guidance core and engine, before the compiled ones
+SWAPPED = ("agent", "simplant", "tools")   # packages imported from the baseline tree
 # the simulator's own files (the ones the speed work changes); the rest of simplant/ and
 # tools/ is taken as it is now
-OWNED = ("simplant/integrators.py", "simplant/airframes.py", "simplant/yf22.py", "simplant/zhang.py",
+OWNED = ("agent/navigation.py", "agent/pid.py", "agent/policy_executor.py", "agent/integrator.py",
+         "agent/multiplexer.py", "agent/heuristic.py", "agent/guidance.py", "agent/jit.py",
+         "simplant/integrators.py", "simplant/airframes.py", "simplant/yf22.py", "simplant/zhang.py",
          "simplant/sensors.py", "tools/sim/engine.py", "tools/sim/network.py",
-         "tools/sim/guidance_api.py")
+         "tools/sim/guidance_api.py", "tools/sim/loop.py")
 
 
 def _swapped(name: str) -> bool:
@@ -79,7 +82,6 @@ class BaselineEngine:
             else:                                   # added after rev
                 (self.dir / rel).unlink(missing_ok=True)
         self.changed = changed
-        import agent.guidance  # noqa: F401  (shared by both; import it from the working tree)
         mine = self._take()
         sys.path.insert(0, str(self.dir))
         try:
@@ -112,16 +114,18 @@ class BaselineEngine:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
-def _run(simulate, scenario, method, duration, runs, guidance_impl, workers):
-    """Fly the workload; also record the CPU seconds it took (this process + its children)."""
+def _run(simulate, scenario, method, duration, runs, workers):
+    """Fly the workload; record its wall time (the whole call) and the CPU seconds it took
+    (this process + its children)."""
     sig = np.linspace(0.0, 2.0, runs) if runs > 1 else 0.0
-    kw = dict(method=method, runs=runs, sigma_pos=sig, duration=duration, record_dt=1.0,
-              guidance_impl=guidance_impl)
+    kw = dict(method=method, runs=runs, sigma_pos=sig, duration=duration, record_dt=1.0)
     if workers > 1:
         kw["workers"] = workers
     c0 = time.process_time()
     k0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    w0 = time.perf_counter()
     r = simulate(scenario, **kw)
+    r.wall_s = time.perf_counter() - w0
     k1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     r.bench_cpu = (time.process_time() - c0,
                    (k1.ru_utime + k1.ru_stime) - (k0.ru_utime + k0.ru_stime), max(1, workers))
@@ -151,12 +155,11 @@ def _same(a, b) -> bool:
         all(np.array_equal(a.rec[k], b.rec[k]) for k in a.rec)
 
 
-def bench(scenario: str, method: str, duration: float, runs: int, guidance_impl=None,
-          workers: int = 1) -> dict:
+def bench(scenario: str, method: str, duration: float, runs: int, workers: int = 1) -> dict:
     """One measurement with the current simulator (kept for callers of the old bench)."""
     from tools.sim.engine import simulate
 
-    return _summary(_run(simulate, scenario, method, duration, runs, guidance_impl, workers), duration)
+    return _summary(_run(simulate, scenario, method, duration, runs, workers), duration)
 
 
 def main(argv=None) -> int:
@@ -170,9 +173,7 @@ def main(argv=None) -> int:
     p.add_argument("--baseline", default=BASELINE_REV,
                    help=f"git revision to compare with in this process (default {BASELINE_REV}); 'none' to skip")
     p.add_argument("--repeat", type=int, default=1, help="interleaved rounds; best of them is reported")
-    p.add_argument("--stub", action="store_true", help="stand-in guidance (engine + plant only)")
     a = p.parse_args(argv)
-    impl = "stub" if a.stub else None
     from tools.sim.engine import simulate
 
     base = None if a.baseline.lower() == "none" else BaselineEngine(a.baseline)
@@ -180,13 +181,13 @@ def main(argv=None) -> int:
     same = {}
     try:
         for who in ((base.simulate, simulate) if base else (simulate,)):   # warm-up: imports, policy
-            _run(who, a.scenario, a.method, 1.0, 2, impl, 1)
+            _run(who, a.scenario, a.method, 1.0, 2, 1)
         for _ in range(max(1, a.repeat)):
             for what, runs in (("single", 1), ("batch", a.runs)):
                 for who in (("baseline", "current") if base else ("current",)):
                     sim = base.simulate if who == "baseline" else simulate
                     w = a.workers if (who == "current" and runs > 1) else 1
-                    r = _run(sim, a.scenario, a.method, a.duration, runs, impl, w)
+                    r = _run(sim, a.scenario, a.method, a.duration, runs, w)
                     key = (what, who)
                     if key not in best or r.wall_s < best[key][0].wall_s:
                         best[key] = (r, w)
@@ -195,8 +196,7 @@ def main(argv=None) -> int:
     finally:
         if base:
             base.close()
-    doc = {"scenario": a.scenario, "method": a.method,
-           "guidance": "stub" if a.stub else "agent.guidance", "repeat": a.repeat}
+    doc = {"scenario": a.scenario, "method": a.method, "repeat": a.repeat}
     for (what, who), (r, w) in best.items():
         s = _summary(r, a.duration)
         s["workers"] = w

@@ -1,11 +1,11 @@
 """Regression harness for the simulator's speed work: results must not change.
 
-The reference is what the simulator computed *before* the speed work (commit ``BASE``) with
-the guidance core, scenarios and policies of the current tree: the files the speed work owns
-(``OWNED``) are taken from ``BASE`` and overlaid on a copy of the current tree, and the cases
-are flown there in child processes. So a concurrent change to agent/*.py or a scenario
-changes reference and candidate alike (the reference cache is keyed by a hash of the
-non-owned files and regenerated when they change).
+The reference is what the simulator computed with the numpy guidance core and engine
+(commit ``BASE``, before the compiled core of agent/jit.py) with the scenarios and policies of
+the current tree: the files the compiled core rewrote (``OWNED``) are taken from ``BASE`` and
+overlaid on a copy of the current tree, and the cases are flown there in child processes. So
+a concurrent change to another file or a scenario changes reference and candidate alike (the
+reference cache is keyed by a hash of the non-owned files and regenerated when they change).
 
     OMP_NUM_THREADS=1 python bench/regress_sim.py            # check (records the reference first if needed)
     OMP_NUM_THREADS=1 python bench/regress_sim.py --quick    # only the short extra cases
@@ -29,11 +29,13 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-BASE = "4ae4beb"
-OWNED = ["simplant/integrators.py", "simplant/airframes.py", "simplant/yf22.py", "simplant/zhang.py",
+BASE = "41ebacc"
+OWNED = ["agent/navigation.py", "agent/pid.py", "agent/policy_executor.py", "agent/integrator.py",
+         "agent/multiplexer.py", "agent/heuristic.py", "agent/guidance.py", "agent/reference.py",
+         "simplant/integrators.py", "simplant/airframes.py", "simplant/yf22.py", "simplant/zhang.py",
          "simplant/sensors.py", "tools/sim/engine.py", "tools/sim/network.py",
          "tools/sim/guidance_api.py"]
-NEW: list[str] = []                       # files the speed work added (absent at BASE)
+NEW = ["agent/jit.py", "tools/sim/loop.py"]   # files the compiled core added (absent at BASE)
 CACHE = Path(os.environ.get("SIM_REGRESS_CACHE", "/tmp/sim_regress"))
 
 # (name, scenario, kwargs for simulate, overrides)
@@ -133,7 +135,6 @@ def _record_child(args) -> None:
     assert str(Path(eng.__file__).resolve()).startswith(str(Path(args.tree).resolve())), eng.__file__
     for n in names.split(","):
         name, scenario, kw, over = cases[n]
-        kw = {k: v for k, v in kw.items() if k != "workers"}     # BASE had no workers
         np.savez(outdir / f"{n}.npz", **_run_case((name, scenario, kw, over)))
 
 

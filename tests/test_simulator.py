@@ -43,30 +43,28 @@ def same(a, b):
 
 def test_same_seed_same_result_and_seed_matters():
     scn = quick(duration=2.0)
-    a = simulate(scn, seed=3, sigma_pos=1.0, guidance_impl="stub")
-    b = simulate(scn, seed=3, sigma_pos=1.0, guidance_impl="stub")
-    c = simulate(scn, seed=4, sigma_pos=1.0, guidance_impl="stub")
+    a = simulate(scn, seed=3, sigma_pos=1.0, method="pid")
+    b = simulate(scn, seed=3, sigma_pos=1.0, method="pid")
+    c = simulate(scn, seed=4, sigma_pos=1.0, method="pid")
     assert same(a, b)
     assert not np.array_equal(a.e, c.e)
 
 
-@pytest.mark.parametrize("impl", ["stub", None])
-def test_batch_equals_runs_one_by_one(impl):
-    if impl is None:
-        pytest.importorskip("agent.guidance")
+@pytest.mark.parametrize("method", ["pid", "hybrid"])
+def test_batch_equals_runs_one_by_one(method):
     scn = quick(duration=3.0, **{"network.loss": 0.2})
     sig = [0.0, 0.7, 1.5]
-    batch = simulate(scn, runs=3, seed=11, sigma_pos=sig, guidance_impl=impl)
+    batch = simulate(scn, runs=3, seed=11, sigma_pos=sig, method=method)
     assert batch.e.shape[0] == 3
     for r in range(3):
-        one = simulate(scn, runs=1, seed=11, first_run=r, sigma_pos=sig[r], guidance_impl=impl)
+        one = simulate(scn, runs=1, seed=11, first_run=r, sigma_pos=sig[r], method=method)
         for f in FIELDS:
             assert np.array_equal(getattr(one, f)[0], getattr(batch, f)[r]), (r, f)
     assert not np.array_equal(batch.e[1], batch.e[2])
 
 
 def test_noise_free_runs_are_identical_and_noise_moves_estimates():
-    r = simulate(quick(duration=2.0), runs=2, seed=0, sigma_pos=[0.0, 2.0], guidance_impl="stub")
+    r = simulate(quick(duration=2.0), runs=2, seed=0, sigma_pos=[0.0, 2.0], method="pid")
     err = r.rec["pos_hat"] - r.rec["pos"]
     assert np.all(err[0] == 0)
     # pos_hat is recorded at the fix: its error is the noise, sigma = 2 m per axis
@@ -75,13 +73,13 @@ def test_noise_free_runs_are_identical_and_noise_moves_estimates():
 
 def test_network_range_loss_and_delay():
     # out of range (r_c = 16 m; in formation the agents are 21-28 m apart): nobody heard
-    r = simulate(quick(**{"formation.r_c": 16.0}), duration=0.5, guidance_impl="stub")
+    r = simulate(quick(**{"formation.r_c": 16.0}), duration=0.5, method="pid")
     assert np.all(r.z[0] == 7)
     # total loss: z = 7 throughout
-    r = simulate(quick(**{"network.loss": 1.0}), duration=0.5, guidance_impl="stub")
+    r = simulate(quick(**{"network.loss": 1.0}), duration=0.5, method="pid")
     assert np.all(r.z[0] == 7)
     # 50 ms delay at 20 ms steps: first packets seen at step ceil(2.5) = 3
-    r = simulate(quick(**{"network.delay": 0.05}), duration=0.5, guidance_impl="stub")
+    r = simulate(quick(**{"network.delay": 0.05}), duration=0.5, method="pid")
     assert np.all(r.z[0, :3] == 7) and np.all(r.z[0, 3:] != 7)
 
 

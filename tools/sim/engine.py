@@ -37,6 +37,7 @@ from simplant.sensors import RunStreams, Sensors
 
 from . import guidance_api
 from .metrics import MetricParams, pair_distances, pairs, summarize
+from .loop import MODELS, fly_chunk
 from .network import PeerNetwork
 
 _CHUNK = 256   # guidance steps per chunk of precomputed inputs / deferred error rows
@@ -126,25 +127,23 @@ def prepare_scenario(scenario, method=None, duration=None) -> Scenario:
 def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
              sigma_pos=None, sigma_psi=None, duration: float | None = None,
              first_run: int = 0, record_dt: float = 0.1, policy=None,
-             progress: bool = False, guidance_impl=None, workers: int = 1) -> SimResult:
+             progress: bool = False, workers: int = 1) -> SimResult:
     """Fly ``runs`` independent runs of ``scenario`` (name, path or Scenario) in one batch.
 
     ``sigma_pos`` / ``sigma_psi`` (scalar or one per run) override the scenario's sensors;
     ``record_dt`` (a multiple of guidance_dt) decimates the figure channels; ``policy`` is
-    passed to the guidance (default: the scenario's policy file); ``guidance_impl="stub"``
-    flies :class:`tools.sim.guidance_api.StubGuidance` instead of ``agent.guidance``.
-    ``workers > 1`` splits the runs into that many contiguous chunks flown in child processes
-    (:func:`simulate_parallel`); the result is the same, bit for bit, as ``workers=1``
-    (a ``guidance_impl`` module object, which cannot be sent to a child, flies in-process).
+    passed to the guidance (default: the scenario's policy file). ``workers > 1`` splits the
+    runs into that many contiguous chunks flown in child processes (:func:`simulate_parallel`);
+    the result is the same, bit for bit, as ``workers=1``.
     """
     scn = prepare_scenario(scenario, method, duration)
     R, N = int(runs), scn.n_agents
     if R < 1:
         raise ValueError(f"runs = {runs} must be >= 1")
-    if int(workers) > 1 and R > 1 and (guidance_impl is None or isinstance(guidance_impl, str)):
+    if int(workers) > 1 and R > 1:
         return simulate_parallel(scn, runs=R, seed=seed, sigma_pos=sigma_pos, sigma_psi=sigma_psi,
                                  first_run=first_run, record_dt=record_dt, policy=policy,
-                                 guidance_impl=guidance_impl, workers=int(workers))
+                                 workers=int(workers))
     B, dt, gdt = R * N, scn.dt, scn.guidance_dt
     ratio = int(round(gdt / dt))
     nsteps = int(round(scn.duration / dt))
@@ -161,7 +160,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
 
     af = make_airframe(scn.airframe)
     fl = scn.fleet
-    X = af.init_state(np.tile(fl.positions, (R, 1)), np.tile(fl.headings, R), np.tile(fl.speeds, R))
+    X = np.ascontiguousarray(af.init_state(np.tile(fl.positions, (R, 1)), np.tile(fl.headings, R),
+                                           np.tile(fl.speeds, R)), dtype=float)
     seqs = [s.spawn(2) for s in run_seeds(seed, R, first_run)]
     sens_rng = RunStreams([np.random.default_rng(s[0]) for s in seqs], N)
     net_rng = RunStreams([np.random.default_rng(s[1]) for s in seqs], N)
@@ -170,12 +170,12 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                       filter_tau=sn.filter_tau, sigma_vel=sn.sigma_vel)
     nw = scn.network
     net = PeerNetwork(R, N, fm.r_c, gdt, nw.loss, nw.delay, nw.stale_after, net_rng)
-    gd = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy, guidance_impl)
+    gd = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy)
 
     P = len(pairs(N))
     T = nsteps + 1
     n_rec = -(-n_g // rec_every)
-    # time-major buffers (one row per step: a single write per step), transposed at the end
+    # time-major buffers (one row per step), transposed at the end
     e_tm = np.empty((T, R, N), np.float32)
     d_tm = np.empty((T, R, P), np.float32)
     z_tm = np.empty((n_g, B), np.int8)
@@ -183,96 +183,90 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     ed_tm = np.empty((n_g, B), np.float32)
     act_tm = np.empty((n_g, B), np.int8)
     mode_tm = np.full((n_g, B), -1, np.int8)
-    rec_tm = {k: np.empty((n_rec, B, 3) if k in ("pos", "pos_hat") else (n_rec, B), np.float32)
-              for k in REC_KEYS}
+    rec3 = np.empty((n_rec, B, 2, 3), np.float32)                   # pos, pos_hat
+    rec1 = np.empty((n_rec, B, len(REC_KEYS) - 2), np.float32)      # the scalar channels
     ii, jj = np.triu_indices(N, k=1)
 
     # true positions of every plant step since the last flush; e and d are computed from
-    # them a chunk at a time (same element-wise arithmetic as one step at a time)
+    # them a chunk at a time (element-wise, as one step at a time)
     chunk = _CHUNK
     pos_buf = np.empty((chunk * ratio + 1, B, 3))
-    n_buf = 0
     i_buf = 0                                                        # plant index of pos_buf[0]
 
-    def flush():
-        nonlocal n_buf, i_buf
+    def flush(n_buf):
+        nonlocal i_buf
         if n_buf:
-            p = pos_buf[:n_buf].reshape(n_buf, R, N, 3)
-            dx = x_bar[i_buf:i_buf + n_buf, None] - p[..., :2]
+            q = pos_buf[:n_buf].reshape(n_buf, R, N, 3)
+            dx = x_bar[i_buf:i_buf + n_buf, None] - q[..., :2]
             e_tm[i_buf:i_buf + n_buf] = np.hypot(dx[..., 0], dx[..., 1])
-            dd = p[:, :, ii] - p[:, :, jj]
+            dd = q[:, :, ii] - q[:, :, jj]
             d_tm[i_buf:i_buf + n_buf] = np.sqrt(np.einsum("trpk,trpk->trp", dd, dd))
             i_buf += n_buf
-            n_buf = 0
 
-    held = None
-    clock = time.perf_counter
-    t_guid = t_plant = 0.0
+    model = MODELS.index(af.name) if af.kernels is not None and af.name in MODELS else -1
+    p = np.asarray(getattr(af, "param_vector", np.zeros(1)), dtype=float)
+    y = np.zeros((B, 7))
+    U = np.zeros((B, 3))
+    s_sp, s_sh, s_sv = sensors.row_sigmas(B)
+    s_clock = np.zeros(6)
+    pos_hat, psi_hat, pos_true = np.zeros((B, 3)), np.zeros(B), np.zeros((B, 3))
+    counts = np.zeros(2, np.int64)
+    used = np.zeros(2, np.int64)
+    ks, (flat, offsets, n_obs, horizon, acc) = gd.kernel_state(), gd.policy_arrays()
+    ref_rows = tuple(np.ascontiguousarray(a, dtype=float) for a in (ref.pos, ref.psi, ref.v, ref.omega))
+    f_rows = np.ascontiguousarray(f_t, dtype=float)
+    d_scratch = np.empty((B, max(N - 1, 0)))
+    out_f, out_i = np.zeros((B, 5)), np.zeros((B, 4), np.int64)
+    s_noisy, s_width = sensors.noisy, sensors.width
+    s_rate = 0.0 if sensors.rate is None else float(sensors.rate)
+
     wall0 = time.perf_counter()
     pos_buf[0] = X[:, 0:3]
     n_buf = 1
-    gstep = gd.step_batched if gd.batched else None
-    # the reference and the formation offsets per guidance step, B rows each, a chunk at a
-    # time (every row is handed to the guidance once and never reused)
-    ref_rows = None
-    it = range(n_g)
+    bar = None
     if progress:
         from tqdm import tqdm
-        it = tqdm(it, desc=f"{scn.name} x{R}", unit="step", mininterval=1.0)
-    for k in it:
-        i0 = k * ratio
-        tk = t[i0]
-        jc = k % chunk
-        if jc == 0:
-            gi = np.arange(k, min(k + chunk, n_g)) * ratio
-            if gstep is not None:
-                ref_rows = (np.broadcast_to(ref.pos[gi][:, None, :], (gi.size, B, 3)),
-                            np.repeat(ref.psi[gi][:, None], B, axis=1),
-                            np.repeat(ref.v[gi][:, None], B, axis=1),
-                            np.repeat(ref.omega[gi][:, None], B, axis=1))
-            f_rows = np.tile(f_t[gi], (1, R, 1))
-        y = af.outputs(X)
-        pos_hat, psi_hat, held = sensors.measure(sens_rng, tk, y["pos"], y["psi"], held)
-        net.deliver(k)
-        peer_pos, peer_valid = net.view(tk)
-        c0 = clock()
-        if gstep is not None:
-            out = gstep(tk, pos_hat, psi_hat, peer_pos, peer_valid, ref_rows[0][jc], ref_rows[1][jc],
-                        ref_rows[2][jc], ref_rows[3][jc], f_rows[jc])
-        else:
-            out = gd.step(tk, pos_hat, psi_hat, peer_pos, peer_valid, ref.pos[i0], ref.psi[i0],
-                          ref.v[i0], ref.omega[i0], f_rows[jc])
-        c1 = clock()
-        t_guid += c1 - c0
-        net.send(k, tk, pos_hat, y["pos"])
-        z_tm[k] = out.z
-        s_tm[k] = out.s_s
-        ed_tm[k] = out.e_d
-        a = getattr(out, "action", None)
-        act_tm[k] = -1 if a is None else a
-        md = getattr(out, "mode", None)
-        if md is not None:
-            mode_tm[k] = md
-        if k % rec_every == 0:
-            j = k // rec_every
-            for key, val in (("pos", y["pos"]), ("pos_hat", pos_hat), ("psi", y["psi"]),
-                             ("psi_hat", psi_hat), ("v", y["v"]), ("omega", y["omega"]),
-                             ("phi", y["phi"]), ("v_cmd", out.v_cmd),
-                             ("omega_cmd", out.omega_cmd), ("alt_cmd", out.alt_cmd),
-                             ("e_psi", out.e_psi)):
-                rec_tm[key][j] = val
-        c0 = clock()
-        fly = af.held_step(np.array([out.v_cmd, out.omega_cmd, out.alt_cmd], dtype=float).T, dt)
-        for s in range(min(ratio, nsteps - i0)):
-            X = fly(X)
-            pos_buf[n_buf] = X[:, 0:3]
-            n_buf += 1
-        if n_buf > chunk * ratio - ratio:
-            flush()
-        t_plant += clock() - c0
-    c0 = clock()
-    flush()
-    t_plant += clock() - c0
+        bar = tqdm(total=n_g, desc=f"{scn.name} x{R}", unit="step", mininterval=1.0)
+    k = 0
+    while k < n_g:
+        k_end = min(k + chunk, n_g) if model >= 0 else k + 1
+        if model < 0:
+            yd = af.outputs(X)
+            for c, key in enumerate(("pos", "psi", "v", "omega", "phi")):
+                if key == "pos":
+                    y[:, 0:3] = yd[key]
+                else:
+                    y[:, 2 + c] = yd[key]
+        s_noise = sens_rng.window("normal", s_width, k_end - k) if s_noisy else np.zeros((R, 1, 1))
+        net_u = net.uniforms(k_end - k)
+        n_buf, k_next = fly_chunk(
+            k, k_end, ratio, nsteps, t, dt, gdt, N, model, X, p, y, U, pos_buf, n_buf,
+            s_noise, s_noisy, s_width, s_sp, s_sh, s_sv, sensors.filtered, sensors.filter_tau, s_rate, s_clock,
+            pos_hat, psi_hat, pos_true,
+            net.lag, net.q_pos, net.q_mask, net.q_t, net.q_due, net.peers, net.pos, net.stamp, net.valid,
+            net.r_c, net.loss, net.stale_after, net_u, counts,
+            gd.params.vector, flat, offsets, n_obs, horizon, acc, *ks.arrays(), *ref_rows, f_rows,
+            d_scratch, out_f, out_i,
+            z_tm, s_tm, ed_tm, act_tm, mode_tm, rec_every, rec3, rec1, used)
+        if s_noisy:
+            sens_rng.advance("normal", s_width, int(used[0]))
+        if used[1]:
+            net_rng.advance("uniform", N - 1, int(used[1]))
+        if k_next < 0:
+            raise ValueError(f"method {scn.guidance.method!r} needs a policy, got None")
+        if model < 0:                                # a plant without compiled kernels
+            i0 = k * ratio
+            ns = min(ratio, nsteps - i0)
+            af.fly(X, U.copy(), dt, ns, pos_buf[n_buf:n_buf + ns])
+            n_buf += ns
+        if model >= 0 or n_buf > chunk * ratio - ratio or k_next >= n_g:
+            flush(n_buf)
+            n_buf = 0
+        if bar is not None:
+            bar.update(k_next - k)
+        k = k_next
+    if bar is not None:
+        bar.close()
     wall = time.perf_counter() - wall0
 
     def runs_first(a, split=True):
@@ -284,14 +278,16 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     e, d = runs_first(e_tm, False), runs_first(d_tm, False)
     del e_tm, d_tm
     z, s_s, e_d, act, mode = (runs_first(a) for a in (z_tm, s_tm, ed_tm, act_tm, mode_tm))
-    rec = {k: runs_first(v) for k, v in rec_tm.items()}
+    rec = {"pos": runs_first(rec3[:, :, 0]), "pos_hat": runs_first(rec3[:, :, 1])}
+    for c, key in enumerate(REC_KEYS[2:]):
+        rec[key] = runs_first(rec1[:, :, c])
     ridx = np.arange(n_rec) * rec_every * ratio
+    net.sent, net.delivered = int(counts[0]), int(counts[1])
     return SimResult(scenario=scn, method=scn.guidance.method, seed=int(seed), first_run=first_run,
                      sigma_pos=sp, t=t, e=e, d=d, gt=t[np.arange(n_g) * ratio], z=z, s_s=s_s,
-                     e_d=e_d, action=act, mode=None if np.all(mode == -1) else mode, rt=t[ridx], rec=rec, ref_pos=ref.pos[ridx],
+                     e_d=e_d, action=act, mode=mode, rt=t[ridx], rec=rec, ref_pos=ref.pos[ridx],
                      ref_psi=ref.psi[ridx], x_bar=x_bar[ridx], wall_s=wall,
-                     timing={"guidance": t_guid, "plant": t_plant,
-                             "sensors_network_rec": wall - t_guid - t_plant},
+                     timing={"loop": wall},
                      net_stats={"sent": net.sent, "delivered": net.delivered})
 
 
