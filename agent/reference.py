@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from .jit import njit
 from .navigation import wrap_angle
 
 
@@ -22,33 +23,49 @@ class ReferenceState:
     psi: np.ndarray   # (B,) wrapped to (-pi, pi]
 
 
-def _deriv(psi, v, w):
-    """Unicycle right-hand side (Sec. 2: "the same dynamics as the UAVs")."""
-    return v * np.cos(psi), v * np.sin(psi), w
+@njit
+def unicycle_rk4(n, e, p, dt, v0, vm, v1, w0, wm, w1):
+    """One RK4 (ode4) step of the unicycle ``n' = v cos psi, e' = v sin psi, psi' = omega``
+    (Sec. 2 reference model) with the inputs at ``t``, ``t + dt/2`` and ``t + dt``; returns
+    ``(n, e, psi)`` (psi unwrapped)."""
+    p2 = p + 0.5 * dt * w0
+    p3 = p + 0.5 * dt * wm
+    p4 = p + dt * wm
+    n = n + dt / 6.0 * (v0 * math.cos(p) + 2 * vm * math.cos(p2) + 2 * vm * math.cos(p3) + v1 * math.cos(p4))
+    e = e + dt / 6.0 * (v0 * math.sin(p) + 2 * vm * math.sin(p2) + 2 * vm * math.sin(p3) + v1 * math.sin(p4))
+    return n, e, p + dt / 6.0 * (w0 + 4 * wm + w1)
+
+
+@njit
+def _steps(n, e, p, h, vs, ws, ends, pos, psi):
+    """:func:`unicycle_rk4` over the sub-steps ``h``; the state after sub-step ``ends[k-1] - 1``
+    goes to row k of ``pos``/``psi``."""
+    k = 1
+    for j in range(h.size):
+        n, e, p = unicycle_rk4(n, e, p, h[j], vs[j, 0], vs[j, 1], vs[j, 2], ws[j, 0], ws[j, 1], ws[j, 2])
+        if j + 1 == ends[k - 1]:
+            pos[k, 0], pos[k, 1], psi[k] = n, e, p
+            k += 1
 
 
 def reference_step(state: ReferenceState, v, w, dt: float, v_mid=None, w_mid=None,
                    v_end=None, w_end=None) -> ReferenceState:
-    """One RK4 step of the unicycle (Sec. 2 reference model).
+    """One :func:`unicycle_rk4` step of every row (Sec. 2 reference model).
 
     ``v, w`` are the inputs at the start of the step; ``*_mid`` / ``*_end`` the inputs at
     ``t + dt/2`` and ``t + dt`` (default: held at the start values).
     """
-    v0, w0 = np.asarray(v, float), np.asarray(w, float)
-    vm = v0 if v_mid is None else np.asarray(v_mid, float)
-    wm = w0 if w_mid is None else np.asarray(w_mid, float)
-    v1 = v0 if v_end is None else np.asarray(v_end, float)
-    w1 = w0 if w_end is None else np.asarray(w_end, float)
-    p0 = state.psi
-    k1 = _deriv(p0, v0, w0)
-    k2 = _deriv(p0 + 0.5 * dt * k1[2], vm, wm)
-    k3 = _deriv(p0 + 0.5 * dt * k2[2], vm, wm)
-    k4 = _deriv(p0 + dt * k3[2], v1, w1)
-    inc = [dt / 6.0 * (a + 2 * b + 2 * c + d) for a, b, c, d in zip(k1, k2, k3, k4)]
-    pos = state.pos.copy()
-    pos[:, 0] += inc[0]
-    pos[:, 1] += inc[1]
-    return ReferenceState(pos=pos, psi=wrap_angle(p0 + inc[2]))
+    B = state.pos.shape[0]
+    rows = lambda a, d: np.broadcast_to(np.asarray(d if a is None else a, float), (B,))
+    v0, w0 = rows(v, v), rows(w, w)
+    vm, wm = rows(v_mid, v0), rows(w_mid, w0)
+    v1, w1 = rows(v_end, v0), rows(w_end, w0)
+    pos = state.pos.astype(float, copy=True)
+    p = np.empty(B)
+    for b in range(B):
+        pos[b, 0], pos[b, 1], p[b] = unicycle_rk4(pos[b, 0], pos[b, 1], float(state.psi[b]), float(dt), v0[b], vm[b],
+                                                  v1[b], w0[b], wm[b], w1[b])
+    return ReferenceState(pos=pos, psi=wrap_angle(p))
 
 
 @dataclass
@@ -74,22 +91,11 @@ def reference_trajectory(scn, t_grid) -> ReferenceTrajectory:
     ta = np.repeat(t[:-1], nsub) + within * h
     stage_t = np.stack([ta, ta + h / 2, ta + h], axis=1)
     vs, ws = ref.v_r(stage_t), ref.omega_r(stage_t)
-    n_, e_, p_ = float(ref.pos0[0]), float(ref.pos0[1]), float(ref.psi0)
     pos = np.empty((t.size, 3))
     psi = np.empty(t.size)
     pos[:, 2] = ref.pos0[2]
-    pos[0, :2], psi[0] = (n_, e_), p_
-    ends = np.cumsum(nsub)
-    k = 1
-    for j in range(h.size):                      # scalar RK4 (same formulas as reference_step)
-        dt, (v0, vm, v1), (w0, wm, w1) = h[j], vs[j], ws[j]
-        p2 = p_ + 0.5 * dt * w0
-        p3 = p_ + 0.5 * dt * wm
-        p4 = p_ + dt * wm
-        n_ += dt / 6.0 * (v0 * math.cos(p_) + 2 * vm * math.cos(p2) + 2 * vm * math.cos(p3) + v1 * math.cos(p4))
-        e_ += dt / 6.0 * (v0 * math.sin(p_) + 2 * vm * math.sin(p2) + 2 * vm * math.sin(p3) + v1 * math.sin(p4))
-        p_ += dt / 6.0 * (w0 + 4 * wm + w1)
-        if j + 1 == ends[k - 1]:
-            pos[k, :2], psi[k] = (n_, e_), p_
-            k += 1
+    pos[0, :2], psi[0] = (float(ref.pos0[0]), float(ref.pos0[1])), float(ref.psi0)
+    _steps(float(ref.pos0[0]), float(ref.pos0[1]), float(ref.psi0), np.ascontiguousarray(h, dtype=float),
+           np.ascontiguousarray(vs, dtype=float), np.ascontiguousarray(ws, dtype=float),
+           np.ascontiguousarray(np.cumsum(nsub), dtype=np.int64), pos, psi)
     return ReferenceTrajectory(t=t, pos=pos, psi=wrap_angle(psi), v=ref.v_r(t), omega=ref.omega_r(t))
