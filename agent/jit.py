@@ -47,8 +47,26 @@ def _cache_dir() -> str:
     return os.path.join(base, "numba-" + source_key())
 
 
+KEEP = 4   #: caches of other source trees kept beside the current one (most recent first)
+
+
+def _prune(current: str) -> None:
+    """Drop the oldest caches of earlier source trees (each edit leaves one), keeping KEEP."""
+    parent = os.path.dirname(current)
+    try:
+        old = [os.path.join(parent, d) for d in os.listdir(parent) if d.startswith("numba-")]
+        old = sorted((d for d in old if d != current), key=os.path.getmtime, reverse=True)
+    except OSError:
+        return
+    import shutil
+
+    for d in old[KEEP:]:
+        shutil.rmtree(d, ignore_errors=True)
+
+
 if not os.environ.get("NUMBA_CACHE_DIR"):
     numba.config.CACHE_DIR = _cache_dir()
+    _prune(numba.config.CACHE_DIR)
 
 
 def njit(*args, **kw):

@@ -4,7 +4,9 @@
 contract's ``GuidanceInputs`` exactly as the in-process simulator does (tools/sim/engine.py):
 the virtual leader from ``agent.reference.reference_trajectory`` on the plant grid
 ``k * dt``, the formation offsets from ``agent.navigation.formation_offsets`` of the places in
-force, then ``agent.guidance.guidance_step``. No guidance logic lives here.
+force, then the compiled ``agent.guidance.guidance_kernel`` with a batch of one, on state
+arrays it keeps (``agent.guidance.KernelState``): the very function the simulator's loop calls
+per row. No guidance logic lives here.
 """
 from __future__ import annotations
 
@@ -15,10 +17,6 @@ import numpy as np
 
 from agent.navigation import formation_offsets
 from agent.reference import reference_trajectory
-
-
-_FLOAT_OUT = ("v_cmd", "omega_cmd", "alt_cmd", "e_d", "e_psi")
-_INT_OUT = ("z", "s_s", "action")
 
 
 class PolicyLoadError(ValueError):
@@ -60,6 +58,7 @@ class GuidanceRunner:
                        else g.as_config(scn) if hasattr(g, "as_config") else scn)
         try:
             self.policy = self._load_policy(scn)
+            self._pa = g.policy_arrays(self.params, self.policy, self.i + 1)
         except (OSError, ValueError) as e:
             raise PolicyLoadError(str(e)) from None
         from simplant.airframes import make_airframe   # initial (v, omega) as the simulator's
@@ -70,8 +69,21 @@ class GuidanceRunner:
                                      np.asarray(fl.speeds)[self.i:self.i + 1]))
         self.state = g.init_guidance(self.params, 1, np.array([self.i]), y["v"].copy(),
                                      y["omega"].copy())
+        self._pos, self._psi = np.zeros((1, 3)), np.zeros(1)
+        self._out_f, self._out_i = np.zeros((1, 5)), np.zeros((1, 4), np.int64)
         self.t_max = float(scn.duration) + self.MAX_OVERRUN
         self._extend(float(scn.duration))
+        self._compile(y["psi"][0])
+
+    def _compile(self, psi0: float) -> None:
+        """One dry step from the initial state, then the state restored: the compiled kernel
+        is built (or loaded from the cache) now, not at the first setpoint."""
+        st = self.state
+        fl = self.scn.fleet
+        M = self.scn.n_agents - 1
+        self.step(0.0, np.asarray(fl.positions, dtype=float)[self.i], psi0, np.zeros((1, M, 3)),
+                  np.zeros((1, M), bool), self.gdt)
+        self.state = st
 
     def _load_policy(self, scn):
         """The guidance core's own loader when it has one, else the policy_solver files."""
@@ -119,6 +131,16 @@ class GuidanceRunner:
         ``t_max``); negative times are clamped to the start of the reference by :meth:`index`."""
         return math.isfinite(t) and t <= self.t_max
 
+    @property
+    def state(self):
+        """The guidance state (``agent.guidance.GuidanceState``, a copy)."""
+        return self._ks.state()
+
+    @state.setter
+    def state(self, st) -> None:
+        self._ks = self.g.KernelState(st)
+        self._ks_arrays = self._ks.arrays()
+
     def reset(self, v: float, omega: float) -> None:
         """Bumpless restart of the guidance state from the vehicle's current speed and turn
         rate (a vehicle clock reset, or joining a flight in progress)."""
@@ -138,16 +160,16 @@ class GuidanceRunner:
         k = self.index(t)
         ref_pos, ref_psi, v_r, omega_r, f = self._rows
         k1 = k + 1
-        inp = self.g.GuidanceInputs(
-            t=float(t), pos=np.asarray(pos, dtype=float).reshape(1, 3), psi=np.array([float(psi)]),
-            peer_pos=peer_pos, peer_valid=peer_valid,
-            ref_pos=ref_pos[k:k1], ref_psi=ref_psi[k:k1], v_r=v_r[k:k1], omega_r=omega_r[k:k1],
-            f=f[k:k1])
-        self.state, out = self.g.guidance_step(self.params, self.policy, self.state, inp, dt)
-        res = {}
-        for name in _FLOAT_OUT:
-            res[name] = float(np.ravel(getattr(out, name))[0])
-        for name in _INT_OUT:
-            v = getattr(out, name, None)
-            res[name] = -1 if v is None else int(np.ravel(v)[0])
-        return res
+        self._pos[0] = np.asarray(pos, dtype=float).reshape(3)
+        self._psi[0] = float(psi)
+        peer_pos = np.ascontiguousarray(np.asarray(peer_pos, dtype=float).reshape(1, -1, 3))
+        valid = np.ascontiguousarray(np.asarray(peer_valid, dtype=bool).reshape(1, -1))
+        of, oi = self._out_f, self._out_i
+        bad = self.g.guidance_kernel(self.params.vector, *self._pa, *self._ks_arrays, self._pos, self._psi,
+                                     peer_pos, valid, ref_pos[k:k1], ref_psi[k:k1], v_r[k:k1], omega_r[k:k1],
+                                     f[k:k1], float(dt), np.empty(valid.shape), of, oi)
+        if bad >= 0:
+            raise ValueError(f"method {self.method!r} needs a policy, got None")
+        return {"v_cmd": float(of[0, 0]), "omega_cmd": float(of[0, 1]), "alt_cmd": float(of[0, 2]),
+                "e_d": float(of[0, 3]), "e_psi": float(of[0, 4]), "z": int(oi[0, 0]), "s_s": int(oi[0, 1]),
+                "action": int(oi[0, 2])}

@@ -22,3 +22,12 @@ def shared_dpomdp():
     if d is None:
         pytest.skip("../shared/dpomdp/ is absent (benchmark files are test data kept outside the repo)")
     return d
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_core():
+    """Compile the numba core once in the test process before any test starts agents or a
+    world (tools/warmup.py): a cold cache would otherwise make every child compile."""
+    from tools.warmup import warm_up
+
+    warm_up()

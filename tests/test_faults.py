@@ -78,7 +78,7 @@ def agent_rows(out: Path, sysid: int) -> dict:
 
 
 def test_kill_and_restart_an_agent(tmp_path):
-    with Flight(tmp_path, 24.0) as fl:
+    with Flight(tmp_path, 40.0) as fl:          # room for a restart of ~1.5 s wall at ~10x
         fl.until_t(4.0)
         os.killpg(fl.L.agents[1].pid, signal.SIGKILL)          # agent 2 dies without a word
         t_kill = fl.gcs.sim_time()

@@ -329,6 +329,8 @@ def main(argv: list[str] | None = None) -> int:
         from tools.launch.scaled import scaled_scenario
         scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml"))
         scn = load_scenario(scn_arg)
+    from tools.warmup import warm_up
+    warm_up(verbose=not a.json)        # compiled once here, loaded from the cache by the children
     launch = Launch(a, scn, scn_arg, out)
     code = 0
     try:

@@ -1,0 +1,41 @@
+"""Build the compiled core once, before processes that need it start (agent/jit.py).
+
+numba keeps compiled code on disk, keyed by the core's sources; a fresh install or an edited
+tree has none, and then every process compiles for itself (~20 s on this machine's cores).
+:func:`warm_up` compiles, in the calling process, every kernel an agent, the world and the
+in-process simulator call, so the processes fleet-launch (or a test session) starts next load
+them from the cache in well under a second.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+
+def warm_up(verbose: bool = False) -> float:
+    """Compile or load every kernel (module docstring); returns the seconds it took."""
+    t0 = time.perf_counter()
+    from agent.runner import GuidanceRunner
+    from agent.scenario import load_scenario
+    from simplant.airframes import make_airframe
+    from simplant.sensors import Sensors
+    from tools.sim.engine import simulate
+
+    if verbose:
+        print("compiling the guidance core and the plant (first run after an install or an edit) ...",
+              file=sys.stderr, flush=True)
+    scn = load_scenario("paper-collision")
+    GuidanceRunner(scn, 0)                                   # the agent's kernel (compiled in __init__)
+    for model in ("yf22", "zhang"):                          # the world's plant calls
+        af = make_airframe(model)
+        X = af.init_state(np.zeros((2, 3)), np.zeros(2), np.full(2, 0.5 * (af.v_min + af.v_max)))
+        U = np.tile([af.v_min, 0.1, 100.0], (2, 1))
+        af.outputs(af.step(X, U, 0.01))
+        af.derivatives(X, U)
+    Sensors(0.5, 0.01).measure(np.random.default_rng(0), 0.0, np.zeros((2, 3)), np.zeros(2))
+    Sensors(0.5, 0.01, nav_filter="complementary").measure(np.random.default_rng(0), 0.0, np.zeros((2, 3)),
+                                                           np.zeros(2))
+    simulate(scn, duration=0.1)                              # the simulator's loop
+    return time.perf_counter() - t0
