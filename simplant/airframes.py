@@ -39,46 +39,23 @@ from typing import Any
 import numpy as np
 
 from agent.jit import njit
+from agent.navigation import wrap, wrap_angle as wrap_angle_array
+from agent.pid import clip
 
 from .integrators import rk4_row
 
 G = 9.80665  # standard gravity, m/s^2 (ISO 80000-3)
 
 
-def wrap_pi(a: np.ndarray) -> np.ndarray:
-    """Wrap angles to (-pi, pi]: ``pi - ((pi - a) mod 2 pi)``.
-
-    The mod can round up to exactly 2 pi (e.g. a = the next double above pi), which would
-    give -pi; that result is mapped to +pi (the same angle), so the range holds. Same
-    arithmetic as the compiled :func:`wrap_angle`.
-    """
-    r = np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
-    if np.ndim(r):
-        r[r <= -np.pi] = np.pi
-    elif r <= -np.pi:
-        r = np.float64(np.pi)
-    return r
+def wrap_pi(a) -> np.ndarray:
+    """Wrap angles to (-pi, pi] (``agent.navigation.wrap`` element-wise)."""
+    return wrap_angle_array(a)
 
 
 # --- compiled laws shared by the models (scalar, one batch row) -------------------------
-@njit
-def sat(x, lo, hi):
-    """min(max(x, lo), hi) with numpy's NaN propagation (a NaN x stays NaN)."""
-    if x < lo:
-        return lo
-    if x > hi:
-        return hi
-    return x
-
-
-@njit
-def wrap_angle(a):
-    """Scalar :func:`wrap_pi`: ``pi - ((pi - a) mod 2 pi)`` in (-pi, pi] (Python/np.mod
-    semantics: the mod takes the sign of 2 pi)."""
-    r = math.pi - ((math.pi - a) % (2.0 * math.pi))
-    if r <= -math.pi:
-        r = math.pi
-    return r
+# the scalar saturation and angle wrap are the guidance core's (one law each)
+sat = clip
+wrap_angle = wrap
 
 
 @njit

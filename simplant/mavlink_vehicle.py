@@ -34,6 +34,7 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
+from agent.navigation import wrap as wrap_pi  # noqa: E402  (one angle wrap, the guidance core's)
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # imported earlier without MAVLINK20
     os.environ["MAVLINK20"] = "1"
@@ -94,11 +95,6 @@ class VehicleState(NamedTuple):
         """Horizontal velocity (north, east), m/s, along ``course`` (``psi`` when not given)."""
         c = self.psi if self.course is None else self.course
         return self.v * math.cos(c), self.v * math.sin(c)
-
-
-def wrap_pi(a: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    return math.pi - ((math.pi - a) % (2.0 * math.pi))
 
 
 class _Sink:

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.jit import njit
+from agent.navigation import wrap as wrap_pi
 
 
 class RunStreams:
@@ -122,12 +123,6 @@ def _nonzero(sigma) -> bool:
     if isinstance(sigma, np.ndarray):
         return bool(sigma.any())
     return sigma != 0 if isinstance(sigma, float) else bool(np.any(sigma))
-
-
-@njit
-def wrap_pi(a: float) -> float:
-    """The heading estimate's wrap to (-pi, pi]: ``pi - ((pi - a) mod 2 pi)``."""
-    return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
 
 
 #: slots of the receiver clock array of :func:`measure_batch`
