@@ -23,11 +23,12 @@ def warm_up(verbose: bool = False) -> float:
     from simplant.sensors import Sensors
     from tools.sim.engine import simulate
 
-    if verbose:
-        print("compiling the guidance core and the plant (first run after an install or an edit) ...",
-              file=sys.stderr, flush=True)
     scn = load_scenario("paper-collision")
     GuidanceRunner(scn, 0)                                   # the agent's kernel (compiled in __init__)
+    from agent.geo import DEFAULT_HOME, geodetic_to_ned, mavlink_to_ned, ned_to_mavlink
+    fix = ned_to_mavlink(np.zeros((2, 3)), DEFAULT_HOME)     # the world's fixes, the agents' positions
+    mavlink_to_ned(*fix[:3], DEFAULT_HOME)
+    geodetic_to_ned(DEFAULT_HOME[0], DEFAULT_HOME[1], DEFAULT_HOME[2], DEFAULT_HOME)
     for model in ("yf22", "zhang"):                          # the world's plant calls
         af = make_airframe(model)
         X = af.init_state(np.zeros((2, 3)), np.zeros(2), np.full(2, 0.5 * (af.v_min + af.v_max)))
@@ -38,4 +39,15 @@ def warm_up(verbose: bool = False) -> float:
     Sensors(0.5, 0.01, nav_filter="complementary").measure(np.random.default_rng(0), 0.0, np.zeros((2, 3)),
                                                            np.zeros(2))
     simulate(scn, duration=0.1)                              # the simulator's loop
-    return time.perf_counter() - t0
+    took = time.perf_counter() - t0
+    if verbose and took > 3.0:
+        print(f"compiled the guidance core and the plant in {took:.0f} s (once after an install or an "
+              f"edit; cached in {numba_cache_dir()})", file=sys.stderr, flush=True)
+    return took
+
+
+def numba_cache_dir() -> str:
+    import numba
+
+    import agent.jit  # noqa: F401  (sets the cache directory)
+    return numba.config.CACHE_DIR
