@@ -86,6 +86,8 @@ class AgentProcess:
                                stale_after=scn.network.stale_after,
                                max_distance=max(5000.0, 10.0 * float(scn.formation.r_c)
                                                 if math.isfinite(scn.formation.r_c) else 5000.0))
+        h = np.array(self.home, dtype=float)
+        self._to_ned(h[0:1], h[1:2], h[2:3])     # the geodesy kernel loaded now, not at the first fix
         rng = np.random.default_rng([int(cfg.seed), int(cfg.sysid)])
         self.imp = None if cfg.impairment.is_null else Impairer(cfg.impairment, rng)
         self.log_dir = Path(cfg.log_dir) if cfg.log_dir else None

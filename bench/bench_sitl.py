@@ -10,7 +10,9 @@
    the window, few overruns) and every agent answered >= 97 % of the guidance periods;
 3. lockstep speed-up, N = 3 (simulated / wall time of the world's run);
 4. latency from GLOBAL_POSITION_INT received to setpoint sent, p50 / p99 (agents' own
-   measurement, real time N = 3 and lockstep N = 3).
+   measurement, real time N = 3 and lockstep N = 3): over every step, and "steady" over the
+   steps from STEADY_T s of simulated time on (the agents' CSV logs), which leaves out the
+   start-up transient (first fixes, processes still loading on the shared cores).
 
 ``--parts`` runs only some of them (rt3 = 1 and 4, lockstep = 3, rtn = 2); ``--keep-going``
 tries every N of ``--ns`` instead of stopping at the first that does not hold. ``--tree DIR``
@@ -36,6 +38,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tools.launch import procs  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
+STEADY_T = 2.0   # s of simulated time: the steady-state latency figures start here
+
+
+def steady_latency(tmp: Path, n: int) -> dict:
+    """p50 / p99 (us) of the agents' logged latencies from STEADY_T on (median p50, worst p99)."""
+    import csv
+    p50, p99 = [], []
+    for i in range(n):
+        try:
+            with open(tmp / "agents" / f"agent{i + 1}.csv", newline="") as f:
+                lat = [float(r["latency_us"]) for r in csv.DictReader(f) if float(r["t"]) >= STEADY_T]
+        except (OSError, KeyError, ValueError):
+            continue
+        if lat:
+            p50.append(float(np.percentile(lat, 50)))
+            p99.append(float(np.percentile(lat, 99)))
+    return {"latency_us_p50_steady": float(np.median(p50)) if p50 else None,
+            "latency_us_p99_steady": max(p99) if p99 else None}
 
 
 def cpu_seconds(pid: int) -> float:
@@ -136,6 +156,7 @@ def realtime(n: int, duration: float, method: str | None, scenario: str, window=
                 "cpu_total_pct": sum(cpu.values()),
                 "latency_us_p50": float(np.median(lat50)) if lat50 else None,
                 "latency_us_p99": float(max(lat99)) if lat99 else None,
+                **steady_latency(tmp, n),
                 "datagrams_per_period": datagrams_per_period(ws),
                 "elapsed": time.monotonic() - t_start}
 
@@ -158,6 +179,7 @@ def lockstep(n: int, duration: float, scenario: str) -> dict:
                 "periods_per_s": ws["periods"] / ws["wall_time"] if ws.get("wall_time") else None,
                 "latency_us_p50": float(np.median(lat50)) if lat50 else None,
                 "latency_us_p99": float(max(lat99)) if lat99 else None,
+                **steady_latency(tmp, n),
                 "datagrams_per_period": datagrams_per_period(ws)}
 
 
@@ -200,7 +222,8 @@ def rt3_part(a, out, say) -> None:
     say(f"real time N=3 (hybrid): world {rt3['cpu_world_pct']:.1f} % CPU, agents "
         f"{', '.join(f'{x:.1f}' for x in rt3['cpu_agents_pct'])} %, total {rt3['cpu_total_pct']:.1f} % "
         f"of one core; answered {100 * rt3['answered_min']:.1f} %; latency p50 "
-        f"{rt3['latency_us_p50']:.0f} us, p99 {rt3['latency_us_p99']:.0f} us")
+        f"{rt3['latency_us_p50']:.0f} us, p99 {rt3['latency_us_p99']:.0f} us (steady from {STEADY_T:g} s: p50 "
+        f"{rt3['latency_us_p50_steady'] or 0:.0f} us, p99 {rt3['latency_us_p99_steady'] or 0:.0f} us)")
 
 
 def lockstep_part(a, out, say) -> None:
@@ -208,7 +231,8 @@ def lockstep_part(a, out, say) -> None:
     out["lockstep_n3"] = ls
     say(f"lockstep N=3: {ls['sim_time']:.1f} s simulated in {ls['wall_time']:.2f} s = "
         f"{ls['speedup']:.2f}x real time ({ls['periods_per_s']:.0f} guidance periods/s); latency "
-        f"p50 {ls['latency_us_p50']:.0f} us, p99 {ls['latency_us_p99']:.0f} us"
+        f"p50 {ls['latency_us_p50']:.0f} us, p99 {ls['latency_us_p99']:.0f} us (steady: p50 "
+        f"{ls['latency_us_p50_steady'] or 0:.0f} us, p99 {ls['latency_us_p99_steady'] or 0:.0f} us)"
         + (f"; {sum(ls['datagrams_per_period'].values()):.1f} datagrams/period"
            if ls["datagrams_per_period"] else ""))
 

@@ -157,11 +157,24 @@ class World(Lockstep, WorldIO):
         self._gpi_msgs: list = []
         self.dropped: set[int] = set()     # lockstep: vehicles whose agent the barrier no longer waits for
         self.ports: dict = {}
+        self._compile()
         self.sensors, self._sens_rng, self._held = make_sensors(scn, self.n, opts.seed), None, None
         if self.sensors is not None:
             from .sensors import RunStreams
             self._sens_rng = RunStreams([np.random.default_rng(sensor_seed(opts.seed))], self.n)
             self._t_meas = None          # time (us) of the last measurement
+
+    def _compile(self) -> None:
+        """The compiled kernels the loop calls (plant, geodesy, sensors) loaded before the first
+        step, not during it; nothing of the world's state changes."""
+        U = np.array([veh.command() for veh in self.vehicles])
+        if self._step_fn is not None:
+            self.af.outputs(self._step_fn(self.X.copy(), U, self.dt_us * 1e-6))
+        ned_to_mavlink(np.asarray(self.af.outputs(self.X)["pos"], dtype=float), self.home)
+        sn = make_sensors(self.scn, self.n, self.o.seed)
+        if sn is not None:
+            from .sensors import RunStreams
+            sn.measure(RunStreams([np.random.default_rng(0)], self.n), 0.0, self.prev_pos, np.zeros(self.n))
 
     # ------------------------------------------------------------------ state and physics
     def states(self) -> list[VehicleState]:
