@@ -124,6 +124,23 @@ def deriv_rows(f, cmd, X, U, p, out):
         out[b, 0], out[b, 1], out[b, 2], out[b, 3], out[b, 4], out[b, 5], out[b, 6] = k
 
 
+@njit(inline="always")
+def outputs_rows(turn, X, out):
+    """The body of every model's ``outputs`` kernel: out[b] = [n, e, d, wrap(psi), v, omega,
+    phi] with ``(omega, phi) = turn(v, X[b, 5])`` (the model's turn variable)."""
+    B = X.shape[0]
+    if X.shape[1] != 7 or out.shape[0] != B or out.shape[1] != 7:
+        raise ValueError("outputs: need X (B, 7) and out (B, 7)")
+    for b in range(B):
+        v = X[b, 4]
+        out[b, 0] = X[b, 0]
+        out[b, 1] = X[b, 1]
+        out[b, 2] = X[b, 2]
+        out[b, 3] = wrap_angle(X[b, 3])
+        out[b, 4] = v
+        out[b, 5], out[b, 6] = turn(v, X[b, 5])
+
+
 def _f64(a) -> np.ndarray:
     """A C-contiguous float64 view (or copy when needed) of ``a``, as the kernels take."""
     return np.ascontiguousarray(a, dtype=np.float64)

@@ -26,8 +26,7 @@ import numpy as np
 
 from agent.jit import njit
 
-from .airframes import G, Airframe, altitude_hold, deriv_rows, fly_rows, kinematics, sat, \
-    wrap_angle
+from .airframes import G, Airframe, altitude_hold, deriv_rows, fly_rows, kinematics, outputs_rows, sat
 
 
 class YF22(Airframe):
@@ -129,20 +128,15 @@ def deriv(X, U, p, out):
 
 
 @njit
+def turn(v, phi):
+    """(omega, phi) of the coordinated turn: omega = g tan(phi) / v."""
+    return (G * math.tan(phi)) / v, phi
+
+
+@njit
 def outputs(X, out):
     """out (B, 7) = [n, e, d, psi wrapped to (-pi, pi], v, omega = g tan(phi) / v, phi]."""
-    B = X.shape[0]
-    if X.shape[1] != 7 or out.shape[0] != B or out.shape[1] != 7:
-        raise ValueError("outputs: need X (B, 7) and out (B, 7)")
-    for b in range(B):
-        v, phi = X[b, 4], X[b, 5]
-        out[b, 0] = X[b, 0]
-        out[b, 1] = X[b, 1]
-        out[b, 2] = X[b, 2]
-        out[b, 3] = wrap_angle(X[b, 3])
-        out[b, 4] = v
-        out[b, 5] = (G * math.tan(phi)) / v
-        out[b, 6] = phi
+    outputs_rows(turn, X, out)
 
 
 YF22.kernels = (fly, outputs)

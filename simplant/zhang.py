@@ -25,8 +25,7 @@ import numpy as np
 
 from agent.jit import njit
 
-from .airframes import G, Airframe, altitude_hold, deriv_rows, fly_rows, kinematics, sat, \
-    wrap_angle
+from .airframes import G, Airframe, altitude_hold, deriv_rows, fly_rows, kinematics, outputs_rows, sat
 
 
 class Zhang(Airframe):
@@ -111,20 +110,15 @@ def deriv(X, U, p, out):
 
 
 @njit
+def turn(v, w):
+    """(omega, phi): the turn rate state and its coordinated-turn bank angle atan(v omega / g)."""
+    return w, math.atan(v * w / G)
+
+
+@njit
 def outputs(X, out):
     """out (B, 7) = [n, e, d, psi wrapped to (-pi, pi], v, omega, phi = atan(v omega / g)]."""
-    B = X.shape[0]
-    if X.shape[1] != 7 or out.shape[0] != B or out.shape[1] != 7:
-        raise ValueError("outputs: need X (B, 7) and out (B, 7)")
-    for b in range(B):
-        v, w = X[b, 4], X[b, 5]
-        out[b, 0] = X[b, 0]
-        out[b, 1] = X[b, 1]
-        out[b, 2] = X[b, 2]
-        out[b, 3] = wrap_angle(X[b, 3])
-        out[b, 4] = v
-        out[b, 5] = w
-        out[b, 6] = math.atan(v * w / G)
+    outputs_rows(turn, X, out)
 
 
 Zhang.kernels = (fly, outputs)
