@@ -14,13 +14,13 @@ Recorded (:class:`SimResult`): at every plant step the formation error e_i(t) an
 distances (float32, what the metrics need at full rate); at every guidance step z, s_s, e_d,
 the action; every ``record_dt`` the states, estimates and commands (for the figures).
 
-Speed (bench/bench_sim.py; results unchanged bit for bit, bench/regress_sim.py): the command
-is prepared once per guidance step and held over its plant steps (``Airframe.held_step``);
-e_i and the pair distances are computed a chunk of plant steps at a time from buffered true
-positions; the reference rows handed to the guidance are built a chunk of guidance steps at a
-time; per-step records go to time-major buffers, transposed once at the end. ``workers > 1``
-flies contiguous chunks of runs in child processes and joins them (a batch equals its runs
-flown one by one, so the joined result is the same).
+Speed (bench/bench_sim.py; bench/regress_sim.py compares with the numpy core): the time loop
+is compiled (tools/sim/loop.py) and calls the compiled laws of agent/, simplant/ and
+tools/sim/network.py, 256 guidance steps per call; e_i and the pair distances are computed a
+chunk of plant steps at a time from buffered true positions; per-step records go to
+time-major buffers, transposed once at the end. ``workers > 1`` flies contiguous chunks of
+runs in child processes and joins them (a batch equals its runs flown one by one, so the
+joined result is the same).
 """
 from __future__ import annotations
 
