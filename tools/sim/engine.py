@@ -2,7 +2,7 @@
 
 Per guidance step k (t_k = k * guidance_dt), for all B = R * N agents at once (Fig. 5):
 sensors (GPS/heading fix, :mod:`simplant.sensors`) -> peer link (deliver, then view N_i,
-:mod:`tools.sim.network`) -> ``agent.guidance.guidance_step`` -> broadcast own estimate ->
+:mod:`tools.sim.network`) -> the guidance (``agent.guidance.guidance_row`` per agent) -> broadcast own estimate ->
 the plant (:mod:`simplant.airframes`) flies U = [v_cmd, omega_cmd, alt_cmd] for
 guidance_dt / dt RK4 steps at dt (zero-order hold on the command).
 
