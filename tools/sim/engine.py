@@ -2,9 +2,9 @@
 
 Per guidance step k (t_k = k * guidance_dt), for all B = R * N agents at once (Fig. 5):
 sensors (GPS/heading fix, :mod:`simplant.sensors`) -> peer link (deliver, then view N_i,
-:mod:`tools.sim.network`) -> the guidance (``agent.guidance.guidance_row`` per agent) -> broadcast own estimate ->
-the plant (:mod:`simplant.airframes`) flies U = [v_cmd, omega_cmd, alt_cmd] for
-guidance_dt / dt RK4 steps at dt (zero-order hold on the command).
+:mod:`tools.sim.network`) -> the guidance (``agent.guidance.guidance_row`` per agent) ->
+broadcast own estimate -> the plant (:mod:`simplant.airframes`) flies U = [v_cmd, omega_cmd,
+alt_cmd] for guidance_dt / dt RK4 steps at dt (zero-order hold on the command).
 
 Randomness: run r (0-based; ``first_run`` shifts it) uses ``SeedSequence(seed,
 spawn_key=(r,))``, the r-th child of ``SeedSequence(seed)``, split again into a sensor and a
