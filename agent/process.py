@@ -81,7 +81,13 @@ class AgentProcess:
         self.gdt = float(scn.guidance_dt)
         self.home = tuple(cfg.home or getattr(scn, "home", None) or DEFAULT_HOME)
         self._g2n = geodetic_to_ned
+        t0 = time.perf_counter()
         self.runner = GuidanceRunner(scn, self.index, method=cfg.method, policy=cfg.policy)
+        took = time.perf_counter() - t0
+        if took > 3.0:   # a cold numba cache (agent/jit.py): first start after an install or edit
+            import numba
+            self._say(f"compiled the guidance core in {took:.0f} s (once; cached in {numba.config.CACHE_DIR})",
+                      always=True)
         self.peers = PeerTable(cfg.sysid, range(1, scn.n_agents + 1), self._to_ned,
                                stale_after=scn.network.stale_after,
                                max_distance=max(5000.0, 10.0 * float(scn.formation.r_c)
