@@ -170,3 +170,19 @@ def test_hybrid_avoids_collision_when_agents_swap():
     scn = quick()
     m = simulate(scn, method="hybrid").metrics()
     assert m["mdba"][0] > scn.formation.r_s
+
+
+def test_plant_without_kernels_flies_through_the_same_loop():
+    """JSBSim has no compiled kernels: the loop then runs one guidance step per call and the
+    engine flies the plant from Python. Same contract: batch == runs one by one, noise moves
+    the estimates, the fleet closes in on its places (27 / 45 / 27 m at the start)."""
+    pytest.importorskip("jsbsim")
+    scn = load_scenario("paper-tracking").override({"airframe.model": "jsbsim"})
+    batch = simulate(scn, method="hybrid", runs=2, sigma_pos=[0.0, 1.0], duration=3.0, seed=4)
+    for r in range(2):
+        one = simulate(scn, method="hybrid", runs=1, first_run=r, sigma_pos=[0.0, 1.0][r], duration=3.0, seed=4)
+        for f in FIELDS:
+            assert np.array_equal(getattr(one, f)[0], getattr(batch, f)[r]), (r, f)
+    err = batch.rec["pos_hat"] - batch.rec["pos"]
+    assert np.all(err[0] == 0) and np.std(err[1]) > 0.5
+    assert np.all(batch.e[:, -1].sum(axis=1) < batch.e[:, 0].sum(axis=1) - 5.0)   # the fleet closes in
