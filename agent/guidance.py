@@ -21,7 +21,7 @@ from .integrator import acceleration_table, integrator_row
 from .jit import njit
 from .navigation import comm_loss_code, navigate_row
 from .pid import PIDGains, PIDState, anti_windup_code, clip, init_pid, pid_channel
-from .policy_executor import ExecutorState, PolicyTable, compile_policy, executor_row, init_executor
+from .policy_executor import ExecutorState, compile_policy, executor_row, init_executor
 
 
 @dataclass(frozen=True)
@@ -259,14 +259,10 @@ def guidance_row(c, flat, offsets, n_obs, horizon, acc_table, agent,
         heur_v, heur_w = heuristic_row(ff_v, mode_turn[1], c[_HW], c[_HDV], lo_v, lo_w, hi_v, hi_w)
 
     # Multiplexer (Fig. 5) with bumpless transfer.
-    takeover = pid_mode and prev_mode != mx.PID
-    if pid_mode:
-        if tau > 0 and takeover:
-            off_v, off_w = prev_cmd[0] - (ff_v + y_v), prev_cmd[1] - (ff_w + y_w)
-        cmd_v, cmd_w = clip(ff_v + y_v + off_v, lo_v, hi_v), clip(ff_w + y_w + off_w, lo_w, hi_w)
-    else:
-        off_v = off_w = 0.0
-        cmd_v, cmd_w = (integ[0], integ[1]) if pol_mode else (heur_v, heur_w)
+    cmd_v, off_v = mx.multiplex_channel(mode, prev_mode, prev_cmd[0], ff_v, y_v, off_v, integ[0], heur_v, lo_v,
+                                        hi_v, tau)
+    cmd_w, off_w = mx.multiplex_channel(mode, prev_mode, prev_cmd[1], ff_w, y_w, off_w, integ[1], heur_w, lo_w,
+                                        hi_w, tau)
     prev_cmd[0], prev_cmd[1] = cmd_v, cmd_w
     mux_offset[0], mux_offset[1] = off_v, off_w
     mode_turn[0] = mode

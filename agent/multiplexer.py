@@ -68,74 +68,23 @@ def mode_row(method: int, s_s: int) -> int:
 
 
 @njit
-def _modes(method, s_s, out):
-    for b in range(s_s.shape[0]):
-        out[b] = mode_row(method, s_s[b])
-
-
-def select_mode(method: str, s_s) -> np.ndarray:
-    """:func:`mode_row` per agent."""
-    s = np.asarray(s_s)
-    out = np.empty(s.size, np.int64)
-    _modes(method_code(method), np.ascontiguousarray(s.reshape(-1), dtype=np.int64), out)
-    return out.reshape(s.shape)
-
-
-@njit
 def decay(offset: float, dt: float, tau: float) -> float:
     """The PID offset for this step before any take-over: ``offset * exp(-dt / tau)``
     (0 when ``tau <= 0``)."""
     return offset * math.exp(-dt / tau) if tau > 0 else 0.0
 
 
-def decayed_offset(mux: MuxState, dt: float, tau: float) -> np.ndarray:
-    """:func:`decay` of every agent's offset."""
-    if tau <= 0:
-        return np.zeros_like(mux.offset)
-    return mux.offset * math.exp(-dt / tau)
-
-
 @njit
-def multiplex_row(mode, prev_mode, prev_cmd, ff, y_pid, offset, policy_cmd, heuristic_cmd, lo, hi, tau,
-                  cmd_out, offset_out):
-    """Select ``(v, omega)`` by mode for one agent (Fig. 5 multiplexer, module docstring) into
-    ``cmd_out (2,)``; the offset kept for the next step into ``offset_out (2,)``.
+def multiplex_channel(mode, prev_mode, prev_cmd, ff, y_pid, offset, policy_cmd, heuristic_cmd, lo, hi, tau):
+    """One channel (v or omega) of the Fig. 5 multiplexer for one agent (module docstring):
+    returns ``(command, offset kept for the next step)``.
 
-    ``ff`` is the feed-forward ``(v_r, omega_r)``, ``y_pid`` the PID correction (computed with
-    limits ``lo - ff - offset``, ``hi - ff - offset``), ``offset`` the decayed offset
-    (:func:`decay`). At a take-over ``offset = u_prev - (ff + y_pid)``: no jump.
+    ``ff`` is the feed-forward, ``y_pid`` the PID correction (computed with limits
+    ``lo - ff - offset``, ``hi - ff - offset``), ``offset`` the decayed offset (:func:`decay`).
+    At a take-over to PID ``offset = u_prev - (ff + y_pid)``: no jump.
     """
-    pid_mode = mode == PID
-    takeover = pid_mode and prev_mode != PID
-    for c in range(2):
-        off = offset[c]
-        if tau > 0 and takeover:
-            off = prev_cmd[c] - (ff[c] + y_pid[c])
-        if pid_mode:
-            cmd_out[c] = clip(ff[c] + y_pid[c] + off, lo[c], hi[c])    # clip(ff + PID + offset)
-            offset_out[c] = off
-        else:
-            cmd_out[c] = policy_cmd[c] if mode == POLICY else heuristic_cmd[c]
-            offset_out[c] = 0.0
-
-
-@njit
-def _multiplex_all(mode, prev_mode, prev_cmd, ff, y_pid, offset, policy_cmd, heuristic_cmd, lo, hi, tau,
-                   cmd, offset_out):
-    for b in range(mode.shape[0]):
-        multiplex_row(mode[b], prev_mode[b], prev_cmd[b], ff[b], y_pid[b], offset[b], policy_cmd[b],
-                      heuristic_cmd[b], lo[b], hi[b], tau, cmd[b], offset_out[b])
-
-
-def multiplex(mux: MuxState, mode, ff, y_pid, offset, policy_cmd, heuristic_cmd, lo, hi,
-              tau: float) -> tuple[MuxState, np.ndarray]:
-    """:func:`multiplex_row` per agent; returns the new state and the command ``(B, 2)``."""
-    mode = np.ascontiguousarray(np.asarray(mode, dtype=np.int64).reshape(-1))
-    B = mode.shape[0]
-    rows = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (B, 2)))
-    cmd = np.empty((B, 2))
-    off = np.empty((B, 2))
-    _multiplex_all(mode, np.ascontiguousarray(mux.prev_mode, dtype=np.int64), rows(mux.prev_cmd), rows(ff),
-                   rows(y_pid), rows(offset), rows(policy_cmd), rows(heuristic_cmd), rows(lo), rows(hi),
-                   float(tau), cmd, off)
-    return MuxState(cmd.copy(), mode.copy(), off), cmd
+    if mode == PID:
+        if tau > 0 and prev_mode != PID:
+            offset = prev_cmd - (ff + y_pid)
+        return clip(ff + y_pid + offset, lo, hi), offset       # clip(ff + PID + offset)
+    return (policy_cmd if mode == POLICY else heuristic_cmd), 0.0
