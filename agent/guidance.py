@@ -19,7 +19,7 @@ from . import multiplexer as mx
 from .heuristic import heuristic_row, turn_row
 from .integrator import acceleration_table, integrator_row
 from .jit import njit
-from .navigation import comm_loss_code, navigate_row
+from .navigation import as_rows, comm_loss_code, navigate_row
 from .pid import PIDGains, PIDState, anti_windup_code, clip, init_pid, pid_channel
 from .policy_executor import ExecutorState, compile_policy, executor_row, init_executor
 
@@ -338,11 +338,6 @@ def policy_arrays(cfg: GuidanceConfig, policy, n_agents_needed: int):
             int(table.n_obs), int(table.horizon), acceleration_table(cfg.alpha_vb, cfg.alpha_wb, table.n_actions))
 
 
-def _f64(a, shape) -> np.ndarray:
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float).reshape(shape)
-                                                if np.size(a) == np.prod(shape) else np.asarray(a, dtype=float), shape))
-
-
 def guidance_step(params, policy, state: GuidanceState, inp: GuidanceInputs,
                   dt: float) -> tuple[GuidanceState, GuidanceOutput]:
     """One guidance period of Fig. 5 for the batch (:func:`guidance_row` per agent); ``state``
@@ -355,14 +350,14 @@ def guidance_step(params, policy, state: GuidanceState, inp: GuidanceInputs,
     B = state.agent_index.shape[0]
     pa = policy_arrays(cfg, policy, int(state.agent_index.max()) + 1 if B else 0)
     ks = KernelState(state)
-    pos = _f64(inp.pos, (B, 3))
+    pos = as_rows(inp.pos, B, (3,))
     peer_pos = np.ascontiguousarray(np.asarray(inp.peer_pos, dtype=float).reshape(B, -1, 3))
     valid = np.ascontiguousarray(np.asarray(inp.peer_valid, dtype=bool).reshape(peer_pos.shape[:2]))
     out_f = np.empty((B, 5))
     out_i = np.empty((B, 4), np.int64)
-    bad = guidance_kernel(cfg.vector, *pa, *ks.arrays(), pos, _f64(inp.psi, (B,)), peer_pos, valid,
-                          _f64(inp.ref_pos, (B, 3)), _f64(inp.ref_psi, (B,)), _f64(inp.v_r, (B,)),
-                          _f64(inp.omega_r, (B,)), _f64(inp.f, (B, 2)), float(dt),
+    bad = guidance_kernel(cfg.vector, *pa, *ks.arrays(), pos, as_rows(inp.psi, B, ()), peer_pos, valid,
+                          as_rows(inp.ref_pos, B, (3,)), as_rows(inp.ref_psi, B, ()), as_rows(inp.v_r, B, ()),
+                          as_rows(inp.omega_r, B, ()), as_rows(inp.f, B, (2,)), float(dt),
                           np.empty(peer_pos.shape[:2]), out_f, out_i)
     if bad >= 0:
         raise ValueError(f"method {cfg.method!r} needs a policy, got None")

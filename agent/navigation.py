@@ -197,7 +197,7 @@ def _navigate_all(pos, psi, peer_pos, peer_valid, ref_pos, ref_psi, f, r_r, r_d,
         ff[b, 0], ff[b, 1], ff[b, 2], ff[b, 3], ff[b, 4] = e_d, e_psi, fdn, fde, psi_e
 
 
-def _rows(a, B: int, shape: tuple) -> np.ndarray:
+def as_rows(a, B: int, shape: tuple) -> np.ndarray:
     """``a`` as a contiguous float array ``(B, *shape)``: reshaped when it holds B rows' worth,
     else broadcast (one value for every row)."""
     x = np.asarray(a, dtype=float)
@@ -215,8 +215,8 @@ def navigate(inp: NavInput) -> NavOutput:
     zi = np.empty((B, 2), np.int64)
     ff = np.empty((B, 5))
     d_peer = np.empty(peer_pos.shape[:2])
-    _navigate_all(pos, _rows(inp.psi, B, ()), peer_pos, valid, _rows(inp.ref_pos, B, (3,)),
-                  _rows(inp.ref_psi, B, ()), _rows(inp.f, B, (2,)), float(inp.r_r), float(inp.r_d),
+    _navigate_all(pos, as_rows(inp.psi, B, ()), peer_pos, valid, as_rows(inp.ref_pos, B, (3,)),
+                  as_rows(inp.ref_psi, B, ()), as_rows(inp.f, B, (2,)), float(inp.r_r), float(inp.r_d),
                   float(inp.r_p), float(inp.r_c), comm_loss_code(inp.comm_loss_rule), zi, ff, d_peer)
     return NavOutput(z=zi[:, 0].copy(), s_s=zi[:, 1].copy(), e_d=ff[:, 0].copy(), e_psi=ff[:, 1].copy(),
                      f_d=ff[:, 2:4].copy(), psi_e=ff[:, 4].copy())
