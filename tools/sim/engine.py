@@ -230,13 +230,10 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     k = 0
     while k < n_g:
         k_end = min(k + chunk, n_g) if model >= 0 else k + 1
-        if model < 0:
+        if model < 0:                                # the loop's plant outputs, from Python
             yd = af.outputs(X)
-            for c, key in enumerate(("pos", "psi", "v", "omega", "phi")):
-                if key == "pos":
-                    y[:, 0:3] = yd[key]
-                else:
-                    y[:, 2 + c] = yd[key]
+            y[:, 0:3] = yd["pos"]
+            y[:, 3], y[:, 4], y[:, 5], y[:, 6] = yd["psi"], yd["v"], yd["omega"], yd["phi"]
         s_noise = sens_rng.window("normal", s_width, k_end - k) if s_noisy else np.zeros((R, 1, 1))
         net_u = net.uniforms(k_end - k)
         n_buf, k_next = fly_chunk(
