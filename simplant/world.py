@@ -166,9 +166,10 @@ class World(Lockstep, WorldIO):
 
     def _compile(self) -> None:
         """The compiled kernels the loop calls (plant, geodesy, sensors) loaded before the first
-        step, not during it; nothing of the world's state changes."""
-        U = np.array([veh.command() for veh in self.vehicles])
-        if self._step_fn is not None:
+        step, not during it, on copies: nothing of the world's state changes (a plant without
+        kernels, JSBSim, keeps state of its own and is not stepped here)."""
+        if getattr(self.af, "kernels", None) is not None:   # a stateful plant (JSBSim) is not stepped
+            U = np.array([veh.command() for veh in self.vehicles])
             self.af.outputs(self._step_fn(self.X.copy(), U, self.dt_us * 1e-6))
         ned_to_mavlink(np.asarray(self.af.outputs(self.X)["pos"], dtype=float), self.home)
         sn = make_sensors(self.scn, self.n, self.o.seed)

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from agent.geo import mavlink_to_ned
 from agent.scenario import load_scenario
@@ -167,3 +168,17 @@ def test_noisy_lockstep_sitl_matches_in_process_simulator(tmp_path):
     logs = assert_agents_match_simulator(tmp_path / "agents", res, n, 600, ref="pos_hat")
     for i, log in enumerate(logs):
         assert np.linalg.norm(log["est"] - res.rec["pos"][0, :600, i], axis=1).mean() > 0.05   # not the truth
+
+
+def test_world_start_up_does_not_step_a_stateful_plant():
+    """The world loads its compiled kernels before its first step on copies (World._compile);
+    JSBSim keeps the aircraft state in its FDMs, so it must not be stepped there: after the
+    world is built its aircraft are still at simulated time 0 and at their initial places."""
+    pytest.importorskip("jsbsim")
+    from agent.scenario import load_scenario
+    from simplant.world import World, WorldOptions
+
+    scn = load_scenario("paper-tracking").override({"airframe.model": "jsbsim"})
+    w = World(scn, WorldOptions(n=3, base_port=0, port_step=1))
+    assert [f.get_sim_time() for f in w.af._fdms] == [0.0, 0.0, 0.0]
+    np.testing.assert_allclose(w.true_positions(), np.asarray(scn.fleet.positions, float), atol=1e-6)
