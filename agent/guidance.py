@@ -83,14 +83,14 @@ CFG = ("kp_v", "kp_w", "ki_v", "ki_w", "kd_v", "kd_w", "d_filter_n", "alpha_vb",
        "v_min", "v_max", "omega_max", "method", "clamp", "any_missing", "policy_start")
 (_KP, _KI, _KD, _N, _AV, _AW, _DEC, _HW, _HDV, _TAU, _RR, _RD, _RP, _RC, _VMIN, _VMAX, _WMAX, _METHOD,
  _CLAMP, _ANYMISS, _PSTART) = (0, 2, 4, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23)
-POLICY_STARTS = ("command", "reference")
+POLICY_STARTS = ("command", "feedforward")
 
 
 def policy_start_code(name: str) -> int:
     """0 for ``"command"`` (the integrator starts from the command in force), 1 for
-    ``"reference"`` (from the clipped feed-forward)."""
+    ``"feedforward"`` (from the clipped feed-forward)."""
     if name not in POLICY_STARTS:
-        raise ValueError(f"policy_start must be 'command' or 'reference', got {name!r}")
+        raise ValueError(f"policy_start must be 'command' or 'feedforward', got {name!r}")
     return POLICY_STARTS.index(name)
 
 

@@ -282,6 +282,23 @@ def test_methods_select_their_blocks():
         assert out.mode.tolist() == [mode, mode]
 
 
+def test_policy_start_command_or_feedforward():
+    """On entering policy mode the Eq. 2 integrator starts from the command in force
+    (``command``, bumpless) or from the clipped feed-forward (``feedforward``)."""
+    pos = np.array([[15.0, 0.0, -100.0], [15.0, 3.0, -100.0]])            # 3 m apart: z = 0, policy
+    peers = pos[[1, 0]][:, None, :]
+    pol = random_policy(2)
+    a = np.array([int(pol.flat[0, 0]), int(pol.flat[2, 0])])
+    bv, bw = a % 3 - 1, a // 3 - 1
+    for start, v0, w0 in (("command", 50.0, 0.05), ("feedforward", 42.0, 0.01)):
+        cfg = GuidanceConfig.from_scenario(SCN.override({"guidance.policy_start": start}), "hybrid")
+        st = init_guidance(cfg, 2, np.array([0, 2]), np.full(2, 50.0), np.full(2, 0.05))
+        st, out = guidance_step(cfg, pol, st, inputs(0.0, pos, np.zeros(2), peers, v_r=42.0, w_r=0.01), 0.02)
+        assert out.mode.tolist() == [mx.POLICY, mx.POLICY]
+        np.testing.assert_allclose(out.v_cmd, v0 + bv * 1.0 * 0.02, err_msg=start)
+        np.testing.assert_allclose(out.omega_cmd, w0 + bw * AWB * 0.02, err_msg=start)
+
+
 def test_pid_feed_forward_and_correction():
     # agent 10 m behind its place, heading with the reference: e_d = 10, e_psi = 0
     cfg = GuidanceConfig.from_scenario(SCN, "pid")
