@@ -99,11 +99,6 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def make_params(scn, method: str | None = None) -> GuidanceConfig:
-    """The :class:`GuidanceConfig` of a Scenario (hook used by tools/sim/guidance_api.py)."""
-    return GuidanceConfig.from_scenario(scn, method)
-
-
 def load_policy(scn):
     """The scenario's compiled policy (``guidance.policy``: "default" = the shipped solved
     policy for (N, horizon), else a policy file path), checked against the paper's model with

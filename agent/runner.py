@@ -10,11 +10,11 @@ per row. No guidance logic lives here.
 """
 from __future__ import annotations
 
-import importlib
 import math
 
 import numpy as np
 
+from agent import guidance as g
 from agent.navigation import formation_offsets
 from agent.reference import reference_trajectory
 
@@ -35,8 +35,7 @@ class GuidanceRunner:
     #: reference allocate ~4e8 samples; one hour past the scenario is ~360k samples (~30 MB)
     MAX_OVERRUN = 3600.0
 
-    def __init__(self, scn, agent_index: int, method: str | None = None, policy: str | None = None,
-                 guidance_module=None):
+    def __init__(self, scn, agent_index: int, method: str | None = None, policy: str | None = None):
         changes = {}
         if method is not None and method != scn.guidance.method:
             changes["guidance.method"] = method
@@ -52,12 +51,10 @@ class GuidanceRunner:
         self.method = scn.guidance.method
         self.dt = float(scn.dt)
         self.gdt = float(scn.guidance_dt)
-        self.g = guidance_module or importlib.import_module("agent.guidance")
-        g = self.g
-        self.params = (g.make_params(scn) if hasattr(g, "make_params")
-                       else g.as_config(scn) if hasattr(g, "as_config") else scn)
+        self.params = g.GuidanceConfig.from_scenario(scn)
         try:
-            self.policy = self._load_policy(scn)
+            pol = g.load_policy(scn)     # the scenario's policy, checked against its model
+            self.policy = None if pol is None else g.compile_policy(pol)
             self._pa = g.policy_arrays(self.params, self.policy, self.i + 1)
         except (OSError, ValueError) as e:
             raise PolicyLoadError(str(e)) from None
@@ -84,28 +81,6 @@ class GuidanceRunner:
         self.step(0.0, np.asarray(fl.positions, dtype=float)[self.i], psi0, np.zeros((1, M, 3)),
                   np.zeros((1, M), bool), self.gdt)
         self.state = st
-
-    def _load_policy(self, scn):
-        """The guidance core's own loader when it has one, else the policy_solver files."""
-        if hasattr(self.g, "load_policy"):
-            pol = self.g.load_policy(scn)
-        elif scn.guidance.method in ("pid", "heuristic"):
-            return None
-        else:
-            from policy_solver.formation import paper_model
-            model = paper_model(scn.n_agents)
-            if scn.guidance.policy == "default":
-                from policy_solver.defaults import load_default_policy
-                pol, _ = load_default_policy(scn.n_agents, scn.guidance.horizon, model)
-            else:
-                from policy_solver.policy_file import load_policy
-                pol, _ = load_policy(scn.guidance.policy, model)
-        if pol is not None and hasattr(self.g, "compile_policy"):
-            pol = self.g.compile_policy(pol)
-        elif pol is not None:
-            from agent.policy_executor import compile_policy
-            pol = compile_policy(pol)
-        return pol
 
     def _extend(self, t_end: float) -> None:
         """(Re)compute the reference and this agent's formation offset on the plant grid."""
@@ -138,13 +113,13 @@ class GuidanceRunner:
 
     @state.setter
     def state(self, st) -> None:
-        self._ks = self.g.KernelState(st)
+        self._ks = g.KernelState(st)
         self._ks_arrays = self._ks.arrays()
 
     def reset(self, v: float, omega: float) -> None:
         """Bumpless restart of the guidance state from the vehicle's current speed and turn
         rate (a vehicle clock reset, or joining a flight in progress)."""
-        self.state = self.g.init_guidance(self.params, 1, np.array([self.i]), np.array([float(v)]),
+        self.state = g.init_guidance(self.params, 1, np.array([self.i]), np.array([float(v)]),
                                           np.array([float(omega)]))
 
     def index(self, t: float) -> int:
@@ -165,7 +140,7 @@ class GuidanceRunner:
         peer_pos = np.ascontiguousarray(np.asarray(peer_pos, dtype=float).reshape(1, -1, 3))
         valid = np.ascontiguousarray(np.asarray(peer_valid, dtype=bool).reshape(1, -1))
         of, oi = self._out_f, self._out_i
-        bad = self.g.guidance_kernel(self.params.vector, *self._pa, *self._ks_arrays, self._pos, self._psi,
+        bad = g.guidance_kernel(self.params.vector, *self._pa, *self._ks_arrays, self._pos, self._psi,
                                      peer_pos, valid, ref_pos[k:k1], ref_psi[k:k1], v_r[k:k1], omega_r[k:k1],
                                      f[k:k1], float(dt), np.empty(valid.shape), of, oi)
         if bad >= 0:
