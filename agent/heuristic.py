@@ -17,26 +17,31 @@ import math
 import numpy as np
 
 from .jit import njit
+from .navigation import member_row, peer_records
 from .pid import clip
+from .records import INPUT, empty
 
 LATERAL_TIE = 1e-6   # m
 
 
 @njit
-def turn_row(pos, psi, peer_pos, member) -> int:
-    """+1 (right, omega > 0) or -1 (left) for one agent: away from the nearest member of N_i
-    (horizontal distance; module docstring). An empty N_i gives +1 (unused: z = 7 there)."""
+def turn_row(inp, peers, r_c) -> int:
+    """+1 (right, omega > 0) or -1 (left) for one agent (:data:`agent.records.INPUT`, its
+    ``(M,)`` :data:`~agent.records.PEER` reports): away from the nearest member of N_i
+    (:func:`agent.navigation.member_row`; horizontal distance; module docstring). An empty
+    N_i gives +1 (unused: z = 7 there)."""
+    pos = inp.pos
     k = -1
     best = np.inf
-    for j in range(peer_pos.shape[0]):
-        if member[j]:
-            d = math.hypot(peer_pos[j, 0] - pos[0], peer_pos[j, 1] - pos[1])
+    for j in range(peers.shape[0]):
+        if member_row(pos, peers[j], r_c)[0]:
+            d = math.hypot(peers[j].pos[0] - pos[0], peers[j].pos[1] - pos[1])
             if d < best:
                 k, best = j, d
     if k < 0:
         return 1
-    rn, re = peer_pos[k, 0] - pos[0], peer_pos[k, 1] - pos[1]
-    c, s = math.cos(psi), math.sin(psi)
+    rn, re = peers[k].pos[0] - pos[0], peers[k].pos[1] - pos[1]
+    c, s = math.cos(inp.psi), math.sin(inp.psi)
     lateral = -s * rn + c * re        # component along the agent's right axis
     if lateral > LATERAL_TIE:
         return -1
@@ -46,19 +51,20 @@ def turn_row(pos, psi, peer_pos, member) -> int:
 
 
 @njit
-def _turn_all(pos, psi, peer_pos, member, out):
-    for b in range(pos.shape[0]):
-        out[b] = turn_row(pos[b], psi[b], peer_pos[b], member[b])
+def _turn_all(inp, peers, out):
+    for b in range(inp.shape[0]):
+        out[b] = turn_row(inp[b], peers[b], np.inf)
 
 
 def turn_direction(pos, psi, peer_pos, member) -> np.ndarray:
     """:func:`turn_row` per agent; ``member (B, M)`` marks N_i."""
-    pos = np.ascontiguousarray(np.asarray(pos, float).reshape(-1, 3))
+    pos = np.asarray(pos, float).reshape(-1, 3)
     B = pos.shape[0]
-    peer_pos = np.ascontiguousarray(np.asarray(peer_pos, float).reshape(B, -1, 3))
-    member = np.ascontiguousarray(np.asarray(member, bool).reshape(peer_pos.shape[:2]))
+    rows = empty(INPUT, B)
+    rows["pos"] = pos
+    rows["psi"] = np.broadcast_to(np.asarray(psi, float), (B,))
     out = np.empty(B, np.int64)
-    _turn_all(pos, np.ascontiguousarray(np.broadcast_to(np.asarray(psi, float), (B,))), peer_pos, member, out)
+    _turn_all(rows, peer_records(peer_pos, member, B), out)
     return out
 
 

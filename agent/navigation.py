@@ -93,19 +93,11 @@ class NavOutput:
 
 
 @njit
-def neighbour_row(pos, peer_pos, peer_valid, r_c, d_out) -> int:
-    """3-D distances to the peers of one agent into ``d_out`` (inf where not in N_i, Sec. 2);
-    returns ``|N_i|``. A valid peer estimated at ``r_c`` or beyond is not in N_i."""
-    n = 0
-    for j in range(peer_pos.shape[0]):
-        d = math.sqrt((peer_pos[j, 0] - pos[0]) ** 2 + (peer_pos[j, 1] - pos[1]) ** 2
-                      + (peer_pos[j, 2] - pos[2]) ** 2)
-        if peer_valid[j] and d < r_c:
-            d_out[j] = d
-            n += 1
-        else:
-            d_out[j] = np.inf
-    return n
+def member_row(pos, peer, r_c):
+    """``(in N_i, 3-D distance)`` of one peer report (Sec. 2): a peer is a neighbour when its
+    report is fresh (``peer.valid``) and it is estimated inside ``r_c``."""
+    d = math.sqrt((peer.pos[0] - pos[0]) ** 2 + (peer.pos[1] - pos[1]) ** 2 + (peer.pos[2] - pos[2]) ** 2)
+    return peer.valid and d < r_c, d
 
 
 @njit
@@ -151,28 +143,34 @@ def tracking_row(fdn, fde, psi, psi_r):
 
 
 @njit
-def navigate_row(pos, psi, peer_pos, peer_valid, ref_pos, ref_psi, f, r_r, r_d, r_p, r_c,
-                 any_missing, d_scratch):
-    """Algorithm 1 (repaired, PAPER_NOTES §2) for one agent.
+def navigate_row(c, inp, peers):
+    """Algorithm 1 (repaired, PAPER_NOTES §2) for one agent: configuration ``c``
+    (:data:`agent.records.CONFIG`: r_r, r_d, r_p, r_c, any_missing), its inputs ``inp``
+    (:data:`~agent.records.INPUT`) and its peer reports ``peers`` (``(M,)``
+    :data:`~agent.records.PEER`).
 
     Lines 1-3: ``f_d = x_r + f_i - x̂_i``, ``f'_d = x_r - f_i - x̂_i`` (South formation),
-    ``d_r = ||x̂_i - x_r||`` (horizontal); lines 4-22 :func:`classify_row`; lines 23-29
-    :func:`tracking_row`; lines 30-34 ``s_s = -1`` iff ``z <= 2``, else ``+1``. Returns
-    ``(z, s_s, e_d, e_psi, f_dN, f_dE, psi_e)``; ``d_scratch (M,)`` gets the peer distances.
+    ``d_r = ||x̂_i - x_r||`` (horizontal); lines 4-22 :func:`classify_row` with N_i from
+    :func:`member_row`; lines 23-29 :func:`tracking_row`; lines 30-34 ``s_s = -1`` iff
+    ``z <= 2``, else ``+1``. Returns ``(z, s_s, e_d, e_psi, f_dN, f_dE, psi_e)``.
     """
+    pos, ref_pos, f = inp.pos, inp.ref_pos, inp.f
     reln = ref_pos[0] - pos[0]
     rele = ref_pos[1] - pos[1]
     fdn, fde = reln + f[0], rele + f[1]
     fpn, fpe = reln - f[0], rele - f[1]
     d_r = math.hypot(reln, rele)
-    n_member = neighbour_row(pos, peer_pos, peer_valid, r_c, d_scratch)
+    n_member = 0
     dmin = np.inf
-    for j in range(d_scratch.shape[0]):
-        if d_scratch[j] < dmin:
-            dmin = d_scratch[j]
-    z = classify_row(n_member, peer_pos.shape[0], dmin, math.hypot(fdn, fde), math.hypot(fpn, fpe),
-                     d_r, r_r, r_d, r_p, any_missing)
-    psi_e, e_d, e_psi = tracking_row(fdn, fde, psi, ref_psi)
+    for j in range(peers.shape[0]):
+        inside, d = member_row(pos, peers[j], c.r_c)
+        if inside:
+            n_member += 1
+            if d < dmin:
+                dmin = d
+    z = classify_row(n_member, peers.shape[0], dmin, math.hypot(fdn, fde), math.hypot(fpn, fpe),
+                     d_r, c.r_r, c.r_d, c.r_p, c.any_missing)
+    psi_e, e_d, e_psi = tracking_row(fdn, fde, inp.psi, inp.ref_psi)
     return z, (-1 if z <= 2 else 1), e_d, e_psi, fdn, fde, psi_e
 
 
@@ -187,12 +185,10 @@ def comm_loss_code(rule: str) -> bool:
 
 
 @njit
-def _navigate_all(pos, psi, peer_pos, peer_valid, ref_pos, ref_psi, f, r_r, r_d, r_p, r_c, any_missing,
-                  zi, ff, d_peer):
-    for b in range(pos.shape[0]):
-        z, s, e_d, e_psi, fdn, fde, psi_e = navigate_row(pos[b], psi[b], peer_pos[b], peer_valid[b],
-                                                        ref_pos[b], ref_psi[b], f[b], r_r, r_d, r_p,
-                                                        r_c, any_missing, d_peer[b])
+def _navigate_all(cfg, inp, peers, zi, ff):
+    c = cfg[0]
+    for b in range(inp.shape[0]):
+        z, s, e_d, e_psi, fdn, fde, psi_e = navigate_row(c, inp[b], peers[b])
         zi[b, 0], zi[b, 1] = z, s
         ff[b, 0], ff[b, 1], ff[b, 2], ff[b, 3], ff[b, 4] = e_d, e_psi, fdn, fde, psi_e
 
@@ -206,17 +202,32 @@ def as_rows(a, B: int, shape: tuple) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(x, (B,) + shape))
 
 
+def peer_records(peer_pos, peer_valid, B: int) -> np.ndarray:
+    """``(B, M)`` :data:`agent.records.PEER` reports from arrays ``(B, M, 3)`` and ``(B, M)``."""
+    from .records import PEER, empty
+
+    pp = np.asarray(peer_pos, dtype=float).reshape(B, -1, 3)
+    peers = empty(PEER, pp.shape[:2])
+    peers["pos"] = pp
+    peers["valid"] = np.asarray(peer_valid, dtype=bool).reshape(pp.shape[:2])
+    return peers
+
+
 def navigate(inp: NavInput) -> NavOutput:
     """Algorithm 1 (repaired, PAPER_NOTES §2) on a batch: :func:`navigate_row` per agent."""
-    pos = np.ascontiguousarray(np.asarray(inp.pos, dtype=float).reshape(-1, 3))
+    from .records import CONFIG, INPUT, empty
+
+    pos = np.asarray(inp.pos, dtype=float).reshape(-1, 3)
     B = pos.shape[0]
-    peer_pos = np.ascontiguousarray(np.asarray(inp.peer_pos, dtype=float).reshape(B, -1, 3))
-    valid = np.ascontiguousarray(np.asarray(inp.peer_valid, dtype=bool).reshape(peer_pos.shape[:2]))
+    rows = empty(INPUT, B)
+    rows["pos"], rows["psi"] = pos, as_rows(inp.psi, B, ())
+    rows["ref_pos"], rows["ref_psi"] = as_rows(inp.ref_pos, B, (3,)), as_rows(inp.ref_psi, B, ())
+    rows["f"] = as_rows(inp.f, B, (2,))
+    cfg = empty(CONFIG, 1)
+    cfg["r_r"], cfg["r_d"], cfg["r_p"], cfg["r_c"] = inp.r_r, inp.r_d, inp.r_p, inp.r_c
+    cfg["any_missing"] = comm_loss_code(inp.comm_loss_rule)
     zi = np.empty((B, 2), np.int64)
     ff = np.empty((B, 5))
-    d_peer = np.empty(peer_pos.shape[:2])
-    _navigate_all(pos, as_rows(inp.psi, B, ()), peer_pos, valid, as_rows(inp.ref_pos, B, (3,)),
-                  as_rows(inp.ref_psi, B, ()), as_rows(inp.f, B, (2,)), float(inp.r_r), float(inp.r_d),
-                  float(inp.r_p), float(inp.r_c), comm_loss_code(inp.comm_loss_rule), zi, ff, d_peer)
+    _navigate_all(cfg, rows, peer_records(inp.peer_pos, inp.peer_valid, B), zi, ff)
     return NavOutput(z=zi[:, 0].copy(), s_s=zi[:, 1].copy(), e_d=ff[:, 0].copy(), e_psi=ff[:, 1].copy(),
                      f_d=ff[:, 2:4].copy(), psi_e=ff[:, 4].copy())

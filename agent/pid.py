@@ -71,35 +71,44 @@ def clip(x: float, lo: float, hi: float) -> float:
 
 
 @njit
-def pid_channel(kp, ki, kd, n, clamp, integral, e_prev, d_prev, started, e, dt, lo, hi, integrate):
-    """One channel of Eq. 6 for one agent (module docstring): returns ``(I, D, y)``.
-
-    ``e_prev`` is used only when ``started``; ``clamp`` selects clamping anti-windup;
+def pid_channel(c, ch, st, e, dt, lo, hi, integrate):
+    """Channel ``ch`` (0: v from e_d, 1: omega from e_psi) of Eq. 6 for one agent (module
+    docstring): gains from the configuration ``c`` (:data:`agent.records.CONFIG`), memory in
+    the agent's state ``st`` (:data:`~agent.records.STATE`: ``pid_i``, ``pid_d`` updated,
+    ``pid_e`` / ``pid_started`` read); returns ``y = clip(P + I + D, lo, hi)``.
     ``integrate`` False holds the integral.
     """
-    ep = e_prev if started else e
-    d = (d_prev + kd * n * (e - ep)) / (1.0 + n * dt)
+    if ch == 0:
+        kp, ki, kd = c.kp_v, c.ki_v, c.kd_v
+    else:
+        kp, ki, kd = c.kp_w, c.ki_w, c.kd_w
+    n = c.d_filter_n
+    integral = st.pid_i[ch]
+    ep = st.pid_e[ch] if st.pid_started else e
+    d = (st.pid_d[ch] + kd * n * (e - ep)) / (1.0 + n * dt)
     p = kp * e
     step = ki * e * dt
     cand = integral + step
     take = integrate
-    if clamp:
+    if c.clamp:
         y_cand = p + cand + d
         if (y_cand > hi and step > 0) or (y_cand < lo and step < 0):
             take = False
     i_new = cand if take else integral
-    return i_new, d, clip(p + i_new + d, lo, hi)
+    st.pid_i[ch] = i_new
+    st.pid_d[ch] = d
+    return clip(p + i_new + d, lo, hi)
 
 
 @njit
-def _pid_all(kp, ki, kd, n, clamp, integral, e_prev, d, started, e, dt, lo, hi, integrate, y):
+def _pid_all(cfg, state, e, dt, lo, hi, integrate, y):
+    c = cfg[0]
     for b in range(e.shape[0]):
-        for c in range(2):
-            integral[b, c], d[b, c], y[b, c] = pid_channel(
-                kp[c], ki[c], kd[c], n, clamp, integral[b, c], e_prev[b, c], d[b, c], started[b],
-                e[b, c], dt, lo[b, c], hi[b, c], integrate[b])
-            e_prev[b, c] = e[b, c]
-        started[b] = True
+        st = state[b]
+        for ch in range(2):
+            y[b, ch] = pid_channel(c, ch, st, e[b, ch], dt, lo[b, ch], hi[b, ch], integrate[b])
+        st.pid_e[0], st.pid_e[1] = e[b, 0], e[b, 1]
+        st.pid_started = True
 
 
 def anti_windup_code(name: str) -> bool:
@@ -124,9 +133,16 @@ def pid_step(gains: PIDGains, state: PIDState, e, dt: float, lo=None, hi=None,
     hi = np.ascontiguousarray(np.broadcast_to(np.asarray(np.inf if hi is None else hi, float), (B, 2)))
     integ = np.ones(B, bool) if integrate is None else np.ascontiguousarray(
         np.broadcast_to(np.asarray(integrate, dtype=bool), (B,)))
-    new = PIDState(state.integral.astype(float, copy=True), state.e_prev.astype(float, copy=True),
-                   state.d.astype(float, copy=True), state.started.astype(bool, copy=True))
+    from .records import CONFIG, STATE, empty
+
+    cfg = empty(CONFIG, 1)
+    cfg["kp_v"], cfg["kp_w"] = kp
+    cfg["ki_v"], cfg["ki_w"] = ki
+    cfg["kd_v"], cfg["kd_w"] = kd
+    cfg["d_filter_n"], cfg["clamp"] = float(gains.n), anti_windup_code(gains.anti_windup)
+    st = empty(STATE, B)
+    st["pid_i"], st["pid_e"], st["pid_d"], st["pid_started"] = state.integral, state.e_prev, state.d, state.started
     y = np.empty((B, 2))
-    _pid_all(kp, ki, kd, float(gains.n), anti_windup_code(gains.anti_windup), new.integral, new.e_prev,
-             new.d, new.started, e, float(dt), lo, hi, integ, y)
-    return new, y
+    _pid_all(cfg, st, e, float(dt), lo, hi, integ, y)
+    return PIDState(np.array(st["pid_i"]), np.array(st["pid_e"]), np.array(st["pid_d"]),
+                    np.array(st["pid_started"])), y

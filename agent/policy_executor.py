@@ -23,6 +23,7 @@ import numpy as np
 from policy_solver.policy import JointPolicy
 
 from .jit import njit
+from .records import STATE, Policy, empty
 
 EPS_T = 1e-9
 
@@ -84,49 +85,58 @@ def init_executor(batch: int) -> ExecutorState:
 
 
 @njit
-def executor_row(flat, offsets, n_obs, horizon, agent, z, on, active, depth, q, action, elapsed, dt,
-                 decision_period):
-    """One guidance step of the policy block for one agent (module docstring rules).
-
-    Returns the new ``(active, depth, q, action, elapsed)``; the action is held for this step
-    of ``dt``, then ``elapsed`` advances by ``dt``. Inactive: ``(False, 0, 0, -1, 0.0)``.
+def executor_row(pol, st, z, on, dt, decision_period) -> int:
+    """One guidance step of the policy block for one agent (module docstring rules): its
+    position in its tree is ``st.ex_*`` (:data:`agent.records.STATE`), updated in place; the
+    tree is row ``st.agent`` of ``pol`` (:class:`agent.records.Policy`). Returns the action in
+    force, held for this step of ``dt`` (then ``ex_elapsed`` advances by ``dt``); inactive
+    (``on`` False): -1, and the executor is reset.
     """
     if not on:
-        return False, 0, 0, -1, 0.0
-    enter = not active
-    decide = active and elapsed >= decision_period - EPS_T
-    can_descend = depth + 1 < horizon
+        st.ex_active, st.ex_depth, st.ex_q, st.ex_action, st.ex_elapsed = False, 0, 0, -1, 0.0
+        return -1
+    depth, q, action, elapsed = st.ex_depth, st.ex_q, st.ex_action, st.ex_elapsed
+    enter = not st.ex_active
+    decide = st.ex_active and elapsed >= decision_period - EPS_T
+    can_descend = depth + 1 < pol.horizon
     if decide and can_descend:                        # descend: q <- q |Z| + z
-        depth, q = depth + 1, q * n_obs + z
-        action = flat[agent, offsets[depth] + q]
+        depth, q = depth + 1, q * pol.n_obs + z
+        action = pol.flat[st.agent, pol.offsets[depth] + q]
         elapsed = elapsed - decision_period
     elif enter or decide:                             # entry, or the horizon ran out: root
         depth, q = 0, 0
-        action = flat[agent, offsets[0]]
+        action = pol.flat[st.agent, pol.offsets[0]]
         elapsed = 0.0 if enter else elapsed - decision_period
-    return True, depth, q, action, elapsed + dt
+    st.ex_active, st.ex_depth, st.ex_q, st.ex_action, st.ex_elapsed = True, depth, q, action, elapsed + dt
+    return action
 
 
 @njit
-def _executor_all(flat, offsets, n_obs, horizon, agent, z, on, active, depth, q, action, elapsed, dt,
-                  decision_period):
-    for b in range(agent.shape[0]):
-        active[b], depth[b], q[b], action[b], elapsed[b] = executor_row(
-            flat, offsets, n_obs, horizon, agent[b], z[b], on[b], active[b], depth[b], q[b], action[b],
-            elapsed[b], dt, decision_period)
+def _executor_all(pol, state, z, on, dt, decision_period):
+    for b in range(state.shape[0]):
+        executor_row(pol, state[b], z[b], on[b], dt, decision_period)
+
+
+def policy_record(table: PolicyTable, acc=None) -> Policy:
+    """The :class:`agent.records.Policy` of a compiled table (``acc``: Eq. 2 accelerations,
+    default none)."""
+    return Policy(np.ascontiguousarray(table.flat, dtype=np.int64), np.ascontiguousarray(table.offsets, dtype=np.int64),
+                  int(table.n_obs), int(table.horizon), np.zeros((1, 2)) if acc is None else acc)
 
 
 def executor_step(table: PolicyTable, state: ExecutorState, agent_index, z, in_policy, dt: float,
                   decision_period: float) -> tuple[ExecutorState, np.ndarray]:
     """:func:`executor_row` for a batch; returns the new state and the action (B,) (-1 where
     not in policy mode). ``state`` is not modified."""
-    agent = np.ascontiguousarray(np.asarray(agent_index, dtype=np.int64).reshape(-1))
+    agent = np.asarray(agent_index, dtype=np.int64).reshape(-1)
     B = agent.shape[0]
     z = np.ascontiguousarray(np.broadcast_to(np.asarray(z, dtype=np.int64), (B,)))
     on = np.ascontiguousarray(np.broadcast_to(np.asarray(in_policy, dtype=bool), (B,)))
-    new = ExecutorState(state.active.astype(bool, copy=True), state.depth.astype(np.int64, copy=True),
-                        state.q.astype(np.int64, copy=True), state.action.astype(np.int64, copy=True),
-                        state.elapsed.astype(float, copy=True))
-    _executor_all(table.flat, table.offsets, table.n_obs, table.horizon, agent, z, on, new.active, new.depth,
-                  new.q, new.action, new.elapsed, float(dt), float(decision_period))
+    st = empty(STATE, B)
+    st["agent"] = agent
+    st["ex_active"], st["ex_depth"], st["ex_q"] = state.active, state.depth, state.q
+    st["ex_action"], st["ex_elapsed"] = state.action, state.elapsed
+    _executor_all(policy_record(table), st, z, on, float(dt), float(decision_period))
+    new = ExecutorState(np.array(st["ex_active"]), np.array(st["ex_depth"]), np.array(st["ex_q"]),
+                        np.array(st["ex_action"]), np.array(st["ex_elapsed"]))
     return new, new.action.copy()

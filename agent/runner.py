@@ -1,12 +1,14 @@
 """The agent process's handle on the pure guidance core, B = 1 (docs/interfaces.md).
 
-:class:`GuidanceRunner` holds one agent's ``GuidanceState`` and, per guidance step, builds the
-contract's ``GuidanceInputs`` exactly as the in-process simulator does (tools/sim/engine.py):
+:class:`GuidanceRunner` holds one agent's guidance state and, per guidance step, builds its
+inputs exactly as the in-process simulator does (tools/sim/engine.py):
 the virtual leader from ``agent.reference.reference_trajectory`` on the plant grid
 ``k * dt``, the formation offsets from ``agent.navigation.formation_offsets`` of the places in
 force, then the compiled ``agent.guidance.guidance_kernel`` with a batch of one, on state
-arrays it keeps (``agent.guidance.KernelState``): the very function the simulator's loop calls
-per row. No guidance logic lives here.
+records it keeps (``agent.records``: one STATE, INPUT, OUTPUT row, M PEER reports): the very
+function the simulator's loop calls per row. The agent needs no aircraft model: its initial
+(v, omega) is the scenario's start, or the vehicle's telemetry through :meth:`reset`. No
+guidance logic lives here.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import numpy as np
 
 from agent import guidance as g
 from agent.navigation import formation_offsets
+from agent.records import INPUT, OUTPUT, PEER, STATE, empty, records
 from agent.reference import reference_trajectory
 
 
@@ -55,22 +58,20 @@ class GuidanceRunner:
         try:
             pol = g.load_policy(scn)     # the scenario's policy, checked against its model
             self.policy = None if pol is None else g.compile_policy(pol)
-            self._pa = g.policy_arrays(self.params, self.policy, self.i + 1)
+            self._pol = g.policy_arrays(self.params, self.policy, self.i + 1)
         except (OSError, ValueError) as e:
             raise PolicyLoadError(str(e)) from None
-        from simplant.airframes import make_airframe   # initial (v, omega) as the simulator's
-        af = make_airframe(scn.airframe)
-        fl = scn.fleet
-        y = af.outputs(af.init_state(np.asarray(fl.positions)[self.i:self.i + 1],
-                                     np.asarray(fl.headings)[self.i:self.i + 1],
-                                     np.asarray(fl.speeds)[self.i:self.i + 1]))
-        self.state = g.init_guidance(self.params, 1, np.array([self.i]), y["v"].copy(),
-                                     y["omega"].copy())
-        self._pos, self._psi = np.zeros((1, 3)), np.zeros(1)
-        self._out_f, self._out_i = np.zeros((1, 5)), np.zeros((1, 4), np.int64)
+        fl, af = scn.fleet, scn.airframe
+        # the scenario's start, trimmed straight and level (the vehicle's telemetry replaces it
+        # through reset() when the agent joins a flight in progress)
+        v0 = float(np.clip(fl.speeds[self.i], af.v_min, af.v_max))
+        self.state = g.init_guidance(self.params, 1, np.array([self.i]), np.array([v0]), np.zeros(1))
+        M = scn.n_agents - 1
+        self._inp, self._out = empty(INPUT, 1), empty(OUTPUT, 1)
+        self._peers = empty(PEER, (1, M))
         self.t_max = float(scn.duration) + self.MAX_OVERRUN
         self._extend(float(scn.duration))
-        self._compile(y["psi"][0])
+        self._compile(float(fl.headings[self.i]))
 
     def _compile(self, psi0: float) -> None:
         """One dry step from the initial state, then the state restored: the compiled kernel
@@ -107,20 +108,19 @@ class GuidanceRunner:
         return math.isfinite(t) and t <= self.t_max
 
     @property
-    def state(self):
-        """The guidance state (``agent.guidance.GuidanceState``, a copy)."""
-        return self._ks.state()
+    def state(self) -> np.ndarray:
+        """The guidance state (one :data:`agent.records.STATE` row, a copy)."""
+        return self._st.copy()
 
     @state.setter
     def state(self, st) -> None:
-        self._ks = g.KernelState(st)
-        self._ks_arrays = self._ks.arrays()
+        self._st = records(np.array(st, dtype=STATE).reshape(1))
 
     def reset(self, v: float, omega: float) -> None:
         """Bumpless restart of the guidance state from the vehicle's current speed and turn
         rate (a vehicle clock reset, or joining a flight in progress)."""
         self.state = g.init_guidance(self.params, 1, np.array([self.i]), np.array([float(v)]),
-                                          np.array([float(omega)]))
+                                     np.array([float(omega)]))
 
     def index(self, t: float) -> int:
         if not self.accepts(t):
@@ -134,17 +134,17 @@ class GuidanceRunner:
         """One guidance period; returns the scalar outputs of ``GuidanceOutput`` as a dict."""
         k = self.index(t)
         ref_pos, ref_psi, v_r, omega_r, f = self._rows
-        k1 = k + 1
-        self._pos[0] = np.asarray(pos, dtype=float).reshape(3)
-        self._psi[0] = float(psi)
-        peer_pos = np.ascontiguousarray(np.asarray(peer_pos, dtype=float).reshape(1, -1, 3))
-        valid = np.ascontiguousarray(np.asarray(peer_valid, dtype=bool).reshape(1, -1))
-        of, oi = self._out_f, self._out_i
-        bad = g.guidance_kernel(self.params.vector, *self._pa, *self._ks_arrays, self._pos, self._psi,
-                                     peer_pos, valid, ref_pos[k:k1], ref_psi[k:k1], v_r[k:k1], omega_r[k:k1],
-                                     f[k:k1], float(dt), np.empty(valid.shape), of, oi)
+        inp, peers, out = self._inp, self._peers, self._out
+        inp["pos"][0] = np.asarray(pos, dtype=float).reshape(3)
+        inp["psi"][0] = psi
+        inp["ref_pos"][0], inp["ref_psi"][0] = ref_pos[k], ref_psi[k]
+        inp["v_r"][0], inp["omega_r"][0], inp["f"][0] = v_r[k], omega_r[k], f[k]
+        peers["pos"] = np.asarray(peer_pos, dtype=float).reshape(1, -1, 3)
+        peers["valid"] = np.asarray(peer_valid, dtype=bool).reshape(1, -1)
+        bad = g.guidance_kernel(self.params.record, self._pol, self._st, self._inp, peers, out, float(dt))
         if bad >= 0:
             raise ValueError(f"method {self.method!r} needs a policy, got None")
-        return {"v_cmd": float(of[0, 0]), "omega_cmd": float(of[0, 1]), "alt_cmd": float(of[0, 2]),
-                "e_d": float(of[0, 3]), "e_psi": float(of[0, 4]), "z": int(oi[0, 0]), "s_s": int(oi[0, 1]),
-                "action": int(oi[0, 2])}
+        o = out[0]
+        return {"v_cmd": float(o["v_cmd"]), "omega_cmd": float(o["omega_cmd"]), "alt_cmd": float(o["alt_cmd"]),
+                "e_d": float(o["e_d"]), "e_psi": float(o["e_psi"]), "z": int(o["z"]), "s_s": int(o["s_s"]),
+                "action": int(o["action"])}

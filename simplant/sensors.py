@@ -31,11 +31,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from agent.jit import njit
 from agent.navigation import wrap as wrap_pi
+from agent.records import records
 
 
 class RunStreams:
@@ -125,61 +127,81 @@ def _nonzero(sigma) -> bool:
     return sigma != 0 if isinstance(sigma, float) else bool(np.any(sigma))
 
 
-#: slots of the receiver clock array of :func:`measure_batch`
-HELD, T_NEXT, N_FIX, T_FIRST, T_FIX, HAS_TRUE = range(6)
+#: the receiver clock: when fixes were and are due (one record)
+CLOCK = np.dtype([("held", np.bool_), ("t_next", np.float64), ("n_fix", np.int64), ("t_first", np.float64),
+                  ("t_fix", np.float64), ("has_true", np.bool_)], align=True)
+
+#: one receiver (one row of the batch): its noise and what it holds
+RECEIVER = np.dtype([("sigma_pos", np.float64), ("sigma_psi", np.float64), ("sigma_vel", np.float64),
+                     ("pos_hat", np.float64, (3,)), ("psi_hat", np.float64),
+                     ("pos_true", np.float64, (3,))], align=True)   # true position at the last fix (filter)
+
+
+class Receivers(NamedTuple):
+    """The batch's receivers as the compiled law reads them (:meth:`Sensors.receivers`)."""
+    noisy: bool           # a fix draws noise
+    width: int            # standard normals per row and fix
+    filtered: bool        # complementary navigation filter
+    tau: float            # s, its time constant
+    rate: float           # Hz (0: a fix every call)
+    clock: np.ndarray     # (1,) CLOCK
+    rows: np.ndarray      # (B,) RECEIVER
 
 
 @njit
-def measure_row(pos, psi, nz, use_noise, sp, sh, sv, filt, tau, have_prev, dt_fix, pos_true_prev,
-                pos_hat):
-    """One receiver's fix (module docstring) in place: ``pos_hat (3,)`` holds the previous
+def measure_row(rx, row, pos, psi, nz, have_prev, dt_fix):
+    """One receiver's fix (module docstring) in place: ``row.pos_hat`` holds the previous
     output on entry (used by the filter) and the new one on return; returns psi_hat.
 
     ``x̂ = x + sigma_pos n[0:3]``, ``ψ̂ = wrap(ψ + sigma_psi n[3])``; with the filter and a
     previous fix ``dt_fix`` ago: ``u = (x - x_prev) / dt_fix + sigma_vel n[4:7]``,
     ``x̄ = x̂_prev + u dt_fix``, ``x̂ = x̄ + k (z - x̄)``, ``k = min(dt_fix / tau, 1)``.
     """
-    k = min(dt_fix / tau, 1.0)
+    k = min(dt_fix / rx.tau, 1.0)
+    pos_hat = row.pos_hat
+    use_noise = rx.noisy
     for a in range(3):
-        z = pos[a] + sp * nz[a] if use_noise else pos[a]
-        if filt and have_prev:
-            u = (pos[a] - pos_true_prev[a]) / dt_fix           # mean true velocity over the interval
+        z = pos[a] + row.sigma_pos * nz[a] if use_noise else pos[a]
+        if rx.filtered and have_prev:
+            u = (pos[a] - row.pos_true[a]) / dt_fix           # mean true velocity over the interval
             if use_noise:
-                u = u + sv * nz[4 + a]
+                u = u + row.sigma_vel * nz[4 + a]
             x = pos_hat[a] + u * dt_fix
             z = x + k * (z - x)
         pos_hat[a] = z
-    return wrap_pi(psi + sh * nz[3]) if use_noise else wrap_pi(psi)
+    return wrap_pi(psi + row.sigma_psi * nz[3]) if use_noise else wrap_pi(psi)
 
 
 @njit
-def measure_batch(t, pos, psi, noise, cursor, rows_per_run, use_noise, width, sp, sh, sv, filt, tau, rate,
-                  clock, pos_hat, psi_hat, pos_true) -> int:
-    """One call of the sensors at time ``t`` for the batch, in place; returns the noise calls
-    used (0 or 1). ``noise (R, calls, rows_per_run * width)``: row b reads
-    ``noise[b // rows_per_run, cursor]``; ``clock``: receiver clock (:data:`HELD` ...);
-    ``pos_hat, psi_hat, pos_true``: what the receiver holds. ``rate = 0``: a fix every call.
+def measure_batch(t, pos, psi, noise, cursor, rows_per_run, rx) -> int:
+    """One call of the sensors at time ``t`` for the batch (true ``pos (B, 3)``, ``psi (B,)``),
+    in place on ``rx`` (:class:`Receivers`); returns the noise calls used (0 or 1).
+    ``noise (R, calls, rows_per_run * width)``: row b reads ``noise[b // rows_per_run, cursor]``.
+    ``rx.rate = 0``: a fix every call.
     """
-    held = clock[HELD] != 0.0
-    if held and rate > 0 and t < clock[T_NEXT] - 1e-9:      # between fixes: hold the last one
+    clock = rx.clock[0]
+    rate = rx.rate
+    held = clock.held
+    if held and rate > 0 and t < clock.t_next - 1e-9:      # between fixes: hold the last one
         return 0
-    have_prev = held and clock[HAS_TRUE] != 0.0 and t > clock[T_FIX]
-    dt_fix = t - clock[T_FIX]
+    have_prev = held and clock.has_true and t > clock.t_fix
+    dt_fix = t - clock.t_fix
+    width = rx.width
     for b in range(pos.shape[0]):
         nz = noise[b // rows_per_run, cursor, (b % rows_per_run) * width:(b % rows_per_run + 1) * width]
-        psi_hat[b] = measure_row(pos[b], psi[b], nz, use_noise, sp[b], sh[b], sv[b], filt, tau, have_prev,
-                                 dt_fix, pos_true[b], pos_hat[b])
-        if filt:
-            pos_true[b, :] = pos[b]
-    t_first = clock[T_FIRST] if held else t
-    clock[T_FIRST] = t_first
+        row = rx.rows[b]
+        row.psi_hat = measure_row(rx, row, pos[b], psi[b], nz, have_prev, dt_fix)
+        if rx.filtered:
+            row.pos_true[0], row.pos_true[1], row.pos_true[2] = pos[b, 0], pos[b, 1], pos[b, 2]
+    t_first = clock.t_first if held else t
+    clock.t_first = t_first
     # fix k is due at t_first + k / rate; skip slots missed by a slow caller
-    clock[T_NEXT] = t if rate <= 0 else t_first + (math.floor((t - t_first) * rate + 1e-9) + 1.0) / rate
-    clock[N_FIX] = clock[N_FIX] + 1.0 if held else 1.0
-    clock[T_FIX] = t
-    clock[HAS_TRUE] = 1.0 if filt else 0.0
-    clock[HELD] = 1.0
-    return 1 if use_noise else 0
+    clock.t_next = t if rate <= 0 else t_first + (math.floor((t - t_first) * rate + 1e-9) + 1.0) / rate
+    clock.n_fix = clock.n_fix + 1 if held else 1
+    clock.t_fix = t
+    clock.has_true = rx.filtered
+    clock.held = True
+    return 1 if rx.noisy else 0
 
 
 @dataclass
@@ -260,10 +282,13 @@ class Sensors:
         return bool(_nonzero(self.sigma_pos) or _nonzero(self.sigma_psi)
                     or (self.filtered and _nonzero(self.sigma_vel)))
 
-    def row_sigmas(self, B: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``sigma_pos, sigma_psi, sigma_vel`` as contiguous ``(B,)`` arrays."""
-        return tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, float), (B,)))
-                     for v in (self.sigma_pos, self.sigma_psi, self.sigma_vel))
+    def receivers(self, B: int) -> Receivers:
+        """B fresh receivers (nothing held yet) with this model's noise, for :func:`measure_batch`."""
+        rows = records(np.zeros(B, RECEIVER))
+        for k in ("sigma_pos", "sigma_psi", "sigma_vel"):
+            rows[k] = np.broadcast_to(np.asarray(getattr(self, k), float), (B,))
+        return Receivers(self.noisy, self.width, self.filtered, self.filter_tau,
+                         0.0 if self.rate is None else float(self.rate), records(np.zeros(1, CLOCK)), rows)
 
     def measure(self, rng, t: float, pos: np.ndarray, psi: np.ndarray,
                 held: SensorHold | None = None):
@@ -282,16 +307,17 @@ class Sensors:
         B = pos.shape[0]
         w, noisy = self.width, self.noisy
         noise = (draw_normal(rng, B, w) if noisy else np.zeros((B, w))).reshape(1, 1, B * w)
-        clock = np.zeros(6)
-        pos_hat, psi_hat, pos_true = np.zeros((B, 3)), np.zeros(B), np.zeros((B, 3))
+        rx = self.receivers(B)
+        c, rows = rx.clock, rx.rows
         if held is not None:
-            clock[:] = (1.0, held.t_next, held.n_fix, held.t_first, held.t_fix, held.pos_true is not None)
-            pos_hat[:], psi_hat[:] = held.pos_hat, held.psi_hat
+            c["held"], c["t_next"], c["n_fix"], c["t_first"], c["t_fix"] = True, held.t_next, held.n_fix, \
+                held.t_first, held.t_fix
+            c["has_true"] = held.pos_true is not None
+            rows["pos_hat"], rows["psi_hat"] = held.pos_hat, held.psi_hat
             if held.pos_true is not None:
-                pos_true[:] = held.pos_true
-        measure_batch(float(t), pos, psi, noise, 0, B, noisy, w, *self.row_sigmas(B), self.filtered,
-                      self.filter_tau, 0.0 if self.rate is None else self.rate, clock, pos_hat, psi_hat,
-                      pos_true)
-        return pos_hat, psi_hat, SensorHold(pos_hat, psi_hat, float(clock[T_NEXT]), int(clock[N_FIX]),
-                                            float(clock[T_FIRST]), float(t),
-                                            pos_true if self.filtered else None)
+                rows["pos_true"] = held.pos_true
+        measure_batch(float(t), pos, psi, noise, 0, B, rx)
+        pos_hat, psi_hat = np.array(rows["pos_hat"]), np.array(rows["psi_hat"])
+        return pos_hat, psi_hat, SensorHold(pos_hat, psi_hat, float(c["t_next"][0]), int(c["n_fix"][0]),
+                                            float(c["t_first"][0]), float(t),
+                                            np.array(rows["pos_true"]) if self.filtered else None)

@@ -234,8 +234,8 @@ def test_bumpless_transfer_over_a_random_switching_sequence():
         cmd = np.stack([out.v_cmd, out.omega_cmd], 1)
         if prev is not None:
             dcmd, dpid = np.abs(cmd - prev), np.abs(ff_y - prev_ref)
-            to_pol = (out.mode == mx.POLICY) & (old.mux.prev_mode == mx.PID)
-            to_pid = (out.mode == mx.PID) & (old.mux.prev_mode == mx.POLICY)
+            to_pol = (out.mode == mx.POLICY) & (old["prev_mode"] == mx.PID)
+            to_pid = (out.mode == mx.PID) & (old["prev_mode"] == mx.POLICY)
             n_switch += [to_pol.sum(), to_pid.sum()]
             lim = alpha * dt + dpid + 1e-12
             assert np.all(dcmd[to_pol | to_pid] <= lim[to_pol | to_pid])
@@ -243,7 +243,7 @@ def test_bumpless_transfer_over_a_random_switching_sequence():
             pol_now = out.mode == mx.POLICY
             assert np.all(dcmd[pol_now] <= alpha * dt + 1e-12)
             steady = (out.mode == mx.PID) & ~to_pid
-            decay = np.abs(old.mux.offset) * (1 - math.exp(-dt / cfg.bumpless_tau))
+            decay = np.abs(old["mux_offset"]) * (1 - math.exp(-dt / cfg.bumpless_tau))
             assert np.all(dcmd[steady] <= (dpid + decay)[steady] + 1e-9)
             if np.any(to_pid):
                 worst_hard = max(worst_hard, float(np.max(np.abs(np.clip(ff_y, cfg.lo, cfg.hi) - prev)[to_pid] - (alpha * dt + dpid)[to_pid])))

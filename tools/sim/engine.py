@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.navigation import formation_offsets
+from agent.records import INPUT, OUTPUT, empty
 from agent.reference import reference_trajectory
 from agent.scenario import Scenario, load_scenario
 from simplant.airframes import make_airframe
@@ -37,7 +38,7 @@ from simplant.sensors import RunStreams, Sensors
 
 from . import guidance_api
 from .metrics import MetricParams, pair_distances, pairs, summarize
-from .loop import MODELS, fly_chunk
+from .loop import MODELS, GuidanceBank, Leader, Plant, Recorder, fly_chunk
 from .network import PeerNetwork
 
 _CHUNK = 256   # guidance steps per chunk of precomputed inputs / deferred error rows
@@ -170,7 +171,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                       filter_tau=sn.filter_tau, sigma_vel=sn.sigma_vel)
     nw = scn.network
     net = PeerNetwork(R, N, fm.r_c, gdt, nw.loss, nw.delay, nw.stale_after, net_rng)
-    gd = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy)
+    guid = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy)
 
     P = len(pairs(N))
     T = nsteps + 1
@@ -204,21 +205,15 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
             i_buf += n_buf
 
     model = MODELS.index(af.name) if af.kernels is not None and af.name in MODELS else -1
-    p = np.asarray(getattr(af, "param_vector", np.zeros(1)), dtype=float)
-    y = np.zeros((B, 7))
-    U = np.zeros((B, 3))
-    s_sp, s_sh, s_sv = sensors.row_sigmas(B)
-    s_clock = np.zeros(6)
-    pos_hat, psi_hat, pos_true = np.zeros((B, 3)), np.zeros(B), np.zeros((B, 3))
-    counts = np.zeros(2, np.int64)
+    plant = Plant(model, X, af.params_record, np.zeros((B, 7)),
+                  np.zeros((B, 3)), t, dt, ratio, pos_buf)
+    rx = sensors.receivers(B)
     used = np.zeros(2, np.int64)
-    ks, (flat, offsets, n_obs, horizon, acc) = gd.kernel_state(), gd.policy_arrays()
-    ref_rows = tuple(np.ascontiguousarray(a, dtype=float) for a in (ref.pos, ref.psi, ref.v, ref.omega))
-    f_rows = np.ascontiguousarray(f_t, dtype=float)
-    d_scratch = np.empty((B, max(N - 1, 0)))
-    out_f, out_i = np.zeros((B, 5)), np.zeros((B, 4), np.int64)
-    s_noisy, s_width = sensors.noisy, sensors.width
-    s_rate = 0.0 if sensors.rate is None else float(sensors.rate)
+    lead = Leader(*(np.ascontiguousarray(a, dtype=float) for a in (ref.pos, ref.psi, ref.v, ref.omega, f_t)))
+    gd = GuidanceBank(guid.params.record, guid.policy_arrays(), guid.state, empty(INPUT, B), net.link.table,
+                      empty(OUTPUT, B), gdt)
+    s_noisy = sensors.noisy
+    rec = Recorder(z_tm, s_tm, ed_tm, act_tm, mode_tm, rec_every, rec3, rec1)
 
     wall0 = time.perf_counter()
     pos_buf[0] = X[:, 0:3]
@@ -232,21 +227,14 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
         k_end = min(k + chunk, n_g) if model >= 0 else k + 1
         if model < 0:                                # the loop's plant outputs, from Python
             yd = af.outputs(X)
+            y = plant.y
             y[:, 0:3] = yd["pos"]
             y[:, 3], y[:, 4], y[:, 5], y[:, 6] = yd["psi"], yd["v"], yd["omega"], yd["phi"]
-        s_noise = sens_rng.window("normal", s_width, k_end - k) if s_noisy else np.zeros((R, 1, 1))
-        net_u = net.uniforms(k_end - k)
-        n_buf, k_next = fly_chunk(
-            k, k_end, ratio, nsteps, t, dt, gdt, N, model, X, p, y, U, pos_buf, n_buf,
-            s_noise, s_noisy, s_width, s_sp, s_sh, s_sv, sensors.filtered, sensors.filter_tau, s_rate, s_clock,
-            pos_hat, psi_hat, pos_true,
-            net.lag, net.q_pos, net.q_mask, net.q_t, net.q_due, net.peers, net.pos, net.stamp, net.valid,
-            net.r_c, net.loss, net.stale_after, net_u, counts,
-            gd.params.vector, flat, offsets, n_obs, horizon, acc, *ks.arrays(), *ref_rows, f_rows,
-            d_scratch, out_f, out_i,
-            z_tm, s_tm, ed_tm, act_tm, mode_tm, rec_every, rec3, rec1, used)
+        s_noise = sens_rng.window("normal", sensors.width, k_end - k) if s_noisy else np.zeros((R, 1, 1))
+        n_buf, k_next = fly_chunk(k, k_end, plant, n_buf, rx, s_noise, net.link, net.uniforms(k_end - k),
+                                  gd, lead, rec, used)
         if s_noisy:
-            sens_rng.advance("normal", s_width, int(used[0]))
+            sens_rng.advance("normal", sensors.width, int(used[0]))
         if used[1]:
             net_rng.advance("uniform", N - 1, int(used[1]))
         if k_next < 0:
@@ -254,7 +242,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
         if model < 0:                                # a plant without compiled kernels
             i0 = k * ratio
             ns = min(ratio, nsteps - i0)
-            af.fly(X, U.copy(), dt, ns, pos_buf[n_buf:n_buf + ns])
+            af.fly(X, plant.U.copy(), dt, ns, pos_buf[n_buf:n_buf + ns])
             n_buf += ns
         if model >= 0 or n_buf > chunk * ratio - ratio or k_next >= n_g:
             flush(n_buf)
@@ -279,7 +267,6 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     for c, key in enumerate(REC_KEYS[2:]):
         rec[key] = runs_first(rec1[:, :, c])
     ridx = np.arange(n_rec) * rec_every * ratio
-    net.sent, net.delivered = int(counts[0]), int(counts[1])
     return SimResult(scenario=scn, method=scn.guidance.method, seed=int(seed), first_run=first_run,
                      sigma_pos=sp, t=t, e=e, d=d, gt=t[np.arange(n_g) * ratio], z=z, s_s=s_s,
                      e_d=e_d, action=act, mode=mode, rt=t[ridx], rec=rec, ref_pos=ref.pos[ridx],

@@ -2,8 +2,8 @@
 
 :class:`Guidance` builds the batched guidance of the simulator from a Scenario: the
 configuration (``agent.guidance.GuidanceConfig``), the compiled policy, and the initial
-state (``agent.guidance.init_guidance``) as the contiguous arrays the compiled loop
-(tools/sim/loop.py) updates in place.
+state (``agent.guidance.init_guidance``: ``agent.records.STATE`` rows), which the compiled
+loop (tools/sim/loop.py) updates in place.
 """
 from __future__ import annotations
 
@@ -25,10 +25,6 @@ class Guidance:
         self.state = g.init_guidance(self.params, B, np.asarray(agent_index), y["v"].copy(),
                                      y["omega"].copy())
 
-    def kernel_state(self) -> "g.KernelState":
-        """The state as the compiled loop's arrays (a copy; :attr:`state` is not followed)."""
-        return g.KernelState(self.state)
-
-    def policy_arrays(self) -> tuple:
-        """``(flat, offsets, n_obs, horizon, acc_table)`` of :func:`agent.guidance.policy_arrays`."""
-        return g.policy_arrays(self.params, self.policy, int(self.state.agent_index.max()) + 1)
+    def policy_arrays(self):
+        """The :class:`agent.records.Policy` of :func:`agent.guidance.policy_arrays`."""
+        return g.policy_arrays(self.params, self.policy, int(self.state["agent"].max()) + 1)

@@ -10,9 +10,17 @@ compiled function; this loop only sequences them, so a flight here computes exac
 the same calls made one at a time from Python compute (the SITL world and agents do).
 
 A plant without compiled kernels (``model = -1``, the JSBSim airframe) is flown by the
-caller: the loop then runs one guidance step and leaves the command in ``U``.
+caller: the loop then runs one guidance step and leaves the command in ``plant.U``.
+
+The loop's data are named tuples of arrays (:class:`Plant`, :class:`Leader`,
+:class:`GuidanceBank`, :class:`Recorder`; the sensors' ``Receivers`` and the link's ``Link``),
+each updated in place.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
 
 from agent.guidance import guidance_row
 from agent.jit import njit
@@ -21,8 +29,54 @@ from simplant.sensors import measure_batch
 
 from .network import deliver, send, view
 
-#: compiled plant models, by the index :func:`fly_chunk` takes
+#: compiled plant models, by the index :attr:`Plant.model` takes
 MODELS = ("yf22", "zhang")
+
+
+class Plant(NamedTuple):
+    """The aircraft of every run: state, parameters, outputs, command, plant grid."""
+    model: int            # index in MODELS, -1: flown by the caller
+    X: np.ndarray         # (B, nx) state
+    p: np.ndarray         # the model's parameters (Airframe.params_record)
+    y: np.ndarray         # (B, 7) outputs [n, e, d, psi, v, omega, phi]
+    U: np.ndarray         # (B, 3) command held [v_cmd, omega_cmd, alt_cmd]
+    t: np.ndarray         # (T,) plant times 0 .. duration (T - 1 plant steps)
+    dt: float             # plant step
+    ratio: int            # plant steps per guidance step
+    pos_buf: np.ndarray   # (>= 256 * ratio + 1, B, 3) true positions after each plant step
+
+
+class Leader(NamedTuple):
+    """The virtual leader and the formation offsets on the plant grid."""
+    pos: np.ndarray       # (T, 3)
+    psi: np.ndarray       # (T,)
+    v: np.ndarray         # (T,)
+    omega: np.ndarray     # (T,)
+    f: np.ndarray         # (T, N, 2) offsets f_i of the places in force
+
+
+class GuidanceBank(NamedTuple):
+    """The batch's guidance (agent/records.py): one configuration, the policy, per-agent
+    state, inputs, peer reports (the link's table) and outputs."""
+    cfg: np.ndarray       # (1,) CONFIG
+    pol: tuple            # agent.records.Policy
+    state: np.ndarray     # (B,) STATE
+    inp: np.ndarray       # (B,) INPUT
+    peers: np.ndarray     # (B, M) PEER
+    out: np.ndarray       # (B,) OUTPUT
+    gdt: float            # guidance period
+
+
+class Recorder(NamedTuple):
+    """Time-major records: every guidance step (the discrete signals) and every ``every``."""
+    z: np.ndarray         # (n_g, B) int8
+    s_s: np.ndarray
+    e_d: np.ndarray       # float32
+    action: np.ndarray
+    mode: np.ndarray
+    every: int            # guidance steps per row of rec3 / rec1
+    rec3: np.ndarray      # (n_rec, B, 2, 3): pos, pos_hat
+    rec1: np.ndarray      # (n_rec, B, 9): psi, psi_hat, v, omega, phi, v_cmd, omega_cmd, alt_cmd, e_psi
 
 
 @njit
@@ -44,82 +98,91 @@ def plant_fly(model, X, U, p, dt, nsteps, pos_out):
 
 
 @njit
-def fly_chunk(k0, k1, ratio, nsteps, t_plant, dt, gdt, N, model, X, p, y, U, pos_buf, n_buf,
-              # sensors
-              s_noise, s_use, s_width, sp, sh, sv, s_filt, s_tau, s_rate, s_clock, pos_hat, psi_hat, pos_true,
-              # peer network
-              lag, q_pos, q_mask, q_t, q_due, peers, net_pos, stamp, valid, r_c, loss, stale_after, net_u, counts,
-              # guidance
-              cfg, flat, offsets, n_obs, horizon, acc_table, agent, pid_i, pid_e, pid_d, pid_started, ex,
-              ex_elapsed, integ, prev_cmd, mux_offset, mode_turn, ref_pos, ref_psi, ref_v, ref_w, f_t,
-              d_scratch, out_f, out_i,
-              # records
-              z_tm, s_tm, ed_tm, act_tm, mode_tm, rec_every, rec3, rec1, used):
+def fill_inputs(gd, rx, lead, i0, N):
+    """Each agent's :data:`agent.records.INPUT` of plant step ``i0``: its receiver's
+    estimate, the leader and its place."""
+    for b in range(gd.inp.shape[0]):
+        inp, row = gd.inp[b], rx.rows[b]
+        for a in range(3):
+            inp.pos[a] = row.pos_hat[a]
+            inp.ref_pos[a] = lead.pos[i0, a]
+        inp.psi = row.psi_hat
+        inp.ref_psi = lead.psi[i0]
+        inp.v_r = lead.v[i0]
+        inp.omega_r = lead.omega[i0]
+        inp.f[0], inp.f[1] = lead.f[i0, b % N, 0], lead.f[i0, b % N, 1]
+
+
+@njit
+def record_step(k, rec, gd, rx, y, U):
+    """The guidance step's discrete signals, the command into ``U``, every ``rec.every``
+    steps the figure channels."""
+    out = gd.out
+    B = out.shape[0]
+    for b in range(B):
+        o = out[b]
+        rec.z[k, b] = o.z
+        rec.s_s[k, b] = o.s_s
+        rec.e_d[k, b] = o.e_d
+        rec.action[k, b] = o.action
+        rec.mode[k, b] = o.mode
+        U[b, 0], U[b, 1], U[b, 2] = o.v_cmd, o.omega_cmd, o.alt_cmd
+    if k % rec.every == 0:
+        j = k // rec.every
+        for b in range(B):
+            o, row = out[b], rx.rows[b]
+            for a in range(3):
+                rec.rec3[j, b, 0, a] = y[b, a]
+                rec.rec3[j, b, 1, a] = row.pos_hat[a]
+            rec.rec1[j, b, 0] = y[b, 3]
+            rec.rec1[j, b, 1] = row.psi_hat
+            rec.rec1[j, b, 2] = y[b, 4]
+            rec.rec1[j, b, 3] = y[b, 5]
+            rec.rec1[j, b, 4] = y[b, 6]
+            rec.rec1[j, b, 5] = o.v_cmd
+            rec.rec1[j, b, 6] = o.omega_cmd
+            rec.rec1[j, b, 7] = o.alt_cmd
+            rec.rec1[j, b, 8] = o.e_psi
+
+
+@njit
+def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used):
     """Guidance steps ``k0 .. k1 - 1`` (module docstring), every array updated in place.
 
-    ``t_plant (T,)``: plant times; ``ref_* (T, ...)``, ``f_t (T, N, 2)``: the reference and
-    the formation offsets on the plant grid; ``pos_buf[n_buf:]`` receives the true positions
-    after each plant step. ``used = [sensor calls, loss calls]`` of the noise windows
-    ``s_noise``, ``net_u`` (set on return); ``counts = [sent, delivered]`` accumulate.
+    ``plant.pos_buf[n_buf:]`` receives the true
+    positions after each plant step; ``noise``, ``net_u``: the sensors' and the link's draws
+    of the chunk; ``used = [sensor calls, loss calls]`` of them (set on return).
     Returns ``(n_buf, k)``: ``k = k1`` normally; ``-1 - b`` when row b's method needs a policy
-    and none was given; the next step to fly when ``model < 0`` (one step, plant left to
-    the caller).
+    and none was given; the next step to fly when ``plant.model < 0`` (one step, plant left
+    to the caller).
     """
-    B = X.shape[0]
-    R = B // N
-    M = peers.shape[1]
+    N = link.peer_index.shape[0]
+    ratio, y, X, U = plant.ratio, plant.y, plant.X, plant.U
+    nsteps = plant.t.shape[0] - 1
     sc = 0
     nc = 0
+    c = gd.cfg[0]
     for k in range(k0, k1):
         i0 = k * ratio
-        tk = t_plant[i0]
-        if model >= 0:
-            plant_outputs(model, X, y)
-        pos, psi = y[:, 0:3], y[:, 3]
-        sc += measure_batch(tk, pos, psi, s_noise, sc, N, s_use, s_width, sp, sh, sv, s_filt, s_tau, s_rate,
-                            s_clock, pos_hat, psi_hat, pos_true)
-        counts[1] += deliver(k, lag, q_pos, q_mask, q_t, q_due, peers, net_pos, stamp)
-        view(tk, stamp, stale_after, valid)
-        for b in range(B):
-            r, i = b // N, b % N
-            if not guidance_row(cfg, flat, offsets, n_obs, horizon, acc_table, agent[b], pid_i[b], pid_e[b],
-                                pid_d[b], pid_started[b:b + 1], ex[b], ex_elapsed[b:b + 1], integ[b], prev_cmd[b],
-                                mux_offset[b], mode_turn[b], pos_hat[b], psi_hat[b], net_pos[r, i], valid[r, i],
-                                ref_pos[i0], ref_psi[i0], ref_v[i0], ref_w[i0], f_t[i0, i], gdt, d_scratch[b],
-                                out_f[b], out_i[b]):
+        tk = plant.t[i0]
+        if plant.model >= 0:
+            plant_outputs(plant.model, X, y)
+        sc += measure_batch(tk, y[:, 0:3], y[:, 3], noise, sc, N, rx)
+        deliver(k, link)
+        view(tk, link)
+        fill_inputs(gd, rx, lead, i0, N)
+        for b in range(gd.state.shape[0]):
+            if not guidance_row(c, gd.pol, gd.state[b], gd.inp[b], gd.peers[b], gd.out[b], gd.gdt):
                 used[0], used[1] = sc, nc
                 return n_buf, -1 - b
         if N >= 2:
-            nc += send(k, lag, tk, pos_hat.reshape(R, N, 3), pos.copy().reshape(R, N, 3), peers, r_c, loss, net_u,
-                       nc, q_pos, q_mask, q_t, q_due)
-            counts[0] += B * M
-        for b in range(B):
-            z_tm[k, b] = out_i[b, 0]
-            s_tm[k, b] = out_i[b, 1]
-            ed_tm[k, b] = out_f[b, 3]
-            act_tm[k, b] = out_i[b, 2]
-            mode_tm[k, b] = out_i[b, 3]
-            U[b, 0], U[b, 1], U[b, 2] = out_f[b, 0], out_f[b, 1], out_f[b, 2]
-        if k % rec_every == 0:
-            j = k // rec_every
-            for b in range(B):
-                for a in range(3):
-                    rec3[j, b, 0, a] = y[b, a]
-                    rec3[j, b, 1, a] = pos_hat[b, a]
-                rec1[j, b, 0] = y[b, 3]
-                rec1[j, b, 1] = psi_hat[b]
-                rec1[j, b, 2] = y[b, 4]
-                rec1[j, b, 3] = y[b, 5]
-                rec1[j, b, 4] = y[b, 6]
-                rec1[j, b, 5] = out_f[b, 0]
-                rec1[j, b, 6] = out_f[b, 1]
-                rec1[j, b, 7] = out_f[b, 2]
-                rec1[j, b, 8] = out_f[b, 4]
-        if model < 0:
+            nc += send(k, tk, link, gd.inp.pos, y[:, 0:3].copy(), net_u, nc)
+        record_step(k, rec, gd, rx, y, U)
+        if plant.model < 0:
             used[0], used[1] = sc, nc
             return n_buf, k + 1
         ns = min(ratio, nsteps - i0)
-        plant_fly(model, X, U, p, dt, ns, pos_buf[n_buf:n_buf + ns])
+        plant_fly(plant.model, X, U, plant.p, plant.dt, ns, plant.pos_buf[n_buf:n_buf + ns])
         n_buf += ns
     used[0], used[1] = sc, nc
     return n_buf, k1

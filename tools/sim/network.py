@@ -16,10 +16,12 @@ Jitter, duplication, reordering and bursts of :mod:`agent.impairment` are not mo
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from agent.jit import njit
+from agent.records import PEER, records
 from simplant.sensors import RunStreams, draw_uniform
 
 
@@ -28,67 +30,88 @@ def peer_index(n: int) -> np.ndarray:
     return np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=int).reshape(n, n - 1)
 
 
+#: one broadcast in flight (sender row r * N + j of a ring slot)
+PACKET = np.dtype([("pos", np.float64, (3,))], align=True)
+
+
+class Link(NamedTuple):
+    """The in-process peer link as the compiled laws read it (:attr:`PeerNetwork.link`)."""
+    lag: int               # guidance steps from broadcast to delivery
+    peer_index: np.ndarray  # (N, M): the agent in peer slot m of agent i
+    q: np.ndarray          # (lag, B) PACKET: the broadcasts in flight, slot = step % lag
+    q_heard: np.ndarray    # (lag, B, M) bool: receiver row b hears its slot m
+    q_t: np.ndarray        # (lag,) time the slot's packets refer to
+    q_due: np.ndarray      # (lag,) step the slot is due (-1: empty)
+    table: np.ndarray      # (B, M) agent.records.PEER: what each receiver holds
+    r_c: float
+    loss: float
+    stale_after: float
+    counts: np.ndarray     # (2,) int64: packets sent, delivered
+
+
 @njit
-def deliver(k, lag, q_pos, q_mask, q_t, q_due, peers, pos, stamp) -> int:
+def deliver(k, link) -> int:
     """Apply the packets due at step ``k`` (ring slot ``k % lag``, sent ``lag`` steps before),
     in place: receiver i keeps sender j's estimate when it is newer than the one it holds.
-    Returns how many."""
-    slot = k % lag
-    if q_due[slot] < 0 or q_due[slot] > k:
+    Returns how many (also added to ``link.counts[1]``)."""
+    slot = k % link.lag
+    if link.q_due[slot] < 0 or link.q_due[slot] > k:
         return 0
-    q_due[slot] = -1
-    t_sent = q_t[slot]
+    link.q_due[slot] = -1
+    t_sent = link.q_t[slot]
     n = 0
-    R, N, M = stamp.shape
-    for r in range(R):
-        for i in range(N):
-            for m in range(M):
-                if q_mask[slot, r, i, m] and t_sent > stamp[r, i, m]:
-                    j = peers[i, m]
-                    pos[r, i, m, 0] = q_pos[slot, r, j, 0]
-                    pos[r, i, m, 1] = q_pos[slot, r, j, 1]
-                    pos[r, i, m, 2] = q_pos[slot, r, j, 2]
-                    stamp[r, i, m] = t_sent
-                    n += 1
+    N, M = link.peer_index.shape
+    table, q = link.table, link.q
+    for b in range(table.shape[0]):
+        r, i = b // N, b % N
+        for m in range(M):
+            held = table[b, m]
+            if link.q_heard[slot, b, m] and t_sent > held.stamp:
+                pk = q[slot, r * N + link.peer_index[i, m]]
+                held.pos[0], held.pos[1], held.pos[2] = pk.pos[0], pk.pos[1], pk.pos[2]
+                held.stamp = t_sent
+                n += 1
+    link.counts[1] += n
     return n
 
 
 @njit
-def view(t, stamp, stale_after, valid):
-    """``valid (R, N, M)``: the estimate held of each peer refers to at most ``stale_after``
+def view(t, link):
+    """``table.valid``: the estimate held of each peer refers to at most ``stale_after``
     before ``t`` (1e-9 s tolerance), i.e. the peer is in N_i."""
-    R, N, M = stamp.shape
-    for r in range(R):
-        for i in range(N):
-            for m in range(M):
-                valid[r, i, m] = (t - stamp[r, i, m]) <= stale_after + 1e-9
+    table = link.table
+    for b in range(table.shape[0]):
+        for m in range(table.shape[1]):
+            table[b, m].valid = (t - table[b, m].stamp) <= link.stale_after + 1e-9
 
 
 @njit
-def send(k, lag, t, pos_hat, pos_true, peers, r_c, loss, u, u_cursor, q_pos, q_mask, q_t, q_due):
-    """Queue step k's broadcast in ring slot ``k % lag``, due at step ``k + lag``: every agent's estimate ``pos_hat
-    (R, N, 3)``; receiver i hears sender j when their true distance is <= r_c and, with
-    ``loss > 0``, its uniform ``u[r, u_cursor, i * M + m] >= loss``. Returns the uniform calls
-    used (0 or 1)."""
-    slot = k % lag
-    R, N, M = q_mask.shape[1], q_mask.shape[2], q_mask.shape[3]
-    rc2 = r_c * r_c
-    for r in range(R):
-        for i in range(N):
-            q_pos[slot, r, i, 0] = pos_hat[r, i, 0]
-            q_pos[slot, r, i, 1] = pos_hat[r, i, 1]
-            q_pos[slot, r, i, 2] = pos_hat[r, i, 2]
-            for m in range(M):
-                j = peers[i, m]
-                dn = pos_true[r, j, 0] - pos_true[r, i, 0]
-                de = pos_true[r, j, 1] - pos_true[r, i, 1]
-                dd = pos_true[r, j, 2] - pos_true[r, i, 2]
-                ok = dn * dn + de * de + dd * dd <= rc2
-                if loss > 0 and u[r, u_cursor, i * M + m] < loss:
-                    ok = False
-                q_mask[slot, r, i, m] = ok
-    q_t[slot] = t
-    q_due[slot] = k + lag
+def send(k, t, link, pos_hat, pos_true, u, u_cursor) -> int:
+    """Queue step k's broadcast in ring slot ``k % lag``, due at step ``k + lag``: every agent's
+    estimate ``pos_hat (B, 3)``; receiver i hears sender j when their true distance
+    (``pos_true (B, 3)``) is <= r_c and, with ``loss > 0``, its uniform
+    ``u[r, u_cursor, i * M + m] >= loss``. Returns the uniform calls used (0 or 1)."""
+    slot = k % link.lag
+    N, M = link.peer_index.shape
+    B = pos_hat.shape[0]
+    rc2 = link.r_c * link.r_c
+    loss = link.loss
+    for b in range(B):
+        r, i = b // N, b % N
+        pk = link.q[slot, b]
+        pk.pos[0], pk.pos[1], pk.pos[2] = pos_hat[b, 0], pos_hat[b, 1], pos_hat[b, 2]
+        for m in range(M):
+            j = r * N + link.peer_index[i, m]
+            dn = pos_true[j, 0] - pos_true[b, 0]
+            de = pos_true[j, 1] - pos_true[b, 1]
+            dd = pos_true[j, 2] - pos_true[b, 2]
+            ok = dn * dn + de * de + dd * dd <= rc2
+            if loss > 0 and u[r, u_cursor, i * M + m] < loss:
+                ok = False
+            link.q_heard[slot, b, m] = ok
+    link.q_t[slot] = t
+    link.q_due[slot] = k + link.lag
+    link.counts[0] += B * M
     return 1 if loss > 0 else 0
 
 
@@ -111,29 +134,31 @@ class PeerNetwork:
         self.R, self.n, self.r_c = runs, n, float(r_c)
         self.loss, self.stale_after, self.rng = float(loss), float(stale_after), rng
         self.lag = max(1, math.ceil(delay / guidance_dt - 1e-9))
-        self.peers = peer_index(n).astype(np.int64)      # (N, M)
         M = max(n - 1, 0)
-        self.pos = np.zeros((runs, n, M, 3))             # freshest received estimate
-        self.stamp = np.full((runs, n, M), -np.inf)      # time it refers to
-        L = self.lag
-        self.q_pos = np.zeros((L, runs, n, 3))           # packets in flight, slot = step % lag
-        self.q_mask = np.zeros((L, runs, n, M), bool)
-        self.q_t = np.zeros(L)
-        self.q_due = np.full(L, -1, np.int64)          # step a slot's packets are due, -1 empty
-        self.valid = np.zeros((runs, n, M), bool)
-        self.sent = 0
-        self.delivered = 0
+        B, L = runs * n, self.lag
+        table = records(np.zeros((B, M), PEER))        # freshest received estimate per peer
+        table["stamp"] = -np.inf                         # time it refers to: never heard
+        q_due = np.full(L, -1, np.int64)                 # step a slot's packets are due, -1 empty
+        self.link = Link(L, peer_index(n).astype(np.int64).reshape(n, M), records(np.zeros((L, B), PACKET)),
+                         np.zeros((L, B, M), bool), np.zeros(L), q_due, table, self.r_c, self.loss,
+                         self.stale_after, np.zeros(2, np.int64))
+
+    @property
+    def sent(self) -> int:
+        return int(self.link.counts[0])
+
+    @property
+    def delivered(self) -> int:
+        return int(self.link.counts[1])
 
     def deliver(self, k: int) -> None:
         """Apply the packets due at guidance step ``k`` (sent at step k - lag)."""
-        self.delivered += deliver(int(k), self.lag, self.q_pos, self.q_mask, self.q_t, self.q_due, self.peers,
-                                  self.pos, self.stamp)
+        deliver(int(k), self.link)
 
     def view(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(peer_pos (B, M, 3), peer_valid (B, M)) for the guidance at time ``t``; B = R * N."""
-        B = self.R * self.n
-        view(float(t), self.stamp, self.stale_after, self.valid)
-        return self.pos.reshape(B, -1, 3), self.valid.reshape(B, -1)
+        view(float(t), self.link)
+        return self.link.table["pos"], self.link.table["valid"]
 
     def uniforms(self, calls: int) -> np.ndarray:
         """The loss draws of the next ``calls`` steps, ``(R, >= calls, N (N - 1))`` (a zero
@@ -146,13 +171,10 @@ class PeerNetwork:
 
     def send(self, k: int, t: float, pos_hat: np.ndarray, pos_true: np.ndarray) -> None:
         """Broadcast step k's estimates ``pos_hat`` (B, 3); range from ``pos_true`` (B, 3)."""
-        R, n = self.R, self.n
-        if n < 2:
+        if self.n < 2:
             return
         u = self.uniforms(1)
-        used = send(int(k), self.lag, float(t), np.ascontiguousarray(np.asarray(pos_hat, float).reshape(R, n, 3)),
-                    np.ascontiguousarray(np.asarray(pos_true, float).reshape(R, n, 3)), self.peers, self.r_c,
-                    self.loss, u, 0, self.q_pos, self.q_mask, self.q_t, self.q_due)
+        used = send(int(k), float(t), self.link, np.ascontiguousarray(np.asarray(pos_hat, float).reshape(-1, 3)),
+                    np.ascontiguousarray(np.asarray(pos_true, float).reshape(-1, 3)), u, 0)
         if used and isinstance(self.rng, RunStreams):
-            self.rng.advance("uniform", n - 1, used)
-        self.sent += R * n * (n - 1)
+            self.rng.advance("uniform", self.n - 1, used)
