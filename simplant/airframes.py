@@ -16,7 +16,7 @@ the integrator); :meth:`Airframe.outputs` wraps it to (-pi, pi].
 
 Compiled laws (written once, :mod:`agent.jit`): each model module holds a per-row scalar
 derivative ``deriv_row(x, c, p)`` (x the 7-tuple state, c the prepared command, p the model's
-parameter vector :attr:`Airframe.param_vector`) and three batched ``@njit`` kernels that loop
+parameters :attr:`Airframe.params_record`) and three batched ``@njit`` kernels that loop
 over the rows:
 
 - ``fly(X, U, p, dt, nsteps, pos_out)``: in place, ``nsteps`` RK4 (``ode4``) steps of ``dt``
@@ -41,6 +41,7 @@ import numpy as np
 from agent.jit import njit
 from agent.navigation import wrap, wrap_angle as wrap_angle_array
 from agent.pid import clip
+from agent.records import records
 
 from .integrators import rk4_row
 
@@ -100,11 +101,12 @@ def fly_rows(f, cmd, X, U, p, dt, nsteps, pos_out):
     if nsteps > 0 and (pos_out.shape[0] < nsteps or pos_out.shape[1] != B
                        or pos_out.shape[2] != 3):
         raise ValueError("fly: need pos_out of shape (>= nsteps, B, 3)")
+    pr = p[0]
     for b in range(B):
-        c = cmd(U[b, 0], U[b, 1], U[b, 2], p)
+        c = cmd(U[b, 0], U[b, 1], U[b, 2], pr)
         x = (X[b, 0], X[b, 1], X[b, 2], X[b, 3], X[b, 4], X[b, 5], X[b, 6])
         for s in range(nsteps):
-            x = rk4_row(f, x, c, p, dt)
+            x = rk4_row(f, x, c, pr, dt)
             pos_out[s, b, 0] = x[0]
             pos_out[s, b, 1] = x[1]
             pos_out[s, b, 2] = x[2]
@@ -118,9 +120,10 @@ def deriv_rows(f, cmd, X, U, p, out):
     if X.shape[1] != 7 or U.shape[0] != B or U.shape[1] != 3 or out.shape[0] != B \
             or out.shape[1] != 7:
         raise ValueError("deriv: need X (B, 7), U (B, 3) and out (B, 7)")
+    pr = p[0]
     for b in range(B):
-        c = cmd(U[b, 0], U[b, 1], U[b, 2], p)
-        k = f((X[b, 0], X[b, 1], X[b, 2], X[b, 3], X[b, 4], X[b, 5], X[b, 6]), c, p)
+        c = cmd(U[b, 0], U[b, 1], U[b, 2], pr)
+        k = f((X[b, 0], X[b, 1], X[b, 2], X[b, 3], X[b, 4], X[b, 5], X[b, 6]), c, pr)
         out[b, 0], out[b, 1], out[b, 2], out[b, 3], out[b, 4], out[b, 5], out[b, 6] = k
 
 
@@ -175,11 +178,17 @@ def spec_to_dict(spec: Any) -> dict:
     return d
 
 
+#: the parameters of every compiled model (yf22, zhang), one record type for all of them
+PLANT_PARAMS = np.dtype([(k, np.float64) for k in (
+    "v_min", "v_max", "omega_max", "tau_v", "a_max", "a_min", "tau_phi", "phi_max", "p_max", "k_h", "hdot_max",
+    "tau_h", "tau_w")], align=True)
+
+
 class Airframe:
     """Base class: a batched closed-loop aircraft ``dX/dt = f(X, U)``.
 
     Subclasses set ``name``, ``nx``, ``DEFAULTS`` (parameter -> value; its order is the
-    order of :attr:`param_vector`) and :meth:`init_state`; a model with compiled laws sets
+    order of the fields of :attr:`params_record`) and :meth:`init_state`; a model with compiled laws sets
     :attr:`kernels` = ``(fly, outputs)`` and ``_deriv_kernel`` (module docstring), from which
     :meth:`derivatives`, :meth:`step`, :meth:`held_step`, :meth:`fly` and :meth:`outputs`
     follow. A model without them (the JSBSim plant) overrides :meth:`step` and
@@ -206,10 +215,25 @@ class Airframe:
         self._check()
         for k, v in self.params.items():   # plain float attributes
             setattr(self, "_" + k, v)
-        pv = np.array([self.params[k] for k in self.DEFAULTS], dtype=np.float64)
-        pv.setflags(write=False)
-        #: the parameters in the order of ``DEFAULTS``, as the compiled kernels take them
-        self.param_vector = pv
+        dt = self.param_dtype()
+        if set(self.DEFAULTS) - set(dt.names):    # a compiled model's parameter not in PLANT_PARAMS
+            raise TypeError(f"airframe {self.name!r}: parameters {sorted(set(self.DEFAULTS) - set(dt.names))} "
+                            "missing from simplant.airframes.PLANT_PARAMS")
+        pr = records(np.array([tuple(self.params.get(k, np.nan) for k in dt.names)], dtype=dt))
+        pr.setflags(write=False)
+        #: the parameters as the compiled kernels take them: a read-only one-element record
+        #: array of :meth:`param_dtype` (``p[0].tau_v``)
+        self.params_record = pr
+
+    @classmethod
+    def param_dtype(cls) -> np.dtype:
+        """The record type of the model's parameters: :data:`PLANT_PARAMS` for a compiled model
+        (the simulator's loop flies every compiled model through one call, so they share one
+        type; a model reads its own fields, the others are NaN), else one float field per
+        ``DEFAULTS`` key."""
+        if cls.kernels is not None:
+            return PLANT_PARAMS
+        return np.dtype([(k, np.float64) for k in cls.DEFAULTS], align=True)
 
     def _check(self) -> None:
         p = self.params
@@ -248,7 +272,7 @@ class Airframe:
             raise NotImplementedError
         X = _f64(X)
         out = np.empty_like(X)
-        self._deriv_kernel(X, _cmd_rows(U, X), self.param_vector, out)
+        self._deriv_kernel(X, _cmd_rows(U, X), self.params_record, out)
         return out
 
     def step(self, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
@@ -258,7 +282,7 @@ class Airframe:
         ``rk4_step(self.derivatives, X, U, dt)`` (simplant/integrators.py).
         """
         X = np.array(X, dtype=np.float64, order="C")
-        self.kernels[0](X, _cmd_rows(U, X), self.param_vector, float(dt), 1,
+        self.kernels[0](X, _cmd_rows(U, X), self.params_record, float(dt), 1,
                         np.empty((1, X.shape[0], 3)))
         return X
 
@@ -271,7 +295,7 @@ class Airframe:
         """
         if self.kernels is None or type(self).step is not Airframe.step:
             return lambda X: self.step(X, U, dt)
-        fly, p, U, dt = self.kernels[0], self.param_vector, _f64(U), float(dt)
+        fly, p, U, dt = self.kernels[0], self.params_record, _f64(U), float(dt)
 
         def held(X):
             X = np.array(X, dtype=np.float64, order="C")
@@ -287,7 +311,7 @@ class Airframe:
         The compiled ``fly`` kernel; a model without kernels loops :meth:`step`.
         """
         if self.kernels is not None and type(self).step is Airframe.step:
-            self.kernels[0](X, _f64(U), self.param_vector, float(dt), int(nsteps), pos_out)
+            self.kernels[0](X, _f64(U), self.params_record, float(dt), int(nsteps), pos_out)
             return
         for s in range(int(nsteps)):
             X[...] = self.step(X, U, dt)

@@ -16,7 +16,8 @@ published, or estimated and why) is in docs/airframes.md.
 
 The laws are compiled once (:mod:`agent.jit`): :func:`deriv_row` (one row, scalars) and the
 batched kernels :func:`fly`, :func:`deriv`, :func:`outputs` (simplant/airframes.py docstring);
-p is :attr:`YF22.param_vector`, the parameters in the order of ``YF22.DEFAULTS``.
+p is :attr:`YF22.params_record` (one record, a field per ``YF22.DEFAULTS`` key); the laws
+receive its row and read ``p.tau_v``.
 """
 from __future__ import annotations
 
@@ -72,20 +73,12 @@ class YF22(Airframe):
 
 
 # --- compiled laws -------------------------------------------------------------------------
-#: the order of :attr:`YF22.param_vector`
-PARAMS = tuple(YF22.DEFAULTS)
-(V_MIN, V_MAX, OMEGA_MAX, TAU_V, A_MAX, A_MIN, TAU_PHI, PHI_MAX, P_MAX, K_H, HDOT_MAX,
- TAU_H) = (PARAMS.index(k) for k in (
-    "v_min", "v_max", "omega_max", "tau_v", "a_max", "a_min", "tau_phi", "phi_max", "p_max",
-    "k_h", "hdot_max", "tau_h"))
-
-
 @njit
 def command(v_cmd, omega_cmd, alt_cmd, p):
     """Per-command work of one row, done once per held command (not per RK4 stage):
     (sat(v_c, v_min, v_max), sat(omega_c, +-omega_max) / g, h_c)."""
-    w_c = sat(omega_cmd, -p[OMEGA_MAX], p[OMEGA_MAX])
-    return sat(v_cmd, p[V_MIN], p[V_MAX]), w_c * (1.0 / G), alt_cmd
+    w_c = sat(omega_cmd, -p.omega_max, p.omega_max)
+    return sat(v_cmd, p.v_min, p.v_max), w_c * (1.0 / G), alt_cmd
 
 
 @njit
@@ -104,13 +97,13 @@ def deriv_row(x, c, p):
     """
     d, psi, v, phi, hdot = x[2], x[3], x[4], x[5], x[6]
     v_c, w_g, h_c = c
-    pm = p[PHI_MAX]
+    pm = p.phi_max
     phi_c = sat(math.atan(v * w_g), -pm, pm)
     dn, de, dd = kinematics(psi, v, hdot)
     dpsi = (G * math.tan(phi)) / v
-    dv = sat((v_c - v) * (1.0 / p[TAU_V]), p[A_MIN], p[A_MAX])
-    dphi = sat((phi_c - phi) * (1.0 / p[TAU_PHI]), -p[P_MAX], p[P_MAX])
-    dhdot = altitude_hold(d, hdot, h_c, p[K_H], p[HDOT_MAX], p[TAU_H])
+    dv = sat((v_c - v) * (1.0 / p.tau_v), p.a_min, p.a_max)
+    dphi = sat((phi_c - phi) * (1.0 / p.tau_phi), -p.p_max, p.p_max)
+    dhdot = altitude_hold(d, hdot, h_c, p.k_h, p.hdot_max, p.tau_h)
     return dn, de, dd, dpsi, dv, dphi, dhdot
 
 

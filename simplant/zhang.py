@@ -15,7 +15,8 @@ Which parameter values [61] used is not in the paper; ours are estimates (docs/a
 
 The laws are compiled once (:mod:`agent.jit`): :func:`deriv_row` (one row, scalars) and the
 batched kernels :func:`fly`, :func:`deriv`, :func:`outputs` (simplant/airframes.py docstring);
-p is :attr:`Zhang.param_vector`, the parameters in the order of ``Zhang.DEFAULTS``.
+p is :attr:`Zhang.params_record` (one record, a field per ``Zhang.DEFAULTS`` key); the laws
+receive its row and read ``p.tau_v``.
 """
 from __future__ import annotations
 
@@ -63,16 +64,10 @@ class Zhang(Airframe):
 
 
 # --- compiled laws -------------------------------------------------------------------------
-#: the order of :attr:`Zhang.param_vector`
-PARAMS = tuple(Zhang.DEFAULTS)
-V_MIN, V_MAX, OMEGA_MAX, TAU_V, A_MAX, TAU_W, K_H, HDOT_MAX, TAU_H = (PARAMS.index(k) for k in (
-    "v_min", "v_max", "omega_max", "tau_v", "a_max", "tau_w", "k_h", "hdot_max", "tau_h"))
-
-
 @njit
 def command(v_cmd, omega_cmd, alt_cmd, p):
     """Saturated commands of one row, once per held command: (v_c, omega_c, h_c)."""
-    return (sat(v_cmd, p[V_MIN], p[V_MAX]), sat(omega_cmd, -p[OMEGA_MAX], p[OMEGA_MAX]),
+    return (sat(v_cmd, p.v_min, p.v_max), sat(omega_cmd, -p.omega_max, p.omega_max),
             alt_cmd)
 
 
@@ -88,11 +83,11 @@ def deriv_row(x, c, p):
     """
     d, psi, v, w, hdot = x[2], x[3], x[4], x[5], x[6]
     v_c, w_c, h_c = c
-    am = p[A_MAX]
+    am = p.a_max
     dn, de, dd = kinematics(psi, v, hdot)
-    dv = sat((v_c - v) * (1.0 / p[TAU_V]), -am, am)
-    dw = (w_c - w) * (1.0 / p[TAU_W])
-    dhdot = altitude_hold(d, hdot, h_c, p[K_H], p[HDOT_MAX], p[TAU_H])
+    dv = sat((v_c - v) * (1.0 / p.tau_v), -am, am)
+    dw = (w_c - w) * (1.0 / p.tau_w)
+    dhdot = altitude_hold(d, hdot, h_c, p.k_h, p.hdot_max, p.tau_h)
     return dn, de, dd, w, dv, dw, dhdot
 
 

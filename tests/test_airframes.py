@@ -351,12 +351,13 @@ def test_kernels_are_cached_on_disk(tmp_path):
     assert hits == [0, 6]
 
 
-def test_param_vector_and_kernel_contract():
+def test_params_record_and_kernel_contract():
     af = make_airframe({"model": "yf22", "params": {"tau_v": 3.0}})
-    p = af.param_vector
-    assert p.dtype == np.float64 and p.ndim == 1 and not p.flags.writeable
-    assert list(p) == [af.params[k] for k in type(af).DEFAULTS]
-    assert p[list(af.DEFAULTS).index("tau_v")] == 3.0
+    p = af.params_record
+    assert p.shape == (1,) and set(type(af).DEFAULTS) <= set(p.dtype.names) and not p.flags.writeable
+    assert [float(p[k][0]) for k in type(af).DEFAULTS] == [af.params[k] for k in type(af).DEFAULTS]
+    assert np.isnan(p["tau_w"][0])                     # a zhang field: not the yf22's
+    assert p["tau_v"][0] == 3.0
     fly, outputs = af.kernels
     X = af.init_state(np.zeros((2, 3)), np.zeros(2), np.full(2, 40.0))
     U = np.array([[40.0, 0.0, 0.0], [40.0, 0.0, 0.0]])
@@ -385,7 +386,7 @@ class _Stepper(Airframe):
 
 def test_fly_of_a_plant_without_kernels_loops_its_step():
     af = _Stepper()
-    assert af.kernels is None and list(af.param_vector) == [1.0, 2.0]
+    assert af.kernels is None and af.params_record.tolist() == [(1.0, 2.0)]
     X, pos = np.zeros((2, 7)), np.empty((3, 2, 3))
     af.fly(X, np.array([[1.0, 0, 0], [2.0, 0, 0]]), 0.5, 3, pos)
     assert list(X[:, 0]) == [1.5, 3.0] and list(pos[:, 1, 0]) == [1.0, 2.0, 3.0]
