@@ -16,13 +16,18 @@ from functools import cached_property
 import numpy as np
 
 from . import multiplexer as mx
+from .barrier import course, filter_row
 from .heuristic import heuristic_row, turn_row
 from .integrator import acceleration_table, integrator_row
 from .jit import njit
 from .navigation import as_rows, comm_loss_code, navigate_row, peer_records
 from .pid import PIDGains, anti_windup_code, clip, pid_channel
 from .policy_executor import compile_policy, executor_row, policy_record
-from .records import CONFIG, INPUT, OUTPUT, STATE, Policy, empty, records
+from .reconfig import plan_row
+from .records import CONFIG, INPUT, OUTPUT, PAIR, STATE, Policy, empty, records
+from .sense import CLEAR, bias_row, encounter_row, peer_agent, relative, rule_code, word_set
+from .tracking import lookahead_row
+from .scenario import SafetySpec, TrackingSpec
 
 
 @dataclass(frozen=True)
@@ -45,15 +50,25 @@ class GuidanceConfig:
     v_min: float
     v_max: float
     omega_max: float
+    safety: SafetySpec = SafetySpec()
+    tracking: TrackingSpec = TrackingSpec()
 
     @classmethod
     def from_scenario(cls, scn, method: str | None = None) -> "GuidanceConfig":
-        """Gather Secs. 5.2-5.4 parameters (gains, radii, limits) from a Scenario."""
+        """Gather Secs. 5.2-5.4 parameters (gains, radii, limits) and the safe guidance's
+        (``[safety]``, ``[tracking]``) from a Scenario. The ``safe`` method flies the PID with
+        the ``[tracking]`` gains; the paper's methods with the ``[guidance]`` gains."""
         g, fm, af = scn.guidance, scn.formation, scn.airframe
-        cfg = cls(g.method, PIDGains.from_params(g), g.alpha_vb, g.alpha_wb, g.decision_period,
-                  g.heuristic_omega, g.heuristic_dv, g.bumpless_tau, fm.r_r, fm.r_d, fm.r_p, fm.r_c,
-                  g.comm_loss_rule, g.policy_start, af.v_min, af.v_max, af.omega_max)
-        return cfg if method is None else replace(cfg, method=method)
+        method = g.method if method is None else method
+        gains = PIDGains.from_params(scn.tracking if method == "safe" else g, g.d_filter_n, g.anti_windup)
+        return cls(method, gains, g.alpha_vb, g.alpha_wb, g.decision_period,
+                   g.heuristic_omega, g.heuristic_dv, g.bumpless_tau, fm.r_r, fm.r_d, fm.r_p, fm.r_c,
+                   g.comm_loss_rule, g.policy_start, af.v_min, af.v_max, af.omega_max, scn.safety, scn.tracking)
+
+    @property
+    def safe(self) -> bool:
+        """The safety layer flies (the safe method, or any method with ``filter_all_methods``)."""
+        return self.method == "safe" or self.safety.filter_all_methods
 
     @cached_property
     def record(self) -> np.ndarray:
@@ -72,6 +87,16 @@ class GuidanceConfig:
         r["clamp"] = anti_windup_code(g.anti_windup)
         r["any_missing"] = comm_loss_code(self.comm_loss_rule)
         r["policy_start"] = policy_start_code(self.policy_start)
+        sf = self.safety
+        r["tracking"] = 1 if self.method == "safe" and self.tracking.law == "lookahead" else 0
+        r["lookahead"] = self.tracking.lookahead
+        r["filter"] = self.safe
+        r["sense"] = SENSES.index(sf.sense) if self.safe else 0
+        r["plan"] = self.safe and sf.layers
+        for name in ("d_safe", "v_sep", "a_acc", "a_dec", "a_lat", "bank_max", "tau_v", "gamma", "t_pred",
+                     "fresh_age", "max_age", "a_peer", "alert_miss", "alert_time", "clear_range", "kappa",
+                     "sense_tie", "layer_h", "alt_tol"):
+            r[name] = getattr(sf, name)
         r.flags.writeable = False
         return r
 
@@ -87,6 +112,7 @@ class GuidanceConfig:
 
 
 POLICY_STARTS = ("command", "feedforward")
+SENSES = ("none", "rules", "decpomdp")   #: CONFIG.sense codes
 
 
 def policy_start_code(name: str) -> int:
@@ -106,7 +132,7 @@ def load_policy(scn):
     """The scenario's compiled policy (``guidance.policy``: "default" = the shipped solved
     policy for (N, horizon), else a policy file path), checked against the paper's model with
     the scenario's formation places; None for the methods that fly no policy."""
-    if scn.guidance.method in ("pid", "heuristic"):
+    if scn.guidance.method in ("pid", "heuristic", "safe"):
         return None
     from policy_solver.defaults import load_default_policy
     from policy_solver.formation import paper_model
@@ -176,21 +202,58 @@ def init_guidance(params, batch: int, agent_index, v0, omega0) -> np.ndarray:
 
 
 @njit
-def guidance_row(c, pol, st, inp, peers, out, dt) -> bool:
+def safety_row(c, st, pairs, inp, peers, out, dt, v_cmd, w_cmd):
+    """The safety layer after the multiplexer (docs/safety.md): encounter advisories
+    (agent/sense.py) and the barrier filter (agent/barrier.py). Returns the command in force
+    ``(v, omega, altitude offset)`` and fills the outputs' ``filtered, n_alert, h_min,
+    advisory``."""
+    i = st.agent
+    word = 0
+    n_alert = 0
+    bt, bn, dalt = 0.0, 0.0, 0.0
+    tn, te, _ = course(inp.vel[0], inp.vel[1], inp.psi)
+    if c.sense > 0:
+        for m in range(peers.shape[0]):
+            j = peer_agent(i, m)
+            dpn, dpe, dvn, dve, d = relative(inp, peers[m])
+            code = encounter_row(c, inp, peers[m], pairs[m], i, j, dt, rule_code(c, dpn, dpe, dvn, dve))
+            if code != CLEAR:
+                n_alert += 1
+                word = word_set(word, j, code)
+                t_, n_, a_ = bias_row(c, code, dpn, dpe, max(d, 1e-6), tn, te)
+                bt, bn = bt + t_, bn + n_
+                if abs(a_) > abs(dalt):
+                    dalt = a_
+    v, w, changed, h_min = filter_row(c, inp, peers, pairs, v_cmd, w_cmd, bt, bn)
+    out.filtered, out.n_alert, out.h_min, out.advisory = changed, n_alert, h_min, word
+    return v, w, dalt
+
+
+@njit
+def guidance_row(c, pol, st, pairs, inp, peers, out, dt) -> bool:
     """One guidance period of Fig. 5 for one agent, its state updated in place (module docstring).
 
     ``c``: :data:`~agent.records.CONFIG`; ``pol``: :class:`~agent.records.Policy`
-    (``horizon = 0``: none); ``st``: the agent's :data:`~agent.records.STATE`; ``inp``: its
-    :data:`~agent.records.INPUT`; ``peers``: its ``(M,)`` :data:`~agent.records.PEER` reports;
-    ``out``: its :data:`~agent.records.OUTPUT`. Returns False when the policy is needed but
-    absent, True otherwise.
+    (``horizon = 0``: none); ``st``: the agent's :data:`~agent.records.STATE`; ``pairs``: its
+    ``(M,)`` :data:`~agent.records.PAIR` latches; ``inp``: its :data:`~agent.records.INPUT`;
+    ``peers``: its ``(M,)`` :data:`~agent.records.PEER` reports; ``out``: its
+    :data:`~agent.records.OUTPUT`. Returns False when the policy is needed but absent, True
+    otherwise.
 
-    Navigation (Algorithm 1) -> mode (multiplexer.mode_row) -> PID (Eq. 6) on top of the
-    feed-forward, integrating only while it flies -> policy tree + Eq. 2 integrator started
-    from the command in force -> heuristic (Sec. 5.3), direction latched at take-over ->
-    multiplexer with bumpless transfer.
+    (Plan: the place to fly to, agent/reconfig.py) -> navigation (Algorithm 1; the safe
+    method's errors from the look-ahead law, agent/tracking.py) -> mode (multiplexer.mode_row)
+    -> PID (Eq. 6) on top of the feed-forward, integrating only while it flies -> policy tree +
+    Eq. 2 integrator started from the command in force -> heuristic (Sec. 5.3), direction
+    latched at take-over -> multiplexer with bumpless transfer -> (safety layer: advisories and
+    the barrier filter, whose output is the command in force).
     """
-    z, s_s, e_d, e_psi, _, _, _ = navigate_row(c, inp, peers)
+    if c.plan:
+        fn, fe, layer = plan_row(c, st, inp, peers)
+    else:
+        fn, fe, layer = inp.f[0], inp.f[1], 0.0
+    z, s_s, e_d, e_psi, fdn, fde, _ = navigate_row(c, inp, peers, fn, fe)
+    if c.tracking == 1:
+        e_d, e_psi = lookahead_row(fdn, fde, inp.psi, inp.ref_psi, c.lookahead)
     mode = mx.mode_row(c.method, s_s)
     prev_mode = st.prev_mode
     tau = c.bumpless_tau
@@ -242,22 +305,26 @@ def guidance_row(c, pol, st, inp, peers, out, dt) -> bool:
                                         hi_v, tau)
     cmd_w, off_w = mx.multiplex_channel(mode, prev_mode, prev_cmd[1], ff_w, y_w, off_w, integ[1], heur_w, lo_w,
                                         hi_w, tau)
+    alt = -inp.ref_pos[2]
+    if c.filter:                                       # the safety layer: its output is in force
+        cmd_v, cmd_w, dalt = safety_row(c, st, pairs, inp, peers, out, dt, cmd_v, cmd_w)
+        alt += layer + dalt
     prev_cmd[0], prev_cmd[1] = cmd_v, cmd_w
     st.mux_offset[0], st.mux_offset[1] = off_v, off_w
     st.prev_mode = mode
-    out.v_cmd, out.omega_cmd, out.alt_cmd, out.e_d, out.e_psi = cmd_v, cmd_w, -inp.ref_pos[2], e_d, e_psi
+    out.v_cmd, out.omega_cmd, out.alt_cmd, out.e_d, out.e_psi = cmd_v, cmd_w, alt, e_d, e_psi
     out.z, out.s_s, out.action, out.mode = z, s_s, action, mode
     return True
 
 
 @njit
-def guidance_kernel(cfg, pol, state, inp, peers, out, dt) -> int:
+def guidance_kernel(cfg, pol, state, pairs, inp, peers, out, dt) -> int:
     """:func:`guidance_row` for every row of the batch (``cfg`` the one-element CONFIG array;
-    ``state, inp, out (B,)``, ``peers (B, M)``), state updated in place; returns the first
-    row whose policy is missing, or -1."""
+    ``state, inp, out (B,)``, ``pairs, peers (B, M)``), state updated in place; returns the
+    first row whose policy is missing, or -1."""
     c = cfg[0]
     for b in range(state.shape[0]):
-        if not guidance_row(c, pol, state[b], inp[b], peers[b], out[b], dt):
+        if not guidance_row(c, pol, state[b], pairs[b], inp[b], peers[b], out[b], dt):
             return b
     return -1
 
@@ -299,8 +366,8 @@ def guidance_step(params, policy, state: np.ndarray, inp: GuidanceInputs,
     B = st.shape[0]
     pol = policy_arrays(cfg, policy, int(st["agent"].max()) + 1 if B else 0)
     out = empty(OUTPUT, B)
-    bad = guidance_kernel(cfg.record, pol, st, input_records(inp, B), peer_records(inp.peer_pos, inp.peer_valid, B),
-                          out, float(dt))
+    peers = peer_records(inp.peer_pos, inp.peer_valid, B)
+    bad = guidance_kernel(cfg.record, pol, st, empty(PAIR, peers.shape), input_records(inp, B), peers, out, float(dt))
     if bad >= 0:
         raise ValueError(f"method {cfg.method!r} needs a policy, got None")
     return st, GuidanceOutput(*(np.array(out[k]) for k in ("v_cmd", "omega_cmd", "alt_cmd", "z", "s_s", "e_d",

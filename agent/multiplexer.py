@@ -44,21 +44,23 @@ def init_mux(v0, omega0) -> MuxState:
     return MuxState(cmd, np.full(cmd.shape[0], NONE, np.int64), np.zeros_like(cmd))
 
 
-METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
+METHODS = ("hybrid", "pid", "heuristic", "decpomdp", "safe")
 
 
 def method_code(method: str) -> int:
     """Index of ``method`` in :data:`METHODS` (anything else refused)."""
     if method not in METHODS:
-        raise ValueError(f"method must be hybrid, pid, heuristic or decpomdp, got {method!r}")
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     return METHODS.index(method)
 
 
 @njit
 def mode_row(method: int, s_s: int) -> int:
     """Mode of one agent: hybrid follows s_s (Sec. 4.3); pid never leaves PID; decpomdp ([17])
-    always runs the policy; heuristic replaces the policy by the Sec. 5.3 heuristic."""
-    if method == 1:
+    always runs the policy; heuristic replaces the policy by the Sec. 5.3 heuristic; safe flies
+    the PID block on the look-ahead errors (the encounter advisories and the barrier filter act
+    after the multiplexer, docs/safety.md)."""
+    if method == 1 or method == 4:
         return PID
     if method == 3:
         return POLICY

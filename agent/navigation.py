@@ -143,22 +143,23 @@ def tracking_row(fdn, fde, psi, psi_r):
 
 
 @njit
-def navigate_row(c, inp, peers):
+def navigate_row(c, inp, peers, fn, fe):
     """Algorithm 1 (repaired, PAPER_NOTES §2) for one agent: configuration ``c``
     (:data:`agent.records.CONFIG`: r_r, r_d, r_p, r_c, any_missing), its inputs ``inp``
-    (:data:`~agent.records.INPUT`) and its peer reports ``peers`` (``(M,)``
-    :data:`~agent.records.PEER`).
+    (:data:`~agent.records.INPUT`), its peer reports ``peers`` (``(M,)``
+    :data:`~agent.records.PEER`) and the offset of the place it flies to, ``f_i = (fn, fe)``
+    (``inp.f``, or the plan's, agent/reconfig.py).
 
     Lines 1-3: ``f_d = x_r + f_i - x̂_i``, ``f'_d = x_r - f_i - x̂_i`` (South formation),
     ``d_r = ||x̂_i - x_r||`` (horizontal); lines 4-22 :func:`classify_row` with N_i from
     :func:`member_row`; lines 23-29 :func:`tracking_row`; lines 30-34 ``s_s = -1`` iff
     ``z <= 2``, else ``+1``. Returns ``(z, s_s, e_d, e_psi, f_dN, f_dE, psi_e)``.
     """
-    pos, ref_pos, f = inp.pos, inp.ref_pos, inp.f
+    pos, ref_pos = inp.pos, inp.ref_pos
     reln = ref_pos[0] - pos[0]
     rele = ref_pos[1] - pos[1]
-    fdn, fde = reln + f[0], rele + f[1]
-    fpn, fpe = reln - f[0], rele - f[1]
+    fdn, fde = reln + fn, rele + fe
+    fpn, fpe = reln - fn, rele - fe
     d_r = math.hypot(reln, rele)
     n_member = 0
     dmin = np.inf
@@ -188,7 +189,7 @@ def comm_loss_code(rule: str) -> bool:
 def _navigate_all(cfg, inp, peers, zi, ff):
     c = cfg[0]
     for b in range(inp.shape[0]):
-        z, s, e_d, e_psi, fdn, fde, psi_e = navigate_row(c, inp[b], peers[b])
+        z, s, e_d, e_psi, fdn, fde, psi_e = navigate_row(c, inp[b], peers[b], inp[b].f[0], inp[b].f[1])
         zi[b, 0], zi[b, 1] = z, s
         ff[b, 0], ff[b, 1], ff[b, 2], ff[b, 3], ff[b, 4] = e_d, e_psi, fdn, fde, psi_e
 

@@ -34,9 +34,11 @@ class PIDGains:
     anti_windup: str = "clamp"
 
     @classmethod
-    def from_params(cls, g) -> "PIDGains":
-        """From :class:`agent.scenario.GuidanceParams`."""
-        return cls((g.kp_v, g.kp_w), (g.ki_v, g.ki_w), (g.kd_v, g.kd_w), g.d_filter_n, g.anti_windup)
+    def from_params(cls, g, n: float | None = None, anti_windup: str | None = None) -> "PIDGains":
+        """From :class:`agent.scenario.GuidanceParams` (or any object with the six gains, e.g.
+        :class:`agent.scenario.TrackingSpec`, then ``n`` and ``anti_windup`` given)."""
+        return cls((g.kp_v, g.kp_w), (g.ki_v, g.ki_w), (g.kd_v, g.kd_w), g.d_filter_n if n is None else n,
+                   g.anti_windup if anti_windup is None else anti_windup)
 
     @cached_property
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -10,6 +10,7 @@ agents``); the agent process holds a batch of one.
 - :data:`STATE` -- per agent: the memory of every block (PID, executor, integrator,
   multiplexer, heuristic).
 - :data:`INPUT` -- per agent, per step: its own estimate, the virtual leader, its place.
+- :data:`PAIR` -- per agent and peer slot (``(B, M)``): the advisory latched against it.
 - :data:`PEER` -- per agent and peer slot (``(B, M)``, slot m = the m-th other agent in
   index order): the freshest report held of that peer.
 - :data:`OUTPUT` -- per agent, per step: the commands to the flight controller and the
@@ -42,6 +43,30 @@ CONFIG = np.dtype([
     ("clamp", _B),               # clamping anti-windup
     ("any_missing", _B),         # comm_loss_rule = "any_missing"
     ("policy_start", _I),        # 0 command in force, 1 feed-forward
+    # --- the safe guidance (docs/safety.md; agent/tracking.py, barrier.py, sense.py, reconfig.py)
+    ("tracking", _I),            # 0 Algorithm 1 lines 23-29, 1 look-ahead law
+    ("lookahead", _F),           # m, look-ahead distance of the look-ahead law
+    ("filter", _B),              # the barrier filter after the multiplexer
+    ("sense", _I),               # 0 none, 1 rules of the air, 2 Dec-POMDP advisories
+    ("plan", _B),                # planned reconfigurations (altitude layers)
+    ("d_safe", _F),              # m, D_s: separation the barrier keeps (horizontal)
+    ("v_sep", _F),               # m, vertical separation that exempts a pair
+    ("a_acc", _F), ("a_dec", _F),   # m/s^2, guaranteed along-track acceleration / deceleration
+    ("a_lat", _F),               # m/s^2, guaranteed lateral acceleration (bank-limited, lag-derated)
+    ("bank_max", _F),            # rad, the autopilot's bank limit (the filter's lateral box)
+    ("tau_v", _F),               # s, the autopilot's airspeed-hold time constant
+    ("gamma", _F),               # 1/s, barrier class-K gain
+    ("t_pred", _F),              # s, prediction over the roll lag and the link delay
+    ("fresh_age", _F),           # s, a peer report younger than this shares responsibility
+    ("max_age", _F),             # s, a report older than this is not used by the filter
+    ("a_peer", _F),              # m/s^2, a stale peer's reachable set grows as a_peer age^2 / 2
+    ("alert_miss", _F),          # m, alert when the predicted miss is below this ...
+    ("alert_time", _F),          # s, ... within this time
+    ("clear_range", _F),         # m, an opening pair beyond this clears its advisory
+    ("kappa", _F),               # m/s^2, advisory acceleration
+    ("sense_tie", _F),           # m^2/s, |L| below this is a tie (rules of the air)
+    ("layer_h", _F),             # m, altitude step of an advisory layer
+    ("alt_tol", _F),             # m, "at its layer" tolerance of the plan
 ], align=True)
 
 #: one agent's memory of every Fig. 5 block
@@ -56,21 +81,42 @@ STATE = np.dtype([
     ("mux_offset", _F, (2,)),    # multiplexer: PID take-over offset
     ("prev_mode", _I),           # multiplexer: mode at the previous step (-1 before the first)
     ("turn_dir", _I),            # heuristic: direction latched at take-over
+    ("plan_id", _I),             # reconfiguration in force (-1: none yet)
+    ("plan_phase", _I),          # 0 settled, 1 climbing on its old place, 2 in transit, 3 descending
+    ("safe_cmd", _F, (2,)),      # the barrier filter's last output (v, omega)
+], align=True)
+
+#: what one agent keeps about one peer (peer slot m of agent i): the latched advisory
+PAIR = np.dtype([
+    ("alert", _B),               # an encounter is declared with this peer
+    ("sense", _I),               # latched sense of the relative rotation (+1 / -1; 0 none)
+    ("advisory", _I),            # own advisory against this peer (agent.sense codes)
+    ("t_alert", _F),             # s since the alert
+    ("ct", _F), ("cn", _F), ("b", _F),   # the barrier's half-plane of this step: ct a_t + cn a_n >= b
+    ("h", _F),                   # the barrier value of this step (m/s; inf: pair not constrained)
 ], align=True)
 
 #: one agent's inputs of one step
 INPUT = np.dtype([
+    ("t", _F),                   # guidance time (s)
     ("pos", _F, (3,)),           # own position estimate x̂_i (NED)
+    ("vel", _F, (3,)),           # own velocity estimate (NED, m/s)
     ("psi", _F),                 # own heading estimate ψ̂_i
     ("ref_pos", _F, (3,)),       # virtual leader x_r
     ("ref_psi", _F),             # ψ_r
     ("v_r", _F), ("omega_r", _F),   # feed-forward
-    ("f", _F, (2,)),             # formation offset f_i (NE, rotated by ψ_r)
+    ("f", _F, (2,)),             # formation offset f_i (NE, rotated by ψ_r) of the place in force
+    ("f_old", _F, (2,)),         # the place before the last reconfiguration
+    ("layer", _F),               # m, this agent's altitude layer for that reconfiguration
+    ("change", _I),              # index of that reconfiguration (-1: none yet)
+    ("t_go", _F),                # s, when its transit may start (after every climb)
 ], align=True)
 
 #: what an agent holds of one peer (peer slot m of agent i)
 PEER = np.dtype([
     ("pos", _F, (3,)),           # the peer's reported position estimate x̂_j
+    ("vel", _F, (3,)),           # its reported velocity (NED, m/s)
+    ("advisory", _I),            # its advisory word (agent.sense.pack; 0: none or lost)
     ("stamp", _F),               # time that report refers to (s; -inf: never heard)
     ("valid", _B),               # fresh enough to be in N_i
 ], align=True)
@@ -82,6 +128,10 @@ OUTPUT = np.dtype([
     ("z", _I), ("s_s", _I),      # observation, selecting signal
     ("action", _I),              # Dec-POMDP action in force (-1: not flying)
     ("mode", _I),                # block flying (agent.multiplexer PID / POLICY / HEURISTIC)
+    ("filtered", _B),            # a barrier constraint was active: the filter changed the command
+    ("n_alert", _I),             # encounters declared
+    ("h_min", _F),               # smallest barrier value over the peers (m/s; inf: none)
+    ("advisory", _I),            # advisory word to broadcast (agent.sense.pack)
 ], align=True)
 
 

@@ -17,8 +17,8 @@ import math
 import numpy as np
 
 from agent import guidance as g
-from agent.navigation import formation_offsets
-from agent.records import INPUT, OUTPUT, PEER, STATE, empty, records
+from agent.reconfig import plan_rows
+from agent.records import INPUT, OUTPUT, PAIR, PEER, STATE, empty, records
 from agent.reference import reference_trajectory
 
 
@@ -69,6 +69,7 @@ class GuidanceRunner:
         M = scn.n_agents - 1
         self._inp, self._out = empty(INPUT, 1), empty(OUTPUT, 1)
         self._peers = empty(PEER, (1, M))
+        self._pairs = empty(PAIR, (1, M))
         self.t_max = float(scn.duration) + self.MAX_OVERRUN
         self._extend(float(scn.duration))
         self._compile(float(fl.headings[self.i]))
@@ -89,12 +90,13 @@ class GuidanceRunner:
         n = int(round(t_end / self.dt)) + 1
         t = np.arange(n) * self.dt
         ref = reference_trajectory(scn, t)
-        f = formation_offsets(scn.thetas_at(t), ref.psi[:, None], np.full((t.size, N), scn.formation.r_r))
-        self.t_grid, self.ref, self.f = t, ref, f[:, self.i, :].copy()
+        plan = plan_rows(scn, t, ref.psi)
+        self.t_grid, self.ref, self.f = t, ref, plan.f[:, self.i, :].copy()
         # read-only views for the per-step inputs (rows sliced, never copied; the core is pure)
         self._rows = []
-        for a in (ref.pos, ref.psi, ref.v, ref.omega, self.f):
-            a = np.asarray(a, dtype=float).view()
+        for a in (ref.pos, ref.psi, ref.v, ref.omega, self.f, plan.f_old[:, self.i, :], plan.layer[:, self.i],
+                  plan.change, plan.t_go):
+            a = np.ascontiguousarray(a).view()
             a.flags.writeable = False
             self._rows.append(a)
 
@@ -115,6 +117,7 @@ class GuidanceRunner:
     @state.setter
     def state(self, st) -> None:
         self._st = records(np.array(st, dtype=STATE).reshape(1))
+        self._pairs = empty(PAIR, (1, self.scn.n_agents - 1))
 
     def reset(self, v: float, omega: float) -> None:
         """Bumpless restart of the guidance state from the vehicle's current speed and turn
@@ -130,21 +133,35 @@ class GuidanceRunner:
             self._extend(min(max(t, self.t_grid[-1]) + self.MARGIN, self.t_max))
         return max(0, k)
 
-    def step(self, t: float, pos, psi: float, peer_pos, peer_valid, dt: float) -> dict:
-        """One guidance period; returns the scalar outputs of ``GuidanceOutput`` as a dict."""
+    def step(self, t: float, pos, psi: float, peer_pos, peer_valid, dt: float, vel=None, peer_vel=None,
+             peer_stamp=None, peer_advisory=None) -> dict:
+        """One guidance period; returns the scalar outputs of ``GuidanceOutput`` as a dict.
+
+        ``vel (3,)``: own velocity (NED m/s, the vehicle's GLOBAL_POSITION_INT vx, vy, vz);
+        ``peer_vel (M, 3)``, ``peer_stamp (M,)`` (guidance time each report refers to; default
+        ``t`` for valid peers), ``peer_advisory (M,)`` (their advisory words, agent/sense.py):
+        what the safety layer reads of its peers (zeros when not given)."""
         k = self.index(t)
-        ref_pos, ref_psi, v_r, omega_r, f = self._rows
+        ref_pos, ref_psi, v_r, omega_r, f, f_old, layer, change, t_go = self._rows
         inp, peers, out = self._inp, self._peers, self._out
+        inp["t"][0] = t
         inp["pos"][0] = np.asarray(pos, dtype=float).reshape(3)
+        inp["vel"][0] = 0.0 if vel is None else np.asarray(vel, dtype=float).reshape(3)
         inp["psi"][0] = psi
         inp["ref_pos"][0], inp["ref_psi"][0] = ref_pos[k], ref_psi[k]
         inp["v_r"][0], inp["omega_r"][0], inp["f"][0] = v_r[k], omega_r[k], f[k]
+        inp["f_old"][0], inp["layer"][0], inp["change"][0], inp["t_go"][0] = f_old[k], layer[k], change[k], t_go[k]
+        valid = np.asarray(peer_valid, dtype=bool).reshape(1, -1)
         peers["pos"] = np.asarray(peer_pos, dtype=float).reshape(1, -1, 3)
-        peers["valid"] = np.asarray(peer_valid, dtype=bool).reshape(1, -1)
-        bad = g.guidance_kernel(self.params.record, self._pol, self._st, self._inp, peers, out, float(dt))
+        peers["valid"] = valid
+        peers["vel"] = 0.0 if peer_vel is None else np.asarray(peer_vel, dtype=float).reshape(1, -1, 3)
+        peers["stamp"] = np.where(valid, t, -np.inf) if peer_stamp is None else \
+            np.asarray(peer_stamp, dtype=float).reshape(1, -1)
+        peers["advisory"] = 0 if peer_advisory is None else np.asarray(peer_advisory, np.int64).reshape(1, -1)
+        bad = g.guidance_kernel(self.params.record, self._pol, self._st, self._pairs, self._inp, peers, out, float(dt))
         if bad >= 0:
             raise ValueError(f"method {self.method!r} needs a policy, got None")
         o = out[0]
         return {"v_cmd": float(o["v_cmd"]), "omega_cmd": float(o["omega_cmd"]), "alt_cmd": float(o["alt_cmd"]),
                 "e_d": float(o["e_d"]), "e_psi": float(o["e_psi"]), "z": int(o["z"]), "s_s": int(o["s_s"]),
-                "action": int(o["action"])}
+                "action": int(o["action"]), "filtered": bool(o["filtered"]), "advisory": int(o["advisory"])}

@@ -23,7 +23,8 @@ from . import scenario_schema as S
 from .scenario_schema import (AIRFRAME, FLEET, FORMATION, GUIDANCE, METRICS, NETWORK,
                               REFERENCE, SENSORS, SWAP, TOP, METHODS, ScenarioError)
 
-__all__ = ["ScenarioError", "Scenario", "ReferenceSpec", "OmegaSine", "FormationSpec", "Swap",
+__all__ = ["ScenarioError", "Scenario", "ReferenceSpec", "OmegaSine", "FormationSpec", "Swap", "Change",
+           "SafetySpec", "TrackingSpec",
            "GuidanceParams", "AirframeSpec", "FleetSpec", "SensorSpec", "NetworkSpec",
            "MetricsSpec", "load_scenario", "scenario_from_dict", "shipped_scenarios", "piecewise_linear"]
 
@@ -85,6 +86,14 @@ class Swap:
 
 
 @dataclass(frozen=True)
+class Change:
+    """From time ``t`` on agent i (1-based) takes formation place ``places[i - 1]`` (1-based
+    index into ``thetas``): any permutation of the places."""
+    t: float
+    places: tuple[int, ...]
+
+
+@dataclass(frozen=True)
 class FormationSpec:
     """Sec. 2 radii and the places theta_i (from the East axis when the formation points North)."""
     r_r: float
@@ -94,18 +103,35 @@ class FormationSpec:
     r_s: float
     thetas: np.ndarray
     swaps: tuple[Swap, ...] = ()
+    changes: tuple[Change, ...] = ()
+
+    def assignments(self) -> list[tuple[float, np.ndarray]]:
+        """The changes of places in time order: ``(t, place index of each agent from t on)``.
+        A swap exchanges the places two agents hold at that moment; a change sets them all;
+        at equal times swaps come first, each kind in file order."""
+        n = self.thetas.shape[0]
+        evs = sorted([(float(s.t), 0, k) for k, s in enumerate(self.swaps)]
+                     + [(float(c.t), 1, k) for k, c in enumerate(self.changes)])
+        cur, out = np.arange(n), []
+        for t, kind, k in evs:
+            nxt = cur.copy()
+            if kind == 0:
+                i, j = self.swaps[k].agents[0] - 1, self.swaps[k].agents[1] - 1
+                nxt[i], nxt[j] = cur[j], cur[i]
+            else:
+                nxt = np.asarray(self.changes[k].places, dtype=int) - 1
+            out.append((t, nxt))
+            cur = nxt
+        return out
 
     def thetas_at(self, t) -> np.ndarray:
-        """Places in force at time ``t`` (swaps with ``swap.t <= t`` applied in order): (N,) or (T, N)."""
+        """Places in force at time ``t`` (every change with ``t_change <= t`` applied in
+        order, :meth:`assignments`): (N,) or (T, N)."""
         tt = np.asarray(t, dtype=float)
-        out = np.broadcast_to(self.thetas, tt.shape + self.thetas.shape).copy()
-        for sw in sorted(self.swaps, key=lambda s: s.t):
-            i, j = sw.agents[0] - 1, sw.agents[1] - 1
-            on = tt >= sw.t
-            a, b = out[..., i].copy(), out[..., j].copy()
-            out[..., i] = np.where(on, b, a)
-            out[..., j] = np.where(on, a, b)
-        return out
+        idx = np.broadcast_to(np.arange(self.thetas.shape[0]), tt.shape + self.thetas.shape).copy()
+        for tc, assign in self.assignments():
+            idx = np.where((tt >= tc)[..., None], assign, idx)
+        return self.thetas[idx]
 
 
 @dataclass(frozen=True)
@@ -178,6 +204,49 @@ class MetricsSpec:
 
 
 @dataclass(frozen=True)
+class SafetySpec:
+    """The safe guidance (docs/safety.md): barrier filter, coordinated sense, planned layers."""
+    filter_all_methods: bool = False
+    sense: str = "rules"
+    layers: bool = True
+    d_safe: float = 7.5
+    v_sep: float = 6.0
+    a_acc: float = 3.0
+    a_dec: float = 1.5
+    a_lat: float = 3.0
+    bank_max: float = 0.7853981633974483
+    tau_v: float = 2.0
+    gamma: float = 2.0
+    t_pred: float = 0.5
+    fresh_age: float = 0.25
+    max_age: float = 3.0
+    a_peer: float = 4.0
+    alert_miss: float = 15.0
+    alert_time: float = 10.0
+    clear_range: float = 12.0
+    kappa: float = 1.5
+    sense_tie: float = 5.0
+    layer_h: float = 8.0
+    alt_tol: float = 2.0
+    d_conflict: float = 12.0
+    climb_rate: float = 3.0
+    climb_margin: float = 3.0
+
+
+@dataclass(frozen=True)
+class TrackingSpec:
+    """The safe method's tracking law (agent/tracking.py) and its PID gains."""
+    law: str = "lookahead"
+    lookahead: float = 25.0
+    kp_v: float = 0.2
+    ki_v: float = 0.0
+    kd_v: float = 1.0
+    kp_w: float = 5.0
+    ki_w: float = 0.0
+    kd_w: float = 3.0
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One experiment of Sec. 5 (docs/interfaces.md); ``raw`` is the validated TOML document."""
     name: str
@@ -192,6 +261,8 @@ class Scenario:
     sensors: SensorSpec
     network: NetworkSpec
     metrics: MetricsSpec
+    safety: SafetySpec = SafetySpec()
+    tracking: TrackingSpec = TrackingSpec()
     raw: dict = field(repr=False, compare=False, default_factory=dict)
 
     @property
@@ -255,7 +326,18 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                 or not all(1 <= a <= n for a in ag) or ag[0] == ag[1]):
             raise S.fail(f"formation.swaps[{k}].agents", ag, f"expected two different agents in 1..{n}")
         swaps.append(Swap(d["t"], (ag[0], ag[1])))
-    formation = FormationSpec(fm["r_r"], fm["r_d"], fm["r_p"], fm["r_c"], fm["r_s"], fm["thetas"], tuple(swaps))
+    if not isinstance(fm["changes"], list):
+        raise S.fail("formation.changes", fm["changes"], "expected a list of tables {t, places}")
+    changes = []
+    for k, ch in enumerate(fm["changes"]):
+        d = S.section(f"formation.changes[{k}]", ch, _passthrough(S.CHANGE))
+        pl = d["places"]
+        if (not isinstance(pl, list) or any(isinstance(a, bool) or not isinstance(a, int) for a in pl)
+                or sorted(pl) != list(range(1, n + 1))):
+            raise S.fail(f"formation.changes[{k}].places", pl, f"expected a permutation of 1..{n}")
+        changes.append(Change(d["t"], tuple(pl)))
+    formation = FormationSpec(fm["r_r"], fm["r_d"], fm["r_p"], fm["r_c"], fm["r_s"], fm["thetas"], tuple(swaps),
+                              tuple(changes))
 
     g = S.section("guidance", top["guidance"], GUIDANCE)
     guidance = GuidanceParams(**g)
@@ -285,6 +367,8 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                     SensorSpec(**S.section("sensors", top["sensors"], SENSORS)),
                     NetworkSpec(**S.section("network", top["network"], NETWORK)),
                     MetricsSpec(**S.section("metrics", top["metrics"], METRICS)),
+                    SafetySpec(**S.section("safety", top["safety"], S.SAFETY)),
+                    TrackingSpec(**S.section("tracking", top["tracking"], S.TRACKING)),
                     raw=copy.deepcopy(raw))
 
 

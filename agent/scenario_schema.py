@@ -65,6 +65,12 @@ def pos_int(path: str, v: Any) -> int:
     return int(v)
 
 
+def boolean(path: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise fail(path, v, "expected true or false")
+    return v
+
+
 def string(path: str, v: Any) -> str:
     if not isinstance(v, str) or not v:
         raise fail(path, v, "expected a non-empty string")
@@ -152,21 +158,23 @@ def _join(path: str, key: str) -> str:
 
 
 # ------------------------------------------------------------------ the scenario's tables
-METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
+METHODS = ("hybrid", "pid", "heuristic", "decpomdp", "safe")
 #: {key: (reader, default)}; reader None = checked by agent.scenario (nested tables, shapes)
 TOP = {"name": (string, REQUIRED), "duration": (positive, REQUIRED), "dt": (positive, 0.01),
         "guidance_dt": (positive, 0.02), "reference": (None, REQUIRED), "formation": (None, REQUIRED),
         "guidance": (None, REQUIRED), "airframe": (None, REQUIRED), "fleet": (None, REQUIRED),
-        "sensors": (None, {}), "network": (None, {}), "metrics": (None, {})}
+        "sensors": (None, {}), "network": (None, {}), "metrics": (None, {}), "safety": (None, {}),
+        "tracking": (None, {})}
 REFERENCE = {"psi0": (number, REQUIRED), "pos0": (array((3,)), REQUIRED),
               "v_r": (breakpoints, REQUIRED), "omega_r": (breakpoints, REQUIRED),
               "omega_sine": (lambda p, v: section(p, v, SINE), None)}
 SINE = {"amplitude": (number, REQUIRED), "frequency": (number, REQUIRED), "start": (nonneg, 0.0)}
 FORMATION = {"r_r": (positive, REQUIRED), "r_d": (positive, REQUIRED), "r_p": (positive, REQUIRED),
               "r_c": (positive, REQUIRED), "r_s": (positive, REQUIRED), "thetas": (array((None,)), REQUIRED),
-              "swaps": (None, [])}
+              "swaps": (None, []), "changes": (None, [])}
 SWAP = {"t": (nonneg, REQUIRED), "agents": (None, REQUIRED)}
-GUIDANCE = {"method": (choice(*METHODS), "hybrid"), "d_filter_n": (positive, 100.0),
+CHANGE = {"t": (nonneg, REQUIRED), "places": (None, REQUIRED)}
+GUIDANCE = {"method": (choice(*METHODS), "safe"), "d_filter_n": (positive, 100.0),
              "alpha_vb": (positive, ALPHA_VB), "alpha_wb": (positive, ALPHA_WB),
              "decision_period": (positive, 0.1), "horizon": (pos_int, 3), "policy": (string, "default"),
              "heuristic_omega": (positive, 0.9), "heuristic_dv": (nonneg, 10.0),
@@ -183,3 +191,18 @@ SENSORS = {"sigma_pos": (nonneg, 0.0), "sigma_psi": (nonneg, 0.0), "rate": (posi
            "sigma_vel": (nonneg, 0.1)}
 NETWORK = {"loss": (unit_interval, 0.0), "delay": (nonneg, 0.0), "stale_after": (positive, 0.2)}
 METRICS = {"sse_window": (positive, 50.0), "settle_band": (positive, 2.0)}
+#: the safe guidance (docs/safety.md); defaults are the YF-22's (simplant/yf22.py), checked
+#: against the plant by tests/test_safety_filter.py
+SAFETY = {"filter_all_methods": (boolean, False), "sense": (choice("none", "rules", "decpomdp"), "rules"),
+          "layers": (boolean, True), "d_safe": (positive, 7.5), "v_sep": (positive, 6.0),
+          "a_acc": (positive, 3.0), "a_dec": (positive, 1.5), "a_lat": (positive, 3.0),
+          "bank_max": (positive, 0.7853981633974483), "tau_v": (positive, 2.0), "gamma": (positive, 2.0),
+          "t_pred": (nonneg, 0.5), "fresh_age": (positive, 0.25), "max_age": (positive, 3.0),
+          "a_peer": (nonneg, 4.0), "alert_miss": (positive, 15.0), "alert_time": (positive, 10.0),
+          "clear_range": (positive, 12.0), "kappa": (nonneg, 1.5), "sense_tie": (nonneg, 5.0),
+          "layer_h": (positive, 8.0), "alt_tol": (positive, 2.0), "d_conflict": (positive, 12.0),
+          "climb_rate": (positive, 3.0), "climb_margin": (nonneg, 3.0)}
+#: the safe method's tracking law and PID gains (agent/tracking.py)
+TRACKING = {"law": (choice("lookahead", "paper"), "lookahead"), "lookahead": (positive, 25.0),
+            **{k: (nonneg, v) for k, v in (("kp_v", 0.2), ("ki_v", 0.0), ("kd_v", 1.0), ("kp_w", 5.0),
+                                           ("ki_w", 0.0), ("kd_w", 3.0))}}

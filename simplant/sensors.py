@@ -134,7 +134,8 @@ CLOCK = np.dtype([("held", np.bool_), ("t_next", np.float64), ("n_fix", np.int64
 #: one receiver (one row of the batch): its noise and what it holds
 RECEIVER = np.dtype([("sigma_pos", np.float64), ("sigma_psi", np.float64), ("sigma_vel", np.float64),
                      ("pos_hat", np.float64, (3,)), ("psi_hat", np.float64),
-                     ("pos_true", np.float64, (3,))], align=True)   # true position at the last fix (filter)
+                     ("vel_hat", np.float64, (3,)),    # receiver velocity (NED m/s)
+                     ("pos_true", np.float64, (3,))], align=True)   # true position at the last fix
 
 
 class Receivers(NamedTuple):
@@ -149,33 +150,39 @@ class Receivers(NamedTuple):
 
 
 @njit
-def measure_row(rx, row, pos, psi, nz, have_prev, dt_fix):
-    """One receiver's fix (module docstring) in place: ``row.pos_hat`` holds the previous
-    output on entry (used by the filter) and the new one on return; returns psi_hat.
+def measure_row(rx, row, y, nz, have_prev, dt_fix):
+    """One receiver's fix (module docstring) in place from the true outputs ``y = [n, e, d,
+    psi, v, ...]``: ``row.pos_hat`` holds the previous output on entry (used by the filter) and
+    the new one on return; returns psi_hat. ``row.vel_hat`` is the receiver's velocity.
 
-    ``x̂ = x + sigma_pos n[0:3]``, ``ψ̂ = wrap(ψ + sigma_psi n[3])``; with the filter and a
-    previous fix ``dt_fix`` ago: ``u = (x - x_prev) / dt_fix + sigma_vel n[4:7]``,
-    ``x̄ = x̂_prev + u dt_fix``, ``x̂ = x̄ + k (z - x̄)``, ``k = min(dt_fix / tau, 1)``.
+    ``x̂ = x + sigma_pos n[0:3]``, ``ψ̂ = wrap(ψ + sigma_psi n[3])``; the velocity ``u = (x -
+    x_prev) / dt_fix`` (the mean true velocity over the interval; at the first fix ``v (cos ψ,
+    sin ψ, 0)``), ``+ sigma_vel n[4:7]`` with the filter; with the filter and a previous fix
+    ``dt_fix`` ago: ``x̄ = x̂_prev + u dt_fix``, ``x̂ = x̄ + k (z - x̄)``, ``k = min(dt_fix / tau, 1)``.
     """
     k = min(dt_fix / rx.tau, 1.0)
-    pos_hat = row.pos_hat
+    pos_hat, vel_hat = row.pos_hat, row.vel_hat
     use_noise = rx.noisy
     for a in range(3):
-        z = pos[a] + row.sigma_pos * nz[a] if use_noise else pos[a]
-        if rx.filtered and have_prev:
-            u = (pos[a] - row.pos_true[a]) / dt_fix           # mean true velocity over the interval
-            if use_noise:
-                u = u + row.sigma_vel * nz[4 + a]
-            x = pos_hat[a] + u * dt_fix
-            z = x + k * (z - x)
+        z = y[a] + row.sigma_pos * nz[a] if use_noise else y[a]
+        if have_prev:
+            u = (y[a] - row.pos_true[a]) / dt_fix           # mean true velocity over the interval
+            if rx.filtered:
+                if use_noise:
+                    u = u + row.sigma_vel * nz[4 + a]
+                x = pos_hat[a] + u * dt_fix
+                z = x + k * (z - x)
+        else:
+            u = y[4] * math.cos(y[3]) if a == 0 else (y[4] * math.sin(y[3]) if a == 1 else 0.0)
+        vel_hat[a] = u
         pos_hat[a] = z
-    return wrap_pi(psi + row.sigma_psi * nz[3]) if use_noise else wrap_pi(psi)
+    return wrap_pi(y[3] + row.sigma_psi * nz[3]) if use_noise else wrap_pi(y[3])
 
 
 @njit
-def measure_batch(t, pos, psi, noise, cursor, rows_per_run, rx) -> int:
-    """One call of the sensors at time ``t`` for the batch (true ``pos (B, 3)``, ``psi (B,)``),
-    in place on ``rx`` (:class:`Receivers`); returns the noise calls used (0 or 1).
+def measure_batch(t, y, noise, cursor, rows_per_run, rx) -> int:
+    """One call of the sensors at time ``t`` for the batch (true outputs ``y (B, >= 5)`` =
+    ``[n, e, d, psi, v, ...]``), in place on ``rx`` (:class:`Receivers`); returns the noise calls used (0 or 1).
     ``noise (R, calls, rows_per_run * width)``: row b reads ``noise[b // rows_per_run, cursor]``.
     ``rx.rate = 0``: a fix every call.
     """
@@ -187,19 +194,18 @@ def measure_batch(t, pos, psi, noise, cursor, rows_per_run, rx) -> int:
     have_prev = held and clock.has_true and t > clock.t_fix
     dt_fix = t - clock.t_fix
     width = rx.width
-    for b in range(pos.shape[0]):
+    for b in range(y.shape[0]):
         nz = noise[b // rows_per_run, cursor, (b % rows_per_run) * width:(b % rows_per_run + 1) * width]
         row = rx.rows[b]
-        row.psi_hat = measure_row(rx, row, pos[b], psi[b], nz, have_prev, dt_fix)
-        if rx.filtered:
-            row.pos_true[0], row.pos_true[1], row.pos_true[2] = pos[b, 0], pos[b, 1], pos[b, 2]
+        row.psi_hat = measure_row(rx, row, y[b], nz, have_prev, dt_fix)
+        row.pos_true[0], row.pos_true[1], row.pos_true[2] = y[b, 0], y[b, 1], y[b, 2]
     t_first = clock.t_first if held else t
     clock.t_first = t_first
     # fix k is due at t_first + k / rate; skip slots missed by a slow caller
     clock.t_next = t if rate <= 0 else t_first + (math.floor((t - t_first) * rate + 1e-9) + 1.0) / rate
     clock.n_fix = clock.n_fix + 1 if held else 1
     clock.t_fix = t
-    clock.has_true = rx.filtered
+    clock.has_true = True
     clock.held = True
     return 1 if rx.noisy else 0
 
@@ -214,7 +220,8 @@ class SensorHold:
     n_fix: int = 0        # fixes produced so far
     t_first: float = 0.0  # time of the first fix (fix k is due at t_first + k / rate)
     t_fix: float = 0.0    # time of the last fix
-    pos_true: np.ndarray | None = None   # true position at the last fix (navigation filter)
+    pos_true: np.ndarray | None = None   # true position at the last fix
+    vel_hat: np.ndarray | None = None    # (B, 3) receiver velocity at the last fix
 
 
 @dataclass
@@ -291,9 +298,10 @@ class Sensors:
                          0.0 if self.rate is None else float(self.rate), records(np.zeros(1, CLOCK)), rows)
 
     def measure(self, rng, t: float, pos: np.ndarray, psi: np.ndarray,
-                held: SensorHold | None = None):
-        """(pos_hat (B,3), psi_hat (B,), held) at time ``t`` from true ``pos``, ``psi``
-        (:func:`measure_batch`).
+                held: SensorHold | None = None, v=None):
+        """(pos_hat (B,3), psi_hat (B,), held) at time ``t`` from true ``pos``, ``psi`` (and
+        airspeed ``v``, for the first fix's velocity; :func:`measure_batch`); the receiver
+        velocity is ``held.vel_hat``.
 
         Draws 4 standard normals per row (n, e, d, psi) at each fix when some sigma is
         not zero, none between fixes; with the navigation filter, 7 per row (the same four,
@@ -302,9 +310,12 @@ class Sensors:
         """
         if not self.fix_due(t, held):
             return held.pos_hat, held.psi_hat, held
-        pos = np.ascontiguousarray(np.asarray(pos, dtype=float).reshape(-1, 3))
-        psi = np.ascontiguousarray(np.asarray(psi, dtype=float).reshape(-1))
+        pos = np.asarray(pos, dtype=float).reshape(-1, 3)
         B = pos.shape[0]
+        y = np.zeros((B, 5))
+        y[:, 0:3], y[:, 3] = pos, np.asarray(psi, dtype=float).reshape(-1)
+        if v is not None:
+            y[:, 4] = np.broadcast_to(np.asarray(v, dtype=float).reshape(-1), (B,))
         w, noisy = self.width, self.noisy
         noise = (draw_normal(rng, B, w) if noisy else np.zeros((B, w))).reshape(1, 1, B * w)
         rx = self.receivers(B)
@@ -312,12 +323,10 @@ class Sensors:
         if held is not None:
             c["held"], c["t_next"], c["n_fix"], c["t_first"], c["t_fix"] = True, held.t_next, held.n_fix, \
                 held.t_first, held.t_fix
-            c["has_true"] = held.pos_true is not None
-            rows["pos_hat"], rows["psi_hat"] = held.pos_hat, held.psi_hat
-            if held.pos_true is not None:
-                rows["pos_true"] = held.pos_true
-        measure_batch(float(t), pos, psi, noise, 0, B, rx)
+            c["has_true"] = True
+            rows["pos_hat"], rows["psi_hat"], rows["pos_true"] = held.pos_hat, held.psi_hat, held.pos_true
+        measure_batch(float(t), y, noise, 0, B, rx)
         pos_hat, psi_hat = np.array(rows["pos_hat"]), np.array(rows["psi_hat"])
         return pos_hat, psi_hat, SensorHold(pos_hat, psi_hat, float(c["t_next"][0]), int(c["n_fix"][0]),
-                                            float(c["t_first"][0]), float(t),
-                                            np.array(rows["pos_true"]) if self.filtered else None)
+                                            float(c["t_first"][0]), float(t), np.array(rows["pos_true"]),
+                                            np.array(rows["vel_hat"]))

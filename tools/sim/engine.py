@@ -29,15 +29,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.navigation import formation_offsets
-from agent.records import INPUT, OUTPUT, empty
+from agent.reconfig import plan_rows
+from agent.records import INPUT, OUTPUT, PAIR, empty
 from agent.reference import reference_trajectory
 from agent.scenario import Scenario, load_scenario
-from simplant.airframes import make_airframe
+from simplant.airframes import PLANT_PARAMS, make_airframe
 from simplant.sensors import RunStreams, Sensors
 
 from . import guidance_api
-from .metrics import MetricParams, pair_distances, pairs, summarize
+from .metrics import MetricParams, change_times, pair_distances, pairs, summarize
 from .loop import MODELS, GuidanceBank, Leader, Plant, Recorder, fly_chunk
 from .network import PeerNetwork
 
@@ -67,6 +67,7 @@ class SimResult:
     rt: np.ndarray                   # (Tr,) recording times
     rec: dict = field(default_factory=dict)   # REC_KEYS -> (R, Tr, N[, 3]) float32
     mode: np.ndarray | None = None            # (R, Tg, N) int8: 0 PID, 1 policy, 2 heuristic flying
+    safety: np.ndarray | None = None          # (R, Tg, N) int8: bit 0 filter changed the command, bit 1 encounter
     ref_pos: np.ndarray | None = None         # (Tr, 3)
     ref_psi: np.ndarray | None = None         # (Tr,)
     x_bar: np.ndarray | None = None           # (Tr, N, 2) target places, NE
@@ -97,7 +98,8 @@ class SimResult:
     def metrics(self, **over) -> dict:
         """:func:`tools.sim.metrics.summarize` of this batch (arrays with a leading run axis)."""
         return summarize(self.t, self.e, self.d, self.s_s, self.scenario.dt,
-                         self.scenario.guidance_dt, self.metric_params(**over), mode=self.mode)
+                         self.scenario.guidance_dt, self.metric_params(**over), mode=self.mode,
+                         safety=self.safety, changes=change_times(self.scenario))
 
 
 def run_seeds(seed: int, runs: int, first_run: int = 0) -> list[np.random.SeedSequence]:
@@ -156,8 +158,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     t = np.arange(nsteps + 1) * dt
     ref = reference_trajectory(scn, t)
     fm = scn.formation
-    f_t = formation_offsets(scn.thetas_at(t), ref.psi[:, None], np.full((t.size, N), fm.r_r))
-    x_bar = ref.pos[:, None, :2] + f_t                               # (T, N, 2)
+    plan = plan_rows(scn, t, ref.psi)
+    x_bar = ref.pos[:, None, :2] + plan.f                            # (T, N, 2)
 
     af = make_airframe(scn.airframe)
     fl = scn.fleet
@@ -184,6 +186,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     ed_tm = np.empty((n_g, B), np.float32)
     act_tm = np.empty((n_g, B), np.int8)
     mode_tm = np.full((n_g, B), -1, np.int8)
+    safe_tm = np.zeros((n_g, B), np.int8)
     rec3 = np.empty((n_rec, B, 2, 3), np.float32)                   # pos, pos_hat
     rec1 = np.empty((n_rec, B, len(REC_KEYS) - 2), np.float32)      # the scalar channels
     ii, jj = np.triu_indices(N, k=1)
@@ -205,15 +208,16 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
             i_buf += n_buf
 
     model = MODELS.index(af.name) if af.kernels is not None and af.name in MODELS else -1
-    plant = Plant(model, X, af.params_record, np.zeros((B, 7)),
+    p = af.params_record if model >= 0 else np.full(1, np.nan, PLANT_PARAMS)   # flown by the caller
+    plant = Plant(model, X, p, np.zeros((B, 7)),
                   np.zeros((B, 3)), t, dt, ratio, pos_buf)
     rx = sensors.receivers(B)
     used = np.zeros(2, np.int64)
-    lead = Leader(*(np.ascontiguousarray(a, dtype=float) for a in (ref.pos, ref.psi, ref.v, ref.omega, f_t)))
-    gd = GuidanceBank(guid.params.record, guid.policy_arrays(), guid.state, empty(INPUT, B), net.link.table,
-                      empty(OUTPUT, B), gdt)
+    lead = Leader(t, *(np.ascontiguousarray(a, dtype=float) for a in (ref.pos, ref.psi, ref.v, ref.omega)), *plan)
+    gd = GuidanceBank(guid.params.record, guid.policy_arrays(), guid.state, empty(PAIR, net.link.table.shape),
+                      empty(INPUT, B), net.link.table, empty(OUTPUT, B), gdt)
     s_noisy = sensors.noisy
-    rec = Recorder(z_tm, s_tm, ed_tm, act_tm, mode_tm, rec_every, rec3, rec1)
+    rec = Recorder(z_tm, s_tm, ed_tm, act_tm, mode_tm, safe_tm, rec_every, rec3, rec1)
 
     wall0 = time.perf_counter()
     pos_buf[0] = X[:, 0:3]
@@ -262,14 +266,14 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
 
     e, d = runs_first(e_tm, False), runs_first(d_tm, False)
     del e_tm, d_tm
-    z, s_s, e_d, act, mode = (runs_first(a) for a in (z_tm, s_tm, ed_tm, act_tm, mode_tm))
+    z, s_s, e_d, act, mode, safety = (runs_first(a) for a in (z_tm, s_tm, ed_tm, act_tm, mode_tm, safe_tm))
     rec = {"pos": runs_first(rec3[:, :, 0]), "pos_hat": runs_first(rec3[:, :, 1])}
     for c, key in enumerate(REC_KEYS[2:]):
         rec[key] = runs_first(rec1[:, :, c])
     ridx = np.arange(n_rec) * rec_every * ratio
     return SimResult(scenario=scn, method=scn.guidance.method, seed=int(seed), first_run=first_run,
                      sigma_pos=sp, t=t, e=e, d=d, gt=t[np.arange(n_g) * ratio], z=z, s_s=s_s,
-                     e_d=e_d, action=act, mode=mode, rt=t[ridx], rec=rec, ref_pos=ref.pos[ridx],
+                     e_d=e_d, action=act, mode=mode, safety=safety, rt=t[ridx], rec=rec, ref_pos=ref.pos[ridx],
                      ref_psi=ref.psi[ridx], x_bar=x_bar[ridx], wall_s=wall,
                      timing={"loop": wall},
                      net_stats={"sent": net.sent, "delivered": net.delivered})
@@ -310,12 +314,14 @@ def join_results(parts: list[SimResult], wall: float | None = None) -> SimResult
     """Concatenate SimResults of consecutive run chunks (same scenario and settings)."""
     first = parts[0]
     cat = lambda name: np.concatenate([getattr(p, name) for p in parts], axis=0)
-    modes = [p.mode for p in parts]
-    if all(m is None for m in modes):
-        mode = None
-    else:
-        mode = np.concatenate([np.full(p.z.shape, -1, np.int8) if m is None else m
-                               for p, m in zip(parts, modes)], axis=0)
+    def joined(name, fill):
+        arrs = [getattr(p, name) for p in parts]
+        if all(a is None for a in arrs):
+            return None
+        return np.concatenate([np.full(p.z.shape, fill, np.int8) if a is None else a for p, a in zip(parts, arrs)],
+                              axis=0)
+
+    mode, safety = joined("mode", -1), joined("safety", 0)
     timing = {k: sum(p.timing.get(k, 0.0) for p in parts) for k in first.timing}
     net = {k: sum(p.net_stats.get(k, 0) for p in parts) for k in first.net_stats}
     return SimResult(scenario=first.scenario, method=first.method, seed=first.seed,
@@ -323,6 +329,6 @@ def join_results(parts: list[SimResult], wall: float | None = None) -> SimResult
                      d=cat("d"), gt=first.gt, z=cat("z"), s_s=cat("s_s"), e_d=cat("e_d"),
                      action=cat("action"), rt=first.rt,
                      rec={k: np.concatenate([p.rec[k] for p in parts], axis=0) for k in first.rec},
-                     mode=mode, ref_pos=first.ref_pos, ref_psi=first.ref_psi, x_bar=first.x_bar,
+                     mode=mode, safety=safety, ref_pos=first.ref_pos, ref_psi=first.ref_psi, x_bar=first.x_bar,
                      wall_s=sum(p.wall_s for p in parts) if wall is None else wall,
                      timing=timing, net_stats=net)

@@ -47,20 +47,26 @@ class Plant(NamedTuple):
 
 
 class Leader(NamedTuple):
-    """The virtual leader and the formation offsets on the plant grid."""
+    """The virtual leader and the formation's plan on the plant grid (agent/reconfig.py)."""
+    t: np.ndarray         # (T,) plant times
     pos: np.ndarray       # (T, 3)
     psi: np.ndarray       # (T,)
     v: np.ndarray         # (T,)
     omega: np.ndarray     # (T,)
     f: np.ndarray         # (T, N, 2) offsets f_i of the places in force
+    f_old: np.ndarray     # (T, N, 2) offsets before the last change
+    layer: np.ndarray     # (T, N) m, each agent's layer for it
+    change: np.ndarray    # (T,) int, the last change (-1: none)
+    t_go: np.ndarray      # (T,) s
 
 
 class GuidanceBank(NamedTuple):
     """The batch's guidance (agent/records.py): one configuration, the policy, per-agent
-    state, inputs, peer reports (the link's table) and outputs."""
+    state and advisory latches, inputs, peer reports (the link's table) and outputs."""
     cfg: np.ndarray       # (1,) CONFIG
     pol: tuple            # agent.records.Policy
     state: np.ndarray     # (B,) STATE
+    pairs: np.ndarray     # (B, M) PAIR
     inp: np.ndarray       # (B,) INPUT
     peers: np.ndarray     # (B, M) PEER
     out: np.ndarray       # (B,) OUTPUT
@@ -74,6 +80,7 @@ class Recorder(NamedTuple):
     e_d: np.ndarray       # float32
     action: np.ndarray
     mode: np.ndarray
+    safety: np.ndarray    # (n_g, B) int8: bit 0 the barrier filter changed the command, bit 1 an encounter declared
     every: int            # guidance steps per row of rec3 / rec1
     rec3: np.ndarray      # (n_rec, B, 2, 3): pos, pos_hat
     rec1: np.ndarray      # (n_rec, B, 9): psi, psi_hat, v, omega, phi, v_cmd, omega_cmd, alt_cmd, e_psi
@@ -103,14 +110,21 @@ def fill_inputs(gd, rx, lead, i0, N):
     estimate, the leader and its place."""
     for b in range(gd.inp.shape[0]):
         inp, row = gd.inp[b], rx.rows[b]
+        inp.t = lead.t[i0]
         for a in range(3):
             inp.pos[a] = row.pos_hat[a]
+            inp.vel[a] = row.vel_hat[a]
             inp.ref_pos[a] = lead.pos[i0, a]
         inp.psi = row.psi_hat
         inp.ref_psi = lead.psi[i0]
         inp.v_r = lead.v[i0]
         inp.omega_r = lead.omega[i0]
-        inp.f[0], inp.f[1] = lead.f[i0, b % N, 0], lead.f[i0, b % N, 1]
+        i = b % N
+        inp.f[0], inp.f[1] = lead.f[i0, i, 0], lead.f[i0, i, 1]
+        inp.f_old[0], inp.f_old[1] = lead.f_old[i0, i, 0], lead.f_old[i0, i, 1]
+        inp.layer = lead.layer[i0, i]
+        inp.change = lead.change[i0]
+        inp.t_go = lead.t_go[i0]
 
 
 @njit
@@ -126,6 +140,7 @@ def record_step(k, rec, gd, rx, y, U):
         rec.e_d[k, b] = o.e_d
         rec.action[k, b] = o.action
         rec.mode[k, b] = o.mode
+        rec.safety[k, b] = (1 if o.filtered else 0) + (2 if o.n_alert > 0 else 0)
         U[b, 0], U[b, 1], U[b, 2] = o.v_cmd, o.omega_cmd, o.alt_cmd
     if k % rec.every == 0:
         j = k // rec.every
@@ -164,19 +179,19 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used)
     c = gd.cfg[0]
     for k in range(k0, k1):
         i0 = k * ratio
-        tk = plant.t[i0]
+        tk = lead.t[i0]
         if plant.model >= 0:
             plant_outputs(plant.model, X, y)
-        sc += measure_batch(tk, y[:, 0:3], y[:, 3], noise, sc, N, rx)
+        sc += measure_batch(tk, y, noise, sc, N, rx)
         deliver(k, link)
         view(tk, link)
         fill_inputs(gd, rx, lead, i0, N)
         for b in range(gd.state.shape[0]):
-            if not guidance_row(c, gd.pol, gd.state[b], gd.inp[b], gd.peers[b], gd.out[b], gd.gdt):
+            if not guidance_row(c, gd.pol, gd.state[b], gd.pairs[b], gd.inp[b], gd.peers[b], gd.out[b], gd.gdt):
                 used[0], used[1] = sc, nc
                 return n_buf, -1 - b
         if N >= 2:
-            nc += send(k, tk, link, gd.inp.pos, y[:, 0:3].copy(), net_u, nc)
+            nc += send(k, tk, link, gd.inp, gd.out.advisory, y[:, 0:3].copy(), net_u, nc)
         record_step(k, rec, gd, rx, y, U)
         if plant.model < 0:
             used[0], used[1] = sc, nc

@@ -107,8 +107,30 @@ def agent_danger(d: np.ndarray, n: int, r_p: float) -> np.ndarray:
     return out
 
 
+def change_times(scn) -> tuple[float, ...]:
+    """The times of the scenario's changes of places (swaps and permutations), in order."""
+    return tuple(t for t, _ in scn.formation.assignments())
+
+
+def reform_time(t, e, r_d: float, t_change: float) -> np.ndarray:
+    """(R,) seconds from ``t_change`` until the formation is re-formed for good: the first
+    plant time from which every agent stays within ``r_d`` of its place to the end of the
+    flight (nan when it never does)."""
+    t = np.asarray(t, dtype=float)
+    bad = (np.asarray(e) >= r_d).any(axis=-1)                    # (R, T): some agent outside
+    after = t >= t_change
+    out = np.full(bad.shape[0], np.nan)
+    for r in range(bad.shape[0]):
+        b = bad[r] & after
+        idx = np.nonzero(b)[0]
+        k = idx[-1] + 1 if idx.size else int(np.argmax(after))
+        if k < t.size and after.any():
+            out[r] = t[k] - t_change
+    return out
+
+
 def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams,
-              mode=None) -> dict:
+              mode=None, safety=None, changes=()) -> dict:
     """Every metric for arrays with a leading run axis: e (R,T,N), d (R,T,P), s_s (R,Tg,N).
 
     Returns a dict of numpy arrays (per run, per agent or per run):
@@ -118,7 +140,11 @@ def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams,
     total time with s_s = -1 / +1 (s); decpomdp_longest (R,N) longest s_s = -1 stretch (s);
     decpomdp_activations (R,N) how many separate stretches. With ``mode`` (R,Tg,N), the block
     that actually flew (0 PID, 1 policy, 2 heuristic; GuidanceOutput.mode): flying_pid,
-    flying_policy, flying_heuristic (R,N) total times (s).
+    flying_policy, flying_heuristic (R,N) total times (s). With ``safety`` (R,Tg,N) (bit 0:
+    the barrier filter changed the command; bit 1: an encounter was declared):
+    filter_fraction, alert_fraction (R,N) fractions of guidance steps. With ``changes`` (times
+    of the changes of places): reform_time (R,) seconds from the last change until every agent
+    stays within r_d (:func:`reform_time`).
     """
     e = np.asarray(e, dtype=float)
     d = np.asarray(d, dtype=float)
@@ -144,6 +170,10 @@ def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams,
         **({} if mode is None else {
             f"flying_{name}": (np.asarray(mode) == code).sum(axis=-2) * guidance_dt
             for code, name in ((0, "pid"), (1, "policy"), (2, "heuristic"))}),
+        **({} if safety is None else {
+            "filter_fraction": (np.asarray(safety) & 1).astype(bool).mean(axis=-2),
+            "alert_fraction": (np.asarray(safety) & 2).astype(bool).mean(axis=-2)}),
+        **({} if not changes else {"reform_time": reform_time(t, e, params.r_d, changes[-1])}),
     }
 
 

@@ -1,6 +1,7 @@
 """In-process peer network for R runs of N agents (docs/interfaces.md, docs/sitl.md "Peer link").
 
-Each guidance step k (time t_k) every agent broadcasts its own position estimate x̂_j(t_k).
+Each guidance step k (time t_k) every agent broadcasts its own position estimate x̂_j(t_k),
+its velocity estimate and its advisory word (the safe guidance's coordination, agent/sense.py).
 A packet from j to i is delivered when the true distance ||x_i - x_j|| <= r_c at t_k (Sec. 2:
 beyond r_c UAVs "can no longer communicate") and it survives an independent Bernoulli loss
 with probability ``loss``. It arrives ``L = max(1, ceil(delay / guidance_dt))`` guidance
@@ -21,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent.jit import njit
-from agent.records import PEER, records
+from agent.records import INPUT, PEER, records
 from simplant.sensors import RunStreams, draw_uniform
 
 
@@ -31,7 +32,7 @@ def peer_index(n: int) -> np.ndarray:
 
 
 #: one broadcast in flight (sender row r * N + j of a ring slot)
-PACKET = np.dtype([("pos", np.float64, (3,))], align=True)
+PACKET = np.dtype([("pos", np.float64, (3,)), ("vel", np.float64, (3,)), ("advisory", np.int64)], align=True)
 
 
 class Link(NamedTuple):
@@ -68,7 +69,10 @@ def deliver(k, link) -> int:
             held = table[b, m]
             if link.q_heard[slot, b, m] and t_sent > held.stamp:
                 pk = q[slot, r * N + link.peer_index[i, m]]
-                held.pos[0], held.pos[1], held.pos[2] = pk.pos[0], pk.pos[1], pk.pos[2]
+                for a in range(3):
+                    held.pos[a] = pk.pos[a]
+                    held.vel[a] = pk.vel[a]
+                held.advisory = pk.advisory
                 held.stamp = t_sent
                 n += 1
     link.counts[1] += n
@@ -86,20 +90,24 @@ def view(t, link):
 
 
 @njit
-def send(k, t, link, pos_hat, pos_true, u, u_cursor) -> int:
+def send(k, t, link, inp, advisory, pos_true, u, u_cursor) -> int:
     """Queue step k's broadcast in ring slot ``k % lag``, due at step ``k + lag``: every agent's
-    estimate ``pos_hat (B, 3)``; receiver i hears sender j when their true distance
+    estimate (``inp (B,)`` :data:`agent.records.INPUT`: pos, vel) and its advisory word
+    (``advisory (B,)``); receiver i hears sender j when their true distance
     (``pos_true (B, 3)``) is <= r_c and, with ``loss > 0``, its uniform
     ``u[r, u_cursor, i * M + m] >= loss``. Returns the uniform calls used (0 or 1)."""
     slot = k % link.lag
     N, M = link.peer_index.shape
-    B = pos_hat.shape[0]
+    B = inp.shape[0]
     rc2 = link.r_c * link.r_c
     loss = link.loss
     for b in range(B):
         r, i = b // N, b % N
-        pk = link.q[slot, b]
-        pk.pos[0], pk.pos[1], pk.pos[2] = pos_hat[b, 0], pos_hat[b, 1], pos_hat[b, 2]
+        pk, me = link.q[slot, b], inp[b]
+        for a in range(3):
+            pk.pos[a] = me.pos[a]
+            pk.vel[a] = me.vel[a]
+        pk.advisory = advisory[b]
         for m in range(M):
             j = r * N + link.peer_index[i, m]
             dn = pos_true[j, 0] - pos_true[b, 0]
@@ -169,12 +177,20 @@ class PeerNetwork:
             return draw_uniform(self.rng, self.R * self.n, self.n - 1).reshape(1, 1, -1)
         return np.zeros((self.R, 1, 1))
 
-    def send(self, k: int, t: float, pos_hat: np.ndarray, pos_true: np.ndarray) -> None:
-        """Broadcast step k's estimates ``pos_hat`` (B, 3); range from ``pos_true`` (B, 3)."""
+    def send(self, k: int, t: float, pos_hat: np.ndarray, pos_true: np.ndarray, vel_hat=None,
+             advisory=None) -> None:
+        """Broadcast step k's estimates ``pos_hat`` (B, 3) (and ``vel_hat`` (B, 3), advisory
+        words (B,); default 0); range from ``pos_true`` (B, 3)."""
         if self.n < 2:
             return
         u = self.uniforms(1)
-        used = send(int(k), float(t), self.link, np.ascontiguousarray(np.asarray(pos_hat, float).reshape(-1, 3)),
-                    np.ascontiguousarray(np.asarray(pos_true, float).reshape(-1, 3)), u, 0)
+        B = self.R * self.n
+        inp = records(np.zeros(B, INPUT))
+        inp["pos"] = np.asarray(pos_hat, float).reshape(B, 3)
+        if vel_hat is not None:
+            inp["vel"] = np.asarray(vel_hat, float).reshape(B, 3)
+        adv = np.zeros(B, np.int64) if advisory is None else np.asarray(advisory, np.int64).reshape(B)
+        used = send(int(k), float(t), self.link, inp, adv, np.ascontiguousarray(np.asarray(pos_true, float).reshape(-1, 3)),
+                    u, 0)
         if used and isinstance(self.rng, RunStreams):
             self.rng.advance("uniform", self.n - 1, used)

@@ -1,0 +1,138 @@
+"""Coordinated sense of avoidance: who yields, decided consistently by both agents of a pair
+(docs/safety.md).
+
+The paper's swap is a mirror-symmetric encounter: a symmetric rule maps it to a symmetric
+command and nobody yields (docs/findings.md §3a). This block declares an *encounter* with a
+peer when the pair is closing with a predicted horizontal miss below ``alert_miss`` within
+``alert_time`` (ACAS X's alerting, in the formation's horizontal plane), latches an
+*advisory* against that peer until the pair is opening again, and turns the advisory into a
+small acceleration bias on the command the barrier filter (agent/barrier.py) then makes
+safe. The filter guarantees the separation whatever the advisory; the advisory breaks the
+symmetry so that the pair passes instead of blocking.
+
+Advisories (codes, 3 bits each in the broadcast word, :func:`pack`):
+``CLEAR`` 0, ``ROT_POS`` 1 / ``ROT_NEG`` 2 (rotate the relative position: pass the peer on the
+side the sign says), ``AHEAD`` 3, ``BEHIND`` 4, ``RIGHT`` 5, ``UP`` 6, ``DOWN`` 7.
+
+**Rules of the air** (``sense = 1``). With ``dp = p_i - p_j`` and ``dv = v_i - v_j`` (NE), the
+relative angular momentum ``L = dp_N dv_E - dp_E dv_N`` is the same number for both agents
+(exchanging i and j negates both vectors), so its sign is a decision both take from their own
+data. ICAO Annex 2's rules — head-on: both alter to the right; converging: the aircraft that
+has the other on its right gives way; overtaking: the overtaking one alters to the right —
+all mean ``L < 0`` (each keeps the other on its left). So the rule is: keep the natural sense
+when it is clear (``L > sense_tie``: the pair already passes the other way), otherwise ``L <
+0`` (``ROT_NEG``), which includes the exact tie of the mirror swap. The agent on the left
+then slows and falls behind, the one on the right passes ahead.
+
+**Coordination** (TCAS / ACAS X coordination messages, RVO2's shared tie rule): every agent
+broadcasts its advisories (its word); an agent that alerts after its peer adopts the peer's
+sense, and a disagreement while both are latched (both alerted in the same instant from
+slightly different data) goes to the lower fleet index, as TCAS gives it to the lower address.
+A lost word reads "none": then each agent's own evaluation stands, which agrees with the peer's
+except within ``sense_tie`` of a tie, where both choose ``ROT_NEG`` anyway.
+"""
+from __future__ import annotations
+
+import math
+
+from .jit import njit
+
+CLEAR, ROT_POS, ROT_NEG, AHEAD, BEHIND, RIGHT, UP, DOWN = range(8)
+CODES = ("clear", "rot+", "rot-", "ahead", "behind", "right", "up", "down")
+#: what the peer must fly for an advisory of mine to be compatible
+COMPLEMENT = (CLEAR, ROT_POS, ROT_NEG, BEHIND, AHEAD, RIGHT, DOWN, UP)
+V_MIN_CLOSE = 0.5   # m/s: relative speeds below this never alert (noise, formation flight)
+
+
+@njit
+def peer_agent(i, m):
+    """Fleet index of peer slot ``m`` of agent ``i`` (slots are the other agents in order)."""
+    return m if m < i else m + 1
+
+
+@njit
+def word_get(word, j):
+    """The advisory against agent ``j`` in a broadcast word."""
+    return (word >> (3 * j)) & 7
+
+
+@njit
+def word_set(word, j, code):
+    """``word`` with the advisory against agent ``j`` set to ``code``."""
+    return (word & ~(7 << (3 * j))) | (code << (3 * j))
+
+
+@njit
+def relative(inp, peer):
+    """Horizontal ``(dp_N, dp_E, dv_N, dv_E, d)`` of agent i against a peer dead-reckoned to now."""
+    age = max(inp.t - peer.stamp, 0.0)
+    dpn = inp.pos[0] - peer.pos[0] - peer.vel[0] * age
+    dpe = inp.pos[1] - peer.pos[1] - peer.vel[1] * age
+    dvn, dve = inp.vel[0] - peer.vel[0], inp.vel[1] - peer.vel[1]
+    return dpn, dpe, dvn, dve, math.hypot(dpn, dpe)
+
+
+@njit
+def alerting(c, dpn, dpe, dvn, dve):
+    """Closing with a predicted miss below ``alert_miss`` within ``alert_time``."""
+    w2 = dvn * dvn + dve * dve
+    closing = dpn * dvn + dpe * dve
+    if w2 < V_MIN_CLOSE * V_MIN_CLOSE or closing >= 0.0:
+        return False
+    t_cpa = -closing / w2
+    miss = math.hypot(dpn + dvn * t_cpa, dpe + dve * t_cpa)
+    return t_cpa <= c.alert_time and miss < c.alert_miss
+
+
+@njit
+def rule_code(c, dpn, dpe, dvn, dve):
+    """Rules of the air (module docstring): ``ROT_POS`` when ``L > sense_tie``, else ``ROT_NEG``."""
+    L = dpn * dve - dpe * dvn
+    return ROT_POS if L > c.sense_tie else ROT_NEG
+
+
+@njit
+def encounter_row(c, inp, peer, pair, i, j, dt, code_new):
+    """One step of the advisory latch of agent ``i`` against peer ``j`` (module docstring),
+    ``pair`` (:data:`agent.records.PAIR`) updated in place. ``code_new`` is the advisory a new
+    alert takes when the peer advertises none (the rule's or the policy's). Returns the code
+    in force (``CLEAR`` when none)."""
+    age = inp.t - peer.stamp
+    usable = age <= c.max_age and abs(peer.pos[2] - inp.pos[2]) < c.v_sep
+    dpn, dpe, dvn, dve, d = relative(inp, peer)
+    theirs = word_get(peer.advisory, i) if age <= c.fresh_age else CLEAR
+    if not pair.alert:
+        if usable and alerting(c, dpn, dpe, dvn, dve):
+            pair.alert = True
+            pair.t_alert = 0.0
+            pair.advisory = COMPLEMENT[theirs] if theirs != CLEAR else code_new
+        return pair.advisory if pair.alert else CLEAR
+    pair.t_alert += dt
+    if theirs != CLEAR and COMPLEMENT[theirs] != pair.advisory and j < i:
+        pair.advisory = COMPLEMENT[theirs]               # the lower index decides
+    opening = dpn * dvn + dpe * dve >= 0.0
+    if not usable or (opening and (d > c.clear_range or dvn * dvn + dve * dve < V_MIN_CLOSE ** 2)):
+        pair.alert = False
+        pair.advisory = CLEAR
+    return pair.advisory
+
+
+@njit
+def bias_row(c, code, dpn, dpe, d, tn, te):
+    """The advisory as ``(a_t, a_n, d_alt)``: an along-track and a lateral acceleration bias
+    (m/s^2) on the command, and an altitude offset (m, up positive)."""
+    if code == ROT_POS or code == ROT_NEG:
+        sg = 1.0 if code == ROT_POS else -1.0
+        bn, be = c.kappa * sg * (-dpe) / d, c.kappa * sg * dpn / d   # perpendicular to dp: dL/dt has sign sg
+        return bn * tn + be * te, -bn * te + be * tn, 0.0
+    if code == AHEAD:
+        return c.kappa, 0.0, 0.0
+    if code == BEHIND:
+        return -c.kappa, 0.0, 0.0
+    if code == RIGHT:
+        return 0.0, c.kappa, 0.0
+    if code == UP:
+        return 0.0, 0.0, c.layer_h
+    if code == DOWN:
+        return 0.0, 0.0, -c.layer_h
+    return 0.0, 0.0, 0.0
