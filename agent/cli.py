@@ -14,8 +14,7 @@ import sys
 
 from agent.impairment import ImpairmentConfig, parse_duration, parse_probability
 from agent.mavlink_link import check_connection_string, parse_hostport
-
-METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
+from agent.scenario_schema import METHODS  # safe: ours (docs/safety.md); the rest: the paper's
 
 
 class OneLineParser(argparse.ArgumentParser):

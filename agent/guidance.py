@@ -17,6 +17,7 @@ import numpy as np
 
 from . import multiplexer as mx
 from .barrier import course, filter_row
+from .encounter import policy_row
 from .heuristic import heuristic_row, turn_row
 from .integrator import acceleration_table, integrator_row
 from .jit import njit
@@ -202,9 +203,10 @@ def init_guidance(params, batch: int, agent_index, v0, omega0) -> np.ndarray:
 
 
 @njit
-def safety_row(c, st, pairs, inp, peers, out, dt, v_cmd, w_cmd):
+def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd):
     """The safety layer after the multiplexer (docs/safety.md): encounter advisories
-    (agent/sense.py) and the barrier filter (agent/barrier.py). Returns the command in force
+    (agent/sense.py: the rules of the air; agent/encounter.py: the encounter policy ``enc``)
+    and the barrier filter (agent/barrier.py). Returns the command in force
     ``(v, omega, altitude offset)`` and fills the outputs' ``filtered, n_alert, h_min,
     advisory``."""
     i = st.agent
@@ -216,7 +218,10 @@ def safety_row(c, st, pairs, inp, peers, out, dt, v_cmd, w_cmd):
         for m in range(peers.shape[0]):
             j = peer_agent(i, m)
             dpn, dpe, dvn, dve, d = relative(inp, peers[m])
-            code = encounter_row(c, inp, peers[m], pairs[m], i, j, dt, rule_code(c, dpn, dpe, dvn, dve))
+            if c.sense == 1:
+                code = encounter_row(c, inp, peers[m], pairs[m], i, j, dt, rule_code(c, dpn, dpe, dvn, dve))
+            else:
+                code = policy_row(c, enc, inp, peers[m], pairs[m], i, j, dt)
             if code != CLEAR:
                 n_alert += 1
                 word = word_set(word, j, code)
@@ -230,11 +235,12 @@ def safety_row(c, st, pairs, inp, peers, out, dt, v_cmd, w_cmd):
 
 
 @njit
-def guidance_row(c, pol, st, pairs, inp, peers, out, dt) -> bool:
+def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
     """One guidance period of Fig. 5 for one agent, its state updated in place (module docstring).
 
     ``c``: :data:`~agent.records.CONFIG`; ``pol``: :class:`~agent.records.Policy`
-    (``horizon = 0``: none); ``st``: the agent's :data:`~agent.records.STATE`; ``pairs``: its
+    (``horizon = 0``: none); ``enc``: the encounter policy (agent/encounter.py; read only with
+    ``sense = decpomdp``); ``st``: the agent's :data:`~agent.records.STATE`; ``pairs``: its
     ``(M,)`` :data:`~agent.records.PAIR` latches; ``inp``: its :data:`~agent.records.INPUT`;
     ``peers``: its ``(M,)`` :data:`~agent.records.PEER` reports; ``out``: its
     :data:`~agent.records.OUTPUT`. Returns False when the policy is needed but absent, True
@@ -307,7 +313,7 @@ def guidance_row(c, pol, st, pairs, inp, peers, out, dt) -> bool:
                                         hi_w, tau)
     alt = -inp.ref_pos[2]
     if c.filter:                                       # the safety layer: its output is in force
-        cmd_v, cmd_w, dalt = safety_row(c, st, pairs, inp, peers, out, dt, cmd_v, cmd_w)
+        cmd_v, cmd_w, dalt = safety_row(c, enc, st, pairs, inp, peers, out, dt, cmd_v, cmd_w)
         alt += layer + dalt
     prev_cmd[0], prev_cmd[1] = cmd_v, cmd_w
     st.mux_offset[0], st.mux_offset[1] = off_v, off_w
@@ -318,13 +324,13 @@ def guidance_row(c, pol, st, pairs, inp, peers, out, dt) -> bool:
 
 
 @njit
-def guidance_kernel(cfg, pol, state, pairs, inp, peers, out, dt) -> int:
+def guidance_kernel(cfg, pol, enc, state, pairs, inp, peers, out, dt) -> int:
     """:func:`guidance_row` for every row of the batch (``cfg`` the one-element CONFIG array;
     ``state, inp, out (B,)``, ``pairs, peers (B, M)``), state updated in place; returns the
     first row whose policy is missing, or -1."""
     c = cfg[0]
     for b in range(state.shape[0]):
-        if not guidance_row(c, pol, state[b], pairs[b], inp[b], peers[b], out[b], dt):
+        if not guidance_row(c, pol, enc, state[b], pairs[b], inp[b], peers[b], out[b], dt):
             return b
     return -1
 
@@ -341,6 +347,24 @@ def policy_arrays(cfg: GuidanceConfig, policy, n_agents_needed: int) -> Policy:
     if n_agents_needed > table.n_agents:
         raise ValueError(f"agent index {n_agents_needed - 1} beyond the policy's {table.n_agents} agents")
     return policy_record(table, acceleration_table(cfg.alpha_vb, cfg.alpha_wb, table.n_actions))
+
+
+def encounter_arrays(cfg: GuidanceConfig) -> Policy:
+    """The encounter policy for :func:`guidance_kernel`: the shipped one
+    (``policy_solver/data/encounter.json``, agent/encounter.py) when the safety layer flies with
+    ``sense = decpomdp``, else a one-node placeholder that is never read."""
+    if cfg.safe and cfg.safety.sense == "decpomdp":
+        return load_encounter_policy()
+    return Policy(np.zeros((2, 1), np.int64), np.zeros(1, np.int64), 1, 1, np.zeros((1, 2)))
+
+
+def load_encounter_policy(path=None) -> Policy:
+    """The encounter policy file (default: the shipped one) as a :class:`agent.records.Policy`,
+    checked against the encounter model's sizes (agent/encounter.py)."""
+    from policy_solver.encounter import load_encounter_policy as load
+
+    table = compile_policy(load(path))
+    return policy_record(table)
 
 
 def input_records(inp: GuidanceInputs, B: int) -> np.ndarray:
@@ -367,7 +391,8 @@ def guidance_step(params, policy, state: np.ndarray, inp: GuidanceInputs,
     pol = policy_arrays(cfg, policy, int(st["agent"].max()) + 1 if B else 0)
     out = empty(OUTPUT, B)
     peers = peer_records(inp.peer_pos, inp.peer_valid, B)
-    bad = guidance_kernel(cfg.record, pol, st, empty(PAIR, peers.shape), input_records(inp, B), peers, out, float(dt))
+    bad = guidance_kernel(cfg.record, pol, encounter_arrays(cfg), st, empty(PAIR, peers.shape), input_records(inp, B),
+                          peers, out, float(dt))
     if bad >= 0:
         raise ValueError(f"method {cfg.method!r} needs a policy, got None")
     return st, GuidanceOutput(*(np.array(out[k]) for k in ("v_cmd", "omega_cmd", "alt_cmd", "z", "s_s", "e_d",

@@ -85,6 +85,25 @@ def init_executor(batch: int) -> ExecutorState:
 
 
 @njit
+def tree_step(pol, tree, enter, depth, q, action, elapsed, z, dt, decision_period):
+    """One guidance step of a policy tree (module docstring rules) for tree ``tree`` of ``pol``
+    (:class:`agent.records.Policy`): ``enter`` starts at the root; else at each decision instant
+    descend with the observation ``z`` (or restart at the root when the horizon has run out).
+    Returns the new ``(depth, q, action, elapsed)``; the action is held for this step of ``dt``."""
+    decide = not enter and elapsed >= decision_period - EPS_T
+    can_descend = depth + 1 < pol.horizon
+    if decide and can_descend:                        # descend: q <- q |Z| + z
+        depth, q = depth + 1, q * pol.n_obs + z
+        action = pol.flat[tree, pol.offsets[depth] + q]
+        elapsed = elapsed - decision_period
+    elif enter or decide:                             # entry, or the horizon ran out: root
+        depth, q = 0, 0
+        action = pol.flat[tree, pol.offsets[0]]
+        elapsed = 0.0 if enter else elapsed - decision_period
+    return depth, q, action, elapsed + dt
+
+
+@njit
 def executor_row(pol, st, z, on, dt, decision_period) -> int:
     """One guidance step of the policy block for one agent (module docstring rules): its
     position in its tree is ``st.ex_*`` (:data:`agent.records.STATE`), updated in place; the
@@ -95,20 +114,10 @@ def executor_row(pol, st, z, on, dt, decision_period) -> int:
     if not on:
         st.ex_active, st.ex_depth, st.ex_q, st.ex_action, st.ex_elapsed = False, 0, 0, -1, 0.0
         return -1
-    depth, q, action, elapsed = st.ex_depth, st.ex_q, st.ex_action, st.ex_elapsed
-    enter = not st.ex_active
-    decide = st.ex_active and elapsed >= decision_period - EPS_T
-    can_descend = depth + 1 < pol.horizon
-    if decide and can_descend:                        # descend: q <- q |Z| + z
-        depth, q = depth + 1, q * pol.n_obs + z
-        action = pol.flat[st.agent, pol.offsets[depth] + q]
-        elapsed = elapsed - decision_period
-    elif enter or decide:                             # entry, or the horizon ran out: root
-        depth, q = 0, 0
-        action = pol.flat[st.agent, pol.offsets[0]]
-        elapsed = 0.0 if enter else elapsed - decision_period
-    st.ex_active, st.ex_depth, st.ex_q, st.ex_action, st.ex_elapsed = True, depth, q, action, elapsed + dt
-    return action
+    st.ex_depth, st.ex_q, st.ex_action, st.ex_elapsed = tree_step(
+        pol, st.agent, not st.ex_active, st.ex_depth, st.ex_q, st.ex_action, st.ex_elapsed, z, dt, decision_period)
+    st.ex_active = True
+    return st.ex_action
 
 
 @njit

@@ -92,6 +92,7 @@ PAIR = np.dtype([
     ("sense", _I),               # latched sense of the relative rotation (+1 / -1; 0 none)
     ("advisory", _I),            # own advisory against this peer (agent.sense codes)
     ("t_alert", _F),             # s since the alert
+    ("ex_depth", _I), ("ex_q", _I), ("ex_elapsed", _F),   # the encounter policy's place in its tree
     ("ct", _F), ("cn", _F), ("b", _F),   # the barrier's half-plane of this step: ct a_t + cn a_n >= b
     ("h", _F),                   # the barrier value of this step (m/s; inf: pair not constrained)
 ], align=True)

@@ -59,6 +59,7 @@ class GuidanceRunner:
             pol = g.load_policy(scn)     # the scenario's policy, checked against its model
             self.policy = None if pol is None else g.compile_policy(pol)
             self._pol = g.policy_arrays(self.params, self.policy, self.i + 1)
+            self._enc = g.encounter_arrays(self.params)
         except (OSError, ValueError) as e:
             raise PolicyLoadError(str(e)) from None
         fl, af = scn.fleet, scn.airframe
@@ -158,7 +159,8 @@ class GuidanceRunner:
         peers["stamp"] = np.where(valid, t, -np.inf) if peer_stamp is None else \
             np.asarray(peer_stamp, dtype=float).reshape(1, -1)
         peers["advisory"] = 0 if peer_advisory is None else np.asarray(peer_advisory, np.int64).reshape(1, -1)
-        bad = g.guidance_kernel(self.params.record, self._pol, self._st, self._pairs, self._inp, peers, out, float(dt))
+        bad = g.guidance_kernel(self.params.record, self._pol, self._enc, self._st, self._pairs, self._inp, peers, out,
+                                float(dt))
         if bad >= 0:
             raise ValueError(f"method {self.method!r} needs a policy, got None")
         o = out[0]

@@ -341,6 +341,9 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
 
     g = S.section("guidance", top["guidance"], GUIDANCE)
     guidance = GuidanceParams(**g)
+    if guidance.method == "safe" and n > S.MAX_SAFE_AGENTS:
+        raise S.fail("formation.thetas", raw["formation"]["thetas"],
+                     f"{n} agents: the safe guidance coordinates at most {S.MAX_SAFE_AGENTS} (its advisory word)")
     dt, gdt = top["dt"], top["guidance_dt"]
     ratio = gdt / dt
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:

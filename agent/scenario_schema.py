@@ -158,7 +158,8 @@ def _join(path: str, key: str) -> str:
 
 
 # ------------------------------------------------------------------ the scenario's tables
-METHODS = ("hybrid", "pid", "heuristic", "decpomdp", "safe")
+from .multiplexer import METHODS  # noqa: E402  (the code table of the compiled core: hybrid, pid, heuristic, decpomdp, safe)
+MAX_SAFE_AGENTS = 10   #: agent.sense.MAX_AGENTS: 3 bits per agent in the int32 advisory word
 #: {key: (reader, default)}; reader None = checked by agent.scenario (nested tables, shapes)
 TOP = {"name": (string, REQUIRED), "duration": (positive, REQUIRED), "dt": (positive, 0.01),
         "guidance_dt": (positive, 0.02), "reference": (None, REQUIRED), "formation": (None, REQUIRED),

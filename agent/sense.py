@@ -38,6 +38,8 @@ import math
 from .jit import njit
 
 CLEAR, ROT_POS, ROT_NEG, AHEAD, BEHIND, RIGHT, UP, DOWN = range(8)
+#: the broadcast word carries 3 bits per fleet member in a MAVLink int32 (NAMED_VALUE_INT)
+MAX_AGENTS = 10
 CODES = ("clear", "rot+", "rot-", "ahead", "behind", "right", "up", "down")
 #: what the peer must fly for an advisory of mine to be compatible
 COMPLEMENT = (CLEAR, ROT_POS, ROT_NEG, BEHIND, AHEAD, RIGHT, DOWN, UP)
@@ -92,28 +94,43 @@ def rule_code(c, dpn, dpe, dvn, dve):
 
 
 @njit
-def encounter_row(c, inp, peer, pair, i, j, dt, code_new):
-    """One step of the advisory latch of agent ``i`` against peer ``j`` (module docstring),
-    ``pair`` (:data:`agent.records.PAIR`) updated in place. ``code_new`` is the advisory a new
-    alert takes when the peer advertises none (the rule's or the policy's). Returns the code
-    in force (``CLEAR`` when none)."""
+def latch_row(c, inp, peer, pair, dt):
+    """The encounter latch of one pair (module docstring), ``pair`` updated in place:
+    returns 1 at the onset of an encounter, 2 while it lasts, 0 when there is none (cleared
+    when the pair opens beyond ``clear_range`` or stops closing, when the report is too old,
+    or when the pair is vertically separated)."""
     age = inp.t - peer.stamp
     usable = age <= c.max_age and abs(peer.pos[2] - inp.pos[2]) < c.v_sep
     dpn, dpe, dvn, dve, d = relative(inp, peer)
-    theirs = word_get(peer.advisory, i) if age <= c.fresh_age else CLEAR
     if not pair.alert:
         if usable and alerting(c, dpn, dpe, dvn, dve):
             pair.alert = True
             pair.t_alert = 0.0
-            pair.advisory = COMPLEMENT[theirs] if theirs != CLEAR else code_new
-        return pair.advisory if pair.alert else CLEAR
+            return 1
+        return 0
     pair.t_alert += dt
-    if theirs != CLEAR and COMPLEMENT[theirs] != pair.advisory and j < i:
-        pair.advisory = COMPLEMENT[theirs]               # the lower index decides
     opening = dpn * dvn + dpe * dve >= 0.0
     if not usable or (opening and (d > c.clear_range or dvn * dvn + dve * dve < V_MIN_CLOSE ** 2)):
         pair.alert = False
         pair.advisory = CLEAR
+        return 0
+    return 2
+
+
+@njit
+def encounter_row(c, inp, peer, pair, i, j, dt, code_new):
+    """One step of the advisory latch of agent ``i`` against peer ``j`` by the rules of the
+    air (module docstring), ``pair`` (:data:`agent.records.PAIR`) updated in place. ``code_new``
+    is the advisory a new encounter takes when the peer advertises none (:func:`rule_code`).
+    Returns the code in force (``CLEAR`` when none)."""
+    state = latch_row(c, inp, peer, pair, dt)
+    if state == 0:
+        return CLEAR
+    theirs = word_get(peer.advisory, i) if inp.t - peer.stamp <= c.fresh_age else CLEAR
+    if state == 1:
+        pair.advisory = COMPLEMENT[theirs] if theirs != CLEAR else code_new
+    elif theirs != CLEAR and COMPLEMENT[theirs] != pair.advisory and j < i:
+        pair.advisory = COMPLEMENT[theirs]               # the lower index decides
     return pair.advisory
 
 

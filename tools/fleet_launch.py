@@ -25,6 +25,7 @@ import numpy as np
 
 from agent.cli import (METHODS, OneLineParser, add_impairment_options, impairment_from_args, key_from_args,
                        scenario_from_args)
+from agent.sense import MAX_AGENTS
 from tools.launch import procs, runfolder
 
 
@@ -315,6 +316,9 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"--ref-time-offset {sid}=...: no agent {sid} in a fleet of {a.n}")
     out = Path(a.out) if a.out else Path("runs") / time.strftime("fleet-%Y%m%d-%H%M%S")
     method = a.method or scn.guidance.method
+    if method == "safe" and a.n > MAX_AGENTS:
+        p.error(f"--n {a.n}: the safe guidance coordinates at most {MAX_AGENTS} agents (its advisory word); "
+                f"give --method hybrid/pid for more")
     if a.n != scn.n_agents and method in ("hybrid", "decpomdp") and a.policy in (None, "default"):
         p.error(f"--n {a.n}: scenario {scn.name!r} is for {scn.n_agents} agents and method {method!r} "
                 f"needs a policy for {a.n}; give --policy FILE or --method pid/heuristic")

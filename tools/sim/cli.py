@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
+from agent.scenario_schema import METHODS  # safe: ours (docs/safety.md); the rest: the paper's
 
 
 class _Parser(argparse.ArgumentParser):

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agent.guidance import encounter_arrays
 from agent.reconfig import plan_rows
 from agent.records import INPUT, OUTPUT, PAIR, empty
 from agent.reference import reference_trajectory
@@ -102,6 +103,28 @@ class SimResult:
                          safety=self.safety, changes=change_times(self.scenario))
 
 
+@dataclass(frozen=True)
+class FleetStarts:
+    """Per-run initial fleets: ``positions (R, N, 3)`` NED, ``headings (R, N)``, ``speeds (R, N)``."""
+    positions: np.ndarray
+    headings: np.ndarray
+    speeds: np.ndarray
+
+    @classmethod
+    def checked(cls, s, R: int, N: int) -> "FleetStarts":
+        out = cls(np.asarray(s.positions, float).reshape(R, N, 3), np.asarray(s.headings, float).reshape(R, N),
+                  np.asarray(s.speeds, float).reshape(R, N))
+        for name in ("positions", "headings", "speeds"):
+            if not np.all(np.isfinite(getattr(out, name))):
+                raise ValueError(f"starts.{name}: not finite")
+        if np.any(out.speeds <= 0):
+            raise ValueError("starts.speeds must be > 0")
+        return out
+
+    def slice(self, a: int, b: int) -> "FleetStarts":
+        return FleetStarts(self.positions[a:b], self.headings[a:b], self.speeds[a:b])
+
+
 def run_seeds(seed: int, runs: int, first_run: int = 0) -> list[np.random.SeedSequence]:
     """Run r's SeedSequence: the (first_run + r)-th child of SeedSequence(seed)."""
     return [np.random.SeedSequence(int(seed), spawn_key=(first_run + r,)) for r in range(runs)]
@@ -130,23 +153,28 @@ def prepare_scenario(scenario, method=None, duration=None) -> Scenario:
 def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
              sigma_pos=None, sigma_psi=None, duration: float | None = None,
              first_run: int = 0, record_dt: float = 0.1, policy=None,
-             progress: bool = False, workers: int = 1) -> SimResult:
+             progress: bool = False, workers: int = 1, starts: FleetStarts | None = None,
+             encounter=None) -> SimResult:
     """Fly ``runs`` independent runs of ``scenario`` (name, path or Scenario) in one batch.
 
     ``sigma_pos`` / ``sigma_psi`` (scalar or one per run) override the scenario's sensors;
     ``record_dt`` (a multiple of guidance_dt) decimates the figure channels; ``policy`` is
     passed to the guidance (default: the scenario's policy file). ``workers > 1`` splits the
     runs into that many contiguous chunks flown in child processes (:func:`simulate_parallel`);
-    the result is the same, bit for bit, as ``workers=1``.
+    the result is the same, bit for bit, as ``workers=1``. ``starts`` gives every run its own
+    initial fleet (:class:`FleetStarts`; default: the scenario's ``[fleet]`` for all);
+    ``encounter`` replaces the encounter policy (an ``agent.records.Policy``; tools/encounter_model.py).
     """
     scn = prepare_scenario(scenario, method, duration)
     R, N = int(runs), scn.n_agents
     if R < 1:
         raise ValueError(f"runs = {runs} must be >= 1")
+    if starts is not None:
+        starts = FleetStarts.checked(starts, R, N)
     if int(workers) > 1 and R > 1:
         return simulate_parallel(scn, runs=R, seed=seed, sigma_pos=sigma_pos, sigma_psi=sigma_psi,
                                  first_run=first_run, record_dt=record_dt, policy=policy,
-                                 workers=int(workers))
+                                 workers=int(workers), starts=starts, encounter=encounter)
     B, dt, gdt = R * N, scn.dt, scn.guidance_dt
     ratio = int(round(gdt / dt))
     nsteps = int(round(scn.duration / dt))
@@ -163,8 +191,11 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
 
     af = make_airframe(scn.airframe)
     fl = scn.fleet
-    X = np.ascontiguousarray(af.init_state(np.tile(fl.positions, (R, 1)), np.tile(fl.headings, R),
-                                           np.tile(fl.speeds, R)), dtype=float)
+    if starts is None:
+        X0 = (np.tile(fl.positions, (R, 1)), np.tile(fl.headings, R), np.tile(fl.speeds, R))
+    else:
+        X0 = (starts.positions.reshape(R * N, 3), starts.headings.reshape(-1), starts.speeds.reshape(-1))
+    X = np.ascontiguousarray(af.init_state(*X0), dtype=float)
     seqs = [s.spawn(2) for s in run_seeds(seed, R, first_run)]
     sens_rng = RunStreams([np.random.default_rng(s[0]) for s in seqs], N)
     net_rng = RunStreams([np.random.default_rng(s[1]) for s in seqs], N)
@@ -214,7 +245,9 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     rx = sensors.receivers(B)
     used = np.zeros(2, np.int64)
     lead = Leader(t, *(np.ascontiguousarray(a, dtype=float) for a in (ref.pos, ref.psi, ref.v, ref.omega)), *plan)
-    gd = GuidanceBank(guid.params.record, guid.policy_arrays(), guid.state, empty(PAIR, net.link.table.shape),
+    enc = encounter_arrays(guid.params) if encounter is None else encounter
+    gd = GuidanceBank(guid.params.record, guid.policy_arrays(), enc, guid.state,
+                      empty(PAIR, net.link.table.shape),
                       empty(INPUT, B), net.link.table, empty(OUTPUT, B), gdt)
     s_noisy = sensors.noisy
     rec = Recorder(z_tm, s_tm, ed_tm, act_tm, mode_tm, safe_tm, rec_every, rec3, rec1)
@@ -284,7 +317,7 @@ def _simulate_chunk(kw: dict) -> SimResult:
 
 
 def simulate_parallel(scenario, runs: int, workers: int = 2, seed: int = 0, sigma_pos=None,
-                      sigma_psi=None, first_run: int = 0, **kw) -> SimResult:
+                      sigma_psi=None, first_run: int = 0, starts=None, **kw) -> SimResult:
     """:func:`simulate` with the runs split into ``workers`` contiguous chunks, one process each.
 
     Run r of the batch uses the streams of run ``first_run + r`` whatever chunk flies it, and
@@ -300,7 +333,7 @@ def simulate_parallel(scenario, runs: int, workers: int = 2, seed: int = 0, sigm
     sh = _per_run(scn.sensors.sigma_psi if sigma_psi is None else sigma_psi, R, "sigma_psi")
     bounds = np.linspace(0, R, min(int(workers), R) + 1).round().astype(int)
     jobs = [dict(scenario=scn, runs=int(b - a), seed=seed, sigma_pos=sp[a:b], sigma_psi=sh[a:b],
-                 first_run=first_run + int(a), workers=1, **kw)
+                 first_run=first_run + int(a), workers=1, starts=None if starts is None else starts.slice(a, b), **kw)
             for a, b in zip(bounds[:-1], bounds[1:])]
     wall0 = time.perf_counter()
     methods = mp.get_all_start_methods()

@@ -64,7 +64,8 @@ class GuidanceBank(NamedTuple):
     """The batch's guidance (agent/records.py): one configuration, the policy, per-agent
     state and advisory latches, inputs, peer reports (the link's table) and outputs."""
     cfg: np.ndarray       # (1,) CONFIG
-    pol: tuple            # agent.records.Policy
+    pol: tuple            # agent.records.Policy: the formation policy (the paper's Dec-POMDP)
+    enc: tuple            # agent.records.Policy: the encounter policy (agent/encounter.py)
     state: np.ndarray     # (B,) STATE
     pairs: np.ndarray     # (B, M) PAIR
     inp: np.ndarray       # (B,) INPUT
@@ -187,7 +188,8 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used)
         view(tk, link)
         fill_inputs(gd, rx, lead, i0, N)
         for b in range(gd.state.shape[0]):
-            if not guidance_row(c, gd.pol, gd.state[b], gd.pairs[b], gd.inp[b], gd.peers[b], gd.out[b], gd.gdt):
+            if not guidance_row(c, gd.pol, gd.enc, gd.state[b], gd.pairs[b], gd.inp[b], gd.peers[b], gd.out[b],
+                                gd.gdt):
                 used[0], used[1] = sc, nc
                 return n_buf, -1 - b
         if N >= 2:

@@ -1,0 +1,100 @@
+"""The pairwise encounter Dec-POMDP as the agent flies it: who yields, decided by a policy
+(docs/safety.md, policy_solver/encounter.py builds and solves the model).
+
+Roles by fleet index: in a pair, the lower index plays role 0, the higher role 1, so both
+agents know which tree each flies. The joint state is a class of the pair's relative geometry
+seen from role 0, in the formation's frame (its along-track axis is the virtual leader's
+course, common knowledge):
+
+=====  ===========  ==========================================================
+state  name         condition (first match)
+=====  ===========  ==========================================================
+8      nmac         3-D distance < r_p
+7      vertical     vertical separation >= v_sep (the pair is layered)
+0      clear        no encounter declared (agent/sense.py ``alerting``)
+1-3    level/ahead/behind, far   along-track offset of role 0: |a| < a_level / a >= / a <=
+4-6    level/ahead/behind, near  the same with horizontal distance < alert_miss
+=====  ===========  ==========================================================
+
+An agent observes its own estimate of that class and the last advisory its peer broadcast
+(none when lost): ``z = class * 7 + symbol`` with symbol 0 = none, 1 + k = the peer's action k.
+Actions (advisories, agent/sense.py codes): clear, ahead, behind, right, up, down.
+"""
+from __future__ import annotations
+
+import math
+
+from .jit import njit
+from .policy_executor import tree_step
+from .sense import AHEAD, BEHIND, CLEAR, DOWN, RIGHT, UP, latch_row, relative
+
+STATES = ("clear", "level-far", "ahead-far", "behind-far", "level-near", "ahead-near", "behind-near",
+          "vertical", "nmac")
+CLEAR_S, LEVEL_FAR, AHEAD_FAR, BEHIND_FAR, LEVEL_NEAR, AHEAD_NEAR, BEHIND_NEAR, VERTICAL, NMAC = range(9)
+#: the policy's actions, as advisory codes
+ACTIONS = (CLEAR, AHEAD, BEHIND, RIGHT, UP, DOWN)
+ACTION_NAMES = ("clear", "ahead", "behind", "right", "up", "down")
+N_SYMBOLS = 1 + len(ACTIONS)          # none + the peer's six advisories
+N_OBS = len(STATES) * N_SYMBOLS
+A_LEVEL = 3.0                          # m: along-track offsets below this are "level"
+PERIOD = 3.0                           # s: one decision of the encounter policy
+
+
+@njit
+def action_index(code):
+    """The policy's action index of an advisory code (-1: not one of its actions)."""
+    for k in range(6):
+        if (CLEAR, AHEAD, BEHIND, RIGHT, UP, DOWN)[k] == code:
+            return k
+    return -1
+
+
+@njit
+def geometry_class(c, dpn, dpe, dz, d3, role0, alert, psi_r):
+    """The encounter state (module docstring) from agent i's relative ``dp = p_i - p_j`` (NE),
+    vertical ``dz`` and 3-D distance; ``role0``: agent i plays role 0."""
+    if d3 < c.r_p:
+        return NMAC
+    if abs(dz) >= c.v_sep:
+        return VERTICAL
+    if not alert:
+        return CLEAR_S
+    sg = 1.0 if role0 else -1.0                       # dp from role 0's side
+    a = sg * (dpn * math.cos(psi_r) + dpe * math.sin(psi_r))
+    k = 0 if abs(a) < A_LEVEL else (1 if a > 0 else 2)
+    near = math.hypot(dpn, dpe) < c.alert_miss
+    return 1 + k + (3 if near else 0)
+
+
+@njit
+def observation(c, inp, peer, role0, alert, i):
+    """Agent i's observation of the pair: its own class estimate and the peer's last advisory
+    against it (agent/sense.py word; none when the report is not fresh)."""
+    dpn, dpe, _, _, _ = relative(inp, peer)
+    dz = inp.pos[2] - peer.pos[2]
+    d3 = math.sqrt(dpn * dpn + dpe * dpe + dz * dz)
+    cls = geometry_class(c, dpn, dpe, dz, d3, role0, alert, inp.ref_psi)
+    sym = 0
+    if inp.t - peer.stamp <= c.fresh_age:
+        k = action_index((peer.advisory >> (3 * i)) & 7)
+        sym = 0 if k < 0 else 1 + k
+    return cls * 7 + sym
+
+
+@njit
+def policy_row(c, enc, inp, peer, pair, i, j, dt):
+    """One step of the encounter policy of agent ``i`` against peer ``j`` (module docstring):
+    the latch of agent/sense.py decides when an encounter starts and ends; at its onset the
+    agent takes its role's root advisory, then every :data:`PERIOD` it descends its tree with
+    its observation (restarting at the root when the horizon runs out). Returns the advisory
+    code in force (``CLEAR`` outside encounters)."""
+    state = latch_row(c, inp, peer, pair, dt)
+    if state == 0:
+        return CLEAR
+    role0 = i < j
+    z = observation(c, inp, peer, role0, True, i) if state == 2 else 0
+    pair.ex_depth, pair.ex_q, k, pair.ex_elapsed = tree_step(
+        enc, 0 if role0 else 1, state == 1, pair.ex_depth, pair.ex_q, action_index(pair.advisory), pair.ex_elapsed,
+        z, dt, PERIOD)
+    pair.advisory = (CLEAR, AHEAD, BEHIND, RIGHT, UP, DOWN)[k]
+    return pair.advisory

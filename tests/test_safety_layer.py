@@ -1,0 +1,236 @@
+"""The safe guidance's blocks (docs/safety.md): the exact QP, the barrier filter, the rules of
+the air, the advisory words, the look-ahead law and the plan of a reconfiguration."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from agent import sense as S
+from agent.barrier import barrier_values, filter_row
+from agent.guidance import GuidanceConfig
+from agent.jit import njit
+from agent.qp2 import solve
+from agent.reconfig import plan, plan_change
+from agent.scenario import load_scenario
+from agent.tracking import lookahead_row
+from simplant.airframes import make_airframe
+
+SCN = load_scenario("paper-collision")
+CFG = GuidanceConfig.from_scenario(SCN)
+
+
+# ------------------------------------------------------------------------------ the QP
+finite = st.floats(-20, 20, allow_nan=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(u0=st.tuples(finite, finite), box=st.tuples(st.floats(0.1, 5), st.floats(0.1, 5), st.floats(0.1, 5),
+                                                st.floats(0.1, 5)),
+       rows=st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-6, 6)), min_size=0, max_size=9))
+def test_qp_is_exact_against_quadprog(u0, box, rows):
+    """The enumeration solver returns quadprog's optimum (1e-6) when the QP is feasible and says
+    infeasible when quadprog does."""
+    quadprog = pytest.importorskip("quadprog")
+    lo0, lo1, hi0, hi1 = -box[0], -box[1], box[2], box[3]
+    rows = [r for r in rows if math.hypot(r[0], r[1]) > 1e-3]
+    ax, ay, b = (np.array([r[k] for r in rows], float) for k in range(3))
+    x, y, ok = solve(u0[0], u0[1], lo0, lo1, hi0, hi1, ax, ay, b, len(rows))
+    C = np.vstack([np.column_stack([ax, ay]).reshape(-1, 2), np.eye(2), -np.eye(2)]).T
+    bb = np.concatenate([b, [lo0, lo1, -hi0, -hi1]])
+    try:
+        ref = quadprog.solve_qp(np.eye(2), np.asarray(u0, float), C, bb)[0]
+    except ValueError:                               # "constraints are inconsistent"
+        ref = None
+    viol = max([0.0] + [b[k] - ax[k] * x - ay[k] * y for k in range(len(rows))])
+    assert lo0 - 1e-9 <= x <= hi0 + 1e-9 and lo1 - 1e-9 <= y <= hi1 + 1e-9   # always inside the box
+    if ref is None:                                  # infeasible, or degenerate within round-off
+        assert not ok or viol <= 1e-7, (x, y, viol)
+    else:
+        assert ok and viol <= 1e-7
+        np.testing.assert_allclose([x, y], ref, atol=1e-6)
+
+
+# --------------------------------------------------------------------- the barrier filter
+@njit
+def _filter_all(cfg, inp, peers, pairs, cmd, out):
+    c = cfg[0]
+    for b in range(inp.shape[0]):
+        out[b, 0], out[b, 1], binding, _ = filter_row(c, inp[b], peers[b], pairs[b], cmd[b, 0], cmd[b, 1],
+                                                      cmd[b, 2], cmd[b, 3])
+        out[b, 2] = 1.0 if binding else 0.0
+
+
+def _rows(pos, vel, peer_pos, peer_vel):
+    from agent.records import INPUT, PAIR, PEER, empty
+    B, M = peer_pos.shape[:2]
+    inp, peers = empty(INPUT, B), empty(PEER, (B, M))
+    inp["pos"], inp["vel"] = pos, vel
+    inp["psi"] = np.arctan2(vel[:, 1], vel[:, 0])
+    peers["pos"], peers["vel"], peers["valid"] = peer_pos, peer_vel, True
+    return inp, peers, empty(PAIR, (B, M))
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_filter_never_leaves_the_airframe_limits(data):
+    """Whatever the geometry and the upstream command (and an advisory bias), the filtered
+    command lies in [v_min, v_max] and within the bank-limited turn rate."""
+    M = data.draw(st.integers(1, 9))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
+    pos = np.array([[0.0, 0.0, -100.0]])
+    v, psi = rng.uniform(25, 60), rng.uniform(-np.pi, np.pi)
+    vel = np.array([[v * math.cos(psi), v * math.sin(psi), 0.0]])
+    peer_pos = pos[:, None, :] + np.concatenate([rng.uniform(-30, 30, (1, M, 2)), np.zeros((1, M, 1))], axis=2)
+    pv, pp = rng.uniform(25, 60, M), rng.uniform(-np.pi, np.pi, M)
+    peer_vel = np.stack([pv * np.cos(pp), pv * np.sin(pp), np.zeros(M)], axis=-1)[None]
+    cmd = np.array([[rng.uniform(CFG.v_min, CFG.v_max), rng.uniform(-CFG.omega_max, CFG.omega_max),
+                     rng.uniform(-3, 3), rng.uniform(-3, 3)]])
+    out = np.empty((1, 3))
+    _filter_all(CFG.record, *_rows(pos, vel, peer_pos, peer_vel), cmd, out)
+    w_lim = min(9.80665 * math.tan(SCN.safety.bank_max), v * CFG.omega_max) / v
+    assert CFG.v_min - 1e-9 <= out[0, 0] <= CFG.v_max + 1e-9
+    assert abs(out[0, 1]) <= max(w_lim, CFG.omega_max) + 1e-9
+
+
+def test_filter_passes_formation_flight_through_unchanged():
+    """Peers 21 m abeam at the same velocity: nothing binds, the command comes back bit for bit."""
+    pos = np.array([[0.0, 0.0, -100.0]])
+    vel = np.array([[42.0, 0.0, 0.0]])
+    out = np.empty((1, 3))
+    cmd = np.array([[42.123456789, 0.0123456789, 0.0, 0.0]])
+    _filter_all(CFG.record, *_rows(pos, vel, np.array([[[0.0, 21.2, -100.0]]]), vel[:, None, :]), cmd, out)
+    assert out[0, 0] == cmd[0, 0] and out[0, 1] == cmd[0, 1] and out[0, 2] == 0.0
+
+
+def _pair_scenario(p1, p2, h1, h2, v1, v2, sense="none", method="pid"):
+    """Two agents whose places are exchanged at t = 0 (each aims through the other), exact
+    fresh data (range 5 km), no layers: what the barrier alone must keep apart."""
+    return SCN.override({
+        "formation.thetas": [0.3, 0.3 + math.pi], "formation.swaps": [],
+        "formation.changes": [{"t": 0.0, "places": [2, 1]}], "formation.r_c": 5000.0,
+        "fleet.positions": [list(p1), list(p2)], "fleet.headings": [h1, h2], "fleet.speeds": [v1, v2],
+        "duration": 20.0, "guidance.method": method, "safety.filter_all_methods": True,
+        "safety.layers": False, "safety.sense": sense})
+
+
+@settings(max_examples=25, deadline=None)
+@given(d0=st.floats(9.0, 40.0), ang=st.floats(-math.pi, math.pi), h1=st.floats(-math.pi, math.pi),
+       h2=st.floats(-math.pi, math.pi), v1=st.floats(30, 55), v2=st.floats(30, 55),
+       method=st.sampled_from(["pid", "heuristic", "safe"]))
+def test_a_pair_that_starts_safe_stays_safe(d0, ang, h1, h2, v1, v2, method):
+    """Exact, fresh peer data and the guaranteed accelerations: a pair with h >= 0 at the start
+    never comes closer than D_s less 0.5 m (the roll lag), whatever the upstream command (PID and
+    heuristic aim through each other here)."""
+    from tools.sim.engine import simulate
+
+    p1 = np.array([-30.0, 0.0, -100.0])
+    p2 = p1 + d0 * np.array([math.cos(ang), math.sin(ang), 0.0])
+    V1, V2 = (v * np.array([math.cos(h), math.sin(h), 0.0]) for v, h in ((v1, h1), (v2, h2)))
+    scn = _pair_scenario(p1, p2, h1, h2, v1, v2, method=method)
+    h0 = barrier_values(GuidanceConfig.from_scenario(scn), np.stack([p1, p2]), np.stack([V1, V2]),
+                        np.stack([p2, p1]), np.stack([V2, V1]))[:, 3]
+    if h0.min() < 0:
+        return                                           # starts unsafe: nothing is promised
+    d = simulate(scn, record_dt=1.0).d[0, :, 0]
+    assert d.min() >= SCN.safety.d_safe - 0.5, (d.min(), h0)
+
+
+def test_the_safety_model_is_no_more_optimistic_than_the_plant():
+    """[safety] of each shipped scenario against its airframe's parameters."""
+    for name in ("paper-collision", "paper-tracking", "zhang"):
+        scn = load_scenario(name)
+        sf, af = scn.safety, make_airframe(scn.airframe)
+        p = af.params
+        assert sf.a_acc <= p["a_max"], name
+        assert sf.a_dec <= -p.get("a_min", -p["a_max"]), name
+        assert sf.tau_v == p["tau_v"], name
+        lat = min(9.80665 * math.tan(p["phi_max"]), af.v_min * p["omega_max"]) if "phi_max" in p else \
+            af.v_min * p["omega_max"]
+        assert sf.a_lat <= lat + 1e-9, name
+        if "phi_max" in p:
+            assert sf.bank_max <= p["phi_max"] + 1e-12, name
+        assert sf.d_safe > scn.formation.r_p > scn.formation.r_s, name
+
+
+# ----------------------------------------------------------------- the rules of the air
+def _code(p_i, v_i, p_j, v_j):
+    d = np.subtract(p_i, p_j)
+    w = np.subtract(v_i, v_j)
+    return S.rule_code(CFG.record[0], d[0], d[1], w[0], w[1])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.tuples(*[st.floats(-50, 50)] * 8))
+def test_the_rule_is_the_same_decision_for_both_agents(x):
+    """L is symmetric in the pair, so both agents take the same sense from the same data."""
+    p_i, v_i, p_j, v_j = x[0:2], x[2:4], x[4:6], x[6:8]
+    assert _code(p_i, v_i, p_j, v_j) == _code(p_j, v_j, p_i, v_i)
+
+
+def test_rules_of_the_air():
+    """Head-on and the mirror swap are ties: ROT_NEG, in which the left agent of the swap slows
+    (passes behind) and the right one speeds up; a pair already passing the other way keeps it."""
+    c = CFG.record[0]
+    # the swap in the leader's frame: agent 1 west moving east, agent 3 east moving west
+    assert _code((0, -10), (0, 5), (0, 10), (0, -5)) == S.ROT_NEG
+    dp = np.subtract((0, -10), (0, 10))
+    bt1, _, _ = S.bias_row(c, S.ROT_NEG, dp[0], dp[1], 20.0, 1.0, 0.0)       # agent 1 heads North
+    bt3, _, _ = S.bias_row(c, S.ROT_NEG, -dp[0], -dp[1], 20.0, 1.0, 0.0)     # agent 3 heads North
+    assert bt1 < 0 < bt3
+    # head-on, both heading at each other on one line: both turn right
+    dp = np.subtract((0, 0), (40, 0))
+    _, bn_i, _ = S.bias_row(c, S.ROT_NEG, dp[0], dp[1], 40.0, 1.0, 0.0)      # i heads North
+    _, bn_j, _ = S.bias_row(c, S.ROT_NEG, -dp[0], -dp[1], 40.0, -1.0, 0.0)   # j heads South
+    assert bn_i > 0 and bn_j > 0
+    # already passing with positive L well beyond the tie: kept
+    assert _code((0, -10), (10, 5), (0, 10), (0, -5)) == S.ROT_POS
+
+
+@given(st.lists(st.integers(0, 7), min_size=10, max_size=10))
+def test_advisory_words_round_trip(codes):
+    w = 0
+    for j, k in enumerate(codes):
+        w = S.word_set(w, j, k)
+    assert [S.word_get(w, j) for j in range(10)] == codes
+    assert 0 <= w < 2**30
+
+
+# ------------------------------------------------------------------- tracking and plan
+def test_lookahead_law_cannot_stall_abeam():
+    """Place exactly abeam (the e_d <= 0 stall of Algorithm 1): the look-ahead law still turns."""
+    e_d, e_psi = lookahead_row(0.0, 21.2, 0.0, 0.0, 25.0)
+    assert e_d == 0.0 and e_psi == pytest.approx(math.atan2(21.2, 25.0))
+    e_d, e_psi = lookahead_row(-10.0, -5.0, 0.1, 0.0, 25.0)
+    assert e_d == -10.0 and e_psi < 0
+
+
+def test_paper_swap_plan_puts_the_crossing_on_two_layers():
+    (tr,) = plan(SCN)
+    assert tr.t == 150.0 and tr.layer.tolist() == [8.0, 0.0, -8.0]
+    assert tr.t_go == pytest.approx(150.0 + SCN.safety.climb_margin + 8.0 / SCN.safety.climb_rate)
+
+
+@settings(max_examples=100, deadline=None)
+@given(n=st.integers(2, 10), seed=st.integers(0, 2**31))
+def test_plan_never_puts_conflicting_movers_on_one_layer(n, seed):
+    """Random permutations of n places on a circle: conflicting movers get different layers,
+    level movers conflict with nobody."""
+    from agent.reconfig import _segment_distance
+
+    rng = np.random.default_rng(seed)
+    th = np.sort(rng.uniform(-np.pi, np.pi, n))
+    places = 15.0 * np.stack([np.cos(th), np.sin(th)], axis=1)
+    old, new = np.arange(n), rng.permutation(n)
+    tr = plan_change(10.0, old, new, places, SCN.safety)
+    mv = [i for i in range(n) if old[i] != new[i]]
+    for i in mv:
+        for j in mv:
+            if i < j and _segment_distance(places[old[i]], places[new[i]], places[old[j]],
+                                           places[new[j]]) < SCN.safety.d_conflict:
+                assert tr.layer[i] != tr.layer[j]
+    for i in range(n):
+        if old[i] == new[i]:
+            assert tr.layer[i] == 0.0

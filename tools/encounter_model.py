@@ -1,0 +1,177 @@
+"""Build the encounter Dec-POMDP by Monte Carlo in the compiled simulator, solve it, write the
+policy file the safe guidance flies with ``safety.sense = "decpomdp"`` (docs/safety.md).
+
+    python3 -m tools.encounter_model --out policy_solver/data/encounter.json     # the shipped file
+    python3 -m tools.encounter_model --samples 500 --json                        # a smaller check
+
+A pool of two-agent encounters (the pair about to cross between two places 12 m either side of
+the leader's track, at 36-50 m/s, headings within 30 deg of the track, along-track offsets up to
+12 m, one in twenty layered 8 m apart, every other one resolvable by the barrier: h >= 0) is drawn once; every one of the 36 joint advisories is flown
+for one decision period (agent/encounter.py ``PERIOD``) from every start, barrier filter on,
+exact sensing; the classes at the start and at the end (``nmac`` if the pair came below r_p
+in between) give the transition counts of policy_solver/encounter.py. The model is solved with
+JESP (20 restarts) at horizon 2 and the policy written with the counts, so the agent rebuilds and
+checks the same model when it loads it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from agent import encounter as E
+from agent.guidance import GuidanceConfig
+from agent.records import Policy
+from agent.scenario import load_scenario
+from agent.sense import alerting
+
+PLACE = 12.0     # m: the two places either side of the track
+
+
+def base_scenario():
+    """Two agents on places left and right of the track, exchanged at t = 0, the safe method
+    with the encounter policy, no layers (the pool carries its own vertical offsets)."""
+    return load_scenario("paper-collision").override({
+        "formation.thetas": [float(np.pi), 0.0], "formation.r_r": PLACE, "formation.swaps": [],
+        "formation.changes": [{"t": 0.0, "places": [2, 1]}], "duration": E.PERIOD,
+        "guidance.method": "safe", "safety.sense": "decpomdp", "safety.layers": False,
+        "fleet.positions": [[0.0, -PLACE, -100.0], [0.0, PLACE, -100.0]], "fleet.headings": [0.0, 0.0],
+        "fleet.speeds": [42.0, 42.0]})
+
+
+def draw_pool(scn, n: int, rng) -> tuple:
+    """``n`` starts (FleetStarts arrays) whose pair is in an encounter class (or layered) and
+    that the barrier can still resolve (h >= 0 for both: agent/barrier.py), and their classes."""
+    from agent.barrier import barrier_values
+
+    cfg = GuidanceConfig.from_scenario(scn)
+    c = cfg.record[0]
+    pos, hdg, spd, cls = [], [], [], []
+    while len(cls) < n:
+        a = rng.uniform(-12.0, 12.0, 2)
+        lat = np.array([-rng.uniform(3.0, 20.0), rng.uniform(3.0, 20.0)])
+        layered = rng.random() < 0.05
+        dz = rng.choice([-8.0, 8.0]) if layered else rng.uniform(-2.0, 2.0)
+        h = np.deg2rad(rng.uniform(-30.0, 30.0, 2))
+        v = rng.uniform(36.0, 50.0, 2)
+        p = np.array([[a[0], lat[0], -100.0], [a[1], lat[1], -100.0 - dz]])
+        vel = v[:, None] * np.stack([np.cos(h), np.sin(h)], axis=1)
+        dp, dv = p[0, :2] - p[1, :2], vel[0] - vel[1]
+        d3 = float(np.linalg.norm(p[0] - p[1]))
+        alert = bool(alerting(c, dp[0], dp[1], dv[0], dv[1]))
+        k = int(E.geometry_class(c, dp[0], dp[1], p[0, 2] - p[1, 2], d3, True, alert, 0.0))
+        if k in (E.CLEAR_S, E.NMAC):
+            continue
+        v3 = np.column_stack([vel, np.zeros(2)])
+        if k != E.VERTICAL and barrier_values(cfg, p, v3, p[::-1], v3[::-1])[:, 3].min() < 0:
+            continue
+        pos.append(p)
+        hdg.append(h)
+        spd.append(v)
+        cls.append(k)
+    return np.array(pos), np.array(hdg), np.array(spd), np.array(cls)
+
+
+def constant_policy(a0: int, a1: int) -> Policy:
+    """Role 0 always advises ``a0``, role 1 ``a1`` (horizon 1: the root, restarted)."""
+    return Policy(np.array([[a0], [a1]], np.int64), np.zeros(1, np.int64), E.N_OBS, 1, np.zeros((1, 2)))
+
+
+def final_classes(scn, res) -> np.ndarray:
+    """The class of every run at the end of its decision period (``nmac`` when the pair came
+    below r_p in between)."""
+    c = GuidanceConfig.from_scenario(scn).record[0]
+    pos = res.rec["pos"][:, -1].astype(float)                       # (R, 2, 3)
+    alert = (res.safety[:, -1] & 2).astype(bool).any(axis=1)
+    out = np.empty(pos.shape[0], np.int64)
+    for r in range(pos.shape[0]):
+        dp = pos[r, 0] - pos[r, 1]
+        out[r] = E.geometry_class(c, dp[0], dp[1], dp[2], float(np.linalg.norm(dp)), True, bool(alert[r]), 0.0)
+    out[res.d.min(axis=(1, 2)) < scn.formation.r_p] = E.NMAC
+    return out
+
+
+def estimate_counts(samples: int, seed: int, progress: bool = True, workers: int = 1) -> tuple[np.ndarray, dict]:
+    """Monte Carlo transition counts ``(36, 9, 9)`` (module docstring) and a summary."""
+    from tools.sim.engine import FleetStarts, simulate
+
+    scn = base_scenario()
+    rng = np.random.default_rng(seed)
+    pos, hdg, spd, cls = draw_pool(scn, samples, rng)
+    starts = FleetStarts(pos, hdg, spd)
+    nA, nS = len(E.ACTIONS), len(E.STATES)
+    counts = np.zeros((nA * nA, nS, nS), np.int64)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=nA * nA, desc="encounter model", unit="joint advisory", file=sys.stderr)
+    t0 = time.perf_counter()
+    for a0 in range(nA):
+        for a1 in range(nA):
+            res = simulate(scn, runs=samples, starts=starts, record_dt=E.PERIOD, encounter=constant_policy(a0, a1),
+                           workers=workers)
+            end = final_classes(scn, res)
+            np.add.at(counts[a0 * nA + a1], (cls, end), 1)
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    summary = {"samples": int(samples), "seed": int(seed), "seconds": round(time.perf_counter() - t0, 2),
+               "start_classes": {E.STATES[k]: int((cls == k).sum()) for k in range(nS)},
+               "nmac_rate": {f"{E.ACTION_NAMES[a // nA]}/{E.ACTION_NAMES[a % nA]}":
+                             round(float(counts[a, :, E.NMAC].sum() / samples), 4) for a in range(nA * nA)}}
+    return counts, summary
+
+
+def build(samples: int, seed: int, horizon: int, restarts: int, progress: bool = True, workers: int = 1):
+    """``(SolveResult, model, settings)``: counts by Monte Carlo, the model, its JESP solution."""
+    from policy_solver.encounter import EncounterParams, encounter_model
+    from policy_solver.jesp import solve_jesp
+
+    counts, summary = estimate_counts(samples, seed, progress, workers)
+    params = EncounterParams()
+    model = encounter_model(counts, params)
+    result = solve_jesp(model, horizon, restarts=restarts, seed=seed)
+    from dataclasses import asdict
+    settings = {"encounter": {"counts": counts.tolist(), "params": asdict(params)}, "monte_carlo": summary,
+                "restarts": restarts}
+    return result, model, settings
+
+
+def main(argv=None) -> int:
+    from agent.cli import OneLineParser
+
+    p = OneLineParser(prog="encounter-model", description=__doc__.splitlines()[0])
+    p.add_argument("--samples", type=int, default=2000, help="Monte Carlo starts per joint advisory (default 2000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--horizon", type=int, default=2)
+    p.add_argument("--restarts", type=int, default=20)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--out", default=None, help="write the policy file here")
+    p.add_argument("--json", action="store_true", help="print one JSON object with the results")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    for name in ("samples", "horizon", "restarts", "workers"):
+        if getattr(a, name) < 1:
+            p.error(f"--{name} {getattr(a, name)}: must be >= 1")
+    result, model, settings = build(a.samples, a.seed, a.horizon, a.restarts, not a.no_progress, a.workers)
+    if a.out:
+        from policy_solver.policy_file import save_policy
+        save_policy(a.out, result, model, settings)
+    trees = {f"role{k}": [E.ACTION_NAMES[x] for x in t.actions[0]] for k, t in enumerate(result.policy.trees)}
+    out = {"value": float(result.value), "seconds": float(result.seconds), "roots": trees,
+           "monte_carlo": settings["monte_carlo"], "out": a.out}
+    if a.json:
+        print(json.dumps(out))
+    else:
+        print(f"encounter model: {a.samples} starts x 36 joint advisories in {settings['monte_carlo']['seconds']} s; "
+              f"JESP h = {a.horizon}: value {result.value:.3f} in {result.seconds:.2f} s; roots {trees}"
+              + (f"; written to {a.out}" if a.out else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
