@@ -94,6 +94,39 @@ def test_collision_metrics_on_head_on_pass():
     assert out["danger_time_max"][0] == pytest.approx(0.27, abs=1e-9)
 
 
+def test_events_swap_arrival_and_formation_on_constructed_errors():
+    """events(): agents 1 and 3 swap at t = 4 s; agent 1 reaches its new place (e <= r_d = 7 m)
+    at t = 6 s, agent 3 never (it stays 21 m away: the abeam stall); agent 2 is never moved.
+    Before the swap every agent reaches its place at t = 1 / 0 / 2 s."""
+    t = np.arange(0.0, 10.01, 0.5)
+    e = np.zeros((1, t.size, 3))
+    e[0, :, 0] = np.where(t < 1.0, 20.0, 1.0)
+    e[0, :, 2] = np.where(t < 2.0, 20.0, 1.0)
+    e[0, t >= 4.0, 0] = np.clip(21.0 - 7.0 * (t[t >= 4.0] - 4.0), 1.0, None)   # 21 m at the swap, 7 m at 6 s
+    e[0, t >= 4.0, 2] = 21.0
+    ev = M.events(t, e, M.MetricParams(r_d=7.0, sse_window=3.0), swaps=[(4.0, (1, 3))])
+    assert ev["formed_time"][0].tolist() == [1.0, 0.0, 2.0]
+    assert ev["swap_moved"][0].tolist() == [True, False, True]
+    assert ev["swap_arrival"][0, 0] == pytest.approx(2.0)
+    assert np.isnan(ev["swap_arrival"][0, 1]) and np.isnan(ev["swap_arrival"][0, 2])
+    assert ev["swap_miss"][0, 0] == pytest.approx(1.0) and ev["swap_miss"][0, 2] == pytest.approx(21.0)
+    assert ev["swap_t"][0, 0] == ev["swap_t"][0, 2] == 4.0 and np.isnan(ev["swap_t"][0, 1])
+    assert ev["sse_start"][0] == pytest.approx(7.0)
+    # a second swap back at 8 s: agent 1's worst arrival is the second one, which never comes
+    e[0, t >= 8.0, 0] = 21.0
+    ev = M.events(t, e, M.MetricParams(r_d=7.0), swaps=[(4.0, (1, 3)), (8.0, (1, 3))])
+    assert np.isnan(ev["swap_arrival"][0, 0]) and ev["swap_miss"][0, 0] == pytest.approx(21.0)
+    assert ev["swap_t"][0, 0] == 8.0
+    # a swap after the end of the flight: no window, nothing arrives
+    ev = M.events(t, e, M.MetricParams(r_d=7.0), swaps=[(20.0, (1, 3))])
+    assert np.isnan(ev["swap_arrival"][0, 0]) and np.isnan(ev["swap_miss"][0, 0])
+    # no swap at all
+    ev = M.events(t, e, M.MetricParams(r_d=7.0))
+    assert not ev["swap_moved"].any() and np.isnan(ev["swap_arrival"]).all()
+    assert np.isnan(M.first_within(t, e[..., :1], 0.5)).all()          # agent 1 never within 0.5 m
+    assert M.first_within(t, e[..., :1], 7.0, t0=4.0)[0, 0] == 6.0
+
+
 def test_json_and_table_render():
     t, pos = head_on()
     d = M.pair_distances(pos)[None]

@@ -147,6 +147,74 @@ def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams,
     }
 
 
+def first_within(t: np.ndarray, e: np.ndarray, band: float, t0: float = 0.0,
+                 t1: float = np.inf) -> np.ndarray:
+    """The first sample time in [t0, t1) at which e_i <= band: (..., T, N) -> (..., N); NaN if none."""
+    t = np.asarray(t, dtype=float)
+    sel = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
+    inside = np.asarray(e)[..., sel, :] <= band
+    ts = t[sel]
+    if ts.size == 0:
+        return np.full(inside.shape[:-2] + inside.shape[-1:], np.nan)
+    k = np.argmax(inside, axis=-2)
+    return np.where(inside.any(axis=-2), ts[k], np.nan)
+
+
+def events(t, e, params: MetricParams, swaps=()) -> dict:
+    """Did the events the paper's claims are about take place? (docs/metrics.md, "Events")
+
+    ``swaps``: ``(time, (i, j))`` pairs, agents 1-based (the scenario's formation.swaps; each
+    switches e of the agents it moves to their new places from its time on). Per run, per agent:
+
+    - ``formed_time`` (R,N): first time e_i <= r_d (the agent reached its place, z_i = 3 of
+      Algorithm 1); NaN if never;
+    - ``swap_moved`` (R,N) bool: some swap moves the agent;
+    - ``swap_arrival`` (R,N): for a moved agent, seconds from each of its swaps to its first
+      sample within r_d of the new place, before its next swap (the worst over its swaps); NaN
+      if it never arrived (or is not moved);
+    - ``swap_miss`` (R,N): the closest it came to the new place in that window (m, the worst
+      over its swaps); ``swap_t`` (R,N) the time of its last swap (NaN: not moved);
+    - ``sse_start`` (R,): where the SSE window starts (s; the flight's start if it is shorter).
+    """
+    t = np.asarray(t, dtype=float)
+    e = np.asarray(e, dtype=float)
+    lead, n = e.shape[:-2], e.shape[-1]
+    moved = np.zeros(n, bool)
+    arrival = np.full(lead + (n,), np.nan)
+    miss = np.full(lead + (n,), np.nan)
+    last = np.full(n, np.nan)
+    times = {}                                            # agent -> its swap times, in order
+    for ts, ag in sorted(((float(s), tuple(a)) for s, a in swaps), key=lambda x: x[0]):
+        for a in ag:
+            times.setdefault(int(a) - 1, []).append(ts)
+    for i, ts_list in times.items():
+        moved[i] = True
+        last[i] = ts_list[-1]
+        worst_delay = np.zeros(lead)
+        worst_miss = np.zeros(lead)
+        for k, t0 in enumerate(ts_list):
+            t1 = ts_list[k + 1] if k + 1 < len(ts_list) else np.inf
+            sel = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
+            if not sel.any():                             # the swap comes after the flight's end
+                worst_delay = np.full(lead, np.nan)
+                worst_miss = np.full(lead, np.nan)
+                continue
+            first = first_within(t, e[..., i:i + 1], params.r_d, t0, t1)[..., 0]
+            worst_delay = np.where(np.isnan(first) | np.isnan(worst_delay), np.nan,
+                                   np.maximum(worst_delay, first - t0))
+            worst_miss = np.maximum(worst_miss, e[..., sel, i].min(axis=-1))
+        arrival[..., i] = worst_delay
+        miss[..., i] = worst_miss
+    return {
+        "formed_time": first_within(t, e, params.r_d),
+        "swap_moved": np.broadcast_to(moved, lead + (n,)).copy(),
+        "swap_arrival": arrival,
+        "swap_miss": miss,
+        "swap_t": np.broadcast_to(last, lead + (n,)).copy(),
+        "sse_start": np.full(lead, max(float(t[0]), float(t[-1]) - params.sse_window)),
+    }
+
+
 def to_jsonable(summary: dict, params: MetricParams | None = None) -> dict:
     """Lists instead of arrays, NaN -> None (JSON has no NaN)."""
     def conv(v):
