@@ -127,6 +127,20 @@ def test_keys_change_with_the_scenario_and_not_with_chunking():
     assert plan.chunks([5, 0, 1, 2, 7, 8, 9, 10], 3) == [[0, 1, 2], [5], [7, 8, 9], [10]]
 
 
+def test_store_reads_the_extra_metrics_back_as_row_keys(tmp_path):
+    """events() and any metric summarize adds later go to the ``extra`` column (JSON) and come
+    back as keys of the row like the columns: NaN stays NaN, bool lists stay bool."""
+    from tools.reproduce.store import metric_cells
+    summary = {"mdba": np.array([21.2]), "swap_arrival": np.array([[np.nan, np.nan, 2.5]]),
+               "swap_moved": np.array([[True, False, True]]), "sse_start": np.array([250.0])}
+    s = Store(tmp_path / "r.csv")
+    s.append([{"key": "a", "wall_s": "0.1", **metric_cells(summary, 0)}])
+    for row in (s.rows["a"], Store(tmp_path / "r.csv").rows["a"]):
+        assert row["mdba"] == 21.2 and row["sse_start"] == 250.0
+        assert np.isnan(row["swap_arrival"][:2]).all() and row["swap_arrival"][2] == 2.5
+        assert row["swap_moved"].dtype == bool and row["swap_moved"].tolist() == [True, False, True]
+
+
 def test_store_ignores_a_torn_last_line(tmp_path):
     s = Store(tmp_path / "r.csv")
     s.append([{"key": "a", "sse": "[1.0, 2.0]", "mdba": "0.5", "wall_s": "0.1"}])

@@ -19,7 +19,9 @@ import numpy as np
 
 PARAM_COLS = ("key", "config_hash", "scenario", "method", "horizon", "n_agents", "r_r", "duration",
               "sigma_pos", "sigma_psi", "seed", "run", "rep")
-#: summarize() keys (tools/sim/metrics.py); a key summarize adds later lands in ``extra``.
+#: summarize() keys (tools/sim/metrics.py); any other metric of a run (a key summarize adds
+#: later, and the events() of tools/sim/metrics.py: formed_time, swap_arrival, ...) is stored
+#: in ``extra`` (JSON) and read back as a key of the row like a column.
 METRIC_COLS = ("sse", "mse", "settling_time", "settled", "mdba", "mdba_pair", "collision",
                "danger_time_agent", "danger_time_max", "decpomdp_time", "pid_time",
                "decpomdp_longest", "decpomdp_activations", "flying_pid", "flying_policy",
@@ -68,6 +70,22 @@ def _parse(col: str, s: str):
     return s
 
 
+def _extra_value(v):
+    """An ``extra`` metric as the metric columns read: lists -> float arrays (None -> NaN), bool lists stay bool."""
+    if isinstance(v, list):
+        if v and all(isinstance(x, bool) for x in v):
+            return np.array(v, dtype=bool)
+        return np.array([np.nan if x is None else x for x in v], dtype=float)
+    return np.nan if v is None else v
+
+
+def _row(rec: dict) -> dict:
+    row = {c: _parse(c, rec[c]) for c in COLUMNS}
+    for k, v in (row["extra"] or {}).items():      # metrics added after the columns (e.g. events())
+        row.setdefault(k, _extra_value(v))
+    return row
+
+
 class Store:
     """The points CSV: ``done`` keys, ``rows`` by key, ``append(rows)``."""
 
@@ -80,7 +98,7 @@ class Store:
                     if any(rec.get(c) is None for c in COLUMNS) or not rec.get("wall_s"):
                         continue                       # torn line
                     try:
-                        self.rows[rec["key"]] = {c: _parse(c, rec[c]) for c in COLUMNS}
+                        self.rows[rec["key"]] = _row(rec)
                     except (ValueError, json.JSONDecodeError):
                         continue
 
@@ -106,4 +124,4 @@ class Store:
             f.flush()
             os.fsync(f.fileno())
         for row in rows:
-            self.rows[row["key"]] = {c: _parse(c, str(row.get(c, ""))) for c in COLUMNS}
+            self.rows[row["key"]] = _row({c: str(row.get(c, "")) for c in COLUMNS})

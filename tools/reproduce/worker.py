@@ -20,6 +20,7 @@ def run_flights(task: dict) -> dict:
     """Fly ``task['runs']`` (contiguous streams) of one scenario in one vectorised batch."""
     from agent.scenario import scenario_from_dict
     from tools.sim.engine import simulate
+    from tools.sim.metrics import events
 
     from .store import metric_cells
 
@@ -32,6 +33,8 @@ def run_flights(task: dict) -> dict:
                    sigma_psi=np.asarray(task["sigma_psi"], float), policy=task.get("policy"),
                    record_dt=0.1 if fig_at is not None else 1.0)
     summary = res.metrics()
+    summary.update(events(res.t, res.e, res.metric_params(),
+                          [(s.t, s.agents) for s in scn.formation.swaps]))
     wall = time.perf_counter() - t0
     rows = []
     for r, params in enumerate(task["params"]):
