@@ -127,6 +127,44 @@ def test_keys_change_with_the_scenario_and_not_with_chunking():
     assert plan.chunks([5, 0, 1, 2, 7, 8, 9, 10], 3) == [[0, 1, 2], [5], [7, 8, 9], [10]]
 
 
+def test_quick_profile_flies_the_full_profiles_flights():
+    """--quick answers the full profile's questions with fewer points: every Table 5-8 flight
+    and every seed replicate is the full profile's (same config hash and random streams), the
+    sweeps are subsets of the full values, and no experiment starts on its places that does not
+    in the full profile. Tiny flies other (short) flights and says so."""
+    full, quick = specs.PROFILES["full"], specs.PROFILES["quick"]
+    for name in ("table5", "table6", "table7", "table8-tracking", "table8-collision", "seeds"):
+        exp = specs.by_name([name])[0]
+        for var in exp.variants:
+            a = plan.resolve(plan.build_config(exp, var, None, full))
+            b = plan.resolve(plan.build_config(exp, var, None, quick))
+            assert a.config_hash == b.config_hash, (name, var.label)
+            keys = {plan.point_key(a.config_hash, 0, p) for p in a.points}
+            assert {plan.point_key(b.config_hash, 0, p) for p in b.points} <= keys
+            assert b.raw["formation"]["swaps"] == a.raw["formation"]["swaps"]
+    for exp in specs.EXPERIMENTS:
+        if exp.sweep is not None:
+            assert set(exp.sweep.values("quick")) <= set(exp.sweep.values("full")), exp.name
+    assert not quick.flights and not quick.start_on_places
+    notes = " ".join(specs.profile_notes(quick))
+    assert "the full profile's flights" in notes and "11 values instead of 101" in notes
+    assert "started on their formation places" in " ".join(specs.profile_notes(TINY))
+
+
+def test_every_variant_names_its_method():
+    """No experiment relies on the scenario file's default method (it may change): each variant
+    names one, and the flown scenario document carries it."""
+    for exp in specs.EXPERIMENTS:
+        for var in exp.variants:
+            cfg = plan.build_config(exp, var, exp.sweep.values("tiny")[0] if exp.sweep and not exp.sweep.batched
+                                    else None, TINY)
+            assert cfg.raw["guidance"]["method"] == cfg.method == var.method, (exp.name, var.label)
+    with pytest.raises(ValueError, match="method must be named"):
+        specs.Variant("x", None)
+    with pytest.raises(ValueError, match="name its variants"):
+        specs.Experiment("x", "x", "paper-collision", "x")
+
+
 def test_store_reads_the_extra_metrics_back_as_row_keys(tmp_path):
     """events() and any metric summarize adds later go to the ``extra`` column (JSON) and come
     back as keys of the row like the columns: NaN stays NaN, bool lists stay bool."""

@@ -1,7 +1,7 @@
 """``reproduce-paper``: every table and figure of the paper's Sec. 5 from one command.
 
     reproduce-paper --out results/                  # the full run (101-point sweeps)
-    reproduce-paper --out results/ --quick          # CI size: 11-point sweeps, short flights
+    reproduce-paper --out results/ --quick          # the same flights, fewer: 11-point sweeps, 5 seeds
     reproduce-paper --only table6,fig15 --json      # some experiments; one JSON object on stdout
     reproduce-paper --scheduler tcp://host:8786     # the same sweep on a Dask cluster
 
@@ -33,7 +33,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Reproduce every table and figure of the paper's Sec. 5.")
     p.add_argument("--out", type=Path, default=Path("results"), help="output directory (default results/)")
-    p.add_argument("--quick", action="store_true", help="CI size: 11-point sweeps, shorter flights")
+    p.add_argument("--quick", action="store_true", help="the full profile's flights, fewer of them (11-point sweeps, 5 seeds)")
     p.add_argument("--profile", choices=("full", "quick", "tiny"), help="size profile (default full)")
     p.add_argument("--only", type=str, help="comma-separated experiments (default: all)")
     p.add_argument("--jobs", type=int, help="local worker processes (default: all cores)")

@@ -84,7 +84,7 @@ def explain(data, claims) -> list[str]:
         st = np.atleast_1d(t["settling_time"])
         out.append(f"**Settling times** ({', '.join('not settled' if not np.isfinite(x) else f'{x:.1f} s' for x in st)}; "
                    "paper 85.5 / 50.0 / 87.8 s) depend on two choices the paper does not state: the settling band "
-                   "(scenario [metrics] settle_band, 2 m) and the initial positions (the scenario's fleet; the formation places in the quick and tiny profiles). "
+                   "(scenario [metrics] settle_band, 2 m) and the initial positions (the scenario's fleet; the formation places in the tiny profile). "
                    "Neither was tuned to the paper's number.")
     s = data.get("solver", {})
     if s:

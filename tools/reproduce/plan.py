@@ -91,8 +91,7 @@ def build_config(exp: Experiment, var: Variant, axis_value, profile: Profile) ->
     raw = copy.deepcopy(load_scenario(exp.scenario).raw)
     changes = dict(exp.overrides)
     changes.update(var.overrides)
-    if var.method is not None:
-        changes["guidance.method"] = var.method
+    changes["guidance.method"] = var.method          # always named: never the scenario file's default
     if var.horizon is not None:
         changes["guidance.horizon"] = int(var.horizon)
     start = profile.start_on_places or exp.start_on_places
@@ -116,7 +115,7 @@ def build_config(exp: Experiment, var: Variant, axis_value, profile: Profile) ->
         need = PolicyNeed(n, h, tuple(float(t) for t in raw["formation"]["thetas"]), profile.restarts)
     scn = scenario_from_dict(raw, source=f"{exp.name}/{var.label}")
     cfg = FlightConfig(exp.name, var.label, axis_value, scn.raw, method, n,
-                       int(raw["guidance"]["horizon"]), need=need, figures=exp.figures)
+                       int(raw["guidance"]["horizon"]), need=need, figures=exp.figures and profile.flight_figures)
     sens = scn.sensors
     if exp.sweep is not None and exp.sweep.batched:
         vals = exp.sweep.values(profile.name)

@@ -19,6 +19,7 @@ import numpy as np
 from . import claims as C
 from . import explain, paper, plots
 from .plan import point_key
+from .specs import profile_notes
 from .stats import fmt_ci, t_interval, wilson
 from .store import COLUMNS, DIALECT
 
@@ -217,7 +218,7 @@ def figures(data, out: Path) -> list[str]:
     lines += ([""] + failed) if failed else []
     flights = sorted(p for p in fd.iterdir() if p.is_dir())
     lines += ["", "Per-flight figures (Figs. 8, 9, 12, 13, 14, 17; tools/sim/figures.py): "
-              + ", ".join(f"[{p.name}](figures/{p.name}/)" for p in flights), ""]
+              + (", ".join(f"[{p.name}](figures/{p.name}/)" for p in flights) or "none drawn in this profile"), ""]
     return lines
 
 
@@ -256,10 +257,7 @@ def write_report(runner, stats) -> dict:
             f"{stats.points} points ({stats.flown} flown now, {stats.cached} from runs.csv), "
             f"wall {stats.wall:.1f} s, executor {runner.ex.name} ({runner.ex.workers} workers), "
             f"Python {platform.python_version()}. Paper values: tools/reproduce/paper.py (Sec. 5).", ""]
-    if runner.profile.name != "full":
-        head += [f"> **{runner.profile.name} profile**: flights shortened ({runner.profile.flights}) and started on "
-                 "their formation places; sweeps coarse. Settling times and MSE include no approach transient "
-                 "and are not comparable with the paper; use the full run for that.", ""]
+    head += [f"> {t}" for t in profile_notes(runner.profile, runner.exps)] + ([""] if runner.profile.name != "full" else [])
     claim_lines = ["## Claims", ""] + _tbl(["id", "claim", "source", "in our runs", "evidence"],
                                            [[c["id"], c["claim"], c["source"], f"**{c['status']}**", c["evidence"]]
                                             for c in cl]) + [""]

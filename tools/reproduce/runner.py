@@ -174,6 +174,8 @@ class Runner:
                               "figure_index": fig[0] if fig else None,
                               "figure_dirs": sel[fig[0]][3] if fig else []})
                 self.scheduled.update(it[0] for it in sel)
+        # longest first (simulated seconds), so no long chunk is left alone at the end of a run
+        tasks.sort(key=lambda t: -float(t["raw"]["duration"]) * len(t["runs"]))
         return tasks
 
     def _flown(self, res: dict) -> None:
