@@ -64,13 +64,18 @@ def test_end_to_end_writes_report_tables_and_figures(e2e, capsys):
 
 def test_claims_on_the_tiny_run_match_the_current_system(e2e):
     """What the current system supports (docs/metrics.md findings), asserted; the paper's
-    headline claim that fails is an xfail below, so it shows in every test summary."""
+    headline claim that fails is an xfail below, so it shows in every test summary. The tiny
+    flights are 10 s with the swap at 3 s: PID only and the hybrid fly it, the heuristic and
+    Dec-POMDP only do not reach their new places in 7 s, so their claims are not tested."""
     out, _ = e2e
     got = {c["id"]: c for c in json.loads((out / "summary.json").read_text())["claims"]}
-    for cid in ("T6-pid", "T6-heuristic", "T6-decpomdp", "T5-sse", "T5-vs-dec", "T8-coll", "F11-rd", "F17-rd"):
+    for cid in ("T6-pid", "T5-sse", "T5-vs-dec", "T8-coll", "F11-rd", "F17-rd"):
         assert got[cid]["status"] == C.HOLDS, got[cid]
+    for cid in ("T6-heuristic", "T6-decpomdp"):
+        assert got[cid]["status"] == C.UNTESTED and "never came within r_d = 7 m" in got[cid]["checked"], got[cid]
+    assert "reached their new places" in got["T6-pid"]["checked"]
     assert got["S51-value"]["status"] == C.FAILS          # recomputed values -55.7 / 12.2, never 0
-    assert all(c["status"] in (C.HOLDS, C.FAILS, C.NA) and c["evidence"] for c in got.values())
+    assert all(c["status"] in (C.HOLDS, C.FAILS, C.UNTESTED, C.NA) and c["evidence"] for c in got.values())
 
 
 @pytest.mark.xfail(strict=False, reason="docs/metrics.md finding 1: the noise-free swap is mirror-symmetric, "
@@ -82,10 +87,19 @@ def test_paper_claim_hybrid_avoids_the_swap_collision(e2e):
 
 
 # ---- claim logic on constructed data ----------------------------------------------------
+SWAPPED = {"swap_moved": np.array([True, False, True]), "swap_arrival": np.array([2.5, np.nan, 2.5]),
+           "swap_miss": np.array([0.4, np.nan, 0.4]), "swap_t": np.array([150.0, np.nan, 150.0])}
+#: the abeam stall: agents 1 and 3 stay on their old places, 15 sqrt(2) m from the new ones
+STALLED = {**SWAPPED, "swap_arrival": np.array([np.nan, np.nan, np.nan]),
+           "swap_miss": np.array([21.213, np.nan, 21.213])}
+
+
 def _r(**kw):
     base = {"sse": np.array([1.0, 1.0, 1.0]), "mse": np.array([2.0, 2.0, 2.0]), "settling_time": np.array([5.0] * 3),
             "mdba": 10.0, "collision": 0.0, "danger_time_max": 0.0, "sigma_pos": 0.0, "rep": 0,
-            "decpomdp_longest": np.array([0.2, 0.0, 0.3]), "decpomdp_activations": np.array([1, 0, 1])}
+            "decpomdp_longest": np.array([0.2, 0.0, 0.3]), "decpomdp_activations": np.array([1, 0, 1]),
+            "scenario": "paper-collision", "method": "hybrid", "formed_time": np.array([60.0, 50.0, 60.0]),
+            "sse_start": 250.0, **SWAPPED}
     base.update(kw)
     return base
 
@@ -105,7 +119,70 @@ def test_claim_checks_follow_the_data():
     assert got["T6-hybrid"] == got["T6-mdba"] == C.FAILS and got["T6-danger"] == C.HOLDS
     assert got["F10-grow"] == C.HOLDS and got["F10-rd"] == C.FAILS
     flat = [_r(sigma_pos=s) for s in np.linspace(0, 2, 11)]
-    assert C.grows_with_sigma("fig10", "hybrid")({"fig10": {"hybrid": flat}})[0] == C.FAILS
+    assert C.grows_with_sigma("fig10", "hybrid")({"fig10": {"hybrid": flat}}, "hybrid").status == C.FAILS
+
+
+def test_a_stalled_swap_makes_its_claims_not_tested():
+    """A flight whose swapping agents never reached their new places says nothing about the
+    swap: its claims read "not tested" with the reason, never "holds" / "does not hold"."""
+    t6 = {"pid": [_r(method="pid", mdba=21.213, **STALLED)], "heuristic": [_r(method="heuristic", mdba=0.05, collision=1.0)],
+          "decpomdp": [_r(method="decpomdp", mdba=3.2)], "hybrid": [_r(mdba=4.0)]}
+    got = {c["id"]: c for c in C.evaluate({"table6": t6})}
+    assert got["T6-pid"]["status"] == C.UNTESTED
+    assert "pid: agents 1, 3 never came within r_d = 7 m of their new places after the swap at 150 s " \
+           "(closest 21.2 / 21.2 m)" == got["T6-pid"]["checked"]
+    assert got["T6-hybrid"]["status"] == C.HOLDS and got["T6-heuristic"]["status"] == C.HOLDS
+    # the hybrid's MDBA beats the three tested... but PID's stalled flight could change that
+    assert got["T6-mdba"]["status"] == C.UNTESTED and "pid could change that" in got["T6-mdba"]["evidence"]
+    t6["heuristic"] = [_r(method="heuristic", mdba=5.0)]            # a tested method beats the hybrid: decided
+    assert {c["id"]: c["status"] for c in C.evaluate({"table6": t6})}["T6-mdba"] == C.FAILS
+    # the hybrid's own stalled swap: every claim about it is not tested
+    t6["hybrid"] = [_r(mdba=21.213, **STALLED)]
+    got = {c["id"]: c["status"] for c in C.evaluate({"table6": t6})}
+    assert got["T6-hybrid"] == got["T6-mdba"] == got["T6-danger"] == got["F14-stints"] == C.UNTESTED
+    # a row without the event record (an older runs.csv) is not tested either, and says why
+    old = {k: v for k, v in _r().items() if k not in ("swap_moved", "swap_arrival")}
+    o = C.collision_is("table6", "hybrid", False)({"table6": {"hybrid": [old]}}, "hybrid")
+    assert o.status == C.UNTESTED and "older version" in o.checked
+
+
+def test_sweep_claims_decide_only_what_the_untested_points_cannot_change():
+    def sweep(coll, stalled):
+        return [_r(sigma_pos=float(s), collision=float(c), **(STALLED if st else {})) for s, c, st in
+                zip(np.linspace(0, 2, len(coll)), coll, stalled)]
+    rare = C.collision_rate("fig15", "hybrid", 2 / 101)
+    strict = C.collision_rate("fig16", "pid", 1.0, strict=True)
+    n = 101
+    # 4 of 101 collide among the tested points: > 2 % whatever the 97 untested do
+    assert rare({"fig15": {"hybrid": sweep([1] * 4 + [0] * 97, [0] * 4 + [1] * 97)}}, "hybrid").status == C.FAILS
+    # 1 collision, 97 untested: could be 1 % or 97 %: not tested
+    assert rare({"fig15": {"hybrid": sweep([1] + [0] * 100, [0] * 4 + [1] * 97)}}, "hybrid").status == C.UNTESTED
+    assert rare({"fig15": {"hybrid": sweep([1] + [0] * 100, [0] * n)}}, "hybrid").status == C.HOLDS
+    # every tested point collides but most were not tested: "at every point" is not known
+    o = strict({"fig16": {"pid": sweep([1] * n, [0] * 5 + [1] * 96)}}, "pid")
+    assert o.status == C.UNTESTED and "96 not tested" in o.evidence and o.checked == "swap flown at 5 of 101 points"
+    assert strict({"fig16": {"pid": sweep([1] * 4 + [0] + [1] * 96, [0] * 5 + [1] * 96)}}, "pid").status == C.FAILS
+    assert strict({"fig16": {"pid": sweep([1] * n, [0] * n)}}, "pid").status == C.HOLDS
+    assert strict({"fig16": {"pid": sweep([1] * 3, [1] * 3)}}, "pid").status == C.UNTESTED
+
+
+def test_claims_about_the_proposed_method_are_judged_for_another_variant():
+    """evaluate(data, proposed=label) puts another method in the hybrid's place (one more column
+    of the report); claims about the baselines do not change."""
+    t6 = {"pid": [_r(method="pid", mdba=0.3, collision=1.0)], "heuristic": [_r(method="heuristic", mdba=1.1, collision=1.0)],
+          "decpomdp": [_r(method="decpomdp", mdba=3.2)], "hybrid": [_r(mdba=0.04, collision=1.0)],
+          "other": [_r(method="other", mdba=6.0)]}
+    a = {c["id"]: c for c in C.evaluate({"table6": t6})}
+    b = {c["id"]: c for c in C.evaluate({"table6": t6}, proposed="other")}
+    assert a["T6-hybrid"]["status"] == a["T6-mdba"]["status"] == C.FAILS
+    assert b["T6-hybrid"]["status"] == b["T6-mdba"]["status"] == C.HOLDS and b["T6-hybrid"]["method"] == "other"
+    assert a["T6-pid"] == b["T6-pid"] and not b["T6-pid"]["proposed"]
+    from tools.reproduce.report import claims_table
+    lines = claims_table({"hybrid": list(a.values()), "other": list(b.values())},
+                         (("in our runs", "hybrid"), ("ours: other", "other")))
+    row = next(ln for ln in lines if ln.startswith("| T6-hybrid "))
+    assert "**does not hold**" in row and "**holds**" in row
+    assert next(ln for ln in lines if ln.startswith("| T6-pid ")).count("| — |") == 1
 
 
 def test_intervals():
@@ -163,6 +240,36 @@ def test_every_variant_names_its_method():
         specs.Variant("x", None)
     with pytest.raises(ValueError, match="name its variants"):
         specs.Experiment("x", "x", "paper-collision", "x")
+
+
+def _stall_profile(ahead: float):
+    """Table 6's PID flight started ``ahead`` m ahead of the places (negative: behind), swap at 30 s."""
+    from agent.scenario import load_scenario
+    from tools.launch.scaled import places_start
+    pos = places_start(load_scenario("paper-collision").raw)["fleet.positions"]
+    return replace(TINY, start_on_places=False, flights={"paper-collision": {
+        "duration": 40.0, "formation.swaps": [{"t": 30.0, "agents": [1, 3]}],
+        "fleet.positions": [[p[0] + ahead, p[1], p[2]] for p in pos], "fleet.headings": [0.0] * 3}})
+
+
+def test_a_flown_stalled_swap_reads_not_tested(tmp_path):
+    """End to end (flight -> runs.csv -> claim): PID only, fleet 1 m ahead of its places, swaps
+    agents 1 and 3 sideways and never leaves (docs/findings.md, the abeam stall): T6-pid is not
+    tested. The same flight from 1 m behind flies the swap, collides, and T6-pid holds."""
+    from tools.reproduce.report import collect
+    exp = replace(specs.by_name(["table6"])[0], variants=(specs.PID,), figures=False)
+    got = {}
+    for ahead in (1.0, -1.0):
+        r = Runner(tmp_path / f"a{ahead:g}", (exp,), _stall_profile(ahead), executors.Serial(), progress=False,
+                   solver=False)
+        r.run()
+        data = collect(r)
+        again = Store(tmp_path / f"a{ahead:g}" / "runs.csv").rows                # the events survive the CSV
+        assert list(again.values())[0]["swap_miss"].tolist()[::2] == pytest.approx(data["table6"]["pid"][0]["swap_miss"][::2])
+        got[ahead] = next(c for c in C.evaluate(data) if c["id"] == "T6-pid")
+    assert got[1.0]["status"] == C.UNTESTED and "never came within r_d = 7 m" in got[1.0]["checked"]
+    assert "MDBA 21.21" in got[1.0]["evidence"]
+    assert got[-1.0]["status"] == C.HOLDS and "reached their new places" in got[-1.0]["checked"]
 
 
 def test_store_reads_the_extra_metrics_back_as_row_keys(tmp_path):

@@ -110,7 +110,8 @@ def main(argv=None) -> int:
     if a.json:
         print(json.dumps(summary, allow_nan=False))
     else:
-        print(f"wrote {a.out / 'REPORT.md'}: {summary['holds']} claims hold, {summary['fails']} do not "
+        print(f"wrote {a.out / 'REPORT.md'}: {summary['holds']} claims hold, {summary['fails']} do not, "
+              f"{summary['untested']} not tested "
               f"({stats.flown} runs flown, {stats.cached} reused, {stats.wall:.1f} s)", file=sys.stderr)
     return code
 

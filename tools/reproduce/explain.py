@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import paper
+from . import validity as V
 
 
 def _row(data, exp, var):
@@ -61,13 +62,17 @@ def explain(data, claims) -> list[str]:
                        "(K_Dv = 1, K_Dw = 3, filter N = 100/s) differentiate a fresh GPS sample every step; the saturated "
                        "command noise is rectified into a speed bias by the airframe's asymmetric acceleration limits "
                        "(docs/metrics.md finding 3). The paper does not give its noise model or sample rate.")
-    p6 = _row(data, "table6", "pid")
-    if p6 is not None and not p6["collision"]:
-        sse = np.atleast_1d(p6["sse"])
-        if sse.size >= 3 and min(sse[0], sse[2]) > 7.0:
-            out.append(f"**PID only does not collide (MDBA {p6['mdba']:.2f} m; paper 0.31 m, collision)** because "
-                       f"agents 1 and 3 never reach their swapped places (SSE {sse[0]:.1f} / {sse[2]:.1f} m): they "
-                       "hold station abeam of them, where e_d ~ 0 (docs/metrics.md finding 2), so they never cross.")
+    for v in ("pid", "heuristic", "decpomdp", "hybrid"):
+        r = _row(data, "table6", v)
+        c = None if r is None else V.swap(r)
+        if c is None or c.ok or "never came within" not in c.reason:
+            continue
+        out.append(f"**{v} never flew the swap** (MDBA {r['mdba']:.2f} m, {c.reason.split(': ', 1)[-1]}), so Table 6's "
+                   f"claims about it read \"not tested\". " + (
+                       "An agent whose new place lies abeam or behind has e_d <= 0, and Algorithm 1 (lines 25-26) then "
+                       "drops the psi_e term: a fleet that has converged onto its places before a sideways swap never "
+                       "turns toward the new ones (docs/findings.md, the abeam stall)." if v == "pid" else
+                       "Its agents were not near the places they would swap through (docs/findings.md)."))
     t8 = [_row(data, "table8-collision", v) for v in ("h2", "h3")] + [_row(data, "table8-tracking", v) for v in ("h2", "h3")]
     if all(r is not None for r in t8) and abs(t8[0]["mdba"] - t8[1]["mdba"]) < 1e-9 and \
             np.allclose(t8[2]["sse"], t8[3]["sse"], rtol=0, atol=1e-9, equal_nan=True):

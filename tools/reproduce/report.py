@@ -18,10 +18,19 @@ import numpy as np
 
 from . import claims as C
 from . import explain, paper, plots
+from . import validity as V
 from .plan import point_key
 from .specs import profile_notes
 from .stats import fmt_ci, t_interval, wilson
 from .store import COLUMNS, DIALECT
+
+#: Table 6's rows: the methods (variant labels of the table6 experiment), each named.
+TABLE6_METHODS = ("pid", "heuristic", "decpomdp", "hybrid")
+#: The claims table's result columns: (header, the variant that plays the proposed method).
+#: Claims about the proposed method (claims.Claim.proposed) are judged once per column, the
+#: others (baselines, solver) only in the first; another method flown in the same experiments
+#: is one more entry here, e.g. ("ours: safe", "safe").
+CLAIM_COLUMNS = (("in our runs", "hybrid"),)
 
 
 def collect(runner) -> dict:
@@ -60,6 +69,22 @@ def _row(data, exp, var):
     return r[0] if r else None
 
 
+def _swap_cell(check) -> str:
+    if check is None:
+        return "—"
+    if check.ok:
+        return "yes"
+    return "**no**: " + check.reason.split(": ", 1)[-1]
+
+
+def _swaps(rows) -> str:
+    """'k of n' flights whose swap was flown ('—' for flights without a swap)."""
+    checks = [V.swap(r) for r in rows]
+    if all(c.reason.endswith("has no swap") for c in checks):
+        return "—"
+    return f"{sum(c.ok for c in checks)} of {len(rows)}"
+
+
 def _agent(row, m, i):
     return None if row is None or row.get(m) is None or np.size(row[m]) <= i else float(np.atleast_1d(row[m])[i])
 
@@ -84,15 +109,19 @@ def tables(data) -> tuple[list[str], dict]:
                    for v, r in t5.items()}
     L += ["## Table 6: collision avoidance (paper-collision)", ""]
     rows, J["table6"] = [], {}
-    for v in ("pid", "heuristic", "decpomdp", "hybrid"):
-        r, p = _row(data, "table6", v), paper.TABLE6[v]
-        rows.append([v, _n(r and r["mdba"], 3), p["mdba"], _yn(r and r["collision"]), _yn(p["collision"]),
-                     _n(r and r["danger_time_max"]), p["danger_time_max"],
+    for v in TABLE6_METHODS:
+        r, p = _row(data, "table6", v), paper.TABLE6.get(v, {})
+        sw = None if r is None else V.swap(r)
+        rows.append([v, _swap_cell(sw), _n(r and r["mdba"], 3), p.get("mdba", "—"), _yn(r and r["collision"]),
+                     _yn(p.get("collision")), _n(r and r["danger_time_max"]), p.get("danger_time_max", "—"),
                      _n(r and float(np.nanmax(r["decpomdp_longest"])))])
         J["table6"][v] = None if r is None else {"mdba": r["mdba"], "collision": bool(r["collision"]),
-                                                 "danger_time_max": r["danger_time_max"]}
-    L += _tbl(["method", "MDBA m", "paper", "collision", "paper", "danger s", "paper", "longest s_s = -1 stretch s"], rows)
-    L += [""]
+                                                 "danger_time_max": r["danger_time_max"], "swap_flown": sw.ok,
+                                                 "swap": sw.reason}
+    L += _tbl(["method", "swap flown", "MDBA m", "paper", "collision", "paper", "danger s", "paper",
+               "longest s_s = -1 stretch s"], rows)
+    L += ["", "*swap flown*: the swapping agents reached their new places (within r_d) after the swap; where they "
+          "did not, the row's MDBA and collision are not the paper's encounter and its claims read \"not tested\".", ""]
     r7 = _row(data, "table7", "hybrid")
     L += ["## Table 7: MSE on the Zhang-model flight", ""]
     L += _tbl(["agent", "hybrid MSE m^2 (ours)", "hybrid (paper)", "[61] (paper)", "SSE m (ours)"],
@@ -127,9 +156,11 @@ def sweeps(data) -> tuple[list[str], dict]:
             sse = [float(np.nanmax(r["sse"])) for r in rr]
             k = sum(bool(r["collision"]) for r in rr)
             rows.append([exp, v, len(rr), f"{min(r[x] for r in rr):g}..{max(r[x] for r in rr):g}",
-                         _n(min(sse)), _n(max(sse)), _n(min(r["mdba"] for r in rr), 3), f"{k} of {len(rr)}"])
-            J[f"{exp}/{v}"] = {"points": len(rr), "collisions": k, "sse_max": max(sse)}
-    L += _tbl(["figure", "variant", "points", "range", "min SSE m", "max SSE m", "min MDBA m", "collisions"], rows)
+                         _n(min(sse)), _n(max(sse)), _n(min(r["mdba"] for r in rr), 3), f"{k} of {len(rr)}", _swaps(rr)])
+            J[f"{exp}/{v}"] = {"points": len(rr), "collisions": k, "sse_max": max(sse),
+                               "swap_flown": sum(V.swap(r).ok for r in rr)}
+    L += _tbl(["figure", "variant", "points", "range", "min SSE m", "max SSE m", "min MDBA m", "collisions",
+               "swap flown"], rows)
     return L + [""], J
 
 
@@ -149,18 +180,19 @@ def beyond(data, out: Path) -> tuple[list[str], dict]:
         k = sum(bool(r["collision"]) for r in rr)
         src = "shipped h = 3" if n == 3 else (f"solved h = {pol[n]['horizon']}, value {pol[n]['value']:.3f}, "
                                               f"{pol[n]['seconds']:.1f} s" if n in pol else "solved")
-        rows.append([n, src, len(rr), fmt_ci(t_interval([r["mdba"] for r in rr])),
+        rows.append([n, src, len(rr), _swaps(rr), fmt_ci(t_interval([r["mdba"] for r in rr])),
                      fmt_ci(wilson(k, len(rr))), fmt_ci(t_interval([np.nanmax(r["sse"]) for r in rr]))])
-        J[f"N{n}"] = {"runs": len(rr), "collisions": k, "mdba_mean": float(np.mean([r["mdba"] for r in rr]))}
-    L += _tbl(["N", "policy", "runs", "MDBA m", "collision rate", "max SSE m"], rows) + [""]
+        J[f"N{n}"] = {"runs": len(rr), "collisions": k, "mdba_mean": float(np.mean([r["mdba"] for r in rr])),
+                      "swap_flown": sum(V.swap(r).ok for r in rr)}
+    L += _tbl(["N", "policy", "runs", "swap flown", "MDBA m", "collision rate", "max SSE m"], rows) + [""]
     L += ["### Table 6 over seeds (swap symmetry broken by sigma_psi = 1e-3 rad)", ""]
     rows = []
     for v, rr in data.get("seeds", {}).items():
         k = sum(bool(r["collision"]) for r in rr)
-        rows.append([v, len(rr), fmt_ci(t_interval([r["mdba"] for r in rr]), 3), fmt_ci(wilson(k, len(rr))),
+        rows.append([v, len(rr), _swaps(rr), fmt_ci(t_interval([r["mdba"] for r in rr]), 3), fmt_ci(wilson(k, len(rr))),
                      fmt_ci(t_interval([r["danger_time_max"] for r in rr]))])
-        J[f"seeds/{v}"] = {"runs": len(rr), "collisions": k}
-    L += _tbl(["method", "seeds", "MDBA m", "collision rate", "danger s"], rows) + [""]
+        J[f"seeds/{v}"] = {"runs": len(rr), "collisions": k, "swap_flown": sum(V.swap(r).ok for r in rr)}
+    L += _tbl(["method", "seeds", "swap flown", "MDBA m", "collision rate", "danger s"], rows) + [""]
     return L, J
 
 
@@ -245,29 +277,54 @@ def _git() -> str:
         return "?"
 
 
+def claims_table(judged: dict, columns=None) -> list[str]:
+    """The claims table: one row per claim, per column of CLAIM_COLUMNS its status and evidence;
+    "event checked" is what the validity check found (tools/reproduce/validity.py)."""
+    columns = CLAIM_COLUMNS if columns is None else columns
+    first = judged[columns[0][1]]
+    head = ["id", "claim", "source", "needs"]
+    for h, _ in columns:
+        head += [h, "evidence", "event checked"]
+    rows = []
+    for k, c in enumerate(first):
+        row = [c["id"], c["claim"], c["source"], c["requires"]]
+        for j, (_, label) in enumerate(columns):
+            o = judged[label][k]
+            if j and not o["proposed"]:
+                row += ["—", "", ""]
+            else:
+                row += [f"**{o['status']}**", o["evidence"], o["checked"] or "—"]
+        rows.append(row)
+    n = {s: sum(c["status"] == s for c in first) for s in (C.HOLDS, C.FAILS, C.UNTESTED, C.NA)}
+    return (["## Claims", "", f"{n[C.HOLDS]} hold, {n[C.FAILS]} do not, {n[C.UNTESTED]} not tested (their event did "
+             f"not take place in the flights: the reason is given), {n[C.NA]} not evaluated (no data).", ""]
+            + _tbl(head, rows) + [""])
+
+
 def write_report(runner, stats) -> dict:
     out = runner.out
     data = collect(runner)
     tl, tj = tables(data)
     sl, sj = sweeps(data)
     bl, bj = beyond(data, out)
-    cl = C.evaluate(data)
+    judged = {label: C.evaluate(data, label) for _, label in CLAIM_COLUMNS}
+    cl = judged[CLAIM_COLUMNS[0][1]]
     head = ["# Reproduction of 'Hybrid Dec-POMDP/PID Guidance System for Formation Flight of Multiple UAVs'", "",
             f"Profile **{runner.profile.name}**, root seed {runner.seed}, commit {_git()}, "
             f"{stats.points} points ({stats.flown} flown now, {stats.cached} from runs.csv), "
             f"wall {stats.wall:.1f} s, executor {runner.ex.name} ({runner.ex.workers} workers), "
             f"Python {platform.python_version()}. Paper values: tools/reproduce/paper.py (Sec. 5).", ""]
     head += [f"> {t}" for t in profile_notes(runner.profile, runner.exps)] + ([""] if runner.profile.name != "full" else [])
-    claim_lines = ["## Claims", ""] + _tbl(["id", "claim", "source", "in our runs", "evidence"],
-                                           [[c["id"], c["claim"], c["source"], f"**{c['status']}**", c["evidence"]]
-                                            for c in cl]) + [""]
+    claim_lines = claims_table(judged)
     notes = ["## Differences that matter", ""] + [f"- {t}" for t in explain.explain(data, cl)] + [""]
     body = head + claim_lines + tl + sl + bl + notes + figures(data, out)
     (out / "REPORT.md").write_text("\n".join(body) + "\n")
     export(data, out)
     summary = {"profile": runner.profile.name, "out": str(out), "seed": runner.seed, "stats": stats.as_dict(),
                "tables": tj, "sweeps": sj, "beyond": bj, "claims": cl,
-               "holds": sum(c["status"] == C.HOLDS for c in cl), "fails": sum(c["status"] == C.FAILS for c in cl)}
+               "claims_by_method": {label: judged[label] for _, label in CLAIM_COLUMNS[1:]},
+               "holds": sum(c["status"] == C.HOLDS for c in cl), "fails": sum(c["status"] == C.FAILS for c in cl),
+               "untested": sum(c["status"] == C.UNTESTED for c in cl)}
     summary = _clean(summary)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
     return summary
