@@ -8,6 +8,10 @@ guidance and policy. The evidence and the mechanism are in docs/findings.md
 - Sec. 5.3, Table 6: the hybrid avoids that collision (MDBA 3.99 m > r_s = 3 m), at sigma = 0
   and (Sec. 5.3.1) for all but two sigma points. **Does not hold** with the paper's alpha_vb,
   alpha_wb and the bumpless integrator: strict xfails with the measured numbers.
+- Algorithm 1, lines 24-28 (a finding of the paper's method, docs/findings.md §7): an agent
+  whose new place lies abeam or behind has e_d <= 0, the psi_e term is dropped, and PID only
+  never flies the swap from a fleet at or ahead of its places (the abeam stall); from behind
+  it does.
 
 The collision flights are paper-collision cut to 165 s: the swap is at 150 s and agents 1 and
 3 cross the axis at about 152 s (docs/findings.md).
@@ -74,3 +78,42 @@ def test_hybrid_tracking_settles_with_sse_below_r_d():
     assert np.all(m["settled"][0]), m["settling_time"]
     assert np.all(m["sse"][0] < scn.formation.r_d), m["sse"]
     assert not bool(m["collision"][0])
+
+
+# ---- Algorithm 1's e_d <= 0 branch: the abeam stall (docs/findings.md §7) ------------------
+def _abeam(ahead: float, t_swap: float = 30.0):
+    """paper-collision with the fleet ``ahead`` m ahead of its places (negative: behind) and the
+    Sec. 5.3 swap at ``t_swap``: agents 1 and 3 exchange places that lie exactly abeam."""
+    from tools.launch.scaled import places_start
+    scn = load_scenario("paper-collision")
+    pos = places_start(scn.raw)["fleet.positions"]
+    return scn.override({"duration": t_swap + 10.0, "formation.swaps": [{"t": t_swap, "agents": [1, 3]}],
+                         "fleet.positions": [[p[0] + ahead, p[1], p[2]] for p in pos]})
+
+
+def test_abeam_stall_pid_only_never_flies_a_sideways_swap_from_ahead():
+    """Paper-literal PID only (Algorithm 1 + the Sec. 5.2 gains): an agent whose new place lies
+    abeam or behind has e_d = ||f_d|| cos(psi_e - psi) <= 0, and line 26 then drops the psi_e
+    term (e_psi = psi_r - psi = 0): it never turns toward the place, and its speed loop brings
+    e_d to 0 from below without overshoot, so it never will. From 1 m ahead of the places the
+    swapping agents hold their old places 15 sqrt(2) = 21.2 m from the new ones."""
+    scn = _abeam(1.0)
+    r = simulate(scn, method="pid", record_dt=0.1)
+    m = r.metrics()
+    after, g_after = r.t >= 30.0, r.gt >= 30.0
+    e13 = r.e[0][after][:, [0, 2]]
+    assert np.all(e13 > 21.2) and np.all(e13 < 21.3)                  # never near the new places
+    assert float(np.max(r.e_d[0][g_after][:, [0, 2]])) <= 0.0           # the e_d <= 0 branch throughout
+    r_after = r.rt >= 30.0
+    assert float(np.max(np.abs(r.rec["e_psi"][0][r_after][:, [0, 2]]))) < 1e-3   # no 0.25 psi_e ~ 0.39 rad term
+    assert m["mdba"][0] == pytest.approx(15 * 2 ** 0.5, abs=0.01) and not bool(m["collision"][0])
+
+
+def test_abeam_stall_needs_e_d_le_0_from_behind_the_swap_is_flown():
+    """The same flight from 1 m *behind* the places: e_d > 0 at the swap, the psi_e term turns
+    the agents toward their new places, they reach them (within r_d) and collide."""
+    scn = _abeam(-1.0)
+    r = simulate(scn, method="pid", record_dt=1.0)
+    after = r.t >= 30.0
+    assert np.all(r.e[0][after][:, [0, 2]].min(axis=0) < scn.formation.r_d)
+    assert bool(r.metrics()["collision"][0])
