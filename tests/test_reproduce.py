@@ -176,6 +176,9 @@ def test_claims_about_the_proposed_method_are_judged_for_another_variant():
     b = {c["id"]: c for c in C.evaluate({"table6": t6}, proposed="other")}
     assert a["T6-hybrid"]["status"] == a["T6-mdba"]["status"] == C.FAILS
     assert b["T6-hybrid"]["status"] == b["T6-mdba"]["status"] == C.HOLDS and b["T6-hybrid"]["method"] == "other"
+    assert "hybrid 0.040 m" in b["T6-mdba"]["evidence"]           # judged against all four of the paper's methods
+    t6["hybrid"] = [_r(mdba=7.0)]
+    assert {c["id"]: c for c in C.evaluate({"table6": t6}, proposed="other")}["T6-mdba"]["status"] == C.FAILS
     assert a["T6-pid"] == b["T6-pid"] and not b["T6-pid"]["proposed"]
     from tools.reproduce.report import claims_table
     lines = claims_table({"hybrid": list(a.values()), "other": list(b.values())},

@@ -30,7 +30,7 @@ from .validity import R_D
 
 HOLDS, FAILS, UNTESTED, NA = "holds", "does not hold", "not tested", "not evaluated"
 PROPOSED = "<proposed>"          # placeholder for the proposed method's variant label
-BASELINES = ("pid", "heuristic", "decpomdp")   # Table 6's other methods (variant labels)
+TABLE6 = ("pid", "heuristic", "decpomdp", "hybrid")   # the paper's four methods (variant labels)
 
 
 class Outcome(NamedTuple):
@@ -101,7 +101,7 @@ def collision_is(exp, var, expected: bool):
 
 def best_in_table6(metric, better, unit):        # better(a, b) -> bool: a at least as good as b
     def check(data, p):
-        rows = {v: _one(data, "table6", v) for v in (p,) + BASELINES}
+        rows = {v: _one(data, "table6", v) for v in (p,) + tuple(m for m in TABLE6 if m != p)}
         if any(r is None for r in rows.values()):
             return Outcome(NA, "table6 incomplete")
         checks = {v: V.swap(r) for v, r in rows.items()}
@@ -234,18 +234,18 @@ def _paired_swaps(data, exp, variants):
 
 
 def mdba_majority(data, p):
-    vs = (p, "pid", "heuristic")
+    vs = (p,) + tuple(m for m in ("pid", "heuristic", "hybrid") if m != p)      # Fig. 16's methods
     pts, ok, bad = _paired_swaps(data, "fig16", vs)
     if not pts or any(not _rows(data, "fig16", v) for v in vs):
         return Outcome(NA, "fig16 incomplete")
     if not ok:
         return Outcome(UNTESTED, f"no sigma point where all of {', '.join(vs)} flew the swap: {bad[0][1].reason}",
                        bad[0][1].reason)
-    wins = sum(rs[p]["mdba"] >= rs["pid"]["mdba"] and rs[p]["mdba"] >= rs["heuristic"]["mdba"] for rs in ok.values())
+    wins = sum(all(rs[p]["mdba"] >= rs[v]["mdba"] for v in vs[1:]) for rs in ok.values())
     n, u = len(pts), len(pts) - len(ok)
     return Outcome(verdict(wins > n / 2, wins + u <= n / 2),
                    f"{p} MDBA largest at {wins} of {len(ok)} tested sigma points (of {n})" + V.untested_note(bad),
-                   f"all three flew the swap at {len(ok)} of {n} points")
+                   f"all of {', '.join(vs)} flew the swap at {len(ok)} of {n} points")
 
 
 def zhang_vs_61(data, p):
