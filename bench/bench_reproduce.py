@@ -56,6 +56,7 @@ def main(argv=None) -> int:
            "worker_s_per_run": round(st.worker_seconds / max(st.flown, 1), 3),
            "wall_s_per_run": round(t_fly / max(st.flown, 1), 3),
            "solves_s": st.solves, "claims_hold": summary["holds"], "claims_fail": summary["fails"],
+           "claims_untested": summary["untested"],
            "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "workers": ex.workers,
                        "load_avg": round(os.getloadavg()[0], 2), "omp_threads": os.environ.get("OMP_NUM_THREADS")}}
     if tmp is not None:
