@@ -68,11 +68,10 @@ def explain(data, claims) -> list[str]:
         if c is None or c.ok or "never came within" not in c.reason:
             continue
         out.append(f"**{v} never flew the swap** (MDBA {r['mdba']:.2f} m, {c.reason.split(': ', 1)[-1]}), so Table 6's "
-                   f"claims about it read \"not tested\". " + (
-                       "An agent whose new place lies abeam or behind has e_d <= 0, and Algorithm 1 (lines 25-26) then "
-                       "drops the psi_e term: a fleet that has converged onto its places before a sideways swap never "
-                       "turns toward the new ones (docs/findings.md, the abeam stall)." if v == "pid" else
-                       "Its agents were not near the places they would swap through (docs/findings.md)."))
+                   f"claims about it read \"not tested\"." + (
+                       " An agent whose new place lies abeam or behind has e_d <= 0, and Algorithm 1 (lines 25-26) then "
+                       "drops the psi_e term: from a fleet at or ahead of its places PID only never turns toward the "
+                       "new ones (docs/findings.md §7, the abeam stall)." if v == "pid" else ""))
     t8 = [_row(data, "table8-collision", v) for v in ("h2", "h3")] + [_row(data, "table8-tracking", v) for v in ("h2", "h3")]
     if all(r is not None for r in t8) and abs(t8[0]["mdba"] - t8[1]["mdba"]) < 1e-9 and \
             np.allclose(t8[2]["sse"], t8[3]["sse"], rtol=0, atol=1e-9, equal_nan=True):
