@@ -165,3 +165,29 @@ def barrier_values(cfg, pos, vel, peer_pos, peer_vel) -> np.ndarray:
     out = np.empty((B, 4))
     _pairs_all(cfg.record, inp, peers, out)
     return out
+
+
+Z_GUARD = 4.0   # m: a vertically converging pair is held this far beyond v_sep (the altitude hold's overshoot)
+
+
+@njit
+def vertical_guard(c, inp, peers, alt_cmd):
+    """The filter's vertical half: the altitude command, held at the present altitude when it
+    would bring the agent vertically closer than ``v_sep + Z_GUARD`` to a peer that is
+    horizontally within ``2 D_s`` (or will be within the next two seconds). The horizontal
+    barrier exempts pairs ``v_sep`` apart vertically; this keeps such a pair from closing
+    vertically while they overlap horizontally (an agent leaving its layer onto another)."""
+    z = -inp.pos[2]
+    for j in range(peers.shape[0]):
+        p = peers[j]
+        if not (inp.t - p.stamp <= c.max_age):
+            continue
+        zp = -p.pos[2]
+        if abs(z - zp) >= c.v_sep + Z_GUARD or (alt_cmd - z) * (zp - z) <= 0.0:
+            continue                                     # far apart vertically, or moving away
+        dn, de = inp.pos[0] - p.pos[0], inp.pos[1] - p.pos[1]
+        vn, ve = inp.vel[0] - p.vel[0], inp.vel[1] - p.vel[1]
+        near = math.hypot(dn, de) < 2.0 * c.d_safe or math.hypot(dn + 2.0 * vn, de + 2.0 * ve) < 2.0 * c.d_safe
+        if near:
+            return z
+    return alt_cmd

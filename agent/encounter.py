@@ -17,8 +17,8 @@ state  name         condition (first match)
 =====  ===========  ==========================================================
 
 An agent observes its own estimate of that class and the last advisory its peer broadcast
-(none when lost): ``z = class * 7 + symbol`` with symbol 0 = none, 1 + k = the peer's action k.
-Actions (advisories, agent/sense.py codes): clear, ahead, behind, right, up, down.
+(none when lost): ``z = class * 6 + symbol`` with symbol 0 = none, 1 + k = the peer's action k.
+Actions (advisories, agent/sense.py codes): clear, ahead, behind, right, layer.
 """
 from __future__ import annotations
 
@@ -26,15 +26,15 @@ import math
 
 from .jit import njit
 from .policy_executor import tree_step
-from .sense import AHEAD, BEHIND, CLEAR, DOWN, RIGHT, UP, latch_row, relative
+from .sense import AHEAD, BEHIND, CLEAR, LAYER, RIGHT, latch_row, relative
 
 STATES = ("clear", "level-far", "ahead-far", "behind-far", "level-near", "ahead-near", "behind-near",
           "vertical", "nmac")
 CLEAR_S, LEVEL_FAR, AHEAD_FAR, BEHIND_FAR, LEVEL_NEAR, AHEAD_NEAR, BEHIND_NEAR, VERTICAL, NMAC = range(9)
 #: the policy's actions, as advisory codes
-ACTIONS = (CLEAR, AHEAD, BEHIND, RIGHT, UP, DOWN)
-ACTION_NAMES = ("clear", "ahead", "behind", "right", "up", "down")
-N_SYMBOLS = 1 + len(ACTIONS)          # none + the peer's six advisories
+ACTIONS = (CLEAR, AHEAD, BEHIND, RIGHT, LAYER)
+ACTION_NAMES = ("clear", "ahead", "behind", "right", "layer")
+N_SYMBOLS = 1 + len(ACTIONS)          # none + the peer's five advisories
 N_OBS = len(STATES) * N_SYMBOLS
 A_LEVEL = 3.0                          # m: along-track offsets below this are "level"
 PERIOD = 3.0                           # s: one decision of the encounter policy
@@ -43,8 +43,8 @@ PERIOD = 3.0                           # s: one decision of the encounter policy
 @njit
 def action_index(code):
     """The policy's action index of an advisory code (-1: not one of its actions)."""
-    for k in range(6):
-        if (CLEAR, AHEAD, BEHIND, RIGHT, UP, DOWN)[k] == code:
+    for k in range(5):
+        if (CLEAR, AHEAD, BEHIND, RIGHT, LAYER)[k] == code:
             return k
     return -1
 
@@ -78,7 +78,7 @@ def observation(c, inp, peer, role0, alert, i):
     if inp.t - peer.stamp <= c.fresh_age:
         k = action_index((peer.advisory >> (3 * i)) & 7)
         sym = 0 if k < 0 else 1 + k
-    return cls * 7 + sym
+    return cls * N_SYMBOLS + sym
 
 
 @njit
@@ -96,5 +96,5 @@ def policy_row(c, enc, inp, peer, pair, i, j, dt):
     pair.ex_depth, pair.ex_q, k, pair.ex_elapsed = tree_step(
         enc, 0 if role0 else 1, state == 1, pair.ex_depth, pair.ex_q, action_index(pair.advisory), pair.ex_elapsed,
         z, dt, PERIOD)
-    pair.advisory = (CLEAR, AHEAD, BEHIND, RIGHT, UP, DOWN)[k]
+    pair.advisory = (CLEAR, AHEAD, BEHIND, RIGHT, LAYER)[k]
     return pair.advisory

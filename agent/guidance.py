@@ -16,7 +16,7 @@ from functools import cached_property
 import numpy as np
 
 from . import multiplexer as mx
-from .barrier import course, filter_row
+from .barrier import course, filter_row, vertical_guard
 from .encounter import policy_row
 from .heuristic import heuristic_row, turn_row
 from .integrator import acceleration_table, integrator_row
@@ -222,10 +222,11 @@ def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd):
                 code = encounter_row(c, inp, peers[m], pairs[m], i, j, dt, rule_code(c, dpn, dpe, dvn, dve))
             else:
                 code = policy_row(c, enc, inp, peers[m], pairs[m], i, j, dt)
-            if code != CLEAR:
+            if pairs[m].alert:
                 n_alert += 1
+            if code != CLEAR:
                 word = word_set(word, j, code)
-                t_, n_, a_ = bias_row(c, code, dpn, dpe, max(d, 1e-6), tn, te)
+                t_, n_, a_ = bias_row(c, code, dpn, dpe, max(d, 1e-6), tn, te, inp.pos[2] - peers[m].pos[2], i < j)
                 bt, bn = bt + t_, bn + n_
                 if abs(a_) > abs(dalt):
                     dalt = a_
@@ -314,7 +315,7 @@ def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
     alt = -inp.ref_pos[2]
     if c.filter:                                       # the safety layer: its output is in force
         cmd_v, cmd_w, dalt = safety_row(c, enc, st, pairs, inp, peers, out, dt, cmd_v, cmd_w)
-        alt += layer + dalt
+        alt = vertical_guard(c, inp, peers, alt + layer + dalt)
     prev_cmd[0], prev_cmd[1] = cmd_v, cmd_w
     st.mux_offset[0], st.mux_offset[1] = off_v, off_w
     st.prev_mode = mode

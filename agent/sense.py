@@ -12,7 +12,9 @@ symmetry so that the pair passes instead of blocking.
 
 Advisories (codes, 3 bits each in the broadcast word, :func:`pack`):
 ``CLEAR`` 0, ``ROT_POS`` 1 / ``ROT_NEG`` 2 (rotate the relative position: pass the peer on the
-side the sign says), ``AHEAD`` 3, ``BEHIND`` 4, ``RIGHT`` 5, ``UP`` 6, ``DOWN`` 7.
+side the sign says), ``AHEAD`` 3, ``BEHIND`` 4, ``RIGHT`` 5, ``LAYER`` 6 (move away
+vertically: the higher climbs, the lower descends, on a tie the lower fleet index climbs, so
+both agents taking it separate them).
 
 **Rules of the air** (``sense = 1``). With ``dp = p_i - p_j`` and ``dv = v_i - v_j`` (NE), the
 relative angular momentum ``L = dp_N dv_E - dp_E dv_N`` is the same number for both agents
@@ -37,12 +39,13 @@ import math
 
 from .jit import njit
 
-CLEAR, ROT_POS, ROT_NEG, AHEAD, BEHIND, RIGHT, UP, DOWN = range(8)
+CLEAR, ROT_POS, ROT_NEG, AHEAD, BEHIND, RIGHT, LAYER = range(7)
 #: the broadcast word carries 3 bits per fleet member in a MAVLink int32 (NAMED_VALUE_INT)
 MAX_AGENTS = 10
-CODES = ("clear", "rot+", "rot-", "ahead", "behind", "right", "up", "down")
-#: what the peer must fly for an advisory of mine to be compatible
-COMPLEMENT = (CLEAR, ROT_POS, ROT_NEG, BEHIND, AHEAD, RIGHT, DOWN, UP)
+CODES = ("clear", "rot+", "rot-", "ahead", "behind", "right", "layer", "(reserved)")
+#: what the peer must fly for an advisory of mine to be compatible (7: reserved, read as none)
+COMPLEMENT = (CLEAR, ROT_POS, ROT_NEG, BEHIND, AHEAD, RIGHT, LAYER, CLEAR)
+Z_TIE = 0.5   # m: vertical offsets below this are a tie for LAYER
 V_MIN_CLOSE = 0.5   # m/s: relative speeds below this never alert (noise, formation flight)
 
 
@@ -135,9 +138,10 @@ def encounter_row(c, inp, peer, pair, i, j, dt, code_new):
 
 
 @njit
-def bias_row(c, code, dpn, dpe, d, tn, te):
+def bias_row(c, code, dpn, dpe, d, tn, te, dz, role0):
     """The advisory as ``(a_t, a_n, d_alt)``: an along-track and a lateral acceleration bias
-    (m/s^2) on the command, and an altitude offset (m, up positive)."""
+    (m/s^2) on the command, and an altitude offset (m, up positive). ``dz``: own NED down less
+    the peer's (negative: I am above); ``role0``: I have the lower fleet index."""
     if code == ROT_POS or code == ROT_NEG:
         sg = 1.0 if code == ROT_POS else -1.0
         bn, be = c.kappa * sg * (-dpe) / d, c.kappa * sg * dpn / d   # perpendicular to dp: dL/dt has sign sg
@@ -148,8 +152,7 @@ def bias_row(c, code, dpn, dpe, d, tn, te):
         return -c.kappa, 0.0, 0.0
     if code == RIGHT:
         return 0.0, c.kappa, 0.0
-    if code == UP:
-        return 0.0, 0.0, c.layer_h
-    if code == DOWN:
-        return 0.0, 0.0, -c.layer_h
+    if code == LAYER:
+        above = dz < -Z_TIE or (abs(dz) <= Z_TIE and role0)
+        return 0.0, 0.0, c.layer_h if above else -c.layer_h
     return 0.0, 0.0, 0.0

@@ -3,8 +3,8 @@
 
 Two agents, roles by fleet index. States, observations and actions are those of
 agent/encounter.py (9 geometry classes seen from role 0; each agent observes its own class
-estimate and the peer's last broadcast advisory; 6 advisories: clear, ahead, behind, right,
-up, down). The model:
+estimate and the peer's last broadcast advisory; 5 advisories: clear, ahead, behind, right,
+layer). The model:
 
 - **Transitions** ``T[a, s, s']``: estimated by Monte Carlo in the compiled simulator with the
   barrier filter on (``tools/encounter_model.py``: pairs started in each class, each joint
@@ -14,10 +14,11 @@ up, down). The model:
   (else one of the other classes, uniformly), the peer's advisory (its action ``a_j``) arrives
   with probability ``p_link`` (else "none") — Sec. 5.6's 10 % loss by default.
 - **Rewards** ``R[a, s]``: a near mid-air collision (``nmac``) costs ``nmac``; every step in an
-  encounter costs ``step`` (more when near, ``near``); an advisory costs ``maneuver`` (an
+  encounter costs ``step``, more when near (``near``) and when level (``level``: the symmetric
+  geometry in which a barrier alone blocks, nobody yielding: Grover et al.); an advisory costs ``maneuver`` (an
   altitude change ``vertical`` more); advisories that are incompatible for the pair (both ahead,
-  both behind, both up, both down: the symmetric choices that resolve nothing) cost
-  ``incompatible``.
+  both behind: the symmetric choices that resolve nothing) cost
+  ``incompatible`` (``layer`` is compatible with itself: the higher climbs, the lower descends).
 - ``b0``: uniform over the six encounter classes (the situation at the onset of an alert).
 """
 from __future__ import annotations
@@ -33,12 +34,13 @@ from .model import DecPOMDP
 
 STATES = ("clear", "level-far", "ahead-far", "behind-far", "level-near", "ahead-near", "behind-near",
           "vertical", "nmac")
-ACTIONS = ("clear", "ahead", "behind", "right", "up", "down")
+ACTIONS = ("clear", "ahead", "behind", "right", "layer")
 SYMBOLS = ("none",) + ACTIONS
 CLEAR, NMAC, VERTICAL = 0, 8, 7
 ENCOUNTER = (1, 2, 3, 4, 5, 6)
 NEAR = (4, 5, 6)
-INCOMPATIBLE = {("ahead", "ahead"), ("behind", "behind"), ("up", "up"), ("down", "down")}
+LEVEL = (1, 4)
+INCOMPATIBLE = {("ahead", "ahead"), ("behind", "behind")}
 SHIPPED = "encounter.json"
 
 
@@ -47,6 +49,7 @@ class EncounterParams:
     """Rewards and sensing of the encounter model (module docstring)."""
     nmac: float = -1000.0
     step: float = -1.0
+    level: float = -2.0
     near: float = -2.0
     vertical_state: float = -0.5
     maneuver: float = -0.2
@@ -58,7 +61,7 @@ class EncounterParams:
 
 
 def transitions_from_counts(counts: np.ndarray) -> np.ndarray:
-    """``T (36, 9, 9)`` from Monte Carlo counts ``(36, 9, 9)``: rows normalised; a row with no
+    """``T (25, 9, 9)`` from Monte Carlo counts ``(25, 9, 9)``: rows normalised; a row with no
     samples stays where it is; ``clear`` and ``nmac`` absorbing."""
     c = np.asarray(counts, dtype=float)
     n = c.sum(axis=2, keepdims=True)
@@ -94,10 +97,11 @@ def encounter_model(counts, params: EncounterParams = EncounterParams()) -> DecP
             r[NMAC] = params.nmac
             r[list(ENCOUNTER)] += params.step
             r[list(NEAR)] += params.near
+            r[list(LEVEL)] += params.level
             r[VERTICAL] += params.vertical_state
             for ak in (ACTIONS[a0], ACTIONS[a1]):
                 if ak != "clear":
-                    r += params.maneuver + (params.vertical if ak in ("up", "down") else 0.0)
+                    r += params.maneuver + (params.vertical if ak == "layer" else 0.0)
             if (ACTIONS[a0], ACTIONS[a1]) in INCOMPATIBLE:
                 r[list(ENCOUNTER)] += params.incompatible
             R[a] = r

@@ -33,36 +33,42 @@ def guideline():
     out = {}
     for name, dur in DUR.items():
         scn = prepare_scenario(name, duration=dur).override({"network.loss": 0.10, "network.delay": 0.005})
-        res = simulate(scn, runs=SEEDS, seed=0, record_dt=1.0)
-        m = res.metrics()
-        e_end = res.e[:, -1, :].astype(float)
-        out[name] = {"formed": np.all(e_end <= scn.formation.r_d, axis=1), "e_end": e_end.max(axis=1),
-                     "collision": m["collision"], "mdba": m["mdba"], "r_d": scn.formation.r_d,
-                     "r_s": scn.formation.r_s}
+        for method in ("safe", "hybrid"):
+            res = simulate(scn, method=method, runs=SEEDS, seed=0, record_dt=1.0)
+            m = res.metrics()
+            e_end = res.e[:, -1, :].astype(float)
+            out[name, method] = {"formed": np.all(e_end <= scn.formation.r_d, axis=1), "e_end": e_end.max(axis=1),
+                                 "collision": m["collision"], "mdba": m["mdba"], "r_d": scn.formation.r_d,
+                                 "r_s": scn.formation.r_s, "r_p": scn.formation.r_p}
     return out
 
 
+@pytest.mark.parametrize("method", ["safe", "hybrid"])
 @pytest.mark.parametrize("name", list(DUR))
-def test_guideline_formation_achieved_20_seeds(guideline, name):
-    g = guideline[name]
+def test_guideline_formation_achieved_20_seeds(guideline, name, method):
+    g = guideline[name, method]
     assert g["formed"].all(), (f"{name} at 10 % loss / 5 ms: formation missed in "
                                f"{(~g['formed']).sum()} of {SEEDS} seeds, final errors {np.round(g['e_end'], 2)}")
 
 
-def test_guideline_no_collision_paper_tracking(guideline):
-    g = guideline["paper-tracking"]
+@pytest.mark.parametrize("method", ["safe", "hybrid"])
+def test_guideline_no_collision_paper_tracking(guideline, method):
+    g = guideline["paper-tracking", method]
     assert not g["collision"].any(), f"MDBA per seed {np.round(g['mdba'], 2)}"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (sim engine, 20 seeds, 10 % loss, 5 ms, 250 s): the paper-collision swap still "
-    "collides in most seeds (MDBA well under r_s = 3 m), as the noise-free swap does in all of "
-    "them (mirror-symmetric swap; docs/findings.md, docs/network.md). Strict: it fails loudly "
-    "once the scenario or the guidance avoids the collision."))
-def test_guideline_no_collision_paper_collision(guideline):
-    g = guideline["paper-collision"]
-    assert not g["collision"].any(), (
-        f"{int(g['collision'].sum())} of {SEEDS} seeds collide; MDBA per seed {np.round(g['mdba'], 2)}")
+def test_guideline_no_collision_paper_collision_safe_default(guideline):
+    """The Sec. 5.6 guideline (10 % loss, 5 ms) on the swap with the default (safe): no seed comes
+    within r_p."""
+    g = guideline["paper-collision", "safe"]
+    assert not g["collision"].any() and np.all(g["mdba"] >= g["r_p"]), np.round(g["mdba"], 2)
+
+
+def test_guideline_paper_hybrid_collides_on_the_swap(guideline):
+    """Finding (docs/findings.md, docs/network.md): at the guideline the paper-literal hybrid
+    still collides on the swap in most seeds, as the noise-free swap does in all of them."""
+    g = guideline["paper-collision", "hybrid"]
+    assert g["collision"].sum() >= SEEDS // 2, np.round(g["mdba"], 2)
 
 
 # ---------------------------------------------------------------- the command

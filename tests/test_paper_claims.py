@@ -7,7 +7,10 @@ guidance and policy. The evidence and the mechanism are in docs/findings.md
 - Sec. 5.3, Table 6: PID only collides when agents 1 and 3 swap places. **Holds.**
 - Sec. 5.3, Table 6: the hybrid avoids that collision (MDBA 3.99 m > r_s = 3 m), at sigma = 0
   and (Sec. 5.3.1) for all but two sigma points. **Does not hold** with the paper's alpha_vb,
-  alpha_wb and the bumpless integrator: strict xfails with the measured numbers.
+  alpha_wb and the bumpless integrator: plain tests assert what we measure (the paper-literal
+  hybrid collides), as regression guards of the finding.
+- The safe default (ours, docs/safety.md) flies the same swap without danger and re-forms,
+  and tracks the Sec. 5.2 reference at least as well as the paper-literal hybrid.
 - Algorithm 1, lines 24-28 (a finding of the paper's method, docs/findings.md §7): an agent
   whose new place lies abeam or behind has e_d <= 0, the psi_e term is dropped, and PID only
   never flies the swap from a fleet at or ahead of its places (the abeam stall); from behind
@@ -48,26 +51,53 @@ def test_pid_only_collides_at_sigma_zero(collision):
     assert m["mdba"][0] < collision.formation.r_s
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "paper claim does not hold (docs/findings.md): hybrid at sigma = 0 flies MDBA 0.044 m "
-    "(paper 3.99 m). The noise-free swap is mirror-symmetric, so agents 1 and 3 reach the axis "
-    "at the same point; the Dec-POMDP branch (bumpless integrator, alpha_wb = 2pi/100 rad/s^2) "
-    "changes the turn-rate command by ~0.06 rad/s in its ~1 s stint, while that command sits "
-    "above the airframe's bank-limited 0.23 rad/s"))
-def test_hybrid_avoids_collision_at_sigma_zero(collision):
+def test_paper_hybrid_collides_at_sigma_zero(collision):
+    """Table 6, hybrid: the paper's MDBA 3.99 m is NOT reproduced (docs/findings.md §1, §3):
+    the noise-free swap is mirror-symmetric, agents 1 and 3 reach the axis at the same point and
+    the Dec-POMDP branch (Eq. 2 accelerations over a ~1 s stint) cannot separate them. Ours:
+    MDBA 0.044 m. A regression guard of the finding."""
     m = simulate(collision, method="hybrid", record_dt=1.0).metrics()
-    assert m["mdba"][0] > collision.formation.r_s
-    assert not bool(m["collision"][0])
+    assert bool(m["collision"][0])
+    assert m["mdba"][0] < 0.1, m["mdba"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "paper claim does not hold (docs/findings.md): with the exact symmetry broken by heading "
-    "noise sigma_psi = 1e-3 rad the hybrid still collides in every run (20/20 in the study, "
-    "MDBA <= 0.95 m): MDBA follows the longitudinal offset of agents 1 and 3 at the swap, which "
-    "the policy's accelerations cannot widen in time"))
-def test_hybrid_avoids_collision_with_symmetry_broken(collision):
+def test_paper_hybrid_collides_with_symmetry_broken(collision):
+    """The same with heading noise sigma_psi = 1e-3 rad breaking the exact symmetry: every run
+    collides (20/20 in the study, MDBA <= 0.95 m): MDBA follows the along-track offset of agents
+    1 and 3 at the swap, which the policy's accelerations cannot widen in time."""
     m = simulate(collision, method="hybrid", runs=3, seed=0, sigma_psi=1e-3, record_dt=1.0).metrics()
-    assert np.all(m["mdba"] > collision.formation.r_s), m["mdba"]
+    assert np.all(m["collision"]) and np.all(m["mdba"] < collision.formation.r_s), m["mdba"]
+
+
+# ------------------------------------------------------------ the safe default (docs/safety.md)
+SAFE_CUT = 215.0     # the swap at 150 s and 60 s after it, plus the 5 s of the planned climb
+
+
+@pytest.mark.parametrize("runs, sigma_psi", [(1, 0.0), (20, 1e-3)])
+def test_safe_default_flies_the_swap_without_danger_and_reforms(runs, sigma_psi):
+    """The default method (safe) on the Sec. 5.3 swap, sigma = 0 exactly and sigma_psi = 1e-3
+    over 20 seeds: no collision, MDBA >= r_p, no time in the danger zone, every agent back
+    within r_d, for good, within 60 s of the swap."""
+    scn = load_scenario("paper-collision").override({"duration": SAFE_CUT})
+    assert scn.guidance.method == "safe"
+    m = simulate(scn, runs=runs, seed=0, sigma_psi=sigma_psi, record_dt=1.0, workers=2).metrics()
+    fm = scn.formation
+    assert not m["collision"].any() and np.all(m["mdba"] >= fm.r_p), m["mdba"]
+    assert np.all(m["danger_time_max"] == 0.0), m["danger_time_max"]
+    assert np.all(m["reform_time"] <= 60.0), m["reform_time"]
+
+
+def test_safe_default_tracks_as_well_as_the_paper_hybrid_and_the_filter_rests():
+    """Sec. 5.2 reference tracking with the default: the barrier filter acts in < 1 % of the
+    steps (only while the fleet converges from its start), and every agent's SSE is no worse
+    than the paper-literal hybrid's + 0.2 m (ours 0.80 / 0.30 / 0.80 m against 1.37 / 1.22 /
+    1.41 m)."""
+    scn = load_scenario("paper-tracking")
+    safe = simulate(scn, record_dt=1.0).metrics()
+    paper = simulate(scn, method="hybrid", record_dt=1.0).metrics()
+    assert np.all(safe["filter_fraction"] < 0.01), safe["filter_fraction"]
+    assert np.all(safe["sse"][0] <= paper["sse"][0] + 0.2), (safe["sse"], paper["sse"])
+    assert np.all(safe["settled"][0]) and not bool(safe["collision"][0])
 
 
 def test_hybrid_tracking_settles_with_sse_below_r_d():

@@ -78,12 +78,12 @@ def test_claims_on_the_tiny_run_match_the_current_system(e2e):
     assert all(c["status"] in (C.HOLDS, C.FAILS, C.UNTESTED, C.NA) and c["evidence"] for c in got.values())
 
 
-@pytest.mark.xfail(strict=False, reason="docs/metrics.md finding 1: the noise-free swap is mirror-symmetric, "
-                                        "agents 1 and 3 reach the axis together and collide (paper: no collision)")
-def test_paper_claim_hybrid_avoids_the_swap_collision(e2e):
+def test_paper_claim_hybrid_avoids_the_swap_is_reported_not_reproduced(e2e):
+    """docs/findings.md: the noise-free swap is mirror-symmetric, agents 1 and 3 reach the axis
+    together and collide (paper: no collision): the report says so."""
     out, _ = e2e
     got = {c["id"]: c for c in json.loads((out / "summary.json").read_text())["claims"]}
-    assert got["T6-hybrid"]["status"] == C.HOLDS, got["T6-hybrid"]["evidence"]
+    assert got["T6-hybrid"]["status"] == C.FAILS, got["T6-hybrid"]
 
 
 # ---- claim logic on constructed data ----------------------------------------------------

@@ -164,12 +164,13 @@ def test_noise_free_swap_is_mirror_symmetric():
     assert r.metrics()["mdba"][0] < 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="finding (docs/metrics.md): the noise-free Sec. 5.3 swap is "
-                   "mirror-symmetric, so the hybrid cannot separate agents 1 and 3; MDBA ~0.04 m")
-def test_hybrid_avoids_collision_when_agents_swap():
+def test_paper_hybrid_collides_and_safe_avoids_when_agents_swap():
+    """Finding (docs/findings.md §3): the noise-free Sec. 5.3 swap is mirror-symmetric, so the
+    paper's hybrid cannot separate agents 1 and 3 (MDBA ~0.04 m); the safe default layers the
+    crossing and keeps every pair beyond r_p."""
     scn = quick()
-    m = simulate(scn, method="hybrid").metrics()
-    assert m["mdba"][0] > scn.formation.r_s
+    assert simulate(scn, method="hybrid").metrics()["mdba"][0] < scn.formation.r_s
+    assert simulate(scn, method="safe").metrics()["mdba"][0] >= scn.formation.r_p
 
 
 def test_plant_without_kernels_flies_through_the_same_loop():

@@ -6,7 +6,8 @@ policy file the safe guidance flies with ``safety.sense = "decpomdp"`` (docs/saf
 
 A pool of two-agent encounters (the pair about to cross between two places 12 m either side of
 the leader's track, at 36-50 m/s, headings within 30 deg of the track, along-track offsets up to
-12 m, one in twenty layered 8 m apart, every other one resolvable by the barrier: h >= 0) is drawn once; every one of the 36 joint advisories is flown
+12 m, one in twenty layered 8 m apart, every one at least D_s apart and resolvable by the
+barrier: h >= 0) is drawn once; every one of the 25 joint advisories is flown
 for one decision period (agent/encounter.py ``PERIOD``) from every start, barrier filter on,
 exact sensing; the classes at the start and at the end (``nmac`` if the pair came below r_p
 in between) give the transition counts of policy_solver/encounter.py. The model is solved with
@@ -63,7 +64,7 @@ def draw_pool(scn, n: int, rng) -> tuple:
         d3 = float(np.linalg.norm(p[0] - p[1]))
         alert = bool(alerting(c, dp[0], dp[1], dv[0], dv[1]))
         k = int(E.geometry_class(c, dp[0], dp[1], p[0, 2] - p[1, 2], d3, True, alert, 0.0))
-        if k in (E.CLEAR_S, E.NMAC):
+        if k in (E.CLEAR_S, E.NMAC) or float(np.linalg.norm(dp)) < cfg.safety.d_safe:
             continue
         v3 = np.column_stack([vel, np.zeros(2)])
         if k != E.VERTICAL and barrier_values(cfg, p, v3, p[::-1], v3[::-1])[:, 3].min() < 0:
@@ -95,7 +96,7 @@ def final_classes(scn, res) -> np.ndarray:
 
 
 def estimate_counts(samples: int, seed: int, progress: bool = True, workers: int = 1) -> tuple[np.ndarray, dict]:
-    """Monte Carlo transition counts ``(36, 9, 9)`` (module docstring) and a summary."""
+    """Monte Carlo transition counts ``(25, 9, 9)`` (module docstring) and a summary."""
     from tools.sim.engine import FleetStarts, simulate
 
     scn = base_scenario()
@@ -167,7 +168,7 @@ def main(argv=None) -> int:
     if a.json:
         print(json.dumps(out))
     else:
-        print(f"encounter model: {a.samples} starts x 36 joint advisories in {settings['monte_carlo']['seconds']} s; "
+        print(f"encounter model: {a.samples} starts x 25 joint advisories in {settings['monte_carlo']['seconds']} s; "
               f"JESP h = {a.horizon}: value {result.value:.3f} in {result.seconds:.2f} s; roots {trees}"
               + (f"; written to {a.out}" if a.out else ""))
     return 0
