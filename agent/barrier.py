@@ -126,9 +126,8 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, bias_t, bias_n):
     an0 = min(max(omega_cmd * v, -a_lat), a_lat) + bias_n
     binding = False
     for k in range(n):
-        if ax[k] * at0 + ay[k] * an0 < b[k]:
-            binding = True
-            break
+        pairs[k].blocked = ax[k] * at0 + ay[k] * an0 < b[k]
+        binding = binding or pairs[k].blocked
     if not binding:
         if bias_t == 0.0 and bias_n == 0.0:
             return v_cmd, omega_cmd, False, h_min                  # nothing to do: the command as it came
@@ -174,7 +173,7 @@ Z_GUARD = 4.0   # m: a vertically converging pair is held this far beyond v_sep 
 def vertical_guard(c, inp, peers, alt_cmd):
     """The filter's vertical half: the altitude command, held at the present altitude when it
     would bring the agent vertically closer than ``v_sep + Z_GUARD`` to a peer that is
-    horizontally within ``2 D_s`` (or will be within the next two seconds). The horizontal
+    horizontally within ``D_s + Z_GUARD`` (or within ``D_s`` two seconds ahead). The horizontal
     barrier exempts pairs ``v_sep`` apart vertically; this keeps such a pair from closing
     vertically while they overlap horizontally (an agent leaving its layer onto another)."""
     z = -inp.pos[2]
@@ -183,11 +182,11 @@ def vertical_guard(c, inp, peers, alt_cmd):
         if not (inp.t - p.stamp <= c.max_age):
             continue
         zp = -p.pos[2]
-        if abs(z - zp) >= c.v_sep + Z_GUARD or (alt_cmd - z) * (zp - z) <= 0.0:
-            continue                                     # far apart vertically, or moving away
+        if abs(z - zp) >= c.v_sep + Z_GUARD or abs(alt_cmd - zp) >= abs(z - zp):
+            continue                                     # far apart vertically, or not closing
         dn, de = inp.pos[0] - p.pos[0], inp.pos[1] - p.pos[1]
         vn, ve = inp.vel[0] - p.vel[0], inp.vel[1] - p.vel[1]
-        near = math.hypot(dn, de) < 2.0 * c.d_safe or math.hypot(dn + 2.0 * vn, de + 2.0 * ve) < 2.0 * c.d_safe
+        near = math.hypot(dn, de) < c.d_safe + Z_GUARD or math.hypot(dn + 2.0 * vn, de + 2.0 * ve) < c.d_safe
         if near:
             return z
     return alt_cmd

@@ -12,8 +12,10 @@ state  name         condition (first match)
 8      nmac         3-D distance < r_p
 7      vertical     vertical separation >= v_sep (the pair is layered)
 0      clear        no encounter declared (agent/sense.py ``alerting``)
-1-3    level/ahead/behind, far   along-track offset of role 0: |a| < a_level / a >= / a <=
-4-6    level/ahead/behind, near  the same with horizontal distance < alert_miss
+1-3    level/ahead/behind        along-track offset of role 0: |a| < a_level / a >= / a <=
+4-6    .../blocked               the same while the barrier blocks the pair (agent/barrier.py:
+                                 the command pushed into its barrier; side by side or in trail,
+                                 each pulled toward a place beyond the other)
 =====  ===========  ==========================================================
 
 An agent observes its own estimate of that class and the last advisory its peer broadcast
@@ -28,9 +30,9 @@ from .jit import njit
 from .policy_executor import tree_step
 from .sense import AHEAD, BEHIND, CLEAR, LAYER, RIGHT, latch_row, relative
 
-STATES = ("clear", "level-far", "ahead-far", "behind-far", "level-near", "ahead-near", "behind-near",
+STATES = ("clear", "level", "ahead", "behind", "level-blocked", "ahead-blocked", "behind-blocked",
           "vertical", "nmac")
-CLEAR_S, LEVEL_FAR, AHEAD_FAR, BEHIND_FAR, LEVEL_NEAR, AHEAD_NEAR, BEHIND_NEAR, VERTICAL, NMAC = range(9)
+CLEAR_S, LEVEL, AHEAD_S, BEHIND_S, LEVEL_BLOCKED, AHEAD_BLOCKED, BEHIND_BLOCKED, VERTICAL, NMAC = range(9)
 #: the policy's actions, as advisory codes
 ACTIONS = (CLEAR, AHEAD, BEHIND, RIGHT, LAYER)
 ACTION_NAMES = ("clear", "ahead", "behind", "right", "layer")
@@ -50,9 +52,10 @@ def action_index(code):
 
 
 @njit
-def geometry_class(c, dpn, dpe, dz, d3, role0, alert, psi_r):
+def geometry_class(c, dpn, dpe, dz, d3, role0, alert, blocked, psi_r):
     """The encounter state (module docstring) from agent i's relative ``dp = p_i - p_j`` (NE),
-    vertical ``dz`` and 3-D distance; ``role0``: agent i plays role 0."""
+    vertical ``dz`` and 3-D distance; ``role0``: agent i plays role 0; ``blocked``: the
+    barrier blocks the pair."""
     if d3 < c.r_p:
         return NMAC
     if abs(dz) >= c.v_sep:
@@ -62,18 +65,17 @@ def geometry_class(c, dpn, dpe, dz, d3, role0, alert, psi_r):
     sg = 1.0 if role0 else -1.0                       # dp from role 0's side
     a = sg * (dpn * math.cos(psi_r) + dpe * math.sin(psi_r))
     k = 0 if abs(a) < A_LEVEL else (1 if a > 0 else 2)
-    near = math.hypot(dpn, dpe) < c.alert_miss
-    return 1 + k + (3 if near else 0)
+    return 1 + k + (3 if blocked else 0)
 
 
 @njit
-def observation(c, inp, peer, role0, alert, i):
+def observation(c, inp, peer, role0, alert, blocked, i):
     """Agent i's observation of the pair: its own class estimate and the peer's last advisory
     against it (agent/sense.py word; none when the report is not fresh)."""
     dpn, dpe, _, _, _ = relative(inp, peer)
     dz = inp.pos[2] - peer.pos[2]
     d3 = math.sqrt(dpn * dpn + dpe * dpe + dz * dz)
-    cls = geometry_class(c, dpn, dpe, dz, d3, role0, alert, inp.ref_psi)
+    cls = geometry_class(c, dpn, dpe, dz, d3, role0, alert, blocked, inp.ref_psi)
     sym = 0
     if inp.t - peer.stamp <= c.fresh_age:
         k = action_index((peer.advisory >> (3 * i)) & 7)
@@ -92,7 +94,7 @@ def policy_row(c, enc, inp, peer, pair, i, j, dt):
     if state == 0:
         return CLEAR
     role0 = i < j
-    z = observation(c, inp, peer, role0, True, i) if state == 2 else 0
+    z = observation(c, inp, peer, role0, True, pair.blocked, i) if state == 2 else 0
     pair.ex_depth, pair.ex_q, k, pair.ex_elapsed = tree_step(
         enc, 0 if role0 else 1, state == 1, pair.ex_depth, pair.ex_q, action_index(pair.advisory), pair.ex_elapsed,
         z, dt, PERIOD)

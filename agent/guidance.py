@@ -26,7 +26,7 @@ from .pid import PIDGains, anti_windup_code, clip, pid_channel
 from .policy_executor import compile_policy, executor_row, policy_record
 from .reconfig import plan_row
 from .records import CONFIG, INPUT, OUTPUT, PAIR, STATE, Policy, empty, records
-from .sense import CLEAR, bias_row, encounter_row, peer_agent, relative, rule_code, word_set
+from .sense import CLEAR, advisory_row, encounter_row, peer_agent, relative, rule_code, word_set
 from .tracking import lookahead_row
 from .scenario import SafetySpec, TrackingSpec
 
@@ -203,22 +203,20 @@ def init_guidance(params, batch: int, agent_index, v0, omega0) -> np.ndarray:
 
 
 @njit
-def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd):
-    """The safety layer after the multiplexer (docs/safety.md): encounter advisories
-    (agent/sense.py: the rules of the air; agent/encounter.py: the encounter policy ``enc``)
-    and the barrier filter (agent/barrier.py). Returns the command in force
-    ``(v, omega, altitude offset)`` and fills the outputs' ``filtered, n_alert, h_min,
-    advisory``."""
+def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, bt, bn):
+    """The safety layer after the multiplexer (docs/safety.md): the encounter latches and
+    advisories (agent/sense.py: the rules of the air; agent/encounter.py: the encounter policy
+    ``enc``) updated for the next step, and the barrier filter (agent/barrier.py) on the
+    command plus the advisory's acceleration bias ``(bt, bn)``. Returns the command in force
+    ``(v, omega)`` and fills the outputs' ``filtered, n_alert, h_min, advisory``."""
     i = st.agent
     word = 0
     n_alert = 0
-    bt, bn, dalt = 0.0, 0.0, 0.0
-    tn, te, _ = course(inp.vel[0], inp.vel[1], inp.psi)
     if c.sense > 0:
         for m in range(peers.shape[0]):
             j = peer_agent(i, m)
-            dpn, dpe, dvn, dve, d = relative(inp, peers[m])
             if c.sense == 1:
+                dpn, dpe, dvn, dve, _ = relative(inp, peers[m])
                 code = encounter_row(c, inp, peers[m], pairs[m], i, j, dt, rule_code(c, dpn, dpe, dvn, dve))
             else:
                 code = policy_row(c, enc, inp, peers[m], pairs[m], i, j, dt)
@@ -226,13 +224,9 @@ def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd):
                 n_alert += 1
             if code != CLEAR:
                 word = word_set(word, j, code)
-                t_, n_, a_ = bias_row(c, code, dpn, dpe, max(d, 1e-6), tn, te, inp.pos[2] - peers[m].pos[2], i < j)
-                bt, bn = bt + t_, bn + n_
-                if abs(a_) > abs(dalt):
-                    dalt = a_
     v, w, changed, h_min = filter_row(c, inp, peers, pairs, v_cmd, w_cmd, bt, bn)
     out.filtered, out.n_alert, out.h_min, out.advisory = changed, n_alert, h_min, word
-    return v, w, dalt
+    return v, w
 
 
 @njit
@@ -258,9 +252,13 @@ def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
         fn, fe, layer = plan_row(c, st, inp, peers)
     else:
         fn, fe, layer = inp.f[0], inp.f[1], 0.0
+    bt, bn, dpsi, dalt = 0.0, 0.0, 0.0, 0.0
+    if c.filter and c.sense > 0:                       # the advisories in force (agent/sense.py)
+        bt, bn, dpsi, dalt = advisory_row(c, st.agent, pairs, inp, peers)
     z, s_s, e_d, e_psi, fdn, fde, _ = navigate_row(c, inp, peers, fn, fe)
     if c.tracking == 1:
         e_d, e_psi = lookahead_row(fdn, fde, inp.psi, inp.ref_psi, c.lookahead)
+        e_psi += dpsi
     mode = mx.mode_row(c.method, s_s)
     prev_mode = st.prev_mode
     tau = c.bumpless_tau
@@ -314,7 +312,7 @@ def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
                                         hi_w, tau)
     alt = -inp.ref_pos[2]
     if c.filter:                                       # the safety layer: its output is in force
-        cmd_v, cmd_w, dalt = safety_row(c, enc, st, pairs, inp, peers, out, dt, cmd_v, cmd_w)
+        cmd_v, cmd_w = safety_row(c, enc, st, pairs, inp, peers, out, dt, cmd_v, cmd_w, bt, bn)
         alt = vertical_guard(c, inp, peers, alt + layer + dalt)
     prev_cmd[0], prev_cmd[1] = cmd_v, cmd_w
     st.mux_offset[0], st.mux_offset[1] = off_v, off_w

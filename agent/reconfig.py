@@ -169,9 +169,10 @@ def plan_row(c, st, inp, peers):
         if math.hypot(fdn, fde) <= c.r_d:
             clear = True
             for j in range(peers.shape[0]):
-                if inp.t - peers[j].stamp <= c.max_age and math.hypot(
-                        peers[j].pos[0] - inp.pos[0], peers[j].pos[1] - inp.pos[1]) < 2.0 * c.d_safe:
-                    clear = False
+                p = peers[j]
+                if (inp.t - p.stamp <= c.max_age and (p.pos[2] - inp.pos[2]) * inp.layer > 0.0
+                        and math.hypot(p.pos[0] - inp.pos[0], p.pos[1] - inp.pos[1]) < c.d_safe):
+                    clear = False                        # a peer between me and the formation's level
             if clear:
                 st.plan_phase = SETTLED
         if st.plan_phase == TRANSIT:

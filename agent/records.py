@@ -95,6 +95,7 @@ PAIR = np.dtype([
     ("ex_depth", _I), ("ex_q", _I), ("ex_elapsed", _F),   # the encounter policy's place in its tree
     ("ct", _F), ("cn", _F), ("b", _F),   # the barrier's half-plane of this step: ct a_t + cn a_n >= b
     ("h", _F),                   # the barrier value of this step (m/s; inf: pair not constrained)
+    ("blocked", _B),             # the upstream command violated this pair's barrier at the last step
 ], align=True)
 
 #: one agent's inputs of one step

@@ -190,10 +190,17 @@ class SensorSpec:
 
 @dataclass(frozen=True)
 class NetworkSpec:
-    """Peer link (Sec. 5.6 guideline: loss <= 10 %, delay <= 5 ms); stale peers leave N_i."""
+    """Peer link (Sec. 5.6 guideline: loss <= 10 %, delay <= 5 ms); stale peers leave N_i.
+    Beyond the paper: Gilbert-Elliott bursts (``burst_enter``, ``burst_exit``, ``burst_loss``, as
+    agent/impairment.py) and a timed ``partition = [agent, t0, t1]`` (1-based agent cut off from
+    every peer for t0 <= t < t1)."""
     loss: float = 0.0
     delay: float = 0.0
     stale_after: float = 0.2
+    burst_enter: float = 0.0
+    burst_exit: float = 1.0
+    burst_loss: float = 1.0
+    partition: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -368,11 +375,24 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
 
     return Scenario(top["name"], top["duration"], dt, gdt, reference, formation, guidance, airframe, fleet,
                     SensorSpec(**S.section("sensors", top["sensors"], SENSORS)),
-                    NetworkSpec(**S.section("network", top["network"], NETWORK)),
+                    _network(S.section("network", top["network"], _passthrough(NETWORK)), n),
                     MetricsSpec(**S.section("metrics", top["metrics"], METRICS)),
                     SafetySpec(**S.section("safety", top["safety"], S.SAFETY)),
                     TrackingSpec(**S.section("tracking", top["tracking"], S.TRACKING)),
                     raw=copy.deepcopy(raw))
+
+
+def _network(d: dict, n: int) -> NetworkSpec:
+    if d["burst_enter"] > 0 and d["burst_exit"] <= 0:
+        raise S.fail("network.burst_exit", d["burst_exit"], "must be > 0 when burst_enter > 0 (the channel never recovers)")
+    p = d["partition"]
+    if p is not None:
+        if (not isinstance(p, list) or len(p) != 3 or isinstance(p[0], bool) or not isinstance(p[0], int)
+                or not 1 <= p[0] <= n or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p[1:])
+                or not 0 <= p[1] < p[2]):
+            raise S.fail("network.partition", p, f"expected [agent in 1..{n}, t0, t1] with 0 <= t0 < t1")
+        d = {**d, "partition": (int(p[0]), float(p[1]), float(p[2]))}
+    return NetworkSpec(**d)
 
 
 def shipped_scenarios() -> list[str]:

@@ -190,7 +190,9 @@ FLEET = {"positions": (None, REQUIRED), "headings": (None, REQUIRED), "speeds": 
 SENSORS = {"sigma_pos": (nonneg, 0.0), "sigma_psi": (nonneg, 0.0), "rate": (positive, 100.0),
            "nav_filter": (choice("none", "complementary"), "none"), "filter_tau": (positive, 1.0),
            "sigma_vel": (nonneg, 0.1)}
-NETWORK = {"loss": (unit_interval, 0.0), "delay": (nonneg, 0.0), "stale_after": (positive, 0.2)}
+NETWORK = {"loss": (unit_interval, 0.0), "delay": (nonneg, 0.0), "stale_after": (positive, 0.2),
+           "burst_enter": (unit_interval, 0.0), "burst_exit": (unit_interval, 1.0), "burst_loss": (unit_interval, 1.0),
+           "partition": (None, None)}
 METRICS = {"sse_window": (positive, 50.0), "settle_band": (positive, 2.0)}
 #: the safe guidance (docs/safety.md); defaults are the YF-22's (simplant/yf22.py), checked
 #: against the plant by tests/test_safety_filter.py

@@ -46,6 +46,7 @@ CODES = ("clear", "rot+", "rot-", "ahead", "behind", "right", "layer", "(reserve
 #: what the peer must fly for an advisory of mine to be compatible (7: reserved, read as none)
 COMPLEMENT = (CLEAR, ROT_POS, ROT_NEG, BEHIND, AHEAD, RIGHT, LAYER, CLEAR)
 Z_TIE = 0.5   # m: vertical offsets below this are a tie for LAYER
+PSI_BIAS = 0.35  # rad: heading offset of a fully lateral advisory against a blocking peer (20 deg)
 V_MIN_CLOSE = 0.5   # m/s: relative speeds below this never alert (noise, formation flight)
 
 
@@ -99,21 +100,26 @@ def rule_code(c, dpn, dpe, dvn, dve):
 @njit
 def latch_row(c, inp, peer, pair, dt):
     """The encounter latch of one pair (module docstring), ``pair`` updated in place:
-    returns 1 at the onset of an encounter, 2 while it lasts, 0 when there is none (cleared
-    when the pair opens beyond ``clear_range`` or stops closing, when the report is too old,
-    or when the pair is vertically separated)."""
+    returns 1 at the onset of an encounter, 2 while it lasts, 0 when there is none. An
+    encounter starts when the pair is closing on a predicted miss (:func:`alerting`) or when
+    the barrier blocks it (``pair.blocked``: the upstream command pushed into this pair's
+    barrier at the last step, within ``clear_range``: two aircraft side by side, each pulled
+    toward a place beyond the other, which no barrier alone resolves); it clears when the pair
+    is no longer blocked and opens beyond ``clear_range`` or stops closing, when the report is
+    too old, or when the pair is vertically separated."""
     age = inp.t - peer.stamp
     usable = age <= c.max_age and abs(peer.pos[2] - inp.pos[2]) < c.v_sep
     dpn, dpe, dvn, dve, d = relative(inp, peer)
+    blocked = pair.blocked and d < c.clear_range
     if not pair.alert:
-        if usable and alerting(c, dpn, dpe, dvn, dve):
+        if usable and (alerting(c, dpn, dpe, dvn, dve) or blocked):
             pair.alert = True
             pair.t_alert = 0.0
             return 1
         return 0
     pair.t_alert += dt
     opening = dpn * dvn + dpe * dve >= 0.0
-    if not usable or (opening and (d > c.clear_range or dvn * dvn + dve * dve < V_MIN_CLOSE ** 2)):
+    if not usable or (not blocked and opening and (d > c.clear_range or dvn * dvn + dve * dve < V_MIN_CLOSE ** 2)):
         pair.alert = False
         pair.advisory = CLEAR
         return 0
@@ -139,20 +145,49 @@ def encounter_row(c, inp, peer, pair, i, j, dt, code_new):
 
 @njit
 def bias_row(c, code, dpn, dpe, d, tn, te, dz, role0):
-    """The advisory as ``(a_t, a_n, d_alt)``: an along-track and a lateral acceleration bias
-    (m/s^2) on the command, and an altitude offset (m, up positive). ``dz``: own NED down less
+    """The advisory as ``(a_t, a_n, d_psi, d_alt)``: an along-track and a lateral acceleration
+    bias (m/s^2) on the command, a heading offset (rad) of the tracking law's desired heading
+    (its heading loop is stiff: a lateral acceleration bias alone would move the agent by
+    centimetres, the offset makes the loop itself turn), and an altitude offset (m, up
+    positive). ``dp = p_i - p_j``; ``(tn, te)`` the agent's course; ``dz``: own NED down less
     the peer's (negative: I am above); ``role0``: I have the lower fleet index."""
+    bn_, be_ = 0.0, 0.0
     if code == ROT_POS or code == ROT_NEG:
         sg = 1.0 if code == ROT_POS else -1.0
-        bn, be = c.kappa * sg * (-dpe) / d, c.kappa * sg * dpn / d   # perpendicular to dp: dL/dt has sign sg
-        return bn * tn + be * te, -bn * te + be * tn, 0.0
-    if code == AHEAD:
-        return c.kappa, 0.0, 0.0
-    if code == BEHIND:
-        return -c.kappa, 0.0, 0.0
-    if code == RIGHT:
-        return 0.0, c.kappa, 0.0
-    if code == LAYER:
+        bn_, be_ = sg * (-dpe) / d, sg * dpn / d          # perpendicular to dp: dL/dt has sign sg
+    elif code == AHEAD:
+        bn_, be_ = tn, te
+    elif code == BEHIND:
+        bn_, be_ = -tn, -te
+    elif code == RIGHT:
+        bn_, be_ = -te, tn
+    elif code == LAYER:
         above = dz < -Z_TIE or (abs(dz) <= Z_TIE and role0)
-        return 0.0, 0.0, c.layer_h if above else -c.layer_h
-    return 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, c.layer_h if above else -c.layer_h
+    lat = -bn_ * te + be_ * tn                            # the bias's part to my right
+    return c.kappa * (bn_ * tn + be_ * te), c.kappa * lat, PSI_BIAS * lat, 0.0
+
+
+@njit
+def advisory_row(c, i, pairs, inp, peers):
+    """The advisories latched against the peers, summed: ``(a_t, a_n, d_psi, d_alt)``
+    (:func:`bias_row`; the heading offset only against a peer whose barrier blocks the command
+    and clipped to +-PSI_BIAS, the altitude offset the largest)."""
+    tn, te = math.cos(inp.psi), math.sin(inp.psi)
+    v = math.hypot(inp.vel[0], inp.vel[1])
+    if v > 1.0:
+        tn, te = inp.vel[0] / v, inp.vel[1] / v
+    bt, bn, dpsi, dalt = 0.0, 0.0, 0.0, 0.0
+    for m in range(peers.shape[0]):
+        code = pairs[m].advisory if pairs[m].alert else CLEAR
+        if code == CLEAR:
+            continue
+        j = peer_agent(i, m)
+        dpn, dpe, _, _, d = relative(inp, peers[m])
+        t_, n_, p_, a_ = bias_row(c, code, dpn, dpe, max(d, 1e-6), tn, te, inp.pos[2] - peers[m].pos[2], i < j)
+        bt, bn = bt + t_, bn + n_
+        if pairs[m].blocked:                          # side by side or in trail, held by the barrier
+            dpsi += p_
+        if abs(a_) > abs(dalt):
+            dalt = a_
+    return bt, bn, min(max(dpsi, -PSI_BIAS), PSI_BIAS), dalt

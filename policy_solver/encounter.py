@@ -14,8 +14,9 @@ layer). The model:
   (else one of the other classes, uniformly), the peer's advisory (its action ``a_j``) arrives
   with probability ``p_link`` (else "none") — Sec. 5.6's 10 % loss by default.
 - **Rewards** ``R[a, s]``: a near mid-air collision (``nmac``) costs ``nmac``; every step in an
-  encounter costs ``step``, more when near (``near``) and when level (``level``: the symmetric
-  geometry in which a barrier alone blocks, nobody yielding: Grover et al.); an advisory costs ``maneuver`` (an
+  encounter costs ``step``, more when the barrier blocks the pair (``blocked``: side by side or
+  in trail, each pulled beyond the other, a barrier alone never resolves it: Grover et al.) and
+  when level (``level``: the symmetric geometry in which nobody yields); an advisory costs ``maneuver`` (an
   altitude change ``vertical`` more); advisories that are incompatible for the pair (both ahead,
   both behind: the symmetric choices that resolve nothing) cost
   ``incompatible`` (``layer`` is compatible with itself: the higher climbs, the lower descends).
@@ -32,13 +33,13 @@ import numpy as np
 
 from .model import DecPOMDP
 
-STATES = ("clear", "level-far", "ahead-far", "behind-far", "level-near", "ahead-near", "behind-near",
+STATES = ("clear", "level", "ahead", "behind", "level-blocked", "ahead-blocked", "behind-blocked",
           "vertical", "nmac")
 ACTIONS = ("clear", "ahead", "behind", "right", "layer")
 SYMBOLS = ("none",) + ACTIONS
 CLEAR, NMAC, VERTICAL = 0, 8, 7
 ENCOUNTER = (1, 2, 3, 4, 5, 6)
-NEAR = (4, 5, 6)
+BLOCKED = (4, 5, 6)
 LEVEL = (1, 4)
 INCOMPATIBLE = {("ahead", "ahead"), ("behind", "behind")}
 SHIPPED = "encounter.json"
@@ -50,7 +51,7 @@ class EncounterParams:
     nmac: float = -1000.0
     step: float = -1.0
     level: float = -2.0
-    near: float = -2.0
+    blocked: float = -2.0
     vertical_state: float = -0.5
     maneuver: float = -0.2
     vertical: float = -0.5
@@ -96,7 +97,7 @@ def encounter_model(counts, params: EncounterParams = EncounterParams()) -> DecP
             r = np.zeros(nS)
             r[NMAC] = params.nmac
             r[list(ENCOUNTER)] += params.step
-            r[list(NEAR)] += params.near
+            r[list(BLOCKED)] += params.blocked
             r[list(LEVEL)] += params.level
             r[VERTICAL] += params.vertical_state
             for ak in (ACTIONS[a0], ACTIONS[a1]):

@@ -177,20 +177,20 @@ def test_rules_of_the_air():
     # the swap in the leader's frame: agent 1 west moving east, agent 3 east moving west
     assert _code((0, -10), (0, 5), (0, 10), (0, -5)) == S.ROT_NEG
     dp = np.subtract((0, -10), (0, 10))
-    bt1, _, _ = S.bias_row(c, S.ROT_NEG, dp[0], dp[1], 20.0, 1.0, 0.0, 0.0, True)       # agent 1 heads North
-    bt3, _, _ = S.bias_row(c, S.ROT_NEG, -dp[0], -dp[1], 20.0, 1.0, 0.0, 0.0, False)    # agent 3 heads North
+    bt1, _, _, _ = S.bias_row(c, S.ROT_NEG, dp[0], dp[1], 20.0, 1.0, 0.0, 0.0, True)       # agent 1 heads North
+    bt3, _, _, _ = S.bias_row(c, S.ROT_NEG, -dp[0], -dp[1], 20.0, 1.0, 0.0, 0.0, False)    # agent 3 heads North
     assert bt1 < 0 < bt3
     # head-on, both heading at each other on one line: both turn right
     dp = np.subtract((0, 0), (40, 0))
-    _, bn_i, _ = S.bias_row(c, S.ROT_NEG, dp[0], dp[1], 40.0, 1.0, 0.0, 0.0, True)      # i heads North
-    _, bn_j, _ = S.bias_row(c, S.ROT_NEG, -dp[0], -dp[1], 40.0, -1.0, 0.0, 0.0, False)   # j heads South
+    _, bn_i, _, _ = S.bias_row(c, S.ROT_NEG, dp[0], dp[1], 40.0, 1.0, 0.0, 0.0, True)      # i heads North
+    _, bn_j, _, _ = S.bias_row(c, S.ROT_NEG, -dp[0], -dp[1], 40.0, -1.0, 0.0, 0.0, False)   # j heads South
     assert bn_i > 0 and bn_j > 0
     # already passing with positive L well beyond the tie: kept
     assert _code((0, -10), (10, 5), (0, 10), (0, -5)) == S.ROT_POS
     # layer: the higher climbs, the lower descends; a tie goes up for the lower index
-    assert S.bias_row(c, S.LAYER, 0.0, 5.0, 5.0, 1.0, 0.0, -2.0, False)[2] == SCN.safety.layer_h
-    assert S.bias_row(c, S.LAYER, 0.0, -5.0, 5.0, 1.0, 0.0, 2.0, True)[2] == -SCN.safety.layer_h
-    assert S.bias_row(c, S.LAYER, 0.0, 5.0, 5.0, 1.0, 0.0, 0.0, True)[2] == SCN.safety.layer_h
+    assert S.bias_row(c, S.LAYER, 0.0, 5.0, 5.0, 1.0, 0.0, -2.0, False)[3] == SCN.safety.layer_h
+    assert S.bias_row(c, S.LAYER, 0.0, -5.0, 5.0, 1.0, 0.0, 2.0, True)[3] == -SCN.safety.layer_h
+    assert S.bias_row(c, S.LAYER, 0.0, 5.0, 5.0, 1.0, 0.0, 0.0, True)[3] == SCN.safety.layer_h
 
 
 @given(st.lists(st.integers(0, 7), min_size=10, max_size=10))

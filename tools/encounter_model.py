@@ -4,14 +4,14 @@ policy file the safe guidance flies with ``safety.sense = "decpomdp"`` (docs/saf
     python3 -m tools.encounter_model --out policy_solver/data/encounter.json     # the shipped file
     python3 -m tools.encounter_model --samples 500 --json                        # a smaller check
 
-A pool of two-agent encounters (the pair about to cross between two places 12 m either side of
-the leader's track, at 36-50 m/s, headings within 30 deg of the track, along-track offsets up to
+Two pools of two-agent encounters (the pair about to exchange two places 12 m either side of
+the leader's track, or ahead and behind it in trail, at 36-50 m/s, headings within 30 deg of the track, along-track offsets up to
 12 m, one in twenty layered 8 m apart, every one at least D_s apart and resolvable by the
 barrier: h >= 0) is drawn once; every one of the 25 joint advisories is flown
 for one decision period (agent/encounter.py ``PERIOD``) from every start, barrier filter on,
 exact sensing; the classes at the start and at the end (``nmac`` if the pair came below r_p
 in between) give the transition counts of policy_solver/encounter.py. The model is solved with
-JESP (20 restarts) at horizon 2 and the policy written with the counts, so the agent rebuilds and
+JESP (20 restarts) at horizon 3 and the policy written with the counts, so the agent rebuilds and
 checks the same model when it loads it.
 """
 from __future__ import annotations
@@ -32,18 +32,22 @@ from agent.sense import alerting
 PLACE = 12.0     # m: the two places either side of the track
 
 
-def base_scenario():
-    """Two agents on places left and right of the track, exchanged at t = 0, the safe method
-    with the encounter policy, no layers (the pool carries its own vertical offsets)."""
+LAYOUTS = {"abeam": [float(np.pi), 0.0], "trail": [float(np.pi / 2), float(-np.pi / 2)]}
+
+
+def base_scenario(layout: str = "abeam"):
+    """Two agents on places either side of the leader (abeam: left and right of the track;
+    trail: ahead and behind), exchanged at t = 0, the safe method with the encounter policy, no
+    layers (the pool carries its own vertical offsets)."""
     return load_scenario("paper-collision").override({
-        "formation.thetas": [float(np.pi), 0.0], "formation.r_r": PLACE, "formation.swaps": [],
+        "formation.thetas": LAYOUTS[layout], "formation.r_r": PLACE, "formation.swaps": [],
         "formation.changes": [{"t": 0.0, "places": [2, 1]}], "duration": E.PERIOD,
         "guidance.method": "safe", "safety.sense": "decpomdp", "safety.layers": False,
         "fleet.positions": [[0.0, -PLACE, -100.0], [0.0, PLACE, -100.0]], "fleet.headings": [0.0, 0.0],
         "fleet.speeds": [42.0, 42.0]})
 
 
-def draw_pool(scn, n: int, rng) -> tuple:
+def draw_pool(scn, n: int, rng, layout: str = "abeam") -> tuple:
     """``n`` starts (FleetStarts arrays) whose pair is in an encounter class (or layered) and
     that the barrier can still resolve (h >= 0 for both: agent/barrier.py), and their classes."""
     from agent.barrier import barrier_values
@@ -54,6 +58,8 @@ def draw_pool(scn, n: int, rng) -> tuple:
     while len(cls) < n:
         a = rng.uniform(-12.0, 12.0, 2)
         lat = np.array([-rng.uniform(3.0, 20.0), rng.uniform(3.0, 20.0)])
+        if layout == "trail":                    # role 0 ahead of its place behind role 1 ...
+            a, lat = np.array([rng.uniform(3.0, 20.0), -rng.uniform(3.0, 20.0)]), rng.uniform(-6.0, 6.0, 2)
         layered = rng.random() < 0.05
         dz = rng.choice([-8.0, 8.0]) if layered else rng.uniform(-2.0, 2.0)
         h = np.deg2rad(rng.uniform(-30.0, 30.0, 2))
@@ -62,8 +68,8 @@ def draw_pool(scn, n: int, rng) -> tuple:
         vel = v[:, None] * np.stack([np.cos(h), np.sin(h)], axis=1)
         dp, dv = p[0, :2] - p[1, :2], vel[0] - vel[1]
         d3 = float(np.linalg.norm(p[0] - p[1]))
-        alert = bool(alerting(c, dp[0], dp[1], dv[0], dv[1]))
-        k = int(E.geometry_class(c, dp[0], dp[1], p[0, 2] - p[1, 2], d3, True, alert, 0.0))
+        alert = bool(alerting(c, dp[0], dp[1], dv[0], dv[1])) or layout == "trail"
+        k = int(E.geometry_class(c, dp[0], dp[1], p[0, 2] - p[1, 2], d3, True, alert, False, 0.0))
         if k in (E.CLEAR_S, E.NMAC) or float(np.linalg.norm(dp)) < cfg.safety.d_safe:
             continue
         v3 = np.column_stack([vel, np.zeros(2)])
@@ -87,10 +93,12 @@ def final_classes(scn, res) -> np.ndarray:
     c = GuidanceConfig.from_scenario(scn).record[0]
     pos = res.rec["pos"][:, -1].astype(float)                       # (R, 2, 3)
     alert = (res.safety[:, -1] & 2).astype(bool).any(axis=1)
+    blocked = (res.safety[:, -1] & 1).astype(bool).any(axis=1)          # the filter bound: the pair's barrier
     out = np.empty(pos.shape[0], np.int64)
     for r in range(pos.shape[0]):
         dp = pos[r, 0] - pos[r, 1]
-        out[r] = E.geometry_class(c, dp[0], dp[1], dp[2], float(np.linalg.norm(dp)), True, bool(alert[r]), 0.0)
+        out[r] = E.geometry_class(c, dp[0], dp[1], dp[2], float(np.linalg.norm(dp)), True, bool(alert[r]),
+                                  bool(blocked[r]), 0.0)
     out[res.d.min(axis=(1, 2)) < scn.formation.r_p] = E.NMAC
     return out
 
@@ -99,31 +107,35 @@ def estimate_counts(samples: int, seed: int, progress: bool = True, workers: int
     """Monte Carlo transition counts ``(25, 9, 9)`` (module docstring) and a summary."""
     from tools.sim.engine import FleetStarts, simulate
 
-    scn = base_scenario()
     rng = np.random.default_rng(seed)
-    pos, hdg, spd, cls = draw_pool(scn, samples, rng)
-    starts = FleetStarts(pos, hdg, spd)
     nA, nS = len(E.ACTIONS), len(E.STATES)
     counts = np.zeros((nA * nA, nS, nS), np.int64)
+    pools = []
+    for layout in LAYOUTS:
+        scn = base_scenario(layout)
+        pos, hdg, spd, cls = draw_pool(scn, samples // len(LAYOUTS), rng, layout)
+        pools.append((scn, FleetStarts(pos, hdg, spd), cls))
+    cls_all = np.concatenate([p[2] for p in pools])
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=nA * nA, desc="encounter model", unit="joint advisory", file=sys.stderr)
+        bar = tqdm(total=nA * nA * len(pools), desc="encounter model", unit="joint advisory", file=sys.stderr)
     t0 = time.perf_counter()
-    for a0 in range(nA):
-        for a1 in range(nA):
-            res = simulate(scn, runs=samples, starts=starts, record_dt=E.PERIOD, encounter=constant_policy(a0, a1),
-                           workers=workers)
-            end = final_classes(scn, res)
-            np.add.at(counts[a0 * nA + a1], (cls, end), 1)
-            if bar is not None:
-                bar.update(1)
+    for scn, starts, cls in pools:
+        for a0 in range(nA):
+            for a1 in range(nA):
+                res = simulate(scn, runs=cls.size, starts=starts, record_dt=E.PERIOD,
+                               encounter=constant_policy(a0, a1), workers=workers)
+                end = final_classes(scn, res)
+                np.add.at(counts[a0 * nA + a1], (cls, end), 1)
+                if bar is not None:
+                    bar.update(1)
     if bar is not None:
         bar.close()
-    summary = {"samples": int(samples), "seed": int(seed), "seconds": round(time.perf_counter() - t0, 2),
-               "start_classes": {E.STATES[k]: int((cls == k).sum()) for k in range(nS)},
+    summary = {"samples": int(cls_all.size), "seed": int(seed), "seconds": round(time.perf_counter() - t0, 2),
+               "start_classes": {E.STATES[k]: int((cls_all == k).sum()) for k in range(nS)},
                "nmac_rate": {f"{E.ACTION_NAMES[a // nA]}/{E.ACTION_NAMES[a % nA]}":
-                             round(float(counts[a, :, E.NMAC].sum() / samples), 4) for a in range(nA * nA)}}
+                             round(float(counts[a, :, E.NMAC].sum() / cls_all.size), 4) for a in range(nA * nA)}}
     return counts, summary
 
 
@@ -148,7 +160,7 @@ def main(argv=None) -> int:
     p = OneLineParser(prog="encounter-model", description=__doc__.splitlines()[0])
     p.add_argument("--samples", type=int, default=2000, help="Monte Carlo starts per joint advisory (default 2000)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--horizon", type=int, default=2)
+    p.add_argument("--horizon", type=int, default=3)
     p.add_argument("--restarts", type=int, default=20)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--out", default=None, help="write the policy file here")

@@ -203,7 +203,9 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     sensors = Sensors(np.repeat(sp, N), np.repeat(sh, N), sn.rate, nav_filter=sn.nav_filter,
                       filter_tau=sn.filter_tau, sigma_vel=sn.sigma_vel)
     nw = scn.network
-    net = PeerNetwork(R, N, fm.r_c, gdt, nw.loss, nw.delay, nw.stale_after, net_rng)
+    net = PeerNetwork(R, N, fm.r_c, gdt, nw.loss, nw.delay, nw.stale_after, net_rng,
+                      burst=(nw.burst_enter, nw.burst_exit, nw.burst_loss),
+                      partition=None if nw.partition is None else (nw.partition[0] - 1, *nw.partition[1:]))
     guid = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy)
 
     P = len(pairs(N))
@@ -273,7 +275,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
         if s_noisy:
             sens_rng.advance("normal", sensors.width, int(used[0]))
         if used[1]:
-            net_rng.advance("uniform", N - 1, int(used[1]))
+            net_rng.advance("uniform", net.per_row, int(used[1]))
         if k_next < 0:
             raise ValueError(f"method {scn.guidance.method!r} needs a policy, got None")
         if model < 0:                                # a plant without compiled kernels

@@ -45,9 +45,16 @@ class Link(NamedTuple):
     q_due: np.ndarray      # (lag,) step the slot is due (-1: empty)
     table: np.ndarray      # (B, M) agent.records.PEER: what each receiver holds
     r_c: float
-    loss: float
+    loss: float            # loss probability (in the good state of a Gilbert-Elliott channel)
     stale_after: float
     counts: np.ndarray     # (2,) int64: packets sent, delivered
+    burst_enter: float     # Gilbert-Elliott: good -> bad per step (0: independent loss)
+    burst_exit: float      # bad -> good per step
+    burst_loss: float      # loss probability in the bad state
+    bad: np.ndarray        # (B, M) bool: the channel of receiver b from its slot m is bad
+    part_agent: int        # partition: this agent (0-based) hears nobody and is heard by nobody ...
+    part_t0: float         # ... from part_t0 ...
+    part_t1: float         # ... to part_t1 (s); -1: no partition
 
 
 @njit
@@ -101,6 +108,9 @@ def send(k, t, link, inp, advisory, pos_true, u, u_cursor) -> int:
     B = inp.shape[0]
     rc2 = link.r_c * link.r_c
     loss = link.loss
+    bursts = link.burst_enter > 0.0
+    W = 2 if bursts else 1
+    cut = link.part_agent >= 0 and link.part_t0 <= t < link.part_t1
     for b in range(B):
         r, i = b // N, b % N
         pk, me = link.q[slot, b], inp[b]
@@ -109,18 +119,27 @@ def send(k, t, link, inp, advisory, pos_true, u, u_cursor) -> int:
             pk.vel[a] = me.vel[a]
         pk.advisory = advisory[b]
         for m in range(M):
-            j = r * N + link.peer_index[i, m]
+            jj = link.peer_index[i, m]
+            j = r * N + jj
             dn = pos_true[j, 0] - pos_true[b, 0]
             de = pos_true[j, 1] - pos_true[b, 1]
             dd = pos_true[j, 2] - pos_true[b, 2]
             ok = dn * dn + de * de + dd * dd <= rc2
-            if loss > 0 and u[r, u_cursor, i * M + m] < loss:
+            if cut and (i == link.part_agent or jj == link.part_agent):
+                ok = False
+            p = loss
+            if bursts:
+                x = u[r, u_cursor, (i * M + m) * W]
+                link.bad[b, m] = (x >= link.burst_exit) if link.bad[b, m] else (x < link.burst_enter)
+                if link.bad[b, m]:
+                    p = link.burst_loss
+            if (loss > 0 or bursts) and u[r, u_cursor, (i * M + m) * W + W - 1] < p:
                 ok = False
             link.q_heard[slot, b, m] = ok
     link.q_t[slot] = t
     link.q_due[slot] = k + link.lag
     link.counts[0] += B * M
-    return 1 if loss > 0 else 0
+    return 1 if (loss > 0 or bursts) else 0
 
 
 class PeerNetwork:
@@ -132,13 +151,20 @@ class PeerNetwork:
     """
 
     def __init__(self, runs: int, n: int, r_c: float, guidance_dt: float, loss: float = 0.0,
-                 delay: float = 0.0, stale_after: float = 0.2, rng: RunStreams | None = None):
+                 delay: float = 0.0, stale_after: float = 0.2, rng: RunStreams | None = None,
+                 burst=(0.0, 1.0, 1.0), partition=None):
         if not 0.0 <= loss <= 1.0:
             raise ValueError(f"network loss = {loss} must lie in [0, 1]")
+        be, bx, bl = (float(x) for x in burst)
+        if not (0.0 <= be <= 1.0 and 0.0 <= bx <= 1.0 and 0.0 <= bl <= 1.0) or (be > 0 and bx <= 0):
+            raise ValueError(f"network bursts = {burst}: probabilities in [0, 1], exit > 0 when enter > 0")
         if delay < 0 or stale_after <= 0:
             raise ValueError(f"network delay = {delay} must be >= 0 and stale_after = {stale_after} > 0")
-        if loss > 0 and rng is None:
+        if (loss > 0 or be > 0) and rng is None:
             raise ValueError("network loss > 0 needs a random stream")
+        self.width = 2 if be > 0 else 1                  # uniforms per link and step
+        pa, p0, p1 = (-1, -1.0, -1.0) if partition is None else (int(partition[0]), float(partition[1]),
+                                                                   float(partition[2]))
         self.R, self.n, self.r_c = runs, n, float(r_c)
         self.loss, self.stale_after, self.rng = float(loss), float(stale_after), rng
         self.lag = max(1, math.ceil(delay / guidance_dt - 1e-9))
@@ -149,7 +175,7 @@ class PeerNetwork:
         q_due = np.full(L, -1, np.int64)                 # step a slot's packets are due, -1 empty
         self.link = Link(L, peer_index(n).astype(np.int64).reshape(n, M), records(np.zeros((L, B), PACKET)),
                          np.zeros((L, B, M), bool), np.zeros(L), q_due, table, self.r_c, self.loss,
-                         self.stale_after, np.zeros(2, np.int64))
+                         self.stale_after, np.zeros(2, np.int64), be, bx, bl, np.zeros((B, M), bool), pa, p0, p1)
 
     @property
     def sent(self) -> int:
@@ -168,13 +194,23 @@ class PeerNetwork:
         view(float(t), self.link)
         return self.link.table["pos"], self.link.table["valid"]
 
+    @property
+    def random(self) -> bool:
+        """Whether the link draws: independent loss or Gilbert-Elliott bursts."""
+        return (self.loss > 0 or self.link.burst_enter > 0) and self.n >= 2
+
+    @property
+    def per_row(self) -> int:
+        """Uniforms per agent and step: ``width (N - 1)``."""
+        return self.width * (self.n - 1)
+
     def uniforms(self, calls: int) -> np.ndarray:
-        """The loss draws of the next ``calls`` steps, ``(R, >= calls, N (N - 1))`` (a zero
-        array without loss)."""
-        if self.loss > 0 and self.n >= 2:
+        """The loss draws of the next ``calls`` steps, ``(R, >= calls, N width (N - 1))`` (a
+        zero array without loss)."""
+        if self.random:
             if isinstance(self.rng, RunStreams):
-                return self.rng.window("uniform", self.n - 1, calls)
-            return draw_uniform(self.rng, self.R * self.n, self.n - 1).reshape(1, 1, -1)
+                return self.rng.window("uniform", self.per_row, calls)
+            return draw_uniform(self.rng, self.R * self.n, self.per_row).reshape(1, 1, -1)
         return np.zeros((self.R, 1, 1))
 
     def send(self, k: int, t: float, pos_hat: np.ndarray, pos_true: np.ndarray, vel_hat=None,
@@ -193,4 +229,4 @@ class PeerNetwork:
         used = send(int(k), float(t), self.link, inp, adv, np.ascontiguousarray(np.asarray(pos_true, float).reshape(-1, 3)),
                     u, 0)
         if used and isinstance(self.rng, RunStreams):
-            self.rng.advance("uniform", self.n - 1, used)
+            self.rng.advance("uniform", self.per_row, used)

@@ -1,0 +1,1 @@
+"""The safety campaign of the safe guidance (docs/safety.md): ``safety-campaign``."""

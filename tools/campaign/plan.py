@@ -1,0 +1,146 @@
+"""The safety campaign's flights (docs/safety.md, "Campaign"): what is flown, as data.
+
+A *case* is (N, kind, seed): a fleet of N agents on ``policy_solver.formation.default_thetas(N)``
+places (radius :func:`formation_radius`: neighbouring places at least 20 m apart, more than 2 D_s) and one
+random situation drawn from the seed:
+
+- ``mirror``: every agent exchanges places with its mirror image across the leader's track at
+  once (the paper's swap generalised: every pair crosses the axis together);
+- ``pairs``: one to N/2 random disjoint pairs exchange places;
+- ``perm``: a random permutation of all the places;
+- ``start``: no change; the fleet starts at random positions +-30 m about its places with
+  headings +-0.5 rad and speeds 35-50 m/s (the encounters of joining up), every pair at least
+  15 m apart and inside its barrier's safe set (:func:`safe_start`).
+
+A *flight* is a case under a condition: link (``ideal``, ``guideline`` 10 % loss / 5 ms,
+``bursts``: a Gilbert-Elliott channel of ~9 % mean loss in bursts of ~5 packets) and sense
+(``rules``, ``decpomdp``); the three noise levels sigma_pos = 0 / 0.5 / 2 m (navigation filter
+on) are the runs of one ``simulate`` call. The change comes at :data:`T_CHANGE` (the fleet starts
+on its places; ``start`` has none) and the flight lasts 60 s beyond it plus :data:`T_TAIL`.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+KINDS = ("mirror", "pairs", "perm", "start")
+LINKS = {"ideal": {}, "guideline": {"network.loss": 0.10, "network.delay": 0.005},
+         "bursts": {"network.burst_enter": 0.02, "network.burst_exit": 0.2, "network.burst_loss": 1.0}}
+SENSES = ("rules", "decpomdp")
+SIGMAS = (0.0, 0.5, 2.0)
+T_CHANGE = 10.0
+T_TAIL = 10.0
+REFORM_WITHIN = 60.0
+SPACING = 20.0        # m: the closest two neighbouring places may be (> 2 D_s: formation flight raises no alert)
+
+PROFILES = {
+    "full": {"n": tuple(range(3, 11)), "seeds": 6, "kinds": KINDS, "links": tuple(LINKS), "senses": SENSES},
+    "quick": {"n": (3, 6, 10), "seeds": 1, "kinds": KINDS, "links": ("ideal", "bursts"), "senses": SENSES},
+    "tiny": {"n": (3, 5), "seeds": 1, "kinds": ("mirror", "perm"), "links": ("ideal",), "senses": ("rules",)},
+}
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One simulate call: a case under a condition (its runs are the noise levels)."""
+    n: int
+    kind: str
+    seed: int
+    link: str
+    sense: str
+
+    @property
+    def key(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def flights(profile: str) -> list[Flight]:
+    """Every flight of a profile, in a fixed order."""
+    p = PROFILES[profile]
+    return [Flight(n, k, s, link, sense) for n in p["n"] for k in p["kinds"] for s in range(p["seeds"])
+            for link in p["links"] for sense in p["senses"]]
+
+
+def formation_radius(n: int) -> float:
+    """r_r of an N-agent formation: 15 m (the paper's) or more, so that neighbouring places on
+    the circle are at least :data:`SPACING` apart."""
+    return max(15.0, SPACING / (2.0 * math.sin(math.pi / n)))
+
+
+def mirror_index(n: int) -> np.ndarray:
+    """Place k's mirror image across the track (places pi/2 + 2 pi k / N, the first in front)."""
+    return np.array([(n - k) % n for k in range(n)])
+
+
+def safe_start(pos, hdg, spd, d_min: float = 15.0) -> bool:
+    """Every pair at least ``d_min`` apart and inside its barrier's safe set (h >= 0 both ways,
+    agent/barrier.py with paper-collision's safety model): what the filter can promise to keep."""
+    from agent.barrier import barrier_values
+    from agent.guidance import GuidanceConfig
+    from agent.scenario import load_scenario
+
+    cfg = GuidanceConfig.from_scenario(load_scenario("paper-collision"))
+    vel = np.column_stack([spd * np.cos(hdg), spd * np.sin(hdg), np.zeros(len(spd))])
+    i, j = np.triu_indices(len(spd), 1)
+    if np.min(np.linalg.norm(pos[i] - pos[j], axis=1)) < d_min:
+        return False
+    h = barrier_values(cfg, np.concatenate([pos[i], pos[j]]), np.concatenate([vel[i], vel[j]]),
+                       np.concatenate([pos[j], pos[i]]), np.concatenate([vel[j], vel[i]]))[:, 3]
+    return bool(np.all(h >= 0))
+
+
+def situation(n: int, kind: str, seed: int) -> dict:
+    """The scenario overrides of a case (module docstring): places, the change, the start."""
+    from policy_solver.formation import default_thetas
+
+    rng = np.random.default_rng([n, KINDS.index(kind), seed])
+    th = np.array(default_thetas(n)) if n != 3 else np.pi / 2 + 2 * np.pi * np.arange(3) / 3
+    r = formation_radius(n)
+    over = {"formation.thetas": [float(x) for x in th], "formation.r_r": r, "formation.swaps": [],
+            "formation.changes": [], "formation.r_c": max(150.0, 4.0 * r)}
+    new = np.arange(n)
+    if kind == "mirror":
+        new = mirror_index(n)
+    elif kind == "pairs":
+        k = int(rng.integers(1, n // 2 + 1))
+        order = rng.permutation(n)
+        for a, b in zip(order[0:2 * k:2], order[1:2 * k:2]):
+            new[a], new[b] = b, a
+    elif kind == "perm":
+        new = rng.permutation(n)
+        while n > 1 and np.all(new == np.arange(n)):
+            new = rng.permutation(n)
+    if kind != "start":
+        over["formation.changes"] = [{"t": T_CHANGE, "places": [int(x) + 1 for x in new]}]
+    # on the places at t = 0 (North, 42 m/s), or perturbed about them
+    f = r * np.stack([np.sin(th), np.cos(th)], axis=1)               # (north, east) when pointing North
+    pos = np.column_stack([f, np.full(n, -100.0)])
+    hdg, spd = np.zeros(n), np.full(n, 42.0)
+    if kind == "start":
+        base = pos.copy()
+        while True:                              # a start every pair of which the barrier can hold
+            pos = base.copy()
+            pos[:, :2] += rng.uniform(-30.0, 30.0, (n, 2))
+            hdg = rng.uniform(-0.5, 0.5, n)
+            spd = rng.uniform(35.0, 50.0, n)
+            if safe_start(pos, hdg, spd):
+                break
+    over.update({"fleet.positions": pos.tolist(), "fleet.headings": hdg.tolist(), "fleet.speeds": spd.tolist(),
+                 "duration": T_CHANGE + REFORM_WITHIN + T_TAIL})
+    return over
+
+
+def scenario(fl: Flight):
+    """The Scenario of a flight: paper-collision's airframe, sensors (navigation filter on) and
+    safety layer, the case's situation, the condition's link and sense."""
+    from agent.scenario import load_scenario
+
+    over = situation(fl.n, fl.kind, fl.seed)
+    over.update(LINKS[fl.link])
+    over.update({"guidance.method": "safe", "safety.sense": fl.sense, "sensors.nav_filter": "complementary",
+                 "name": f"campaign-n{fl.n}-{fl.kind}-{fl.seed}"})
+    return load_scenario("paper-collision").override(over)
