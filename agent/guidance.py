@@ -129,19 +129,21 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def load_policy(scn):
+def load_policy(scn, say=None):
     """The scenario's compiled policy (``guidance.policy``: "default" = the shipped solved
-    policy for (N, horizon), else a policy file path), checked against the paper's model with
-    the scenario's formation places; None for the methods that fly no policy."""
+    policy for (N, horizon) when the scenario is its model, else solved for the scenario's own
+    places on first use and cached, ``say`` told when it solves; or a policy file path),
+    checked against the paper's model with the scenario's formation places; None for the
+    methods that fly no policy."""
     if scn.guidance.method in ("pid", "heuristic", "safe"):
         return None
-    from policy_solver.defaults import load_default_policy
+    from policy_solver.defaults import load_or_solve
     from policy_solver.formation import paper_model
     from policy_solver.policy_file import load_policy as load_file
 
     model = paper_model(scn.n_agents, thetas=tuple(float(t) for t in scn.formation.thetas))
     if scn.guidance.policy == "default":
-        policy, _ = load_default_policy(scn.n_agents, scn.guidance.horizon, model=model)
+        policy, _ = load_or_solve(model, scn.guidance.horizon, say=say)
     else:
         policy, _ = load_file(scn.guidance.policy, model)
     return compile_policy(policy)

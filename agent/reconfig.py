@@ -143,6 +143,12 @@ def plan_rows(scn, t, psi_r) -> PlanRows:
 
 
 SETTLED, CLIMBING, TRANSIT = 0, 1, 2   #: plan phases (STATE.plan_phase)
+PLACE_SPACING = 20.0   #: m: neighbouring places the safe guidance wants (> 2 D_s: formation flight raises no alert)
+
+
+def formation_radius(n: int, spacing: float = PLACE_SPACING, r_min: float = 15.0) -> float:
+    """The radius of N places evenly on a circle at least ``spacing`` apart (and ``r_min``)."""
+    return max(r_min, spacing / (2.0 * math.sin(math.pi / n))) if n > 1 else r_min
 
 
 @njit

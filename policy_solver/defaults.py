@@ -7,6 +7,7 @@ listed in :data:`SHIPPED`).
 """
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -35,6 +36,45 @@ def load_default_policy(n_agents: int = 3, horizon: int = 3, model=None):
     if model is None:
         model = paper_model(n_agents)
     return load_policy(default_policy_path(n_agents, horizon), model)
+
+
+def cache_dir() -> Path:
+    """Where policies solved on first use are kept: ``$HF_POLICY_CACHE`` or
+    ``~/.cache/hybrid-formation/policies``."""
+    base = os.environ.get("HF_POLICY_CACHE")
+    if base:
+        return Path(base)
+    return Path(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")) / "hybrid-formation" / "policies"
+
+
+def load_or_solve(model, horizon: int, say=None):
+    """``(JointPolicy, meta)`` for the paper's model of a scenario: the shipped file when it is
+    this model (N = 3 on the paper's places), else the cached solution of this very model
+    (keyed by its fingerprint), else solved now with :data:`DEFAULT_SETTINGS` and cached
+    (``say`` is told first: a solve at N >= 5 takes seconds to minutes)."""
+    from .policy_file import PolicyFileError, load_policy, save_policy
+
+    n = int(model.n_agents)
+    try:
+        return load_default_policy(n, horizon, model=model)
+    except (FileNotFoundError, PolicyFileError):
+        pass
+    path = cache_dir() / f"paper_N{n}_h{int(horizon)}_{model.fingerprint()[:16]}.json"
+    if path.is_file():
+        try:
+            return load_policy(path, model)
+        except PolicyFileError:
+            pass                                  # a damaged cache entry: solve again
+    if say is not None:
+        say(f"solving the paper's Dec-POMDP for N = {n}, h = {horizon} on this scenario's places (first use; "
+            f"JESP, {DEFAULT_SETTINGS['restarts']} restarts; cached in {path})")
+    from .jesp import solve_jesp
+
+    s = DEFAULT_SETTINGS
+    result = solve_jesp(model, int(horizon), best_response=s["best_response"], restarts=s["restarts"], seed=s["seed"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_policy(path, result, model, {k: v for k, v in s.items() if k != "solver"})
+    return load_policy(path, model)
 
 
 def solve_default(n_agents: int = 3, horizon: int = 3):

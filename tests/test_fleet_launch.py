@@ -25,7 +25,6 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
     (["--scenario", "nope"], "--scenario 'nope'"),
     (["--method", "magic"], "--method"),
     (["--n", "11"], "--n 11"),                   # the safe guidance coordinates at most 10
-    (["--n", "5", "--method", "hybrid"], "--n 5"),   # hybrid needs a policy for 5 agents
 ])
 def test_bad_options_one_line_exit_2(argv, needle, capsys, tmp_path):
     with pytest.raises(SystemExit) as ei:

@@ -25,6 +25,8 @@ import numpy as np
 
 from agent.cli import (METHODS, OneLineParser, add_impairment_options, impairment_from_args, key_from_args,
                        scenario_from_args)
+from agent.guidance import load_policy
+from agent.reconfig import PLACE_SPACING
 from agent.sense import MAX_AGENTS
 from tools.launch import procs, runfolder
 
@@ -319,9 +321,6 @@ def main(argv: list[str] | None = None) -> int:
     if method == "safe" and a.n > MAX_AGENTS:
         p.error(f"--n {a.n}: the safe guidance coordinates at most {MAX_AGENTS} agents (its advisory word); "
                 f"give --method hybrid/pid for more")
-    if a.n != scn.n_agents and method in ("hybrid", "decpomdp") and a.policy in (None, "default"):
-        p.error(f"--n {a.n}: scenario {scn.name!r} is for {scn.n_agents} agents and method {method!r} "
-                f"needs a policy for {a.n}; give --policy FILE or --method pid/heuristic")
     try:
         out.mkdir(parents=True, exist_ok=True)
         (out / "agents").mkdir(exist_ok=True)
@@ -331,10 +330,18 @@ def main(argv: list[str] | None = None) -> int:
     if a.n != scn.n_agents:
         from agent.scenario import load_scenario
         from tools.launch.scaled import scaled_scenario
-        scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml"))
+        # the safe guidance wants places more than 2 D_s apart (docs/safety.md): a wider circle
+        spacing = PLACE_SPACING if method == "safe" else None
+        scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml", spacing=spacing))
         scn = load_scenario(scn_arg)
     from tools.warmup import warm_up
     warm_up(verbose=not a.json)        # compiled once here, loaded from the cache by the children
+    if method in ("hybrid", "decpomdp") and a.policy in (None, "default"):
+        try:                           # solved (and cached) once here when no shipped file fits
+            load_policy(scn.override({"guidance.method": method}),
+                        say=lambda m: print(f"fleet-launch: {m}", file=sys.stderr, flush=True))
+        except (OSError, ValueError) as e:
+            p.error(f"--n {a.n}: no policy for method {method!r}: {e}")
     launch = Launch(a, scn, scn_arg, out)
     code = 0
     try:

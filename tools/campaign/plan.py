@@ -35,7 +35,7 @@ SIGMAS = (0.0, 0.5, 2.0)
 T_CHANGE = 10.0
 T_TAIL = 10.0
 REFORM_WITHIN = 60.0
-SPACING = 20.0        # m: the closest two neighbouring places may be (> 2 D_s: formation flight raises no alert)
+SPACING = 20.0        # m: the closest two neighbouring places may be (agent.reconfig.PLACE_SPACING)
 
 PROFILES = {
     "full": {"n": tuple(range(3, 11)), "seeds": 6, "kinds": KINDS, "links": tuple(LINKS), "senses": SENSES},
@@ -67,8 +67,9 @@ def flights(profile: str) -> list[Flight]:
 
 def formation_radius(n: int) -> float:
     """r_r of an N-agent formation: 15 m (the paper's) or more, so that neighbouring places on
-    the circle are at least :data:`SPACING` apart."""
-    return max(15.0, SPACING / (2.0 * math.sin(math.pi / n)))
+    the circle are at least :data:`SPACING` apart (agent/reconfig.py)."""
+    from agent.reconfig import formation_radius as radius
+    return radius(n, SPACING, 15.0)
 
 
 def mirror_index(n: int) -> np.ndarray:

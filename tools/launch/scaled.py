@@ -2,9 +2,9 @@
 
 The places are ``policy_solver.formation.default_thetas(N)`` (the roles' documented
 generalisation), the extra aircraft start where the world puts them
-(``simplant.world.fleet_initial``), swaps naming agents beyond N are dropped. Nothing else
-changes. Only the shipped N = 3 policies exist: for other N the method must not need a policy
-unless one is given.
+(``simplant.world.fleet_initial``), swaps naming agents beyond N are dropped. For the safe
+method the circle widens so that neighbouring places stay more than 2 D_s apart; nothing else
+changes. The paper's methods solve their policy for N != 3 on first use (agent/guidance.py).
 """
 from __future__ import annotations
 
@@ -45,8 +45,10 @@ def dumps_toml(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def scaled_scenario(scn, n: int, out_path: Path) -> Path:
-    """Write ``scn`` re-made for ``n`` agents to ``out_path`` and return the path."""
+def scaled_scenario(scn, n: int, out_path: Path, spacing: float | None = None) -> Path:
+    """Write ``scn`` re-made for ``n`` agents to ``out_path`` and return the path; with
+    ``spacing`` the formation radius grows so that neighbouring places are at least that far
+    apart (``agent.reconfig.formation_radius``)."""
     from policy_solver.formation import default_thetas
     from simplant.world import fleet_initial
 
@@ -54,6 +56,9 @@ def scaled_scenario(scn, n: int, out_path: Path) -> Path:
     pos, psi, v = fleet_initial(scn, n)
     fm = raw.setdefault("formation", {})
     fm["thetas"] = [float(x) for x in default_thetas(n)]
+    if spacing is not None:
+        from agent.reconfig import formation_radius
+        fm["r_r"] = max(float(fm["r_r"]), formation_radius(n, spacing, float(fm["r_r"])))
     fm["swaps"] = [s for s in fm.get("swaps", []) if max(s["agents"]) <= n]
     fl = raw.setdefault("fleet", {})
     fl["positions"] = [[float(x) for x in p] for p in pos]

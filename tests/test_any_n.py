@@ -1,0 +1,49 @@
+"""Any fleet size from a scenario (issue: the default flies N = 2..10 without a hand-made policy;
+the paper's methods solve theirs for a scenario's own places on first use)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agent.guidance import load_policy
+from agent.scenario import ScenarioError, load_scenario
+from tools.campaign.plan import Flight, scenario
+from tools.launch.scaled import scaled_scenario
+from tools.sim.engine import simulate
+
+
+def test_hybrid_policy_for_other_places_is_solved_once_and_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("HF_POLICY_CACHE", str(tmp_path / "cache"))
+    scn = load_scenario(scaled_scenario(load_scenario("paper-tracking"), 4, tmp_path / "s.toml")).override(
+        {"guidance.method": "hybrid", "guidance.horizon": 2, "duration": 5.0})
+    said = []
+    table = load_policy(scn, say=said.append)
+    assert table.n_agents == 4 and table.horizon == 2 and len(said) == 1 and "N = 4, h = 2" in said[0]
+    (cached,) = (tmp_path / "cache").glob("paper_N4_h2_*.json")
+    again = load_policy(scn, say=said.append)
+    assert len(said) == 1 and np.array_equal(again.flat, table.flat)      # from the cache, not solved again
+    assert simulate(scn, record_dt=1.0).metrics()["mdba"][0] > 0
+    # the shipped N = 3 file is used as it is for the paper's own places: nothing is said
+    assert load_policy(load_scenario("paper-collision").override({"guidance.method": "hybrid"}),
+                       say=said.append).n_agents == 3 and len(said) == 1
+
+
+@pytest.mark.parametrize("n", [2, 6, 10])
+def test_safe_default_flies_any_fleet_size_without_a_policy(n):
+    """The campaign's mirror swap of N agents: no policy needed, no pair below r_p, re-formed."""
+    scn = scenario(Flight(n, "mirror", 0, "ideal", "rules"))
+    assert load_policy(scn) is None
+    m = simulate(scn, record_dt=1.0).metrics()
+    assert m["mdba"][0] >= scn.formation.r_p and m["reform_time"][0] <= 60.0, (m["mdba"], m["reform_time"])
+
+
+def test_safe_refuses_more_agents_than_its_advisory_word_carries(tmp_path):
+    with pytest.raises(ScenarioError, match="at most 10"):
+        load_scenario(scaled_scenario(load_scenario("paper-tracking"), 11, tmp_path / "s.toml"))
+
+
+def test_scaled_scenario_widens_the_circle_for_the_safe_method(tmp_path):
+    scn = load_scenario(scaled_scenario(load_scenario("paper-tracking"), 10, tmp_path / "s.toml", spacing=20.0))
+    th = np.sort(scn.formation.thetas)
+    chord = 2 * scn.formation.r_r * np.sin(np.diff(th).min() / 2)
+    assert chord >= 20.0 - 1e-9
