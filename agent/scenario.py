@@ -214,7 +214,7 @@ class MetricsSpec:
 class SafetySpec:
     """The safe guidance (docs/safety.md): barrier filter, coordinated sense, planned layers."""
     filter_all_methods: bool = False
-    sense: str = "rules"
+    sense: str = "decpomdp"
     layers: bool = True
     d_safe: float = 7.5
     v_sep: float = 6.0

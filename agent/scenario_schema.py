@@ -196,7 +196,7 @@ NETWORK = {"loss": (unit_interval, 0.0), "delay": (nonneg, 0.0), "stale_after": 
 METRICS = {"sse_window": (positive, 50.0), "settle_band": (positive, 2.0)}
 #: the safe guidance (docs/safety.md); defaults are the YF-22's (simplant/yf22.py), checked
 #: against the plant by tests/test_safety_filter.py
-SAFETY = {"filter_all_methods": (boolean, False), "sense": (choice("none", "rules", "decpomdp"), "rules"),
+SAFETY = {"filter_all_methods": (boolean, False), "sense": (choice("none", "rules", "decpomdp"), "decpomdp"),
           "layers": (boolean, True), "d_safe": (positive, 7.5), "v_sep": (positive, 6.0),
           "a_acc": (positive, 3.0), "a_dec": (positive, 1.5), "a_lat": (positive, 3.0),
           "bank_max": (positive, 0.7853981633974483), "tau_v": (positive, 2.0), "gamma": (positive, 2.0),

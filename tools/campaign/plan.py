@@ -38,7 +38,7 @@ REFORM_WITHIN = 60.0
 SPACING = 20.0        # m: the closest two neighbouring places may be (agent.reconfig.PLACE_SPACING)
 
 PROFILES = {
-    "full": {"n": tuple(range(3, 11)), "seeds": 6, "kinds": KINDS, "links": tuple(LINKS), "senses": SENSES},
+    "full": {"n": tuple(range(3, 11)), "seeds": 7, "kinds": KINDS, "links": tuple(LINKS), "senses": SENSES},
     "quick": {"n": (3, 6, 10), "seeds": 1, "kinds": KINDS, "links": ("ideal", "bursts"), "senses": SENSES},
     "tiny": {"n": (3, 5), "seeds": 1, "kinds": ("mirror", "perm"), "links": ("ideal",), "senses": ("rules",)},
 }
