@@ -1,0 +1,55 @@
+"""``safety-campaign`` as a user runs it (docs/safety.md, "Campaign"): the tiny profile, its
+outputs, resuming, bad options, and the plan's situations."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tools.campaign import plan as P
+from tools.campaign.cli import main
+
+
+def test_tiny_campaign_writes_its_report_and_resumes(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert main(["--profile", "tiny", "--out", str(out), "--jobs", "1", "--json", "--no-progress"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["flights"] == len(P.flights("tiny")) * len(P.SIGMAS) == 12
+    v = res["verdicts"]
+    assert v["below_rs"]["k"] == 0 and v["below_rp"]["k"] == 0 and v["reformed"]["rate"] == 1.0
+    assert (out / "REPORT.md").read_text().startswith("# Safety campaign")
+    png = (out / "figures" / "campaign.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
+    rows = (out / "flights.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 12
+    # again: nothing flown, the same rows
+    assert main(["--profile", "tiny", "--out", str(out), "--jobs", "1", "--json", "--no-progress"]) == 0
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert again["meta"]["flown"] == 0 and again["flights"] == 12
+    assert (out / "flights.csv").read_text().strip().splitlines() == rows
+
+
+def test_bad_options_one_line_exit_2(tmp_path):
+    for argv, needle in ((["--profile", "huge"], "--profile"), (["--jobs", "0"], "--jobs 0")):
+        r = subprocess.run([sys.executable, "-m", "tools.campaign.cli", *argv, "--out", str(tmp_path / "x")],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and needle in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("n", [3, 5, 8, 10])
+def test_situations(n):
+    mirror = P.situation(n, "mirror", 0)["formation.changes"][0]["places"]
+    assert sorted(mirror) == list(range(1, n + 1)) and mirror != list(range(1, n + 1))
+    assert all(mirror[mirror[i] - 1] == i + 1 for i in range(n))            # an involution: pairs exchange
+    perm = P.situation(n, "perm", 3)["formation.changes"][0]["places"]
+    assert sorted(perm) == list(range(1, n + 1)) and perm != list(range(1, n + 1))
+    st = P.situation(n, "start", 1)
+    assert st["formation.changes"] == []
+    pos = np.array(st["fleet.positions"])
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)[np.triu_indices(n, 1)]
+    assert d.min() >= 15.0
+    th = np.sort(np.array(P.situation(n, "pairs", 0)["formation.thetas"]))
+    assert 2 * P.formation_radius(n) * np.sin(np.diff(th).min() / 2) >= P.SPACING - 1e-9
