@@ -186,7 +186,7 @@ def vertical_guard(c, inp, peers, alt_cmd):
             continue                                     # far apart vertically, or not closing
         dn, de = inp.pos[0] - p.pos[0], inp.pos[1] - p.pos[1]
         vn, ve = inp.vel[0] - p.vel[0], inp.vel[1] - p.vel[1]
-        near = math.hypot(dn, de) < c.d_safe + Z_GUARD or math.hypot(dn + 2.0 * vn, de + 2.0 * ve) < c.d_safe
-        if near:
+        fn, fe = dn + 2.0 * vn, de + 2.0 * ve
+        if dn * dn + de * de < (c.d_safe + Z_GUARD) ** 2 or fn * fn + fe * fe < c.d_safe * c.d_safe:
             return z
     return alt_cmd

@@ -26,7 +26,7 @@ from .pid import PIDGains, anti_windup_code, clip, pid_channel
 from .policy_executor import compile_policy, executor_row, policy_record
 from .reconfig import plan_row
 from .records import CONFIG, INPUT, OUTPUT, PAIR, STATE, Policy, empty, records
-from .sense import CLEAR, advisory_row, encounter_row, peer_agent, relative, rule_code, word_set
+from .sense import CLEAR, advisory_row, encounter_row, peer_agent, relative_vec, rule_code, word_set
 from .tracking import lookahead_row
 from .scenario import SafetySpec, TrackingSpec
 
@@ -218,7 +218,7 @@ def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, bt, bn):
         for m in range(peers.shape[0]):
             j = peer_agent(i, m)
             if c.sense == 1:
-                dpn, dpe, dvn, dve, _ = relative(inp, peers[m])
+                dpn, dpe, dvn, dve = relative_vec(inp, peers[m])
                 code = encounter_row(c, inp, peers[m], pairs[m], i, j, dt, rule_code(c, dpn, dpe, dvn, dve))
             else:
                 code = policy_row(c, enc, inp, peers[m], pairs[m], i, j, dt)

@@ -69,12 +69,18 @@ def word_set(word, j, code):
 
 
 @njit
-def relative(inp, peer):
-    """Horizontal ``(dp_N, dp_E, dv_N, dv_E, d)`` of agent i against a peer dead-reckoned to now."""
+def relative_vec(inp, peer):
+    """Horizontal ``(dp_N, dp_E, dv_N, dv_E)`` of agent i against a peer dead-reckoned to now."""
     age = max(inp.t - peer.stamp, 0.0)
     dpn = inp.pos[0] - peer.pos[0] - peer.vel[0] * age
     dpe = inp.pos[1] - peer.pos[1] - peer.vel[1] * age
-    dvn, dve = inp.vel[0] - peer.vel[0], inp.vel[1] - peer.vel[1]
+    return dpn, dpe, inp.vel[0] - peer.vel[0], inp.vel[1] - peer.vel[1]
+
+
+@njit
+def relative(inp, peer):
+    """:func:`relative_vec` and the horizontal distance ``d``."""
+    dpn, dpe, dvn, dve = relative_vec(inp, peer)
     return dpn, dpe, dvn, dve, math.hypot(dpn, dpe)
 
 
@@ -83,11 +89,11 @@ def alerting(c, dpn, dpe, dvn, dve):
     """Closing with a predicted miss below ``alert_miss`` within ``alert_time``."""
     w2 = dvn * dvn + dve * dve
     closing = dpn * dvn + dpe * dve
-    if w2 < V_MIN_CLOSE * V_MIN_CLOSE or closing >= 0.0:
+    if w2 < V_MIN_CLOSE * V_MIN_CLOSE or closing >= 0.0 or -closing > c.alert_time * w2:
         return False
     t_cpa = -closing / w2
-    miss = math.hypot(dpn + dvn * t_cpa, dpe + dve * t_cpa)
-    return t_cpa <= c.alert_time and miss < c.alert_miss
+    mn, me = dpn + dvn * t_cpa, dpe + dve * t_cpa
+    return mn * mn + me * me < c.alert_miss * c.alert_miss
 
 
 @njit
@@ -109,8 +115,9 @@ def latch_row(c, inp, peer, pair, dt):
     too old, or when the pair is vertically separated."""
     age = inp.t - peer.stamp
     usable = age <= c.max_age and abs(peer.pos[2] - inp.pos[2]) < c.v_sep
-    dpn, dpe, dvn, dve, d = relative(inp, peer)
-    blocked = pair.blocked and d < c.clear_range
+    dpn, dpe, dvn, dve = relative_vec(inp, peer)
+    d2 = dpn * dpn + dpe * dpe
+    blocked = pair.blocked and d2 < c.clear_range * c.clear_range
     if not pair.alert:
         if usable and (alerting(c, dpn, dpe, dvn, dve) or blocked):
             pair.alert = True
@@ -119,7 +126,8 @@ def latch_row(c, inp, peer, pair, dt):
         return 0
     pair.t_alert += dt
     opening = dpn * dvn + dpe * dve >= 0.0
-    if not usable or (not blocked and opening and (d > c.clear_range or dvn * dvn + dve * dve < V_MIN_CLOSE ** 2)):
+    if not usable or (not blocked and opening and (d2 > c.clear_range * c.clear_range
+                                                   or dvn * dvn + dve * dve < V_MIN_CLOSE ** 2)):
         pair.alert = False
         pair.advisory = CLEAR
         return 0
