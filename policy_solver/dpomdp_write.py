@@ -1,11 +1,11 @@
-"""Writer of the MADP Toolbox ``.dpomdp`` text format (the reader is :mod:`policy_solver.dpomdp_io`)."""
+"""Writer of the MADP Toolbox ``.dpomdp`` text format (public API and reader: :mod:`policy_solver.dpomdp_io`)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-from .dpomdp_io import DpomdpError, _is_int
+from .dpomdp_lex import DpomdpError, _is_int
 from .model import DecPOMDP, mixed_radix_decode
 
 
