@@ -55,6 +55,18 @@ class Parser(Header):
         v = self.floats(toks, what, prob)
         return v[0] if n == 1 else v
 
+    def stray_line(self, key, toks, n, special, cont):
+        """A continuation line that starts after the record already has its values is a stray line:
+        name it (its own line number), not the record before it."""
+        if not cont:
+            return
+        done = len(toks) - sum(len(text.split()) for _, text in cont)      # tokens on the key line
+        for ln, text in cont:
+            if done == n or (done == 1 and toks[0] in special):
+                raise self.err(f"stray line {text.strip()[:40]!r}: the {key} record of line {self.ln} "
+                               f"is already complete", ln)
+            done += len(text.split())
+
     def body(self, key, rest, cont):
         """One T/O/R record: index fields, then the value(s) for the remaining axes."""
         fields = rest.split(":")
@@ -72,6 +84,7 @@ class Parser(Header):
         pos = tuple(self.state(f) if k == "state" else self.joint(f, k) for k, f in zip(kinds, idx))
         tail = self.tails[key][len(idx)]
         special = _SPECIAL.get(key, ()) if len(idx) == 1 else ()
+        self.stray_line(key, toks, _prod(tail), special, cont)
         v = self.values(toks, _prod(tail), key, key != "R", special)
         if isinstance(v, str):
             v = np.eye(self.S) if v == "identity" else np.full(tail, 1.0 / tail[-1])

@@ -265,3 +265,17 @@ def test_mutated_dectiger_raises_only_dpomdp_error(data):
         assert "cannot read this line" not in str(e), str(e)     # not the defensive catch-all
     else:
         assert isinstance(m, DecPOMDP) and np.allclose(m.T.sum(axis=2), 1)
+
+
+@pytest.mark.parametrize("prefix, skip", [("T: 0 1 : 0 :", 1), ("R: 0 0", 0), ("T: 0 0 :", 1)])
+def test_stray_line_is_named_not_the_record_before_it(prefix, skip):
+    """A line that follows a complete T/O/R record is reported on its own line number (it used to
+    be blamed on the record before it as "expected n values, got n+1")."""
+    ln = _line_of(DECTIGER_TEXT, prefix) + skip          # the last line of a complete record
+    lines = DECTIGER_TEXT.splitlines()
+    lines.insert(ln, "listen hello")
+    with pytest.raises(DpomdpError) as e:
+        parse_dpomdp("\n".join(lines) + "\n", name="x")
+    msg = str(e.value)
+    assert msg.startswith(f"x:{ln + 1}: "), msg
+    assert "'listen hello'" in msg and "expected" not in msg.split(":", 2)[2].split("(")[0], msg
