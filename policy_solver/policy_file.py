@@ -189,6 +189,6 @@ def load_policy(path, model=None) -> tuple[JointPolicy, dict]:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as e:
-        raise PolicyFileError(f"{path}: not valid JSON ({e.msg} at line {e.lineno} column {e.colno}); "
+        raise PolicyFileError(f"{path}: not valid JSON ({e.msg}: line {e.lineno} column {e.colno}); "
                               f"truncated or not a policy file?") from None
     return policy_from_json(doc, model, source=str(path))

@@ -105,6 +105,7 @@ def test_truncated_or_garbage(tmp_path, text):
     with pytest.raises(PolicyFileError) as e:
         load_policy(p)
     assert "\n" not in str(e.value) and str(p) in str(e.value)
+    assert "at at" not in str(e.value), str(e.value)     # json's "Unterminated string starting at"
 
 
 def test_truncated_real_file(tmp_path, saved):
