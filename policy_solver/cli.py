@@ -77,6 +77,22 @@ def _check_args(a) -> None:
         raise UsageError("--output: empty file name")
 
 
+def check_outputs(a) -> None:
+    """Refuse an unusable -o or --plot path (and a bad --plot format) before any solving."""
+    import os
+
+    from .output_file import OutputError, check_target
+    try:
+        check_target(a.output, "--output")
+        if a.plot is not None:
+            from .plot_tree import check_plot_path
+            check_plot_path(a.plot)
+    except OutputError as e:
+        raise UsageError(str(e)) from None
+    if a.plot is not None and os.path.realpath(a.plot) == os.path.realpath(a.output):
+        raise UsageError(f"--plot: {a.plot!r} is the same file as --output")
+
+
 def load_model(a):
     """The model named by the arguments (formation model unless a problem is given)."""
     from .model import ModelError
@@ -177,6 +193,7 @@ def upper_bound_for(model, horizon, result):
 def _main(argv) -> int:
     a = build_parser().parse_args(argv)
     _check_args(a)
+    check_outputs(a)
     model = load_model(a)
     from .jesp import JespError
     from .model import ModelError
@@ -185,14 +202,23 @@ def _main(argv) -> int:
     except (JespError, ModelError, ValueError) as e:     # solver refusals: one line, exit 2
         raise UsageError(f"--solver {a.solver}: {e}") from None
     bound, bound_kind = upper_bound_for(model, a.horizon, res)
+    from .output_file import OutputError
     from .policy_file import save_policy
     try:
         save_policy(a.output, res, model, settings)
+    except OutputError as e:
+        raise UsageError(str(e)) from None
     except OSError as e:
         raise UsageError(f"--output: cannot write {a.output!r} ({e.strerror or e})") from None
     if a.plot:
         from .plot_tree import plot_policy
-        plot_policy(res.policy, a.plot, model=model)
+        try:
+            plot_policy(res.policy, a.plot, model=model)
+        except OutputError as e:
+            raise UsageError(f"{e} (the policy was written to {a.output})") from None
+        except OSError as e:
+            raise UsageError(f"--plot: cannot write {a.plot!r} ({e.strerror or e}); "
+                             f"the policy was written to {a.output}") from None
     out = {"value": res.value, "bound": bound, "bound_kind": bound_kind, "seconds": res.seconds,
            "solver": res.solver, "horizon": res.horizon, "output": str(a.output), "plot": a.plot,
            "model": getattr(model, "name", "dec-pomdp"), "n_agents": int(model.n_agents),

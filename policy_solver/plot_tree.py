@@ -11,7 +11,9 @@ For the formation model a node reads ``a`` and ``(beta_v, beta_w)`` of Table 4; 
   whose children were cut carries a ``+k`` note (k children not drawn).  The first level
   (Fig. 19's level) is always drawn in full.
 
-Uses matplotlib's Agg backend; :func:`plot_policy` writes a PNG (or any format by suffix).
+Uses matplotlib's Agg backend; :func:`plot_policy` writes a PNG (or any format matplotlib knows, by
+suffix) through :mod:`policy_solver.output_file` (atomic for a regular file, written through to a
+device or FIFO); :func:`check_plot_path` refuses a bad path or format before anything is drawn.
 """
 from __future__ import annotations
 
@@ -82,6 +84,28 @@ def _layout(levels: list[list[int]], n_obs: int) -> dict[tuple[int, int], float]
     return pos
 
 
+def plot_format(path) -> str:
+    """The image format of ``path`` by its suffix (no suffix: png); OutputError if matplotlib lacks it."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    from .output_file import OutputError
+
+    fmt = Path(path).suffix[1:].lower() or "png"
+    known = FigureCanvasBase.get_supported_filetypes()
+    if fmt not in known:
+        raise OutputError(f"--plot: unknown image format {fmt!r} of {str(path)!r} "
+                          f"(choose from {', '.join(sorted(known))})")
+    return fmt
+
+
+def check_plot_path(path) -> None:
+    """Raise OutputError (one line) when ``path`` cannot take a picture: bad format or target."""
+    from .output_file import check_target
+
+    plot_format(path)
+    check_target(path, "--plot")
+
+
 def plot_policy(policy: JointPolicy, path, *, agents=None, model=None, max_depth: int = 3,
                 min_prob: float = 0.01, title: str | None = None) -> Path:
     """Draw the trees of ``agents`` (default: all, side by side) into ``path``; returns the path."""
@@ -133,7 +157,13 @@ def plot_policy(policy: JointPolicy, path, *, agents=None, model=None, max_depth
             title += "\nlast level: parent's action (cannot change the value under R(s))"
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
+    import io
+
+    from .output_file import write_bytes
+
+    fmt = plot_format(path)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=110, format=fmt)
     plt.close(fig)
-    return path
+    write_bytes(path, buf.getvalue(), "--plot")
+    return Path(path)

@@ -12,15 +12,15 @@ Layout::
 ``levels[t]`` is level ``t`` of :class:`~policy_solver.policy.PolicyTree` (``|Z_i|**t``
 actions, history index first observation most significant).  ``params`` is
 ``FormationParams.to_json()`` for the paper's model, and a size summary for a ``.dpomdp`` model.
-Files are written atomically (temporary file in the same directory, fsync, ``os.replace``).
+Files are written by :mod:`policy_solver.output_file`: atomically (temporary file in the same
+directory, fsync, ``os.replace``, mode from the umask) for a regular file, through a symbolic
+link to its target, and written through to a device or FIFO.
 Every defect found on loading raises :class:`PolicyFileError` naming the field and the value.
 """
 from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 from .policy import JointPolicy, PolicyTree
@@ -84,23 +84,15 @@ def _dumps(doc: dict) -> str:
 
 
 def save_policy(path, result: SolveResult, model, settings: dict | None = None) -> Path:
-    """Write ``result`` as a policy file at ``path`` atomically; returns the path."""
-    path = Path(path)
-    doc = policy_to_json(result, model, settings)
-    text = _dumps(doc)
-    directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write ``result`` as a policy file at ``path`` (module docstring); returns the path.
+
+    Raises :class:`~policy_solver.output_file.OutputError` (one line) for a path that cannot be
+    written (a directory, a missing folder, a block device, ...), OSError for a failing write.
+    """
+    from .output_file import write_text
+
+    write_text(path, _dumps(policy_to_json(result, model, settings)))
+    return Path(path)
 
 
 def _int(v, field: str, lo: int | None = None) -> int:
