@@ -95,12 +95,14 @@ def check_outputs(a) -> None:
 
 def load_model(a):
     """The model named by the arguments (formation model unless a problem is given)."""
-    from .model import ModelError
+    from .model import ModelError, ModelTooLarge
 
     if a.problem is None:
         from .formation import paper_model
         try:
             return paper_model(a.agents or 3, discount=0.9 if a.discount is None else a.discount)
+        except ModelTooLarge as e:
+            raise UsageError(f"--agents: {e}") from None
         except ModelError as e:
             raise UsageError(f"formation model: {e}") from None
     try:

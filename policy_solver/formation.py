@@ -31,7 +31,7 @@ from math import comb
 
 import numpy as np
 
-from .model import DecPOMDP, ModelError, mixed_radix_decode
+from .model import DecPOMDP, ModelError, ModelTooLarge, mixed_radix_decode
 
 N_STATES = 8
 N_ACTIONS = 9
@@ -43,6 +43,9 @@ PAPER_Q_ALL = (0.9, 0.8, 0.7, 0.85)
 #: Table 2, rows n = 1 and n = 2 (before division by D_n), N = 3.
 PAPER_Q_LOWER = ((0.01, 0.09), (0.05, 0.15), (0.1, 0.2), (0.05, 0.1))
 STATE_CLASS = np.array([0, 1, 1, 1, 1, 2, 2, 3])
+
+#: Most agents the model holds: joint actions are numbered 0..9**N - 1 in 64-bit integers.
+MAX_AGENTS = 19
 
 ALPHA_VB = 1.0                 # m/s^2, Section 5.2
 ALPHA_WB = 2 * np.pi / 100     # rad/s^2, Section 5.2
@@ -173,6 +176,8 @@ def observation_rows(n_agents: int, q_all=PAPER_Q_ALL, q_lower=PAPER_Q_LOWER) ->
     """
     if n_agents < 2:
         raise ModelError(f"n_agents must be >= 2 for the formation model, got {n_agents}")
+    if n_agents > MAX_AGENTS:
+        raise ModelTooLarge(_too_many(n_agents))
     q = np.zeros((n_agents + 1, 4))
     for c in range(4):
         q[n_agents, c] = q_all[c]
@@ -181,6 +186,11 @@ def observation_rows(n_agents: int, q_all=PAPER_Q_ALL, q_lower=PAPER_Q_LOWER) ->
         w = rho ** np.arange(n_agents - 1)
         q[1:n_agents, c] = (1.0 - q_all[c]) * w / w.sum()
     return q
+
+
+def _too_many(n_agents: int) -> str:
+    return (f"the formation model holds at most {MAX_AGENTS} agents (its 9**N joint actions are numbered "
+            f"in 64-bit integers), got {n_agents}")
 
 
 def d_count(n_agents: int, n: int, n_obs: int = N_STATES) -> int:
@@ -238,6 +248,8 @@ class FormationModel:
         p = self.params
         if p.n_agents < 2:
             raise ModelError(f"n_agents must be >= 2, got {p.n_agents}")
+        if p.n_agents > MAX_AGENTS:
+            raise ModelTooLarge(_too_many(p.n_agents))
         if len(p.roles) != p.n_agents:
             raise ModelError(f"roles: expected {p.n_agents} roles, got {len(p.roles)}")
         if len(p.rewards) != N_STATES:
@@ -260,6 +272,9 @@ class FormationModel:
     n_states = N_STATES
     reward_depends_on_action = False
     obs_depends_on_action = False
+    #: P(z | s') depends on the joint observation through its counts only (Table 2, Eq. 5), so it is
+    #: the same for every order of the agents: one split of the observation law serves every agent.
+    obs_exchangeable = True
 
     @property
     def n_actions(self) -> tuple[int, ...]:
@@ -320,8 +335,8 @@ class FormationModel:
         A, Z = self.n_joint_actions, self.n_joint_obs
         size = A * N_STATES * N_STATES + Z * N_STATES
         if size > self.MAX_DENSE:
-            raise MemoryError(f"dense tables for N = {N} need {size:.3g} entries (limit {self.MAX_DENSE:.3g}); "
-                              f"use the factored accessors")
+            raise ModelTooLarge(f"dense tables of the formation model with N = {N} agents need {size:.3g} "
+                                f"entries (limit {self.MAX_DENSE:.3g}, N <= 6); JESP works on the factored model")
         T = self.factors[0]
         for k in range(1, N):
             T = (T[:, None] * self.factors[k][None]).reshape(-1, N_STATES, N_STATES)
@@ -336,6 +351,32 @@ class FormationModel:
     def dense(self) -> DecPOMDP:
         """The joint tables of Eqs. 4-5 as a :class:`DecPOMDP` (cached)."""
         return self._dense
+
+    def expectations(self, V: np.ndarray, rows=None, suffix_agents: int = 5):
+        """Yield ``(lo, hi, E)`` with ``E[j, s, k] = sum_s' T_{lo+j}(s, s') V[s', k]`` (Eq. 4) for every
+        joint action ``lo..hi-1`` (last agent fastest), without the dense table.
+
+        The product of the last ``m`` agents' factors is tabulated once (``9**m`` matrices); each block
+        multiplies it by one prefix product of the first ``N - m`` agents, normalises the rows and
+        applies ``V``. ``rows`` restricts ``s`` to those states (e.g. the support of b0).
+        """
+        V = np.asarray(V, dtype=float).reshape(N_STATES, -1)
+        rows = np.arange(N_STATES) if rows is None else np.asarray(rows, dtype=np.int64)
+        N = self.n_agents
+        m = min(N, suffix_agents)
+        suffix = np.ones((1, len(rows), N_STATES))
+        for k in range(N - m, N):
+            suffix = (suffix[:, None] * self.factors[k][None, :, rows]).reshape(-1, len(rows), N_STATES)
+        block = N_ACTIONS ** m
+        for p in range(N_ACTIONS ** (N - m)):
+            prefix = np.ones((len(rows), N_STATES))
+            for k, a in enumerate(mixed_radix_decode(p, (N_ACTIONS,) * (N - m)).tolist()):
+                prefix = prefix * self.factors[k][a][rows]
+            prod = suffix * prefix[None]
+            tot = prod.sum(axis=2)
+            if np.any(tot <= 0):
+                raise ModelError("joint transition (Eq. 4): the product of factors is all-zero in a row")
+            yield p * block, (p + 1) * block, (prod @ V) / tot[:, :, None]
 
     def fingerprint(self) -> str:
         """SHA-256 over the parameters and the factors that determine the model."""

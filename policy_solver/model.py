@@ -30,6 +30,10 @@ class ModelError(ValueError):
     """A Dec-POMDP that is not well formed; the message names what is wrong."""
 
 
+class ModelTooLarge(ModelError, MemoryError):
+    """A table the model refuses to build (its size is over a documented limit); one-line message."""
+
+
 def mixed_radix_decode(index: np.ndarray | int, radices: tuple[int, ...]) -> np.ndarray:
     """Joint index -> per-agent indices, last agent fastest. Returns shape ``(..., N)``."""
     index = np.asarray(index, dtype=np.int64)
@@ -210,6 +214,15 @@ class DecPOMDP:
     def dense(self) -> "DecPOMDP":
         """This model with dense tables (identity for a dense model; factored models override)."""
         return self
+
+    def expectations(self, V: np.ndarray, rows=None, block: int = 1 << 16):
+        """Yield ``(lo, hi, E)`` with ``E[j, s, k] = sum_s' T[lo + j, s, s'] V[s', k]`` for every joint
+        action in blocks (``rows``: only those states ``s``); the factored model streams the same."""
+        V = np.asarray(V, dtype=float).reshape(self.n_states, -1)
+        T = self.T if rows is None else self.T[:, rows]
+        for lo in range(0, self.n_joint_actions, block):
+            hi = min(self.n_joint_actions, lo + block)
+            yield lo, hi, T[lo:hi] @ V
 
     def n_joint_policies(self, horizon: int) -> float:
         """prod_i |A_i| ** ((|Z_i|**h - 1) / (|Z_i| - 1)) (paper Eq. 7, exact form), as a float."""

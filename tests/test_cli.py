@@ -95,6 +95,24 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, argv, needle):
     assert not (tmp_path / "x.json").exists()
 
 
+@pytest.mark.parametrize("argv, needle", [
+    (["--agents", "1000", "--horizon", "2"], "at most 19 agents"),
+    (["--agents", "20", "--horizon", "2"], "at most 19 agents"),
+    (["--agents", "8", "--horizon", "3", "--solver", "optimal"], "limit 4e+07"),
+    (["--agents", "7", "--horizon", "2", "--solver", "bruteforce"], "limit 4e+07"),
+])
+def test_sizes_the_model_cannot_hold_are_refused_with_one_line(tmp_path, capsys, argv, needle):
+    """No numpy warnings, no 'all-zero transition row', no 'out of memory': one line naming the limit."""
+    import warnings
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code, out, err = run(capsys, *argv, "-o", str(tmp_path / "x.json"))
+    assert code == 2 and out == "", err
+    assert len(err.strip().splitlines()) == 1 and needle in err and "all-zero" not in err, err
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert not (tmp_path / "x.json").exists()
+
+
 def test_malformed_dpomdp_exit_2(tmp_path, capsys):
     pytest.importorskip("policy_solver.dpomdp_io")
     bad = tmp_path / "bad.dpomdp"
