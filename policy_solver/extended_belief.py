@@ -25,6 +25,20 @@ Structure exploited (paper Sections 3 and 4.1):
    the observation law comes from its factored ``obs_prob`` (Table 2, Eq. 5) and transitions
    from ``transition`` (Eq. 4) on the distinct joint actions only; no dense 9^N table is built.
 
+4. **Distinct joint actions.**  Transitions and rewards are computed for the distinct joint
+   actions ``(a_i, a_{-i}(q))`` only (:mod:`policy_solver.model_view`) and gathered; the level-``L``
+   term needs only ``T_a R`` (a vector per joint action), never the ``(.., S, S)`` matrices.
+5. **Two linear levels** (a best response with ``L >= 2``).  The values at level ``L - 1`` are
+   linear in that level's belief: ``r = B . F_r[c]`` and ``Kval[c, z, b] = B . F[c, z, b]`` with
+   ``F[c, z, b][s, q] = sum_s' T_(c, a_-i(q))[s, s'] K[z, b][s', q]``.  Since
+   ``B_{L-1}[(n, c', z)][s, (q, m)] = P_{L-2}[n, c'][s, q] O[s, z, m]``, the others' last
+   observation ``m`` is summed into ``H[z] = sum_m O[., z, m] F[.., (q, m)]`` once, and beliefs
+   are built only down to level ``L - 2``: the paper's model at h = 5 needs 72 beliefs of
+   8 x 64 entries instead of 5184 of 8 x 4096 (12 GB of successors).
+
+Every table above the budget's memory (:class:`~policy_solver.budget.Budget` of the view) is
+refused *before* it is allocated with :class:`~policy_solver.budget.OverBudget`.
+
 Other agents' histories are indexed internally "joint observation by joint observation":
 ``q_t = q_{t-1} |Z_{-i}| + z_{-i}`` with ``z_{-i}`` in mixed radix over the other agents
 (last fastest); :func:`_other_histories` maps that index to each agent's own history index.
@@ -33,67 +47,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import mixed_radix_decode, mixed_radix_encode
+from .model import mixed_radix_decode
+from .model_view import View
 from .policy import JointPolicy, PolicyTree
 
-
-class View:
-    """Uniform access to a dense :class:`DecPOMDP` or a factored ``FormationModel``."""
-
-    def __init__(self, model):
-        self.model = model
-        self.N = int(model.n_agents)
-        self.S = int(model.n_states)
-        self.n_actions = tuple(int(a) for a in model.n_actions)
-        self.n_obs = tuple(int(z) for z in model.n_obs)
-        self.b0 = np.asarray(model.b0, dtype=float)
-        self.gamma = float(model.discount)
-        self.state_only = not model.reward_depends_on_action
-        self.obs_dep = bool(model.obs_depends_on_action)
-        self.factored = not hasattr(model, "T")
-        if self.state_only:
-            self.R_state = np.asarray(model.R_state if self.factored else model.R[0], dtype=float)
-        self._obs_cache: dict[int, np.ndarray] = {}
-
-    def last_decided_level(self, horizon: int) -> int:
-        """L: the deepest level whose action can change the value (h-2 for R(s), else h-1)."""
-        return horizon - 2 if self.state_only else horizon - 1
-
-    def trans(self, parts: np.ndarray) -> np.ndarray:
-        """T(a) for joint actions ``parts`` (B, N) -> (B, S, S); computed once per distinct action."""
-        ja = mixed_radix_encode(parts, self.n_actions)
-        uniq, inv = np.unique(ja, return_inverse=True)
-        if self.factored:
-            Tu = self.model.transition(mixed_radix_decode(uniq, self.n_actions))
-        else:
-            Tu = self.model.T[uniq]
-        return Tu[inv.reshape(-1)]
-
-    def reward(self, parts: np.ndarray) -> np.ndarray:
-        """R(a, s) for joint actions ``parts`` (B, N) -> (B, S)."""
-        if self.state_only:
-            return np.broadcast_to(self.R_state, (parts.shape[0], self.S))
-        return self.model.R[mixed_radix_encode(parts, self.n_actions)]
-
-    def _split_obs(self, O: np.ndarray, i: int) -> np.ndarray:
-        """(..., S', Z_joint) -> (..., S', Z_i, Z_{-i}) with the others in mixed radix."""
-        lead = O.shape[:-1]
-        O = O.reshape(lead + self.n_obs)
-        O = np.moveaxis(O, len(lead) + i, len(lead))
-        return O.reshape(lead + (self.n_obs[i], -1))
-
-    def obs(self, i: int, parts: np.ndarray | None = None) -> np.ndarray:
-        """O split for agent i: (S', Z_i, Z_-i) if action-independent, else (B, S', Z_i, Z_-i)."""
-        if not self.obs_dep:
-            if i not in self._obs_cache:
-                if self.factored:
-                    Zj = int(np.prod(self.n_obs))
-                    Oz = self.model.obs_prob(mixed_radix_decode(np.arange(Zj), self.n_obs)).T
-                else:
-                    Oz = self.model.O[0]
-                self._obs_cache[i] = self._split_obs(np.ascontiguousarray(Oz), i)
-            return self._obs_cache[i]
-        return self._split_obs(self.model.O[mixed_radix_encode(parts, self.n_actions)], i)
+__all__ = ["View", "fill_last_level", "solve_agent", "policy_value", "history_probabilities"]
 
 
 def fill_last_level(tree: PolicyTree, state_only: bool) -> PolicyTree:
@@ -114,7 +72,16 @@ def fill_last_level(tree: PolicyTree, state_only: bool) -> PolicyTree:
 
 
 def _other_histories(view: View, i: int, depth: int) -> tuple[list[np.ndarray], int, list[int]]:
-    """For t = 0..depth: (Q_t, N-1) array of each other agent's history index (internal order)."""
+    """For t = 0..depth: (Q_t, N-1) array of each other agent's history index (internal order).
+    Cached on the view (it depends on the agent and the depth only)."""
+    cache = view.__dict__.setdefault("_hist_cache", {})
+    if (i, depth) not in cache:
+        cache.clear()                                    # one entry: the tables can be large
+        cache[(i, depth)] = _make_other_histories(view, i, depth)
+    return cache[(i, depth)]
+
+
+def _make_other_histories(view: View, i: int, depth: int):
     others = [j for j in range(view.N) if j != i]
     oZ = tuple(view.n_obs[j] for j in others)
     Zm = int(np.prod(oZ)) if others else 1
@@ -135,8 +102,9 @@ def solve_agent(view: View, trees: list[PolicyTree], i: int, horizon: int,
     the exact value of the joint policy in which agent ``i`` plays ``fixed``.
 
     Returns ``(tree, value)``; ``value`` is Eq. 1 of the paper for the resulting joint policy.
+    Raises :class:`~policy_solver.budget.OverBudget` before a table would exceed the view's budget.
     """
-    N, S, gamma = view.N, view.S, view.gamma
+    S, gamma = view.S, view.gamma
     A, Z = view.n_actions[i], view.n_obs[i]
     L = view.last_decided_level(horizon)
     if L < 0:                                            # h = 1 and R(s): nothing to decide
@@ -144,61 +112,99 @@ def solve_agent(view: View, trees: list[PolicyTree], i: int, horizon: int,
         return tree, float(view.b0 @ view.R_state)
     hist, Zm, others = _other_histories(view, i, L)
     allA = np.arange(A)
+    what = f"JESP {'best response' if fixed is None else 'evaluation'} (agent {i}, h = {horizon})"
 
-    def parts(t: int) -> np.ndarray:
-        """(A * Q_t, N): every own action with the others' actions after each q_{-i}."""
-        Q = len(hist[t])
-        out = np.empty((A, Q, N), dtype=np.int64)
-        out[:, :, i] = allA[:, None]
+    def need(n_floats: float, table: str) -> None:
+        view.budget.need_floats(n_floats, f"{what}: {table}")
+
+    def joint(t: int):
+        """Distinct joint actions at level t: ``ja (A, U)`` for own action x distinct others' part,
+        and ``inv (Q_t,)`` mapping each history of the others to its column."""
+        o = np.zeros(len(hist[t]), dtype=np.int64)
         for k, j in enumerate(others):
-            out[:, :, j] = trees[j].actions[t][hist[t][:, k]][None, :]
-        return out.reshape(A * Q, N)
+            o += trees[j].actions[t][hist[t][:, k]] * view.strides[j]
+        uo, inv = np.unique(o, return_inverse=True)
+        return allA[:, None] * view.strides[i] + uo[None, :], inv.reshape(-1)
 
-    # G_L[b][s, q]: value of own action b at level L (Eq. 1 tail; R(s) case adds gamma E R(s_{h-1}))
+    # G[b][s, q]: value of own action b at level L (Eq. 1 tail; R(s) case adds gamma E R(s_{h-1}))
     QL = len(hist[L])
-    pL = parts(L)
-    G = view.reward(pL).reshape(A, QL, S).transpose(0, 2, 1)
-    if view.state_only:
-        G = G + gamma * np.einsum("aqst,t->asq", view.trans(pL).reshape(A, QL, S, S), view.R_state)
+    ja, inv = joint(L)
+    need(3 * A * S * QL, f"level-{L} values over {QL} histories of the other agents")
+    g = view.R_state[None] + gamma * view.TR_of(ja.ravel()) if view.state_only else view.R_of(ja.ravel())
+    G = np.ascontiguousarray(g.reshape(A, -1, S).transpose(2, 0, 1))[:, :, inv]          # (S, A, QL)
+    del g
     if L == 0:
-        vals = view.b0 @ G[:, :, 0].T
-        a0 = int(fixed.actions[0][0]) if fixed is not None else int(np.argmax(vals))
+        vals = view.b0 @ G[:, :, 0]
+        a0 = int(fixed.actions[0][0]) if fixed is not None else int(_first_best(vals, 0))
         tree = fixed if fixed is not None else _assemble(view, Z, horizon, [np.array([a0])])
         return tree, float(vals[a0])
+
+    # K[z, b][s', q]: sum over the others' observation m of level L (docstring, item 2)
+    Q1 = QL // Zm
+    if not view.obs_dep:
+        Oa = view.obs(i)                                                               # (S, Z, Zm)
+        need(2 * Z * A * S * Q1, f"level-{L - 1} payoff tensor")
+        K = np.matmul(G.reshape(S, A * Q1, Zm), Oa.transpose(0, 2, 1))                 # (S, A*Q1, Z)
+        K = np.ascontiguousarray(K.reshape(S, A, Q1, Z).transpose(3, 1, 0, 2))        # (Z, A, S, Q1)
+    else:
+        ja1, inv1 = joint(L - 1)
+        need(A * Q1 * S * Z * Zm + 2 * A * Z * A * S * Q1, f"level-{L - 1} payoff tensor")
+        Oq = view.O_of(i, ja1.ravel()).reshape(A, -1, S, Z, Zm)[:, inv1]               # (A, Q1, S, Z, Zm)
+        K = np.einsum("aqszm,sbqm->azbsq", Oq, G.reshape(S, A, Q1, Zm))                # (A, Z, A, S, Q1)
+        del Oq
+    del G
+    two = fixed is None and L >= 2                       # docstring, item 5
+    H = _tail_tensor(view, i, L, K, joint, need, len(hist[L - 2])) if two else None
+    J = A + A * Z * A
 
     B = view.b0[None, :, None]                            # level-0 belief, (n=1, S, Q=1)
     cand = allA[None, :] if fixed is None else np.array([[fixed.actions[0][0]]])
     stages = []                                           # (reward r (n, C), cand) per level
-    for t in range(L):
+    last = L - 2 if two else L - 1
+    for t in range(last + 1):
         n, C = cand.shape
         Q = len(hist[t])
-        pt = parts(t)
-        Rt = view.reward(pt).reshape(A, Q, S)
-        r = np.einsum("nsq,aqs->na", B, Rt)[np.arange(n)[:, None], cand]
-        Pall = np.einsum("nsq,aqst->natq", B, view.trans(pt).reshape(A, Q, S, S))   # (n, A, S', Q)
-        P = Pall[np.arange(n)[:, None], cand]                                       # (n, C, S', Q)
-        Oa = view.obs(i) if not view.obs_dep else view.obs(i, pt).reshape(A, Q, S, Z, Zm)
+        ja, inv = joint(t)
+        need(A * Q * S * (S + 1) + 2 * n * A * S * Q, f"level-{t} beliefs ({n} x {S} x {Q})")
+        Tt = view.T_of(ja.ravel()).reshape(A, -1, S, S)[:, inv]                        # (A, Q, S, S)
+        Rt = view.R_of(ja.ravel()).reshape(A, -1, S)[:, inv]                           # (A, Q, S)
+        rows = np.arange(n)[:, None]
+        r = np.einsum("nsq,aqs->na", B, Rt)[rows, cand]
+        Pall = np.matmul(B.transpose(2, 0, 1)[:, None], Tt.transpose(1, 0, 2, 3))      # (Q, A, n, S)
+        Pall = Pall.transpose(2, 1, 3, 0)                                              # (n, A, S', Q)
+        P = Pall[rows, cand]                                                           # (n, C, S', Q)
         stages.append((r, cand))
-        if t == L - 1:                                    # linear last stage (docstring, item 2)
-            Gr = G.reshape(A, S, Q, Zm)
-            if not view.obs_dep:
-                K = np.einsum("szm,bsqm->zbsq", Oa, Gr)
+        if t == last:
+            if two:                                   # level L-1 from H (docstring, item 5)
+                need(2 * n * C * Z * J, f"level-{L - 1} values")
+                if not view.obs_dep:
+                    X = np.matmul(P.reshape(1, n * C, S * Q), H.reshape(Z, J, S * Q).transpose(0, 2, 1))
+                    X = X.reshape(Z, n, C, J).transpose(1, 2, 0, 3)                    # (n, C, Z, J)
+                else:
+                    X = np.einsum("nasq,azjsq->nazj", Pall, H)[rows, cand]
+                n1 = n * C * Z
+                X = X.reshape(n1, J)
+                cand = allA[None, :].repeat(n1, axis=0)
+                stages.append((X[:, :A], cand))
+                Kval = X[:, A:].reshape(n1, A, Z, A)
+                r, n = X[:, :A], n1
+            elif not view.obs_dep:                    # linear last stage (docstring, item 2)
                 Kval = (P.reshape(n * C, S * Q) @ K.reshape(Z * A, S * Q).T).reshape(n, C, Z, A)
             else:
-                K = np.einsum("aqszm,bsqm->azbsq", Oa, Gr)
-                Kall = np.einsum("nasq,azbsq->nazb", Pall, K)
-                Kval = Kall[np.arange(n)[:, None], cand]
+                Kval = np.einsum("nasq,azbsq->nazb", Pall, K)[rows, cand]
             if fixed is None:
-                best_L = Kval.argmax(axis=3)                                         # (n, C, Z)
-                V = r + gamma * Kval.max(axis=3).sum(axis=2)
+                best_L = _first_best(Kval, 3)                                          # (n, C, Z)
+                V = r + gamma * np.take_along_axis(Kval, best_L[..., None], axis=3)[..., 0].sum(axis=2)
             else:
                 bL = fixed.actions[L].reshape(n, 1, Z)
                 V = r + gamma * np.take_along_axis(Kval, bL[..., None], axis=3)[..., 0].sum(axis=2)
             break
+        need(2 * n * C * Z * S * Q * Zm, f"level-{t + 1} beliefs ({n * C * Z} x {S} x {Q * Zm})")
         if not view.obs_dep:
-            child = np.einsum("ncsq,szm->nczsqm", P, Oa)
+            child = np.einsum("ncsq,szm->nczsqm", P, view.obs(i))
         else:
-            child = np.einsum("ncsq,ncqszm->nczsqm", P, Oa[cand])
+            Ot = view.O_of(i, ja.ravel()).reshape(A, -1, S, Z, Zm)[:, inv]             # (A, Q, S, Z, Zm)
+            child = np.einsum("ncsq,ncqszm->nczsqm", P, Ot[cand])
         B = child.reshape(n * C * Z, S, Q * Zm)
         cand = (np.tile(allA[None, :], (n * C * Z, 1)) if fixed is None
                 else fixed.actions[t + 1].reshape(-1, 1))
@@ -208,11 +214,11 @@ def solve_agent(view: View, trees: list[PolicyTree], i: int, horizon: int,
     for t in range(L - 2, -1, -1):
         r, cnd = stages[t]
         n, C = cnd.shape
-        choices[t + 1] = V.argmax(axis=1)
-        V = r + gamma * V.max(axis=1).reshape(n, C, Z).sum(axis=2)
+        choices[t + 1] = _first_best(V, 1)
+        V = r + gamma * np.take_along_axis(V, choices[t + 1][:, None], axis=1)[:, 0].reshape(n, C, Z).sum(axis=2)
     if fixed is not None:
         return fixed, float(V[0, 0])
-    choices[0] = V.argmax(axis=1)
+    choices[0] = _first_best(V, 1)
     # forward extraction: node of own history q at level t -> chosen candidate
     levels, node = [], np.zeros(1, dtype=np.int64)
     for t in range(L):
@@ -222,7 +228,50 @@ def solve_agent(view: View, trees: list[PolicyTree], i: int, horizon: int,
         if t == L - 1:
             levels.append(best_L[node, c].reshape(-1).astype(np.int64))
         node = (base[:, None] * Z + np.arange(Z)).reshape(-1)
-    return _assemble(view, Z, horizon, levels), float(V[0].max())
+    return _assemble(view, Z, horizon, levels), float(V[0, choices[0][0]])
+
+
+#: Values this close (relative) to the best count as ties; ties go to the lowest action index, so
+#: the choice does not depend on the rounding of the sums that gave the values.
+TIE_RTOL = 1e-10
+
+
+def _first_best(x: np.ndarray, axis: int) -> np.ndarray:
+    """Index of the first entry along ``axis`` within ``TIE_RTOL`` of the maximum."""
+    m = x.max(axis=axis, keepdims=True)
+    return np.argmax(x >= m - TIE_RTOL * (1.0 + np.abs(m)), axis=axis)
+
+
+def _tail_tensor(view: View, i: int, L: int, K: np.ndarray, joint, need, Q2: int) -> np.ndarray:
+    """``H[z, j, s, q]`` (or ``H[c', z, j, s, q]`` for action-dependent observations) over the
+    histories ``q`` of level ``L - 2``: the level-(L-1) functionals ``F[j]`` (``j < A``: reward of own
+    action ``j``; then ``(c, z, b)``: ``Kval``) with the others' observation of level L-1 summed in."""
+    S, A, Z = view.S, view.n_actions[i], view.n_obs[i]
+    ja1, inv1 = joint(L - 1)
+    Q1 = len(inv1)
+    Zm = Q1 // Q2
+    J = A + A * Z * A
+    need(A * Q1 * S * (S + 1) + 2 * A * Q1 * S * Z * A + 2 * J * S * Q1, f"level-{L - 1} functionals")
+    Tg = view.T_of(ja1.ravel()).reshape(A, -1, S, S)[:, inv1]                           # (A, Q1, S, S)
+    F = np.empty((J, S, Q1))
+    F[:A] = view.R_of(ja1.ravel()).reshape(A, -1, S)[:, inv1].transpose(0, 2, 1)
+    if not view.obs_dep:
+        Kq = K.transpose(3, 2, 0, 1).reshape(Q1, S, Z * A)                              # [q, s', (z, b)]
+        M = np.matmul(Tg, Kq[None])                                                     # (A, Q1, S, Z*A)
+    else:
+        M = np.matmul(Tg, K.transpose(0, 4, 3, 1, 2).reshape(A, Q1, S, Z * A))
+    F[A:] = M.reshape(A, Q1, S, Z, A).transpose(0, 3, 4, 2, 1).reshape(A * Z * A, S, Q1)
+    del M, Tg
+    F4 = F.reshape(J, S, Q2, Zm)
+    if not view.obs_dep:
+        Oa = view.obs(i)
+        need(2 * Z * J * S * Q2, f"level-{L - 2} functionals")
+        H = np.matmul(F4.transpose(1, 0, 2, 3).reshape(S, J * Q2, Zm), Oa.transpose(0, 2, 1))
+        return np.ascontiguousarray(H.reshape(S, J, Q2, Z).transpose(3, 1, 0, 2))      # (Z, J, S, Q2)
+    ja2, inv2 = joint(L - 2)
+    need(A * Q2 * S * Z * Zm + A * Z * J * S * Q2, f"level-{L - 2} functionals")
+    Oq = view.O_of(i, ja2.ravel()).reshape(A, -1, S, Z, Zm)[:, inv2]                   # (A, Q2, S, Z, Zm)
+    return np.einsum("aqszm,jsqm->azjsq", Oq, F4)                                      # (A, Z, J, S, Q2)
 
 
 def _assemble(view: View, Z: int, horizon: int, decided: list[np.ndarray]) -> PolicyTree:
