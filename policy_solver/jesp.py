@@ -19,6 +19,12 @@ Best responses (``best_response=``):
   by the documented rule) and evaluate each with :func:`policy_solver.evaluate.evaluate` on the
   dense model; refused with :class:`JespError` above ``MAX_EXHAUSTIVE`` candidates.
 
+Anytime: with a :class:`~policy_solver.budget.Budget` (or ``time_limit``) the search stops at the
+deadline -- between two best responses, so a running restart is cut short -- or when a best
+response would not fit the memory budget, and returns the best joint policy found so far with
+its exact value and ``stopped = "time" | "memory"``. Only when not even the first random policy
+can be evaluated within the budget is the call refused (:class:`JespError`).
+
 Undecided actions (state-only reward): level ``h-1`` copies its parent's action and a horizon-1
 tree plays action 0 (:func:`~policy_solver.extended_belief.fill_last_level`).  Every policy
 JESP returns, including the random starts, follows that rule.
@@ -31,6 +37,7 @@ from typing import Callable
 
 import numpy as np
 
+from .budget import Budget
 from .extended_belief import View, fill_last_level, policy_value, solve_agent
 from .policy import JointPolicy, PolicyTree
 from .result import SolveResult
@@ -107,13 +114,15 @@ def best_response(model, policy: JointPolicy, agent: int, method: str = "dp") ->
 
 def solve_jesp(model, horizon: int, *, best_response: str = "dp", restarts: int = 10, seed: int = 0,
                progress: Callable[[int, int], None] | None = None, time_limit: float | None = None,
-               max_rounds: int = 1000) -> SolveResult:
+               max_rounds: int = 1000, budget: Budget | None = None) -> SolveResult:
     """Run JESP (module docstring) and return the best joint policy over ``restarts`` restarts.
 
-    ``progress(done, total)`` is called after each restart.  ``time_limit`` (seconds) stops
-    *starting* new restarts once exceeded (``stats['restarts_done']`` says how many ran).
-    ``stats``: ``values`` and ``initial_values`` per restart, ``rounds`` per restart,
-    ``best_restart``, ``best_responses`` (number computed), ``restart_seconds``.
+    ``progress(done, total)`` is called after each restart.  ``time_limit`` (seconds, or the
+    deadline of ``budget``) ends the search at the next best response; ``budget`` also bounds the
+    memory of every best response.  ``stats``: ``values`` and ``initial_values`` per restart
+    (an interrupted restart counts with the value it had), ``rounds`` per restart,
+    ``best_restart``, ``best_responses`` (number computed), ``restart_seconds``,
+    ``restarts_done``, ``stop_reason``.
     """
     if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
         raise JespError(f"horizon must be an integer >= 1, got {horizon!r}")
@@ -124,7 +133,8 @@ def solve_jesp(model, horizon: int, *, best_response: str = "dp", restarts: int 
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise JespError(f"seed must be an integer >= 0, got {seed!r}")
     horizon = int(horizon)
-    view = View(model)
+    budget = Budget.of(budget, time_limit)
+    view = View(model, budget)
     if best_response == "exhaustive":
         for k in range(view.N):
             n = n_exhaustive_candidates(view, k, horizon)
@@ -141,19 +151,34 @@ def solve_jesp(model, horizon: int, *, best_response: str = "dp", restarts: int 
     values, initial_values, rounds_list, secs = [], [], [], []
     n_br = 0
     best_policy, best_value, best_restart = None, -np.inf, -1
+    stopped, reason = None, None
     for r in range(int(restarts)):
-        if time_limit is not None and r > 0 and time.perf_counter() - t_start > time_limit:
+        if r > 0 and budget.expired():
+            stopped, reason = "time", f"time limit reached after {r} restarts"
             break
         t0 = time.perf_counter()
         policy = initial_policy(view, horizon, restart_rng(seed, r))
-        value = policy_value(view, policy)
+        try:
+            value = policy_value(view, policy)
+        except MemoryError as e:
+            if best_policy is None:
+                raise JespError(f"cannot evaluate a joint policy within the memory budget ({e})") from None
+            stopped, reason = "memory", str(e)
+            break
         initial_values.append(value)
         rounds = 0
-        while rounds < max_rounds:
+        while rounds < max_rounds and stopped is None:
             rounds += 1
             improved = False
             for i in range(view.N):
-                tree, v = br(policy, i)
+                if budget.expired():
+                    stopped, reason = "time", f"time limit reached in restart {r}, round {rounds}"
+                    break
+                try:
+                    tree, v = br(policy, i)
+                except MemoryError as e:
+                    stopped, reason = "memory", str(e)
+                    break
                 n_br += 1
                 if v > value + IMPROVE_TOL:
                     policy = JointPolicy([tree if k == i else t for k, t in enumerate(policy.trees)])
@@ -168,13 +193,15 @@ def solve_jesp(model, horizon: int, *, best_response: str = "dp", restarts: int 
             best_policy, best_value, best_restart = policy, value, r
         if progress is not None:
             progress(r + 1, int(restarts))
+        if stopped is not None:
+            break
     seconds = time.perf_counter() - t_start
     stats = {"values": values, "initial_values": initial_values, "rounds": rounds_list,
              "best_restart": best_restart, "best_responses": n_br, "restart_seconds": secs,
              "restarts": int(restarts), "restarts_done": len(values), "best_response": best_response,
              "seed_derivation": "numpy.random.default_rng([seed, restart])",
-             "last_level_rule": "parent" if view.state_only else "none"}
+             "last_level_rule": "parent" if view.state_only else "none", "stop_reason": reason}
     return SolveResult(policy=best_policy, value=float(best_value),
                        solver="jesp" if best_response == "dp" else "jesp-exhaustive",
                        horizon=horizon, seconds=seconds, upper_bound=None, seed=int(seed),
-                       optimal=False, stats=stats)
+                       optimal=False, stats=stats, stopped=stopped)

@@ -13,6 +13,13 @@ from policy_solver.model import DecPOMDP
 from policy_solver.policy import JointPolicy, PolicyTree
 
 
+@pytest.fixture(autouse=True)
+def _skip_slow_unless_selected(request):
+    """Tests marked ``slow`` run only with ``-m slow``."""
+    if request.node.get_closest_marker("slow") and "slow" not in (request.config.getoption("markexpr") or ""):
+        pytest.skip("slow test: run with -m slow")
+
+
 def random_model(seed: int, n_agents=2, S=3, A=(2, 3), Z=(2, 2), state_reward=False, obs_dep=True) -> DecPOMDP:
     rng = np.random.default_rng(seed)
     nA, nZ = int(np.prod(A)), int(np.prod(Z))
@@ -214,3 +221,66 @@ def test_time_limit_stops_new_restarts_and_progress_is_called():
     r = solve_jesp(random_model(2), 3, restarts=50, time_limit=1e-9, progress=lambda d, t: calls.append((d, t)))
     assert r.stats["restarts_done"] == 1 == len(r.stats["values"])
     assert calls == [(1, 50)]
+
+
+@pytest.mark.parametrize("model, h", [
+    pytest.param(random_model(9, state_reward=True, A=(2, 3), Z=(3, 2)), 4, id="R(s)-h4"),
+    pytest.param(random_model(7, A=(2, 3), Z=(2, 2)), 4, id="R(s,a)-obs-dep-h4", marks=pytest.mark.slow),
+    pytest.param(random_model(8, A=(2, 2), Z=(2, 3), obs_dep=False), 4, id="R(s,a)-h4", marks=pytest.mark.slow),
+])
+def test_two_level_tail_best_response_equals_exhaustive(model, h):
+    """L >= 2: the best response sums the others' last observation into the level-(L-1) functionals
+    (extended_belief, item 5); its value is the exhaustive optimum and the exact value of its tree."""
+    p = random_policy(model, h, 5)
+    tree, v = best_response(model, p, 0, "dp")
+    _, v_ex = best_response(model, p, 0, "exhaustive")
+    assert v == pytest.approx(v_ex, abs=1e-9)
+    assert evaluate(model, JointPolicy([tree] + p.trees[1:])) == pytest.approx(v, abs=1e-9)
+
+
+# ------------------------------------------------------------------ budgets (anytime)
+class _TableCap:
+    """A budget that refuses any single table above ``cap`` bytes (deterministic, unlike RSS)."""
+
+    def __init__(self, cap, time_limit=None):
+        from policy_solver.budget import Budget
+        self.b = Budget(time_limit=time_limit)
+        self.cap = cap
+
+    def __getattr__(self, name):
+        return getattr(self.b, name)
+
+    def need(self, nbytes, what):
+        from policy_solver.budget import OverBudget
+        if nbytes > self.cap:
+            raise OverBudget(f"{what} needs {nbytes} bytes (cap {self.cap})")
+
+    def need_floats(self, n, what):
+        self.need(8 * n, what)
+
+
+def test_memory_budget_stops_with_the_best_policy_so_far():
+    """h = 4 (L = 2): a best response needs larger tables than an evaluation; under a cap between the
+    two JESP returns the first restart's random policy, exactly valued, with stopped = 'memory'."""
+    m = paper_model(3)
+    r = solve_jesp(m, 4, restarts=5, budget=_TableCap(8_000_000))
+    assert r.stopped == "memory" and "needs" in r.stats["stop_reason"]
+    assert r.stats["restarts_done"] == 1 and r.stats["best_responses"] == 0
+    assert r.value == pytest.approx(evaluate(m.dense(), r.policy), abs=1e-9)
+    assert r.value == r.stats["initial_values"][0]
+
+
+def test_memory_budget_too_small_to_evaluate_is_refused():
+    with pytest.raises(JespError, match="memory budget"):
+        solve_jesp(paper_model(3), 4, budget=_TableCap(1_000_000))
+
+
+def test_time_limit_cuts_a_running_restart():
+    calls = []
+    m = paper_model(3)
+    r = solve_jesp(m, 4, restarts=3, time_limit=0.0, progress=lambda d, t: calls.append(d))
+    assert r.stopped == "time" and "restart 0" in r.stats["stop_reason"]
+    assert r.stats["restarts_done"] == 1 and r.stats["best_responses"] == 0 and calls == [1]
+    assert r.value == pytest.approx(evaluate(m.dense(), r.policy), abs=1e-9)
+    full = solve_jesp(m, 4, restarts=1)
+    assert full.stopped is None and full.stats["stop_reason"] is None and full.value >= r.value
