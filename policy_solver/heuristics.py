@@ -20,6 +20,22 @@ Theorem 4.1). Q_POMDP and Q_BG are functions of the joint belief, so they are ta
 nothing, so ``L = h-2`` and its exact payoff is ``R(b) + gamma R . (b T_a)``. At ``L`` all three
 heuristics are exact, and its beliefs never need tabulating: ``P(o|b,a) Q_L(b^{ao}, a')`` is the
 linear form ``sum_s' P(s', o | b, a) Qlast[s', a']``.
+
+**Exact reductions** (the values are unchanged; tests compare them with the plain recursion):
+
+* *lumped observations* (Q_POMDP): joint observations whose columns ``O[a, :, o]`` are equal for
+  every joint action lead to the same successor belief, so they are one observation with the
+  summed probability (the paper's count-based Table 2: 120 classes instead of 8^3 = 512 joint
+  observations at N = 3, 792 instead of 32768 at N = 5);
+* *Pareto columns* (Q_POMDP, last linear stage): ``max_a' y . Qlast[:, a']`` with ``y >= 0`` needs
+  only the columns of ``Qlast`` that no other column dominates (N = 3: 121 of 729);
+* *pruned actions* (``prune=True``, used for bounds): ``Q_t(b, a)`` is evaluated exactly in the
+  order of its Q_MDP bound ``b . Qm_t[:, a]`` until that bound is no better than the best exact
+  value; the other entries keep the Q_MDP value, which is >= the exact one, so every entry stays
+  an upper bound and the maximum of each row is exact.
+
+Tables are refused before they exceed the memory budget (:class:`~policy_solver.budget.OverBudget`)
+and the construction stops at the budget's deadline (:class:`~policy_solver.budget.OutOfTime`).
 """
 from __future__ import annotations
 
@@ -27,6 +43,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .bayesian_game import BGTooLarge, solve_best_batch
+from .budget import Budget
 from .model import DecPOMDP
 
 KINDS = ("qmdp", "qpomdp", "qbg")
@@ -58,11 +75,36 @@ def last_stage_payoff(model: DecPOMDP, horizon: int) -> np.ndarray:
     return R0[:, None] + model.discount * (model.T @ R0).T
 
 
-def _successors(model: DecPOMDP, B: np.ndarray, a0: int, a1: int) -> np.ndarray:
-    """``Y[i, a, s', o] = P(s', o | b_i, a)`` for joint actions ``a0..a1``."""
-    X = np.einsum("is,ast->iat", B, model.T[a0:a1])
-    O = model.O[0][None, None] if not model.obs_depends_on_action else model.O[a0:a1][None]
-    return X[..., None] * O
+def lumped_observations(model: DecPOMDP):
+    """``(O_l, classes)``: joint observations with equal columns ``O[a, :, o]`` for every ``a`` merged
+    (columns summed); ``classes[o]`` is the class of joint observation ``o``. Exact for Q_POMDP."""
+    O = model.O
+    cols = np.ascontiguousarray(np.round(O.transpose(2, 0, 1).reshape(O.shape[2], -1), 15) + 0.0)
+    v = cols.view(np.dtype((np.void, cols.dtype.itemsize * cols.shape[1]))).ravel()
+    _, first, inv = np.unique(v, return_index=True, return_inverse=True)
+    inv = inv.ravel()
+    Ol = np.zeros(O.shape[:2] + (len(first),))
+    np.add.at(Ol.transpose(2, 0, 1), inv, O.transpose(2, 0, 1))
+    return Ol, inv
+
+
+def pareto_columns(Q: np.ndarray, budget: Budget | None = None) -> np.ndarray:
+    """Indices of the columns of ``Q (S, A)`` that no other column weakly dominates (duplicates: the
+    first): enough for ``max_a y . Q[:, a]`` with ``y >= 0``."""
+    C = np.ascontiguousarray(Q.T)
+    _, first = np.unique(C.view(np.dtype((np.void, C.itemsize * C.shape[1]))).ravel(), return_index=True)
+    order = first[np.argsort(-C[first].sum(axis=1), kind="stable")]   # a dominating column comes first
+    front = np.zeros(0, dtype=np.int64)
+    for lo in range(0, len(order), 512):
+        if budget is not None:
+            budget.check_time("pareto columns of the last stage")
+        blk = order[lo:lo + 512]
+        X = C[blk]
+        inner = np.tril(np.all(X[None, :, :] >= X[:, None, :], axis=2), -1).any(axis=1)
+        if len(front):
+            inner |= np.all(C[front][None] >= X[:, None], axis=2).any(axis=1)
+        front = np.concatenate([front, blk[~inner]])
+    return np.sort(front)
 
 
 def _unique_rows(b: np.ndarray):
@@ -73,16 +115,26 @@ def _unique_rows(b: np.ndarray):
 
 
 class Heuristic:
-    """A tabulated heuristic ``Q_t(b, a)`` for stages ``0..L`` of a horizon-``h`` problem."""
+    """A tabulated heuristic ``Q_t(b, a)`` for stages ``0..L`` of a horizon-``h`` problem.
 
-    def __init__(self, model, horizon: int, kind: str = "qbg", max_beliefs: int = MAX_BELIEFS):
+    ``prune`` (module docstring) evaluates only the actions that can be a row's maximum: Q_POMDP at
+    every stage, Q_BG at the root (its BGs read every entry of the next stage); ``reduce=False``
+    turns off the lumped observations and Pareto columns (for tests). ``budget`` bounds
+    memory and time (:class:`~policy_solver.budget.OverBudget`, :class:`~policy_solver.budget.OutOfTime`).
+    """
+
+    def __init__(self, model, horizon: int, kind: str = "qbg", max_beliefs: int = MAX_BELIEFS,
+                 budget: Budget | None = None, prune: bool = False, reduce: bool = True):
         if kind not in KINDS:
             raise ValueError(f"unknown heuristic {kind!r}; choose one of {', '.join(KINDS)}")
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
+        self.budget = Budget.of(budget)
         self.model = m = as_dense(model)
-        self.kind, self.horizon = kind, horizon
+        self.kind, self.horizon, self.prune = kind, horizon, bool(prune)
         self.L = last_decision_stage(m, horizon)
+        A, S = m.n_joint_actions, m.n_states
+        self.budget.need_floats(A * S * (self.L + 3), f"{kind}: Q_MDP tables ({A} joint actions)")
         self.Qlast = last_stage_payoff(m, horizon)
         self.max_beliefs = max_beliefs
         self.misses = 0
@@ -95,38 +147,70 @@ class Heuristic:
         self.beliefs: list[np.ndarray] = []
         self.Q: list[np.ndarray] = []
         self.trees: list[cKDTree] = []
+        self.stats = {"observations": m.n_joint_obs, "pareto_actions": A, "pairs": 0}
         if kind != "qmdp" and self.L > 0:
+            if kind == "qpomdp" and reduce:              # reduce=False: the plain recursion (tests)
+                self.O, _ = lumped_observations(m)
+                self.cols = pareto_columns(self.Qlast, self.budget)
+            else:
+                self.O, self.cols = m.O, np.arange(A)
+            self.stats.update(observations=self.O.shape[2], pareto_actions=len(self.cols))
             self._tabulate()
 
     # ------------------------------------------------------------------ tables
+    def _X(self, B: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """``X[p, s'] = sum_s B[p, s] T[a_p, s, s']``."""
+        return np.einsum("ps,pst->pt", B, self.model.T[a])
+
+    def _Y(self, B: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """``Y[p, s', o] = P(s', o | b_p, a_p)`` over the (possibly lumped) observations."""
+        X = self._X(B, a)
+        return X[:, :, None] * (self.O[a] if self.O.shape[0] > 1 else self.O[0][None])
+
     def _tabulate(self) -> None:
-        m, A = self.model, self.model.n_joint_actions
+        m, A, S = self.model, self.model.n_joint_actions, self.model.n_states
+        Z = self.O.shape[2]
         Bs, succ, prob = [m.b0[None].copy()], [], []
         for t in range(self.L - 1):                       # beliefs of stages 1..L-1
             B = Bs[t]
-            per = A * m.n_states * m.n_joint_obs
-            c = max(1, _CHUNK // per)
-            news, ps = [], []
-            for i0 in range(0, len(B), c):
-                Y = _successors(m, B[i0:i0 + c], 0, A)              # (c, A, S', Z)
-                p = Y.sum(axis=2)
-                ps.append(p)
-                news.append(np.moveaxis(Y, 2, 3).reshape(-1, m.n_states))
-            p = np.concatenate(ps)
-            flatp = p.reshape(-1)
-            pos = flatp > 0
-            if pos.sum() > 50 * self.max_beliefs:
-                raise MemoryError(f"{self.kind}: stage {t + 1} has {pos.sum():.3g} successor beliefs "
-                                  f"before deduplication (limit {50 * self.max_beliefs:.3g})")
-            nb = np.concatenate(news)[pos] / flatp[pos, None]
-            uniq, inv = _unique_rows(nb)
+            n = len(B)
+            self.budget.need_floats(2 * n * A * Z, f"{self.kind}: stage-{t + 1} successors of {n} beliefs "
+                                                   f"x {A} joint actions x {Z} observations")
+            p = np.empty((n, A, Z))
+            idx = np.full((n, A, Z), -1, dtype=np.int64)      # first: position in the chunks' uniques
+            flat = idx.reshape(-1)
+            parts, total, checked = [], 0, 0
+            c = max(1, _CHUNK // (A * Z * S))
+            for i0 in range(0, n, c):
+                self.budget.check_time(f"{self.kind}: stage-{t + 1} beliefs")
+                bi = np.repeat(np.arange(i0, min(n, i0 + c)), A)
+                ai = np.tile(np.arange(A), len(bi) // A)
+                Y = self._Y(B[bi], ai)                              # (c*A, S', Z)
+                pc = Y.sum(axis=1)
+                p[i0:i0 + c] = pc.reshape(-1, A, Z)
+                pos = np.flatnonzero(pc.reshape(-1) > 0)
+                nb = np.moveaxis(Y, 1, 2).reshape(-1, S)[pos] / pc.reshape(-1)[pos, None]
+                u, inv = _unique_rows(nb)
+                flat[i0 * A * Z + pos] = total + inv
+                parts.append(u)
+                total += len(u)
+                if total > 50 * self.max_beliefs:
+                    raise MemoryError(f"{self.kind}: stage {t + 1} has over {total:.3g} successor beliefs "
+                                      f"(limit {50 * self.max_beliefs:.3g})")
+                if total * A * 24 > self.budget.memory and total > 2 * checked:   # would its table fit?
+                    checked = total
+                    count = len(_unique_rows(np.concatenate(parts))[0])
+                    self.budget.need_floats(3 * count * A, f"{self.kind}: stage-{t + 1} table of over {count} "
+                                                           f"beliefs x {A} joint actions")
+            uniq, inv2 = _unique_rows(np.concatenate(parts))
+            del parts
             if len(uniq) > self.max_beliefs:
                 raise MemoryError(f"{self.kind}: stage {t + 1} has {len(uniq)} distinct beliefs "
                                   f"(limit {self.max_beliefs})")
-            idx = np.full(flatp.shape, -1, dtype=np.int64)
-            idx[pos] = inv
+            ok = flat >= 0
+            flat[ok] = inv2[flat[ok]]
             Bs.append(uniq)
-            succ.append(idx.reshape(p.shape))
+            succ.append(idx)
             prob.append(p)
         Q = [None] * self.L
         for t in range(self.L - 1, -1, -1):
@@ -136,35 +220,66 @@ class Heuristic:
         self.trees = [cKDTree(B) for B in Bs]
         self.Qmax = [float(q.max()) for q in Q]
 
+    def _future(self, B, bi, ai, Qnext, succ, prob) -> np.ndarray:
+        """``sum_o P(o|b,a) [max_a' | BG] Q_{t+1}(b^{ao}, a')`` for the pairs ``(B[bi], ai)``."""
+        m = self.model
+        Z = self.O.shape[2]
+        if Qnext is None:                             # next stage is L: exact linear payoff
+            Y = self._Y(B[bi], ai)                                          # (P, S', Z)
+            Ql = self.Qlast[:, self.cols]
+            U = np.swapaxes(Y, 1, 2) @ Ql                                   # (P, Z, A'), BLAS
+        else:
+            s, p = succ[bi, ai], prob[bi, ai]                               # (P, Z)
+            U = p[..., None] * Qnext[np.maximum(s, 0)]
+            U[s < 0] = 0.0
+        if self.kind == "qpomdp":
+            return U.max(axis=2).sum(axis=1)
+        try:
+            return solve_best_batch(U.reshape(-1, Z, U.shape[2]), m.n_obs, m.n_actions)
+        except BGTooLarge as e:
+            raise ValueError(f"qbg: the per-belief Bayesian game is too large ({e}); "
+                             f"use heuristic='qpomdp'") from None
+
+    def _pairs(self, t, B, bi, ai, Qnext, succ, prob) -> np.ndarray:
+        """Exact ``Q_t(b, a)`` for the pairs, in chunks that fit ``_CHUNK`` floats."""
+        m = self.model
+        width = self.O.shape[2] * max(len(self.cols), m.n_states)
+        c = max(1, _CHUNK // width)
+        out = np.empty(len(bi))
+        for p0 in range(0, len(bi), c):
+            self.budget.check_time(f"{self.kind}: stage-{t} values")
+            sl = slice(p0, p0 + c)
+            out[sl] = (np.einsum("ps,ps->p", B[bi[sl]], m.R_full[ai[sl]])
+                       + m.discount * self._future(B, bi[sl], ai[sl], Qnext, succ, prob))
+        self.stats["pairs"] += len(bi)
+        return out
+
     def _backup(self, t, B, Qnext, succ, prob) -> np.ndarray:
         """One stage of the Q_POMDP / Q_BG recursion (module docstring) for beliefs ``B``."""
-        m = self.model
-        A, Z = m.n_joint_actions, m.n_joint_obs
-        out = np.empty((len(B), A))
-        Rb = B @ m.R_full.T
-        ac = max(1, min(A, _CHUNK // (Z * max(A, m.n_states))))
-        c = max(1, _CHUNK // (ac * Z * max(A, m.n_states)))
-        for i0 in range(0, len(B), c):
-            i1 = min(len(B), i0 + c)
-            for a0 in range(0, A, ac):
-                a1 = min(A, a0 + ac)
-                if Qnext is None:                         # next stage is L: exact linear payoff
-                    Y = _successors(m, B[i0:i1], a0, a1)                 # (c, ac, S', Z)
-                    U = np.swapaxes(Y, 2, 3) @ self.Qlast                  # (c, ac, Z, A), BLAS
-                else:
-                    s, p = succ[i0:i1, a0:a1], prob[i0:i1, a0:a1]
-                    U = p[..., None] * Qnext[np.maximum(s, 0)]
-                    U[s < 0] = 0.0
-                if self.kind == "qpomdp":
-                    fut = U.max(axis=3).sum(axis=2)
-                else:
-                    try:
-                        fut = solve_best_batch(U.reshape(-1, Z, A), m.n_obs, m.n_actions)
-                    except BGTooLarge as e:
-                        raise ValueError(f"qbg: the per-belief Bayesian game is too large ({e}); "
-                                         f"use heuristic='qpomdp'") from None
-                    fut = fut.reshape(i1 - i0, a1 - a0)
-                out[i0:i1, a0:a1] = Rb[i0:i1, a0:a1] + m.discount * fut
+        A = self.model.n_joint_actions
+        n = len(B)
+        self.budget.need_floats(3 * n * A, f"{self.kind}: stage-{t} table of {n} beliefs x {A} joint actions")
+        if not (self.prune and (self.kind == "qpomdp" or t == 0)):
+            bi, ai = np.repeat(np.arange(n), A), np.tile(np.arange(A), n)
+            return self._pairs(t, B, bi, ai, Qnext, succ, prob).reshape(n, A)
+        out = B @ self.Qm[t]                          # Q_MDP: an upper bound of every entry
+        order = np.argsort(-out, axis=1, kind="stable")
+        best = np.full(n, -np.inf)
+        rows = np.arange(n)
+        step = 8
+        for r0 in range(0, A, step):
+            cand = order[:, r0:r0 + step]
+            with np.errstate(invalid="ignore"):
+                thr = np.where(np.isfinite(best), best + 1e-12 * (1 + np.abs(best)), -np.inf)
+            live = out[rows, cand[:, 0]] > thr
+            if not live.any():
+                break
+            lb = np.repeat(rows[live], cand.shape[1])
+            la = cand[live].reshape(-1)
+            vals = self._pairs(t, B, lb, la, Qnext, succ, prob)
+            out[lb, la] = vals
+            np.maximum.at(best, lb, vals)
+            step = min(2 * step, 256)
         return out
 
     # ----------------------------------------------------------------- lookup
@@ -195,6 +310,7 @@ class Heuristic:
         return [len(B) for B in self.beliefs]
 
 
-def upper_bound(model, horizon: int, kind: str = "qbg") -> float:
-    """``max_a Q_0(b0, a)``: a sound upper bound on the optimal value of the horizon-h problem."""
-    return float(Heuristic(model, horizon, kind).root_values().max())
+def upper_bound(model, horizon: int, kind: str = "qbg", budget: Budget | None = None) -> float:
+    """``max_a Q_0(b0, a)``: a sound upper bound on the optimal value of the horizon-h problem
+    (computed with ``prune=True``: the same value, fewer entries evaluated)."""
+    return float(Heuristic(model, horizon, kind, budget=budget, prune=True).root_values().max())
