@@ -7,10 +7,20 @@ Examples::
     policy-solve dectiger --horizon 4 --solver optimal --json
     policy-solve problems/foo.dpomdp --horizon 3 --solver jesp --restarts 50 --seed 7
 
-``--json`` prints exactly one JSON object on stdout (``value, bound, seconds, solver, horizon,
-output, ...``); progress bars go to stderr and appear only for solves longer than a second.
-Bad arguments, missing or malformed problem files give one line on stderr and exit code 2;
-a solver that cannot finish (memory) exits 1.
+``--json`` prints exactly one JSON object on stdout (``value, bound, bound_kind, bound_note,
+optimal, stopped, stop_reason, seconds, solver, horizon, output, ...``); progress bars go to stderr
+and appear only for solves longer than a second.
+
+The run never dies at the edge of the problem sizes: ``--memory`` (default
+:data:`policy_solver.budget.DEFAULT_FRACTION` of the RAM) bounds every table, and at
+``--time-limit`` or when the memory runs short the best policy found so far is written with its
+exact value, the best bound and ``"optimal": false, "stopped": "time" | "memory"``. The bound is
+the strongest that fits (:func:`policy_solver.bounds.best_bound`; ``bound_note`` says why a
+stronger one was not had). With a time limit the solver gets 90 % of it and the bound the rest.
+
+Bad arguments, missing or malformed problem files, sizes the model cannot hold and solvers that
+refuse (too many candidates, not even one policy within the memory budget) give one line on
+stderr and exit code 2, before anything is written; an unforeseen out-of-memory exits 1.
 """
 from __future__ import annotations
 
@@ -46,8 +56,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"JESP random restarts (default {DEFAULT_SETTINGS['restarts']})")
     p.add_argument("--seed", type=int, default=DEFAULT_SETTINGS["seed"], help="JESP seed (default 0)")
     p.add_argument("--discount", type=float, default=None, help="override the model's discount, in (0, 1]")
-    p.add_argument("--time-limit", type=float, default=None, help="seconds (optimal: search limit; "
-                                                                  "JESP: no new restart after it)")
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="seconds for the whole run: at the limit the best policy so far is written "
+                        "(\"stopped\": \"time\")")
+    p.add_argument("--memory", default=None, metavar="SIZE",
+                   help="memory budget such as 8G or 512M (default: half the RAM); when it runs short the "
+                        "best policy so far is written (\"stopped\": \"memory\")")
     p.add_argument("--heuristic", default="auto", choices=("auto", "qbg", "qpomdp", "qmdp"),
                    help="heuristic of --solver optimal (default auto: Q_BG, else Q_POMDP, else Q_MDP)")
     p.add_argument("--plot", metavar="PNG", default=None, help="draw the policy trees (paper Fig. 19)")
@@ -69,6 +83,12 @@ def _check_args(a) -> None:
         raise UsageError(f"--discount: must be in (0, 1], got {a.discount}")
     if a.time_limit is not None and not (a.time_limit > 0 and math.isfinite(a.time_limit)):
         raise UsageError(f"--time-limit: must be a positive number of seconds, got {a.time_limit}")
+    if a.memory is not None:
+        from .budget import parse_size
+        try:
+            a.memory = parse_size(a.memory)
+        except ValueError as e:
+            raise UsageError(f"--memory: {e}") from None
     if a.agents is not None and a.problem is not None:
         raise UsageError("--agents: applies to the formation model only, not to a .dpomdp problem")
     if a.agents is not None and a.agents < 2:
@@ -135,16 +155,22 @@ def _progress_bar(a, total, unit):
     return tqdm(total=total, unit=unit, file=sys.stderr, delay=1.0, leave=False, dynamic_ncols=True)
 
 
-def run_solver(a, model):
-    """Dispatch to the chosen solver; returns (SolveResult, settings dict)."""
+#: With --time-limit T the solver must end by 0.9 T; the bound gets the rest.
+SOLVE_SHARE = 0.9
+#: --solver optimal first runs JESP with at most this many restarts and a fifth of the time.
+SEED_RESTARTS = 5
+
+
+def run_solver(a, model, budget):
+    """Dispatch to the chosen solver within ``budget``; returns (SolveResult, settings dict)."""
     h = a.horizon
     if a.solver in ("jesp", "jesp-exhaustive"):
         from .jesp import solve_jesp
         br = "dp" if a.solver == "jesp" else "exhaustive"
         bar = _progress_bar(a, a.restarts, "restart")
         try:
-            res = solve_jesp(model, h, best_response=br, restarts=a.restarts, seed=a.seed,
-                             time_limit=a.time_limit, progress=(lambda d, t: bar.update(1)) if bar else None)
+            res = solve_jesp(model, h, best_response=br, restarts=a.restarts, seed=a.seed, budget=budget,
+                             progress=(lambda d, t: bar.update(1)) if bar else None)
         finally:
             if bar is not None:
                 bar.close()
@@ -152,10 +178,13 @@ def run_solver(a, model):
         return res, {k: st[k] for k in ("restarts", "best_response", "seed_derivation", "last_level_rule")}
     dense = model.dense()
     if a.solver == "optimal":
-        try:
-            from .optimal import solve_optimal
-        except ImportError:
-            raise UsageError("--solver optimal: policy_solver.optimal is not available in this checkout") from None
+        import time
+
+        from .jesp import solve_jesp
+        from .optimal import solve_optimal
+        left = budget.seconds_left()
+        seed_budget = budget.until(None if not math.isfinite(left) else time.perf_counter() + left / 5)
+        first = solve_jesp(model, h, restarts=min(a.restarts, SEED_RESTARTS), seed=a.seed, budget=seed_budget)
         bar = _progress_bar(a, None, "node")
 
         def progress(info):
@@ -164,50 +193,54 @@ def run_solver(a, model):
                                 upper=f"{info.get('upper', float('nan')):.4g}", refresh=False)
                 bar.update(max(0, int(info.get("expanded", bar.n)) - bar.n))   # honours tqdm's delay
         try:
-            res = solve_optimal(dense, h, heuristic=a.heuristic, time_limit=a.time_limit, progress=progress)
+            res = solve_optimal(dense, h, heuristic=a.heuristic, budget=budget, progress=progress,
+                                incumbent=first.policy)
         finally:
             if bar is not None:
                 bar.close()
-        return res, {"heuristic": a.heuristic, "time_limit": a.time_limit}
-    try:
-        from .bruteforce import solve_bruteforce
-    except ImportError:
-        raise UsageError("--solver bruteforce: policy_solver.bruteforce is not available in this checkout") from None
+        res.stats["first_incumbent"] = {"solver": "jesp", "restarts": first.stats["restarts_done"],
+                                        "value": first.value, "seconds": first.seconds}
+        res.seconds += first.seconds
+        return res, {"heuristic": a.heuristic, "first_incumbent": f"jesp, {first.stats['restarts_done']} restarts"}
+    from .bruteforce import solve_bruteforce
     return solve_bruteforce(dense, h), {}
 
 
-def upper_bound_for(model, horizon, result):
-    """(bound, kind): the solver's own bound, else Q_BG, else Q_MDP (policy_solver.heuristics)."""
-    if result.upper_bound is not None:
-        return float(result.upper_bound), result.solver
-    try:
-        from .heuristics import upper_bound
-    except ImportError:                      # before heuristics.py existed
-        return None, None
-    for kind in ("qbg", "qmdp"):
-        try:
-            return float(upper_bound(model, horizon, kind)), kind
-        except (MemoryError, ValueError):
-            continue
-    return None, None
+def report_bound(a, model, res, budget, solve_seconds):
+    """(value, kind, note): the solver's proven value or its search bound, else
+    :func:`~policy_solver.bounds.best_bound` with the rest of the time."""
+    if res.optimal:
+        return float(res.value), res.solver, None
+    if res.upper_bound is not None:                   # GMAA*-ICE's open bound (within its heuristic)
+        return float(res.upper_bound), res.solver, None
+    from .bounds import best_bound
+    b = best_bound(model, a.horizon, budget, strong_seconds=max(10.0, solve_seconds))
+    return b.value, b.kind, b.note()
 
 
 def _main(argv) -> int:
+    import time
+
     a = build_parser().parse_args(argv)
     _check_args(a)
     check_outputs(a)
     model = load_model(a)
+    from .budget import Budget, format_size
     from .jesp import JespError
     from .model import ModelError
+    budget = Budget(memory=a.memory, time_limit=a.time_limit)
+    solve_budget = budget if a.time_limit is None else budget.until(budget.start + SOLVE_SHARE * a.time_limit)
     try:
-        res, settings = run_solver(a, model)
+        res, settings = run_solver(a, model, solve_budget)
     except (JespError, ModelError, ValueError) as e:     # solver refusals: one line, exit 2
         raise UsageError(f"--solver {a.solver}: {e}") from None
-    bound, bound_kind = upper_bound_for(model, a.horizon, res)
+    bound, bound_kind, bound_note = report_bound(a, model, res, budget, time.perf_counter() - budget.start)
+    res.upper_bound = bound
+    settings = dict(settings, memory_budget=budget.memory, time_limit=a.time_limit)
     from .output_file import OutputError
     from .policy_file import save_policy
     try:
-        save_policy(a.output, res, model, settings)
+        save_policy(a.output, res, model, settings, bound_kind=bound_kind)
     except OutputError as e:
         raise UsageError(str(e)) from None
     except OSError as e:
@@ -221,11 +254,14 @@ def _main(argv) -> int:
         except OSError as e:
             raise UsageError(f"--plot: cannot write {a.plot!r} ({e.strerror or e}); "
                              f"the policy was written to {a.output}") from None
-    out = {"value": res.value, "bound": bound, "bound_kind": bound_kind, "seconds": res.seconds,
+    reason = (res.stats or {}).get("stop_reason") if res.stopped else None
+    out = {"value": res.value, "bound": bound, "bound_kind": bound_kind, "bound_note": bound_note,
+           "seconds": res.seconds, "wall_seconds": time.perf_counter() - budget.start,
            "solver": res.solver, "horizon": res.horizon, "output": str(a.output), "plot": a.plot,
            "model": getattr(model, "name", "dec-pomdp"), "n_agents": int(model.n_agents),
            "discount": float(model.discount), "seed": res.seed, "optimal": bool(res.optimal),
-           "restarts": settings.get("restarts"), "fingerprint": model.fingerprint()}
+           "stopped": res.stopped, "stop_reason": reason, "restarts": settings.get("restarts"),
+           "memory_budget": budget.memory, "time_limit": a.time_limit, "fingerprint": model.fingerprint()}
     if a.json:
         print(json.dumps(out, allow_nan=False))
     else:
@@ -233,13 +269,15 @@ def _main(argv) -> int:
         print(f"model {out['model']} ({out['n_agents']} agents, discount {out['discount']:g}), horizon "
               f"{res.horizon}, solver {res.solver}" + (f", {a.restarts} restarts, seed {a.seed}"
                                                         if res.solver.startswith("jesp") else ""))
-        print(f"value: {res.value:.6f}")
+        print(f"value: {res.value:.6f}" + ("  (optimal)" if res.optimal else ""))
         print(f"bound: {btxt}")
-        print(f"time:  {res.seconds:.3f} s")
+        if bound_note:
+            print(f"       stronger bounds not had: {bound_note}")
+        if res.stopped:
+            print(f"stopped early ({res.stopped}): {reason}; the best policy so far was kept")
+        print(f"time:  {res.seconds:.3f} s (memory budget {format_size(budget.memory)})")
         print(f"policy written to {a.output}" + (f", trees drawn in {a.plot}" if a.plot else ""))
     return 0
-
-
 def main(argv=None) -> int:
     """Entry point of ``policy-solve``; returns the exit code (0 ok, 2 bad arguments, 1 failure)."""
     try:

@@ -5,6 +5,7 @@ Layout::
     {"format": "hybrid-formation-policy", "version": 1,
      "model": {"kind": "formation" | "dpomdp", "params": {...}, "fingerprint": "<sha256>"},
      "horizon": h, "solver": "jesp", "seed": 0, "value": v, "upper_bound": u | null,
+     "bound_kind": "qpomdp" | ... | null, "optimal": false, "stopped": null | "time" | "memory",
      "seconds": t, "settings": {...solver options...},
      "agents": [{"n_obs": |Z_i|, "n_actions": |A_i|, "levels": [[a], [a, ...], ...]}, ...],
      "created_by": "policy_solver 0.1.0"}
@@ -50,8 +51,8 @@ def model_record(model) -> dict:
     return {"kind": "dpomdp", "params": params, "fingerprint": model.fingerprint()}
 
 
-def policy_to_json(result: SolveResult, model, settings: dict | None = None) -> dict:
-    """The JSON document for ``result`` solved on ``model``."""
+def policy_to_json(result: SolveResult, model, settings: dict | None = None, bound_kind: str | None = None) -> dict:
+    """The JSON document for ``result`` solved on ``model`` (``upper_bound`` of kind ``bound_kind``)."""
     pol = result.policy
     agents = [{"n_obs": int(t.n_obs), "n_actions": int(model.n_actions[k]),
                "levels": [[int(a) for a in lvl] for lvl in t.actions]} for k, t in enumerate(pol.trees)]
@@ -63,6 +64,8 @@ def policy_to_json(result: SolveResult, model, settings: dict | None = None) -> 
     return {"format": FORMAT, "version": VERSION, "model": model_record(model),
             "horizon": int(result.horizon), "solver": result.solver, "seed": result.seed,
             "value": float(result.value), "upper_bound": None if ub is None else float(ub),
+            "bound_kind": bound_kind if ub is not None else None, "optimal": bool(result.optimal),
+            "stopped": getattr(result, "stopped", None),
             "seconds": float(result.seconds), "settings": settings, "agents": agents,
             "created_by": CREATED_BY}
 
@@ -83,7 +86,8 @@ def _dumps(doc: dict) -> str:
     return "{\n" + ",\n".join(parts) + "\n}\n"
 
 
-def save_policy(path, result: SolveResult, model, settings: dict | None = None) -> Path:
+def save_policy(path, result: SolveResult, model, settings: dict | None = None,
+                bound_kind: str | None = None) -> Path:
     """Write ``result`` as a policy file at ``path`` (module docstring); returns the path.
 
     Raises :class:`~policy_solver.output_file.OutputError` (one line) for a path that cannot be
@@ -91,7 +95,7 @@ def save_policy(path, result: SolveResult, model, settings: dict | None = None) 
     """
     from .output_file import write_text
 
-    write_text(path, _dumps(policy_to_json(result, model, settings)))
+    write_text(path, _dumps(policy_to_json(result, model, settings, bound_kind)))
     return Path(path)
 
 
