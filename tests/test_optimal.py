@@ -240,3 +240,19 @@ def test_bruteforce_refuses_large():
         solve_bruteforce(dectiger(), 4)
     with pytest.raises(ValueError, match="horizon must be"):
         solve_optimal(dectiger(), 0)
+
+
+def test_incumbent_and_set_aside_bayesian_games():
+    """A given incumbent is the first lower bound; a node whose BG is over max_outer is set aside:
+    its f stays in the bound, the result says stopped = 'memory' and the value is exact."""
+    from policy_solver.jesp import solve_jesp
+    m = dectiger()
+    first = solve_jesp(m, 4, restarts=2, seed=0)
+    res = solve_optimal(m, 4, incumbent=first.policy)
+    assert res.optimal and res.value == pytest.approx(4.802755, abs=1e-6) and res.stopped is None
+    capped = solve_optimal(m, 4, incumbent=first.policy, max_outer=4)
+    assert capped.stats["set_aside"] > 0 and not capped.optimal and capped.stopped == "memory"
+    assert "outer policies" in capped.stats["stop_reason"]
+    assert first.value - 1e-9 <= capped.value <= 4.802755 + 1e-6
+    assert capped.upper_bound >= 4.802755 - 1e-6
+    assert capped.value == pytest.approx(evaluate(m, capped.policy, 4), abs=1e-9)
