@@ -24,6 +24,9 @@ Structure exploited (paper Sections 3 and 4.1):
 3. **Action-independent, count-based observations**: for :class:`~policy_solver.formation.FormationModel`
    the observation law comes from its factored ``obs_prob`` (Table 2, Eq. 5) and transitions
    from ``transition`` (Eq. 4) on the distinct joint actions only; no dense 9^N table is built.
+   Where ``L = 1`` (h = 3) the sum over the others' joint observation ``m`` is a sum over the
+   number ``c`` of them that observe ``s'`` (``P(z | s')`` depends on the count only), so the
+   8^(N-1) joint observations are only counted, never multiplied (:func:`_counted_payoff`).
 
 4. **Distinct joint actions.**  Transitions and rewards are computed for the distinct joint
    actions ``(a_i, a_{-i}(q))`` only (:mod:`policy_solver.model_view`) and gathered; the level-``L``
@@ -131,8 +134,10 @@ def solve_agent(view: View, trees: list[PolicyTree], i: int, horizon: int,
     ja, inv = joint(L)
     need(3 * A * S * QL, f"level-{L} values over {QL} histories of the other agents")
     g = view.R_state[None] + gamma * view.TR_of(ja.ravel()) if view.state_only else view.R_of(ja.ravel())
-    G = np.ascontiguousarray(g.reshape(A, -1, S).transpose(2, 0, 1))[:, :, inv]          # (S, A, QL)
+    gs = np.ascontiguousarray(g.reshape(A, -1, S).transpose(2, 0, 1))                   # (S, A, U)
     del g
+    counted = L == 1 and view.count_law is not None     # docstring, item 3: a sum over counts, not m
+    G = None if counted else gs[:, :, inv]                                              # (S, A, QL)
     if L == 0:
         vals = view.b0 @ G[:, :, 0]
         a0 = int(fixed.actions[0][0]) if fixed is not None else int(_first_best(vals, 0))
@@ -141,7 +146,9 @@ def solve_agent(view: View, trees: list[PolicyTree], i: int, horizon: int,
 
     # K[z, b][s', q]: sum over the others' observation m of level L (docstring, item 2)
     Q1 = QL // Zm
-    if not view.obs_dep:
+    if counted:
+        K = _counted_payoff(view, gs, inv)[..., None]                                   # (Z, A, S, 1)
+    elif not view.obs_dep:
         Oa = view.obs(i)                                                               # (S, Z, Zm)
         need(2 * Z * A * S * Q1, f"level-{L - 1} payoff tensor")
         K = np.matmul(G.reshape(S, A * Q1, Zm), Oa.transpose(0, 2, 1))                 # (S, A*Q1, Z)
@@ -152,7 +159,7 @@ def solve_agent(view: View, trees: list[PolicyTree], i: int, horizon: int,
         Oq = view.O_of(i, ja1.ravel()).reshape(A, -1, S, Z, Zm)[:, inv1]               # (A, Q1, S, Z, Zm)
         K = np.einsum("aqszm,sbqm->azbsq", Oq, G.reshape(S, A, Q1, Zm))                # (A, Z, A, S, Q1)
         del Oq
-    del G
+    del G, gs
     two = fixed is None and L >= 2                       # docstring, item 5
     H = _tail_tensor(view, i, L, K, joint, need, len(hist[L - 2])) if two else None
     J = A + A * Z * A
@@ -229,6 +236,24 @@ def solve_agent(view: View, trees: list[PolicyTree], i: int, horizon: int,
             levels.append(best_L[node, c].reshape(-1).astype(np.int64))
         node = (base[:, None] * Z + np.arange(Z)).reshape(-1)
     return _assemble(view, Z, horizon, levels), float(V[0, choices[0][0]])
+
+
+def _counted_payoff(view: View, gs: np.ndarray, inv: np.ndarray) -> np.ndarray:
+    """``K[z, b, s] = sum_m O[s, z, m] gs[s, b, inv[m]]`` for a count-based observation law
+    ``O[s, z, m] = count_law[[z == s] + c[s, m], s]`` (:attr:`View.count_law`): the sum over the
+    others' joint observations ``m`` is a sum over their count ``c`` of agents that observe s."""
+    S, A, U = gs.shape
+    N = view.N
+    c = view.others_counts()                                                  # (S, Zm)
+    cnt = np.empty((S, U, N))
+    for s in range(S):
+        cnt[s] = np.bincount(inv * N + c[s], minlength=U * N).reshape(U, N)
+    Gc = np.matmul(gs, cnt)                                                   # (S, A, N): by count 0..N-1
+    Z = view.n_obs[0]
+    law = view.count_law                                                      # (N+1, S)
+    own = (np.arange(Z)[:, None] == np.arange(S)[None, :]).astype(np.int64)   # [z == s]  (Z, S)
+    W = law[own[:, :, None] + np.arange(N)[None, None, :], np.arange(S)[None, :, None]]   # (Z, S, N)
+    return np.einsum("zsc,sbc->zbs", W, Gc)                                   # (Z, A, S)
 
 
 #: Values this close (relative) to the best count as ties; ties go to the lowest action index, so

@@ -44,6 +44,10 @@ class View:
             self.R_state = np.asarray(model.R_state if self.factored else model.R[0], dtype=float)
         self._obs_cache: dict[int, np.ndarray] = {}
         self._tr_table = None
+        #: ``P(z | s') = count_law[n, s']`` with n the number of agents that observe s' (FormationModel)
+        self.count_law = np.asarray(model.obs_by_count) if (self.exchangeable and self.factored
+                                                            and hasattr(model, "obs_by_count")) else None
+        self._counts = None
 
     def last_decided_level(self, horizon: int) -> int:
         """L: the deepest level whose action can change the value (h-2 for R(s), else h-1)."""
@@ -105,6 +109,18 @@ class View:
         return self.R_of(mixed_radix_encode(parts, self.n_actions))
 
     # -------------------------------------------------------- observations
+    def others_counts(self) -> np.ndarray:
+        """``c[s, m]``: how many of the other N-1 agents observe s in their joint observation m."""
+        if self._counts is None:
+            Zm = self.n_obs[0] ** (self.N - 1)
+            self.budget.need_floats(2 * Zm * (self.S + self.N), "JESP: observation counts")
+            parts = mixed_radix_decode(np.arange(Zm), self.n_obs[1:])
+            c = np.zeros((self.S, Zm), dtype=np.int64)
+            for k in range(self.N - 1):
+                c[parts[:, k], np.arange(Zm)] += 1
+            self._counts = c
+        return self._counts
+
     def _split_obs(self, O: np.ndarray, i: int) -> np.ndarray:
         """(..., S', Z_joint) -> (..., S', Z_i, Z_{-i}) with the others in mixed radix."""
         lead = O.shape[:-1]
