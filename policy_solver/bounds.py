@@ -53,40 +53,45 @@ def _r_state(model) -> np.ndarray:
     return np.asarray(model.R_state if not hasattr(model, "R") else model.R[0], dtype=float)
 
 
-def qmdp_bound(model, horizon: int, budget: Budget | None = None) -> float:
-    """``max_a b0 . Q_0^MDP(., a)`` by backward induction over stages, one streamed pass over all joint
-    actions per stage (``model.expectations``); equals ``upper_bound(model, h, 'qmdp')``."""
+def qmdp_root(model, horizon: int, budget: Budget | None = None) -> tuple[float, int]:
+    """``(max_a b0 . Q_0^MDP(., a), argmax joint action)`` by backward induction over stages, one
+    streamed pass over all joint actions per stage (``model.expectations``)."""
     budget = Budget.of(budget)
     g = float(model.discount)
     b0 = np.asarray(model.b0, dtype=float)
     rows = np.flatnonzero(b0 > 0)
     state_only = _state_only(model)
     L = horizon - 2 if (state_only and horizon >= 2) else horizon - 1
-    if L < 0:                                            # h = 1, R(s)
-        return float(b0 @ _r_state(model))
+    if L < 0:                                            # h = 1, R(s): every action is the same
+        return float(b0 @ _r_state(model)), 0
     Rsa = _reward_table(model)
 
     def stage(V, root: bool):
         """max over joint actions of R(s, a) + gamma (T_a V)(s): per state, or of b0 . (.) at the root."""
-        best = -np.inf if root else np.full(model.n_states, -np.inf)
+        best = (-np.inf, 0) if root else np.full(model.n_states, -np.inf)
         sel = rows if root else slice(None)
         for lo, hi, E in model.expectations(V, rows=rows if root else None):
             budget.check_time("qmdp bound")
             R = _r_state(model)[sel][None] if Rsa is None else Rsa[lo:hi][:, sel]
             Q = R + g * E[:, :, 0]
             if root:
-                best = max(best, float((Q @ b0[rows]).max()))
+                v = Q @ b0[rows]
+                j = int(np.argmax(v))
+                if v[j] > best[0]:
+                    best = (float(v[j]), lo + j)
             else:
                 best = np.maximum(best, Q.max(axis=0))
         return best
 
-    if state_only:
-        V = _r_state(model)                              # stage L: R(s) + gamma (T_a R)(s)
-    else:
-        V = np.zeros(model.n_states)                     # stage L = h-1: R(s, a) only
+    V = _r_state(model) if state_only else np.zeros(model.n_states)   # stage L: R(s) + g T_a R | R(s, a)
     for t in range(L, 0, -1):
         V = stage(V, root=False)
-    return float(stage(V, root=True))
+    return stage(V, root=True)
+
+
+def qmdp_bound(model, horizon: int, budget: Budget | None = None) -> float:
+    """Q_MDP's bound (:func:`qmdp_root`); equals ``upper_bound(model, h, 'qmdp')`` without its tables."""
+    return qmdp_root(model, horizon, budget)[0]
 
 
 def _support(model) -> np.ndarray:
@@ -137,7 +142,7 @@ def _attempt(kind, model, horizon, budget, state) -> float:
     from .heuristics import upper_bound
 
     if kind == "qmdp":
-        return qmdp_bound(model, horizon, budget)
+        return state["qmdp"] if "qmdp" in state else qmdp_bound(model, horizon, budget)
     if kind == "reach":
         return reach_bound(model, horizon)
     if kind not in ("qbg", "qpomdp"):
@@ -157,16 +162,17 @@ class _Skip(Exception):
 
 
 def best_bound(model, horizon: int, budget: Budget | None = None, kinds=ORDER,
-               strong_seconds: float = STRONG_SECONDS) -> Bound:
+               strong_seconds: float = STRONG_SECONDS, qmdp: float | None = None) -> Bound:
     """The first of ``kinds`` (module docstring) that fits ``budget``; notes say why others did not.
 
-    Q_MDP is computed first (it is the cheapest sound table, the safety net); Q_BG and Q_POMDP then
-    get what is left of the budget's time, or ``strong_seconds`` without a deadline.
+    Q_MDP is computed first (it is the cheapest sound table, the safety net; ``qmdp`` passes a value
+    already computed); Q_BG and Q_POMDP then get what is left of the budget's time, or
+    ``strong_seconds`` without a deadline.
     """
     t0 = time.perf_counter()
     budget = Budget.of(budget)
     strong = budget.until(t0 + strong_seconds if budget.deadline is None else None)
-    got, notes, state = {}, {}, {}
+    got, notes, state = {}, {}, ({} if qmdp is None else {"qmdp": float(qmdp)})
     first = [k for k in kinds if k == "qmdp"] + [k for k in kinds if k != "qmdp"]
     for kind in first:
         if any(k in got for k in kinds[:kinds.index(kind)]):

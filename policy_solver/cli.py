@@ -55,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--restarts", type=int, default=DEFAULT_SETTINGS["restarts"],
                    help=f"JESP random restarts (default {DEFAULT_SETTINGS['restarts']})")
     p.add_argument("--seed", type=int, default=DEFAULT_SETTINGS["seed"], help="JESP seed (default 0)")
+    p.add_argument("--no-informed-start", action="store_true",
+                   help="JESP: random restarts only (default: also one start from the Q_MDP-greedy joint "
+                        "action, tried first; a random restart that ties it wins)")
     p.add_argument("--discount", type=float, default=None, help="override the model's discount, in (0, 1]")
     p.add_argument("--time-limit", type=float, default=None,
                    help="seconds for the whole run: at the limit the best policy so far is written "
@@ -170,12 +173,15 @@ def run_solver(a, model, budget):
         bar = _progress_bar(a, a.restarts, "restart")
         try:
             res = solve_jesp(model, h, best_response=br, restarts=a.restarts, seed=a.seed, budget=budget,
-                             progress=(lambda d, t: bar.update(1)) if bar else None)
+                             progress=(lambda d, t: bar.update(1)) if bar else None,
+                             informed=not a.no_informed_start)
         finally:
             if bar is not None:
                 bar.close()
         st = res.stats
-        return res, {k: st[k] for k in ("restarts", "best_response", "seed_derivation", "last_level_rule")}
+        settings = {k: st[k] for k in ("restarts", "best_response", "seed_derivation", "last_level_rule")}
+        settings["informed_start"] = st["informed"]
+        return res, settings
     dense = model.dense()
     if a.solver == "optimal":
         import time
@@ -184,7 +190,8 @@ def run_solver(a, model, budget):
         from .optimal import solve_optimal
         left = budget.seconds_left()
         seed_budget = budget.until(None if not math.isfinite(left) else time.perf_counter() + left / 5)
-        first = solve_jesp(model, h, restarts=min(a.restarts, SEED_RESTARTS), seed=a.seed, budget=seed_budget)
+        first = solve_jesp(model, h, restarts=min(a.restarts, SEED_RESTARTS), seed=a.seed, budget=seed_budget,
+                           informed=not a.no_informed_start)
         bar = _progress_bar(a, None, "node")
 
         def progress(info):
@@ -214,7 +221,8 @@ def report_bound(a, model, res, budget, solve_seconds):
     if res.upper_bound is not None:                   # GMAA*-ICE's open bound (within its heuristic)
         return float(res.upper_bound), res.solver, None
     from .bounds import best_bound
-    b = best_bound(model, a.horizon, budget, strong_seconds=max(10.0, solve_seconds))
+    known = ((res.stats or {}).get("informed") or {}).get("qmdp_bound")
+    b = best_bound(model, a.horizon, budget, strong_seconds=max(10.0, solve_seconds), qmdp=known)
     return b.value, b.kind, b.note()
 
 

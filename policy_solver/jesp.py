@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-from .budget import Budget
+from .budget import Budget, OutOfTime
 from .extended_belief import View, fill_last_level, policy_value, solve_agent
 from .policy import JointPolicy, PolicyTree
 from .result import SolveResult
@@ -112,17 +112,33 @@ def best_response(model, policy: JointPolicy, agent: int, method: str = "dp") ->
     raise JespError(f"best_response: unknown method {method!r} (expected 'dp' or 'exhaustive')")
 
 
+def informed_policy(view: View, horizon: int, budget: Budget) -> tuple[JointPolicy, dict]:
+    """The open-loop start of ``informed=True``: every agent plays, at every node, its part of the
+    joint action that maximises Q_MDP at b0 (:func:`policy_solver.bounds.qmdp_root`)."""
+    from .bounds import qmdp_root
+    from .model import mixed_radix_decode
+
+    qv, ja = qmdp_root(view.model, horizon, budget)
+    parts = mixed_radix_decode(ja, view.n_actions).tolist()
+    trees = [fill_last_level(PolicyTree.constant(view.n_obs[k], horizon, int(parts[k])), view.state_only)
+             for k in range(view.N)]
+    return JointPolicy(trees), {"joint_action": [int(x) for x in parts], "qmdp_bound": float(qv)}
+
+
 def solve_jesp(model, horizon: int, *, best_response: str = "dp", restarts: int = 10, seed: int = 0,
                progress: Callable[[int, int], None] | None = None, time_limit: float | None = None,
-               max_rounds: int = 1000, budget: Budget | None = None) -> SolveResult:
+               max_rounds: int = 1000, budget: Budget | None = None, informed: bool = False) -> SolveResult:
     """Run JESP (module docstring) and return the best joint policy over ``restarts`` restarts.
 
     ``progress(done, total)`` is called after each restart.  ``time_limit`` (seconds, or the
     deadline of ``budget``) ends the search at the next best response; ``budget`` also bounds the
-    memory of every best response.  ``stats``: ``values`` and ``initial_values`` per restart
-    (an interrupted restart counts with the value it had), ``rounds`` per restart,
-    ``best_restart``, ``best_responses`` (number computed), ``restart_seconds``,
-    ``restarts_done``, ``stop_reason``.
+    memory of every best response.  ``informed`` adds one start before the random ones: the
+    Q_MDP-greedy open-loop policy (:func:`informed_policy`); a random restart that ties it wins, so
+    the random restarts' result is unchanged unless the informed start is strictly better.
+    ``stats``: ``values`` and ``initial_values`` per random restart (an interrupted restart counts
+    with the value it had), ``rounds`` per restart, ``best_restart`` (-1: the informed start),
+    ``best_responses`` (number computed), ``restart_seconds``, ``restarts_done``, ``informed``,
+    ``stop_reason``.
     """
     if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
         raise JespError(f"horizon must be an integer >= 1, got {horizon!r}")
@@ -148,60 +164,82 @@ def solve_jesp(model, horizon: int, *, best_response: str = "dp", restarts: int 
         return exhaustive_best_response(view, policy, i)
 
     t_start = time.perf_counter()
-    values, initial_values, rounds_list, secs = [], [], [], []
-    n_br = 0
-    best_policy, best_value, best_restart = None, -np.inf, -1
-    stopped, reason = None, None
-    for r in range(int(restarts)):
-        if r > 0 and budget.expired():
-            stopped, reason = "time", f"time limit reached after {r} restarts"
-            break
-        t0 = time.perf_counter()
-        policy = initial_policy(view, horizon, restart_rng(seed, r))
+    state = {"stopped": None, "reason": None, "n_br": 0}
+
+    def climb(policy: JointPolicy, label: str):
+        """Best responses in turn until a round without improvement: (policy, value, rounds, initial)
+        or None when not even the start can be evaluated within the memory budget."""
         try:
             value = policy_value(view, policy)
         except MemoryError as e:
-            if best_policy is None:
-                raise JespError(f"cannot evaluate a joint policy within the memory budget ({e})") from None
-            stopped, reason = "memory", str(e)
-            break
-        initial_values.append(value)
-        rounds = 0
-        while rounds < max_rounds and stopped is None:
+            state["stopped"], state["reason"] = "memory", str(e)
+            return None
+        initial, rounds = value, 0
+        while rounds < max_rounds and state["stopped"] is None:
             rounds += 1
             improved = False
             for i in range(view.N):
                 if budget.expired():
-                    stopped, reason = "time", f"time limit reached in restart {r}, round {rounds}"
+                    state["stopped"], state["reason"] = "time", f"time limit reached in {label}, round {rounds}"
                     break
                 try:
                     tree, v = br(policy, i)
                 except MemoryError as e:
-                    stopped, reason = "memory", str(e)
+                    state["stopped"], state["reason"] = "memory", str(e)
                     break
-                n_br += 1
+                state["n_br"] += 1
                 if v > value + IMPROVE_TOL:
                     policy = JointPolicy([tree if k == i else t for k, t in enumerate(policy.trees)])
                     value = v
                     improved = True
             if not improved:
                 break
+        return policy, value, rounds, initial
+
+    values, initial_values, rounds_list, secs = [], [], [], []
+    best_policy, best_value, best_restart = None, -np.inf, -1
+    info = None
+    if informed:
+        t0 = time.perf_counter()
+        try:
+            start, info = informed_policy(view, horizon, budget)
+        except (MemoryError, OutOfTime) as e:
+            info = {"skipped": " ".join(str(e).split())}
+        else:
+            got = climb(start, "the informed start")
+            if got is not None:
+                best_policy, best_value = got[0], got[1]
+                info.update(value=got[1], initial_value=got[3], rounds=got[2], seconds=time.perf_counter() - t0)
+    for r in range(int(restarts)):
+        if state["stopped"] is not None:
+            break
+        if (r > 0 or informed) and budget.expired():
+            state["stopped"], state["reason"] = "time", f"time limit reached after {r} restarts"
+            break
+        t0 = time.perf_counter()
+        got = climb(initial_policy(view, horizon, restart_rng(seed, r)), f"restart {r}")
+        if got is None:
+            break
+        policy, value, rounds, initial = got
+        initial_values.append(initial)
         values.append(value)
         rounds_list.append(rounds)
         secs.append(time.perf_counter() - t0)
-        if value > best_value + IMPROVE_TOL:
+        tie_beats_informed = best_restart == -1 and value >= best_value - IMPROVE_TOL
+        if value > best_value + IMPROVE_TOL or tie_beats_informed:
             best_policy, best_value, best_restart = policy, value, r
         if progress is not None:
             progress(r + 1, int(restarts))
-        if stopped is not None:
-            break
+    if best_policy is None:
+        raise JespError(f"cannot evaluate a joint policy within the memory budget ({state['reason']})")
     seconds = time.perf_counter() - t_start
     stats = {"values": values, "initial_values": initial_values, "rounds": rounds_list,
-             "best_restart": best_restart, "best_responses": n_br, "restart_seconds": secs,
+             "best_restart": best_restart, "best_responses": state["n_br"], "restart_seconds": secs,
              "restarts": int(restarts), "restarts_done": len(values), "best_response": best_response,
              "seed_derivation": "numpy.random.default_rng([seed, restart])",
-             "last_level_rule": "parent" if view.state_only else "none", "stop_reason": reason}
+             "last_level_rule": "parent" if view.state_only else "none", "informed": info,
+             "stop_reason": state["reason"]}
     return SolveResult(policy=best_policy, value=float(best_value),
                        solver="jesp" if best_response == "dp" else "jesp-exhaustive",
                        horizon=horizon, seconds=seconds, upper_bound=None, seed=int(seed),
-                       optimal=False, stats=stats, stopped=stopped)
+                       optimal=False, stats=stats, stopped=state["stopped"])

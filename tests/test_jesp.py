@@ -284,3 +284,37 @@ def test_time_limit_cuts_a_running_restart():
     assert r.value == pytest.approx(evaluate(m.dense(), r.policy), abs=1e-9)
     full = solve_jesp(m, 4, restarts=1)
     assert full.stopped is None and full.stats["stop_reason"] is None and full.value >= r.value
+
+
+def test_counted_observation_sum_equals_the_full_sum():
+    """h = 3 on the formation model: the sum over the others' joint observations by their count of
+    agents seeing s' (extended_belief, item 3) gives the trees and values of the full sum."""
+    from policy_solver.extended_belief import solve_agent
+    m = paper_model(4)
+    counted, full = View(m), View(m)
+    full.count_law = None
+    assert counted.count_law is not None
+    for seed in range(2):
+        p = random_policy(m, 3, seed)
+        for i in (0, 3):
+            t1, v1 = solve_agent(counted, p.trees, i, 3)
+            t2, v2 = solve_agent(full, p.trees, i, 3)
+            assert t1 == t2 and v1 == pytest.approx(v2, abs=1e-10)
+        assert policy_value(counted, p) == pytest.approx(policy_value(full, p), abs=1e-10)
+
+
+def test_informed_start():
+    """N = 5, h = 3: random restarts end in poor equilibria (1.63); the Q_MDP-greedy open-loop start
+    climbs to 25.016 (Q_POMDP bound 25.0187). At N = 3 a random restart that ties it wins, so the
+    shipped trees do not move."""
+    m = paper_model(5)
+    plain = solve_jesp(m, 3, restarts=3, seed=0)
+    r = solve_jesp(m, 3, restarts=3, seed=0, informed=True)
+    assert r.stats["best_restart"] == -1 and r.value > plain.value + 20
+    assert r.value == pytest.approx(r.stats["informed"]["value"]) and r.value <= 25.018724189764754 + 1e-9
+    assert r.stats["informed"]["qmdp_bound"] == pytest.approx(25.018764896, abs=1e-8)
+    assert r.stats["values"] == plain.stats["values"]                       # random restarts unchanged
+    assert r.value == pytest.approx(policy_value(m, r.policy), abs=1e-9)
+    m3 = paper_model(3)
+    a, b = solve_jesp(m3, 3, restarts=20, seed=0), solve_jesp(m3, 3, restarts=20, seed=0, informed=True)
+    assert b.policy == a.policy and b.stats["best_restart"] == a.stats["best_restart"] >= 0
