@@ -278,25 +278,26 @@ def _tail_tensor(view: View, i: int, L: int, K: np.ndarray, joint, need, Q2: int
     J = A + A * Z * A
     need(A * Q1 * S * (S + 1) + 2 * A * Q1 * S * Z * A + 2 * J * S * Q1, f"level-{L - 1} functionals")
     Tg = view.T_of(ja1.ravel()).reshape(A, -1, S, S)[:, inv1]                           # (A, Q1, S, S)
-    F = np.empty((J, S, Q1))
-    F[:A] = view.R_of(ja1.ravel()).reshape(A, -1, S)[:, inv1].transpose(0, 2, 1)
     if not view.obs_dep:
         Kq = K.transpose(3, 2, 0, 1).reshape(Q1, S, Z * A)                              # [q, s', (z, b)]
         M = np.matmul(Tg, Kq[None])                                                     # (A, Q1, S, Z*A)
     else:
         M = np.matmul(Tg, K.transpose(0, 4, 3, 1, 2).reshape(A, Q1, S, Z * A))
-    F[A:] = M.reshape(A, Q1, S, Z, A).transpose(0, 3, 4, 2, 1).reshape(A * Z * A, S, Q1)
-    del M, Tg
-    F4 = F.reshape(J, S, Q2, Zm)
+    del Tg
+    F = np.empty((S, J, Q1))                          # laid out for the sum over m below (no copy)
+    F[:, :A] = view.R_of(ja1.ravel()).reshape(A, -1, S)[:, inv1].transpose(2, 0, 1)
+    F[:, A:].reshape(S, A, Z * A, Q1)[...] = M.transpose(2, 0, 3, 1)
+    del M
+    F4 = F.reshape(S, J, Q2, Zm)
     if not view.obs_dep:
         Oa = view.obs(i)
         need(2 * Z * J * S * Q2, f"level-{L - 2} functionals")
-        H = np.matmul(F4.transpose(1, 0, 2, 3).reshape(S, J * Q2, Zm), Oa.transpose(0, 2, 1))
+        H = np.matmul(F.reshape(S, J * Q2, Zm), Oa.transpose(0, 2, 1))                 # (S, J*Q2, Z)
         return np.ascontiguousarray(H.reshape(S, J, Q2, Z).transpose(3, 1, 0, 2))      # (Z, J, S, Q2)
     ja2, inv2 = joint(L - 2)
     need(A * Q2 * S * Z * Zm + A * Z * J * S * Q2, f"level-{L - 2} functionals")
     Oq = view.O_of(i, ja2.ravel()).reshape(A, -1, S, Z, Zm)[:, inv2]                   # (A, Q2, S, Z, Zm)
-    return np.einsum("aqszm,jsqm->azjsq", Oq, F4)                                      # (A, Z, J, S, Q2)
+    return np.einsum("aqszm,sjqm->azjsq", Oq, F4)                                      # (A, Z, J, S, Q2)
 
 
 def _assemble(view: View, Z: int, horizon: int, decided: list[np.ndarray]) -> PolicyTree:
