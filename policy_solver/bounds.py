@@ -4,7 +4,7 @@ Tried in order (each is a sound upper bound on the optimal value; the first that
 
 1. ``qbg``: Q_BG (:mod:`policy_solver.heuristics`); skipped at once when the per-belief Bayesian
    game is too large (its outer policies are counted, nothing is allocated) or the dense model
-   would exceed its limit;
+   would exceed its limit, and given at most five times Q_POMDP's time (at least 5 s);
 2. ``qpomdp``: Q_POMDP, with lumped observations, Pareto columns and pruned actions;
 3. ``qmdp``: Q_MDP by :func:`qmdp_bound`, streamed over the joint actions through
    ``model.expectations`` (no dense table: the paper's model at N = 7 in 3 s);
@@ -25,7 +25,7 @@ import numpy as np
 from .budget import Budget, OutOfTime
 
 ORDER = ("qbg", "qpomdp", "qmdp", "reach")
-#: Without a deadline, Q_BG and Q_POMDP together get at most this many seconds.
+#: Q_BG and Q_POMDP together get at most this many seconds (policy-solve passes its own figure).
 STRONG_SECONDS = 120.0
 
 
@@ -165,22 +165,28 @@ def best_bound(model, horizon: int, budget: Budget | None = None, kinds=ORDER,
                strong_seconds: float = STRONG_SECONDS, qmdp: float | None = None) -> Bound:
     """The first of ``kinds`` (module docstring) that fits ``budget``; notes say why others did not.
 
-    Q_MDP is computed first (it is the cheapest sound table, the safety net; ``qmdp`` passes a value
-    already computed); Q_BG and Q_POMDP then get what is left of the budget's time, or
-    ``strong_seconds`` without a deadline.
+    Tried cheapest first: Q_MDP (the safety net; ``qmdp`` passes a value already computed), then
+    Q_POMDP and Q_BG within ``strong_seconds`` (and the budget's deadline); Q_BG, often far costlier
+    than Q_POMDP for a small gain, gets at most five times Q_POMDP's time (at least 5 s). A build
+    projected past its allowance stops after its first chunk.
     """
     t0 = time.perf_counter()
     budget = Budget.of(budget)
-    strong = budget.until(t0 + strong_seconds if budget.deadline is None else None)
+    strong = budget.until(t0 + strong_seconds)
     got, notes, state = {}, {}, ({} if qmdp is None else {"qmdp": float(qmdp)})
-    first = [k for k in kinds if k == "qmdp"] + [k for k in kinds if k != "qmdp"]
-    for kind in first:
-        if any(k in got for k in kinds[:kinds.index(kind)]):
-            continue                                     # a stronger one is already had
+    attempts = [k for k in ("qmdp", "qpomdp", "qbg", "reach") if k in kinds]
+    for kind in attempts:
         if kind == "reach" and got:
             continue
+        b = budget
+        if kind == "qpomdp":
+            b = strong
+        elif kind == "qbg":
+            spent = state.get("qpomdp_seconds")
+            b = strong if spent is None else strong.until(time.perf_counter() + max(5.0, 5 * spent))
+        t1 = time.perf_counter()
         try:
-            got[kind] = float(_attempt(kind, model, horizon, strong if kind in ("qbg", "qpomdp") else budget, state))
+            got[kind] = float(_attempt(kind, model, horizon, b, state))
         except _Skip as e:
             if e.args[0]:
                 notes[kind] = e.args[0]
@@ -188,6 +194,8 @@ def best_bound(model, horizon: int, budget: Budget | None = None, kinds=ORDER,
         except (MemoryError, OutOfTime, ValueError) as e:
             msg = " ".join(str(e).split())
             notes[kind] = msg if msg.startswith(kind) else f"{kind}: {msg}"
+        if kind == "qpomdp" and kind in got:
+            state["qpomdp_seconds"] = time.perf_counter() - t1
     out = Bound(None, None)
     for kind in kinds:
         if kind in got:

@@ -16,7 +16,8 @@ The run never dies at the edge of the problem sizes: ``--memory`` (default
 ``--time-limit`` or when the memory runs short the best policy found so far is written with its
 exact value, the best bound and ``"optimal": false, "stopped": "time" | "memory"``. The bound is
 the strongest that fits (:func:`policy_solver.bounds.best_bound`; ``bound_note`` says why a
-stronger one was not had). With a time limit the solver gets 90 % of it and the bound the rest.
+stronger one was not had). With a time limit the solver gets 90 % of it and the bound the rest;
+the stronger bounds never get longer than the solve took (at least :data:`BOUND_MIN_SECONDS`).
 
 Bad arguments, missing or malformed problem files, sizes the model cannot hold and solvers that
 refuse (too many candidates, not even one policy within the memory budget) give one line on
@@ -160,6 +161,8 @@ def _progress_bar(a, total, unit):
 
 #: With --time-limit T the solver must end by 0.9 T; the bound gets the rest.
 SOLVE_SHARE = 0.9
+#: The stronger bounds (Q_POMDP, Q_BG) get as long as the solve took, at least this many seconds.
+BOUND_MIN_SECONDS = 5.0
 #: --solver optimal first runs JESP with at most this many restarts and a fifth of the time.
 SEED_RESTARTS = 5
 
@@ -222,7 +225,7 @@ def report_bound(a, model, res, budget, solve_seconds):
         return float(res.upper_bound), res.solver, None
     from .bounds import best_bound
     known = ((res.stats or {}).get("informed") or {}).get("qmdp_bound")
-    b = best_bound(model, a.horizon, budget, strong_seconds=max(10.0, solve_seconds), qmdp=known)
+    b = best_bound(model, a.horizon, budget, strong_seconds=max(BOUND_MIN_SECONDS, solve_seconds), qmdp=known)
     return b.value, b.kind, b.note()
 
 

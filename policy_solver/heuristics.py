@@ -39,11 +39,13 @@ and the construction stops at the budget's deadline (:class:`~policy_solver.budg
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .bayesian_game import BGTooLarge, solve_best_batch
-from .budget import Budget
+from .budget import Budget, OutOfTime
 from .model import DecPOMDP
 
 KINDS = ("qmdp", "qpomdp", "qbg")
@@ -181,8 +183,11 @@ class Heuristic:
             flat = idx.reshape(-1)
             parts, total, checked = [], 0, 0
             c = max(1, _CHUNK // (A * Z * S))
+            t0 = time.perf_counter()
             for i0 in range(0, n, c):
                 self.budget.check_time(f"{self.kind}: stage-{t + 1} beliefs")
+                if i0 == c:
+                    self._project(time.perf_counter() - t0, n / c, f"stage-{t + 1} beliefs")
                 bi = np.repeat(np.arange(i0, min(n, i0 + c)), A)
                 ai = np.tile(np.arange(A), len(bi) // A)
                 Y = self._Y(B[bi], ai)                              # (c*A, S', Z)
@@ -246,13 +251,23 @@ class Heuristic:
         width = self.O.shape[2] * max(len(self.cols), m.n_states)
         c = max(1, _CHUNK // width)
         out = np.empty(len(bi))
+        t0 = time.perf_counter()
         for p0 in range(0, len(bi), c):
             self.budget.check_time(f"{self.kind}: stage-{t} values")
             sl = slice(p0, p0 + c)
             out[sl] = (np.einsum("ps,ps->p", B[bi[sl]], m.R_full[ai[sl]])
                        + m.discount * self._future(B, bi[sl], ai[sl], Qnext, succ, prob))
+            if p0 == 0:
+                self._project(time.perf_counter() - t0, len(bi) / c, f"stage-{t} values of {len(bi)} "
+                                                                    f"belief-action pairs")
         self.stats["pairs"] += len(bi)
         return out
+
+    def _project(self, first_seconds: float, chunks: float, what: str) -> None:
+        """Fail fast: raise OutOfTime when the first chunk's time projects past the deadline."""
+        need, left = first_seconds * chunks, self.budget.seconds_left()
+        if chunks > 1 and need > left:
+            raise OutOfTime(f"{self.kind}: the {what} would take about {need:.3g} s (time left {max(left, 0):.3g} s)")
 
     def _backup(self, t, B, Qnext, succ, prob) -> np.ndarray:
         """One stage of the Q_POMDP / Q_BG recursion (module docstring) for beliefs ``B``."""

@@ -101,23 +101,35 @@ AUTO_SECONDS = 120.0
 
 
 def _build_heuristic(model, horizon: int, heuristic: str, budget: Budget) -> "Heuristic":
-    """The requested heuristic; ``auto`` takes the tightest that fits: Q_BG, else Q_POMDP, else Q_MDP
-    (Q_BG and Q_POMDP get a quarter of the remaining time, or ``AUTO_SECONDS``)."""
+    """The requested heuristic, or for ``auto``: Q_POMDP, then Q_BG (tighter, often far costlier)
+    only if it builds within five times Q_POMDP's time (at least 5 s), else Q_MDP. Q_POMDP and
+    Q_BG share a quarter of the remaining time, or ``AUTO_SECONDS``; a build projected past its
+    allowance stops after its first chunk."""
     if heuristic != "auto":
         return Heuristic(model, horizon, heuristic, budget=budget)
     from .bounds import _qbg_note
 
+    t0 = time.perf_counter()
     left = budget.seconds_left()
-    sub = budget.until(time.perf_counter() + (AUTO_SECONDS if not np.isfinite(left) else max(0.0, left) / 4))
-    err = None
-    for kind in ("qbg", "qpomdp", "qmdp"):
-        if kind == "qbg" and _qbg_note(model, horizon):
-            continue
+    share = budget.until(t0 + (AUTO_SECONDS if not np.isfinite(left) else max(0.0, left) / 4))
+    best, err = None, None
+    try:
+        best = Heuristic(model, horizon, "qpomdp", budget=share)
+    except (ValueError, MemoryError, OutOfTime) as e:
+        err = e
+    if not _qbg_note(model, horizon):
+        allow = max(5.0, 5 * (time.perf_counter() - t0)) if best is not None else None
         try:
-            return Heuristic(model, horizon, kind, budget=sub if kind != "qmdp" else budget)
-        except (ValueError, MemoryError, OutOfTime) as e:      # too large a BG or table, too slow: loosen
+            return Heuristic(model, horizon, "qbg", budget=share.until(None if allow is None else
+                                                                       time.perf_counter() + allow))
+        except (ValueError, MemoryError, OutOfTime) as e:
             err = e
-    raise err
+    if best is not None:
+        return best
+    try:
+        return Heuristic(model, horizon, "qmdp", budget=budget)
+    except (ValueError, MemoryError) as e:
+        raise e from err
 
 
 def _node_floats(model, P_parent: np.ndarray) -> float:
