@@ -67,7 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="memory budget such as 8G or 512M (default: half the RAM); when it runs short the "
                         "best policy so far is written (\"stopped\": \"memory\")")
     p.add_argument("--heuristic", default="auto", choices=("auto", "qbg", "qpomdp", "qmdp"),
-                   help="heuristic of --solver optimal (default auto: Q_BG, else Q_POMDP, else Q_MDP)")
+                   help="heuristic of --solver optimal (default auto: Q_POMDP, or Q_BG when it builds within "
+                        "five times Q_POMDP's time, else Q_MDP)")
     p.add_argument("--plot", metavar="PNG", default=None, help="draw the policy trees (paper Fig. 19)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")

@@ -27,7 +27,6 @@ Structure exploited (paper Sections 3 and 4.1):
    Where ``L = 1`` (h = 3) the sum over the others' joint observation ``m`` is a sum over the
    number ``c`` of them that observe ``s'`` (``P(z | s')`` depends on the count only), so the
    8^(N-1) joint observations are only counted, never multiplied (:func:`_counted_payoff`).
-
 4. **Distinct joint actions.**  Transitions and rewards are computed for the distinct joint
    actions ``(a_i, a_{-i}(q))`` only (:mod:`policy_solver.model_view`) and gathered; the level-``L``
    term needs only ``T_a R`` (a vector per joint action), never the ``(.., S, S)`` matrices.
@@ -37,7 +36,8 @@ Structure exploited (paper Sections 3 and 4.1):
    ``B_{L-1}[(n, c', z)][s, (q, m)] = P_{L-2}[n, c'][s, q] O[s, z, m]``, the others' last
    observation ``m`` is summed into ``H[z] = sum_m O[., z, m] F[.., (q, m)]`` once, and beliefs
    are built only down to level ``L - 2``: the paper's model at h = 5 needs 72 beliefs of
-   8 x 64 entries instead of 5184 of 8 x 4096 (12 GB of successors).
+   8 x 64 entries instead of 5184 of 8 x 4096 (12 GB of successors). An evaluation
+   (``fixed``) has one candidate per node and keeps the beliefs of item 2.
 
 Every table above the budget's memory (:class:`~policy_solver.budget.Budget` of the view) is
 refused *before* it is allocated with :class:`~policy_solver.budget.OverBudget`.

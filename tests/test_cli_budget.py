@@ -46,7 +46,7 @@ def test_small_memory_budget_writes_the_best_policy_so_far(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv", [
     ["--horizon", "4", "--solver", "optimal", "--heuristic", "qmdp", "--time-limit", "2"],
-    ["--horizon", "4", "--restarts", "1000", "--time-limit", "1"],
+    ["--horizon", "4", "--restarts", "1000", "--time-limit", "1", "--memory", "2G"],     # as in the README
 ])
 def test_time_limit_writes_the_best_policy_so_far(tmp_path, capsys, argv):
     out_file = tmp_path / "p.json"
@@ -54,7 +54,7 @@ def test_time_limit_writes_the_best_policy_so_far(tmp_path, capsys, argv):
     assert code == 0, err
     doc = json.loads(out)
     assert doc["stopped"] == "time" and doc["optimal"] is False and doc["stop_reason"]
-    assert doc["wall_seconds"] < 2 * float(argv[-1]) + 2
+    assert doc["wall_seconds"] < 2 * float(argv[argv.index("--time-limit") + 1]) + 2
     _check_file(out_file, doc, "time")
 
 
