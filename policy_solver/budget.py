@@ -133,8 +133,16 @@ class Budget:
         return current_rss() + float(nbytes) <= self.memory
 
     def need(self, nbytes: float, what: str) -> None:
-        """Raise :class:`OverBudget` unless ``nbytes`` more fit the budget (call before allocating)."""
+        """Raise :class:`OverBudget` unless ``nbytes`` more fit the budget (call before allocating).
+
+        The resident size is re-read unless a reading of the last 50 ms leaves four times the room
+        asked for (small requests in a tight loop cost no system call)."""
+        now = time.perf_counter()
+        rss, at = getattr(self, "_rss", (0, -1.0))
+        if now - at < 0.05 and rss + 4.0 * float(nbytes) <= self.memory:
+            return
         rss = current_rss()
+        self._rss = (rss, now)
         if rss + float(nbytes) > self.memory:
             raise OverBudget(f"{what} needs {format_size(nbytes)} (memory budget {format_size(self.memory)}, "
                              f"{format_size(rss)} in use)")

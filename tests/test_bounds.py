@@ -89,3 +89,12 @@ def test_bounds_give_way_to_the_budget():
     assert b.kind == "qmdp" and "qpomdp" in b.note() and "memory budget" in b.note()
     b = best_bound(paper_model(3), 4, Budget(time_limit=0.0))
     assert b.kind == "reach" and "time limit" in b.note()
+
+
+def test_five_agents_bound_within_a_small_budget():
+    """N = 5, h = 3 used to try Q_BG first and allocate a 32768 x 59049 float table (15 GB); now Q_BG
+    is skipped by counting its Bayesian game, and Q_POMDP fits 400 MiB over what the process holds."""
+    from policy_solver.budget import current_rss
+    b = best_bound(paper_model(5), 3, Budget(memory=current_rss() + (400 << 20)))
+    assert b.kind == "qpomdp" and b.value == pytest.approx(25.018724189764754, abs=1e-8)
+    assert "outer policies" in b.note()
