@@ -5,6 +5,7 @@ Layout::
     {"format": "hybrid-formation-policy", "version": 1,
      "model": {"kind": "formation" | "dpomdp", "params": {...}, "fingerprint": "<sha256>"},
      "horizon": h, "solver": "jesp", "seed": 0, "value": v, "upper_bound": u | null,
+     "bound_kind": "qpomdp" | ... | null, "optimal": false, "stopped": null | "time" | "memory",
      "seconds": t, "settings": {...solver options...},
      "agents": [{"n_obs": |Z_i|, "n_actions": |A_i|, "levels": [[a], [a, ...], ...]}, ...],
      "created_by": "policy_solver 0.1.0"}
@@ -12,15 +13,15 @@ Layout::
 ``levels[t]`` is level ``t`` of :class:`~policy_solver.policy.PolicyTree` (``|Z_i|**t``
 actions, history index first observation most significant).  ``params`` is
 ``FormationParams.to_json()`` for the paper's model, and a size summary for a ``.dpomdp`` model.
-Files are written atomically (temporary file in the same directory, fsync, ``os.replace``).
+Files are written by :mod:`policy_solver.output_file`: atomically (temporary file in the same
+directory, fsync, ``os.replace``, mode from the umask) for a regular file, through a symbolic
+link to its target, and written through to a device or FIFO.
 Every defect found on loading raises :class:`PolicyFileError` naming the field and the value.
 """
 from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 from .policy import JointPolicy, PolicyTree
@@ -50,8 +51,8 @@ def model_record(model) -> dict:
     return {"kind": "dpomdp", "params": params, "fingerprint": model.fingerprint()}
 
 
-def policy_to_json(result: SolveResult, model, settings: dict | None = None) -> dict:
-    """The JSON document for ``result`` solved on ``model``."""
+def policy_to_json(result: SolveResult, model, settings: dict | None = None, bound_kind: str | None = None) -> dict:
+    """The JSON document for ``result`` solved on ``model`` (``upper_bound`` of kind ``bound_kind``)."""
     pol = result.policy
     agents = [{"n_obs": int(t.n_obs), "n_actions": int(model.n_actions[k]),
                "levels": [[int(a) for a in lvl] for lvl in t.actions]} for k, t in enumerate(pol.trees)]
@@ -63,6 +64,8 @@ def policy_to_json(result: SolveResult, model, settings: dict | None = None) -> 
     return {"format": FORMAT, "version": VERSION, "model": model_record(model),
             "horizon": int(result.horizon), "solver": result.solver, "seed": result.seed,
             "value": float(result.value), "upper_bound": None if ub is None else float(ub),
+            "bound_kind": bound_kind if ub is not None else None, "optimal": bool(result.optimal),
+            "stopped": getattr(result, "stopped", None),
             "seconds": float(result.seconds), "settings": settings, "agents": agents,
             "created_by": CREATED_BY}
 
@@ -83,24 +86,17 @@ def _dumps(doc: dict) -> str:
     return "{\n" + ",\n".join(parts) + "\n}\n"
 
 
-def save_policy(path, result: SolveResult, model, settings: dict | None = None) -> Path:
-    """Write ``result`` as a policy file at ``path`` atomically; returns the path."""
-    path = Path(path)
-    doc = policy_to_json(result, model, settings)
-    text = _dumps(doc)
-    directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+def save_policy(path, result: SolveResult, model, settings: dict | None = None,
+                bound_kind: str | None = None) -> Path:
+    """Write ``result`` as a policy file at ``path`` (module docstring); returns the path.
+
+    Raises :class:`~policy_solver.output_file.OutputError` (one line) for a path that cannot be
+    written (a directory, a missing folder, a block device, ...), OSError for a failing write.
+    """
+    from .output_file import write_text
+
+    write_text(path, _dumps(policy_to_json(result, model, settings, bound_kind)))
+    return Path(path)
 
 
 def _int(v, field: str, lo: int | None = None) -> int:
@@ -189,6 +185,6 @@ def load_policy(path, model=None) -> tuple[JointPolicy, dict]:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as e:
-        raise PolicyFileError(f"{path}: not valid JSON ({e.msg} at line {e.lineno} column {e.colno}); "
+        raise PolicyFileError(f"{path}: not valid JSON ({e.msg}: line {e.lineno} column {e.colno}); "
                               f"truncated or not a policy file?") from None
     return policy_from_json(doc, model, source=str(path))
