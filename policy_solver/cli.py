@@ -50,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a .dpomdp file or a shipped problem name (dectiger, broadcastChannel); "
                         "default: the paper's formation model")
     p.add_argument("--agents", type=int, default=None, help="number of UAVs of the formation model (default 3)")
+    p.add_argument("--scenario", default=None, metavar="FILE",
+                   help="the formation model of a scenario's own places (a shipped name or a TOML file): "
+                        "what its agents check a policy against")
     p.add_argument("--horizon", type=int, default=3, help="planning horizon h >= 1 (default 3)")
     p.add_argument("-o", "--output", default="policy.json", help="policy file to write (default policy.json)")
     p.add_argument("--solver", default="jesp", help=f"one of {', '.join(SOLVERS)} (default jesp)")
@@ -96,6 +99,8 @@ def _check_args(a) -> None:
             raise UsageError(f"--memory: {e}") from None
     if a.agents is not None and a.problem is not None:
         raise UsageError("--agents: applies to the formation model only, not to a .dpomdp problem")
+    if a.scenario is not None and (a.problem is not None or a.agents is not None):
+        raise UsageError("--scenario: gives the formation model's agents and places; not with a problem or --agents")
     if a.agents is not None and a.agents < 2:
         raise UsageError(f"--agents: the formation model needs >= 2 agents, got {a.agents}")
     if not a.output:
@@ -124,8 +129,18 @@ def load_model(a):
 
     if a.problem is None:
         from .formation import paper_model
+        n, thetas = a.agents or 3, None
+        if a.scenario is not None:                   # the agents' own check (agent.guidance.load_policy)
+            try:
+                from agent.scenario import ScenarioError, load_scenario
+                scn = load_scenario(a.scenario)
+            except ImportError:
+                raise UsageError("--scenario needs the agent package (pip install -e .)") from None
+            except ScenarioError as e:
+                raise UsageError(f"--scenario: {e}") from None
+            n, thetas = scn.n_agents, tuple(float(t) for t in scn.formation.thetas)
         try:
-            return paper_model(a.agents or 3, discount=0.9 if a.discount is None else a.discount)
+            return paper_model(n, thetas=thetas, discount=0.9 if a.discount is None else a.discount)
         except ModelTooLarge as e:
             raise UsageError(f"--agents: {e}") from None
         except ModelError as e:

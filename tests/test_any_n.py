@@ -47,3 +47,20 @@ def test_scaled_scenario_widens_the_circle_for_the_safe_method(tmp_path):
     th = np.sort(scn.formation.thetas)
     chord = 2 * scn.formation.r_r * np.sin(np.diff(th).min() / 2)
     assert chord >= 20.0 - 1e-9
+
+
+def test_policy_solve_scenario_solves_for_the_scenarios_own_places(tmp_path):
+    """``policy-solve --scenario FILE`` gives the policy a scenario with its own places accepts
+    (the agents check the file's model fingerprint against their scenario's)."""
+    from policy_solver.cli import main as solve
+    from policy_solver.policy_file import PolicyFileError
+
+    path = scaled_scenario(load_scenario("paper-tracking"), 4, tmp_path / "s.toml")
+    out = tmp_path / "p.json"
+    assert solve([ "--scenario", str(path), "--horizon", "2", "-o", str(out), "--json", "--no-progress"]) == 0
+    scn = load_scenario(path).override({"guidance.method": "hybrid", "guidance.policy": str(out), "guidance.horizon": 2})
+    assert load_policy(scn).n_agents == 4
+    other = tmp_path / "q.json"
+    assert solve(["--agents", "4", "--horizon", "2", "-o", str(other), "--json", "--no-progress"]) == 0
+    with pytest.raises(PolicyFileError):                  # the default places of --agents 4 differ
+        load_policy(scn.override({"formation.thetas": [0.1, 1.7, 3.3, 4.9]}).override({"guidance.policy": str(out)}))
