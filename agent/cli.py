@@ -13,7 +13,7 @@ import math
 import sys
 
 from agent.impairment import ImpairmentConfig, parse_duration, parse_probability
-from agent.mavlink_link import check_connection_string, parse_hostport
+from agent.link.vehicle import check_connection_string, parse_hostport
 
 METHODS = ("hybrid", "pid", "heuristic", "decpomdp")
 
@@ -188,7 +188,7 @@ def key_from_args(p, path):
     """The key in ``--key PATH`` or None; a bad file is a one-line option error."""
     if path is None:
         return None
-    from simplant.signing import KeyFileError, load_key
+    from agent.link.signing import KeyFileError, load_key
     try:
         return load_key(path)
     except KeyFileError as e:

@@ -32,14 +32,14 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-from simplant.signing import datagram_parser  # noqa: E402
+from agent.link.datagram import datagram_parser  # noqa: E402
 
 #: (lat (K,), lon (K,), alt (K,)) degrees / m AMSL -> NED (K, 3)
 ToNed = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 REJECT_REASONS = ("bad_data", "other_msg", "own_sysid", "unknown_sysid", "bad_value", "too_far",
                   "future", "old", "duplicate", "unsigned", "bad_signature", "replayed")
-#: the last three only with a signing state (simplant/signing.py, docs/network.md)
+#: the last three only with a signing state (agent/link/signing.py, docs/network.md)
 
 
 def default_to_ned(home: Sequence[float]) -> ToNed:
@@ -80,7 +80,7 @@ class PeerTable:
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
         self.frames = 0           # MAVLink frames parsed from the peer datagrams (a datagram may bundle several)
-        self.signing = None    # simplant.signing.LinkSigning: require signed packets
+        self.signing = None    # agent.link.signing.LinkSigning: require signed packets
 
     @property
     def m(self) -> int:

@@ -37,7 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from agent.impairment import ImpairmentConfig, Impairer
-from agent.mavlink_link import PeerRadio, VehicleLink, mavlink
+from agent.link.radio import PeerRadio
+from agent.link.vehicle import VehicleLink, mavlink
 from agent.peers import PeerTable, make_encoder
 from agent.runner import GuidanceRunner, PolicyLoadError  # noqa: F401  (re-exported for the CLI)
 from agent.vehicle_clock import EARLY, IGNORE, VehicleClock
@@ -65,7 +66,7 @@ class AgentConfig:
     startup_timeout: float = 60.0
     quiet: bool = False
     home: tuple[float, float, float] | None = None
-    key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
+    key: bytes | None = None             # fleet signing key (agent/link/signing.py); None: unsigned
     ref_time_offset: float = 0.0         # s added to our clock for the virtual leader (docs/network.md)
     partition: tuple[float, float] | None = None   # (t0, t1) vehicle s: peer link cut both ways
     hardware: object = None              # agent.adapters.control.HardwareOptions; None: defaults
@@ -117,7 +118,7 @@ class AgentProcess:
         self.hw = HardwareControl(hw, cfg.sysid, self.vehicle, self._say, lockstep=cfg.lockstep,
                                   grid_dt=float(scn.dt))   # docs/hardware.md: adapters, gates, clock
         if cfg.key is not None:          # signed links (docs/network.md)
-            from simplant.signing import LINK_AGENT, LINK_PEER, LinkSigning
+            from agent.link.signing import LINK_AGENT, LINK_PEER, LinkSigning
             self.vehicle.use_signing(LinkSigning(cfg.key, LINK_AGENT))
             self.peers.signing = LinkSigning(cfg.key, LINK_PEER)
             self.peers.signing.attach(self.enc)     # our peer packets signed, theirs checked

@@ -18,7 +18,7 @@ from agent.geo import DEFAULT_HOME
 from agent.peers import PeerTable, default_to_ned
 from agent.scenario import load_scenario
 from simplant.radio import Radio
-from simplant.signing import LINK_AGENT, LINK_PEER, LinkSigning
+from agent.link.signing import LINK_AGENT, LINK_PEER, LinkSigning
 from simplant.world import World, WorldOptions
 
 sys.path.insert(0, "tests")

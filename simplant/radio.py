@@ -19,7 +19,7 @@ received for step k before step k+1.
 Bundling: one relay call sends each destination **one datagram** holding all of its packets,
 concatenated in arrival order (MAVLink over UDP allows several frames per datagram, as
 ArduPilot's UDP output sends them; every receiver here parses every frame of a datagram). A
-bundle is cut before a frame that would take it past :data:`MAX_DATAGRAM` = 1400 bytes (a
+bundle is cut before a frame that would take it past :data:`agent.link.datagram.MAX_DATAGRAM` = 1400 bytes (a
 typical 1500-byte Ethernet MTU less IP/UDP headers, and within the 2048-byte receive buffers
 common in C MAVLink clients); frames are never split (a MAVLink 2 frame is at most 280 bytes).
 Sends cost per datagram, not per byte, so this turns the N (N - 1) sends of a broadcast round
@@ -33,34 +33,14 @@ from collections import deque
 
 import numpy as np
 
+from agent.link.datagram import bundle, datagram_parser
+
 from .mavlink_vehicle import mavlink
-from .signing import datagram_parser
-
-MAX_DATAGRAM = 1400     # bytes: cap of one bundled datagram (module docstring)
-
-
-def bundle(frames, limit: int = MAX_DATAGRAM) -> list:
-    """Concatenate MAVLink frames, in order, into datagrams of at most ``limit`` bytes.
-
-    A frame is never split; a frame longer than ``limit`` (impossible for MAVLink) goes alone.
-    ``b"".join(bundle(frames)) == b"".join(frames)`` always.
-    """
-    out, cur, size = [], [], 0
-    for f in frames:
-        if cur and size + len(f) > limit:
-            out.append(b"".join(cur))
-            cur, size = [], 0
-        cur.append(f)
-        size += len(f)
-    if cur:
-        out.append(b"".join(cur))
-    return out
-
 
 class Radio:
     def __init__(self, n: int, r_c: float, signing=None):
         self.n = int(n)
-        self.signing = signing                    # simplant.signing.LinkSigning or None
+        self.signing = signing                    # agent.link.signing.LinkSigning or None
         self.r_c = float(r_c)
         if not self.r_c > 0:
             raise ValueError(f"radio range r_c = {r_c} must be > 0 (inf for unlimited)")

@@ -60,7 +60,7 @@ class WorldOptions:
     resend: float = 0.25                 # lockstep: wall s between repeats of t_k
     barrier_timeout: float | None = None  # lockstep: wall s before an agent that has not answered
     #                                       t_k is dropped from the barrier (None: wait forever)
-    key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
+    key: bytes | None = None             # fleet signing key (agent/link/signing.py); None: unsigned
     epoch_us: int = field(default_factory=lambda: int(time.time() * 1e6))
     autopilot: str | tuple = "generic"   # personality of every vehicle, or one per vehicle (docs/hardware.md)
     agent_hosts: tuple | None = None     # per-vehicle agent address (None: ``host`` for all); netns mode
@@ -136,7 +136,7 @@ class World(Lockstep, WorldIO):
             max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i],
             pos0=(pos[i, 0], pos[i, 1]), limits=lim)
             for i in range(self.n)]
-        from .signing import LINK_AGENT, LINK_PEER, LINK_VEHICLE, LinkSigning
+        from agent.link.signing import LINK_AGENT, LINK_PEER, LINK_VEHICLE, LinkSigning
         self.signing = [LinkSigning(opts.key, LINK_VEHICLE) for _ in self.vehicles] if opts.key else None
         for veh, sg in zip(self.vehicles, self.signing or []):
             sg.attach(veh.mav)   # signs what the vehicle sends, checks what its agent sends

@@ -137,7 +137,7 @@ def make_world(args) -> World:
         raise ValueError(f"--speed {args.speed} must be >= 0")
     key = None
     if args.key is not None:
-        from .signing import KeyFileError, load_key
+        from agent.link.signing import KeyFileError, load_key
         try:
             key = load_key(args.key)
         except KeyFileError as e:

@@ -9,7 +9,7 @@ Datagrams: the messages one vehicle emits at one moment (a tick's telemetry, in 
 followed by that period's ATTITUDE and GLOBAL_POSITION_INT; the replies to one request) go
 out as **one** datagram to its link and one to the ground station, several MAVLink frames in
 it, as ArduPilot's UDP output sends its buffered bytes (cut beyond
-:data:`simplant.radio.MAX_DATAGRAM` bytes). The ``.tlog`` keeps one record per message.
+:data:`agent.link.datagram.MAX_DATAGRAM` bytes). The ``.tlog`` keeps one record per message.
 
 Every datagram is parsed by a fresh pymavlink parser with robust parsing; bad, truncated or
 hostile packets are counted as rejected and dropped. Traffic is optionally recorded per vehicle
@@ -18,12 +18,12 @@ as a MAVProxy-style ``.tlog`` (8-byte big-endian microseconds since the epoch + 
 from __future__ import annotations
 
 import socket
-import struct
 from pathlib import Path
 
+from agent.link.datagram import bundle, datagram_parser
+from agent.link.tlog import TlogWriter
+
 from .mavlink_vehicle import mavlink
-from .radio import bundle
-from .signing import datagram_parser
 
 
 class _Link:
@@ -82,7 +82,7 @@ class WorldIO:
 
     def _tlog(self, i: int, data: bytes) -> None:
         if self.tlogs:
-            self.tlogs[i].write(struct.pack(">Q", self.o.epoch_us + self.t_us) + data)
+            self.tlogs[i].write_us(self.o.epoch_us + self.t_us, data)
 
     def on_datagram(self, i: int, data: bytes) -> None:
         """Bytes that arrived for vehicle ``i``: parse, handle, answer; never raises."""
@@ -158,7 +158,7 @@ class WorldIO:
         if o.tlog_dir:
             d = Path(o.tlog_dir)
             d.mkdir(parents=True, exist_ok=True)
-            self.tlogs = [open(d / f"vehicle{i + 1}.tlog", "wb") for i in range(self.n)]
+            self.tlogs = [TlogWriter(d / f"vehicle{i + 1}.tlog") for i in range(self.n)]
         self.ports = {"vehicles": [link.sock.getsockname()[1] for link in self.links],
                       "radio": self.radio_link.sock.getsockname()[1] if self.radio_link else None}
 

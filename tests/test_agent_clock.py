@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
-from agent.mavlink_link import mavlink
+from agent.link.vehicle import mavlink
 from agent.peers import make_encoder
 from agent.process import AgentConfig, AgentProcess
 from agent.runner import GuidanceRunner, TimeRangeError
@@ -180,12 +180,12 @@ def _recv_all(sock, wait=0.2):
 
 
 def _link_and_vehicle(signed: bool):
-    from agent.mavlink_link import VehicleLink
+    from agent.link.vehicle import VehicleLink
     port = procs.free_udp_port()
     link = VehicleLink(f"udpin:127.0.0.1:{port}", 1)
     vsign = None
     if signed:
-        from simplant.signing import LINK_AGENT, LINK_VEHICLE, LinkSigning
+        from agent.link.signing import LINK_AGENT, LINK_VEHICLE, LinkSigning
         key = bytes(range(32))
         link.use_signing(LinkSigning(key, LINK_AGENT))
         vsign = LinkSigning(key, LINK_VEHICLE)

@@ -13,7 +13,8 @@ from pymavlink import mavutil
 
 from agent.scenario import load_scenario
 from simplant.mavlink_vehicle import mavlink
-from simplant.radio import MAX_DATAGRAM, Radio, bundle
+from agent.link.datagram import MAX_DATAGRAM, bundle
+from simplant.radio import Radio
 from simplant.world import World, WorldOptions
 
 SCN = load_scenario("paper-collision")

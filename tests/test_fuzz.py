@@ -24,7 +24,7 @@ from agent.peers import PeerTable, default_to_ned, make_encoder
 from agent.scenario import load_scenario
 from simplant.mavlink_vehicle import mavlink
 from simplant.radio import Radio
-from simplant.signing import LINK_AGENT, LINK_PEER, LINK_VEHICLE, LinkSigning
+from agent.link.signing import LINK_AGENT, LINK_PEER, LINK_VEHICLE, LinkSigning
 from simplant.world import World, WorldOptions
 
 SCN = load_scenario("paper-collision")
@@ -38,7 +38,7 @@ def _seed_packets(signed: bool, link_id: int, sysid: int = 2, compid: int = 191)
     enc = mavlink.MAVLink(None, sysid, compid)
     if signed:
         LinkSigning(KEY, link_id).attach(enc)
-    from agent.mavlink_link import SETPOINT_TYPE_MASK
+    from agent.link.vehicle import SETPOINT_TYPE_MASK
     return [
         enc.global_position_int_encode(1000, -353632621, 1491652374, 684000, 100000, 4200, 0, 0, 0).pack(enc),
         enc.system_time_encode(0, 1000).pack(enc),
@@ -196,7 +196,7 @@ def test_peer_table_hostile_values(many, now):
 # ---------------------------------------------------------------- agent vehicle link (mavutil)
 @pytest.fixture(scope="module")
 def agent_links():
-    from agent.mavlink_link import VehicleLink
+    from agent.link.vehicle import VehicleLink
     out = {}
     for signed in (False, True):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -113,7 +113,7 @@ def test_serial_link_over_a_pty():
     pytest.importorskip("serial", reason="pyserial not installed (pymavlink needs it for serial links)")
     import select
     from agent.adapters import Command, State, make_adapter
-    from agent.mavlink_link import VehicleLink, mavlink
+    from agent.link.vehicle import VehicleLink, mavlink
     master, slave = os.openpty()
     link = VehicleLink(f"{os.ttyname(slave)},921600", 1)
     try:

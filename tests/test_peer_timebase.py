@@ -22,7 +22,7 @@ import pytest
 
 from agent.adapters.control import HardwareControl, HardwareOptions
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
-from agent.mavlink_link import mavlink
+from agent.link.vehicle import mavlink
 from agent.peers import PeerTable, make_encoder
 from agent.process import AgentConfig, AgentProcess
 from agent.scenario import load_scenario

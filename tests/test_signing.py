@@ -1,4 +1,4 @@
-"""MAVLink 2 signing (simplant/signing.py, docs/network.md "Signed links").
+"""MAVLink 2 signing (agent/link/signing.py, docs/network.md "Signed links").
 
 In process (fast): the key file, and 100 % rejection of unsigned, forged (wrong key, flipped
 signature) and replayed packets by every signed decoder: the world's vehicle link, the world's
@@ -23,7 +23,7 @@ from agent.peers import PeerTable, make_encoder
 from agent.scenario import load_scenario
 from simplant.mavlink_vehicle import mavlink
 from simplant.radio import Radio
-from simplant.signing import (LINK_AGENT, LINK_PEER, LINK_VEHICLE, KeyFileError, LinkSigning,
+from agent.link.signing import (LINK_AGENT, LINK_PEER, LINK_VEHICLE, KeyFileError, LinkSigning,
                               load_key, new_key_file, signature_valid)
 from simplant.world import World, WorldOptions
 from tools import fleet_key
@@ -114,7 +114,7 @@ def gpi(enc, i):
 
 
 def setpoint(enc, i):
-    from agent.mavlink_link import SETPOINT_TYPE_MASK
+    from agent.link.vehicle import SETPOINT_TYPE_MASK
     return enc.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED,
                                                     SETPOINT_TYPE_MASK, 0, 0, -100, 42, 0, 0, 0, 0, 0,
                                                     0, 0.01)
@@ -184,7 +184,7 @@ def test_peer_table_rejects_all_hostile_packets():
 
 
 def test_agent_vehicle_link_rejects_all_hostile_packets():
-    from agent.mavlink_link import VehicleLink
+    from agent.link.vehicle import VehicleLink
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]

@@ -11,7 +11,7 @@ import argparse
 import hashlib
 import sys
 
-from simplant.signing import KeyFileError, load_key, new_key_file
+from agent.link.signing import KeyFileError, load_key, new_key_file
 
 
 class _Parser(argparse.ArgumentParser):

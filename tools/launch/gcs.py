@@ -10,7 +10,7 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-from simplant.signing import datagram_parser  # noqa: E402
+from agent.link.datagram import datagram_parser  # noqa: E402
 
 MODE_NAMES = {15: "GUIDED", 7: "CRUISE"}
 

@@ -1,4 +1,4 @@
-"""MAVLink I/O of one agent: its vehicle link (pymavlink ``mavutil``) and its peer-radio socket.
+"""The agent's MAVLink connection to its own vehicle (pymavlink ``mavutil``).
 
 Connection strings are MAVProxy's (``--master``): ``udpin:HOST:PORT`` (listen; replies go to the
 last sender), ``udpout:HOST:PORT`` / ``udp:HOST:PORT`` (send to), ``udpbcast:ADDR:PORT``,
@@ -14,14 +14,12 @@ from __future__ import annotations
 import math
 import os
 import re
-import socket
-import struct
-import time
 from collections import deque
-from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
+
+from .tlog import TlogWriter  # noqa: E402
 
 mavlink = mavutil.mavlink
 COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
@@ -58,22 +56,6 @@ def parse_hostport(s: str, what: str) -> tuple[str, int]:
     return m.group(1), int(m.group(2))
 
 
-class TlogWriter:
-    """Append frames to a MAVProxy-style telemetry log."""
-
-    def __init__(self, path):
-        self.f = open(path, "wb")
-
-    def write(self, msgbuf: bytes, t: float | None = None) -> None:
-        usec = int((time.time() if t is None else t) * 1e6)
-        self.f.write(struct.pack(">Q", usec) + bytes(msgbuf))
-
-    def close(self) -> None:
-        if not self.f.closed:
-            self.f.flush()
-            self.f.close()
-
-
 class VehicleLink:
     """The agent's MAVLink connection to its own vehicle (non-blocking)."""
 
@@ -100,7 +82,7 @@ class VehicleLink:
         if self.udpin:
             self.mav.robust_parsing = True
             self.conn.write = self._write_udpin      # pymavlink's encoder calls file.write(buf)
-        self.signing = None       # simplant.signing.LinkSigning (use_signing)
+        self.signing = None       # agent.link.signing.LinkSigning (use_signing)
         self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "replayed": 0}
         self.tlog = TlogWriter(tlog_path) if tlog_path else None
         if self.tlog is not None:
@@ -202,49 +184,3 @@ class VehicleLink:
         finally:
             if self.tlog is not None:
                 self.tlog.close()
-
-
-class PeerRadio:
-    """A UDP socket to the world's radio port: send our estimate, receive the peers' ones."""
-
-    def __init__(self, radio: tuple[str, int], bind_host: str | None = None, bind_port: int = 0):
-        self.radio = (socket.gethostbyname(radio[0]), int(radio[1]))
-        if bind_host is None:   # loopback radio: stay on loopback; any other: the routed interface
-            bind_host = "127.0.0.1" if self.radio[0].startswith("127.") else "0.0.0.0"
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.sock.bind((bind_host, int(bind_port)))
-        self.sock.setblocking(False)
-        self.sent = 0
-        self.received = 0
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
-    @property
-    def address(self) -> tuple[str, int]:
-        return self.sock.getsockname()
-
-    def send(self, data: bytes) -> None:
-        try:
-            self.sock.sendto(data, self.radio)
-            self.sent += 1
-        except OSError:        # radio not up yet, or ICMP port unreachable from a previous send
-            pass
-
-    def drain(self, on_datagram: Callable[[bytes], None]) -> int:
-        """Hand every datagram waiting now to ``on_datagram``; returns how many."""
-        n = 0
-        while True:
-            try:
-                data = self.sock.recv(65535)
-            except (BlockingIOError, InterruptedError):
-                return n
-            except ConnectionRefusedError:
-                continue
-            n += 1
-            self.received += 1
-            on_datagram(data)
-
-    def close(self) -> None:
-        self.sock.close()

@@ -1,6 +1,6 @@
 """MAVLink 2 message signing for the fleet: one key file, shared by the world and the agents.
 
-One place for the helpers used by both sides (docs/network.md, "Signed links"):
+The agent's link code; the world (simplant) uses it too (docs/network.md, "Signed links"):
 
 - :func:`new_key_file` / :func:`load_key`: the fleet key, 32 random bytes stored as 64 hex
   characters in a file created with mode 0600 (``fleet-key new PATH``); a key file readable by
@@ -129,17 +129,6 @@ class SignedMAVLink(mavlink2.MAVLink):
 def harden(mav) -> None:
     """Give an existing pymavlink parser the authenticity-first signature check."""
     mav.check_signature = types.MethodType(_check_signature, mav)
-
-
-def datagram_parser(signing: "LinkSigning | None" = None, dialect=mavlink2):
-    """A fresh robust parser for one datagram: ``signing``'s (signature checked) when the link
-    is signed, else a plain one of ``dialect``'s MAVLink class (one per datagram, so a corrupt
-    datagram cannot spoil the next)."""
-    if signing is not None:
-        return signing.parser()
-    p = dialect.MAVLink(None)
-    p.robust_parsing = True
-    return p
 
 
 class LinkSigning:
