@@ -8,26 +8,21 @@ clock is followed through a reset or jump: :class:`~agent.vehicle_clock.VehicleC
    relayed the peers' packets of the previous step before sending ``t``);
 2. run :class:`~agent.runner.GuidanceRunner` (wraps ``agent.guidance.guidance_step``; no
    guidance logic here);
-3. broadcast our estimate (the vehicle's GLOBAL_POSITION_INT fields, re-sent with our system id
-   and component 191) through the sender-side :class:`~agent.impairment.Impairer`, with the
-   lockstep end-of-step marker in the same datagram;
+3. broadcast our estimate (:class:`~agent.broadcast.PeerBroadcaster`: the vehicle's
+   GLOBAL_POSITION_INT fields, re-sent with our system id and component 191, through the
+   sender-side :class:`~agent.impairment.Impairer`, with the lockstep end-of-step marker in the
+   same datagram);
 4. send SET_POSITION_TARGET_LOCAL_NED with ``time_boot_ms = t`` (the lockstep echo); in real
    time the setpoint goes out before the broadcast (it is the latency path);
-5. log one CSV row (truth-free: our estimate, the commands, z, s_s, e_d, e_psi, ...).
-
-Lockstep impairment runs in vehicle time: a packet due at ``d`` is released at the first step
-``t_k`` with ``d <= t_k + guidance_dt`` so that it is relayed before ``t_{k+1}``: a delay ``D``
-reaches the peers ``max(1, ceil(D / guidance_dt))`` steps later, as tools/sim/network.py models.
-In real time it runs on the monotonic clock with an event-loop timer.
+5. log one CSV row (:mod:`agent.step_log`; truth-free: our estimate, the commands, z, s_s, e_d,
+   e_psi, ...).
 """
 from __future__ import annotations
 
 import asyncio
-import csv
 import gc
 import json
 import math
-import os
 import signal
 import sys
 import time
@@ -36,15 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.broadcast import PeerBroadcaster
 from agent.impairment import ImpairmentConfig, Impairer
 from agent.link.radio import PeerRadio
 from agent.link.vehicle import VehicleLink, mavlink
 from agent.peers import PeerTable, make_encoder
 from agent.runner import GuidanceRunner, PolicyLoadError  # noqa: F401  (re-exported for the CLI)
+from agent.step_log import StepLog
 from agent.vehicle_clock import EARLY, IGNORE, VehicleClock
-
-LOG_FIELDS = ("t", "time_boot_ms", "north", "east", "down", "psi", "v_cmd", "omega_cmd", "alt_cmd",
-              "z", "s_s", "e_d", "e_psi", "action", "n_peers", "latency_us")
 
 
 @dataclass
@@ -122,16 +116,12 @@ class AgentProcess:
             self.vehicle.use_signing(LinkSigning(cfg.key, LINK_AGENT))
             self.peers.signing = LinkSigning(cfg.key, LINK_PEER)
             self.peers.signing.attach(self.enc)     # our peer packets signed, theirs checked
-        self._csv_file = None
-        self._csv = None
-        if self.log_dir is not None:
-            self._csv_file = open(self.log_dir / f"agent{cfg.sysid}.csv", "w", newline="")
-            self._csv = csv.writer(self._csv_file)
-            self._csv.writerow(LOG_FIELDS)
+        self.bcast = PeerBroadcaster(self.radio, self.enc, self.imp, self.hw, cfg.lockstep, self.gdt,
+                                     self._fail)
+        self.log = StepLog(self.log_dir / f"agent{cfg.sysid}.csv") if self.log_dir is not None else None
         self.att = None            # latest ATTITUDE of our vehicle
         self.t_last = None         # vehicle time of the last guidance step (s)
         self._t_peer = None        # peer-link time of the last step (s): t_last (boot) / fleet time (vehicle)
-        self.peer_unstamped = 0    # broadcasts not sent: fleet time not representable (before t0)
         self._last_sp = None       # arguments of the last setpoint sent
         self.steps = 0
         self.time_rejected = {"out_of_range": 0, "jump": 0}   # vehicle stamps refused
@@ -143,8 +133,11 @@ class AgentProcess:
         self.t_start = time.monotonic()
         self.last_rx = None
         self._stop: asyncio.Event | None = None
-        self._loop = None
-        self._release_handle = None
+
+    @property
+    def peer_unstamped(self) -> int:
+        """Broadcasts not sent: fleet time not representable (before t0)."""
+        return self.bcast.unstamped
 
     # ------------------------------------------------------------------ helpers
     def _to_ned(self, lat, lon, alt) -> np.ndarray:
@@ -263,7 +256,7 @@ class AgentProcess:
             return
         psi = self._heading(gpi)
         cut = self.cfg.partition is not None and self.cfg.partition[0] <= t < self.cfg.partition[1]
-        self._cut = cut
+        self.bcast.cut = cut
         self.radio.drain((lambda d: None) if cut or t_peer is None
                          else (lambda d: self.peers.feed_bytes(d, t_peer, defer=True)))
         # one geodesy call for our fix and every peer estimate received since the last step
@@ -280,75 +273,19 @@ class AgentProcess:
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
         vst = self.hw.vehicle_state(gpi, pos, psi)
         if self.cfg.lockstep:        # peers + marker before the setpoint (docs/sitl.md)
-            self._broadcast(gpi, t)
+            self.bcast.send(gpi, t)
             self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
         else:                        # real time: the setpoint first, it is the latency path
             self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
-            self._broadcast(gpi, t)
+            self.bcast.send(gpi, t)
         self.latencies.append(lat_s)
         self.steps += 1
-        if self._csv is not None:
-            pn, pe, pd = pos.tolist()         # Python floats: same text, cheaper formatting
-            self._csv.writerow([repr(t), t_ms, f"{pn:.4f}", f"{pe:.4f}", f"{pd:.4f}",
-                                f"{psi:.7f}", repr(out["v_cmd"]), repr(out["omega_cmd"]),
-                                repr(out["alt_cmd"]), out["z"], out["s_s"], f"{out['e_d']:.5f}",
-                                f"{out['e_psi']:.6f}", out["action"], int(peer_valid.sum()),
-                                int(lat_s * 1e6)])
+        if self.log is not None:
+            self.log.row(t, t_ms, pos, psi, out, int(peer_valid.sum()), lat_s)
         if self.cfg.duration is not None and t >= self.cfg.duration - 1e-9:
             self._request_stop()
-
-    def _broadcast(self, gpi, t: float) -> None:
-        # stamp: the vehicle's time_boot_ms (--time-source boot) or the fleet time in ms
-        # (vehicle: UTC - t0, what every peer compares with; docs/hardware.md, "Time")
-        stamp = self.hw.peer_stamp_ms(gpi.time_boot_ms)
-        if stamp is None:                         # before t0 / clock unknown: no estimate sent
-            self.peer_unstamped += 1
-            pkt = None
-        else:
-            msg = self.enc.global_position_int_encode(stamp, gpi.lat, gpi.lon, gpi.alt,
-                                                      gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg)
-            pkt = msg.pack(self.enc)
-        if getattr(self, "_cut", False):          # partitioned (--partition): only the marker
-            if self.cfg.lockstep:
-                self.radio.send(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
-            return
-        if self.cfg.lockstep:
-            # released packets then the end-of-step marker (docs/sitl.md), in one datagram
-            # (the marker keeps the vehicle's time_boot_ms: it is the world's barrier)
-            if self.imp is None:
-                out = [] if pkt is None else [pkt]
-            else:
-                if pkt is not None:
-                    self.imp.submit(pkt, t)
-                out = self.imp.pop_due(t + self.gdt + 1e-9)
-            out.append(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
-            self.radio.send(b"".join(out))
-        elif self.imp is None:
-            if pkt is not None:
-                self.radio.send(pkt)
-        else:
-            if pkt is not None:
-                self.imp.submit(pkt, time.monotonic())
-            self._release()
-
-    def _release(self) -> None:
-        for p in self.imp.pop_due(time.monotonic()):
-            self.radio.send(p)
-        nxt = self.imp.next_due()
-        if self._release_handle is not None:
-            self._release_handle.cancel()
-            self._release_handle = None
-        if nxt is not None and self._loop is not None:
-            self._release_handle = self._loop.call_at(nxt, self._release_safe)
-
-    def _release_safe(self) -> None:
-        try:
-            self._release_handle = None
-            self._release()
-        except Exception as e:  # noqa: BLE001
-            self._fail(e)
 
     def _on_radio(self) -> None:
         try:
@@ -367,8 +304,8 @@ class AgentProcess:
     async def _heartbeat(self) -> None:
         while True:
             self.vehicle.send_heartbeat()
-            if self._csv_file is not None:
-                self._csv_file.flush()       # a live reader (fleet-launch status) sees recent rows
+            if self.log is not None:
+                self.log.flush()             # a live reader (fleet-launch status) sees recent rows
             await asyncio.sleep(1.0)
 
     async def _watchdog(self) -> None:
@@ -393,7 +330,7 @@ class AgentProcess:
 
     async def _main(self) -> None:
         loop = asyncio.get_running_loop()
-        self._loop = loop
+        self.bcast.loop = loop
         self._stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self._request_stop)
@@ -437,10 +374,8 @@ class AgentProcess:
 
     def close(self) -> None:
         try:
-            if self._csv_file is not None and not self._csv_file.closed:
-                self._csv_file.flush()
-                os.fsync(self._csv_file.fileno())
-                self._csv_file.close()
+            if self.log is not None:
+                self.log.close()
             if self.log_dir is not None:
                 (self.log_dir / f"agent{self.cfg.sysid}.json").write_text(json.dumps(self.summary(), indent=1))
         finally:
