@@ -1,4 +1,4 @@
-"""Kernel impairment mode (tools/netsweep/netns.py, docs/network.md "Kernel mode").
+"""Kernel impairment mode (tools/netsweep/netns.py, topology.py; docs/network.md "Kernel mode").
 
 Real-time paper-tracking flights: agents in their own network namespaces, the peer-radio
 traffic impaired by the kernel, against the same flight over loopback with the sender-side
@@ -13,24 +13,24 @@ import pytest
 
 from agent.impairment import ImpairmentConfig
 from tools.launch import procs
-from tools.netsweep import netns
+from tools.netsweep import netns, topology
 
 DURATION = 12.0          # s of real-time flight (paper-tracking from its line-abreast start)
 
 
 def test_netem_and_bpf_arguments():
     imp = ImpairmentConfig(loss=0.1, delay=0.005, jitter=0.001)
-    assert netns.netem_args(imp) == ["netem", "limit", "10000", "delay", "5ms", "1ms", "loss", "random", "10%"]
+    assert topology.netem_args(imp) == ["netem", "limit", "10000", "delay", "5ms", "1ms", "loss", "random", "10%"]
     ge = ImpairmentConfig(loss=0.01, burst_enter=0.02, burst_exit=0.1, burst_loss=1.0)
-    assert netns.netem_args(ge)[-6:] == ["loss", "gemodel", "2%", "10%", "100%", "1%"]
-    bc = netns.bpf_drop_bytecode(0.25, 15550).split(",")
+    assert topology.netem_args(ge)[-6:] == ["loss", "gemodel", "2%", "10%", "100%", "1%"]
+    bc = topology.bpf_drop_bytecode(0.25, 15550).split(",")
     assert bc[0] == "11" and bc[7] == "21 0 3 15550" and bc[9] == f"53 1 0 {2 ** 30}"
-    assert netns.bpf_drop_bytecode(1.0, 1).split(",")[9] == f"53 1 0 {2 ** 32 - 1}"
+    assert topology.bpf_drop_bytecode(1.0, 1).split(",")[9] == f"53 1 0 {2 ** 32 - 1}"
 
 
 @pytest.fixture(scope="module")
 def backend():
-    ks = netns.kernel_support()
+    ks = topology.kernel_support()
     if ks["backend"] is None:
         pytest.skip(f"kernel mode not available here: {ks['reason']}")
     return ks["backend"]
@@ -60,7 +60,7 @@ def _binomial_ok(measured, p, n, extra=0):
 
 
 def test_kernel_mode_agrees_with_sender_side(backend, tmp_path):
-    pfx = netns.prefix()
+    pfx = topology.prefix()
     settings = [(ImpairmentConfig(), [0]), (ImpairmentConfig(loss=0.1, delay=0.005), [0, 1])]
     pids = []
     for imp, seeds in settings:
@@ -82,5 +82,5 @@ def test_kernel_mode_agrees_with_sender_side(backend, tmp_path):
         for name, (n, lost) in tot.items():
             ok, tol = _binomial_ok(lost / n, imp.loss, n)
             assert ok, f"{name}: measured peer loss {lost / n:.4f} vs {imp.loss} (+-{tol:.4f}, {n} packets)"
-    assert netns.list_namespaces(pfx) == []
+    assert topology.list_namespaces(pfx) == []
     assert not [p for p in pids if procs.alive(p)]

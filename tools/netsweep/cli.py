@@ -114,8 +114,8 @@ def main(argv=None) -> int:
     skipped = []
     backend = None
     if a.engine == "netns":
-        from tools.netsweep import netns
-        ks = netns.kernel_support()
+        from tools.netsweep import netns, topology
+        ks = topology.kernel_support()
         if ks["backend"] is None:
             print(f"net-sweep: --engine netns skipped: {ks['reason']}", file=sys.stderr)
             return 0
