@@ -36,7 +36,8 @@ import numpy as np
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
 from .lockstep import ATT, GPI, Lockstep
-from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState
+from .mavlink_vehicle import VehicleConfig
+from .vehicle_telemetry import DEFAULT_RATES, VehicleState
 from .radio import Radio
 from .world_io import _Link, WorldIO  # noqa: F401  (_Link: importable from here as before)
 

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from simplant.mavlink_vehicle import VehicleConfig, VehicleState, mavlink
+from simplant.mavlink_vehicle import VehicleConfig, mavlink
+from simplant.vehicle_telemetry import VehicleState
 from simplant.personalities import make_vehicle
 from simplant.personalities import px4 as P
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from simplant.mavlink_vehicle import (MODE_CRUISE, MODE_GUIDED, MavlinkVehicle, VehicleConfig,
-                                      VehicleState, mavlink)
+from simplant.mavlink_vehicle import MODE_CRUISE, MODE_GUIDED, MavlinkVehicle, VehicleConfig, mavlink
+from simplant.vehicle_telemetry import VehicleState
 
 HOME = (-35.363261, 149.165230, 584.0)
 GCS = mavlink.MAVLink(None, 255, 190)

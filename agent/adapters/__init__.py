@@ -19,13 +19,9 @@ Choose with :func:`make_adapter` from the vehicle's HEARTBEAT ``autopilot`` fiel
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
-
-mavlink = mavutil.mavlink
+from agent.link.dialect import mavlink
 G = 9.80665
 KINDS = ("generic", "ardupilot", "px4")
 

@@ -12,16 +12,12 @@ frame) records every message received from and sent to the vehicle.
 from __future__ import annotations
 
 import math
-import os
 import re
 from collections import deque
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from .dialect import mavlink, mavutil
+from .tlog import TlogWriter
 
-from .tlog import TlogWriter  # noqa: E402
-
-mavlink = mavutil.mavlink
 COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 AUTOPILOT_COMP = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 
