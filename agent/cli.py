@@ -142,6 +142,9 @@ def build_parser() -> OneLineParser:
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--key", default=None, metavar="PATH",
                    help="fleet signing key file (fleet-key new PATH): sign and require MAVLink 2 signing")
+    p.add_argument("--vehicle-link-id", default=None, type=_typed(_int_range(0, 255), "--vehicle-link-id"),
+                   help="with --key: the signature link id of our vehicle's frames (default: the emulated "
+                        "world's, 0 over UDP, 4 over its TCP port; ArduPilot: the MAVLink channel number)")
     p.add_argument("--ref-time-offset", default=0.0, type=_typed(_finite_seconds, "--ref-time-offset"),
                    help="s added to our clock when computing the virtual leader (clock-offset studies)")
     p.add_argument("--partition", default=None, metavar="T0:T1", type=_typed(_window, "--partition"),
@@ -212,6 +215,7 @@ def main(argv: list[str] | None = None) -> int:
                       tlog=a.tlog, peer_radio=a.peer_radio, peer_port=a.peer_port, seed=a.seed,
                       duration=a.duration, silence_timeout=a.silence_timeout,
                       startup_timeout=a.startup_timeout, quiet=a.quiet, key=key,
+                      vehicle_link_id=a.vehicle_link_id,
                       ref_time_offset=a.ref_time_offset, partition=a.partition)
     from agent.adapters.options import hardware_from_args
     try:

@@ -38,8 +38,9 @@ from agent.link.datagram import datagram_parser  # noqa: E402
 ToNed = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 REJECT_REASONS = ("bad_data", "other_msg", "own_sysid", "unknown_sysid", "bad_value", "too_far",
-                  "future", "old", "duplicate", "unsigned", "bad_signature", "replayed")
-#: the last three only with a signing state (agent/link/signing.py, docs/network.md)
+                  "future", "old", "duplicate", "unsigned", "bad_signature", "wrong_link", "replayed",
+                  "stale")
+#: the last five only with a signing state (agent/link/signing.py REASONS, docs/network.md)
 
 
 def default_to_ned(home: Sequence[float]) -> ToNed:

@@ -61,6 +61,8 @@ class AgentConfig:
     quiet: bool = False
     home: tuple[float, float, float] | None = None
     key: bytes | None = None             # fleet signing key (agent/link/signing.py); None: unsigned
+    vehicle_link_id: int | None = None   # signed: the link id our vehicle signs with (None: the world's,
+    #                                      0 on UDP, 4 on its TCP serial-0 port; ArduPilot: its channel)
     ref_time_offset: float = 0.0         # s added to our clock for the virtual leader (docs/network.md)
     partition: tuple[float, float] | None = None   # (t0, t1) vehicle s: peer link cut both ways
     hardware: object = None              # agent.adapters.control.HardwareOptions; None: defaults
@@ -111,10 +113,13 @@ class AgentProcess:
             hw.limits = limits_from_scenario(scn, home_alt=self.home[2])
         self.hw = HardwareControl(hw, cfg.sysid, self.vehicle, self._say, lockstep=cfg.lockstep,
                                   grid_dt=float(scn.dt))   # docs/hardware.md: adapters, gates, clock
-        if cfg.key is not None:          # signed links (docs/network.md)
-            from agent.link.signing import LINK_AGENT, LINK_PEER, LinkSigning
-            self.vehicle.use_signing(LinkSigning(cfg.key, LINK_AGENT))
-            self.peers.signing = LinkSigning(cfg.key, LINK_PEER)
+        if cfg.key is not None:          # signed links (docs/network.md): one clock, one stream table
+            from agent.link.signing import LINK_AGENT, LINK_PEER, SigningContext, StreamFilter
+            ctx = SigningContext(cfg.key, say=lambda text: self._say(text, always=True))
+            self.vehicle.use_signing(ctx.link(LINK_AGENT, accept=StreamFilter(
+                [self.vehicle_link_id], [cfg.sysid]), name="vehicle link"))
+            self.peers.signing = ctx.link(LINK_PEER, accept=StreamFilter(
+                [LINK_PEER], range(1, scn.n_agents + 1)), name="peer link")
             self.peers.signing.attach(self.enc)     # our peer packets signed, theirs checked
         self.bcast = PeerBroadcaster(self.radio, self.enc, self.imp, self.hw, cfg.lockstep, self.gdt,
                                      self._fail)
@@ -133,6 +138,14 @@ class AgentProcess:
         self.t_start = time.monotonic()
         self.last_rx = None
         self._stop: asyncio.Event | None = None
+
+    @property
+    def vehicle_link_id(self) -> int:
+        """The signature link id our vehicle's frames must carry (``--vehicle-link-id``)."""
+        from agent.link.signing import LINK_SERIAL0, LINK_VEHICLE
+        if self.cfg.vehicle_link_id is not None:
+            return int(self.cfg.vehicle_link_id)
+        return LINK_SERIAL0 if self.cfg.connect.startswith("tcp:") else LINK_VEHICLE
 
     @property
     def peer_unstamped(self) -> int:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -137,14 +138,23 @@ class World(Lockstep, WorldIO):
             max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i],
             pos0=(pos[i, 0], pos[i, 1]), limits=lim)
             for i in range(self.n)]
-        from agent.link.signing import LINK_AGENT, LINK_PEER, LINK_VEHICLE, LinkSigning
-        self.signing = [LinkSigning(opts.key, LINK_VEHICLE) for _ in self.vehicles] if opts.key else None
-        for veh, sg in zip(self.vehicles, self.signing or []):
-            sg.attach(veh.mav)   # signs what the vehicle sends, checks what its agent sends
-        self.gcs_signing = LinkSigning(opts.key, LINK_AGENT, sign_outgoing=False) if opts.key else None
+        self.signing = self.gcs_signing = radio_signing = None
+        if opts.key:        # one signing context: one clock, one stream table (docs/network.md)
+            from agent.link.signing import (LINK_AGENT, LINK_GCS, LINK_PEER, LINK_VEHICLE, SigningContext,
+                                            StreamFilter)
+            ctx = SigningContext(opts.key, say=lambda text: print(f"simplant-world: {text}", file=sys.stderr,
+                                                                  flush=True))
+            fleet = range(1, self.n + 1)
+            self.signing = [ctx.link(LINK_VEHICLE, accept=StreamFilter([LINK_AGENT], [i + 1]),
+                                     name=f"vehicle {i + 1} link") for i in range(self.n)]
+            for veh, sg in zip(self.vehicles, self.signing):
+                sg.attach(veh.mav)   # signs what the vehicle sends, checks what its agent sends
+            # a ground station is no system of the fleet; what goes to it is signed as its link's
+            self.gcs_signing = ctx.link(LINK_GCS, accept=StreamFilter(exclude_sysids=fleet), name="GCS port")
+            radio_signing = ctx.link(LINK_PEER, sign_outgoing=False, accept=StreamFilter([LINK_PEER], fleet),
+                                     name="radio")
         r_c = opts.radio_range if opts.radio_range is not None else scn.formation.r_c
-        self.radio = Radio(self.n, r_c, signing=LinkSigning(opts.key, LINK_PEER, sign_outgoing=False)
-                           if opts.key else None) if opts.radio_port is not None else None
+        self.radio = Radio(self.n, r_c, signing=radio_signing) if opts.radio_port is not None else None
         self.prev_pos = pos.copy()
         self.answered = [False] * self.n
         self.links: list[_Link] = []

@@ -74,10 +74,13 @@ class WorldIO:
             self._tlog(i, data)
         if not frames or not (self.links or self.gcs_link is not None):
             return
-        for data in bundle(frames):
-            if self.links:
+        if self.links:
+            for data in bundle(frames):
                 self.links[i].send(data)
-            if self.gcs_link is not None:
+        if self.gcs_link is not None:
+            if self.gcs_signing is not None:   # the GCS copy is the GCS link's own frame
+                frames = [self.gcs_signing.resign(f) for f in frames]
+            for data in bundle(frames):
                 self.gcs_link.send(data)
 
     def _tlog(self, i: int, data: bytes) -> None:
@@ -121,8 +124,12 @@ class WorldIO:
             return
         for m in msgs:
             target = getattr(m, "target_system", None)
-            if m.get_type() == "BAD_DATA" or target is None:
-                self.stats["gcs_rejected"] += m.get_type() == "BAD_DATA"
+            if m.get_type() == "BAD_DATA":
+                if self.gcs_signing is not None:
+                    self.gcs_signing.classify(m)         # counted by cause (summary signing.gcs)
+                self.stats["gcs_rejected"] += 1
+                continue
+            if target is None:
                 continue
             for i in range(self.n) if target == 0 else [target - 1] if 1 <= target <= self.n else []:
                 try:

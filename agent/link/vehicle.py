@@ -79,7 +79,8 @@ class VehicleLink:
             self.mav.robust_parsing = True
             self.conn.write = self._write_udpin      # pymavlink's encoder calls file.write(buf)
         self.signing = None       # agent.link.signing.LinkSigning (use_signing)
-        self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "replayed": 0}
+        self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "wrong_link": 0, "replayed": 0,
+                         "stale": 0}
         self.tlog = TlogWriter(tlog_path) if tlog_path else None
         if self.tlog is not None:
             self.mav.set_send_callback(lambda m: self.tlog.write(m.get_msgbuf()))
