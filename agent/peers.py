@@ -32,7 +32,7 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-from agent.link.datagram import datagram_parser  # noqa: E402
+from agent.link.datagram import datagram_parser, parse_bounded  # noqa: E402
 
 #: (lat (K,), lon (K,), alt (K,)) degrees / m AMSL -> NED (K, 3)
 ToNed = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -89,21 +89,22 @@ class PeerTable:
 
     # ---------------------------------------------------------------- input
     def feed_bytes(self, data: bytes, now: float, own_pos: np.ndarray | None = None,
-                   defer: bool = False) -> int:
+                   defer: bool = False, budget=None) -> int:
         """Parse one datagram (may hold several messages).
 
         Each datagram is parsed on its own (a UDP datagram carries whole frames), so a corrupt
         or truncated datagram cannot spoil the next one. Returns how many messages were
         accepted (``defer=False``: converted and gated now) or queued (``defer=True``: wait
-        for :meth:`resolve`).
+        for :meth:`resolve`). ``budget`` (:class:`agent.link.datagram.Budget`): parse at most its
+        frames (the rest is dropped as ``bad_data``).
         """
         parser = datagram_parser(self.signing, mavlink2)
         try:
-            msgs = parser.parse_buffer(data) or []
+            msgs, cut = parse_bounded(parser, data, budget)
         except Exception:  # pymavlink raises on some corrupt input even when robust
             self.rejected["bad_data"] += 1
             return 0
-        if parser.buf_len() > 0:               # a truncated frame at the end of the datagram
+        if cut or parser.buf_len() > 0:        # a truncated frame at the end / beyond the budget
             self.rejected["bad_data"] += 1
         self.frames += len(msgs)
         queued = sum(self.update(m, now) for m in msgs)

@@ -68,6 +68,10 @@ class AgentConfig:
     hardware: object = None              # agent.adapters.control.HardwareOptions; None: defaults
 
 
+def _ignore(data, budget) -> None:
+    """A datagram read and dropped (partition, clock unknown)."""
+
+
 class AgentProcess:
     def __init__(self, cfg: AgentConfig):
         from agent.geo import DEFAULT_HOME, geodetic_to_ned
@@ -270,8 +274,8 @@ class AgentProcess:
         psi = self._heading(gpi)
         cut = self.cfg.partition is not None and self.cfg.partition[0] <= t < self.cfg.partition[1]
         self.bcast.cut = cut
-        self.radio.drain((lambda d: None) if cut or t_peer is None
-                         else (lambda d: self.peers.feed_bytes(d, t_peer, defer=True)))
+        self.radio.drain(_ignore if cut or t_peer is None
+                         else (lambda d, b: self.peers.feed_bytes(d, t_peer, defer=True, budget=b)))
         # one geodesy call for our fix and every peer estimate received since the last step
         pos = self.peers.resolve(own_geo=(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3))
         if not self.hw.ready(pos):       # safety gates (agent/safety.py): no setpoint yet
@@ -307,9 +311,9 @@ class AgentProcess:
             else:
                 now = self.t_last if self.t_last is not None else 0.0
             if now is None:                            # vehicle clock not known yet: cannot judge
-                self.radio.drain(lambda d: None)
+                self.radio.drain(_ignore)
                 return
-            self.radio.drain(lambda d: self.peers.feed_bytes(d, now + self.gdt, defer=True))
+            self.radio.drain(lambda d, b: self.peers.feed_bytes(d, now + self.gdt, defer=True, budget=b))
         except Exception as e:  # noqa: BLE001
             self._fail(e)
 
@@ -374,6 +378,8 @@ class AgentProcess:
                 "t_last": self.t_last, "peers": self.peers.counters(),
                 "impairment": self.imp.counters.as_dict() if self.imp else None,
                 "radio_sent": self.radio.sent, "radio_received": self.radio.received,
+                "inbound": {"vehicle": dict(self.vehicle.reader.counts) if self.vehicle.reader else None,
+                            "radio": dict(self.radio.reader.counts)},
                 "radio_packets": self.peers.frames,
                 "vehicle_rejected": dict(self.vehicle.rejected),
                 "time_rejected": dict(self.time_rejected), "resyncs": list(self.resyncs),

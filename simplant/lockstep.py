@@ -83,8 +83,7 @@ class Lockstep:
             if self._stop.is_set():
                 break
             if self.radio_link is not None:
-                for data, addr in self.radio_link.drain():
-                    self.radio.receive(data, addr)
+                self.radio_link.serve(self.radio.receive)
                 self.relay()
             for s in range(self.period_steps):
                 if s:

@@ -33,7 +33,7 @@ from collections import deque
 
 import numpy as np
 
-from agent.link.datagram import bundle, datagram_parser
+from agent.link.datagram import bundle, datagram_parser, parse_bounded
 
 from .mavlink_vehicle import mavlink
 
@@ -50,15 +50,16 @@ class Radio:
         self.counts = {"rx": 0, "rejected": 0, "relayed": 0, "out_of_range": 0, "unreachable": 0,
                        "datagrams": 0}
 
-    def receive(self, data: bytes, addr) -> int:
-        """Decode one datagram; queue the fleet's packets. Returns the number queued."""
+    def receive(self, data: bytes, addr, budget=None) -> int:
+        """Decode one datagram (at most ``budget.frames`` frames, :func:`parse_bounded`); queue the
+        fleet's packets. Returns the number queued."""
         parser = datagram_parser(self.signing, mavlink)
         try:
-            msgs = parser.parse_buffer(data) or []
+            msgs, cut = parse_bounded(parser, data, budget)
         except Exception:  # pymavlink can raise on hostile bytes; never let it out
             self.counts["rejected"] += 1
             return 0
-        if parser.buf_len() > 0:                 # trailing truncated packet
+        if cut or parser.buf_len() > 0:          # trailing truncated packet / beyond the budget
             self.counts["rejected"] += 1
         queued = 0
         for m in msgs:

@@ -317,6 +317,7 @@ class World(Lockstep, WorldIO):
                           "commands": v.counts["commands"], "failsafe_events": v.counts["failsafe_events"],
                           "failsafe": v.failsafe} for v in self.vehicles],
             "radio": dict(self.radio.counts) if self.radio else None,
+            "inbound": self._inbound_counts(),
             "signing": None if not self.signing else {
                 "vehicles": [sg.counters() for sg in self.signing],
                 "gcs": self.gcs_signing.counters(),

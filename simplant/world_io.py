@@ -20,22 +20,35 @@ from __future__ import annotations
 import socket
 from pathlib import Path
 
-from agent.link.datagram import bundle, datagram_parser
+from agent.link.datagram import BoundedReader, bundle, datagram_parser, parse_bounded
 from agent.link.tlog import TlogWriter
 
 from .mavlink_vehicle import mavlink
 
 
-class _Link:
-    """A non-blocking UDP socket with a fixed default peer (None: reply to the sender)."""
+#: what one socket may cost per round (datagrams, frames, bytes; docs/network.md "Floods"): an
+#: agent sends ~1 frame per 10 ms step to its vehicle, so 32 frames a step is 30x headroom
+VEHICLE_BUDGET = (16, 32, 8192)
+GCS_BUDGET = (32, 64, 16384)
 
-    def __init__(self, bind: tuple, peer: tuple | None):
+
+def radio_budget(n: int) -> tuple:
+    """The radio's: every agent's estimate each guidance period, its lockstep marker, headroom."""
+    return 16 + 4 * n, 32 + 8 * n, 2048 * (8 + 2 * n)
+
+
+class _Link:
+    """A non-blocking UDP socket with a fixed default peer (None: reply to the sender), read
+    within a budget per round (:class:`agent.link.datagram.BoundedReader`)."""
+
+    def __init__(self, bind: tuple, peer: tuple | None, budget: tuple = VEHICLE_BUDGET):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sock.bind(bind)
         self.peer = peer
         self.dropped = 0
         self.sent = 0                            # datagrams handed to the kernel
+        self.reader = BoundedReader(self.sock, *budget)
 
     def send(self, data: bytes, addr=None) -> None:
         try:
@@ -44,14 +57,11 @@ class _Link:
         except OSError:  # buffer full / unreachable: UDP semantics, count and go on
             self.dropped += 1
 
-    def drain(self, limit: int = 10000):
-        for _ in range(limit):
-            try:
-                yield self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                continue
+    def serve(self, handle) -> None:
+        """One round: ``handle(data, addr, budget)`` for each datagram the round's budget takes."""
+        budget = self.reader.budget()
+        for data, addr in self.reader.read(budget):
+            handle(data, addr, budget)
 
 
 class WorldIO:
@@ -87,17 +97,18 @@ class WorldIO:
         if self.tlogs:
             self.tlogs[i].write_us(self.o.epoch_us + self.t_us, data)
 
-    def on_datagram(self, i: int, data: bytes) -> None:
-        """Bytes that arrived for vehicle ``i``: parse, handle, answer; never raises."""
+    def on_datagram(self, i: int, data: bytes, budget=None) -> None:
+        """Bytes that arrived for vehicle ``i``: parse (at most ``budget.frames`` frames), handle,
+        answer; never raises."""
         veh = self.vehicles[i]
         parser = datagram_parser(self.signing[i] if self.signing else None, mavlink)
         try:
-            msgs = parser.parse_buffer(data) or []
+            msgs, cut = parse_bounded(parser, data, budget)
         except Exception:  # hostile bytes may trip pymavlink's decoder
             veh.reject()
             return
-        if parser.buf_len() > 0:
-            veh.reject()  # truncated trailing packet
+        if cut or parser.buf_len() > 0:
+            veh.reject()  # truncated trailing packet, or frames beyond the round's budget
         for m in msgs:
             before = veh.counts["setpoints"]
             if self.signing and m.get_type() == "BAD_DATA":
@@ -115,13 +126,14 @@ class WorldIO:
                 self.answered[i] = True
                 self._check_answered()
 
-    def on_gcs_datagram(self, data: bytes) -> None:
+    def on_gcs_datagram(self, data: bytes, budget=None) -> None:
         parser = datagram_parser(self.gcs_signing, mavlink)
         try:
-            msgs = parser.parse_buffer(data) or []
+            msgs, cut = parse_bounded(parser, data, budget)
         except Exception:
             self.stats["gcs_rejected"] += 1
             return
+        self.stats["gcs_rejected"] += cut
         for m in msgs:
             target = getattr(m, "target_system", None)
             if m.get_type() == "BAD_DATA":
@@ -138,8 +150,7 @@ class WorldIO:
                     self.vehicles[i].reject()
 
     def on_radio(self) -> None:
-        for data, addr in self.radio_link.drain():
-            self.radio.receive(data, addr)
+        self.radio_link.serve(self.radio.receive)
         if not self.o.lockstep:
             self.relay()
         else:
@@ -153,14 +164,14 @@ class WorldIO:
         o = self.o
         for i in range(self.n):
             dst = o.agent_hosts[i] if o.agent_hosts else o.host
-            link = _Link((o.host, 0), (dst, o.base_port + o.port_step * i))
+            link = _Link((o.host, 0), (dst, o.base_port + o.port_step * i), VEHICLE_BUDGET)
             loop.add_reader(link.sock.fileno(), self._reader(i, link))
             self.links.append(link)
         if self.radio is not None:
-            self.radio_link = _Link((o.host, o.radio_port), None)
+            self.radio_link = _Link((o.host, o.radio_port), None, radio_budget(self.n))
             loop.add_reader(self.radio_link.sock.fileno(), self.on_radio)
         if o.gcs is not None:
-            self.gcs_link = _Link((o.host, 0), tuple(o.gcs))
+            self.gcs_link = _Link((o.host, 0), tuple(o.gcs), GCS_BUDGET)
             loop.add_reader(self.gcs_link.sock.fileno(), self._gcs_reader)
         if o.tlog_dir:
             d = Path(o.tlog_dir)
@@ -171,13 +182,11 @@ class WorldIO:
 
     def _reader(self, i, link):
         def cb():
-            for data, _ in link.drain():
-                self.on_datagram(i, data)
+            link.serve(lambda data, addr, budget: self.on_datagram(i, data, budget))
         return cb
 
     def _gcs_reader(self):
-        for data, _ in self.gcs_link.drain():
-            self.on_gcs_datagram(data)
+        self.gcs_link.serve(lambda data, addr, budget: self.on_gcs_datagram(data, budget))
 
     def close(self, loop) -> None:
         for link in self.links + [x for x in (self.radio_link, self.gcs_link) if x]:
@@ -187,22 +196,20 @@ class WorldIO:
                 pass
             link.sock.close()
         self.datagrams = self._link_counts()
+        self.inbound = self._inbound_counts()
         for f in self.tlogs:
             f.close()
         self.links, self.radio_link, self.gcs_link, self.tlogs = [], None, None, []
 
     def poll(self) -> None:
-        """Real time, ``realtime_io = "step"``: everything waiting on the vehicle, ground-station
-        and radio sockets, handled now, then one relay round."""
+        """Real time, ``realtime_io = "step"``: what the round's budget of each vehicle,
+        ground-station and radio socket takes, handled now, then one relay round."""
         for i, link in enumerate(self.links):
-            for data, _ in link.drain():
-                self.on_datagram(i, data)
+            link.serve(lambda data, addr, budget, i=i: self.on_datagram(i, data, budget))
         if self.gcs_link is not None:
-            for data, _ in self.gcs_link.drain():
-                self.on_gcs_datagram(data)
+            self._gcs_reader()
         if self.radio_link is not None:
-            for data, addr in self.radio_link.drain():
-                self.radio.receive(data, addr)
+            self.radio_link.serve(self.radio.receive)
             self.relay()
 
     def _datagram_counts(self) -> dict:
@@ -215,3 +222,12 @@ class WorldIO:
         return {"vehicles": sum(link.sent for link in self.links),
                 "gcs": self.gcs_link.sent if self.gcs_link else 0,
                 "radio": self.radio_link.sent if self.radio_link else 0}
+
+    def _inbound_counts(self) -> dict:
+        """Per socket: datagrams read, dropped unparsed for their size, dropped over the round's
+        budget, dropped by the kernel (docs/network.md, "Floods"); kept past close()."""
+        if not self.links:
+            return dict(getattr(self, "inbound", {}))
+        return {"vehicles": [dict(link.reader.counts) for link in self.links],
+                "gcs": dict(self.gcs_link.reader.counts) if self.gcs_link else None,
+                "radio": dict(self.radio_link.reader.counts) if self.radio_link else None}

@@ -5,6 +5,12 @@ from __future__ import annotations
 import socket
 from typing import Callable
 
+from .datagram import BoundedReader
+
+#: what one drain may cost (datagrams, frames, bytes): the world relays one bundle per physics
+#: step; a flood beyond it is dropped and counted (reader.counts)
+RADIO_BUDGET = (16, 256, 32768)
+
 
 class PeerRadio:
     """A UDP socket to the world's radio port: send our estimate, receive the peers' ones."""
@@ -17,6 +23,7 @@ class PeerRadio:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind((bind_host, int(bind_port)))
         self.sock.setblocking(False)
+        self.reader = BoundedReader(self.sock, *RADIO_BUDGET)
         self.sent = 0
         self.received = 0
 
@@ -34,19 +41,16 @@ class PeerRadio:
         except OSError:        # radio not up yet, or ICMP port unreachable from a previous send
             pass
 
-    def drain(self, on_datagram: Callable[[bytes], None]) -> int:
-        """Hand every datagram waiting now to ``on_datagram``; returns how many."""
+    def drain(self, on_datagram: Callable) -> int:
+        """Hand each datagram waiting now that one drain's budget takes to
+        ``on_datagram(data, budget)`` (which parses within ``budget.frames``); returns how many."""
         n = 0
-        while True:
-            try:
-                data = self.sock.recv(65535)
-            except (BlockingIOError, InterruptedError):
-                return n
-            except ConnectionRefusedError:
-                continue
+        budget = self.reader.budget()
+        for data, _ in self.reader.read(budget):
             n += 1
             self.received += 1
-            on_datagram(data)
+            on_datagram(data, budget)
+        return n
 
     def close(self) -> None:
         self.sock.close()

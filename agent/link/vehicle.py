@@ -15,6 +15,7 @@ import math
 import re
 from collections import deque
 
+from .datagram import BoundedReader, parse_bounded
 from .dialect import mavlink, mavutil
 from .tlog import TlogWriter
 
@@ -52,6 +53,11 @@ def parse_hostport(s: str, what: str) -> tuple[str, int]:
     return m.group(1), int(m.group(2))
 
 
+#: what one poll of the udpin socket may cost (datagrams, frames, bytes): the vehicle sends ~4
+#: datagrams per 20 ms guidance period; a flood beyond it is dropped and counted (reader.counts)
+VEHICLE_LINK_BUDGET = (32, 64, 16384)
+
+
 class VehicleLink:
     """The agent's MAVLink connection to its own vehicle (non-blocking)."""
 
@@ -75,9 +81,11 @@ class VehicleLink:
         self.peer_changes = 0
         self.unsent = 0           # udpin: packets dropped because no vehicle was heard yet
         self._queue: deque = deque()
+        self.reader = None        # udpin: the socket read within a budget per poll (flood-proof)
         if self.udpin:
             self.mav.robust_parsing = True
             self.conn.write = self._write_udpin      # pymavlink's encoder calls file.write(buf)
+            self.reader = BoundedReader(self.conn.port, *VEHICLE_LINK_BUDGET)
         self.signing = None       # agent.link.signing.LinkSigning (use_signing)
         self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "wrong_link": 0, "replayed": 0,
                          "stale": 0}
@@ -103,27 +111,27 @@ class VehicleLink:
         except OSError:          # buffer full / unreachable: UDP semantics
             pass
 
-    def _recv_udpin(self):
-        """Next message of the udpin socket; each datagram parsed on its own, its source
-        address kept with each of its messages; the peer learned from authentic ones."""
+    def _read_udpin(self) -> None:
+        """What one poll's budget takes of the udpin socket into the queue; each datagram parsed
+        on its own, its source address kept with each of its messages."""
         mav = self.mav
-        while not self._queue:
+        budget = self.reader.budget()
+        for data, addr in self.reader.read(budget):
             try:
-                data, addr = self.conn.port.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return None
-            except OSError:      # ICMP port unreachable of an earlier send
-                continue
-            try:
-                msgs = mav.parse_buffer(data) or []
+                msgs, cut = parse_bounded(mav, data, budget)
             except Exception:  # noqa: BLE001 - pymavlink raises on some hostile input
-                msgs = None
-            if msgs is None or mav.buf_len() > 0:        # undecodable or truncated tail
+                msgs, cut = None, False
+            if msgs is None or cut or mav.buf_len() > 0:        # undecodable or truncated tail
                 self.rejected["bad_data"] += 1
                 mav.buf, mav.buf_index = bytearray(), 0
                 mav.expected_length = mavlink.HEADER_LEN_V1 + 2
             for m in msgs or []:
                 self._queue.append((m, addr))
+
+    def _recv_udpin(self):
+        """Next queued message of the udpin socket; the peer learned from authentic ones."""
+        if not self._queue:
+            return None
         m, addr = self._queue.popleft()
         if m.get_type() != "BAD_DATA" and m.get_srcSystem() == self.sysid and addr != self.peer:
             self.peer = addr             # decoded, signature checked (use_signing), our vehicle
@@ -132,8 +140,10 @@ class VehicleLink:
         return m
 
     def poll(self) -> list:
-        """Every message waiting now (never blocks)."""
+        """Every message waiting now (never blocks; udpin: within one poll's budget)."""
         out = []
+        if self.udpin:
+            self._read_udpin()
         while True:
             m = self._recv_udpin() if self.udpin else self.conn.recv_msg()
             if m is None:
