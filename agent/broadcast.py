@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import time
 
+from agent.link.datagram import bundle
+
 
 class PeerBroadcaster:
     """Sends our estimate (the vehicle's GLOBAL_POSITION_INT fields, re-sent with our system id
@@ -49,7 +51,8 @@ class PeerBroadcaster:
                     self.imp.submit(pkt, t)
                 out = self.imp.pop_due(t + self.gdt + 1e-9)
             out.append(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
-            self.radio.send(b"".join(out))
+            for data in bundle(out):              # one datagram (cut beyond 1400 bytes, in order)
+                self.radio.send(data)
         elif self.imp is None:
             if pkt is not None:
                 self.radio.send(pkt)
