@@ -100,3 +100,57 @@ def test_ctrl_c_stops_everything_and_still_writes_the_summary(tmp_path):
     for name, pid in res["pids"].items():
         assert not procs.alive(pid), f"{name} (pid {pid}) left behind"
     assert "t=" in stderr                                 # the live status line was shown
+
+
+# ---------------------------------------------------------------- the README's command, figures included
+README_CMD = ["--n", "3", "--loss", "0.1", "--delay", "5ms", "--lockstep"]     # README "Quick start"
+FIGURES = ("trajectories.png", "formation_error.png", "distances.png", "selecting_signal.png")
+
+
+def _readme_run(tmp_path, extra, timeout):
+    """``fleet-launch`` (the installed command) as the README gives it, run where a user would:
+    its run folder lands under ./runs/ of the working directory."""
+    exe = os.path.join(os.path.dirname(sys.executable), "fleet-launch")
+    r = subprocess.run([exe, *README_CMD, *extra], capture_output=True, text=True, timeout=timeout,
+                       env=ENV, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    runs = sorted((tmp_path / "runs").glob("fleet-*"))
+    assert len(runs) == 1, runs
+    return r, runs[0]
+
+
+def _look_at_figures(run):
+    """Each figure is a real picture: PNG, sized, not blank; the trajectories show every UAV."""
+    import matplotlib.image as mpimg
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert "figures_error" not in metrics, metrics.get("figures_error")
+    assert sorted(os.path.basename(f) for f in metrics["figures"]) == sorted(FIGURES)
+    for name in FIGURES:
+        img = mpimg.imread(run / "figures" / name)
+        h, w = img.shape[:2]
+        assert h >= 400 and w >= 600, (name, img.shape)
+        rgb = img[..., :3].reshape(-1, 3)
+        assert rgb.std() > 0.05, f"{name} is blank"
+        colours = {tuple(c) for c in (rgb * 20).round().astype(int).tolist()}
+        assert len(colours) > 20, (name, len(colours))
+    traj = mpimg.imread(run / "figures" / "trajectories.png")[..., :3]
+    tab = [(0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173)]  # UAV 1-3 (C0, C1, C2)
+    for c in tab:
+        near = (abs(traj - np.array(c)) < 0.08).all(axis=-1).sum()
+        assert near > 200, f"no trajectory drawn in colour {c}"
+
+
+def test_readme_command_writes_its_figures(tmp_path):
+    """The README's command, shortened to 10 s of simulated time (the full 300 s is the slow test
+    below), figures on, as printed: a metrics table, the summary line and four figures."""
+    r, run = _readme_run(tmp_path, ["--duration", "10"], timeout=120)
+    assert "formation" in r.stdout and f"run folder {os.path.join('runs', run.name)}" in r.stdout
+    assert "figures not written" not in r.stderr
+    _look_at_figures(run)
+
+
+@pytest.mark.slow
+def test_readme_command_verbatim_full_mission(tmp_path):
+    r, run = _readme_run(tmp_path, [], timeout=600)
+    _look_at_figures(run)
+    assert json.loads((run / "metrics.json").read_text())["samples"] == 15000

@@ -293,6 +293,8 @@ def summarize_run(launch: Launch) -> dict:
                 res["figures"] = runfolder.figures(out, scn, data, res["method"])
             except Exception as e:  # noqa: BLE001 - figures never fail a flight
                 res["figures_error"] = f"{type(e).__name__}: {e}"
+                print(f"fleet-launch: figures not written: {res['figures_error']} (the flight's data are in "
+                      f"{out})", file=sys.stderr)
     (out / "metrics.json").write_text(json.dumps({k: v for k, v in res.items() if k != "table"}, indent=1))
     return res
 

@@ -133,21 +133,25 @@ def metrics(scn, data: dict) -> tuple[dict, object]:
                           settle_band=m.settle_band)
     dt = float(np.median(np.diff(t))) if t.size > 1 else scn.guidance_dt
     summ = summarize(t, e[None], d[None], data["s_s"][None], dt, scn.guidance_dt, params)
-    data["e"], data["d"], data["x_bar"], data["ref_pos"] = e, d, x_bar, ref.pos[sl]
+    data["e"], data["d"], data["x_bar"], data["ref_pos"], data["ref_psi"] = e, d, x_bar, ref.pos[sl], ref.psi[sl]
+    data["params"] = params
     return summ, params
 
 
 def figures(run: Path, scn, data: dict, method: str) -> list[str]:
-    """The simulator's figures (tools/sim/figures.py) of the SITL flight: the flight is handed
-    over as a one-run, SimResult-shaped record sampled at the guidance period."""
+    """The simulator's figures (tools/sim/figures.py) of the SITL flight (``data`` after
+    :func:`metrics`): the flight is handed over as a one-run, SimResult-shaped record sampled at
+    the guidance period (every attribute the figures read: tests/test_fleet_launch.py)."""
     from types import SimpleNamespace
 
     from tools.sim import figures as figs
     from tools.sim.metrics import pairs
 
     n = data["pos"].shape[1]
+    params = data["params"]
     res = SimpleNamespace(
         scenario=scn, method=method, t=data["t"], e=data["e"][None], d=data["d"][None],
         gt=data["t"], s_s=data["s_s"][None], rec={"pos": data["pos"][None]},
-        ref_pos=data["ref_pos"], x_bar=data["x_bar"], n_agents=n, pairs=pairs(n))
+        ref_pos=data["ref_pos"], ref_psi=data["ref_psi"], x_bar=data["x_bar"], n_agents=n,
+        pairs=pairs(n), metric_params=lambda: params)
     return [str(p) for p in figs.write_figures(res, run / "figures")]
