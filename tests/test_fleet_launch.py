@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -154,3 +155,48 @@ def test_readme_command_verbatim_full_mission(tmp_path):
     r, run = _readme_run(tmp_path, [], timeout=600)
     _look_at_figures(run)
     assert json.loads((run / "metrics.json").read_text())["samples"] == 15000
+
+
+# ---------------------------------------------------------------- a second fleet on the same ports
+@pytest.fixture
+def foreign_world(tmp_path):
+    """A simplant-world of 3 vehicles already flying (no agents) on a port block of its own."""
+    ports = procs.pick_ports(3, defaults=False)
+    w = procs.Child("foreign", procs.python_module(
+        "simplant.world_cli", "--n", "3", "--base-port", str(ports["base"]), "--radio-port", str(ports["radio"])),
+        tmp_path, env={"OMP_NUM_THREADS": "1"})
+    import socket
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", ports["base"]))
+    s.settimeout(30)
+    try:
+        s.recvfrom(65535)                 # it streams to vehicle 1's port: it is flying
+    finally:
+        s.close()
+    yield ports, w
+    procs.stop_all([w], grace=2)
+
+
+def test_a_second_fleet_on_busy_ports_is_refused_naming_them(foreign_world, tmp_path):
+    ports, w = foreign_world
+    r = subprocess.run([sys.executable, "-m", "tools.fleet_launch", "--base-port", str(ports["base"]),
+                        "--lockstep", "--duration", "2", "--out", str(tmp_path / "run"), "--quiet"],
+                       capture_output=True, text=True, timeout=60, env=ENV)
+    assert r.returncode == 2, r.stderr[-1500:]
+    line = r.stderr.strip()
+    assert line.count("\n") == 0 and line.startswith("fleet-launch: error: --base-port"), line
+    for i in range(3):
+        assert f"{ports['base'] + 10 * i}/udp (vehicle {i + 1}) already receives datagrams from 127.0.0.1:" in line
+    assert f"pid {w.pid} (simplant-world)" in line
+    assert not (tmp_path / "run" / "agents" / "agent1.csv").exists()        # nothing was started
+
+
+def test_busy_default_ports_are_replaced_by_free_ones_and_said(foreign_world, monkeypatch):
+    from tools.launch import ports as P
+    fw, w = foreign_world
+    monkeypatch.setattr(P, "DEFAULTS", {"base": fw["base"], "radio": fw["radio"], "gcs": procs.free_udp_port()})
+    got, note = P.plan(3, None)
+    assert got["base"] != fw["base"] and got["radio"] != fw["radio"]
+    assert f"{fw['radio']}/udp (radio) held by pid {w.pid} (simplant-world)" in note
+    assert f"{fw['base']}/udp (vehicle 1) already receives datagrams" in note
+    assert f"using free ports instead: vehicles {got['base']} + 10 i" in note

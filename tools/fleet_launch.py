@@ -51,7 +51,8 @@ def build_parser() -> OneLineParser:
     p.add_argument("--wall-timeout", type=_typed(finite_positive, "--wall-timeout"), default=None,
                    help="give up after this many wall seconds")
     p.add_argument("--base-port", type=_typed(int_at_least(1), "--base-port"), default=None,
-                   help="first vehicle port (default 14550 if free, else a free block)")
+                   help="first vehicle port (refused, naming what holds them, when its ports are in use; default "
+                        "14550 when free and nothing sends to it, else free ports, said on stderr)")
     p.add_argument("--free-ports", action="store_true",
                    help="pick random free ports instead of the docs' defaults 14550/15550/14600")
     p.add_argument("--key", default=None, metavar="PATH",
@@ -108,7 +109,7 @@ def _impairment_argv(a) -> list[str]:
 
 
 class Launch:
-    def __init__(self, a, scn, scn_arg: str, out: Path):
+    def __init__(self, a, scn, scn_arg: str, out: Path, ports: dict | None = None):
         self.a, self.scn, self.scn_arg, self.out = a, scn, scn_arg, out
         self.children: list[procs.Child] = []
         self.world: procs.Child | None = None
@@ -120,12 +121,12 @@ class Launch:
         self._tty = sys.stderr.isatty()
         from agent.geo import DEFAULT_HOME
         self.home = tuple(getattr(scn, "home", None) or DEFAULT_HOME)
-        self.ports: dict = {}
+        self.ports: dict = ports or {}
         self.t0 = time.monotonic()
 
     def start(self) -> None:
         a, n, out = self.a, self.a.n, self.out
-        ports = procs.pick_ports(n, a.base_port, 10, None, None, defaults=not a.free_ports)
+        ports = self.ports or procs.pick_ports(n, a.base_port, 10, None, None, defaults=not a.free_ports)
         self.ports = ports
         from agent.geo import geodetic_to_ned
         home = self.home
@@ -331,9 +332,16 @@ def main(argv: list[str] | None = None) -> int:
         from tools.launch.scaled import scaled_scenario
         scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml"))
         scn = load_scenario(scn_arg)
+    from tools.launch.ports import PortsInUse, plan
+    try:                               # before anything starts: never join another fleet
+        ports, note = plan(a.n, a.base_port, 10, a.free_ports)
+    except PortsInUse as e:
+        p.error(str(e))
+    if note:
+        print(f"fleet-launch: {note}", file=sys.stderr, flush=True)
     from tools.warmup import warm_up
     warm_up(verbose=not a.json)        # compiled once here, loaded from the cache by the children
-    launch = Launch(a, scn, scn_arg, out)
+    launch = Launch(a, scn, scn_arg, out, ports)
     code = 0
     try:
         launch.start()

@@ -1,0 +1,157 @@
+"""fleet-launch's ports, checked before anything starts (docs/fleet.md, "Ports").
+
+A port is in use when another socket holds it (``bind`` fails) **or**, for the vehicle ports
+(where our agents listen and a world sends), when something already sends MAVLink to it: a
+``simplant-world`` running without its agents holds no vehicle port, it only sends to them, and
+an agent started there would join that other flight. :func:`plan` picks the ports; a taken or
+busy default is replaced by free ports and said in one line, a taken or busy explicit
+``--base-port`` is refused with a line naming each port, what holds it (pid and command, from
+/proc on Linux) or who sends to it.
+"""
+from __future__ import annotations
+
+import os
+import select
+import socket
+import time
+from pathlib import Path
+
+from . import procs
+
+DEFAULTS = {"base": 14550, "radio": 15550, "gcs": 14600}
+LISTEN_S = 0.3          # a world streams GLOBAL_POSITION_INT at 50 Hz: 15 datagrams in this time
+
+
+class PortsInUse(OSError):
+    """Explicit ports taken; the message names each one and what holds it."""
+
+
+def _proc_net_inodes(proto: str = "udp") -> dict[int, list[int]]:
+    """local port -> socket inodes, from /proc/net/<proto>(6); {} where /proc has none."""
+    out: dict[int, list[int]] = {}
+    for name in (proto, proto + "6"):
+        try:
+            lines = Path(f"/proc/net/{name}").read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            f = line.split()
+            try:
+                out.setdefault(int(f[1].rsplit(":", 1)[1], 16), []).append(int(f[9]))
+            except (IndexError, ValueError):
+                continue
+    return out
+
+
+def _pids_of_inodes(inodes: set[int]) -> dict[int, int]:
+    """socket inode -> pid (the first process holding it that we may look at)."""
+    want = {f"socket:[{i}]": i for i in inodes}
+    found: dict[int, int] = {}
+    for d in Path("/proc").iterdir() if want else ():
+        if not d.name.isdigit():
+            continue
+        try:
+            for fd in (d / "fd").iterdir():
+                i = want.get(os.readlink(fd))
+                if i is not None and i not in found:
+                    found[i] = int(d.name)
+        except OSError:                      # gone, or another user's
+            continue
+        if len(found) == len(want):
+            break
+    return found
+
+
+def _command(pid: int) -> str:
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return "?"
+    argv = [a.decode(errors="replace") for a in argv if a]
+    if len(argv) >= 3 and argv[1] == "-m":   # python -m module ...: the module says what it is
+        return {"simplant.world_cli": "simplant-world", "agent.cli": "uav-agent",
+                "tools.fleet_launch": "fleet-launch"}.get(argv[2], argv[2])
+    return os.path.basename(argv[0]) if argv else "?"
+
+
+def owners(ports, proto: str = "udp") -> dict[int, str]:
+    """port -> "pid N (command)" of the process holding each local ``proto`` port (where /proc
+    tells; "another process" when it does not)."""
+    table = _proc_net_inodes(proto)
+    inodes = {i for p in ports for i in table.get(p, [])}
+    pids = _pids_of_inodes(inodes)
+    out = {}
+    for p in ports:
+        pid = next((pids[i] for i in table.get(p, []) if i in pids), None)
+        out[p] = f"pid {pid} ({_command(pid)})" if pid is not None else "another process"
+    return out
+
+
+def senders(ports, wait: float = LISTEN_S, host: str = "127.0.0.1") -> dict[int, str]:
+    """Of the free UDP ``ports``, those something sends to now: port -> "HOST:PORT, pid N
+    (command)" of the first sender seen within ``wait`` s."""
+    socks = {}
+    for p in ports:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind((host, p))
+            s.setblocking(False)
+            socks[s] = p
+        except OSError:
+            s.close()
+    heard: dict[int, tuple] = {}
+    deadline = time.monotonic() + wait
+    try:
+        while socks and len(heard) < len(socks) and time.monotonic() < deadline:
+            ready, _, _ = select.select(list(socks), [], [], max(0.0, deadline - time.monotonic()))
+            for s in ready:
+                try:
+                    _, addr = s.recvfrom(65535)
+                except OSError:
+                    continue
+                heard.setdefault(socks[s], addr)
+    finally:
+        for s in socks:
+            s.close()
+    who = owners({a[1] for a in heard.values()})
+    return {p: f"{a[0]}:{a[1]}, {who[a[1]]}" for p, a in heard.items()}
+
+
+def busy(n: int, base: int, step: int, radio: int, gcs: int) -> list[str]:
+    """One phrase per port of this plan in use: held by another socket, or (vehicle ports)
+    already receiving datagrams."""
+    vehicles = [base + step * i for i in range(n)]
+    roles = {p: f"vehicle {i + 1}" for i, p in enumerate(vehicles)}
+    roles.update({radio: "radio", gcs: "ground station"})
+    taken = [p for p in roles if not procs.udp_port_free(p)]
+    held = owners(taken)
+    out = [f"{p}/udp ({roles[p]}) held by {held[p]}" for p in taken]
+    for p, who in sorted(senders([p for p in vehicles if p not in taken]).items()):
+        out.append(f"{p}/udp ({roles[p]}) already receives datagrams from {who}: another world")
+    return out
+
+
+def plan(n: int, base: int | None, step: int = 10, free_ports: bool = False) -> tuple[dict, str | None]:
+    """The ports of a launch and a line to say (None: nothing to say). ``free_ports``: random
+    free ones, unchecked for traffic. ``base``: those, or PortsInUse naming what holds them.
+    Neither: the docs' defaults when none is in use, else free ones (and the line says why)."""
+    if free_ports:
+        return procs.pick_ports(n, base, step, None, None, defaults=False), None
+    if base is not None:
+        ports = procs.pick_ports(n, base, step, None, None, defaults=True)
+        problems = busy(n, base, step, ports["radio"], ports["gcs"])
+        if problems:
+            raise PortsInUse(f"--base-port {base}: {'; '.join(problems)}; stop it, or choose another "
+                             f"--base-port, or --free-ports")
+        return ports, None
+    d = DEFAULTS
+    problems = busy(n, d["base"], step, d["radio"], d["gcs"])
+    if not problems:
+        return procs.pick_ports(n, d["base"], step, d["radio"], d["gcs"], defaults=True), None
+    ports = procs.pick_ports(n, None, step, None, None, defaults=False)
+    for _ in range(20):                  # a free block that nothing sends to either
+        if not senders(ports["vehicles"], wait=0.05):
+            break
+        ports = procs.pick_ports(n, None, step, None, None, defaults=False)
+    return ports, (f"ports in use: {'; '.join(problems)}; using free ports instead: vehicles "
+                   f"{ports['base']} + {step} i, radio {ports['radio']}, ground station {ports['gcs']}")
