@@ -139,6 +139,7 @@ class AgentProcess:
         self.latencies: list[float] = []
         self.error: BaseException | None = None
         self.exit_code = 0
+        self.ended = False         # our vehicle powered off (the world ended): nothing more to check
         self.t_start = time.monotonic()
         self.last_rx = None
         self._stop: asyncio.Event | None = None
@@ -200,8 +201,21 @@ class AgentProcess:
                     self.att = m
                 elif mt == "GLOBAL_POSITION_INT":
                     self._on_position(m, t_rx)
+                elif mt == "HEARTBEAT" and m.system_status == mavlink.MAV_STATE_POWEROFF and \
+                        m.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
+                    self._vehicle_off()
+                    return
         except Exception as e:  # noqa: BLE001 - any failure ends the process cleanly, logs flushed
             self._fail(e)
+
+    def _vehicle_off(self) -> None:
+        """Our autopilot powers off (HEARTBEAT MAV_STATE_POWEROFF: the world ended normally):
+        our job is done; stop, exit 0 (unless something failed before)."""
+        if self.ended:
+            return
+        self.ended = True
+        self._say(f"vehicle {self.cfg.sysid} powers off (HEARTBEAT MAV_STATE_POWEROFF): flight over", always=True)
+        self._request_stop(0)
 
     def _first_contact(self) -> None:
         """Ask for ATTITUDE at the guidance rate (real time; udpin can only answer once the
@@ -328,6 +342,8 @@ class AgentProcess:
     async def _watchdog(self) -> None:
         while True:
             await asyncio.sleep(0.1)
+            if self.ended:
+                continue
             now = time.monotonic()
             if self.last_rx is None:
                 if now - self.t_start > self.cfg.startup_timeout:
@@ -410,5 +426,6 @@ class AgentProcess:
             self._fail(e)
         finally:
             self.close()
-        self._say(f"stopped after {self.steps} steps (t = {self.t_last}), exit {self.exit_code}")
+        t = "-" if self.t_last is None else f"{self.t_last:.2f} s"
+        self._say(f"stopped after {self.steps} steps (t = {t}), exit {self.exit_code}")
         return self.exit_code

@@ -79,7 +79,7 @@ def fleet(tmp: Path, n: int, lockstep: bool, duration: float, method: str | None
     for c in agents:
         if not procs.wait_for_text(c, "up:", 180):
             procs.stop_all(agents)
-            raise RuntimeError(f"{c.name} did not start: {c.stderr_text()[-300:]}")
+            raise RuntimeError(f"{c.name} did not start: {c.last_line()}")
     wargv = ["--n", str(n), "--scenario", scenario, "--base-port", str(ports["base"]),
              "--radio-port", str(ports["radio"]), "--duration", str(duration), "--json"]
     wargv += ["--lockstep"] if lockstep else []

@@ -60,7 +60,10 @@ class VehicleState(NamedTuple):
 
 class Telemetry:
     """HEARTBEAT and the streamable messages of :class:`simplant.mavlink_vehicle.MavlinkVehicle`
-    (which owns ``mav``, ``state``, ``t_us``, ``cfg``, ``armed``, ``failsafe``, ``custom_mode``)."""
+    (which owns ``mav``, ``state``, ``t_us``, ``cfg``, ``armed``, ``failsafe``, ``custom_mode``).
+    ``powering_off``: the world is ending; HEARTBEAT says MAV_STATE_POWEROFF (its last ones)."""
+
+    powering_off = False
 
     def heartbeat(self):
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
@@ -69,6 +72,7 @@ class Telemetry:
         if self.custom_mode == MODE_GUIDED:
             base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
         status = mavlink.MAV_STATE_CRITICAL if self.failsafe else mavlink.MAV_STATE_ACTIVE
+        status = mavlink.MAV_STATE_POWEROFF if self.powering_off else status
         return self.mav.heartbeat_encode(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC,
                                          base, self.custom_mode, status)
 

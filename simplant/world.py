@@ -259,6 +259,15 @@ class World(Lockstep, WorldIO):
         if self._wake is not None:
             self._wake.set()
 
+    def goodbye(self) -> None:
+        """The world reached its end (``duration``): every vehicle's last HEARTBEATs say
+        MAV_STATE_POWEROFF (twice: a datagram may be lost), so its agent ends too, exit 0."""
+        for veh in self.vehicles:
+            veh.powering_off = True
+        for _ in range(2):
+            for i, veh in enumerate(self.vehicles):
+                self.emit(i, [veh.heartbeat()])
+
     def _done(self) -> bool:
         return self._stop.is_set() or (self.o.duration is not None and
                                        self.t_us >= round(self.o.duration * 1e6))
@@ -272,6 +281,8 @@ class World(Lockstep, WorldIO):
             await (self._run_lockstep() if self.o.lockstep else self._run_realtime())
         finally:
             self.stats["wall_time"] = time.perf_counter() - t0
+            if self.o.duration is not None and self.t_us >= round(self.o.duration * 1e6):
+                self.goodbye()           # its planned end (not a stop: a stopped world may restart)
             self.close(loop)
         return self.summary()
 

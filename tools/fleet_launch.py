@@ -156,7 +156,7 @@ class Launch:
             self.agents.append(c)
         for c in self.agents:
             if not procs.wait_for_text(c, "up:", timeout=90.0):
-                raise RuntimeError(f"{c.name} did not start: {c.stderr_text().strip()[-300:]}")
+                raise RuntimeError(f"{c.name} did not start: {c.last_line()}")
         wargv = ["--n", str(n), "--scenario", self.scn_arg, "--base-port", str(ports["base"]),
                  "--port-step", "10", "--radio-port", str(ports["radio"]),
                  "--gcs", f"udpout:127.0.0.1:{ports['gcs']}", "--duration", repr(self.duration),
@@ -233,12 +233,27 @@ class Launch:
             for c in self.agents:
                 rc = c.poll()
                 if rc is not None:
-                    self.failure = f"{c.name} exited with status {rc}: {c.stderr_text().strip()[-300:]}"
+                    if rc == 0 and self._world_ends(5.0):      # its vehicle powered off: the end
+                        self.gcs.poll()
+                        return
+                    self.failure = f"{c.name} exited with status {rc}: {c.last_line()}"
                     return
             if a.wall_timeout is not None and time.monotonic() - self.t0 > a.wall_timeout:
                 self.failure = f"wall timeout of {a.wall_timeout:g} s"
                 return
             time.sleep(0.02)
+
+    def _world_ends(self, grace: float) -> bool:
+        """True when the world exits (status 0) within ``grace`` s: an agent that left with 0
+        just before it saw its vehicle power off at the world's end."""
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline:
+            rc = self.world.poll()
+            if rc is not None:
+                return rc == 0
+            self.gcs.poll()
+            time.sleep(0.02)
+        return False
 
     def stop(self) -> None:
         if self.world is not None:

@@ -69,7 +69,8 @@ class ArduPlaneVehicle(PersonalityBase):
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         return self.mav.heartbeat_encode(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                         base, self.mode, mavlink.MAV_STATE_ACTIVE)
+                                         base, self.mode, mavlink.MAV_STATE_POWEROFF if self.powering_off
+                                         else mavlink.MAV_STATE_ACTIVE)
 
     @property
     def custom_mode(self) -> int:

@@ -76,6 +76,7 @@ class PX4Vehicle(PersonalityBase):
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         status = mavlink.MAV_STATE_CRITICAL if self.failsafe else mavlink.MAV_STATE_ACTIVE
+        status = mavlink.MAV_STATE_POWEROFF if self.powering_off else status
         return self.mav.heartbeat_encode(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_PX4,
                                          base, self.mode, status)
 

@@ -101,6 +101,15 @@ class Child:
         except OSError:
             return ""
 
+    def last_line(self, limit: int = 300) -> str:
+        """The last non-empty line of the child's stderr, whole (cut at ``limit`` characters,
+        "..." marking the cut), for one-line failure messages; "(no output)" when there is none."""
+        lines = [ln.strip() for ln in self.stderr_text().replace("\r", "\n").splitlines() if ln.strip()]
+        if not lines:
+            return "(no output)"
+        line = lines[-1]
+        return line if len(line) <= limit else line[:limit - 3] + "..."
+
     def close_files(self) -> None:
         for f in (self._out, self._err):
             if not f.closed:

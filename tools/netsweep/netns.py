@@ -123,7 +123,7 @@ def fly(scenario: str, imp, seed: int, duration: float, out: Path, n: int | None
                     agents.append(c)
                 for c in agents:
                     if not procs.wait_for_text(c, "up:", timeout=90.0):
-                        raise RuntimeError(f"{c.name} did not start: {c.stderr_text().strip()[-300:]}")
+                        raise RuntimeError(f"{c.name} did not start: {c.last_line()}")
                 world = procs.Child("world", _in_ns(topo.world, [
                     py, "-m", "simplant.world_cli", "--n", str(n), "--scenario", scenario,
                     "--host", WORLD_ADDR, "--agent-host", ",".join(topo.agent_addr(i) for i in range(1, n + 1)),
@@ -134,8 +134,7 @@ def fly(scenario: str, imp, seed: int, duration: float, out: Path, n: int | None
                 while world.poll() is None:
                     dead = [c for c in agents if c.poll() is not None]
                     if dead:
-                        failure = f"{dead[0].name} exited with status {dead[0].poll()}: " \
-                                  f"{dead[0].stderr_text().strip()[-300:]}"
+                        failure = f"{dead[0].name} exited with status {dead[0].poll()}: {dead[0].last_line()}"
                         break
                     if time.monotonic() - t0 > timeout:
                         failure = f"wall timeout of {timeout:g} s"
@@ -192,7 +191,8 @@ def fly_sender_side(scenario: str, imp, seed: int, duration: float, out: Path, t
     try:
         res = json.loads(r.stdout.strip().splitlines()[-1])
     except (ValueError, IndexError):
-        raise RuntimeError(f"fleet-launch exit {r.returncode}: {r.stderr.strip()[-300:]}") from None
+        last = (r.stderr.strip().splitlines() or ["(no output)"])[-1][:300]
+        raise RuntimeError(f"fleet-launch exit {r.returncode}: {last}") from None
     res["mode"] = "sender"
     res["peer_loss"] = peer_loss(res)
     return res

@@ -191,7 +191,7 @@ def run_sitl(p: Point, seed: int, duration: float | None, key: str | None = None
         try:
             res = json.loads(r.stdout.strip().splitlines()[-1])
         except (ValueError, IndexError):
-            return _row("sitl", p, seed, duration, error=f"exit {r.returncode}: {r.stderr.strip()[-200:]}",
+            return _row("sitl", p, seed, duration, error=f"exit {r.returncode}: {(r.stderr.strip().splitlines() or ['(no output)'])[-1][:200]}",
                         wall_s=round(time.perf_counter() - t0, 3))
     return result_row("sitl", p, seed, res, time.perf_counter() - t0)
 
