@@ -66,6 +66,7 @@ class WorldOptions:
     epoch_us: int = field(default_factory=lambda: int(time.time() * 1e6))
     autopilot: str | tuple = "generic"   # personality of every vehicle, or one per vehicle (docs/hardware.md)
     agent_hosts: tuple | None = None     # per-vehicle agent address (None: ``host`` for all); netns mode
+    tcp_base_port: int | None = None     # ArduPilot SITL's serial 0: vehicle i on TCP base + 10 i (None: off)
     realtime_io: str = "step"            # real time: read every socket once per physics step ("step")
     #                                      or on receipt ("receipt", as lockstep does); module docstring
     seed: int = 0                        # sensor noise: the engine's sensor stream of run 0 (docs/sitl.md)
@@ -138,10 +139,10 @@ class World(Lockstep, WorldIO):
             max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i],
             pos0=(pos[i, 0], pos[i, 1]), limits=lim)
             for i in range(self.n)]
-        self.signing = self.gcs_signing = radio_signing = None
+        self.signing = self.gcs_signing = self.tcp_signing = radio_signing = None
         if opts.key:        # one signing context: one clock, one stream table (docs/network.md)
-            from agent.link.signing import (LINK_AGENT, LINK_GCS, LINK_PEER, LINK_VEHICLE, SigningContext,
-                                            StreamFilter)
+            from agent.link.signing import (LINK_AGENT, LINK_GCS, LINK_PEER, LINK_SERIAL0, LINK_VEHICLE, AnyOf,
+                                            SigningContext, StreamFilter)
             ctx = SigningContext(opts.key, say=lambda text: print(f"simplant-world: {text}", file=sys.stderr,
                                                                   flush=True))
             fleet = range(1, self.n + 1)
@@ -153,12 +154,17 @@ class World(Lockstep, WorldIO):
             self.gcs_signing = ctx.link(LINK_GCS, accept=StreamFilter(exclude_sysids=fleet), name="GCS port")
             radio_signing = ctx.link(LINK_PEER, sign_outgoing=False, accept=StreamFilter([LINK_PEER], fleet),
                                      name="radio")
+            # vehicle i's TCP serial 0: its agent (uav-agent --connect tcp:...) or a ground station
+            self.tcp_signing = [ctx.link(LINK_SERIAL0, accept=AnyOf(StreamFilter([LINK_AGENT], [i + 1]),
+                                                                    StreamFilter(exclude_sysids=fleet)),
+                                         name=f"vehicle {i + 1} TCP port") for i in range(self.n)]
         r_c = opts.radio_range if opts.radio_range is not None else scn.formation.r_c
         self.radio = Radio(self.n, r_c, signing=radio_signing) if opts.radio_port is not None else None
         self.prev_pos = pos.copy()
         self.answered = [False] * self.n
         self.links: list[_Link] = []
         self.radio_link = self.gcs_link = None
+        self.tcp: list = []                # simplant.world_tcp.TcpPort per vehicle (None: not open)
         self.tlogs: list = []
         self._stop = None
         self._wake = None
@@ -329,8 +335,10 @@ class World(Lockstep, WorldIO):
                           "failsafe": v.failsafe} for v in self.vehicles],
             "radio": dict(self.radio.counts) if self.radio else None,
             "inbound": self._inbound_counts(),
+            "tcp": self.tcp_summary,
             "signing": None if not self.signing else {
                 "vehicles": [sg.counters() for sg in self.signing],
                 "gcs": self.gcs_signing.counters(),
+                "tcp": [sg.counters() for sg in self.tcp_signing],
                 "radio": self.radio.signing.counters() if self.radio else None},
         }

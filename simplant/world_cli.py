@@ -24,6 +24,10 @@ def _port(text: str) -> int:
     return p
 
 
+def _port_or_0(text: str) -> int:
+    return 0 if text.strip() == "0" else _port(text)
+
+
 def _positive(text: str) -> float:
     x = float(text)
     if not (math.isfinite(x) and x > 0):
@@ -82,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base-port", type=_port, default=14550)
     p.add_argument("--port-step", type=int, default=10)
     p.add_argument("--radio-port", type=_port, default=15550)
+    p.add_argument("--tcp-base-port", type=_port_or_0, default=5760, metavar="P",
+                   help="ArduPilot SITL's serial 0: vehicle i listens on TCP P + 10 i (default 5760; 0: none); "
+                        "a port taken is said and skipped")
     p.add_argument("--no-radio", action="store_true", help="no peer radio")
     p.add_argument("--radio-range", type=_range, default=None,
                    help="metres, or 'unlimited' (default: the scenario's r_c)")
@@ -133,6 +140,8 @@ def make_world(args) -> World:
     vports = {args.base_port + args.port_step * i for i in range(args.n)}
     if not args.no_radio and args.radio_port in vports:
         raise ValueError(f"--radio-port {args.radio_port} collides with a vehicle port")
+    if args.tcp_base_port and args.tcp_base_port + 10 * (args.n - 1) > 65535:
+        raise ValueError(f"--tcp-base-port {args.tcp_base_port} + 10 x {args.n - 1} exceeds 65535")
     if not (math.isfinite(args.speed) and args.speed >= 0):
         raise ValueError(f"--speed {args.speed} must be >= 0")
     key = None
@@ -150,7 +159,7 @@ def make_world(args) -> World:
                         radio_range=args.radio_range, gcs=args.gcs, setpoint_timeout=args.setpoint_timeout,
                         speed=args.speed, duration=args.duration, tlog_dir=args.tlog_dir,
                         peer_wait=args.peer_wait, home=args.home, agent_hosts=agent_hosts,
-                        seed=args.seed)
+                        seed=args.seed, tcp_base_port=args.tcp_base_port or None)
     opts.barrier_timeout = args.barrier_timeout or None
     return World(scn, opts)
 

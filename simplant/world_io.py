@@ -18,6 +18,7 @@ as a MAVProxy-style ``.tlog`` (8-byte big-endian microseconds since the epoch + 
 from __future__ import annotations
 
 import socket
+import sys
 from pathlib import Path
 
 from agent.link.datagram import BoundedReader, bundle, datagram_parser, parse_bounded
@@ -82,11 +83,14 @@ class WorldIO:
                 continue
             frames.append(data)
             self._tlog(i, data)
-        if not frames or not (self.links or self.gcs_link is not None):
+        if not frames:
             return
         if self.links:
             for data in bundle(frames):
                 self.links[i].send(data)
+        tcp = self.tcp[i] if self.tcp else None
+        if tcp is not None and tcp.clients:    # serial 0: each link its own frames
+            tcp.send([self.tcp_signing[i].resign(f) for f in frames] if self.tcp_signing else frames)
         if self.gcs_link is not None:
             if self.gcs_signing is not None:   # the GCS copy is the GCS link's own frame
                 frames = [self.gcs_signing.resign(f) for f in frames]
@@ -109,10 +113,16 @@ class WorldIO:
             return
         if cut or parser.buf_len() > 0:
             veh.reject()  # truncated trailing packet, or frames beyond the round's budget
+        self.on_vehicle_msgs(i, msgs, self.signing[i] if self.signing else None)
+
+    def on_vehicle_msgs(self, i: int, msgs, signing=None) -> None:
+        """Decoded messages for vehicle ``i`` (its UDP link, or its TCP port): handled, answered,
+        the lockstep answer marked; ``signing``: the link whose check rejected the BAD_DATA."""
+        veh = self.vehicles[i]
         for m in msgs:
             before = veh.counts["setpoints"]
-            if self.signing and m.get_type() == "BAD_DATA":
-                self.signing[i].classify(m)      # counted by cause, then rejected as bad data
+            if signing is not None and m.get_type() == "BAD_DATA":
+                signing.classify(m)              # counted by cause, then rejected as bad data
             try:
                 replies = veh.handle(m, self.t_us)
             except Exception:
@@ -173,12 +183,53 @@ class WorldIO:
         if o.gcs is not None:
             self.gcs_link = _Link((o.host, 0), tuple(o.gcs), GCS_BUDGET)
             loop.add_reader(self.gcs_link.sock.fileno(), self._gcs_reader)
+        if o.tcp_base_port:
+            self._open_tcp(loop)
         if o.tlog_dir:
             d = Path(o.tlog_dir)
             d.mkdir(parents=True, exist_ok=True)
             self.tlogs = [TlogWriter(d / f"vehicle{i + 1}.tlog") for i in range(self.n)]
         self.ports = {"vehicles": [link.sock.getsockname()[1] for link in self.links],
                       "radio": self.radio_link.sock.getsockname()[1] if self.radio_link else None}
+
+    def _open_tcp(self, loop) -> None:
+        """Vehicle i's serial 0 on TCP ``tcp_base_port + 10 i``; a port taken is said and skipped."""
+        from .world_tcp import TcpPort
+        for i in range(self.n):
+            port = self.o.tcp_base_port + 10 * i
+            try:
+                t = TcpPort(self.o.host, port, i, self.tcp_signing[i] if self.tcp_signing else None)
+            except OSError as e:
+                print(f"simplant-world: TCP port {port} (vehicle {i + 1} serial 0) not opened: "
+                      f"{e.strerror or e}; its UDP link works as before", file=sys.stderr, flush=True)
+                self.tcp.append(None)
+                continue
+            self.tcp.append(t)
+            loop.add_reader(t.lsock.fileno(), self._tcp_accept(loop, t))
+
+    def _tcp_accept(self, loop, t):
+        def on_frames(i, msgs):
+            self.on_vehicle_msgs(i, msgs, t.signing)
+
+        def forget(fd):                      # a client gone: stop watching its socket
+            try:
+                loop.remove_reader(fd)
+            except Exception:  # noqa: BLE001
+                pass
+        t.on_drop = forget
+
+        def cb():
+            for client in t.accept():
+                loop.add_reader(client.sock.fileno(), t.read, client, on_frames)
+        return cb
+
+    @property
+    def tcp_summary(self):
+        """Per vehicle: its TCP port and counters (None: not opened); None without TCP."""
+        ports = self.tcp or getattr(self, "_tcp_kept", None)
+        if not ports:
+            return None
+        return [None if t is None else {"port": t.port, "clients": len(t.clients), **t.counts} for t in ports]
 
     def _reader(self, i, link):
         def cb():
@@ -197,6 +248,16 @@ class WorldIO:
             link.sock.close()
         self.datagrams = self._link_counts()
         self.inbound = self._inbound_counts()
+        for t in self.tcp:
+            if t is None:
+                continue
+            for fd in [t.lsock.fileno()] + [c.sock.fileno() for c in t.clients]:
+                try:
+                    loop.remove_reader(fd)
+                except Exception:
+                    pass
+            t.close()
+        self._tcp_kept, self.tcp = self.tcp, []
         for f in self.tlogs:
             f.close()
         self.links, self.radio_link, self.gcs_link, self.tlogs = [], None, None, []

@@ -194,7 +194,8 @@ def test_a_second_fleet_on_busy_ports_is_refused_naming_them(foreign_world, tmp_
 def test_busy_default_ports_are_replaced_by_free_ones_and_said(foreign_world, monkeypatch):
     from tools.launch import ports as P
     fw, w = foreign_world
-    monkeypatch.setattr(P, "DEFAULTS", {"base": fw["base"], "radio": fw["radio"], "gcs": procs.free_udp_port()})
+    monkeypatch.setattr(P, "DEFAULTS", {"base": fw["base"], "radio": fw["radio"], "gcs": procs.free_udp_port(),
+                                        "tcp": P.tcp_block(3)})
     got, note = P.plan(3, None)
     assert got["base"] != fw["base"] and got["radio"] != fw["radio"]
     assert f"{fw['radio']}/udp (radio) held by pid {w.pid} (simplant-world)" in note

@@ -160,7 +160,8 @@ class Launch:
         wargv = ["--n", str(n), "--scenario", self.scn_arg, "--base-port", str(ports["base"]),
                  "--port-step", "10", "--radio-port", str(ports["radio"]),
                  "--gcs", f"udpout:127.0.0.1:{ports['gcs']}", "--duration", repr(self.duration),
-                 "--tlog-dir", str(out / "tlog"), "--json", "--seed", str(a.seed)]
+                 "--tlog-dir", str(out / "tlog"), "--json", "--seed", str(a.seed),
+                 "--tcp-base-port", str(ports.get("tcp", 0))]
         wargv += ["--lockstep"] if a.lockstep else ["--speed", repr(a.speed)]
         if getattr(a, "barrier_timeout", None) is not None:
             wargv += ["--barrier-timeout", repr(a.barrier_timeout)]

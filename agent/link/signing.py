@@ -185,6 +185,20 @@ class StreamFilter:
         return ", ".join(parts) or "any stream"
 
 
+class AnyOf:
+    """A link that takes the streams any of ``filters`` takes (a vehicle's TCP port: its agent
+    or a ground station)."""
+
+    def __init__(self, *filters):
+        self.filters = filters
+
+    def __call__(self, link_id: int, sysid: int, compid: int) -> bool:
+        return any(f(link_id, sysid, compid) for f in self.filters)
+
+    def describe(self) -> str:
+        return " or ".join(f.describe() for f in self.filters)
+
+
 class SigningContext:
     """The signing of one process: the key, one outgoing :class:`SigningClock`, one table of the
     last timestamp of every incoming stream ``(link_id, sysid, compid)`` shared by all its links

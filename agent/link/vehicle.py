@@ -80,12 +80,22 @@ class VehicleLink:
         self.peer = None          # udpin: address of the last authentic packet of our vehicle
         self.peer_changes = 0
         self.unsent = 0           # udpin: packets dropped because no vehicle was heard yet
+        self.link_errors = 0      # tcp / serial: reads that failed (connection lost, not back yet)
         self._queue: deque = deque()
         self.reader = None        # udpin: the socket read within a budget per poll (flood-proof)
         if self.udpin:
             self.mav.robust_parsing = True
             self.conn.write = self._write_udpin      # pymavlink's encoder calls file.write(buf)
             self.reader = BoundedReader(self.conn.port, *VEHICLE_LINK_BUDGET)
+        else:                     # tcp / serial: a lost connection is counted, never raised at a send
+            raw = self.conn.write
+
+            def write(buf):
+                try:
+                    raw(buf)
+                except OSError:
+                    self.link_errors += 1
+            self.conn.write = write
         self.signing = None       # agent.link.signing.LinkSigning (use_signing)
         self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "wrong_link": 0, "replayed": 0,
                          "stale": 0}
@@ -145,7 +155,11 @@ class VehicleLink:
         if self.udpin:
             self._read_udpin()
         while True:
-            m = self._recv_udpin() if self.udpin else self.conn.recv_msg()
+            try:
+                m = self._recv_udpin() if self.udpin else self.conn.recv_msg()
+            except OSError:      # tcp: the vehicle went away and does not take us back (yet)
+                self.link_errors += 1
+                return out       # what came before is kept (a last HEARTBEAT says why)
             if m is None:
                 return out
             if m.get_type() == "BAD_DATA":
@@ -188,6 +202,8 @@ class VehicleLink:
     def close(self) -> None:
         try:
             self.conn.close()
+        except (AttributeError, OSError):    # pymavlink's tcp after a failed reconnect has no port
+            pass
         finally:
             if self.tlog is not None:
                 self.tlog.close()

@@ -18,7 +18,8 @@ from pathlib import Path
 
 from . import procs
 
-DEFAULTS = {"base": 14550, "radio": 15550, "gcs": 14600}
+DEFAULTS = {"base": 14550, "radio": 15550, "gcs": 14600, "tcp": 5760}
+TCP_STEP = 10           # ArduPilot SITL: instance i's serial 0 on 5760 + 10 i
 LISTEN_S = 0.3          # a world streams GLOBAL_POSITION_INT at 50 Hz: 15 datagrams in this time
 
 
@@ -131,27 +132,64 @@ def busy(n: int, base: int, step: int, radio: int, gcs: int) -> list[str]:
     return out
 
 
+def tcp_block(n: int, prefer: int | None = None, rng=None) -> int:
+    """First port of a free TCP block ``p + 10 i`` (``prefer`` when free)."""
+    import random
+    rng = rng or random.Random()
+
+    def free(b):
+        return b + TCP_STEP * (n - 1) < 65536 and all(procs.tcp_port_free(b + TCP_STEP * i) for i in range(n))
+    if prefer is not None and free(prefer):
+        return prefer
+    for _ in range(200):
+        b = rng.randrange(20000, 60000 - TCP_STEP * n)
+        if free(b):
+            return b
+    raise OSError("no free block of TCP ports for the vehicles' serial 0")
+
+
 def plan(n: int, base: int | None, step: int = 10, free_ports: bool = False) -> tuple[dict, str | None]:
     """The ports of a launch and a line to say (None: nothing to say). ``free_ports``: random
     free ones, unchecked for traffic. ``base``: those, or PortsInUse naming what holds them.
     Neither: the docs' defaults when none is in use, else free ones (and the line says why)."""
+    d = DEFAULTS
     if free_ports:
-        return procs.pick_ports(n, base, step, None, None, defaults=False), None
+        ports = procs.pick_ports(n, base, step, None, None, defaults=False)
+        ports["tcp"] = tcp_block(n)
+        return ports, None
     if base is not None:
         ports = procs.pick_ports(n, base, step, None, None, defaults=True)
         problems = busy(n, base, step, ports["radio"], ports["gcs"])
         if problems:
             raise PortsInUse(f"--base-port {base}: {'; '.join(problems)}; stop it, or choose another "
                              f"--base-port, or --free-ports")
-        return ports, None
-    d = DEFAULTS
+        ports["tcp"] = tcp_block(n, d["tcp"])
+        note = None if ports["tcp"] == d["tcp"] else \
+            f"TCP {d['tcp']} + {TCP_STEP} i in use ({tcp_holders(n, d['tcp'])}); serial 0 on {ports['tcp']} + {TCP_STEP} i"
+        return ports, note
     problems = busy(n, d["base"], step, d["radio"], d["gcs"])
+    taken_tcp = tcp_holders(n, d["tcp"])
+    if taken_tcp:
+        problems.append(taken_tcp)
     if not problems:
-        return procs.pick_ports(n, d["base"], step, d["radio"], d["gcs"], defaults=True), None
+        ports = procs.pick_ports(n, d["base"], step, d["radio"], d["gcs"], defaults=True)
+        ports["tcp"] = d["tcp"]
+        return ports, None
     ports = procs.pick_ports(n, None, step, None, None, defaults=False)
     for _ in range(20):                  # a free block that nothing sends to either
         if not senders(ports["vehicles"], wait=0.05):
             break
         ports = procs.pick_ports(n, None, step, None, None, defaults=False)
+    ports["tcp"] = tcp_block(n)
     return ports, (f"ports in use: {'; '.join(problems)}; using free ports instead: vehicles "
-                   f"{ports['base']} + {step} i, radio {ports['radio']}, ground station {ports['gcs']}")
+                   f"{ports['base']} + {step} i, radio {ports['radio']}, ground station {ports['gcs']}, "
+                   f"TCP serial 0 {ports['tcp']} + {TCP_STEP} i")
+
+
+def tcp_holders(n: int, base: int) -> str:
+    """"" when TCP ``base + 10 i`` are all free, else the phrase naming the taken ones."""
+    taken = [base + TCP_STEP * i for i in range(n) if not procs.tcp_port_free(base + TCP_STEP * i)]
+    if not taken:
+        return ""
+    who = owners(taken, "tcp")
+    return "; ".join(f"{p}/tcp (vehicle {(p - base) // TCP_STEP + 1} serial 0) held by {who[p]}" for p in taken)

@@ -22,6 +22,18 @@ def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
         s.close()
 
 
+def tcp_port_free(port: int, host: str = "127.0.0.1") -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as the world binds it
+    try:
+        s.bind((host, port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """A UDP port the kernel says is free now."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
