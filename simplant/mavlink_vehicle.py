@@ -20,9 +20,10 @@ POSITION_TARGET_TYPEMASK, MAV_FRAME. Custom modes use ArduPlane's numbers: GUIDE
 setpoints), CRUISE = 7 (holds course and altitude; also reported while the setpoint failsafe
 is engaged).
 
-Setpoints: speed = |(vx, vy)| of the velocity components the type_mask keeps (the course is
-not taken from the velocity), turn rate = yaw_rate, altitude from z / alt; yaw (heading hold)
-is used only when yaw_rate is masked. A setpoint that asks for x, y, vz, accelerations (or yaw
+Setpoints: speed = |(vx, vy)| of the velocity components the type_mask keeps, turn rate =
+yaw_rate, altitude from z / alt; yaw (heading hold) is used only when yaw_rate is masked; with
+both masked the course of (vx, vy) is held (a velocity-only setpoint flies its velocity).
+SET_MODE is answered by COMMAND_ACK (command 11), as ArduPilot answers it. A setpoint that asks for x, y, vz, accelerations (or yaw
 together with yaw_rate) has those fields ignored and named once in a STATUSTEXT.
 """
 from __future__ import annotations
@@ -159,12 +160,28 @@ class MavlinkVehicle(Telemetry, SetpointHandling):
             if mtype in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
                 return self._setpoint(msg)
             if mtype == "SET_MODE":
-                if msg.target_system == self.sysid and msg.custom_mode in MODES:
-                    return self._set_mode(int(msg.custom_mode))
-                self.reject()
+                return self._set_mode_message(msg, MODES)
         except (ValueError, OverflowError, TypeError):  # NaN/inf where an integer is needed
             self.reject()
         return []
+
+    def _set_mode_message(self, msg, modes, set_mode=None, ack_command=mavlink.MAVLINK_MSG_ID_SET_MODE) -> list:
+        """SET_MODE (#11) as ArduPilot takes it (GCS_Common.cpp handle_set_mode, _set_mode_common):
+        for another system nothing; with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and a mode of
+        ``modes`` ACCEPTED, else DENIED; answered by COMMAND_ACK with command = 11 (the message
+        id, ``ack_command``) to the sender."""
+        if msg.target_system != self.sysid:
+            self.reject()
+            return []
+        R = mavlink
+        extra = []
+        if int(msg.base_mode) & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and int(msg.custom_mode) in modes:
+            result, extra = R.MAV_RESULT_ACCEPTED, (set_mode or self._set_mode)(int(msg.custom_mode))
+        else:
+            result = R.MAV_RESULT_DENIED
+            self.reject()
+        ack = self.mav.command_ack_encode(ack_command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        return [ack] + extra
 
     def _for_me(self, msg) -> bool:
         return msg.target_system in (0, self.sysid) and msg.target_component in (0, self.compid)

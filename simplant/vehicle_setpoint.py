@@ -68,6 +68,8 @@ class SetpointHandling:
             self._turn = ("rate", float(vals["yaw_rate"]))
         elif "yaw" in used:
             self._turn = ("hold", float(vals["yaw"]))
+        elif len(speed) == 2 and math.hypot(*speed) > 0.1:   # velocity only: fly its course
+            self._turn = ("hold", math.atan2(vals["vy"], vals["vx"]))
         if "z" in used:
             z = float(vals["z"])
             cur = self.state.rel_alt_mm / 1000.0 if self.state else self.u[2]

@@ -29,6 +29,10 @@ SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR
            | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
            | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
            | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+#: ArduPilot sets the geofence health bit unless a fence is breached, present / enabled only
+#: with a fence (GCS_MAVLINK::update_sensor_status_flags; MAVProxy says "fence breach" when the
+#: health bit clears): no fence is emulated, so healthy, not present, not enabled
+GEOFENCE_HEALTHY = mavlink.MAV_SYS_STATUS_GEOFENCE
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
@@ -100,7 +104,7 @@ class Telemetry:
             thr = int(max(0, min(100, round(100 * s.v / 60.0))))
             return self.mav.vfr_hud_encode(s.v, s.v, hdg // 100, thr, s.alt_mm / 1000.0, s.climb)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-            return self.mav.sys_status_encode(SENSORS, SENSORS, SENSORS, 100, 12600, -1, -1,
+            return self.mav.sys_status_encode(SENSORS, SENSORS, SENSORS | GEOFENCE_HEALTHY, 100, 12600, -1, -1,
                                               0, 0, 0, 0, 0, 0)
         if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
             return self.mav.gps_raw_int_encode(

@@ -176,10 +176,11 @@ def test_type_mask_honoured_exactly():
     veh = make()
     veh.handle(local_sp(vx=40.0, vy=0.0, z=-100.0, yaw_rate=0.1), 0)
     T = mavlink
-    # ignore yaw_rate -> turn unchanged; ignore velocity -> speed unchanged; ignore z -> alt unchanged
+    # ignore yaw_rate (and yaw) -> the velocity's course is held (north here: no turn, issue #14);
+    # ignore velocity -> speed unchanged; ignore z -> alt unchanged
     veh.handle(local_sp(vx=55.0, z=-100.0, yaw_rate=0.4,
                         mask=AGENT_MASK | T.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE), 0)
-    np.testing.assert_allclose(veh.command(), [55.0, 0.1, 100.0])
+    np.testing.assert_allclose(veh.command(), [55.0, 0.0, 100.0])
     veh.handle(local_sp(vx=20.0, vy=20.0, z=-100.0, yaw_rate=0.3,
                         mask=AGENT_MASK | T.POSITION_TARGET_TYPEMASK_VX_IGNORE | T.POSITION_TARGET_TYPEMASK_VY_IGNORE), 0)
     np.testing.assert_allclose(veh.command(), [55.0, 0.3, 100.0])

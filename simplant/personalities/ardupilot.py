@@ -12,8 +12,11 @@
   still in GUIDED (no mode change: that is ArduPlane's "failsafe" for a silent companion).
 - SET_POSITION_TARGET_LOCAL_NED: GUIDED, MAV_FRAME_LOCAL_OFFSET_NED only, z only (altitude
   change); velocity, yaw, yaw rate are ignored (named once in a STATUSTEXT: an emulator aid,
-  ArduPlane itself is silent). SET_POSITION_TARGET_GLOBAL_INT: GUIDED, lat/lon -> guided
-  waypoint, alt -> guided altitude; velocity ignored.
+  ArduPlane itself is silent): a velocity-only setpoint changes nothing, the aircraft keeps
+  its guided navigation. SET_POSITION_TARGET_GLOBAL_INT: GUIDED, alt -> guided altitude only
+  (GCS_MAVLINK_Plane::handle_set_position_target_global_int builds ``Location{0, 0, alt}``:
+  lat/lon are discarded, as are velocity and yaw).
+- SET_MODE: COMMAND_ACK with command 11 (GCS_Common.cpp handle_set_mode).
 - COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED (GUIDED else FAILED; param1 != airspeed, or param2
   outside [AIRSPEED_MIN, AIRSPEED_MAX] -> DENIED; slews at param3, 0 = at once),
   MAV_CMD_GUIDED_CHANGE_ALTITUDE (GUIDED else FAILED; z 0 or -1 -> DENIED; frames GLOBAL,
@@ -111,10 +114,7 @@ class ArduPlaneVehicle(PersonalityBase):
             if t_us is not None:
                 self.t_us = int(t_us)
             self.counts["rx"] += 1
-            if msg.target_system == self.sysid and msg.custom_mode in EMULATED:
-                return self._set_mode(int(msg.custom_mode))
-            self.reject()
-            return []
+            return self._set_mode_message(msg, EMULATED)
         return super().handle(msg, t_us)
 
     def _attitude_target(self, msg) -> list:
@@ -158,8 +158,9 @@ class ArduPlaneVehicle(PersonalityBase):
             if frame == mavlink.MAV_FRAME_LOCAL_OFFSET_NED and not mask & 4 and math.isfinite(msg.z):
                 self.target_alt += -float(msg.z)
         else:
-            if not mask & 1 and not mask & 2:
-                self.guided_wp = self._geo_to_ne(msg.lat_int, msg.lon_int)
+            if not mask & 1 or not mask & 2:       # handle_set_position_target_global_int: lat, lon = 0
+                out += self._once("ign-pos", mavlink.MAV_SEVERITY_NOTICE,
+                                  "ArduPlane takes only alt of a GLOBAL_INT setpoint")
             if not mask & 4 and math.isfinite(msg.alt):
                 if frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
                     self.target_alt = float(msg.alt) - float(self.cfg.home[2])
@@ -171,12 +172,6 @@ class ArduPlaneVehicle(PersonalityBase):
         self.counts["setpoints"] += 1      # taken (what it can use of it): the step may go on
         self.last_setpoint_us = self.t_us
         return out
-
-    def _geo_to_ne(self, lat_e7, lon_e7):
-        from agent.geo import geodetic_to_ned
-        ned = geodetic_to_ned(lat_e7 * 1e-7, lon_e7 * 1e-7, float(self.cfg.home[2]), tuple(self.cfg.home))
-        ned = [float(v) for v in __import__("numpy").asarray(ned).reshape(-1)[:2]]
-        return ned[0], ned[1]
 
     def _command(self, msg) -> list:
         R = mavlink

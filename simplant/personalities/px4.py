@@ -10,11 +10,15 @@ FixedwingPositionControl.cpp / FixedWingModeManager.cpp, commander).
   iff afx, afy, afz. Every accepted one feeds the offboard "proof of life" (in any mode); it
   is flown only in OFFBOARD: position + velocity (+ acceleration) = path through the point,
   tangent the velocity, signed curvature from the normal acceleration (straight if none);
-  position only = fly to the point, then orbit NAV_LOITER_RAD; velocity only = ignored
-  (named once). The velocity magnitude never sets the speed: the airspeed is FW_AIRSPD_TRIM
+  position only = fly to the point, then orbit NAV_LOITER_RAD; velocity only (vx, vy
+  finite) = hold the bearing atan2(vy, vx), altitude z when given (control_auto_velocity,
+  FixedwingPositionControl.cpp; FixedWingModeManager.cpp enters its offboard branch only with
+  the position flag, see docs/hardware.md). The velocity magnitude never sets the speed: the airspeed is FW_AIRSPD_TRIM
   (clamped to FW_AIRSPD_MIN..MAX), which PARAM_SET may change in flight; DO_CHANGE_SPEED is
   acknowledged but is cleared by the next offboard setpoint (no effect in OFFBOARD).
   Setpoint-type bits 4096..16384 (takeoff, land, loiter, idle) are not emulated (rejected).
+- SET_MODE: a DO_SET_MODE from outside (mavlink_receiver.cpp handle_message_set_mode),
+  answered by COMMAND_ACK command 176.
 - OFFBOARD entry (DO_SET_MODE main 6 / SET_MODE): only while armed and setpoints have streamed
   for >= 1 s with no gap longer than COM_OF_LOSS_T, else TEMPORARILY_REJECTED.
 - Offboard loss: no setpoint for COM_OF_LOSS_T s in OFFBOARD -> the COM_OBL_RC_ACT action
@@ -123,10 +127,17 @@ class PX4Vehicle(PersonalityBase):
             if msg.target_system != self.sysid:
                 self.reject()
                 return []
-            res, out = self._try_mode(int(msg.custom_mode))
+            # mavlink_receiver.cpp handle_message_set_mode: a VEHICLE_CMD_DO_SET_MODE from outside,
+            # which commander acknowledges (COMMAND_ACK, command 176)
+            if int(msg.base_mode) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                res, out = self._try_mode(int(msg.custom_mode))
+            else:
+                res, out = mavlink.MAV_RESULT_DENIED, []
             if res != mavlink.MAV_RESULT_ACCEPTED:
                 self.reject()
-            return out
+            ack = self.mav.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, res, 0, 0, msg.get_srcSystem(),
+                                              msg.get_srcComponent())
+            return [ack] + out
         return super().handle(msg, t_us)
 
     def _command(self, msg) -> list:
@@ -169,8 +180,9 @@ class PX4Vehicle(PersonalityBase):
             v = [float(getattr(msg, f)) for f in names]
             return v if all(math.isfinite(x) for x in v) else None
         p = vec(("x", "y", "z"), (1, 2, 4))
-        v = vec(("vx", "vy", "vz"), (8, 16, 32))
+        v = vec(("vx", "vy"), (8, 16))            # FixedWingModeManager: velocity[0], [1] finite
         a = vec(("afx", "afy", "afz"), (64, 128, 256))
+        z = vec(("z",), (4,))
         if p is None and v is None and a is None:
             self.reject()
             return []
@@ -186,7 +198,13 @@ class PX4Vehicle(PersonalityBase):
             self.counts["ignored"] += 1
             return out
         if p is None:
-            return self._once("velonly", mavlink.MAV_SEVERITY_WARNING, "FW offboard: velocity-only not emulated")
+            if v is not None and math.hypot(v[0], v[1]) > 0.1:
+                # control_auto_velocity (FixedwingPositionControl.cpp): hold the bearing
+                # atan2(vy, vx) at the cruise airspeed, the altitude of z when given
+                self.path = ("course", math.atan2(v[1], v[0]))
+                if z is not None:
+                    self.target_alt = -z[0]
+            return out
         self.target_alt = -p[2]
         if v is not None and math.hypot(v[0], v[1]) > 0.1:
             chi = math.atan2(v[1], v[0])
@@ -207,6 +225,8 @@ class PX4Vehicle(PersonalityBase):
     # ------------------------------------------------------------------ flying
     def _follow(self, n, e, psi, v) -> float:
         L1 = max(2.0 * v, 20.0)
+        if self.path[0] == "course":
+            return course_rate(self.path[1], psi, 1.0)
         if self.path[0] == "point":
             P = self.path[1]
             if math.hypot(P[0] - n, P[1] - e) > self.params["NAV_LOITER_RAD"]:
