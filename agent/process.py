@@ -23,7 +23,6 @@ import asyncio
 import gc
 import json
 import math
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -37,6 +36,7 @@ from agent.link.radio import PeerRadio
 from agent.link.vehicle import VehicleLink, mavlink
 from agent.peers import PeerTable, make_encoder
 from agent.runner import GuidanceRunner, PolicyLoadError  # noqa: F401  (re-exported for the CLI)
+from agent.signals import stop_on_signals
 from agent.step_log import StepLog
 from agent.vehicle_clock import EARLY, IGNORE, VehicleClock
 
@@ -365,8 +365,7 @@ class AgentProcess:
         loop = asyncio.get_running_loop()
         self.bcast.loop = loop
         self._stop = asyncio.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, self._request_stop)
+        stop_on_signals(loop, self._request_stop)     # also safe while close() writes the summary
         loop.add_reader(self.vehicle.fileno(), self._on_vehicle)
         if not self.cfg.lockstep:
             loop.add_reader(self.radio.fileno(), self._on_radio)

@@ -1,7 +1,7 @@
 """SITL speed figures: world + N uav-agent processes over loopback (not run by CI).
 
     python bench/bench_sitl.py [--json] [--max-n 20] [--rt-duration 10] [--lockstep-duration 20]
-        [--parts rt3,lockstep,rtn] [--ns 3,5,...] [--keep-going] [--tree DIR]
+        [--parts rt3,lockstep,rtn] [--ns 3,5,...] [--keep-going] [--tree DIR] [--busy K] [--rounds R]
 
 1. real time, N = 3: CPU used by the world and by each agent (% of one core, /proc utime+stime
    over a window after start-up);
@@ -14,7 +14,10 @@
    steps from STEADY_T s of simulated time on (the agents' CSV logs), which leaves out the
    start-up transient (first fixes, processes still loading on the shared cores).
 
-``--parts`` runs only some of them (rt3 = 1 and 4, lockstep = 3, rtn = 2); ``--keep-going``
+``--busy K`` (issue #14, speed under load): each part is measured twice in the same session,
+as the machine is and with K busy-loop processes (``while True: pass``, nice 0; default one per
+CPU) running beside the fleet, and the figures of both are printed with their ratio;
+``--rounds R`` repeats that R times, interleaved. ``--parts`` runs only some of them (rt3 = 1 and 4, lockstep = 3, rtn = 2); ``--keep-going``
 tries every N of ``--ns`` instead of stopping at the first that does not hold. ``--tree DIR``
 runs the world and agents of another checkout (a ``git worktree`` of an older commit, for
 before / after figures in one session): the children start in DIR with PYTHONPATH=DIR, which
@@ -195,6 +198,9 @@ def main(argv=None) -> int:
                         "rtn (largest N holding real time)")
     p.add_argument("--keep-going", action="store_true", help="rtn: try every N of --ns")
     p.add_argument("--tree", help="run the world and agents of this checkout (e.g. a git worktree)")
+    p.add_argument("--busy", type=int, nargs="?", const=os.cpu_count(), default=0, metavar="K",
+                   help="also measure every part with K busy-loop processes beside the fleet (default K: CPUs)")
+    p.add_argument("--rounds", type=int, default=1, help="--busy: repeat idle / busy this many times")
     a = p.parse_args(argv)
     parts = set(a.parts.split(","))
     if parts - {"rt3", "lockstep", "rtn"}:
@@ -204,16 +210,60 @@ def main(argv=None) -> int:
     if a.tree:
         out.update(use_tree(a.tree))
     say = (lambda *x: None) if a.json else (lambda *x: print(*x, flush=True))
-    if "rt3" in parts:
-        rt3_part(a, out, say)
-    if "lockstep" in parts:
-        lockstep_part(a, out, say)
-    if "rtn" in parts:
-        rtn_part(a, out, say)
+    if a.busy:
+        under_load(a, parts, out, say)
+    else:
+        if "rt3" in parts:
+            rt3_part(a, out, say)
+        if "lockstep" in parts:
+            lockstep_part(a, out, say)
+        if "rtn" in parts:
+            rtn_part(a, out, say)
     out["loadavg_end"] = os.getloadavg()
     if a.json:
         print(json.dumps(out))
     return 0
+
+
+def busy_loops(k: int) -> list:
+    """``k`` processes spinning a core each (the "busy neighbour"); stop with stop_busy."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(k)]
+
+
+def stop_busy(ps) -> None:
+    for p in ps:
+        p.kill()
+        p.wait()
+
+
+def under_load(a, parts, out, say) -> None:
+    """Each part as the machine is and with ``a.busy`` busy loops beside it, interleaved."""
+    rounds = []
+    for r in range(a.rounds):
+        row = {}
+        for label, k in (("as_is", 0), ("busy", a.busy)):
+            ps = busy_loops(k)
+            try:
+                time.sleep(0.5 if k else 0.0)
+                res = {"loadavg": os.getloadavg()}
+                if "rt3" in parts:
+                    res["realtime_n3"] = realtime(3, a.rt_duration, None, "paper-collision")
+                if "lockstep" in parts:
+                    res["lockstep_n3"] = lockstep(3, a.lockstep_duration, "paper-collision")
+            finally:
+                stop_busy(ps)
+            row[label] = res
+            rt, ls = res.get("realtime_n3"), res.get("lockstep_n3")
+            say(f"round {r} {label} ({k} busy loops, load {res['loadavg'][0]:.1f}): "
+                + (f"real time p50 {rt['latency_us_p50_steady'] or 0:.0f} us, p99 {rt['latency_us_p99_steady'] or 0:.0f} us "
+                   f"(all steps: p99 {rt['latency_us_p99'] or 0:.0f} us), answered {100 * rt['answered_min']:.1f} %; "
+                   if rt else "")
+                + (f"lockstep {ls['speedup']:.2f}x, p99 {ls['latency_us_p99_steady'] or 0:.0f} us" if ls else ""))
+        rounds.append(row)
+        if "lockstep" in parts:
+            ratio = row["as_is"]["lockstep_n3"]["speedup"] / row["busy"]["lockstep_n3"]["speedup"]
+            say(f"round {r}: lockstep speed-up as is / busy = {ratio:.2f}")
+    out["under_load"] = {"busy": a.busy, "rounds": rounds}
 
 
 def rt3_part(a, out, say) -> None:

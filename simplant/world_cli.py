@@ -6,7 +6,6 @@ import argparse
 import asyncio
 import json
 import math
-import signal
 import sys
 
 from .world import World, WorldOptions
@@ -165,9 +164,8 @@ def make_world(args) -> World:
 
 
 async def _main(world: World) -> dict:
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, world.stop)
+    from agent.signals import stop_on_signals
+    stop_on_signals(asyncio.get_running_loop(), world.stop)   # also safe while the summary is written
     return await world.run()
 
 

@@ -35,7 +35,8 @@ class Flight:
         (self.out / "agents").mkdir(parents=True, exist_ok=True)
         self.L = fleet_launch.Launch(a, load_scenario(str(path)), str(path), self.out)
         self.extra: list = []
-        self.deadline = time.monotonic() + 150
+        # a bound, not an expectation: ~30 s here idle, 2-4x that beside busy neighbours
+        self.deadline = time.monotonic() + 400
 
     def __enter__(self):
         self.L.start()
@@ -65,8 +66,11 @@ class Flight:
     def errors(self) -> np.ndarray:
         return self.L._live_errors(self.gcs.sim_time())
 
-    def restart(self, child: procs.Child, name: str, *extra: str) -> procs.Child:
-        c = procs.Child(name, [*child.argv, *extra], self.out)
+    def restart(self, child: procs.Child, name: str, *extra: str, duration: float | None = None) -> procs.Child:
+        argv = list(child.argv)
+        if duration is not None:                 # the same command with another --duration
+            argv[argv.index("--duration") + 1] = repr(float(duration))
+        c = procs.Child(name, [*argv, *extra], self.out)
         self.extra.append(c)
         return c
 
@@ -78,13 +82,16 @@ def agent_rows(out: Path, sysid: int) -> dict:
 
 
 def test_kill_and_restart_an_agent(tmp_path):
-    with Flight(tmp_path, 40.0) as fl:          # room for a restart of ~1.5 s wall at ~10x
+    # 300 s of flight: however long the restart takes in wall time (the world flies on without
+    # the dead agent), the flight is still on when the restarted agent has flown 8 s; the test
+    # then stops the world (its summary is written on SIGTERM) instead of waiting for its end
+    with Flight(tmp_path, 300.0) as fl:
         fl.until_t(4.0)
         os.killpg(fl.L.agents[1].pid, signal.SIGKILL)          # agent 2 dies without a word
         t_kill = fl.gcs.sim_time()
         w0 = time.monotonic()
         fl.until_t(t_kill + 2.5)                                 # the barrier drops it, time goes on
-        assert time.monotonic() - w0 < 20
+        assert time.monotonic() - w0 < 60                        # (a stall would be forever)
         assert fl.gcs.mode[1] == "CRUISE" and fl.gcs.failsafe_text[1], (fl.gcs.mode, fl.gcs.failsafe_text)
         assert fl.gcs.mode[0] == fl.gcs.mode[2] == "GUIDED"
         e_failsafe = fl.errors()
@@ -99,7 +106,8 @@ def test_kill_and_restart_an_agent(tmp_path):
         e_after = fl.errors()
         assert e_after[1] <= R_D, (e_failsafe, e_after)
         assert fl.gcs.min_sep > 3.0, fl.gcs.min_sep
-        fl.until(lambda: fl.L.world.poll() is not None, "the world's end")
+        procs.stop_all([fl.L.world], grace=10)
+        assert fl.L.world.p.returncode == 0, fl.L.world.stderr_text()
     world = json.loads((fl.out / "world.out").read_text().strip().splitlines()[-1])
     assert world["barrier_drops"] >= 1 and world["barrier_rejoins"] >= 1 and world["barrier_dropped"] == []
     assert world["vehicles"][1]["failsafe_events"] >= 1
@@ -117,12 +125,15 @@ def test_kill_and_restart_an_agent(tmp_path):
 
 
 def test_world_restart_agents_reconnect(tmp_path):
-    with Flight(tmp_path, 12.0) as fl:
+    # the first world would fly 300 s: this test stops it (at t >= 5 s, whenever it sees that:
+    # on a loaded machine it may see it late), so it never reaches its end (where its vehicles
+    # would power off and the agents leave); the restarted one flies 12 s
+    with Flight(tmp_path, 300.0) as fl:
         fl.until_t(5.0)
         old = fl.L.world
-        procs.stop_all([old], grace=3)
+        procs.stop_all([old], grace=10)
         assert old.p.returncode == 0
-        new = fl.restart(old, "world2")
+        new = fl.restart(old, "world2", duration=12.0)
         fl.L.world = new
         fl.gcs.failsafe_text = [False] * 3
         fl.until(lambda: (fl.gcs.t_ms < 4000).all(), "the new world's clock")

@@ -35,7 +35,7 @@ def test_bad_options_one_line_exit_2(argv, needle, capsys, tmp_path):
     assert err.count("\n") == 1 and err.startswith("fleet-launch: error:") and needle in err, err
 
 
-def launch(args, tmp_path, timeout=55):
+def launch(args, tmp_path, timeout=180):      # a bound (~15 s idle), room for busy neighbours
     out = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "tools.fleet_launch", *args, "--out", str(out), "--json",
                         "--quiet", "--free-ports", "--no-figures", "--wall-timeout", str(timeout - 10)],
