@@ -199,16 +199,23 @@ class PeerTable:
         return False
 
     # ---------------------------------------------------------------- output
-    def arrays(self, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """``peer_pos (1, M, 3)`` and ``peer_valid (1, M)`` at time ``now``.
+    def arrays(self, now: float, out: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``peer_pos (1, M, 3)`` and ``peer_valid (1, M)`` at time ``now``; ``out``: a
+        ``(pos, valid)`` pair of those shapes filled in place and returned (no allocation: the
+        agent's step).
 
         A stale peer keeps its last estimate (not valid); a peer never heard is zeros (not
         valid), as tools/sim/network.py holds them.
         """
         if self._pending:
             self.resolve()
-        pos = np.zeros((1, self.m, 3))
-        valid = np.zeros((1, self.m), dtype=bool)
+        if out is None:
+            pos = np.zeros((1, self.m, 3))
+            valid = np.zeros((1, self.m), dtype=bool)
+        else:
+            pos, valid = out
+            pos.fill(0.0)
+            valid.fill(False)
         for sysid, est in self.latest.items():
             j = self.slot[sysid]
             pos[0, j] = est.pos

@@ -38,6 +38,7 @@ from agent.peers import PeerTable, make_encoder
 from agent.runner import GuidanceRunner, PolicyLoadError  # noqa: F401  (re-exported for the CLI)
 from agent.signals import stop_on_signals
 from agent.step_log import StepLog
+from agent.timer import PeriodicTimer
 from agent.vehicle_clock import EARLY, IGNORE, VehicleClock
 
 
@@ -136,7 +137,11 @@ class AgentProcess:
         self.time_rejected = {"out_of_range": 0, "jump": 0}   # vehicle stamps refused
         self.resyncs: list[dict] = []       # vehicle clock resets / jumps followed, joins
         self.clock = VehicleClock(self.gdt, cfg.lockstep)   # which stamps we step on
-        self.latencies: list[float] = []
+        self._lat = np.zeros(4096)            # latencies (s), grown by doubling: no list append per step
+        self.n_lat = 0
+        self._peer_buf = (np.zeros((1, self.peers.m, 3)), np.zeros((1, self.peers.m), dtype=bool))
+        self._peer_now = 0.0                  # peer-link time the bound drain callback judges with
+        self.timers: list = []
         self.error: BaseException | None = None
         self.exit_code = 0
         self.ended = False         # our vehicle powered off (the world ended): nothing more to check
@@ -288,15 +293,15 @@ class AgentProcess:
         psi = self._heading(gpi)
         cut = self.cfg.partition is not None and self.cfg.partition[0] <= t < self.cfg.partition[1]
         self.bcast.cut = cut
-        self.radio.drain(_ignore if cut or t_peer is None
-                         else (lambda d, b: self.peers.feed_bytes(d, t_peer, defer=True, budget=b)))
+        self._peer_now = t_peer
+        self.radio.drain(_ignore if cut or t_peer is None else self._feed_peer)
         # one geodesy call for our fix and every peer estimate received since the last step
         pos = self.peers.resolve(own_geo=(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3))
         if not self.hw.ready(pos):       # safety gates (agent/safety.py): no setpoint yet
             if self.hw.state == "released":
                 self._request_stop(self.hw.exit_code)
             return
-        peer_pos, peer_valid = self.peers.arrays(t if t_peer is None else t_peer)
+        peer_pos, peer_valid = self.peers.arrays(t if t_peer is None else t_peer, self._peer_buf)
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
         out = self.runner.step(t_ref, pos, psi, peer_pos, peer_valid, dt)
@@ -311,7 +316,10 @@ class AgentProcess:
             self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
             self.bcast.send(gpi, t)
-        self.latencies.append(lat_s)
+        if self.n_lat == self._lat.size:
+            self._lat = np.concatenate([self._lat, np.zeros(self._lat.size)])
+        self._lat[self.n_lat] = lat_s
+        self.n_lat += 1
         self.steps += 1
         if self.log is not None:
             self.log.row(t, t_ms, pos, psi, out, int(peer_valid.sum()), lat_s)
@@ -327,39 +335,57 @@ class AgentProcess:
             if now is None:                            # vehicle clock not known yet: cannot judge
                 self.radio.drain(_ignore)
                 return
-            self.radio.drain(lambda d, b: self.peers.feed_bytes(d, now + self.gdt, defer=True, budget=b))
+            self._peer_now = now + self.gdt
+            self.radio.drain(self._feed_peer)
         except Exception as e:  # noqa: BLE001
             self._fail(e)
 
     # ------------------------------------------------------------------ main loop
-    async def _heartbeat(self) -> None:
-        while True:
+    def _feed_peer(self, data, budget) -> None:
+        """One peer datagram, judged at the peer-link time ``_peer_now`` (bound once: no closure
+        made per step)."""
+        self.peers.feed_bytes(data, self._peer_now, defer=True, budget=budget)
+
+    @property
+    def latencies(self) -> np.ndarray:
+        """GLOBAL_POSITION_INT received -> setpoint sent, per step (s)."""
+        return self._lat[:self.n_lat]
+
+    def _heartbeat(self) -> None:
+        """1 Hz (PeriodicTimer): HEARTBEAT, the log flushed, and the young garbage collected
+        here, between steps (automatic collection is off in flight: no pause inside a step)."""
+        try:
             self.vehicle.send_heartbeat()
             if self.log is not None:
                 self.log.flush()             # a live reader (fleet-launch status) sees recent rows
-            await asyncio.sleep(1.0)
+            gc.collect(1)
+        except Exception as e:  # noqa: BLE001
+            self._fail(e)
 
-    async def _watchdog(self) -> None:
-        while True:
-            await asyncio.sleep(0.1)
-            if self.ended:
-                continue
-            now = time.monotonic()
-            if self.last_rx is None:
-                if now - self.t_start > self.cfg.startup_timeout:
-                    self._say(f"no message from vehicle {self.cfg.sysid} within "
-                              f"{self.cfg.startup_timeout:g} s; exiting")
-                    self._request_stop(3)
-            verdict = self.hw.check(now)
-            if verdict is not None:          # safety monitor (agent/safety.py)
-                action, reasons = verdict
-                (self.hw.release if action == "release" else self.hw.handback)(reasons)
-                self._request_stop(5 if action == "handback" else 0)
-            if self.last_rx is None:
-                pass
-            elif now - self.last_rx > self.cfg.silence_timeout:
-                self._say(f"vehicle silent for {self.cfg.silence_timeout:g} s; exiting")
-                self._request_stop()
+    def _watchdog(self) -> None:
+        """10 Hz (PeriodicTimer): start-up and silence timeouts, the safety monitor."""
+        try:
+            self._watch()
+        except Exception as e:  # noqa: BLE001
+            self._fail(e)
+
+    def _watch(self) -> None:
+        if self.ended:
+            return
+        now = time.monotonic()
+        if self.last_rx is None:
+            if now - self.t_start > self.cfg.startup_timeout:
+                self._say(f"no message from vehicle {self.cfg.sysid} within "
+                          f"{self.cfg.startup_timeout:g} s; exiting")
+                self._request_stop(3)
+        verdict = self.hw.check(now)
+        if verdict is not None:          # safety monitor (agent/safety.py)
+            action, reasons = verdict
+            (self.hw.release if action == "release" else self.hw.handback)(reasons)
+            self._request_stop(5 if action == "handback" else 0)
+        if self.last_rx is not None and now - self.last_rx > self.cfg.silence_timeout:
+            self._say(f"vehicle silent for {self.cfg.silence_timeout:g} s; exiting")
+            self._request_stop()
 
     async def _main(self) -> None:
         loop = asyncio.get_running_loop()
@@ -369,11 +395,15 @@ class AgentProcess:
         loop.add_reader(self.vehicle.fileno(), self._on_vehicle)
         if not self.cfg.lockstep:
             loop.add_reader(self.radio.fileno(), self._on_radio)
-        tasks = [asyncio.create_task(self._heartbeat()), asyncio.create_task(self._watchdog())]
         # start-up garbage (imports, scenario, reference) is long-lived: collect it once and
-        # keep it out of later collections, so no full collection lands inside a step
+        # keep it out of later collections; then no automatic collection at all (it would land
+        # inside a step): the 1 Hz heartbeat collects the young generations between steps
         gc.collect()
         gc.freeze()
+        gc.disable()
+        self._heartbeat()
+        self.timers = [PeriodicTimer(loop, 1.0, self._heartbeat).start(),     # on a grid: no drift
+                       PeriodicTimer(loop, 0.1, self._watchdog).start()]
         self._say(f"up: vehicle {self.cfg.connect}, radio {self.cfg.peer_radio[0]}:{self.cfg.peer_radio[1]} "
                   f"from {self.radio.address[0]}:{self.radio.address[1]}, "
                   f"{'lockstep' if self.cfg.lockstep else 'real time'}, method {self.runner.method}",
@@ -381,14 +411,15 @@ class AgentProcess:
         try:
             await self._stop.wait()
         finally:
-            for tk in tasks:
-                tk.cancel()
+            for tm in self.timers:
+                tm.cancel()
+            gc.enable()
             loop.remove_reader(self.vehicle.fileno())
             if not self.cfg.lockstep:
                 loop.remove_reader(self.radio.fileno())
 
     def summary(self) -> dict:
-        lat = np.asarray(self.latencies) * 1e6
+        lat = self.latencies * 1e6
         return {"sysid": self.cfg.sysid, "steps": self.steps, "method": self.runner.method,
                 "t_last": self.t_last, "peers": self.peers.counters(),
                 "impairment": self.imp.counters.as_dict() if self.imp else None,

@@ -20,6 +20,9 @@ class Verdict:
     resync: tuple[str, ...] = ()     # why the guidance restarts at this stamp, in order
 
 
+_STEP, _EARLY = Verdict(STEP), Verdict(EARLY)       # the ordinary verdicts, made once (hot path)
+
+
 class VehicleClock:
     #: vehicle clock discontinuity: a stamp more than JUMP_BACK s behind our last step (lockstep:
     #: any step back) or JUMP_AHEAD s ahead of it is not a reorder or a late packet; it is
@@ -63,5 +66,5 @@ class VehicleClock:
             self._joined = True
             why.append(f"joining a flight in progress at t = {t:.2f} s")
         if t_last is not None and t < t_last + (0.5 if self.lockstep else 0.9) * self.gdt:
-            return Verdict(EARLY, jump, tuple(why))         # faster than the guidance rate, or a repeat
-        return Verdict(STEP, jump, tuple(why))
+            return Verdict(EARLY, jump, tuple(why)) if jump or why else _EARLY   # faster, or a repeat
+        return Verdict(STEP, jump, tuple(why)) if jump or why else _STEP
