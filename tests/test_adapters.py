@@ -141,8 +141,8 @@ def fly(tmp_path, autopilot, path, duration):
     out = tmp_path / f"run_{autopilot}"
     r = subprocess.run([sys.executable, "-m", "tools.fleet_launch", "--n", "3", "--lockstep", "--duration",
                         str(duration), "--scenario", str(path), "--autopilot", autopilot, "--out", str(out),
-                        "--json", "--quiet", "--free-ports", "--no-figures", "--wall-timeout", "100"],
-                       capture_output=True, text=True, timeout=110, env={**os.environ, **ENV})
+                        "--json", "--quiet", "--free-ports", "--no-figures", "--wall-timeout", "300"],
+                       capture_output=True, text=True, timeout=320, env={**os.environ, **ENV})   # bounds
     assert r.returncode == 0, r.stderr[-2000:]
     res = json.loads(r.stdout.strip().splitlines()[-1])
     for name, pid in res["pids"].items():

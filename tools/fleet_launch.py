@@ -234,7 +234,7 @@ class Launch:
             for c in self.agents:
                 rc = c.poll()
                 if rc is not None:
-                    if rc == 0 and self._world_ends(5.0):      # its vehicle powered off: the end
+                    if rc == 0 and procs.world_ends(self.world, 5.0, self.gcs.poll):   # powered off: the end
                         self.gcs.poll()
                         return
                     self.failure = f"{c.name} exited with status {rc}: {c.last_line()}"
@@ -243,18 +243,6 @@ class Launch:
                 self.failure = f"wall timeout of {a.wall_timeout:g} s"
                 return
             time.sleep(0.02)
-
-    def _world_ends(self, grace: float) -> bool:
-        """True when the world exits (status 0) within ``grace`` s: an agent that left with 0
-        just before it saw its vehicle power off at the world's end."""
-        deadline = time.monotonic() + grace
-        while time.monotonic() < deadline:
-            rc = self.world.poll()
-            if rc is not None:
-                return rc == 0
-            self.gcs.poll()
-            time.sleep(0.02)
-        return False
 
     def stop(self) -> None:
         if self.world is not None:

@@ -128,6 +128,21 @@ class Child:
                 f.close()
 
 
+def world_ends(world: "Child", grace: float, tick=None) -> bool:
+    """True when ``world`` exits with status 0 within ``grace`` s (``tick()`` called while
+    waiting): an agent that left with status 0 just before was seeing its vehicle power off at
+    the world's end, not failing."""
+    deadline = time.monotonic() + grace
+    while time.monotonic() < deadline:
+        rc = world.poll()
+        if rc is not None:
+            return rc == 0
+        if tick is not None:
+            tick()
+        time.sleep(0.02)
+    return False
+
+
 def python_module(mod: str, *args: str) -> list[str]:
     return [sys.executable, "-m", mod, *args]
 

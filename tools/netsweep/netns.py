@@ -134,6 +134,8 @@ def fly(scenario: str, imp, seed: int, duration: float, out: Path, n: int | None
                 while world.poll() is None:
                     dead = [c for c in agents if c.poll() is not None]
                     if dead:
+                        if dead[0].poll() == 0 and procs.world_ends(world, 5.0):   # the world's end
+                            break
                         failure = f"{dead[0].name} exited with status {dead[0].poll()}: {dead[0].last_line()}"
                         break
                     if time.monotonic() - t0 > timeout:
