@@ -155,6 +155,9 @@ class VehicleLink:
         if self.udpin:
             self._read_udpin()
         while True:
+            if not self.udpin and getattr(self.conn, "port", True) is None:
+                self.link_errors += 1
+                return out       # pymavlink's tcp after a failed reconnect: no socket (yet)
             try:
                 m = self._recv_udpin() if self.udpin else self.conn.recv_msg()
             except OSError:      # tcp: the vehicle went away and does not take us back (yet)
