@@ -227,8 +227,9 @@ class SigningContext:
         lid, sysid, compid = stream
         behind = (ref - ts) / 100_000
         if reason == "replayed":
-            why = (f"timestamp {behind * 1e3:.2f} ms not newer than the stream's last: a replay, a "
-                   f"duplicate, or a restarted sender whose clock is behind")
+            age = "the same timestamp as" if ts == ref else f"a timestamp {behind * 1e3:.2f} ms older than"
+            why = (f"{age} the stream's last: a replay, a duplicate, or a restarted sender whose "
+                   f"clock is behind")
         else:
             why = (f"a new stream {behind:.1f} s older than our clock (more than "
                    f"{self.NEW_STREAM_MAX_AGE / 100_000:g} s): the sender's clock is behind ours, or it replays")
