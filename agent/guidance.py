@@ -10,13 +10,13 @@ derivative filter stays current, and its integral is held while another block fl
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
 from . import multiplexer as mx
-from .barrier import course, filter_row, vertical_guard
+from .barrier import filter_row, vertical_guard
 from .encounter import policy_row
 from .heuristic import heuristic_row, turn_row
 from .integrator import acceleration_table, integrator_row

@@ -32,14 +32,15 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-from simplant.signing import datagram_parser  # noqa: E402
+from agent.link.datagram import datagram_parser, parse_bounded  # noqa: E402
 
 #: (lat (K,), lon (K,), alt (K,)) degrees / m AMSL -> NED (K, 3)
 ToNed = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 REJECT_REASONS = ("bad_data", "other_msg", "own_sysid", "unknown_sysid", "bad_value", "too_far",
-                  "future", "old", "duplicate", "unsigned", "bad_signature", "replayed")
-#: the last three only with a signing state (simplant/signing.py, docs/network.md)
+                  "future", "old", "duplicate", "unsigned", "bad_signature", "wrong_link", "replayed",
+                  "stale")
+#: the last five only with a signing state (agent/link/signing.py REASONS, docs/network.md)
 
 
 def default_to_ned(home: Sequence[float]) -> ToNed:
@@ -80,7 +81,7 @@ class PeerTable:
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
         self.frames = 0           # MAVLink frames parsed from the peer datagrams (a datagram may bundle several)
-        self.signing = None    # simplant.signing.LinkSigning: require signed packets
+        self.signing = None    # agent.link.signing.LinkSigning: require signed packets
 
     @property
     def m(self) -> int:
@@ -88,21 +89,22 @@ class PeerTable:
 
     # ---------------------------------------------------------------- input
     def feed_bytes(self, data: bytes, now: float, own_pos: np.ndarray | None = None,
-                   defer: bool = False) -> int:
+                   defer: bool = False, budget=None) -> int:
         """Parse one datagram (may hold several messages).
 
         Each datagram is parsed on its own (a UDP datagram carries whole frames), so a corrupt
         or truncated datagram cannot spoil the next one. Returns how many messages were
         accepted (``defer=False``: converted and gated now) or queued (``defer=True``: wait
-        for :meth:`resolve`).
+        for :meth:`resolve`). ``budget`` (:class:`agent.link.datagram.Budget`): parse at most its
+        frames (the rest is dropped as ``bad_data``).
         """
         parser = datagram_parser(self.signing, mavlink2)
         try:
-            msgs = parser.parse_buffer(data) or []
+            msgs, cut = parse_bounded(parser, data, budget)
         except Exception:  # pymavlink raises on some corrupt input even when robust
             self.rejected["bad_data"] += 1
             return 0
-        if parser.buf_len() > 0:               # a truncated frame at the end of the datagram
+        if cut or parser.buf_len() > 0:        # a truncated frame at the end / beyond the budget
             self.rejected["bad_data"] += 1
         self.frames += len(msgs)
         queued = sum(self.update(m, now) for m in msgs)
@@ -197,16 +199,23 @@ class PeerTable:
         return False
 
     # ---------------------------------------------------------------- output
-    def arrays(self, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """``peer_pos (1, M, 3)`` and ``peer_valid (1, M)`` at time ``now``.
+    def arrays(self, now: float, out: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``peer_pos (1, M, 3)`` and ``peer_valid (1, M)`` at time ``now``; ``out``: a
+        ``(pos, valid)`` pair of those shapes filled in place and returned (no allocation: the
+        agent's step).
 
         A stale peer keeps its last estimate (not valid); a peer never heard is zeros (not
         valid), as tools/sim/network.py holds them.
         """
         if self._pending:
             self.resolve()
-        pos = np.zeros((1, self.m, 3))
-        valid = np.zeros((1, self.m), dtype=bool)
+        if out is None:
+            pos = np.zeros((1, self.m, 3))
+            valid = np.zeros((1, self.m), dtype=bool)
+        else:
+            pos, valid = out
+            pos.fill(0.0)
+            valid.fill(False)
         for sysid, est in self.latest.items():
             j = self.slot[sysid]
             pos[0, j] = est.pos

@@ -8,27 +8,24 @@ clock is followed through a reset or jump: :class:`~agent.vehicle_clock.VehicleC
    relayed the peers' packets of the previous step before sending ``t``);
 2. run :class:`~agent.runner.GuidanceRunner` (wraps ``agent.guidance.guidance_step``; no
    guidance logic here);
-3. broadcast our estimate (the vehicle's GLOBAL_POSITION_INT fields, re-sent with our system id
-   and component 191) through the sender-side :class:`~agent.impairment.Impairer`, with the
-   lockstep end-of-step marker in the same datagram;
+3. broadcast our estimate (:class:`~agent.broadcast.PeerBroadcaster`: the vehicle's
+   GLOBAL_POSITION_INT fields, re-sent with our system id and component 191, through the
+   sender-side :class:`~agent.impairment.Impairer`, with the lockstep end-of-step marker in the
+   same datagram);
 4. send SET_POSITION_TARGET_LOCAL_NED with ``time_boot_ms = t`` (the lockstep echo); in real
    time the setpoint goes out before the broadcast (it is the latency path);
-5. log one CSV row (truth-free: our estimate, the commands, z, s_s, e_d, e_psi, ...).
+5. log one CSV row (:mod:`agent.step_log`; truth-free: our estimate, the commands, z, s_s, e_d,
+   e_psi, ...).
 
-Lockstep impairment runs in vehicle time: a packet due at ``d`` is released at the first step
-``t_k`` with ``d <= t_k + guidance_dt`` so that it is relayed before ``t_{k+1}``: a delay ``D``
-reaches the peers ``max(1, ceil(D / guidance_dt))`` steps later, as tools/sim/network.py models.
-In real time it runs on the monotonic clock with an event-loop timer.
+The inputs (vehicle messages, the clock's verdicts, the radio between steps) are
+:mod:`agent.process_input`; the heartbeat and watchdog run on :class:`agent.timer.PeriodicTimer`.
 """
 from __future__ import annotations
 
 import asyncio
-import csv
 import gc
 import json
 import math
-import os
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -36,14 +33,17 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.broadcast import PeerBroadcaster
 from agent.impairment import ImpairmentConfig, Impairer
-from agent.mavlink_link import PeerRadio, VehicleLink, mavlink
+from agent.link.radio import PeerRadio
+from agent.link.vehicle import VehicleLink
 from agent.peers import PeerTable, make_encoder
 from agent.runner import GuidanceRunner, PolicyLoadError  # noqa: F401  (re-exported for the CLI)
-from agent.vehicle_clock import EARLY, IGNORE, VehicleClock
-
-LOG_FIELDS = ("t", "time_boot_ms", "north", "east", "down", "psi", "v_cmd", "omega_cmd", "alt_cmd",
-              "z", "s_s", "e_d", "e_psi", "action", "n_peers", "latency_us")
+from agent.process_input import VehicleInput, _ignore
+from agent.signals import stop_on_signals
+from agent.step_log import StepLog
+from agent.timer import PeriodicTimer
+from agent.vehicle_clock import VehicleClock
 
 
 @dataclass
@@ -65,13 +65,15 @@ class AgentConfig:
     startup_timeout: float = 60.0
     quiet: bool = False
     home: tuple[float, float, float] | None = None
-    key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
+    key: bytes | None = None             # fleet signing key (agent/link/signing.py); None: unsigned
+    vehicle_link_id: int | None = None   # signed: the link id our vehicle signs with (None: the world's,
+    #                                      0 on UDP, 4 on its TCP serial-0 port; ArduPilot: its channel)
     ref_time_offset: float = 0.0         # s added to our clock for the virtual leader (docs/network.md)
     partition: tuple[float, float] | None = None   # (t0, t1) vehicle s: peer link cut both ways
     hardware: object = None              # agent.adapters.control.HardwareOptions; None: defaults
 
 
-class AgentProcess:
+class AgentProcess(VehicleInput):
     def __init__(self, cfg: AgentConfig):
         from agent.geo import DEFAULT_HOME, geodetic_to_ned
         self.cfg = cfg
@@ -116,34 +118,49 @@ class AgentProcess:
             hw.limits = limits_from_scenario(scn, home_alt=self.home[2])
         self.hw = HardwareControl(hw, cfg.sysid, self.vehicle, self._say, lockstep=cfg.lockstep,
                                   grid_dt=float(scn.dt))   # docs/hardware.md: adapters, gates, clock
-        if cfg.key is not None:          # signed links (docs/network.md)
-            from simplant.signing import LINK_AGENT, LINK_PEER, LinkSigning
-            self.vehicle.use_signing(LinkSigning(cfg.key, LINK_AGENT))
-            self.peers.signing = LinkSigning(cfg.key, LINK_PEER)
+        if cfg.key is not None:          # signed links (docs/network.md): one clock, one stream table
+            from agent.link.signing import LINK_AGENT, LINK_PEER, SigningContext, StreamFilter
+            ctx = SigningContext(cfg.key, say=lambda text: self._say(text, always=True))
+            self.vehicle.use_signing(ctx.link(LINK_AGENT, accept=StreamFilter(
+                [self.vehicle_link_id], [cfg.sysid]), name="vehicle link"))
+            self.peers.signing = ctx.link(LINK_PEER, accept=StreamFilter(
+                [LINK_PEER], range(1, scn.n_agents + 1)), name="peer link")
             self.peers.signing.attach(self.enc)     # our peer packets signed, theirs checked
-        self._csv_file = None
-        self._csv = None
-        if self.log_dir is not None:
-            self._csv_file = open(self.log_dir / f"agent{cfg.sysid}.csv", "w", newline="")
-            self._csv = csv.writer(self._csv_file)
-            self._csv.writerow(LOG_FIELDS)
+        self.bcast = PeerBroadcaster(self.radio, self.enc, self.imp, self.hw, cfg.lockstep, self.gdt,
+                                     self._fail)
+        self.log = StepLog(self.log_dir / f"agent{cfg.sysid}.csv") if self.log_dir is not None else None
         self.att = None            # latest ATTITUDE of our vehicle
         self.t_last = None         # vehicle time of the last guidance step (s)
         self._t_peer = None        # peer-link time of the last step (s): t_last (boot) / fleet time (vehicle)
-        self.peer_unstamped = 0    # broadcasts not sent: fleet time not representable (before t0)
         self._last_sp = None       # arguments of the last setpoint sent
         self.steps = 0
         self.time_rejected = {"out_of_range": 0, "jump": 0}   # vehicle stamps refused
         self.resyncs: list[dict] = []       # vehicle clock resets / jumps followed, joins
         self.clock = VehicleClock(self.gdt, cfg.lockstep)   # which stamps we step on
-        self.latencies: list[float] = []
+        self._lat = np.zeros(4096)            # latencies (s), grown by doubling: no list append per step
+        self.n_lat = 0
+        self._peer_buf = (np.zeros((1, self.peers.m, 3)), np.zeros((1, self.peers.m), dtype=bool))
+        self._peer_now = 0.0                  # peer-link time the bound drain callback judges with
+        self.timers: list = []
         self.error: BaseException | None = None
         self.exit_code = 0
+        self.ended = False         # our vehicle powered off (the world ended): nothing more to check
         self.t_start = time.monotonic()
         self.last_rx = None
         self._stop: asyncio.Event | None = None
-        self._loop = None
-        self._release_handle = None
+
+    @property
+    def vehicle_link_id(self) -> int:
+        """The signature link id our vehicle's frames must carry (``--vehicle-link-id``)."""
+        from agent.link.signing import LINK_SERIAL0, LINK_VEHICLE
+        if self.cfg.vehicle_link_id is not None:
+            return int(self.cfg.vehicle_link_id)
+        return LINK_SERIAL0 if self.cfg.connect.startswith("tcp:") else LINK_VEHICLE
+
+    @property
+    def peer_unstamped(self) -> int:
+        """Broadcasts not sent: fleet time not representable (before t0)."""
+        return self.bcast.unstamped
 
     # ------------------------------------------------------------------ helpers
     def _to_ned(self, lat, lon, alt) -> np.ndarray:
@@ -173,82 +190,6 @@ class AgentProcess:
         if self._stop is not None:
             self._stop.set()
 
-    # ------------------------------------------------------------------ inputs
-    def _on_vehicle(self) -> None:
-        try:
-            t_rx = time.perf_counter()
-            for m in self.vehicle.poll():
-                if m.get_srcSystem() != self.cfg.sysid:
-                    continue
-                if self.last_rx is None:
-                    self._first_contact()
-                self.last_rx = time.monotonic()
-                self.hw.observe(m)
-                mt = m.get_type()
-                if mt == "ATTITUDE":
-                    self.att = m
-                elif mt == "GLOBAL_POSITION_INT":
-                    self._on_position(m, t_rx)
-        except Exception as e:  # noqa: BLE001 - any failure ends the process cleanly, logs flushed
-            self._fail(e)
-
-    def _first_contact(self) -> None:
-        """Ask for ATTITUDE at the guidance rate (real time; udpin can only answer once the
-        vehicle has spoken)."""
-        if not self.cfg.lockstep:      # lockstep: the world sends both, stamped t_k, itself
-            # GLOBAL_POSITION_INT already streams at the guidance rate by default (asking again
-            # would re-phase this vehicle's stream against the others'); ATTITUDE is 10 Hz
-            self.vehicle.request_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 1.0 / self.gdt)
-        self.vehicle.send_heartbeat()
-
-    def _on_position(self, gpi, t_rx: float) -> None:
-        t = gpi.time_boot_ms * 1e-3
-        verdict = self.clock.judge(t, self.t_last, started=self.steps > 0)
-        if verdict.jump is not None:
-            self._reject_time("jump", verdict.jump)
-        for why in verdict.resync:
-            self._resync(gpi, t, why)
-        if verdict.action == IGNORE:                 # a clock jump not confirmed yet
-            return
-        if verdict.action == EARLY:                  # faster than the guidance rate, or a repeat
-            if self.cfg.lockstep and self._last_sp is not None and gpi.time_boot_ms == self._last_sp[0]:
-                self.hw.resend_last()                        # the world repeats t_k: answer again
-            return
-        self.step(gpi, t_rx)
-
-    def _resync(self, gpi, t: float, why: str) -> None:
-        """Restart the guidance bumplessly from the vehicle's current speed and turn rate, drop
-        the peer estimates and held peer packets of the old clock, and go on from ``t``."""
-        v = math.hypot(gpi.vx, gpi.vy) / 100.0
-        att = self.att
-        omega = float(att.yawspeed) if att is not None and abs(att.time_boot_ms - gpi.time_boot_ms) < 200 else 0.0
-        self.runner.reset(v, omega)
-        self.peers.latest.clear()
-        self.peers._pending.clear()
-        if self.imp is not None:
-            self.imp.flush()
-        self.t_last = None
-        self._last_sp = None
-        self.resyncs.append({"t": t, "why": why, "v": v, "omega": omega, "step": self.steps})
-        self._say(f"resynchronised: {why}; guidance restarted from v = {v:.2f} m/s, "
-                  f"omega = {omega:.4f} rad/s", always=True)
-
-    def _reject_time(self, why: str, text: str) -> None:
-        self.time_rejected[why] = self.time_rejected.get(why, 0) + 1
-        n = self.time_rejected[why]
-        if n & (n - 1) == 0:                  # 1st, 2nd, 4th, 8th, ...: say it, do not flood
-            self._say(f"vehicle stamp rejected ({why}, {n} so far): {text}")
-
-    def _heading(self, gpi) -> float:
-        att = self.att
-        if att is not None and (self.cfg.lockstep and att.time_boot_ms == gpi.time_boot_ms
-                                or not self.cfg.lockstep and abs(att.time_boot_ms - gpi.time_boot_ms) < 200):
-            return float(att.yaw)
-        if gpi.hdg != 65535:
-            h = math.radians(gpi.hdg / 100.0)
-            return h - 2 * math.pi if h > math.pi else h
-        return math.atan2(gpi.vy, gpi.vx)
-
     # ------------------------------------------------------------------ one guidance step
     def step(self, gpi, t_rx: float) -> None:
         t_ms = int(gpi.time_boot_ms)
@@ -262,16 +203,16 @@ class AgentProcess:
             return
         psi = self._heading(gpi)
         cut = self.cfg.partition is not None and self.cfg.partition[0] <= t < self.cfg.partition[1]
-        self._cut = cut
-        self.radio.drain((lambda d: None) if cut or t_peer is None
-                         else (lambda d: self.peers.feed_bytes(d, t_peer, defer=True)))
+        self.bcast.cut = cut
+        self._peer_now = t_peer
+        self.radio.drain(_ignore if cut or t_peer is None else self._feed_peer)
         # one geodesy call for our fix and every peer estimate received since the last step
         pos = self.peers.resolve(own_geo=(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3))
         if not self.hw.ready(pos):       # safety gates (agent/safety.py): no setpoint yet
             if self.hw.state == "released":
                 self._request_stop(self.hw.exit_code)
             return
-        peer_pos, peer_valid = self.peers.arrays(t if t_peer is None else t_peer)
+        peer_pos, peer_valid = self.peers.arrays(t if t_peer is None else t_peer, self._peer_buf)
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
         out = self.runner.step(t_ref, pos, psi, peer_pos, peer_valid, dt)
@@ -279,131 +220,82 @@ class AgentProcess:
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
         vst = self.hw.vehicle_state(gpi, pos, psi)
         if self.cfg.lockstep:        # peers + marker before the setpoint (docs/sitl.md)
-            self._broadcast(gpi, t)
+            self.bcast.send(gpi, t)
             self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
         else:                        # real time: the setpoint first, it is the latency path
             self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
-            self._broadcast(gpi, t)
-        self.latencies.append(lat_s)
+            self.bcast.send(gpi, t)
+        if self.n_lat == self._lat.size:
+            self._lat = np.concatenate([self._lat, np.zeros(self._lat.size)])
+        self._lat[self.n_lat] = lat_s
+        self.n_lat += 1
         self.steps += 1
-        if self._csv is not None:
-            pn, pe, pd = pos.tolist()         # Python floats: same text, cheaper formatting
-            self._csv.writerow([repr(t), t_ms, f"{pn:.4f}", f"{pe:.4f}", f"{pd:.4f}",
-                                f"{psi:.7f}", repr(out["v_cmd"]), repr(out["omega_cmd"]),
-                                repr(out["alt_cmd"]), out["z"], out["s_s"], f"{out['e_d']:.5f}",
-                                f"{out['e_psi']:.6f}", out["action"], int(peer_valid.sum()),
-                                int(lat_s * 1e6)])
+        if self.log is not None:
+            self.log.row(t, t_ms, pos, psi, out, int(peer_valid.sum()), lat_s)
         if self.cfg.duration is not None and t >= self.cfg.duration - 1e-9:
             self._request_stop()
 
-    def _broadcast(self, gpi, t: float) -> None:
-        # stamp: the vehicle's time_boot_ms (--time-source boot) or the fleet time in ms
-        # (vehicle: UTC - t0, what every peer compares with; docs/hardware.md, "Time")
-        stamp = self.hw.peer_stamp_ms(gpi.time_boot_ms)
-        if stamp is None:                         # before t0 / clock unknown: no estimate sent
-            self.peer_unstamped += 1
-            pkt = None
-        else:
-            msg = self.enc.global_position_int_encode(stamp, gpi.lat, gpi.lon, gpi.alt,
-                                                      gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg)
-            pkt = msg.pack(self.enc)
-        if getattr(self, "_cut", False):          # partitioned (--partition): only the marker
-            if self.cfg.lockstep:
-                self.radio.send(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
-            return
-        if self.cfg.lockstep:
-            # released packets then the end-of-step marker (docs/sitl.md), in one datagram
-            # (the marker keeps the vehicle's time_boot_ms: it is the world's barrier)
-            if self.imp is None:
-                out = [] if pkt is None else [pkt]
-            else:
-                if pkt is not None:
-                    self.imp.submit(pkt, t)
-                out = self.imp.pop_due(t + self.gdt + 1e-9)
-            out.append(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))
-            self.radio.send(b"".join(out))
-        elif self.imp is None:
-            if pkt is not None:
-                self.radio.send(pkt)
-        else:
-            if pkt is not None:
-                self.imp.submit(pkt, time.monotonic())
-            self._release()
-
-    def _release(self) -> None:
-        for p in self.imp.pop_due(time.monotonic()):
-            self.radio.send(p)
-        nxt = self.imp.next_due()
-        if self._release_handle is not None:
-            self._release_handle.cancel()
-            self._release_handle = None
-        if nxt is not None and self._loop is not None:
-            self._release_handle = self._loop.call_at(nxt, self._release_safe)
-
-    def _release_safe(self) -> None:
-        try:
-            self._release_handle = None
-            self._release()
-        except Exception as e:  # noqa: BLE001
-            self._fail(e)
-
-    def _on_radio(self) -> None:
-        try:
-            if self.hw.o.time_source == "vehicle":      # fleet time of the last step
-                now = self._t_peer
-            else:
-                now = self.t_last if self.t_last is not None else 0.0
-            if now is None:                            # vehicle clock not known yet: cannot judge
-                self.radio.drain(lambda d: None)
-                return
-            self.radio.drain(lambda d: self.peers.feed_bytes(d, now + self.gdt, defer=True))
-        except Exception as e:  # noqa: BLE001
-            self._fail(e)
-
     # ------------------------------------------------------------------ main loop
-    async def _heartbeat(self) -> None:
-        while True:
-            self.vehicle.send_heartbeat()
-            if self._csv_file is not None:
-                self._csv_file.flush()       # a live reader (fleet-launch status) sees recent rows
-            await asyncio.sleep(1.0)
+    @property
+    def latencies(self) -> np.ndarray:
+        """GLOBAL_POSITION_INT received -> setpoint sent, per step (s)."""
+        return self._lat[:self.n_lat]
 
-    async def _watchdog(self) -> None:
-        while True:
-            await asyncio.sleep(0.1)
-            now = time.monotonic()
-            if self.last_rx is None:
-                if now - self.t_start > self.cfg.startup_timeout:
-                    self._say(f"no message from vehicle {self.cfg.sysid} within "
-                              f"{self.cfg.startup_timeout:g} s; exiting")
-                    self._request_stop(3)
-            verdict = self.hw.check(now)
-            if verdict is not None:          # safety monitor (agent/safety.py)
-                action, reasons = verdict
-                (self.hw.release if action == "release" else self.hw.handback)(reasons)
-                self._request_stop(5 if action == "handback" else 0)
-            if self.last_rx is None:
-                pass
-            elif now - self.last_rx > self.cfg.silence_timeout:
-                self._say(f"vehicle silent for {self.cfg.silence_timeout:g} s; exiting")
-                self._request_stop()
+    def _heartbeat(self) -> None:
+        """1 Hz (PeriodicTimer): HEARTBEAT, the log flushed, and the young garbage collected
+        here, between steps (automatic collection is off in flight: no pause inside a step)."""
+        try:
+            self.vehicle.send_heartbeat()
+            if self.log is not None:
+                self.log.flush()             # a live reader (fleet-launch status) sees recent rows
+            gc.collect(1)
+        except Exception as e:  # noqa: BLE001
+            self._fail(e)
+
+    def _watchdog(self) -> None:
+        """10 Hz (PeriodicTimer): start-up and silence timeouts, the safety monitor."""
+        try:
+            self._watch()
+        except Exception as e:  # noqa: BLE001
+            self._fail(e)
+
+    def _watch(self) -> None:
+        if self.ended:
+            return
+        now = time.monotonic()
+        if self.last_rx is None:
+            if now - self.t_start > self.cfg.startup_timeout:
+                self._say(f"no message from vehicle {self.cfg.sysid} within "
+                          f"{self.cfg.startup_timeout:g} s; exiting")
+                self._request_stop(3)
+        verdict = self.hw.check(now)
+        if verdict is not None:          # safety monitor (agent/safety.py)
+            action, reasons = verdict
+            (self.hw.release if action == "release" else self.hw.handback)(reasons)
+            self._request_stop(5 if action == "handback" else 0)
+        if self.last_rx is not None and now - self.last_rx > self.cfg.silence_timeout:
+            self._say(f"vehicle silent for {self.cfg.silence_timeout:g} s; exiting")
+            self._request_stop()
 
     async def _main(self) -> None:
         loop = asyncio.get_running_loop()
-        self._loop = loop
+        self.bcast.loop = loop
         self._stop = asyncio.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, self._request_stop)
+        stop_on_signals(loop, self._request_stop)     # also safe while close() writes the summary
         loop.add_reader(self.vehicle.fileno(), self._on_vehicle)
         if not self.cfg.lockstep:
             loop.add_reader(self.radio.fileno(), self._on_radio)
-        tasks = [asyncio.create_task(self._heartbeat()), asyncio.create_task(self._watchdog())]
         # start-up garbage (imports, scenario, reference) is long-lived: collect it once and
-        # keep it out of later collections, so no full collection lands inside a step
+        # keep it out of later collections; then no automatic collection at all (it would land
+        # inside a step): the 1 Hz heartbeat collects the young generations between steps
         gc.collect()
         gc.freeze()
+        gc.disable()
+        self._heartbeat()
+        self.timers = [PeriodicTimer(loop, 1.0, self._heartbeat).start(),     # on a grid: no drift
+                       PeriodicTimer(loop, 0.1, self._watchdog).start()]
         self._say(f"up: vehicle {self.cfg.connect}, radio {self.cfg.peer_radio[0]}:{self.cfg.peer_radio[1]} "
                   f"from {self.radio.address[0]}:{self.radio.address[1]}, "
                   f"{'lockstep' if self.cfg.lockstep else 'real time'}, method {self.runner.method}",
@@ -411,18 +303,21 @@ class AgentProcess:
         try:
             await self._stop.wait()
         finally:
-            for tk in tasks:
-                tk.cancel()
+            for tm in self.timers:
+                tm.cancel()
+            gc.enable()
             loop.remove_reader(self.vehicle.fileno())
             if not self.cfg.lockstep:
                 loop.remove_reader(self.radio.fileno())
 
     def summary(self) -> dict:
-        lat = np.asarray(self.latencies) * 1e6
+        lat = self.latencies * 1e6
         return {"sysid": self.cfg.sysid, "steps": self.steps, "method": self.runner.method,
                 "t_last": self.t_last, "peers": self.peers.counters(),
                 "impairment": self.imp.counters.as_dict() if self.imp else None,
                 "radio_sent": self.radio.sent, "radio_received": self.radio.received,
+                "inbound": {"vehicle": dict(self.vehicle.reader.counts) if self.vehicle.reader else None,
+                            "radio": dict(self.radio.reader.counts)},
                 "radio_packets": self.peers.frames,
                 "vehicle_rejected": dict(self.vehicle.rejected),
                 "time_rejected": dict(self.time_rejected), "resyncs": list(self.resyncs),
@@ -436,10 +331,8 @@ class AgentProcess:
 
     def close(self) -> None:
         try:
-            if self._csv_file is not None and not self._csv_file.closed:
-                self._csv_file.flush()
-                os.fsync(self._csv_file.fileno())
-                self._csv_file.close()
+            if self.log is not None:
+                self.log.close()
             if self.log_dir is not None:
                 (self.log_dir / f"agent{self.cfg.sysid}.json").write_text(json.dumps(self.summary(), indent=1))
         finally:
@@ -455,5 +348,6 @@ class AgentProcess:
             self._fail(e)
         finally:
             self.close()
-        self._say(f"stopped after {self.steps} steps (t = {self.t_last}), exit {self.exit_code}")
+        t = "-" if self.t_last is None else f"{self.t_last:.2f} s"
+        self._say(f"stopped after {self.steps} steps (t = {t}), exit {self.exit_code}")
         return self.exit_code

@@ -87,7 +87,7 @@ class GuidanceRunner:
 
     def _extend(self, t_end: float) -> None:
         """(Re)compute the reference and this agent's formation offset on the plant grid."""
-        scn, N = self.scn, self.scn.n_agents
+        scn = self.scn
         n = int(round(t_end / self.dt)) + 1
         t = np.arange(n) * self.dt
         ref = reference_trajectory(scn, t)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -36,7 +37,8 @@ import numpy as np
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
 from .lockstep import ATT, GPI, Lockstep
-from .mavlink_vehicle import DEFAULT_RATES, MavlinkVehicle, VehicleConfig, VehicleState
+from .mavlink_vehicle import VehicleConfig
+from .vehicle_telemetry import DEFAULT_RATES, VehicleState
 from .radio import Radio
 from .world_io import _Link, WorldIO  # noqa: F401  (_Link: importable from here as before)
 
@@ -60,10 +62,11 @@ class WorldOptions:
     resend: float = 0.25                 # lockstep: wall s between repeats of t_k
     barrier_timeout: float | None = None  # lockstep: wall s before an agent that has not answered
     #                                       t_k is dropped from the barrier (None: wait forever)
-    key: bytes | None = None             # fleet signing key (simplant/signing.py); None: unsigned
+    key: bytes | None = None             # fleet signing key (agent/link/signing.py); None: unsigned
     epoch_us: int = field(default_factory=lambda: int(time.time() * 1e6))
     autopilot: str | tuple = "generic"   # personality of every vehicle, or one per vehicle (docs/hardware.md)
     agent_hosts: tuple | None = None     # per-vehicle agent address (None: ``host`` for all); netns mode
+    tcp_base_port: int | None = None     # ArduPilot SITL's serial 0: vehicle i on TCP base + 10 i (None: off)
     realtime_io: str = "step"            # real time: read every socket once per physics step ("step")
     #                                      or on receipt ("receipt", as lockstep does); module docstring
     seed: int = 0                        # sensor noise: the engine's sensor stream of run 0 (docs/sitl.md)
@@ -136,18 +139,32 @@ class World(Lockstep, WorldIO):
             max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i],
             pos0=(pos[i, 0], pos[i, 1]), limits=lim)
             for i in range(self.n)]
-        from .signing import LINK_AGENT, LINK_PEER, LINK_VEHICLE, LinkSigning
-        self.signing = [LinkSigning(opts.key, LINK_VEHICLE) for _ in self.vehicles] if opts.key else None
-        for veh, sg in zip(self.vehicles, self.signing or []):
-            sg.attach(veh.mav)   # signs what the vehicle sends, checks what its agent sends
-        self.gcs_signing = LinkSigning(opts.key, LINK_AGENT, sign_outgoing=False) if opts.key else None
+        self.signing = self.gcs_signing = self.tcp_signing = radio_signing = None
+        if opts.key:        # one signing context: one clock, one stream table (docs/network.md)
+            from agent.link.signing import (LINK_AGENT, LINK_GCS, LINK_PEER, LINK_SERIAL0, LINK_VEHICLE, AnyOf,
+                                            SigningContext, StreamFilter)
+            ctx = SigningContext(opts.key, say=lambda text: print(f"simplant-world: {text}", file=sys.stderr,
+                                                                  flush=True))
+            fleet = range(1, self.n + 1)
+            self.signing = [ctx.link(LINK_VEHICLE, accept=StreamFilter([LINK_AGENT], [i + 1]),
+                                     name=f"vehicle {i + 1} link") for i in range(self.n)]
+            for veh, sg in zip(self.vehicles, self.signing):
+                sg.attach(veh.mav)   # signs what the vehicle sends, checks what its agent sends
+            # a ground station is no system of the fleet; what goes to it is signed as its link's
+            self.gcs_signing = ctx.link(LINK_GCS, accept=StreamFilter(exclude_sysids=fleet), name="GCS port")
+            radio_signing = ctx.link(LINK_PEER, sign_outgoing=False, accept=StreamFilter([LINK_PEER], fleet),
+                                     name="radio")
+            # vehicle i's TCP serial 0: its agent (uav-agent --connect tcp:...) or a ground station
+            self.tcp_signing = [ctx.link(LINK_SERIAL0, accept=AnyOf(StreamFilter([LINK_AGENT], [i + 1]),
+                                                                    StreamFilter(exclude_sysids=fleet)),
+                                         name=f"vehicle {i + 1} TCP port") for i in range(self.n)]
         r_c = opts.radio_range if opts.radio_range is not None else scn.formation.r_c
-        self.radio = Radio(self.n, r_c, signing=LinkSigning(opts.key, LINK_PEER, sign_outgoing=False)
-                           if opts.key else None) if opts.radio_port is not None else None
+        self.radio = Radio(self.n, r_c, signing=radio_signing) if opts.radio_port is not None else None
         self.prev_pos = pos.copy()
         self.answered = [False] * self.n
         self.links: list[_Link] = []
         self.radio_link = self.gcs_link = None
+        self.tcp: list = []                # simplant.world_tcp.TcpPort per vehicle (None: not open)
         self.tlogs: list = []
         self._stop = None
         self._wake = None
@@ -248,6 +265,15 @@ class World(Lockstep, WorldIO):
         if self._wake is not None:
             self._wake.set()
 
+    def goodbye(self) -> None:
+        """The world reached its end (``duration``): every vehicle's last HEARTBEATs say
+        MAV_STATE_POWEROFF (twice: a datagram may be lost), so its agent ends too, exit 0."""
+        for veh in self.vehicles:
+            veh.powering_off = True
+        for _ in range(2):
+            for i, veh in enumerate(self.vehicles):
+                self.emit(i, [veh.heartbeat()])
+
     def _done(self) -> bool:
         return self._stop.is_set() or (self.o.duration is not None and
                                        self.t_us >= round(self.o.duration * 1e6))
@@ -261,6 +287,8 @@ class World(Lockstep, WorldIO):
             await (self._run_lockstep() if self.o.lockstep else self._run_realtime())
         finally:
             self.stats["wall_time"] = time.perf_counter() - t0
+            if self.o.duration is not None and self.t_us >= round(self.o.duration * 1e6):
+                self.goodbye()           # its planned end (not a stop: a stopped world may restart)
             self.close(loop)
         return self.summary()
 
@@ -306,8 +334,11 @@ class World(Lockstep, WorldIO):
                           "commands": v.counts["commands"], "failsafe_events": v.counts["failsafe_events"],
                           "failsafe": v.failsafe} for v in self.vehicles],
             "radio": dict(self.radio.counts) if self.radio else None,
+            "inbound": self._inbound_counts(),
+            "tcp": self.tcp_summary,
             "signing": None if not self.signing else {
                 "vehicles": [sg.counters() for sg in self.signing],
                 "gcs": self.gcs_signing.counters(),
+                "tcp": [sg.counters() for sg in self.tcp_signing],
                 "radio": self.radio.signing.counters() if self.radio else None},
         }

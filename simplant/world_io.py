@@ -9,7 +9,7 @@ Datagrams: the messages one vehicle emits at one moment (a tick's telemetry, in 
 followed by that period's ATTITUDE and GLOBAL_POSITION_INT; the replies to one request) go
 out as **one** datagram to its link and one to the ground station, several MAVLink frames in
 it, as ArduPilot's UDP output sends its buffered bytes (cut beyond
-:data:`simplant.radio.MAX_DATAGRAM` bytes). The ``.tlog`` keeps one record per message.
+:data:`agent.link.datagram.MAX_DATAGRAM` bytes). The ``.tlog`` keeps one record per message.
 
 Every datagram is parsed by a fresh pymavlink parser with robust parsing; bad, truncated or
 hostile packets are counted as rejected and dropped. Traffic is optionally recorded per vehicle
@@ -18,24 +18,38 @@ as a MAVProxy-style ``.tlog`` (8-byte big-endian microseconds since the epoch + 
 from __future__ import annotations
 
 import socket
-import struct
+import sys
 from pathlib import Path
 
+from agent.link.datagram import BoundedReader, bundle, datagram_parser, parse_bounded
+from agent.link.tlog import TlogWriter
+
 from .mavlink_vehicle import mavlink
-from .radio import bundle
-from .signing import datagram_parser
+
+
+#: what one socket may cost per round (datagrams, frames, bytes; docs/network.md "Floods"): an
+#: agent sends ~1 frame per 10 ms step to its vehicle, so 32 frames a step is 30x headroom
+VEHICLE_BUDGET = (16, 32, 8192)
+GCS_BUDGET = (32, 64, 16384)
+
+
+def radio_budget(n: int) -> tuple:
+    """The radio's: every agent's estimate each guidance period, its lockstep marker, headroom."""
+    return 16 + 4 * n, 32 + 8 * n, 2048 * (8 + 2 * n)
 
 
 class _Link:
-    """A non-blocking UDP socket with a fixed default peer (None: reply to the sender)."""
+    """A non-blocking UDP socket with a fixed default peer (None: reply to the sender), read
+    within a budget per round (:class:`agent.link.datagram.BoundedReader`)."""
 
-    def __init__(self, bind: tuple, peer: tuple | None):
+    def __init__(self, bind: tuple, peer: tuple | None, budget: tuple = VEHICLE_BUDGET):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sock.bind(bind)
         self.peer = peer
         self.dropped = 0
         self.sent = 0                            # datagrams handed to the kernel
+        self.reader = BoundedReader(self.sock, *budget)
 
     def send(self, data: bytes, addr=None) -> None:
         try:
@@ -44,14 +58,11 @@ class _Link:
         except OSError:  # buffer full / unreachable: UDP semantics, count and go on
             self.dropped += 1
 
-    def drain(self, limit: int = 10000):
-        for _ in range(limit):
-            try:
-                yield self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                continue
+    def serve(self, handle) -> None:
+        """One round: ``handle(data, addr, budget)`` for each datagram the round's budget takes."""
+        budget = self.reader.budget()
+        for data, addr in self.reader.read(budget):
+            handle(data, addr, budget)
 
 
 class WorldIO:
@@ -72,33 +83,46 @@ class WorldIO:
                 continue
             frames.append(data)
             self._tlog(i, data)
-        if not frames or not (self.links or self.gcs_link is not None):
+        if not frames:
             return
-        for data in bundle(frames):
-            if self.links:
+        if self.links:
+            for data in bundle(frames):
                 self.links[i].send(data)
-            if self.gcs_link is not None:
+        tcp = self.tcp[i] if self.tcp else None
+        if tcp is not None and tcp.clients:    # serial 0: each link its own frames
+            tcp.send([self.tcp_signing[i].resign(f) for f in frames] if self.tcp_signing else frames)
+        if self.gcs_link is not None:
+            if self.gcs_signing is not None:   # the GCS copy is the GCS link's own frame
+                frames = [self.gcs_signing.resign(f) for f in frames]
+            for data in bundle(frames):
                 self.gcs_link.send(data)
 
     def _tlog(self, i: int, data: bytes) -> None:
         if self.tlogs:
-            self.tlogs[i].write(struct.pack(">Q", self.o.epoch_us + self.t_us) + data)
+            self.tlogs[i].write_us(self.o.epoch_us + self.t_us, data)
 
-    def on_datagram(self, i: int, data: bytes) -> None:
-        """Bytes that arrived for vehicle ``i``: parse, handle, answer; never raises."""
+    def on_datagram(self, i: int, data: bytes, budget=None) -> None:
+        """Bytes that arrived for vehicle ``i``: parse (at most ``budget.frames`` frames), handle,
+        answer; never raises."""
         veh = self.vehicles[i]
         parser = datagram_parser(self.signing[i] if self.signing else None, mavlink)
         try:
-            msgs = parser.parse_buffer(data) or []
+            msgs, cut = parse_bounded(parser, data, budget)
         except Exception:  # hostile bytes may trip pymavlink's decoder
             veh.reject()
             return
-        if parser.buf_len() > 0:
-            veh.reject()  # truncated trailing packet
+        if cut or parser.buf_len() > 0:
+            veh.reject()  # truncated trailing packet, or frames beyond the round's budget
+        self.on_vehicle_msgs(i, msgs, self.signing[i] if self.signing else None)
+
+    def on_vehicle_msgs(self, i: int, msgs, signing=None) -> None:
+        """Decoded messages for vehicle ``i`` (its UDP link, or its TCP port): handled, answered,
+        the lockstep answer marked; ``signing``: the link whose check rejected the BAD_DATA."""
+        veh = self.vehicles[i]
         for m in msgs:
             before = veh.counts["setpoints"]
-            if self.signing and m.get_type() == "BAD_DATA":
-                self.signing[i].classify(m)      # counted by cause, then rejected as bad data
+            if signing is not None and m.get_type() == "BAD_DATA":
+                signing.classify(m)              # counted by cause, then rejected as bad data
             try:
                 replies = veh.handle(m, self.t_us)
             except Exception:
@@ -112,17 +136,22 @@ class WorldIO:
                 self.answered[i] = True
                 self._check_answered()
 
-    def on_gcs_datagram(self, data: bytes) -> None:
+    def on_gcs_datagram(self, data: bytes, budget=None) -> None:
         parser = datagram_parser(self.gcs_signing, mavlink)
         try:
-            msgs = parser.parse_buffer(data) or []
+            msgs, cut = parse_bounded(parser, data, budget)
         except Exception:
             self.stats["gcs_rejected"] += 1
             return
+        self.stats["gcs_rejected"] += cut
         for m in msgs:
             target = getattr(m, "target_system", None)
-            if m.get_type() == "BAD_DATA" or target is None:
-                self.stats["gcs_rejected"] += m.get_type() == "BAD_DATA"
+            if m.get_type() == "BAD_DATA":
+                if self.gcs_signing is not None:
+                    self.gcs_signing.classify(m)         # counted by cause (summary signing.gcs)
+                self.stats["gcs_rejected"] += 1
+                continue
+            if target is None:
                 continue
             for i in range(self.n) if target == 0 else [target - 1] if 1 <= target <= self.n else []:
                 try:
@@ -131,8 +160,7 @@ class WorldIO:
                     self.vehicles[i].reject()
 
     def on_radio(self) -> None:
-        for data, addr in self.radio_link.drain():
-            self.radio.receive(data, addr)
+        self.radio_link.serve(self.radio.receive)
         if not self.o.lockstep:
             self.relay()
         else:
@@ -146,31 +174,70 @@ class WorldIO:
         o = self.o
         for i in range(self.n):
             dst = o.agent_hosts[i] if o.agent_hosts else o.host
-            link = _Link((o.host, 0), (dst, o.base_port + o.port_step * i))
+            link = _Link((o.host, 0), (dst, o.base_port + o.port_step * i), VEHICLE_BUDGET)
             loop.add_reader(link.sock.fileno(), self._reader(i, link))
             self.links.append(link)
         if self.radio is not None:
-            self.radio_link = _Link((o.host, o.radio_port), None)
+            self.radio_link = _Link((o.host, o.radio_port), None, radio_budget(self.n))
             loop.add_reader(self.radio_link.sock.fileno(), self.on_radio)
         if o.gcs is not None:
-            self.gcs_link = _Link((o.host, 0), tuple(o.gcs))
+            self.gcs_link = _Link((o.host, 0), tuple(o.gcs), GCS_BUDGET)
             loop.add_reader(self.gcs_link.sock.fileno(), self._gcs_reader)
+        if o.tcp_base_port:
+            self._open_tcp(loop)
         if o.tlog_dir:
             d = Path(o.tlog_dir)
             d.mkdir(parents=True, exist_ok=True)
-            self.tlogs = [open(d / f"vehicle{i + 1}.tlog", "wb") for i in range(self.n)]
+            self.tlogs = [TlogWriter(d / f"vehicle{i + 1}.tlog") for i in range(self.n)]
         self.ports = {"vehicles": [link.sock.getsockname()[1] for link in self.links],
                       "radio": self.radio_link.sock.getsockname()[1] if self.radio_link else None}
 
+    def _open_tcp(self, loop) -> None:
+        """Vehicle i's serial 0 on TCP ``tcp_base_port + 10 i``; a port taken is said and skipped."""
+        from .world_tcp import TcpPort
+        for i in range(self.n):
+            port = self.o.tcp_base_port + 10 * i
+            try:
+                t = TcpPort(self.o.host, port, i, self.tcp_signing[i] if self.tcp_signing else None)
+            except OSError as e:
+                print(f"simplant-world: TCP port {port} (vehicle {i + 1} serial 0) not opened: "
+                      f"{e.strerror or e}; its UDP link works as before", file=sys.stderr, flush=True)
+                self.tcp.append(None)
+                continue
+            self.tcp.append(t)
+            loop.add_reader(t.lsock.fileno(), self._tcp_accept(loop, t))
+
+    def _tcp_accept(self, loop, t):
+        def on_frames(i, msgs):
+            self.on_vehicle_msgs(i, msgs, t.signing)
+
+        def forget(fd):                      # a client gone: stop watching its socket
+            try:
+                loop.remove_reader(fd)
+            except Exception:  # noqa: BLE001
+                pass
+        t.on_drop = forget
+
+        def cb():
+            for client in t.accept():
+                loop.add_reader(client.sock.fileno(), t.read, client, on_frames)
+        return cb
+
+    @property
+    def tcp_summary(self):
+        """Per vehicle: its TCP port and counters (None: not opened); None without TCP."""
+        ports = self.tcp or getattr(self, "_tcp_kept", None)
+        if not ports:
+            return None
+        return [None if t is None else {"port": t.port, "clients": len(t.clients), **t.counts} for t in ports]
+
     def _reader(self, i, link):
         def cb():
-            for data, _ in link.drain():
-                self.on_datagram(i, data)
+            link.serve(lambda data, addr, budget: self.on_datagram(i, data, budget))
         return cb
 
     def _gcs_reader(self):
-        for data, _ in self.gcs_link.drain():
-            self.on_gcs_datagram(data)
+        self.gcs_link.serve(lambda data, addr, budget: self.on_gcs_datagram(data, budget))
 
     def close(self, loop) -> None:
         for link in self.links + [x for x in (self.radio_link, self.gcs_link) if x]:
@@ -180,22 +247,30 @@ class WorldIO:
                 pass
             link.sock.close()
         self.datagrams = self._link_counts()
+        self.inbound = self._inbound_counts()
+        for t in self.tcp:
+            if t is None:
+                continue
+            for fd in [t.lsock.fileno()] + [c.sock.fileno() for c in t.clients]:
+                try:
+                    loop.remove_reader(fd)
+                except Exception:
+                    pass
+            t.close()
+        self._tcp_kept, self.tcp = self.tcp, []
         for f in self.tlogs:
             f.close()
         self.links, self.radio_link, self.gcs_link, self.tlogs = [], None, None, []
 
     def poll(self) -> None:
-        """Real time, ``realtime_io = "step"``: everything waiting on the vehicle, ground-station
-        and radio sockets, handled now, then one relay round."""
+        """Real time, ``realtime_io = "step"``: what the round's budget of each vehicle,
+        ground-station and radio socket takes, handled now, then one relay round."""
         for i, link in enumerate(self.links):
-            for data, _ in link.drain():
-                self.on_datagram(i, data)
+            link.serve(lambda data, addr, budget, i=i: self.on_datagram(i, data, budget))
         if self.gcs_link is not None:
-            for data, _ in self.gcs_link.drain():
-                self.on_gcs_datagram(data)
+            self._gcs_reader()
         if self.radio_link is not None:
-            for data, addr in self.radio_link.drain():
-                self.radio.receive(data, addr)
+            self.radio_link.serve(self.radio.receive)
             self.relay()
 
     def _datagram_counts(self) -> dict:
@@ -208,3 +283,12 @@ class WorldIO:
         return {"vehicles": sum(link.sent for link in self.links),
                 "gcs": self.gcs_link.sent if self.gcs_link else 0,
                 "radio": self.radio_link.sent if self.radio_link else 0}
+
+    def _inbound_counts(self) -> dict:
+        """Per socket: datagrams read, dropped unparsed for their size, dropped over the round's
+        budget, dropped by the kernel (docs/network.md, "Floods"); kept past close()."""
+        if not self.links:
+            return dict(getattr(self, "inbound", {}))
+        return {"vehicles": [dict(link.reader.counts) for link in self.links],
+                "gcs": dict(self.gcs_link.reader.counts) if self.gcs_link else None,
+                "radio": dict(self.radio_link.reader.counts) if self.radio_link else None}

@@ -16,7 +16,6 @@ checks the same model when it loads it.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time

@@ -54,7 +54,8 @@ def build_parser() -> OneLineParser:
     p.add_argument("--wall-timeout", type=_typed(finite_positive, "--wall-timeout"), default=None,
                    help="give up after this many wall seconds")
     p.add_argument("--base-port", type=_typed(int_at_least(1), "--base-port"), default=None,
-                   help="first vehicle port (default 14550 if free, else a free block)")
+                   help="first vehicle port (refused, naming what holds them, when its ports are in use; default "
+                        "14550 when free and nothing sends to it, else free ports, said on stderr)")
     p.add_argument("--free-ports", action="store_true",
                    help="pick random free ports instead of the docs' defaults 14550/15550/14600")
     p.add_argument("--key", default=None, metavar="PATH",
@@ -111,7 +112,7 @@ def _impairment_argv(a) -> list[str]:
 
 
 class Launch:
-    def __init__(self, a, scn, scn_arg: str, out: Path):
+    def __init__(self, a, scn, scn_arg: str, out: Path, ports: dict | None = None):
         self.a, self.scn, self.scn_arg, self.out = a, scn, scn_arg, out
         self.children: list[procs.Child] = []
         self.world: procs.Child | None = None
@@ -123,12 +124,12 @@ class Launch:
         self._tty = sys.stderr.isatty()
         from agent.geo import DEFAULT_HOME
         self.home = tuple(getattr(scn, "home", None) or DEFAULT_HOME)
-        self.ports: dict = {}
+        self.ports: dict = ports or {}
         self.t0 = time.monotonic()
 
     def start(self) -> None:
         a, n, out = self.a, self.a.n, self.out
-        ports = procs.pick_ports(n, a.base_port, 10, None, None, defaults=not a.free_ports)
+        ports = self.ports or procs.pick_ports(n, a.base_port, 10, None, None, defaults=not a.free_ports)
         self.ports = ports
         from agent.geo import geodetic_to_ned
         home = self.home
@@ -158,11 +159,12 @@ class Launch:
             self.agents.append(c)
         for c in self.agents:
             if not procs.wait_for_text(c, "up:", timeout=90.0):
-                raise RuntimeError(f"{c.name} did not start: {c.stderr_text().strip()[-300:]}")
+                raise RuntimeError(f"{c.name} did not start: {c.last_line()}")
         wargv = ["--n", str(n), "--scenario", self.scn_arg, "--base-port", str(ports["base"]),
                  "--port-step", "10", "--radio-port", str(ports["radio"]),
                  "--gcs", f"udpout:127.0.0.1:{ports['gcs']}", "--duration", repr(self.duration),
-                 "--tlog-dir", str(out / "tlog"), "--json", "--seed", str(a.seed)]
+                 "--tlog-dir", str(out / "tlog"), "--json", "--seed", str(a.seed),
+                 "--tcp-base-port", str(ports.get("tcp", 0))]
         wargv += ["--lockstep"] if a.lockstep else ["--speed", repr(a.speed)]
         if getattr(a, "barrier_timeout", None) is not None:
             wargv += ["--barrier-timeout", repr(a.barrier_timeout)]
@@ -235,7 +237,10 @@ class Launch:
             for c in self.agents:
                 rc = c.poll()
                 if rc is not None:
-                    self.failure = f"{c.name} exited with status {rc}: {c.stderr_text().strip()[-300:]}"
+                    if rc == 0 and procs.world_ends(self.world, 5.0, self.gcs.poll):   # powered off: the end
+                        self.gcs.poll()
+                        return
+                    self.failure = f"{c.name} exited with status {rc}: {c.last_line()}"
                     return
             if a.wall_timeout is not None and time.monotonic() - self.t0 > a.wall_timeout:
                 self.failure = f"wall timeout of {a.wall_timeout:g} s"
@@ -296,6 +301,8 @@ def summarize_run(launch: Launch) -> dict:
                 res["figures"] = runfolder.figures(out, scn, data, res["method"])
             except Exception as e:  # noqa: BLE001 - figures never fail a flight
                 res["figures_error"] = f"{type(e).__name__}: {e}"
+                print(f"fleet-launch: figures not written: {res['figures_error']} (the flight's data are in "
+                      f"{out})", file=sys.stderr)
     (out / "metrics.json").write_text(json.dumps({k: v for k, v in res.items() if k != "table"}, indent=1))
     return res
 
@@ -334,6 +341,13 @@ def main(argv: list[str] | None = None) -> int:
         spacing = PLACE_SPACING if method == "safe" else None
         scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml", spacing=spacing))
         scn = load_scenario(scn_arg)
+    from tools.launch.ports import PortsInUse, plan
+    try:                               # before anything starts: never join another fleet
+        ports, note = plan(a.n, a.base_port, 10, a.free_ports)
+    except PortsInUse as e:
+        p.error(str(e))
+    if note:
+        print(f"fleet-launch: {note}", file=sys.stderr, flush=True)
     from tools.warmup import warm_up
     warm_up(verbose=not a.json)        # compiled once here, loaded from the cache by the children
     if method in ("hybrid", "decpomdp") and a.policy in (None, "default"):
@@ -342,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
                         say=lambda m: print(f"fleet-launch: {m}", file=sys.stderr, flush=True))
         except (OSError, ValueError) as e:
             p.error(f"--n {a.n}: no policy for method {method!r}: {e}")
-    launch = Launch(a, scn, scn_arg, out)
+    launch = Launch(a, scn, scn_arg, out, ports)
     code = 0
     try:
         launch.start()

@@ -22,6 +22,18 @@ def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
         s.close()
 
 
+def tcp_port_free(port: int, host: str = "127.0.0.1") -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as the world binds it
+    try:
+        s.bind((host, port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """A UDP port the kernel says is free now."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -101,10 +113,34 @@ class Child:
         except OSError:
             return ""
 
+    def last_line(self, limit: int = 300) -> str:
+        """The last non-empty line of the child's stderr, whole (cut at ``limit`` characters,
+        "..." marking the cut), for one-line failure messages; "(no output)" when there is none."""
+        lines = [ln.strip() for ln in self.stderr_text().replace("\r", "\n").splitlines() if ln.strip()]
+        if not lines:
+            return "(no output)"
+        line = lines[-1]
+        return line if len(line) <= limit else line[:limit - 3] + "..."
+
     def close_files(self) -> None:
         for f in (self._out, self._err):
             if not f.closed:
                 f.close()
+
+
+def world_ends(world: "Child", grace: float, tick=None) -> bool:
+    """True when ``world`` exits with status 0 within ``grace`` s (``tick()`` called while
+    waiting): an agent that left with status 0 just before was seeing its vehicle power off at
+    the world's end, not failing."""
+    deadline = time.monotonic() + grace
+    while time.monotonic() < deadline:
+        rc = world.poll()
+        if rc is not None:
+            return rc == 0
+        if tick is not None:
+            tick()
+        time.sleep(0.02)
+    return False
 
 
 def python_module(mod: str, *args: str) -> list[str]:

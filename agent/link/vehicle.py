@@ -1,4 +1,4 @@
-"""MAVLink I/O of one agent: its vehicle link (pymavlink ``mavutil``) and its peer-radio socket.
+"""The agent's MAVLink connection to its own vehicle (pymavlink ``mavutil``).
 
 Connection strings are MAVProxy's (``--master``): ``udpin:HOST:PORT`` (listen; replies go to the
 last sender), ``udpout:HOST:PORT`` / ``udp:HOST:PORT`` (send to), ``udpbcast:ADDR:PORT``,
@@ -12,18 +12,13 @@ frame) records every message received from and sent to the vehicle.
 from __future__ import annotations
 
 import math
-import os
 import re
-import socket
-import struct
-import time
 from collections import deque
-from typing import Callable
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from .datagram import BoundedReader, parse_bounded
+from .dialect import mavlink, mavutil
+from .tlog import TlogWriter
 
-mavlink = mavutil.mavlink
 COMP_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 AUTOPILOT_COMP = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 
@@ -58,20 +53,9 @@ def parse_hostport(s: str, what: str) -> tuple[str, int]:
     return m.group(1), int(m.group(2))
 
 
-class TlogWriter:
-    """Append frames to a MAVProxy-style telemetry log."""
-
-    def __init__(self, path):
-        self.f = open(path, "wb")
-
-    def write(self, msgbuf: bytes, t: float | None = None) -> None:
-        usec = int((time.time() if t is None else t) * 1e6)
-        self.f.write(struct.pack(">Q", usec) + bytes(msgbuf))
-
-    def close(self) -> None:
-        if not self.f.closed:
-            self.f.flush()
-            self.f.close()
+#: what one poll of the udpin socket may cost (datagrams, frames, bytes): the vehicle sends ~4
+#: datagrams per 20 ms guidance period; a flood beyond it is dropped and counted (reader.counts)
+VEHICLE_LINK_BUDGET = (32, 64, 16384)
 
 
 class VehicleLink:
@@ -96,12 +80,25 @@ class VehicleLink:
         self.peer = None          # udpin: address of the last authentic packet of our vehicle
         self.peer_changes = 0
         self.unsent = 0           # udpin: packets dropped because no vehicle was heard yet
+        self.link_errors = 0      # tcp / serial: reads that failed (connection lost, not back yet)
         self._queue: deque = deque()
+        self.reader = None        # udpin: the socket read within a budget per poll (flood-proof)
         if self.udpin:
             self.mav.robust_parsing = True
             self.conn.write = self._write_udpin      # pymavlink's encoder calls file.write(buf)
-        self.signing = None       # simplant.signing.LinkSigning (use_signing)
-        self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "replayed": 0}
+            self.reader = BoundedReader(self.conn.port, *VEHICLE_LINK_BUDGET)
+        else:                     # tcp / serial: a lost connection is counted, never raised at a send
+            raw = self.conn.write
+
+            def write(buf):
+                try:
+                    raw(buf)
+                except OSError:
+                    self.link_errors += 1
+            self.conn.write = write
+        self.signing = None       # agent.link.signing.LinkSigning (use_signing)
+        self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "wrong_link": 0, "replayed": 0,
+                         "stale": 0}
         self.tlog = TlogWriter(tlog_path) if tlog_path else None
         if self.tlog is not None:
             self.mav.set_send_callback(lambda m: self.tlog.write(m.get_msgbuf()))
@@ -124,27 +121,27 @@ class VehicleLink:
         except OSError:          # buffer full / unreachable: UDP semantics
             pass
 
-    def _recv_udpin(self):
-        """Next message of the udpin socket; each datagram parsed on its own, its source
-        address kept with each of its messages; the peer learned from authentic ones."""
+    def _read_udpin(self) -> None:
+        """What one poll's budget takes of the udpin socket into the queue; each datagram parsed
+        on its own, its source address kept with each of its messages."""
         mav = self.mav
-        while not self._queue:
+        budget = self.reader.budget()
+        for data, addr in self.reader.read(budget):
             try:
-                data, addr = self.conn.port.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return None
-            except OSError:      # ICMP port unreachable of an earlier send
-                continue
-            try:
-                msgs = mav.parse_buffer(data) or []
+                msgs, cut = parse_bounded(mav, data, budget)
             except Exception:  # noqa: BLE001 - pymavlink raises on some hostile input
-                msgs = None
-            if msgs is None or mav.buf_len() > 0:        # undecodable or truncated tail
+                msgs, cut = None, False
+            if msgs is None or cut or mav.buf_len() > 0:        # undecodable or truncated tail
                 self.rejected["bad_data"] += 1
                 mav.buf, mav.buf_index = bytearray(), 0
                 mav.expected_length = mavlink.HEADER_LEN_V1 + 2
             for m in msgs or []:
                 self._queue.append((m, addr))
+
+    def _recv_udpin(self):
+        """Next queued message of the udpin socket; the peer learned from authentic ones."""
+        if not self._queue:
+            return None
         m, addr = self._queue.popleft()
         if m.get_type() != "BAD_DATA" and m.get_srcSystem() == self.sysid and addr != self.peer:
             self.peer = addr             # decoded, signature checked (use_signing), our vehicle
@@ -153,10 +150,19 @@ class VehicleLink:
         return m
 
     def poll(self) -> list:
-        """Every message waiting now (never blocks)."""
+        """Every message waiting now (never blocks; udpin: within one poll's budget)."""
         out = []
+        if self.udpin:
+            self._read_udpin()
         while True:
-            m = self._recv_udpin() if self.udpin else self.conn.recv_msg()
+            if not self.udpin and getattr(self.conn, "port", True) is None:
+                self.link_errors += 1
+                return out       # pymavlink's tcp after a failed reconnect: no socket (yet)
+            try:
+                m = self._recv_udpin() if self.udpin else self.conn.recv_msg()
+            except OSError:      # tcp: the vehicle went away and does not take us back (yet)
+                self.link_errors += 1
+                return out       # what came before is kept (a last HEARTBEAT says why)
             if m is None:
                 return out
             if m.get_type() == "BAD_DATA":
@@ -199,52 +205,8 @@ class VehicleLink:
     def close(self) -> None:
         try:
             self.conn.close()
+        except (AttributeError, OSError):    # pymavlink's tcp after a failed reconnect has no port
+            pass
         finally:
             if self.tlog is not None:
                 self.tlog.close()
-
-
-class PeerRadio:
-    """A UDP socket to the world's radio port: send our estimate, receive the peers' ones."""
-
-    def __init__(self, radio: tuple[str, int], bind_host: str | None = None, bind_port: int = 0):
-        self.radio = (socket.gethostbyname(radio[0]), int(radio[1]))
-        if bind_host is None:   # loopback radio: stay on loopback; any other: the routed interface
-            bind_host = "127.0.0.1" if self.radio[0].startswith("127.") else "0.0.0.0"
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.sock.bind((bind_host, int(bind_port)))
-        self.sock.setblocking(False)
-        self.sent = 0
-        self.received = 0
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
-    @property
-    def address(self) -> tuple[str, int]:
-        return self.sock.getsockname()
-
-    def send(self, data: bytes) -> None:
-        try:
-            self.sock.sendto(data, self.radio)
-            self.sent += 1
-        except OSError:        # radio not up yet, or ICMP port unreachable from a previous send
-            pass
-
-    def drain(self, on_datagram: Callable[[bytes], None]) -> int:
-        """Hand every datagram waiting now to ``on_datagram``; returns how many."""
-        n = 0
-        while True:
-            try:
-                data = self.sock.recv(65535)
-            except (BlockingIOError, InterruptedError):
-                return n
-            except ConnectionRefusedError:
-                continue
-            n += 1
-            self.received += 1
-            on_datagram(data)
-
-    def close(self) -> None:
-        self.sock.close()
