@@ -1,6 +1,8 @@
 """Our estimate to the peers (docs/sitl.md, "Peer link"): one GLOBAL_POSITION_INT per guidance
-step through the sender-side :class:`~agent.impairment.Impairer`, and in lockstep the
-end-of-step marker in the same datagram.
+step, and with it, in the same packet (lost or delayed together), the safe guidance's advisory
+word as a NAMED_VALUE_INT "ADV" stamped alike (agent/sense.py; agent/peers.py reads it), through
+the sender-side :class:`~agent.impairment.Impairer`, and in lockstep the end-of-step marker in the
+same datagram.
 
 Lockstep impairment runs in vehicle time: a packet due at ``d`` is released at the first step
 ``t_k`` with ``d <= t_k + guidance_dt`` so that it is relayed before ``t_{k+1}``: a delay ``D``
@@ -12,6 +14,7 @@ from __future__ import annotations
 import time
 
 from agent.link.datagram import bundle
+from agent.peers import ADVISORY_NAME
 
 
 class PeerBroadcaster:
@@ -26,7 +29,7 @@ class PeerBroadcaster:
         self.loop = None           # the event loop (real time: release timer)
         self._release_handle = None
 
-    def send(self, gpi, t: float) -> None:
+    def send(self, gpi, t: float, advisory: int = 0) -> None:
         # stamp: the vehicle's time_boot_ms (--time-source boot) or the fleet time in ms
         # (vehicle: UTC - t0, what every peer compares with; docs/hardware.md, "Time")
         stamp = self.hw.peer_stamp_ms(gpi.time_boot_ms)
@@ -37,6 +40,8 @@ class PeerBroadcaster:
             msg = self.enc.global_position_int_encode(stamp, gpi.lat, gpi.lon, gpi.alt,
                                                       gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg)
             pkt = msg.pack(self.enc)
+            if advisory:
+                pkt += self.enc.named_value_int_encode(stamp, ADVISORY_NAME.encode(), int(advisory)).pack(self.enc)
         if self.cut:                              # partitioned (--partition): only the marker
             if self.lockstep:
                 self.radio.send(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))

@@ -59,6 +59,10 @@ class PeerEstimate:
     t: float               # vehicle time of the estimate (s)
     pos: np.ndarray        # NED (3,)
     received: float        # our vehicle time when it arrived (s)
+    vel: tuple = (0.0, 0.0, 0.0)   # NED velocity (m/s), GLOBAL_POSITION_INT vx, vy, vz
+
+
+ADVISORY_NAME = "ADV"      #: NAMED_VALUE_INT name of the advisory word (agent/sense.py) in a peer's datagram
 
 
 class PeerTable:
@@ -77,6 +81,7 @@ class PeerTable:
         self.max_distance = float(max_distance)
         self.max_future = float(max_future)
         self.latest: dict[int, PeerEstimate] = {}
+        self.advisory: dict[int, tuple[float, int]] = {}     # sysid -> (stamp, advisory word)
         self._pending: dict[int, tuple] = {}
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
@@ -120,6 +125,8 @@ class PeerTable:
         if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
             why = self.signing.classify(msg) if self.signing is not None and mtype == "BAD_DATA" else None
             return self._reject(why or "bad_data")
+        if mtype == "NAMED_VALUE_INT" and msg.name == ADVISORY_NAME:
+            return self._advisory(msg)
         if mtype != "GLOBAL_POSITION_INT":
             return self._reject("other_msg")
         sysid = msg.get_srcSystem()
@@ -140,8 +147,17 @@ class PeerTable:
                 return self._reject("old")
             if t == ht:
                 return self._reject("duplicate")
-        self._pending[sysid] = (t, lat, lon, alt, float(now))
+        self._pending[sysid] = (t, lat, lon, alt, float(now), (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01))
         return True
+
+    def _advisory(self, msg) -> bool:
+        """A peer's advisory word (NAMED_VALUE_INT "ADV", stamped as its estimate): kept with the
+        stamp; it counts only with the estimate of the same stamp (same datagram: lost together).
+        Not counted as an estimate (returns False)."""
+        sysid = msg.get_srcSystem()
+        if sysid in self.slot and sysid != self.own_sysid:
+            self.advisory[sysid] = (msg.time_boot_ms * 1e-3, int(msg.value) & 0x3FFFFFFF)
+        return False
 
     def resolve(self, own_geo: tuple | None = None, own_pos: np.ndarray | None = None):
         """Convert the queued estimates (and ``own_geo`` = our (lat, lon, alt), if given) in
@@ -165,14 +181,14 @@ class PeerTable:
         finite = np.isfinite(ned).all(axis=1).tolist()        # one call for every row
         own_ok = own is not None and bool(np.isfinite(own).all())
         norm = np.linalg.norm
-        for (sysid, (t, _, _, _, now)), pos, fin in zip(items, ned, finite):
+        for (sysid, (t, _, _, _, now, vel)), pos, fin in zip(items, ned, finite):
             if not fin:
                 self._reject("bad_value")
             elif norm(pos) > self.max_distance * 10.0 or (
                     own_ok and norm(pos - own) > self.max_distance):
                 self._reject("too_far")
             else:
-                self.latest[sysid] = PeerEstimate(sysid, t, pos.copy(), now)
+                self.latest[sysid] = PeerEstimate(sysid, t, pos.copy(), now, vel)
                 self.accepted += 1
         return ned[-1].copy() if own_geo is not None else None
 
@@ -221,6 +237,21 @@ class PeerTable:
             pos[0, j] = est.pos
             valid[0, j] = (now - est.t) <= self.stale_after + 1e-9
         return pos, valid
+
+    def motion(self, now: float, vel: np.ndarray, age: np.ndarray, adv: np.ndarray) -> None:
+        """What the safety layer reads of each peer at time ``now``, in place: velocity
+        ``vel (1, M, 3)``, age of its estimate ``age (1, M)`` (s; inf never heard) and its
+        advisory word ``adv (1, M)`` (0 when the word did not come with that estimate)."""
+        vel.fill(0.0)
+        age.fill(np.inf)
+        adv.fill(0)
+        for sysid, est in self.latest.items():
+            j = self.slot[sysid]
+            vel[0, j] = est.vel
+            age[0, j] = now - est.t
+            w = self.advisory.get(sysid)
+            if w is not None and w[0] == est.t:
+                adv[0, j] = w[1]
 
     def n_valid(self, now: float) -> int:
         return int(self.arrays(now)[1].sum())

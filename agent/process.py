@@ -140,6 +140,9 @@ class AgentProcess(VehicleInput):
         self._lat = np.zeros(4096)            # latencies (s), grown by doubling: no list append per step
         self.n_lat = 0
         self._peer_buf = (np.zeros((1, self.peers.m, 3)), np.zeros((1, self.peers.m), dtype=bool))
+        m = self.peers.m
+        self._peer_motion = (np.zeros((1, m, 3)), np.zeros((1, m)), np.zeros((1, m), np.int64))
+        self._own_vel = np.zeros(3)
         self._peer_now = 0.0                  # peer-link time the bound drain callback judges with
         self.timers: list = []
         self.error: BaseException | None = None
@@ -212,21 +215,27 @@ class AgentProcess(VehicleInput):
             if self.hw.state == "released":
                 self._request_stop(self.hw.exit_code)
             return
-        peer_pos, peer_valid = self.peers.arrays(t if t_peer is None else t_peer, self._peer_buf)
+        t_now = t if t_peer is None else t_peer
+        peer_pos, peer_valid = self.peers.arrays(t_now, self._peer_buf)
+        peer_vel, peer_age, peer_adv = self._peer_motion
+        self.peers.motion(t_now, peer_vel, peer_age, peer_adv)
+        v = self._own_vel                        # the vehicle's velocity (GLOBAL_POSITION_INT, cm/s)
+        v[0], v[1], v[2] = gpi.vx * 0.01, gpi.vy * 0.01, gpi.vz * 0.01
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
-        out = self.runner.step(t_ref, pos, psi, peer_pos, peer_valid, dt)
+        out = self.runner.step(t_ref, pos, psi, peer_pos, peer_valid, dt, vel=v, peer_vel=peer_vel,
+                               peer_age=peer_age, peer_advisory=peer_adv)
         self.t_last = t
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
         vst = self.hw.vehicle_state(gpi, pos, psi)
         if self.cfg.lockstep:        # peers + marker before the setpoint (docs/sitl.md)
-            self.bcast.send(gpi, t)
+            self.bcast.send(gpi, t, out["advisory"])
             self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
         else:                        # real time: the setpoint first, it is the latency path
             self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
-            self.bcast.send(gpi, t)
+            self.bcast.send(gpi, t, out["advisory"])
         if self.n_lat == self._lat.size:
             self._lat = np.concatenate([self._lat, np.zeros(self._lat.size)])
         self._lat[self.n_lat] = lat_s

@@ -135,13 +135,13 @@ class GuidanceRunner:
         return max(0, k)
 
     def step(self, t: float, pos, psi: float, peer_pos, peer_valid, dt: float, vel=None, peer_vel=None,
-             peer_stamp=None, peer_advisory=None) -> dict:
+             peer_age=None, peer_advisory=None) -> dict:
         """One guidance period; returns the scalar outputs of ``GuidanceOutput`` as a dict.
 
         ``vel (3,)``: own velocity (NED m/s, the vehicle's GLOBAL_POSITION_INT vx, vy, vz);
-        ``peer_vel (M, 3)``, ``peer_stamp (M,)`` (guidance time each report refers to; default
-        ``t`` for valid peers), ``peer_advisory (M,)`` (their advisory words, agent/sense.py):
-        what the safety layer reads of its peers (zeros when not given)."""
+        ``peer_vel (M, 3)``, ``peer_age (M,)`` (s since the time each report refers to; inf never
+        heard; default 0 for valid peers), ``peer_advisory (M,)`` (their advisory words,
+        agent/sense.py): what the safety layer reads of its peers (zeros when not given)."""
         k = self.index(t)
         ref_pos, ref_psi, v_r, omega_r, f, f_old, layer, change, t_go = self._rows
         inp, peers, out = self._inp, self._peers, self._out
@@ -156,8 +156,8 @@ class GuidanceRunner:
         peers["pos"] = np.asarray(peer_pos, dtype=float).reshape(1, -1, 3)
         peers["valid"] = valid
         peers["vel"] = 0.0 if peer_vel is None else np.asarray(peer_vel, dtype=float).reshape(1, -1, 3)
-        peers["stamp"] = np.where(valid, t, -np.inf) if peer_stamp is None else \
-            np.asarray(peer_stamp, dtype=float).reshape(1, -1)
+        peers["stamp"] = np.where(valid, t, -np.inf) if peer_age is None else \
+            t - np.asarray(peer_age, dtype=float).reshape(1, -1)
         peers["advisory"] = 0 if peer_advisory is None else np.asarray(peer_advisory, np.int64).reshape(1, -1)
         bad = g.guidance_kernel(self.params.record, self._pol, self._enc, self._st, self._pairs, self._inp, peers, out,
                                 float(dt))

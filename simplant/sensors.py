@@ -155,10 +155,13 @@ def measure_row(rx, row, y, nz, have_prev, dt_fix):
     psi, v, ...]``: ``row.pos_hat`` holds the previous output on entry (used by the filter) and
     the new one on return; returns psi_hat. ``row.vel_hat`` is the receiver's velocity.
 
-    ``x̂ = x + sigma_pos n[0:3]``, ``ψ̂ = wrap(ψ + sigma_psi n[3])``; the velocity ``u = (x -
-    x_prev) / dt_fix`` (the mean true velocity over the interval; at the first fix ``v (cos ψ,
-    sin ψ, 0)``), ``+ sigma_vel n[4:7]`` with the filter; with the filter and a previous fix
-    ``dt_fix`` ago: ``x̄ = x̂_prev + u dt_fix``, ``x̂ = x̄ + k (z - x̄)``, ``k = min(dt_fix / tau, 1)``.
+    ``x̂ = x + sigma_pos n[0:3]``, ``ψ̂ = wrap(ψ + sigma_psi n[3])``; with the filter and a
+    previous fix ``dt_fix`` ago: ``u = (x - x_prev) / dt_fix + sigma_vel n[4:7]`` (the mean true
+    velocity over the interval), ``x̄ = x̂_prev + u dt_fix``, ``x̂ = x̄ + k (z - x̄)``,
+    ``k = min(dt_fix / tau, 1)``. The receiver velocity ``row.vel_hat`` is what an autopilot
+    reports (GLOBAL_POSITION_INT vx, vy, vz, as simplant/world.py does): horizontally the true
+    ground velocity ``v (cos ψ, sin ψ)`` (``+ sigma_vel n[4:6]`` with the filter), vertically the
+    mean over the interval (0 at the first fix).
     """
     k = min(dt_fix / rx.tau, 1.0)
     pos_hat, vel_hat = row.pos_hat, row.vel_hat
@@ -172,9 +175,14 @@ def measure_row(rx, row, y, nz, have_prev, dt_fix):
                     u = u + row.sigma_vel * nz[4 + a]
                 x = pos_hat[a] + u * dt_fix
                 z = x + k * (z - x)
+            w = u if a == 2 else 0.0
         else:
-            u = y[4] * math.cos(y[3]) if a == 0 else (y[4] * math.sin(y[3]) if a == 1 else 0.0)
-        vel_hat[a] = u
+            w = 0.0
+        if a < 2:                                           # horizontal: the instantaneous ground velocity
+            w = y[4] * (math.cos(y[3]) if a == 0 else math.sin(y[3]))
+            if rx.filtered and use_noise:
+                w = w + row.sigma_vel * nz[4 + a]
+        vel_hat[a] = w
         pos_hat[a] = z
     return wrap_pi(y[3] + row.sigma_psi * nz[3]) if use_noise else wrap_pi(y[3])
 

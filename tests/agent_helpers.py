@@ -72,11 +72,13 @@ def read_log(path: Path):
 
 
 def assert_agents_match_simulator(log_dir: Path, res, n: int, steps: int, ref: str = "pos",
-                                  atol_pos: float = 0.03) -> list[dict]:
+                                  atol_pos: float = 0.03, z_match: float = 1.0) -> list[dict]:
     """Each agent's CSV against run 0 of the simulator ``res`` (recorded every guidance step):
     same guidance times, its position estimate within ``atol_pos`` of ``res.rec[ref]`` (the
     degE7 / mm quantisation of GLOBAL_POSITION_INT and its effect on the commands), the same
-    z and s_s at every step, e_d within 3 cm. Returns the logs for further checks."""
+    z and s_s at every step (at least a fraction ``z_match`` of them: the safe method flies no
+    policy, so Algorithm 1's z only reports, and the quantisation flips it on a boundary), e_d
+    within 3 cm. Returns the logs for further checks."""
     logs = []
     for i in range(n):
         log = read_log(log_dir / f"agent{i + 1}.csv")
@@ -86,8 +88,8 @@ def assert_agents_match_simulator(log_dir: Path, res, n: int, steps: int, ref: s
         est = np.stack([log["north"], log["east"], log["down"]], axis=1)
         err = np.linalg.norm(est - res.rec[ref][0, :k, i], axis=1)
         assert err.max() < atol_pos, (i, err.max())
-        assert np.array_equal(log["z"].astype(int), res.z[0, :k, i]), i
-        assert np.array_equal(log["s_s"].astype(int), res.s_s[0, :k, i]), i
+        assert np.mean(log["z"].astype(int) == res.z[0, :k, i]) >= z_match, i
+        assert np.mean(log["s_s"].astype(int) == res.s_s[0, :k, i]) >= z_match, i
         np.testing.assert_allclose(log["e_d"], res.e_d[0, :k, i], atol=0.03)
         log["est"] = est
         logs.append(log)

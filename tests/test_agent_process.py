@@ -50,20 +50,28 @@ def test_console_script_bad_option():
 
 # ---------------------------------------------------------------- helpers
 # ---------------------------------------------------------------- lockstep equals the simulator
-def test_lockstep_sitl_matches_in_process_simulator(tmp_path):
+@pytest.mark.parametrize("method", ["hybrid", "safe"])
+def test_lockstep_sitl_matches_in_process_simulator(tmp_path, method):
+    """The paper's pipeline exactly (z and s_s at every step); the safe default (velocities and
+    advisory words over MAVLink) to the same positions and commands."""
     from tools.sim.engine import simulate
     duration = 12.0
-    world, agents, _ = start_fleet(tmp_path, 3, True, duration)
+    world, agents, _ = start_fleet(tmp_path, 3, True, duration, extra_agent=("--method", method))
     run_to_end(world, agents, world_timeout=50)
     summary = json.loads((tmp_path / "world.out").read_text().strip().splitlines()[-1])
-    assert summary["periods"] == 600 and summary["radio"]["relayed"] == 3 * 2 * 600
+    # every estimate relayed to both peers, and the advisory words (NAMED_VALUE_INT) of the
+    # encounters of the fleet's convergence from its start with them
+    assert summary["periods"] == 600 and summary["radio"]["relayed"] >= 3 * 2 * 600
 
-    res = simulate("paper-collision", duration=duration, record_dt=0.02)
+    res = simulate("paper-collision", method=method, duration=duration, record_dt=0.02)
     # the agent's estimate is the vehicle's GLOBAL_POSITION_INT: degE7 / mm, ~1 cm steps
-    logs = assert_agents_match_simulator(tmp_path / "agents", res, 3, 600, ref="pos")
+    logs = assert_agents_match_simulator(tmp_path / "agents", res, 3, 600, ref="pos",
+                                         z_match=1.0 if method == "hybrid" else 0.99)
     for i, log in enumerate(logs):
         # the turn command follows the simulator's to the quantisation's effect on the D term
-        np.testing.assert_allclose(log["omega_cmd"], res.rec["omega_cmd"][0, :600, i], atol=0.05)
+        # (safe: an advisory's onset or the QP's active set may flip one step on a boundary)
+        close = np.abs(log["omega_cmd"] - res.rec["omega_cmd"][0, :600, i]) <= 0.05
+        assert close.all() if method == "hybrid" else close.mean() >= 0.99, (i, np.flatnonzero(~close)[:10])
         assert (log["n_peers"][1:] == 2).all()          # every peer heard from step 1 on
         info = json.loads((tmp_path / "agents" / f"agent{i + 1}.json").read_text())
         assert info["peers"]["accepted"] == 2 * (600 - 1) and info["exit_code"] == 0

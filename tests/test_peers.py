@@ -158,3 +158,26 @@ def test_random_traffic_keeps_freshest_valid_estimate(n, own, seed):
             assert valid[0, j] == (now - truth[sid][0] <= 0.3 + 1e-9)
         else:
             assert not valid[0, j]
+
+
+def test_velocity_age_and_advisory_word_of_a_peer():
+    """The safe guidance reads each peer's velocity (GLOBAL_POSITION_INT vx, vy, vz), the age of
+    its estimate and its advisory word (NAMED_VALUE_INT "ADV" in the same datagram, stamped
+    alike); a word without its estimate, or of another stamp, reads 0 (none)."""
+    from agent.peers import ADVISORY_NAME
+
+    tab = table(own=1)
+    mav = make_encoder(2)
+    lat, lon, alt = ned_to_geo(np.array([10.0, 0.0, -100.0]))
+    gpi = encode_estimate(mav, 1.0, lat, lon, alt, alt - HOME[2], vel_ned=(42.0, -1.5, 0.25))
+    adv = mav.named_value_int_encode(1000, ADVISORY_NAME.encode(), 6 << 3).pack(mav)
+    assert tab.feed_bytes(gpi + adv, now=1.0) == 1
+    vel, age, word = np.zeros((1, 2, 3)), np.zeros((1, 2)), np.zeros((1, 2), np.int64)
+    tab.motion(1.1, vel, age, word)
+    np.testing.assert_allclose(vel[0, 0], (42.0, -1.5, 0.25))
+    assert age[0, 0] == pytest.approx(0.1) and age[0, 1] == math.inf
+    assert word[0, 0] == 6 << 3 and word[0, 1] == 0
+    later = encode_estimate(mav, 1.02, lat, lon, alt, alt - HOME[2], vel_ned=(42.0, 0.0, 0.0))
+    assert tab.feed_bytes(later, now=1.02) == 1                   # the word lost with this one
+    tab.motion(1.04, vel, age, word)
+    assert word[0, 0] == 0 and vel[0, 0, 1] == 0.0

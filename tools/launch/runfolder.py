@@ -114,7 +114,7 @@ def metrics(scn, data: dict) -> tuple[dict, object]:
     """tools.sim.metrics.summarize of the flight (one run), and its MetricParams."""
     from agent.navigation import formation_offsets
     from agent.reference import reference_trajectory
-    from tools.sim.metrics import MetricParams, formation_error, pair_distances, summarize
+    from tools.sim.metrics import MetricParams, change_times, formation_error, pair_distances, summarize
 
     t, pos = data["t"], data["pos"]
     n = pos.shape[1]
@@ -132,7 +132,8 @@ def metrics(scn, data: dict) -> tuple[dict, object]:
     params = MetricParams(r_d=fm.r_d, r_p=fm.r_p, r_s=fm.r_s, sse_window=m.sse_window,
                           settle_band=m.settle_band)
     dt = float(np.median(np.diff(t))) if t.size > 1 else scn.guidance_dt
-    summ = summarize(t, e[None], d[None], data["s_s"][None], dt, scn.guidance_dt, params)
+    summ = summarize(t, e[None], d[None], data["s_s"][None], dt, scn.guidance_dt, params,
+                     changes=change_times(scn))
     data["e"], data["d"], data["x_bar"], data["ref_pos"], data["ref_psi"] = e, d, x_bar, ref.pos[sl], ref.psi[sl]
     data["params"] = params
     return summ, params
