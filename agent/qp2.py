@@ -3,17 +3,23 @@
     minimise  |u - u0|^2   subject to   lo <= u <= hi,   a_k . u >= b_k  (k < K)
 
 In two dimensions the optimum of a strictly convex QP has at most two active constraints, and
-it is the Euclidean projection of ``u0`` onto their intersection. :func:`solve` therefore
-enumerates the candidates — ``u0`` itself, its projection on each constraint line (the K
-half-planes and the four box edges), and the pairwise intersections of those lines — and keeps
-the feasible one nearest to ``u0``: the exact optimum (tests compare it with quadprog/daqp to
-1e-9). When no point satisfies every constraint it returns, among the same candidates and the
-box corners, the one that maximises the smallest normalised margin
-``min_k (a_k . u - b_k) / |a_k|`` (the least violation), and says so.
+it is the Euclidean projection of ``u0`` onto their intersection. :func:`solve` therefore looks
+at the candidates in order of cost and stops at the first that settles it:
 
-A few microseconds per call for the K <= 9 peers of a ten-agent fleet (SAFETY_NOTES measured
-~3 us for such a solver against 23 us for daqp and 138 us for quadprog, which cannot be called
-inside a compiled kernel anyway).
+1. ``u0`` itself, when feasible;
+2. its projection on the line of one constraint it violates (a half-plane or a box edge):
+   that projection is the optimum of the problem relaxed to this one constraint, so when it is
+   feasible for all of them it is the optimum (the relaxation's distance is a lower bound);
+3. otherwise every projection on a constraint line and every pairwise intersection of those
+   lines, the feasible one nearest to ``u0`` (the exact optimum).
+
+Tests compare it with quadprog to 1e-6. When no point satisfies every constraint it returns,
+among the same candidates and the box corners, the one that maximises the smallest normalised
+margin ``min_k (a_k . u - b_k) / |a_k|`` (the least violation), and says so. No allocation: the
+box edges are constraint lines ``K .. K + 3`` read by :func:`_line`.
+
+SAFETY_NOTES measured ~3 us for such a solver against 23 us for daqp and 138 us for quadprog,
+which cannot be called inside a compiled kernel anyway.
 """
 from __future__ import annotations
 
@@ -24,6 +30,22 @@ import numpy as np
 from .jit import njit
 
 EPS = 1e-9
+
+
+@njit
+def _line(ax, ay, b, n, k, lo0, lo1, hi0, hi1):
+    """Constraint line ``k`` as ``(a_x, a_y, c)`` of ``a . u >= c``: the half-planes, then the
+    box edges ``u_x >= lo0``, ``-u_x >= -hi0``, ``u_y >= lo1``, ``-u_y >= -hi1``."""
+    if k < n:
+        return ax[k], ay[k], b[k]
+    k -= n
+    if k == 0:
+        return 1.0, 0.0, lo0
+    if k == 1:
+        return -1.0, 0.0, -hi0
+    if k == 2:
+        return 0.0, 1.0, lo1
+    return 0.0, -1.0, -hi1
 
 
 @njit
@@ -53,25 +75,27 @@ def _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, x, y):
 def solve(u0x, u0y, lo0, lo1, hi0, hi1, ax, ay, b, n):
     """The QP of the module docstring with half-planes ``ax[k] u_x + ay[k] u_y >= b[k]``,
     ``k < n``: returns ``(u_x, u_y, feasible)``."""
-    # every constraint as a line a . u = b (half-planes, then the box edges as a . u >= b)
-    m = n + 4
-    la, lb, lc = np.empty(m), np.empty(m), np.empty(m)
-    for k in range(n):
-        la[k], lb[k], lc[k] = ax[k], ay[k], b[k]
-    la[n], lb[n], lc[n] = 1.0, 0.0, lo0
-    la[n + 1], lb[n + 1], lc[n + 1] = -1.0, 0.0, -hi0
-    la[n + 2], lb[n + 2], lc[n + 2] = 0.0, 1.0, lo1
-    la[n + 3], lb[n + 3], lc[n + 3] = 0.0, -1.0, -hi1
-    best, bx, by = np.inf, u0x, u0y
-    worst_m, wx, wy = -np.inf, min(max(u0x, lo0), hi0), min(max(u0y, lo1), hi1)
     if _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, u0x, u0y):
         return u0x, u0y, True
+    m = n + 4
+    for k in range(m):                                   # 2. one violated constraint settles it?
+        a1, a2, c = _line(ax, ay, b, n, k, lo0, lo1, hi0, hi1)
+        nn = a1 * a1 + a2 * a2
+        if nn <= 0.0 or a1 * u0x + a2 * u0y >= c:
+            continue
+        s = (c - a1 * u0x - a2 * u0y) / nn
+        x, y = u0x + s * a1, u0y + s * a2
+        if _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, x, y):
+            return x, y, True
+    best, bx, by = np.inf, u0x, u0y                      # 3. the exact enumeration
+    worst_m, wx, wy = -np.inf, min(max(u0x, lo0), hi0), min(max(u0y, lo1), hi1)
     for k in range(m):                                   # one active constraint: projection
-        nn = la[k] * la[k] + lb[k] * lb[k]
+        a1, a2, c = _line(ax, ay, b, n, k, lo0, lo1, hi0, hi1)
+        nn = a1 * a1 + a2 * a2
         if nn <= 0.0:
             continue
-        s = (lc[k] - la[k] * u0x - lb[k] * u0y) / nn
-        x, y = u0x + s * la[k], u0y + s * lb[k]
+        s = (c - a1 * u0x - a2 * u0y) / nn
+        x, y = u0x + s * a1, u0y + s * a2
         if _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, x, y):
             f = (x - u0x) ** 2 + (y - u0y) ** 2
             if f < best:
@@ -81,12 +105,14 @@ def solve(u0x, u0y, lo0, lo1, hi0, hi1, ax, ay, b, n):
             if mg > worst_m:
                 worst_m, wx, wy = mg, x, y
     for k in range(m):                                   # two active constraints: intersection
+        a1, a2, c = _line(ax, ay, b, n, k, lo0, lo1, hi0, hi1)
         for j in range(k + 1, m):
-            det = la[k] * lb[j] - lb[k] * la[j]
+            b1, b2, d = _line(ax, ay, b, n, j, lo0, lo1, hi0, hi1)
+            det = a1 * b2 - a2 * b1
             if abs(det) < 1e-12:
                 continue
-            x = (lc[k] * lb[j] - lb[k] * lc[j]) / det
-            y = (la[k] * lc[j] - lc[k] * la[j]) / det
+            x = (c * b2 - a2 * d) / det
+            y = (a1 * d - c * b1) / det
             if _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, x, y):
                 f = (x - u0x) ** 2 + (y - u0y) ** 2
                 if f < best:
