@@ -302,7 +302,7 @@ def test_store_ignores_a_torn_last_line(tmp_path):
 
 # ---- resume after a kill ----------------------------------------------------------------
 def test_killed_sweep_resumes_without_redoing_finished_points(tmp_path):
-    exps = specs.by_name(["fig16"])                       # 3 methods x 2 sigma points
+    exps = specs.by_name(["fig16"])                       # 4 methods x 2 sigma points
     prof = replace(TINY, flights={"paper-collision": {"duration": 3.0}}, chunk=1)
     done = []
 
@@ -320,8 +320,8 @@ def test_killed_sweep_resumes_without_redoing_finished_points(tmp_path):
     r2 = Runner(tmp_path, exps, prof, executors.Serial(), progress=False, solver=False,
                 on_result=lambda t, res: flown.extend(r["key"] for r in res.get("rows", [])))
     st = r2.run()
-    assert st.points == 6 and st.flown == 4 and not set(flown) & set(done)
-    assert len(Store(tmp_path / "runs.csv").rows) == 6
+    assert st.points == 8 and st.flown == 6 and not set(flown) & set(done)
+    assert len(Store(tmp_path / "runs.csv").rows) == 8
 
 
 # ---- Dask == local pool -----------------------------------------------------------------
@@ -332,7 +332,7 @@ def test_dask_local_cluster_gives_the_local_pool_rows(e2e, tmp_path):
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         st = Runner(tmp_path, specs.by_name(["fig15"]), TINY, executors.DaskPool(client), progress=False,
                     solver=False, chunk=1).run()
-    assert st.flown == 4                     # 2 sigma points x (hybrid, hybrid-navfilter)
+    assert st.flown == 6                     # 2 sigma points x (hybrid, hybrid-navfilter, safe)
     local, dask_rows = Store(out / "runs.csv").rows, Store(tmp_path / "runs.csv").rows
     assert set(dask_rows) <= set(local)
     assert all(_same(dask_rows[k], local[k]) for k in dask_rows)

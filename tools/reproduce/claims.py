@@ -375,6 +375,8 @@ CLAIMS: tuple[Claim, ...] = (
           "beyond (Fig. 15)", collision_rate("fig15", "hybrid-navfilter", 2 / 101), SWAP),
     Claim("X-seeds", "With the swap's symmetry broken, the hybrid collides less often than PID only",
           "beyond (Table 6 over seeds)", seeds_safer, SWAP, True),
+    Claim("S56-guideline", "At the guideline's 10 % loss and 5 ms delay the swap never collides", "Sec. 5.6",
+          collision_rate("guideline", P, 0.0), SWAP, True),
 )
 
 

@@ -139,6 +139,9 @@ def resolve(cfg: FlightConfig, solved=None) -> FlightConfig:
     model = paper_model(cfg.n_agents, thetas=thetas) if cfg.n_agents >= 2 else None
     if cfg.method in ("pid", "heuristic"):
         cfg.policy, digest = None, "none"
+    elif cfg.method == "safe":                              # no formation policy; its encounter policy
+        from policy_solver.encounter import shipped_path
+        cfg.policy, digest = None, "encounter:" + _digest(shipped_path().read_text())
     elif cfg.need is not None:
         if solved is None:
             raise ValueError(f"{cfg.label}: its N = {cfg.n_agents} policy is not solved yet")

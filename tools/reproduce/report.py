@@ -25,12 +25,12 @@ from .stats import fmt_ci, t_interval, wilson
 from .store import COLUMNS, DIALECT
 
 #: Table 6's rows: the methods (variant labels of the table6 experiment), each named.
-TABLE6_METHODS = ("pid", "heuristic", "decpomdp", "hybrid")
+TABLE6_METHODS = ("pid", "heuristic", "decpomdp", "hybrid", "safe")
 #: The claims table's result columns: (header, the variant that plays the proposed method).
 #: Claims about the proposed method (claims.Claim.proposed) are judged once per column, the
 #: others (baselines, solver) only in the first; another method flown in the same experiments
 #: is one more entry here, e.g. ("ours: safe", "safe").
-CLAIM_COLUMNS = (("in our runs", "hybrid"),)
+CLAIM_COLUMNS = (("in our runs (the paper's hybrid)", "hybrid"), ("ours: safe (docs/safety.md)", "safe"))
 
 
 def collect(runner) -> dict:

@@ -94,6 +94,9 @@ H3 = Variant("h3", "hybrid", horizon=3)
 #: beyond the paper: the hybrid fed by a navigation filter instead of raw fixes
 #: (simplant/sensors.py, docs/findings.md §3(f)), flown beside the paper's sweeps
 NAV = Variant("hybrid-navfilter", "hybrid", overrides={"sensors.nav_filter": "complementary"})
+#: ours, the default (docs/safety.md), flown beside the paper's methods; with the navigation filter
+#: as every safe-method sweep (at sigma = 0 it changes nothing)
+SAFE = Variant("safe", "safe", overrides={"sensors.nav_filter": "complementary"})
 
 PROFILES = {
     "full": Profile("full", {}, False, 20, 26),
@@ -114,13 +117,13 @@ DEFAULT_H_LARGE_N = 2
 
 EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("table5", "Table 5: reference tracking, hybrid vs Dec-POMDP only", "paper-tracking",
-               "Sec. 5.2, Table 5, Figs. 8-9", variants=(HYBRID, DEC),
+               "Sec. 5.2, Table 5, Figs. 8-9", variants=(HYBRID, DEC, SAFE),
                metrics=("sse", "settling_time", "mse"), figures=True),
     Experiment("table6", "Table 6: collision avoidance, four methods", "paper-collision",
-               "Sec. 5.3, Table 6, Figs. 12-14", variants=(PID, HEUR, DEC, HYBRID),
+               "Sec. 5.3, Table 6, Figs. 12-14", variants=(PID, HEUR, DEC, HYBRID, SAFE),
                metrics=("mdba", "collision", "danger_time_max", "decpomdp_longest"), figures=True),
     Experiment("table7", "Table 7: MSE on the Zhang-model flight", "zhang",
-               "Sec. 5.4, Table 7, Fig. 17", variants=(HYBRID,), metrics=("mse", "sse"), figures=True),
+               "Sec. 5.4, Table 7, Fig. 17", variants=(HYBRID, SAFE), metrics=("mse", "sse"), figures=True),
     Experiment("table8-tracking", "Table 8: h = 2 vs h = 3, tracking", "paper-tracking",
                "Sec. 5.5, Table 8", variants=(H2, H3), metrics=("sse", "mse", "settling_time"),
                figures=True),
@@ -128,17 +131,18 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                "Sec. 5.5, Table 8", variants=(H2, H3),
                metrics=("danger_time_max", "mdba", "collision"), figures=True),
     Experiment("fig10", "Fig. 10: tracking errors vs GPS sigma", "paper-tracking", "Sec. 5.2.1, Fig. 10",
-               variants=(HYBRID, NAV), sweep=SIGMA, metrics=("sse", "mse")),
+               variants=(HYBRID, NAV, SAFE), sweep=SIGMA, metrics=("sse", "mse")),
     Experiment("fig11", "Fig. 11: tracking errors vs formation radius r_r", "paper-tracking",
                "Sec. 5.2.2, Fig. 11", variants=(HYBRID,), sweep=Sweep("r_r", _lin(10, 60, 11), (10.0, 25.0, 40.0, 60.0),
                                                   (15.0, 40.0)), metrics=("sse", "mse")),
     Experiment("fig15", "Fig. 15: collision scenario vs sigma, hybrid", "paper-collision",
-               "Sec. 5.3.1, Fig. 15", variants=(HYBRID, NAV), sweep=SIGMA, metrics=("sse", "mdba", "collision")),
+               "Sec. 5.3.1, Fig. 15", variants=(HYBRID, NAV, SAFE), sweep=SIGMA,
+               metrics=("sse", "mdba", "collision")),
     Experiment("fig16", "Fig. 16: MDBA vs sigma, PID only / heuristic / hybrid", "paper-collision",
-               "Sec. 5.3.1, Fig. 16", variants=(PID, HEUR, HYBRID), sweep=SIGMA,
+               "Sec. 5.3.1, Fig. 16", variants=(PID, HEUR, HYBRID, SAFE), sweep=SIGMA,
                metrics=("mdba", "collision")),
     Experiment("fig18", "Fig. 18: Zhang-model SSE vs sigma", "zhang", "Sec. 5.4.1, Fig. 18",
-               variants=(HYBRID, NAV), sweep=SIGMA, metrics=("sse",)),
+               variants=(HYBRID, NAV, SAFE), sweep=SIGMA, metrics=("sse",)),
     Experiment("fig20", "Fig. 20: MDBA vs sigma, h = 2 vs h = 3", "paper-collision",
                "Sec. 5.5.1, Fig. 20", variants=(H2, H3), sweep=SIGMA, metrics=("mdba", "collision")),
     # ---- beyond the paper ----
@@ -148,9 +152,12 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                metrics=("sse", "mdba", "collision", "danger_time_max"), start_on_places=True),
     Experiment("seeds", "Swap with the mirror symmetry broken (sigma_psi = 1e-3 rad), over seeds",
                "paper-collision", "beyond the paper (Table 6 with confidence intervals)",
-               variants=(PID, HEUR, HYBRID), overrides={"sensors.sigma_psi": 1e-3},
+               variants=(PID, HEUR, HYBRID, SAFE), overrides={"sensors.sigma_psi": 1e-3},
                reps={"full": 20, "quick": 5, "tiny": 2},
                metrics=("mdba", "collision", "danger_time_max", "sse")),
+    Experiment("guideline", "Sec. 5.6 guideline: the swap at 10 % loss and 5 ms delay, over seeds", "paper-collision",
+               "Sec. 5.6", variants=(HYBRID, SAFE), overrides={"network.loss": 0.10, "network.delay": 0.005},
+               reps={"full": 20, "quick": 5, "tiny": 2}, metrics=("mdba", "collision", "danger_time_max", "sse")),
 )
 
 
