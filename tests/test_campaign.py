@@ -53,3 +53,14 @@ def test_situations(n):
     assert d.min() >= 15.0
     th = np.sort(np.array(P.situation(n, "pairs", 0)["formation.thetas"]))
     assert 2 * P.formation_radius(n) * np.sin(np.diff(th).min() / 2) >= P.SPACING - 1e-9
+
+
+def test_reproduce_paper_flies_the_campaign_as_an_experiment(tmp_path, capsys):
+    from tools.reproduce.cli import main as reproduce
+
+    out = tmp_path / "r"
+    assert reproduce(["--profile", "tiny", "--only", "table6", "--campaign", "--out", str(out), "--jobs", "1",
+                      "--no-progress", "--no-solver", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["campaign"]["flights"] == 12 and res["campaign"]["verdicts"]["below_rp"]["k"] == 0
+    assert (out / "campaign" / "REPORT.md").is_file() and "safety campaign" in (out / "REPORT.md").read_text()

@@ -44,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON summary object on stdout")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--list", action="store_true", help="list the experiments and exit")
+    p.add_argument("--campaign", action="store_true",
+                   help="also fly the safe guidance's campaign (safety-campaign, the same profile and executor) "
+                        "into OUT/campaign")
     return p
 
 
@@ -67,6 +70,17 @@ def _check(a) -> None:
         raise _BadInput(f"--only: {e}") from None
     if a.out.exists() and not a.out.is_dir():
         raise _BadInput(f"--out {a.out}: not a directory")
+
+
+def run_campaign(out, profile: str, executor, progress: bool) -> dict:
+    """The safety campaign (tools/campaign) on the reproduction's executor: its summary."""
+    from tools.campaign import plan as cplan, report as creport, run as crun
+
+    flights = cplan.flights(profile)
+    counts = crun.run(flights, out, executor, progress=progress)
+    keys = {fl.key for fl in flights}
+    rows = [r for r in crun.read_rows(out / "flights.csv") if r["key"] in keys]
+    return creport.write(rows, out, {"profile": profile, **counts})
 
 
 def main(argv=None) -> int:
@@ -102,6 +116,14 @@ def main(argv=None) -> int:
             print(f"{PROG}: {e}", file=sys.stderr)
             stats, code = runner.stats, 130
         summary = write_report(runner, stats)
+        if a.campaign and code == 0:
+            summary["campaign"] = run_campaign(a.out / "campaign", profile.name, ex, not a.no_progress)
+            with open(a.out / "REPORT.md", "a") as f:
+                v = summary["campaign"]["verdicts"]
+                f.write(f"\n## Ours: the safety campaign (docs/safety.md)\n\n{summary['campaign']['flights']} flights of "
+                        f"the safe guidance: {v['below_rs']['k']} below r_s, {v['below_rp']['k']} below r_p, "
+                        f"{100 * v['reformed']['rate']:.1f} % re-formed within 60 s; [campaign/REPORT.md]"
+                        "(campaign/REPORT.md)\n")
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; finished points are kept in {a.out / 'runs.csv'}", file=sys.stderr)
         return 130
