@@ -74,17 +74,17 @@ def test_guideline_paper_hybrid_collides_on_the_swap(guideline):
 # ---------------------------------------------------------------- the command
 def test_quick_sim_sweep_csv_resumable_json_figures(tmp_path, capsys):
     out = tmp_path / "sw"
-    argv = ["--engine", "sim", "--quick", "--scenarios", "paper-tracking", "--kinds", "loss,delay,burst",
+    argv = ["--engine", "sim", "--quick", "--scenarios", "paper-tracking", "--kinds", "loss,delay,burst,jitter",
             "--duration", "4", "--seeds", "2", "--out", str(out), "--json"]
     assert netsweep_main(argv) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     rows = (out / "sweep.csv").read_text().strip().splitlines()
-    assert len(rows) == 1 + 4 * 2                        # 2 loss + 2 delay points x 2 seeds
-    assert res["skipped"] == ["paper-tracking/burst=0.2"]     # the sim engine has no bursts
+    assert len(rows) == 1 + 5 * 2                        # 2 loss + 2 delay + 1 burst points x 2 seeds
+    assert res["skipped"] == ["paper-tracking/jitter=0.02"]   # the sim engine has no jitter
     assert {(p["kind"], p["value"]) for p in res["points"]} == {("loss", 0.0), ("loss", 0.3),
-                                                               ("delay", 0.0), ("delay", 0.1)}
-    assert set(res["breaking_points"]["sim"]["paper-tracking"]) == {"loss", "delay"}
-    assert all(os.path.isfile(f) for f in res["figures"]) and len(res["figures"]) == 2
+                                                               ("delay", 0.0), ("delay", 0.1), ("burst", 0.2)}
+    assert set(res["breaking_points"]["sim"]["paper-tracking"]) == {"loss", "delay", "burst"}
+    assert all(os.path.isfile(f) for f in res["figures"]) and len(res["figures"]) == 3
     # resumable: a rerun flies nothing new and appends nothing
     assert netsweep_main(argv) == 0
     capsys.readouterr()
@@ -108,8 +108,25 @@ def test_burst_and_partition_points():
     cfg = ImpairmentConfig(burst_enter=b.burst_enter, burst_exit=b.burst_exit, burst_loss=b.burst_loss)
     assert cfg.mean_loss == pytest.approx(0.2) and 1 / b.burst_exit == sw.BURST_LEN
     p = sw.make_point("paper-tracking", "partition", 5.0)
-    assert p.partition == "2=60.0:65.0" and not p.sim_ok
+    assert p.partition == "2=60.0:65.0" and p.sim_ok
+    assert p.sim_overrides()["network.partition"] == [2, 60.0, 65.0]
+    assert not sw.make_point("paper-tracking", "jitter", 0.02).sim_ok
     assert sw.make_point("paper-tracking", "partition", 0.0).partition == ""
+
+
+def test_sim_partitions_of_2_to_20_s_never_collide_with_the_safe_default():
+    """net-sweep's partition points (agent 2 cut off from every peer from t = 60 s for 2-20 s)
+    on the swap scenario, 5 seeds each, the default (safe) method: no collision, no pair below
+    r_p (docs/network.md)."""
+    for v in (2.0, 5.0, 10.0, 20.0):
+        rows = sw.run_sim(sw.make_point("paper-collision", "partition", v), list(range(5)), 200.0)
+        assert all(not r["collision"] and r["mdba"] >= 5.0 for r in rows), [round(r["mdba"], 2) for r in rows]
+    # across the swap itself: agent 3 silent from 145 s to 165 s; the plan (common knowledge)
+    # keeps the crossing on two layers while the filter has no data
+    from tools.sim.engine import prepare_scenario, simulate
+    scn = prepare_scenario("paper-collision", duration=200.0).override({"network.partition": [3, 145.0, 165.0]})
+    m = simulate(scn, runs=5, sigma_psi=1e-3, record_dt=1.0).metrics()
+    assert np.all(m["mdba"] >= 5.0), m["mdba"]
 
 
 def test_breaking_point_logic():

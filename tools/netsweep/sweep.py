@@ -8,8 +8,9 @@ Engines:
   :mod:`agent.impairment`), one process tree per (point, seed). Deterministic and repeatable;
   every impairment kind, including Gilbert-Elliott bursts, jitter and a timed partition.
 - ``sim``: the in-process simulator (tools/sim/engine.py, peer network tools/sim/network.py),
-  all seeds of a point in one vectorised batch: fast, but it models only Bernoulli loss and a
-  fixed delay (the lockstep release rule), so jitter / burst / partition points are skipped.
+  all seeds of a point in one vectorised batch: fast; it models Bernoulli loss, a fixed delay
+  (the lockstep release rule), Gilbert-Elliott bursts and a timed partition, so only jitter
+  points are skipped.
   The lockstep SITL equals it for the same settings (tests/test_agent_process.py), but the
   random streams differ, so they agree in distribution, not run by run.
 
@@ -67,8 +68,18 @@ class Point:
 
     @property
     def sim_ok(self) -> bool:
-        """The in-process simulator models this point (loss and fixed delay only)."""
-        return self.jitter == 0 and self.burst_enter == 0 and not self.partition
+        """The in-process simulator models this point (everything but jitter)."""
+        return self.jitter == 0
+
+    def sim_overrides(self) -> dict:
+        """The point as scenario keys of the in-process link (``network.*``)."""
+        over = {"network.loss": self.loss, "network.delay": self.delay, "network.burst_enter": self.burst_enter,
+                "network.burst_exit": self.burst_exit, "network.burst_loss": self.burst_loss}
+        if self.partition:
+            sysid, span = self.partition.split("=")
+            t0, t1 = span.split(":")
+            over["network.partition"] = [int(sysid), float(t0), float(t1)]
+        return over
 
 
 def make_point(scenario: str, kind: str, value: float) -> Point:
@@ -108,7 +119,7 @@ def run_sim(p: Point, seeds: list[int], duration: float | None) -> list[dict]:
     SeedSequence(0) (tools/sim/engine.py)."""
     from tools.sim.engine import prepare_scenario, simulate
     scn = prepare_scenario(p.scenario, duration=duration)
-    scn = scn.override({"network.loss": p.loss, "network.delay": p.delay})
+    scn = scn.override(p.sim_overrides())
     t0 = time.perf_counter()
     out = []
     # contiguous runs: simulate(first_run=s0, runs=k) flies runs s0..s0+k-1 exactly
