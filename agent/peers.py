@@ -85,7 +85,9 @@ class PeerTable:
         self._pending: dict[int, tuple] = {}
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
-        self.frames = 0           # MAVLink frames parsed from the peer datagrams (a datagram may bundle several)
+        self.frames = 0           # position frames parsed from the peer datagrams (a datagram may bundle several;
+        #                           the advisory word riding with an estimate is not a packet of its own)
+        self.advisories = 0       # advisory words (NAMED_VALUE_INT "ADV") parsed
         self.signing = None    # agent.link.signing.LinkSigning: require signed packets
 
     @property
@@ -111,7 +113,9 @@ class PeerTable:
             return 0
         if cut or parser.buf_len() > 0:        # a truncated frame at the end / beyond the budget
             self.rejected["bad_data"] += 1
-        self.frames += len(msgs)
+        adv = sum(1 for m in msgs if m.get_type() == "NAMED_VALUE_INT" and m.name == ADVISORY_NAME)
+        self.frames += len(msgs) - adv
+        self.advisories += adv
         queued = sum(self.update(m, now) for m in msgs)
         if defer or not queued:
             return queued

@@ -327,7 +327,7 @@ class AgentProcess(VehicleInput):
                 "radio_sent": self.radio.sent, "radio_received": self.radio.received,
                 "inbound": {"vehicle": dict(self.vehicle.reader.counts) if self.vehicle.reader else None,
                             "radio": dict(self.radio.reader.counts)},
-                "radio_packets": self.peers.frames,
+                "radio_packets": self.peers.frames, "radio_advisories": self.peers.advisories,
                 "vehicle_rejected": dict(self.vehicle.rejected),
                 "time_rejected": dict(self.time_rejected), "resyncs": list(self.resyncs),
                 "peer_unstamped": self.peer_unstamped,

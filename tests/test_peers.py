@@ -172,6 +172,8 @@ def test_velocity_age_and_advisory_word_of_a_peer():
     gpi = encode_estimate(mav, 1.0, lat, lon, alt, alt - HOME[2], vel_ned=(42.0, -1.5, 0.25))
     adv = mav.named_value_int_encode(1000, ADVISORY_NAME.encode(), 6 << 3).pack(mav)
     assert tab.feed_bytes(gpi + adv, now=1.0) == 1
+    # one peer packet (the word rides with it): the measured peer loss counts position frames
+    assert (tab.frames, tab.advisories) == (1, 1)
     vel, age, word = np.zeros((1, 2, 3)), np.zeros((1, 2)), np.zeros((1, 2), np.int64)
     tab.motion(1.1, vel, age, word)
     np.testing.assert_allclose(vel[0, 0], (42.0, -1.5, 0.25))

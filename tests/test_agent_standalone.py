@@ -1,0 +1,51 @@
+"""The agent stands alone (issue #13): the on-board program imports neither the plant
+emulator (simplant) nor the user tools, so it can be installed on a companion computer and
+steer a real autopilot.  The check runs in a fresh interpreter in which importing either
+package raises, then builds the default scenario's guidance and flies one period of it."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from agent_helpers import ENV
+
+_BLOCKED = r'''
+import importlib.abc, json, sys
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("simplant", "tools"):
+            raise ImportError(f"blocked on board: {name}")
+        return None
+sys.meta_path.insert(0, Block())
+import numpy as np
+import agent.cli, agent.process
+from agent.runner import GuidanceRunner
+from agent.scenario import load_scenario
+scn = load_scenario("paper-collision")
+r = GuidanceRunner(scn, 0)
+M = scn.n_agents - 1
+others = [j for j in range(scn.n_agents) if j != 0]
+peer = np.asarray(scn.fleet.positions, float)[others][None]
+out = r.step(0.0, np.asarray(scn.fleet.positions, float)[0], float(scn.fleet.headings[0]), peer,
+             np.ones((1, M), bool), r.gdt, vel=np.zeros(3), peer_vel=np.zeros((M, 3)))
+print(json.dumps({"method": r.method, "v_cmd": out["v_cmd"],
+                  "loaded": sorted(m for m in sys.modules if m.split(".")[0] in ("simplant", "tools"))}))
+'''
+
+
+def test_agent_imports_and_steps_without_simplant_or_tools():
+    p = subprocess.run([sys.executable, "-c", _BLOCKED], env={**os.environ, **ENV}, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    assert res["loaded"] == []
+    assert res["method"] == "safe"          # the shipped default, with its encounter policy
+    assert 10.0 < res["v_cmd"] < 80.0       # a real speed command, within the YF-22's envelope region
+
+
+def test_agent_help_runs_without_simplant_or_tools():
+    code = _BLOCKED.split("import numpy")[0] + "import agent.cli\nagent.cli.main(['--help'])\n"
+    p = subprocess.run([sys.executable, "-c", code], env={**os.environ, **ENV}, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "--sysid" in p.stdout and "--connect" in p.stdout
