@@ -72,6 +72,17 @@ def _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, x, y):
 
 
 @njit
+def _score(ax, ay, b, n, lo0, lo1, hi0, hi1, u0x, u0y, x, y):
+    """A candidate vertex: ``(1, squared distance to u0)`` when feasible, ``(2, its margin)``
+    when only inside the box (the fallback keeps the least-violating one), else ``(0, 0)``."""
+    if _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, x, y):
+        return 1, (x - u0x) ** 2 + (y - u0y) ** 2
+    if lo0 - EPS <= x <= hi0 + EPS and lo1 - EPS <= y <= hi1 + EPS:
+        return 2, _margin(ax, ay, b, n, x, y)
+    return 0, 0.0
+
+
+@njit
 def solve(u0x, u0y, lo0, lo1, hi0, hi1, ax, ay, b, n):
     """The QP of the module docstring with half-planes ``ax[k] u_x + ay[k] u_y >= b[k]``,
     ``k < n``: returns ``(u_x, u_y, feasible)``."""
@@ -96,14 +107,11 @@ def solve(u0x, u0y, lo0, lo1, hi0, hi1, ax, ay, b, n):
             continue
         s = (c - a1 * u0x - a2 * u0y) / nn
         x, y = u0x + s * a1, u0y + s * a2
-        if _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, x, y):
-            f = (x - u0x) ** 2 + (y - u0y) ** 2
-            if f < best:
-                best, bx, by = f, x, y
-        elif lo0 - EPS <= x <= hi0 + EPS and lo1 - EPS <= y <= hi1 + EPS:
-            mg = _margin(ax, ay, b, n, x, y)
-            if mg > worst_m:
-                worst_m, wx, wy = mg, x, y
+        kind, val = _score(ax, ay, b, n, lo0, lo1, hi0, hi1, u0x, u0y, x, y)
+        if kind == 1 and val < best:
+            best, bx, by = val, x, y
+        elif kind == 2 and val > worst_m:
+            worst_m, wx, wy = val, x, y
     for k in range(m):                                   # two active constraints: intersection
         a1, a2, c = _line(ax, ay, b, n, k, lo0, lo1, hi0, hi1)
         for j in range(k + 1, m):
@@ -113,14 +121,11 @@ def solve(u0x, u0y, lo0, lo1, hi0, hi1, ax, ay, b, n):
                 continue
             x = (c * b2 - a2 * d) / det
             y = (a1 * d - c * b1) / det
-            if _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, x, y):
-                f = (x - u0x) ** 2 + (y - u0y) ** 2
-                if f < best:
-                    best, bx, by = f, x, y
-            elif lo0 - EPS <= x <= hi0 + EPS and lo1 - EPS <= y <= hi1 + EPS:
-                mg = _margin(ax, ay, b, n, x, y)
-                if mg > worst_m:
-                    worst_m, wx, wy = mg, x, y
+            kind, val = _score(ax, ay, b, n, lo0, lo1, hi0, hi1, u0x, u0y, x, y)
+            if kind == 1 and val < best:
+                best, bx, by = val, x, y
+            elif kind == 2 and val > worst_m:
+                worst_m, wx, wy = val, x, y
     if best < np.inf:
         return bx, by, True
     return wx, wy, False

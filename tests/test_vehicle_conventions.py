@@ -7,35 +7,15 @@ from __future__ import annotations
 import math
 from types import SimpleNamespace
 
-import numpy as np
 import pytest
 
-from simplant.mavlink_vehicle import VehicleConfig, mavlink
-from simplant.personalities import make_vehicle
+from simplant.mavlink_vehicle import mavlink
 from simplant.personalities import px4 as P
-from simplant.vehicle_telemetry import VehicleState
+from vehicle_helpers import rt, state, vehicle
 
 KINDS = ("generic", "ardupilot", "px4")
-ENC = mavlink.MAVLink(None, 255, 190)
 CRUISE = {"generic": 7, "ardupilot": 7, "px4": P.HOLD}
 R = mavlink
-
-
-def rt(msg):
-    return mavlink.MAVLink(None).decode(bytearray(msg.pack(ENC)))
-
-
-def state(n=0.0, e=0.0, psi=0.0, v=42.0, alt=100.0):
-    return VehicleState(np.array([n, e, -alt]), psi, v, 0.0, 0.0, 0.0, 0, 0, int((584 + alt) * 1000),
-                        int(alt * 1000))
-
-
-def vehicle(kind):
-    cfg = VehicleConfig(sysid=1, home=(-35.0, 149.0, 584.0), setpoint_timeout=1.0)
-    veh = make_vehicle(kind, cfg, 42.0, 100.0, 0.0, limits={"v_min": 25.0, "v_max": 60.0,
-                                                            "roll_max": math.radians(45)})
-    veh.tick(0, state())
-    return veh
 
 
 # ---------------------------------------------------------------- SET_MODE -> COMMAND_ACK

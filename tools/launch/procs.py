@@ -11,8 +11,10 @@ import time
 from pathlib import Path
 
 
-def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+def _port_free(kind: int, port: int, host: str) -> bool:
+    s = socket.socket(socket.AF_INET, kind)
+    if kind == socket.SOCK_STREAM:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as the world binds it
     try:
         s.bind((host, port))
         return True
@@ -20,18 +22,14 @@ def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
         return False
     finally:
         s.close()
+
+
+def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
+    return _port_free(socket.SOCK_DGRAM, port, host)
 
 
 def tcp_port_free(port: int, host: str = "127.0.0.1") -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as the world binds it
-    try:
-        s.bind((host, port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
+    return _port_free(socket.SOCK_STREAM, port, host)
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:

@@ -64,8 +64,8 @@ def _frac(s, option):
 def build_parser() -> OneLineParser:
     p = OneLineParser(prog="net-sweep", description="Peer-link impairment sweep of the paper scenarios.")
     p.add_argument("--engine", default="sitl", type=_typed(_name_in(ENGINES), "--engine"),
-                   help="sitl (lockstep world + agent processes), sim (in-process, fast: loss and delay "
-                        "only), netns (real time, agents in network namespaces, kernel impairment: "
+                   help="sitl (lockstep world + agent processes), sim (in-process, fast: loss, delay, "
+                        "bursts and partitions; no jitter), netns (real time, agents in network namespaces, kernel impairment: "
                         "root + iproute2), rt (real time over loopback, sender-side impairment: netns's "
                         "reference)")
     p.add_argument("--scenarios", default=",".join(sw.SCENARIOS),
