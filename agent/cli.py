@@ -208,7 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     key = key_from_args(p, a.key)
     if a.sysid > scn.n_agents:
         p.error(f"--sysid {a.sysid}: scenario {scn.name!r} has {scn.n_agents} agents (ids 1..{scn.n_agents})")
-    from agent.process import AgentConfig, AgentProcess, PolicyLoadError
+    from agent.process import AgentConfig, AgentProcess
+    from agent.runner import PolicyLoadError
     cfg = AgentConfig(connect=a.connect, sysid=a.sysid, scenario=scn, method=a.method,
                       policy=a.policy, impairment=imp, lockstep=a.lockstep, log_dir=a.log,
                       tlog=a.tlog, peer_radio=a.peer_radio, peer_port=a.peer_port, seed=a.seed,

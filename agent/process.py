@@ -38,7 +38,7 @@ from agent.impairment import ImpairmentConfig, Impairer
 from agent.link.radio import PeerRadio
 from agent.link.vehicle import VehicleLink
 from agent.peers import PeerTable, make_encoder
-from agent.runner import GuidanceRunner, PolicyLoadError  # noqa: F401  (re-exported for the CLI)
+from agent.runner import GuidanceRunner  # noqa: F401  (re-exported for the CLI)
 from agent.process_input import VehicleInput, _ignore
 from agent.signals import stop_on_signals
 from agent.step_log import StepLog

@@ -21,7 +21,7 @@ from policy_solver.formation import ALPHA_VB, ALPHA_WB
 
 from . import scenario_schema as S
 from .scenario_schema import (AIRFRAME, FLEET, FORMATION, GUIDANCE, METRICS, NETWORK,
-                              REFERENCE, SENSORS, SWAP, TOP, METHODS, ScenarioError)
+                              REFERENCE, SENSORS, SWAP, TOP, ScenarioError)
 
 __all__ = ["ScenarioError", "Scenario", "ReferenceSpec", "OmegaSine", "FormationSpec", "Swap", "Change",
            "SafetySpec", "TrackingSpec",

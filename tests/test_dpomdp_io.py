@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from policy_solver.benchmarks import SHIPPED, broadcast_channel, dectiger, load_problem
+from policy_solver.benchmarks import broadcast_channel, dectiger, load_problem
 from policy_solver.dpomdp_io import DpomdpError, dumps_dpomdp, parse_dpomdp, read_dpomdp, write_dpomdp
 from policy_solver.formation import paper_model
 from policy_solver.model import DecPOMDP

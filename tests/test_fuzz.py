@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from agent.geo import DEFAULT_HOME
-from agent.peers import PeerTable, default_to_ned, make_encoder
+from agent.peers import PeerTable, default_to_ned
 from agent.scenario import load_scenario
 from simplant.mavlink_vehicle import mavlink
 from simplant.radio import Radio

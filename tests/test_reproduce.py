@@ -5,7 +5,6 @@ sweeps); the full/quick sizes are exercised by bench/bench_reproduce.py.
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 from dataclasses import replace
@@ -18,7 +17,7 @@ from hypothesis import strategies as st
 from tools.reproduce import claims as C
 from tools.reproduce import cli, executors, plan, specs, stats
 from tools.reproduce.runner import Interrupted, Runner
-from tools.reproduce.store import DIALECT, Store
+from tools.reproduce.store import Store
 
 TINY = specs.PROFILES["tiny"]
 METRICS = ("sse", "mse", "mdba", "collision", "danger_time_max", "settling_time")

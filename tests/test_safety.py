@@ -4,18 +4,14 @@ Pure tests first, then two bounded SITL runs (loopback, free ports, no process l
 from __future__ import annotations
 
 import json
-import math
-import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
 
-from agent.adapters import Limits, State, mavlink
+from agent.adapters import State, mavlink
 from agent.adapters.control import HardwareControl, HardwareOptions
 from agent.safety import (Fence, Observed, SafetyConfig, SafetyGate, mode_number, point_in_polygon,
                           px4_set_mode_params)

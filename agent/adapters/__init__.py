@@ -19,7 +19,7 @@ Choose with :func:`make_adapter` from the vehicle's HEARTBEAT ``autopilot`` fiel
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from agent.link.dialect import mavlink
 G = 9.80665

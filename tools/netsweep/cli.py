@@ -10,7 +10,6 @@ OUT/figures/sweep_<engine>_<kind>.png. Bad options: one line on stderr, exit sta
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys

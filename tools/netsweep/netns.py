@@ -85,7 +85,6 @@ def fly(scenario: str, imp, seed: int, duration: float, out: Path, n: int | None
         timeout: float = 300.0, no_figures: bool = True, backend: str | None = None) -> dict:
     """One real-time flight in namespaces with netem on the peer-radio traffic; fleet-launch's
     JSON summary (tools/fleet_launch.summarize_run) plus ``netns`` (names, netem counters)."""
-    from agent.impairment import ImpairmentConfig
     from agent.scenario import load_scenario
     from tools.fleet_launch import summarize_run
     from tools.launch import procs

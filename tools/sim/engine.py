@@ -38,7 +38,7 @@ from simplant.airframes import PLANT_PARAMS, make_airframe
 from simplant.sensors import RunStreams, Sensors
 
 from . import guidance_api
-from .metrics import MetricParams, change_times, pair_distances, pairs, summarize
+from .metrics import MetricParams, change_times, pairs, summarize
 from .loop import MODELS, GuidanceBank, Leader, Plant, Recorder, fly_chunk
 from .network import PeerNetwork
 
