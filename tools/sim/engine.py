@@ -39,7 +39,7 @@ from simplant.sensors import RunStreams, Sensors
 
 from . import guidance_api
 from .metrics import MetricParams, change_times, pairs, summarize
-from .loop import MODELS, GuidanceBank, Leader, Plant, Recorder, fly_chunk
+from .loop import MODELS, GuidanceBank, Leader, Plant, Recorder, fly_chunk, truth_rows
 from .network import PeerNetwork
 
 _CHUNK = 256   # guidance steps per chunk of precomputed inputs / deferred error rows
@@ -233,11 +233,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     def flush(n_buf):
         nonlocal i_buf
         if n_buf:
-            q = pos_buf[:n_buf].reshape(n_buf, R, N, 3)
-            dx = x_bar[i_buf:i_buf + n_buf, None] - q[..., :2]
-            e_tm[i_buf:i_buf + n_buf] = np.hypot(dx[..., 0], dx[..., 1])
-            dd = q[:, :, ii] - q[:, :, jj]
-            d_tm[i_buf:i_buf + n_buf] = np.sqrt(np.einsum("trpk,trpk->trp", dd, dd))
+            truth_rows(pos_buf[:n_buf].reshape(n_buf, R, N, 3), x_bar[i_buf:i_buf + n_buf], ii, jj,
+                       e_tm[i_buf:i_buf + n_buf], d_tm[i_buf:i_buf + n_buf])
             i_buf += n_buf
 
     model = MODELS.index(af.name) if af.kernels is not None and af.name in MODELS else -1

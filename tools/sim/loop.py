@@ -203,3 +203,21 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used)
         n_buf += ns
     used[0], used[1] = sc, nc
     return n_buf, k1
+
+
+@njit
+def truth_rows(q, x_bar, ii, jj, e_out, d_out):
+    """The true place errors and pair distances of plant steps (the metrics' ``e`` and ``d``):
+    ``q (n, R, N, 3)`` true positions, ``x_bar (n, N, 2)`` the places; writes ``e_out (n, R,
+    N) = |x_bar - q_NE|`` and ``d_out (n, R, P) = |q_ii - q_jj|`` over the pairs ``ii < jj``."""
+    n, R, N = q.shape[0], q.shape[1], q.shape[2]
+    for t in range(n):
+        for r in range(R):
+            for i in range(N):
+                e_out[t, r, i] = np.hypot(x_bar[t, i, 0] - q[t, r, i, 0], x_bar[t, i, 1] - q[t, r, i, 1])
+            for p in range(ii.size):
+                a, b = ii[p], jj[p]
+                d0 = q[t, r, a, 0] - q[t, r, b, 0]
+                d1 = q[t, r, a, 1] - q[t, r, b, 1]
+                d2 = q[t, r, a, 2] - q[t, r, b, 2]
+                d_out[t, r, p] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
