@@ -1,7 +1,7 @@
 """SITL speed figures: world + N uav-agent processes over loopback (not run by CI).
 
     python bench/bench_sitl.py [--json] [--max-n 20] [--rt-duration 10] [--lockstep-duration 20]
-        [--parts rt3,lockstep,rtn] [--ns 3,5,...] [--keep-going] [--tree DIR] [--busy K] [--rounds R]
+        [--parts rt3,lockstep,rtn] [--methods safe,hybrid] [--ns 3,5,...] [--keep-going] [--tree DIR] [--busy K] [--rounds R]
 
 1. real time, N = 3: CPU used by the world and by each agent (% of one core, /proc utime+stime
    over a window after start-up);
@@ -169,10 +169,10 @@ def holds_real_time(r: dict) -> bool:
     return bool(ok_clock and r["answered_min"] >= 0.97 and r["failsafe_events"] == 0)
 
 
-def lockstep(n: int, duration: float, scenario: str) -> dict:
+def lockstep(n: int, duration: float, scenario: str, method: str | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench_sitl_ls_") as d:
         tmp = Path(d)
-        world, agents = fleet(tmp, n, True, duration, None, scenario)
+        world, agents = fleet(tmp, n, True, duration, method, scenario)
         r = finish(tmp, world, agents, timeout=duration * 20 + 60)
         ws = r["world"]
         lat50 = [a.get("latency_us_p50") for a in r["agents"] if a.get("latency_us_p50") is not None]
@@ -196,6 +196,9 @@ def main(argv=None) -> int:
     p.add_argument("--parts", default="rt3,lockstep,rtn",
                    help="comma list of rt3 (real time N = 3, CPU and latency), lockstep (N = 3 speed-up), "
                         "rtn (largest N holding real time)")
+    p.add_argument("--methods", default="safe,hybrid",
+                   help="rt3 / lockstep: the methods flown, in this order (the first is the headline; "
+                        "default: ours, then the paper's, in the same session)")
     p.add_argument("--keep-going", action="store_true", help="rtn: try every N of --ns")
     p.add_argument("--tree", help="run the world and agents of this checkout (e.g. a git worktree)")
     p.add_argument("--busy", type=int, nargs="?", const=os.cpu_count(), default=0, metavar="K",
@@ -266,25 +269,39 @@ def under_load(a, parts, out, say) -> None:
     out["under_load"] = {"busy": a.busy, "rounds": rounds}
 
 
+def _methods(a) -> list[str]:
+    return [m for m in a.methods.split(",") if m]
+
+
 def rt3_part(a, out, say) -> None:
-    rt3 = realtime(3, a.rt_duration, None, "paper-collision")
-    out["realtime_n3"] = rt3
-    say(f"real time N=3 (hybrid): world {rt3['cpu_world_pct']:.1f} % CPU, agents "
-        f"{', '.join(f'{x:.1f}' for x in rt3['cpu_agents_pct'])} %, total {rt3['cpu_total_pct']:.1f} % "
-        f"of one core; answered {100 * rt3['answered_min']:.1f} %; latency p50 "
-        f"{rt3['latency_us_p50']:.0f} us, p99 {rt3['latency_us_p99']:.0f} us (steady from {STEADY_T:g} s: p50 "
-        f"{rt3['latency_us_p50_steady'] or 0:.0f} us, p99 {rt3['latency_us_p99_steady'] or 0:.0f} us)")
+    by = {}
+    for m in _methods(a):
+        rt3 = by[m] = realtime(3, a.rt_duration, m, "paper-collision")
+        say(f"real time N=3 ({m}): world {rt3['cpu_world_pct']:.1f} % CPU, agents "
+            f"{', '.join(f'{x:.1f}' for x in rt3['cpu_agents_pct'])} %, total {rt3['cpu_total_pct']:.1f} % "
+            f"of one core; answered {100 * rt3['answered_min']:.1f} %; latency p50 "
+            f"{rt3['latency_us_p50']:.0f} us, p99 {rt3['latency_us_p99']:.0f} us (steady from {STEADY_T:g} s: p50 "
+            f"{rt3['latency_us_p50_steady'] or 0:.0f} us, p99 {rt3['latency_us_p99_steady'] or 0:.0f} us)")
+    out["realtime_n3"] = by[_methods(a)[0]]
+    out["realtime_n3_by_method"] = by
+    if len(by) > 1:
+        m0, m1 = list(by)[:2]
+        say(f"real time N=3 steady p99 {m0} / {m1} = "
+            f"{(by[m0]['latency_us_p99_steady'] or 0) / max(by[m1]['latency_us_p99_steady'] or 1, 1):.2f}")
 
 
 def lockstep_part(a, out, say) -> None:
-    ls = lockstep(3, a.lockstep_duration, "paper-collision")
-    out["lockstep_n3"] = ls
-    say(f"lockstep N=3: {ls['sim_time']:.1f} s simulated in {ls['wall_time']:.2f} s = "
-        f"{ls['speedup']:.2f}x real time ({ls['periods_per_s']:.0f} guidance periods/s); latency "
-        f"p50 {ls['latency_us_p50']:.0f} us, p99 {ls['latency_us_p99']:.0f} us (steady: p50 "
-        f"{ls['latency_us_p50_steady'] or 0:.0f} us, p99 {ls['latency_us_p99_steady'] or 0:.0f} us)"
-        + (f"; {sum(ls['datagrams_per_period'].values()):.1f} datagrams/period"
-           if ls["datagrams_per_period"] else ""))
+    by = {}
+    for m in _methods(a):
+        ls = by[m] = lockstep(3, a.lockstep_duration, "paper-collision", m)
+        say(f"lockstep N=3 ({m}): {ls['sim_time']:.1f} s simulated in {ls['wall_time']:.2f} s = "
+            f"{ls['speedup']:.2f}x real time ({ls['periods_per_s']:.0f} guidance periods/s); latency "
+            f"p50 {ls['latency_us_p50']:.0f} us, p99 {ls['latency_us_p99']:.0f} us (steady: p50 "
+            f"{ls['latency_us_p50_steady'] or 0:.0f} us, p99 {ls['latency_us_p99_steady'] or 0:.0f} us)"
+            + (f"; {sum(ls['datagrams_per_period'].values()):.1f} datagrams/period"
+               if ls["datagrams_per_period"] else ""))
+    out["lockstep_n3"] = by[_methods(a)[0]]
+    out["lockstep_n3_by_method"] = by
 
 
 def rtn_part(a, out, say) -> None:
