@@ -25,8 +25,9 @@ def pump(proc, wait: float = 0.2) -> None:
 
 
 def start_fleet(tmp: Path, n: int, lockstep: bool, duration: float, extra_agent=(), gcs=None,
-                scenario: str | Path | None = None, extra_world=()):
-    """N uav-agent processes (up and listening), then the world; returns (world, agents, ports)."""
+                scenario: str | Path | None = None, extra_world=(), agent_env: dict | None = None):
+    """N uav-agent processes (up and listening), then the world; returns (world, agents, ports).
+    ``agent_env``: extra environment of the agents only."""
     ports = procs.pick_ports(n, defaults=False)
     scn = ["--scenario", str(scenario)] if scenario is not None else []
     agents = []
@@ -35,7 +36,7 @@ def start_fleet(tmp: Path, n: int, lockstep: bool, duration: float, extra_agent=
             "agent.cli", "--connect", f"udpin:127.0.0.1:{ports['vehicles'][i]}", "--sysid", str(i + 1),
             "--peer-radio", f"127.0.0.1:{ports['radio']}", "--log", str(tmp / "agents"),
             "--silence-timeout", "3", "--startup-timeout", "60", *(["--lockstep"] if lockstep else []),
-            *scn, *extra_agent), tmp, env=ENV))
+            *scn, *extra_agent), tmp, env={**ENV, **(agent_env or {})}))
     for c in agents:
         assert procs.wait_for_text(c, "up:", 60), c.stderr_text()
     wargv = ["--n", str(n), "--base-port", str(ports["base"]), "--radio-port", str(ports["radio"]),

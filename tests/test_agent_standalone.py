@@ -1,15 +1,18 @@
 """The agent stands alone (issue #13): the on-board program imports neither the plant
 emulator (simplant) nor the user tools, so it can be installed on a companion computer and
-steer a real autopilot.  The check runs in a fresh interpreter in which importing either
-package raises, then builds the default scenario's guidance and flies one period of it."""
+steer a real autopilot.  The checks run interpreters in which importing either package raises:
+one builds the default scenario's guidance and flies one period of it; then two `uav-agent`
+processes so blocked fly a lockstep flight against the emulated vehicles (the world, another
+process, may import what it likes) to its end."""
 from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 
-from agent_helpers import ENV
+from agent_helpers import ENV, run_to_end, start_fleet
 
 _BLOCKED = r'''
 import importlib.abc, json, sys
@@ -49,3 +52,23 @@ def test_agent_help_runs_without_simplant_or_tools():
     p = subprocess.run([sys.executable, "-c", code], env={**os.environ, **ENV}, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "--sysid" in p.stdout and "--connect" in p.stdout
+
+
+_SITECUSTOMIZE = _BLOCKED.split("import numpy")[0]
+
+
+def test_uav_agent_flies_a_vehicle_with_simplant_and_tools_blocked(tmp_path):
+    block = tmp_path / "block"
+    block.mkdir()
+    (block / "sitecustomize.py").write_text(_SITECUSTOMIZE)     # run at every interpreter's start
+    env = {"PYTHONPATH": os.pathsep.join([str(block), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    check = subprocess.run([sys.executable, "-c", "import simplant"], env={**os.environ, **env},
+                           capture_output=True, text=True, timeout=60)
+    assert check.returncode != 0 and "blocked on board: simplant" in check.stderr   # the block holds
+    world, agents, _ = start_fleet(tmp_path, 2, lockstep=True, duration=4.0, agent_env=env)
+    run_to_end(world, agents)
+    for c in agents:
+        text = c.stderr_text()
+        assert "blocked on board" not in text, text[-1500:]
+        assert "method safe" in text and re.search(r"stopped after (\d+) steps", text), text[-1500:]
+        assert int(re.search(r"stopped after (\d+) steps", text).group(1)) >= 150   # 4 s at 50 Hz, less start-up
