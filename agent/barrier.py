@@ -60,6 +60,22 @@ def course(vn, ve, psi):
 
 
 @njit
+def relative_vec(inp, peer):
+    """Horizontal ``(dp_N, dp_E, dv_N, dv_E)`` of agent i against a peer dead-reckoned to now."""
+    age = max(inp.t - peer.stamp, 0.0)
+    dpn = inp.pos[0] - peer.pos[0] - peer.vel[0] * age
+    dpe = inp.pos[1] - peer.pos[1] - peer.vel[1] * age
+    return dpn, dpe, inp.vel[0] - peer.vel[0], inp.vel[1] - peer.vel[1]
+
+
+@njit
+def relative(inp, peer):
+    """:func:`relative_vec` and the horizontal distance ``d``."""
+    dpn, dpe, dvn, dve = relative_vec(inp, peer)
+    return dpn, dpe, dvn, dve, math.hypot(dpn, dpe)
+
+
+@njit
 def pair_row(c, inp, peer, tn, te, v):
     """The barrier constraint of one pair on agent i's ``(a_t, a_n)``: returns ``(use, ct, cn,
     b, h)`` with the half-plane ``ct a_t + cn a_n >= b`` and the barrier value ``h`` (module
@@ -67,9 +83,7 @@ def pair_row(c, inp, peer, tn, te, v):
     age = inp.t - peer.stamp
     if not (age <= c.max_age) or abs(peer.pos[2] - inp.pos[2]) >= c.v_sep:
         return False, 0.0, 0.0, 0.0, np.inf
-    dvn, dve = inp.vel[0] - peer.vel[0], inp.vel[1] - peer.vel[1]
-    dpn = inp.pos[0] - peer.pos[0] - peer.vel[0] * max(age, 0.0)      # the peer dead-reckoned to now
-    dpe = inp.pos[1] - peer.pos[1] - peer.vel[1] * max(age, 0.0)
+    dpn, dpe, dvn, dve = relative_vec(inp, peer)                      # the peer dead-reckoned to now
     w2 = dvn * dvn + dve * dve
     closing = dpn * dvn + dpe * dve
     tp = c.t_pred if closing >= 0.0 or w2 <= 0.0 else min(c.t_pred, -closing / w2)   # never past the CPA

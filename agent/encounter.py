@@ -28,7 +28,8 @@ import math
 
 from .jit import njit
 from .policy_executor import tree_step
-from .sense import AHEAD, BEHIND, CLEAR, LAYER, RIGHT, latch_row, relative
+from .barrier import relative
+from .sense import AHEAD, BEHIND, CLEAR, LAYER, RIGHT, latch_row, word_get
 
 STATES = ("clear", "level", "ahead", "behind", "level-blocked", "ahead-blocked", "behind-blocked",
           "vertical", "nmac")
@@ -45,8 +46,8 @@ PERIOD = 3.0                           # s: one decision of the encounter policy
 @njit
 def action_index(code):
     """The policy's action index of an advisory code (-1: not one of its actions)."""
-    for k in range(5):
-        if (CLEAR, AHEAD, BEHIND, RIGHT, LAYER)[k] == code:
+    for k in range(len(ACTIONS)):
+        if ACTIONS[k] == code:
             return k
     return -1
 
@@ -78,7 +79,7 @@ def observation(c, inp, peer, role0, alert, blocked, i):
     cls = geometry_class(c, dpn, dpe, dz, d3, role0, alert, blocked, inp.ref_psi)
     sym = 0
     if inp.t - peer.stamp <= c.fresh_age:
-        k = action_index((peer.advisory >> (3 * i)) & 7)
+        k = action_index(word_get(peer.advisory, i))
         sym = 0 if k < 0 else 1 + k
     return cls * N_SYMBOLS + sym
 
@@ -98,5 +99,5 @@ def policy_row(c, enc, inp, peer, pair, i, j, dt):
     pair.ex_depth, pair.ex_q, k, pair.ex_elapsed = tree_step(
         enc, 0 if role0 else 1, state == 1, pair.ex_depth, pair.ex_q, action_index(pair.advisory), pair.ex_elapsed,
         z, dt, PERIOD)
-    pair.advisory = (CLEAR, AHEAD, BEHIND, RIGHT, LAYER)[k]
+    pair.advisory = ACTIONS[k]
     return pair.advisory

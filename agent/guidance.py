@@ -3,7 +3,9 @@ heuristic) -> multiplexer, for a batch of agents (docs/interfaces.md, docs/guida
 
 Methods (``GuidanceConfig.method``): ``hybrid`` (the paper: policy when s_s = -1, PID
 otherwise), ``pid`` (PID only), ``heuristic`` (Sec. 5.3 heuristic when s_s = -1), ``decpomdp``
-(the [17] baseline: the policy acts all the time, restarting its tree at the horizon).
+(the [17] baseline: the policy acts all the time, restarting its tree at the horizon); ``safe``
+(ours, docs/safety.md: PID on the look-ahead law's errors, the plan, the advisories and the
+barrier filter after the multiplexer).
 
 The PID runs at every step whatever the mode (Fig. 5 runs the blocks in parallel): its
 derivative filter stays current, and its integral is held while another block flies.
@@ -16,7 +18,7 @@ from functools import cached_property
 import numpy as np
 
 from . import multiplexer as mx
-from .barrier import filter_row, vertical_guard
+from .barrier import filter_row, relative_vec, vertical_guard
 from .encounter import policy_row
 from .heuristic import heuristic_row, turn_row
 from .integrator import acceleration_table, integrator_row
@@ -26,7 +28,7 @@ from .pid import PIDGains, anti_windup_code, clip, pid_channel
 from .policy_executor import compile_policy, executor_row, policy_record
 from .reconfig import plan_row
 from .records import CONFIG, INPUT, OUTPUT, PAIR, STATE, Policy, empty, records
-from .sense import CLEAR, advisory_row, encounter_row, peer_agent, relative_vec, rule_code, word_set
+from .sense import CLEAR, advisory_row, encounter_row, peer_agent, rule_code, word_set
 from .tracking import lookahead_row
 from .scenario import SafetySpec, TrackingSpec
 

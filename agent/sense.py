@@ -35,8 +35,7 @@ except within ``sense_tie`` of a tie, where both choose ``ROT_NEG`` anyway.
 """
 from __future__ import annotations
 
-import math
-
+from .barrier import course, relative, relative_vec
 from .jit import njit
 
 CLEAR, ROT_POS, ROT_NEG, AHEAD, BEHIND, RIGHT, LAYER = range(7)
@@ -66,22 +65,6 @@ def word_get(word, j):
 def word_set(word, j, code):
     """``word`` with the advisory against agent ``j`` set to ``code``."""
     return (word & ~(7 << (3 * j))) | (code << (3 * j))
-
-
-@njit
-def relative_vec(inp, peer):
-    """Horizontal ``(dp_N, dp_E, dv_N, dv_E)`` of agent i against a peer dead-reckoned to now."""
-    age = max(inp.t - peer.stamp, 0.0)
-    dpn = inp.pos[0] - peer.pos[0] - peer.vel[0] * age
-    dpe = inp.pos[1] - peer.pos[1] - peer.vel[1] * age
-    return dpn, dpe, inp.vel[0] - peer.vel[0], inp.vel[1] - peer.vel[1]
-
-
-@njit
-def relative(inp, peer):
-    """:func:`relative_vec` and the horizontal distance ``d``."""
-    dpn, dpe, dvn, dve = relative_vec(inp, peer)
-    return dpn, dpe, dvn, dve, math.hypot(dpn, dpe)
 
 
 @njit
@@ -181,10 +164,7 @@ def advisory_row(c, i, pairs, inp, peers):
     """The advisories latched against the peers, summed: ``(a_t, a_n, d_psi, d_alt)``
     (:func:`bias_row`; the heading offset only against a peer whose barrier blocks the command
     and clipped to +-PSI_BIAS, the altitude offset the largest)."""
-    tn, te = math.cos(inp.psi), math.sin(inp.psi)
-    v = math.hypot(inp.vel[0], inp.vel[1])
-    if v > 1.0:
-        tn, te = inp.vel[0] / v, inp.vel[1] / v
+    tn, te, _ = course(inp.vel[0], inp.vel[1], inp.psi)
     bt, bn, dpsi, dalt = 0.0, 0.0, 0.0, 0.0
     for m in range(peers.shape[0]):
         code = pairs[m].advisory if pairs[m].alert else CLEAR
