@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agent.guidance import guidance_row
+from agent.guidance import guidance_kernel
 from agent.jit import njit
 from simplant import yf22, zhang
 from simplant.sensors import measure_batch
@@ -177,7 +177,6 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used)
     nsteps = plant.t.shape[0] - 1
     sc = 0
     nc = 0
-    c = gd.cfg[0]
     for k in range(k0, k1):
         i0 = k * ratio
         tk = lead.t[i0]
@@ -187,13 +186,12 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used)
         deliver(k, link)
         view(tk, link)
         fill_inputs(gd, rx, lead, i0, N)
-        for b in range(gd.state.shape[0]):
-            if not guidance_row(c, gd.pol, gd.enc, gd.state[b], gd.pairs[b], gd.inp[b], gd.peers[b], gd.out[b],
-                                gd.gdt):
-                used[0], used[1] = sc, nc
-                return n_buf, -1 - b
+        bad = guidance_kernel(gd.cfg, gd.pol, gd.enc, gd.state, gd.pairs, gd.inp, gd.peers, gd.out, gd.gdt)
+        if bad >= 0:
+            used[0], used[1] = sc, nc
+            return n_buf, -1 - bad
         if N >= 2:
-            nc += send(k, tk, link, gd.inp, gd.out.advisory, y[:, 0:3].copy(), net_u, nc)
+            nc += send(k, tk, link, gd.inp, gd.out.advisory, y[:, 0:3], net_u, nc)
         record_step(k, rec, gd, rx, y, U)
         if plant.model < 0:
             used[0], used[1] = sc, nc
