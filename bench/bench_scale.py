@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     cases = CASES + (EXTRA if a.extra else [])
     if a.only:
         want = set(a.only.split(","))
-        cases = [c for c in cases + EXTRA if c[0] in want]
+        cases = [c for c in CASES + EXTRA if c[0] in want]
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         for name, args, target_s, target_mem in [BASELINE] + cases:

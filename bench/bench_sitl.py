@@ -214,6 +214,8 @@ def main(argv=None) -> int:
         out.update(use_tree(a.tree))
     say = (lambda *x: None) if a.json else (lambda *x: print(*x, flush=True))
     if a.busy:
+        if "rtn" in parts:
+            say("--busy measures rt3 and lockstep; rtn is not run under load")
         under_load(a, parts, out, say)
     else:
         if "rt3" in parts:
@@ -240,7 +242,8 @@ def stop_busy(ps) -> None:
 
 
 def under_load(a, parts, out, say) -> None:
-    """Each part as the machine is and with ``a.busy`` busy loops beside it, interleaved."""
+    """Each part (rt3, lockstep; with the first of ``--methods``) as the machine is and with
+    ``a.busy`` busy loops beside it, interleaved."""
     rounds = []
     for r in range(a.rounds):
         row = {}
@@ -250,9 +253,9 @@ def under_load(a, parts, out, say) -> None:
                 time.sleep(0.5 if k else 0.0)
                 res = {"loadavg": os.getloadavg()}
                 if "rt3" in parts:
-                    res["realtime_n3"] = realtime(3, a.rt_duration, None, "paper-collision")
+                    res["realtime_n3"] = realtime(3, a.rt_duration, _methods(a)[0], "paper-collision")
                 if "lockstep" in parts:
-                    res["lockstep_n3"] = lockstep(3, a.lockstep_duration, "paper-collision")
+                    res["lockstep_n3"] = lockstep(3, a.lockstep_duration, "paper-collision", _methods(a)[0])
             finally:
                 stop_busy(ps)
             row[label] = res

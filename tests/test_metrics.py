@@ -153,3 +153,15 @@ def test_hybrid_tracking_settles_within_r_d():
     assert np.all(m["settled"][0]), m["settling_time"]
     assert np.all(m["sse"][0] < scn.formation.r_d), m["sse"]
     assert not bool(m["collision"][0])
+
+
+def test_reform_time_is_the_worst_agents_settling_after_the_change():
+    from tools.sim.metrics import reform_time
+    t = np.arange(0.0, 10.0, 1.0)
+    e = np.zeros((3, t.size, 2))
+    e[0, 4:7, 1] = 5.0                 # run 0: agent 1 out until t = 6 -> back for good at 7
+    e[1, :, 0] = 5.0                   # run 1: never back
+    e[2, 1, :] = 5.0                   # run 2: out only before the change
+    rt = reform_time(t, e, r_d=2.0, t_change=3.0)
+    assert rt[0] == 4.0 and np.isnan(rt[1]) and rt[2] == 0.0
+    assert np.isnan(reform_time(t, e, 2.0, 20.0)).all()      # a change after the flight

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from agent import sense as S
 from agent.barrier import barrier_values, filter_row
@@ -92,7 +92,9 @@ def test_filter_never_leaves_the_airframe_limits(data):
     _filter_all(CFG.record, *_rows(pos, vel, peer_pos, peer_vel), cmd, out)
     w_lim = min(9.80665 * math.tan(SCN.safety.bank_max), v * CFG.omega_max) / v
     assert CFG.v_min - 1e-9 <= out[0, 0] <= CFG.v_max + 1e-9
-    assert abs(out[0, 1]) <= max(w_lim, CFG.omega_max) + 1e-9
+    # the bank-limited turn rate whenever the filter changed the command (the upstream
+    # command, itself within omega_max, only when it passed through unchanged)
+    assert abs(out[0, 1]) <= max(w_lim, abs(cmd[0, 1])) + 1e-9
 
 
 def test_filter_passes_formation_flight_through_unchanged():
@@ -132,8 +134,7 @@ def test_a_pair_that_starts_safe_stays_safe(d0, ang, h1, h2, v1, v2, method):
     scn = _pair_scenario(p1, p2, h1, h2, v1, v2, method=method)
     h0 = barrier_values(GuidanceConfig.from_scenario(scn), np.stack([p1, p2]), np.stack([V1, V2]),
                         np.stack([p2, p1]), np.stack([V2, V1]))[:, 3]
-    if h0.min() < 0:
-        return                                           # starts unsafe: nothing is promised
+    assume(h0.min() >= 0)                                # starts unsafe: nothing is promised
     d = simulate(scn, record_dt=1.0).d[0, :, 0]
     assert d.min() >= SCN.safety.d_safe - 0.5, (d.min(), h0)
 

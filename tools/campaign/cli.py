@@ -17,7 +17,7 @@ from pathlib import Path
 
 from agent.cli import OneLineParser
 
-from . import plan, report, run
+from . import plan, run
 
 
 def build_parser() -> OneLineParser:
@@ -60,11 +60,8 @@ def main(argv=None) -> int:
         ex.close(cancel=True)
     else:
         ex.close()
-    keys = {fl.key for fl in flights}
-    rows = [r for r in run.read_rows(out / "flights.csv") if r["key"] in keys]
-    summary = report.write(rows, out, {"profile": a.profile, "planned": len(flights) * len(plan.SIGMAS),
-                                       "seconds": round(time.perf_counter() - t0, 1), **counts,
-                                       "interrupted": interrupted})
+    summary = run.write_report(flights, out, {"profile": a.profile, "seconds": round(time.perf_counter() - t0, 1),
+                                              **counts, "interrupted": interrupted})
     if a.json:
         print(json.dumps({"out": str(out), **summary}, default=float))
     else:

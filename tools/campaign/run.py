@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tools.sim.metrics import reform_time
+
 from .plan import REFORM_WITHIN, SIGMAS, Flight, scenario
 
 FIELDS = ("key", "n", "kind", "seed", "link", "sense", "sigma_pos", "mdba", "below_rs", "below_rp",
@@ -32,11 +34,11 @@ def fly(task: dict) -> dict:
     wall = (time.perf_counter() - t0) / len(SIGMAS)
     fm = scn.formation
     rows = []
+    # a start (no change): re-formed = formed for good within 60 s of the start
+    rts = reform_time(res.t, res.e, fm.r_d, 0.0) if fl.kind == "start" else \
+        m.get("reform_time", np.full(len(SIGMAS), np.nan))
     for r, sg in enumerate(SIGMAS):
-        rt = float(m["reform_time"][r]) if "reform_time" in m else float("nan")
-        if fl.kind == "start":                   # no change: re-formed = formed for good within 60 s of the start
-            from tools.sim.metrics import reform_time
-            rt = float(reform_time(res.t, res.e[r:r + 1], fm.r_d, 0.0)[0])
+        rt = float(rts[r])
         rows.append({"key": task["key"], "n": fl.n, "kind": fl.kind, "seed": fl.seed, "link": fl.link,
                      "sense": fl.sense, "sigma_pos": sg, "mdba": float(m["mdba"][r]),
                      "below_rs": int(m["mdba"][r] < fm.r_s), "below_rp": int(m["mdba"][r] < fm.r_p),
@@ -46,6 +48,17 @@ def fly(task: dict) -> dict:
                      "alert_fraction": float(np.max(m["alert_fraction"][r])),
                      "sse_max": float(np.max(m["sse"][r])), "wall_s": round(wall, 4)})
     return {"key": task["key"], "rows": rows}
+
+
+def write_report(flights, out: Path, meta: dict) -> dict:
+    """The report (REPORT.md, summary.json; tools/campaign/report.py) of the planned
+    ``flights`` from the rows in ``out/flights.csv`` (a resumed campaign's earlier rows
+    included, other profiles' rows left out); ``meta`` joins ``planned`` in the summary."""
+    from .report import write
+
+    keys = {fl.key for fl in flights}
+    rows = [r for r in read_rows(out / "flights.csv") if r["key"] in keys]
+    return write(rows, out, {"planned": len(flights) * len(SIGMAS), **meta})
 
 
 def read_rows(path: Path) -> list[dict]:

@@ -74,13 +74,15 @@ def _check(a) -> None:
 
 def run_campaign(out, profile: str, executor, progress: bool) -> dict:
     """The safety campaign (tools/campaign) on the reproduction's executor: its summary."""
-    from tools.campaign import plan as cplan, report as creport, run as crun
+    import time
+
+    from tools.campaign import plan as cplan, run as crun
 
     flights = cplan.flights(profile)
+    t0 = time.perf_counter()
     counts = crun.run(flights, out, executor, progress=progress)
-    keys = {fl.key for fl in flights}
-    rows = [r for r in crun.read_rows(out / "flights.csv") if r["key"] in keys]
-    return creport.write(rows, out, {"profile": profile, **counts})
+    return crun.write_report(flights, out, {"profile": profile, "seconds": round(time.perf_counter() - t0, 1),
+                                            **counts})
 
 
 def main(argv=None) -> int:

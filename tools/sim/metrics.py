@@ -113,20 +113,16 @@ def change_times(scn) -> tuple[float, ...]:
 
 
 def reform_time(t, e, r_d: float, t_change: float) -> np.ndarray:
-    """(R,) seconds from ``t_change`` until the formation is re-formed for good: the first
-    plant time from which every agent stays within ``r_d`` of its place to the end of the
-    flight (nan when it never does)."""
+    """(R,) seconds from ``t_change`` until the formation is re-formed for good: the
+    :func:`settling_time` into the ``r_d`` band of the worst agent, over the samples from
+    ``t_change`` on (nan when it never settles)."""
     t = np.asarray(t, dtype=float)
-    bad = (np.asarray(e) >= r_d).any(axis=-1)                    # (R, T): some agent outside
+    e = np.asarray(e)
     after = t >= t_change
-    out = np.full(bad.shape[0], np.nan)
-    for r in range(bad.shape[0]):
-        b = bad[r] & after
-        idx = np.nonzero(b)[0]
-        k = idx[-1] + 1 if idx.size else int(np.argmax(after))
-        if k < t.size and after.any():
-            out[r] = t[k] - t_change
-    return out
+    if not after.any():
+        return np.full(e.shape[0], np.nan)
+    worst = e[:, after, :].max(axis=-1, keepdims=True)           # (R, T', 1)
+    return settling_time(t[after], worst, r_d)[:, 0] - t_change
 
 
 def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams,

@@ -12,7 +12,8 @@ Receiver i keeps the freshest estimate per peer; a peer whose estimate is older 
 
 Loss draws come from each run's own stream (:class:`simplant.sensors.RunStreams`), N(N-1)
 uniforms per run per step, only when ``loss > 0``: a batch equals its runs one by one.
-Jitter, duplication, reordering and bursts of :mod:`agent.impairment` are not modelled here.
+Gilbert-Elliott bursts and partitions are modelled here (:func:`send`); jitter, duplication and
+reordering of :mod:`agent.impairment` are not.
 """
 from __future__ import annotations
 
