@@ -1,6 +1,6 @@
 """Our estimate to the peers (docs/sitl.md, "Peer link"): one GLOBAL_POSITION_INT per guidance
 step, and with it, in the same packet (lost or delayed together), the safe guidance's advisory
-word as a NAMED_VALUE_INT "ADV" stamped alike (agent/sense.py; agent/peers.py reads it), through
+word as a NAMED_VALUE_INT "ADV" stamped alike (agent/safe/sense.py; agent/peers.py reads it), through
 the sender-side :class:`~agent.impairment.Impairer`, and in lockstep the end-of-step marker in the
 same datagram.
 

@@ -14,7 +14,7 @@ import sys
 
 from agent.impairment import ImpairmentConfig, parse_duration, parse_probability
 from agent.link.vehicle import check_connection_string, parse_hostport
-from agent.scenario_schema import METHODS  # safe: ours (docs/safety.md); the rest: the paper's
+from agent.multiplexer import METHODS  # safe: ours (docs/safety.md); the rest: the paper's
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -18,18 +18,19 @@ from functools import cached_property
 import numpy as np
 
 from . import multiplexer as mx
-from .barrier import filter_row, relative_vec, vertical_guard
-from .encounter import policy_row
+from .geometry import relative_vec
+from .safe.barrier import filter_row, vertical_guard
+from .safe.encounter import policy_row
 from .heuristic import heuristic_row, turn_row
 from .integrator import acceleration_table, integrator_row
 from .jit import njit
 from .navigation import as_rows, comm_loss_code, navigate_row, peer_records
 from .pid import PIDGains, anti_windup_code, clip, pid_channel
 from .policy_executor import compile_policy, executor_row, policy_record
-from .reconfig import plan_row
+from .safe.reconfig import plan_row
 from .records import CONFIG, INPUT, OUTPUT, PAIR, STATE, Policy, empty, records
-from .sense import CLEAR, advisory_row, encounter_row, peer_agent, rule_code, word_set
-from .tracking import lookahead_row
+from .safe.sense import CLEAR, advisory_row, encounter_row, peer_agent, rule_code, word_set
+from .safe.tracking import lookahead_row
 from .scenario import SafetySpec, TrackingSpec
 
 
@@ -76,32 +77,19 @@ class GuidanceConfig:
     @cached_property
     def record(self) -> np.ndarray:
         """The configuration as the compiled core reads it: a read-only one-element
-        :data:`agent.records.CONFIG` array, built once (the strings become codes; their checks
-        raise here)."""
-        g = self.gains
-        r = empty(CONFIG, 1)
-        for name, value in (("kp_v", g.kp[0]), ("kp_w", g.kp[1]), ("ki_v", g.ki[0]), ("ki_w", g.ki[1]),
-                            ("kd_v", g.kd[0]), ("kd_w", g.kd[1]), ("d_filter_n", g.n)):
-            r[name] = value
-        for name in ("alpha_vb", "alpha_wb", "decision_period", "heuristic_omega", "heuristic_dv", "bumpless_tau",
-                     "r_r", "r_d", "r_p", "r_c", "v_min", "v_max", "omega_max"):
-            r[name] = getattr(self, name)
-        r["method"] = mx.method_code(self.method)
-        r["clamp"] = anti_windup_code(g.anti_windup)
-        r["any_missing"] = comm_loss_code(self.comm_loss_rule)
-        r["policy_start"] = policy_start_code(self.policy_start)
-        sf = self.safety
-        r["tracking"] = 1 if self.method == "safe" and self.tracking.law == "lookahead" else 0
-        r["lookahead"] = self.tracking.lookahead
-        r["filter"] = self.safe
-        r["sense"] = SENSES.index(sf.sense) if self.safe else 0
-        r["plan"] = self.safe and sf.layers
-        for name in ("d_safe", "v_sep", "a_acc", "a_dec", "a_lat", "bank_max", "tau_v", "gamma", "t_pred",
-                     "fresh_age", "max_age", "a_peer", "alert_miss", "alert_time", "clear_range", "kappa",
-                     "sense_tie", "layer_h", "alt_tol"):
-            r[name] = getattr(sf, name)
-        r.flags.writeable = False
-        return r
+        :data:`agent.records.CONFIG` array, built once. The codes (method, anti-windup, the
+        comm-loss rule, the policy start, the safe layer's switches) are set here; every other
+        field is copied by name from this config, its ``[safety]`` and its ``[tracking]``
+        (:func:`config_record` checks that none is left unset)."""
+        g, sf = self.gains, self.safety
+        coded = {"kp_v": g.kp[0], "kp_w": g.kp[1], "ki_v": g.ki[0], "ki_w": g.ki[1], "kd_v": g.kd[0],
+                 "kd_w": g.kd[1], "d_filter_n": g.n,
+                 "method": mx.method_code(self.method), "clamp": anti_windup_code(g.anti_windup),
+                 "any_missing": comm_loss_code(self.comm_loss_rule), "policy_start": policy_start_code(self.policy_start),
+                 "tracking": 1 if self.method == "safe" and self.tracking.law == "lookahead" else 0,
+                 "filter": self.safe, "sense": SENSES.index(sf.sense) if self.safe else 0,
+                 "plan": self.safe and sf.layers}
+        return config_record(coded, (self, sf, self.tracking))
 
     @cached_property
     def lo(self) -> np.ndarray:
@@ -116,6 +104,23 @@ class GuidanceConfig:
 
 POLICY_STARTS = ("command", "feedforward")
 SENSES = ("none", "rules", "decpomdp")   #: CONFIG.sense codes
+
+
+def config_record(coded: dict, sources) -> np.ndarray:
+    """A read-only one-element :data:`agent.records.CONFIG` array: the ``coded`` fields as given,
+    every other field from the first of ``sources`` that has an attribute of its name; a field
+    that none has is an error (a record field without an owner)."""
+    r = empty(CONFIG, 1)
+    for name in CONFIG.names:
+        if name in coded:
+            r[name] = coded[name]
+            continue
+        src = next((s for s in sources if hasattr(s, name)), None)
+        if src is None:
+            raise AttributeError(f"CONFIG.{name}: no scenario field of that name")
+        r[name] = getattr(src, name)
+    r.flags.writeable = False
+    return r
 
 
 def policy_start_code(name: str) -> int:
@@ -209,8 +214,8 @@ def init_guidance(params, batch: int, agent_index, v0, omega0) -> np.ndarray:
 @njit
 def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, bt, bn):
     """The safety layer after the multiplexer (docs/safety.md): the encounter latches and
-    advisories (agent/sense.py: the rules of the air; agent/encounter.py: the encounter policy
-    ``enc``) updated for the next step, and the barrier filter (agent/barrier.py) on the
+    advisories (agent/safe/sense.py: the rules of the air; agent/safe/encounter.py: the encounter policy
+    ``enc``) updated for the next step, and the barrier filter (agent/safe/barrier.py) on the
     command plus the advisory's acceleration bias ``(bt, bn)``. Returns the command in force
     ``(v, omega)`` and fills the outputs' ``filtered, n_alert, h_min, advisory``."""
     i = st.agent
@@ -238,15 +243,15 @@ def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
     """One guidance period of Fig. 5 for one agent, its state updated in place (module docstring).
 
     ``c``: :data:`~agent.records.CONFIG`; ``pol``: :class:`~agent.records.Policy`
-    (``horizon = 0``: none); ``enc``: the encounter policy (agent/encounter.py; read only with
+    (``horizon = 0``: none); ``enc``: the encounter policy (agent/safe/encounter.py; read only with
     ``sense = decpomdp``); ``st``: the agent's :data:`~agent.records.STATE`; ``pairs``: its
     ``(M,)`` :data:`~agent.records.PAIR` latches; ``inp``: its :data:`~agent.records.INPUT`;
     ``peers``: its ``(M,)`` :data:`~agent.records.PEER` reports; ``out``: its
     :data:`~agent.records.OUTPUT`. Returns False when the policy is needed but absent, True
     otherwise.
 
-    (Plan: the place to fly to, agent/reconfig.py) -> navigation (Algorithm 1; the safe
-    method's errors from the look-ahead law, agent/tracking.py) -> mode (multiplexer.mode_row)
+    (Plan: the place to fly to, agent/safe/reconfig.py) -> navigation (Algorithm 1; the safe
+    method's errors from the look-ahead law, agent/safe/tracking.py) -> mode (multiplexer.mode_row)
     -> PID (Eq. 6) on top of the feed-forward, integrating only while it flies -> policy tree +
     Eq. 2 integrator started from the command in force -> heuristic (Sec. 5.3), direction
     latched at take-over -> multiplexer with bumpless transfer -> (safety layer: advisories and
@@ -257,7 +262,7 @@ def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
     else:
         fn, fe, layer = inp.f[0], inp.f[1], 0.0
     bt, bn, dpsi, dalt = 0.0, 0.0, 0.0, 0.0
-    if c.filter and c.sense > 0:                       # the advisories in force (agent/sense.py)
+    if c.filter and c.sense > 0:                       # the advisories in force (agent/safe/sense.py)
         bt, bn, dpsi, dalt = advisory_row(c, st.agent, pairs, inp, peers)
     z, s_s, e_d, e_psi, fdn, fde, _ = navigate_row(c, inp, peers, fn, fe)
     if c.tracking == 1:
@@ -354,7 +359,7 @@ def policy_arrays(cfg: GuidanceConfig, policy, n_agents_needed: int) -> Policy:
 
 def encounter_arrays(cfg: GuidanceConfig) -> Policy:
     """The encounter policy for :func:`guidance_kernel`: the shipped one
-    (``policy_solver/data/encounter.json``, agent/encounter.py) when the safety layer flies with
+    (``policy_solver/data/encounter.json``, agent/safe/encounter.py) when the safety layer flies with
     ``sense = decpomdp``, else a one-node placeholder that is never read."""
     if cfg.safe and cfg.safety.sense == "decpomdp":
         return load_encounter_policy()
@@ -363,7 +368,7 @@ def encounter_arrays(cfg: GuidanceConfig) -> Policy:
 
 def load_encounter_policy(path=None) -> Policy:
     """The encounter policy file (default: the shipped one) as a :class:`agent.records.Policy`,
-    checked against the encounter model's sizes (agent/encounter.py)."""
+    checked against the encounter model's sizes (agent/safe/encounter.py)."""
     from policy_solver.encounter import load_encounter_policy as load
 
     table = compile_policy(load(path))

@@ -21,22 +21,41 @@ fresh cache. ``$HF_NUMBA_CACHE`` (default ``~/.cache/hybrid-formation``) is its 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 from pathlib import Path
 
 import numba
 
-_ROOT = Path(__file__).resolve().parents[1]
-#: the packages whose modules hold compiled laws (their .py files form the cache key)
-SOURCES = ("agent", "simplant", "tools/sim")
+#: the packages whose modules hold compiled laws (their .py files, subpackages included, form the cache key)
+SOURCES = ("agent", "simplant", "tools.sim")
 
 
-def source_key() -> str:
-    """A 16-hex-digit hash of the core's source files (names and contents)."""
+def _package_dir(name: str) -> Path | None:
+    """The folder of package ``name``, found by the import system without importing anything
+    (None when it is not installed: on board an aircraft only ``agent`` is)."""
+    top, *rest = name.split(".")
+    try:
+        spec = importlib.util.find_spec(top)
+    except ImportError:
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    d = Path(next(iter(spec.submodule_search_locations)), *rest)
+    return d if d.is_dir() else None
+
+
+def source_key(dirs: dict | None = None) -> str:
+    """A 16-hex-digit hash of the core's source files (names and contents); ``dirs``: the
+    folder of each package of :data:`SOURCES` (default: where the import system finds it)."""
     h = hashlib.sha256(numba.__version__.encode())
     for pkg in SOURCES:
-        for p in sorted((_ROOT / pkg).glob("*.py")):
-            h.update(p.name.encode())
+        root = _package_dir(pkg) if dirs is None else dirs.get(pkg)
+        if root is None:
+            continue
+        h.update(pkg.encode())
+        for p in sorted(root.rglob("*.py")):
+            h.update(str(p.relative_to(root)).encode())
             h.update(p.read_bytes())
     return h.hexdigest()[:16]
 

@@ -148,7 +148,7 @@ def navigate_row(c, inp, peers, fn, fe):
     (:data:`agent.records.CONFIG`: r_r, r_d, r_p, r_c, any_missing), its inputs ``inp``
     (:data:`~agent.records.INPUT`), its peer reports ``peers`` (``(M,)``
     :data:`~agent.records.PEER`) and the offset of the place it flies to, ``f_i = (fn, fe)``
-    (``inp.f``, or the plan's, agent/reconfig.py).
+    (``inp.f``, or the plan's, agent/safe/reconfig.py).
 
     Lines 1-3: ``f_d = x_r + f_i - x̂_i``, ``f'_d = x_r - f_i - x̂_i`` (South formation),
     ``d_r = ||x̂_i - x_r||`` (horizontal); lines 4-22 :func:`classify_row` with N_i from

@@ -4,10 +4,9 @@ Peers broadcast their own estimate as MAVLink GLOBAL_POSITION_INT (their system 
 191, ``time_boot_ms`` = the vehicle time the estimate refers to; with ``--time-source vehicle``
 the fleet time, vehicle UTC minus t0, docs/hardware.md "Time"). The table decodes the bytes
 with pymavlink's parser, keeps the freshest estimate per peer system id, rejects impossible
-content with a counter per reason, and hands the guidance ``peer_pos (1, M, 3)`` and
-``peer_valid (1, M)``: slot ``j`` belongs to the ``j``-th fleet system id other than our own
-(ascending), and a peer older than ``stale_after`` seconds of vehicle time is not valid (it
-leaves N_i).
+content with a counter per reason, and writes the guidance's PEER rows (:meth:`PeerTable.fill`):
+slot ``j`` belongs to the ``j``-th fleet system id other than our own (ascending), and a peer
+older than ``stale_after`` seconds of vehicle time is not valid (it leaves N_i).
 
 Rejected, with the counter named in brackets: undecodable bytes [bad_data], messages other than
 GLOBAL_POSITION_INT [other_msg], our own system id [own_sysid], a system id outside the fleet
@@ -32,7 +31,9 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from agent.geometry import in_neighbourhood  # noqa: E402
 from agent.link.datagram import datagram_parser, parse_bounded  # noqa: E402
+from agent.records import PEER, empty  # noqa: E402
 
 #: (lat (K,), lon (K,), alt (K,)) degrees / m AMSL -> NED (K, 3)
 ToNed = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -62,7 +63,7 @@ class PeerEstimate:
     vel: tuple = (0.0, 0.0, 0.0)   # NED velocity (m/s), GLOBAL_POSITION_INT vx, vy, vz
 
 
-ADVISORY_NAME = "ADV"      #: NAMED_VALUE_INT name of the advisory word (agent/sense.py) in a peer's datagram
+ADVISORY_NAME = "ADV"      #: NAMED_VALUE_INT name of the advisory word (agent/safe/sense.py) in a peer's datagram
 
 
 class PeerTable:
@@ -219,43 +220,34 @@ class PeerTable:
         return False
 
     # ---------------------------------------------------------------- output
-    def arrays(self, now: float, out: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """``peer_pos (1, M, 3)`` and ``peer_valid (1, M)`` at time ``now``; ``out``: a
-        ``(pos, valid)`` pair of those shapes filled in place and returned (no allocation: the
-        agent's step).
-
-        A stale peer keeps its last estimate (not valid); a peer never heard is zeros (not
-        valid), as tools/sim/network.py holds them.
-        """
+    def fill(self, peers, now: float, t: float | None = None) -> None:
+        """Write the PEER rows the guidance reads (``peers (M,)`` or ``(1, M)``
+        :data:`agent.records.PEER`, slot j = the j-th fleet system id other than ours), in place,
+        at peer-link time ``now``: each peer's freshest estimate (position, velocity, the advisory
+        word that came with it, else 0), ``stamp`` = the time it refers to, and ``valid`` = in N_i
+        (:func:`agent.geometry.in_neighbourhood`, ``stale_after``). ``t``: the guidance time
+        when its clock differs from the peer link's (``--time-source``, docs/hardware.md): the
+        stamps are moved to it by ``t - now``. A peer never heard: zeros, stamp -inf, not valid."""
         if self._pending:
             self.resolve()
-        if out is None:
-            pos = np.zeros((1, self.m, 3))
-            valid = np.zeros((1, self.m), dtype=bool)
-        else:
-            pos, valid = out
-            pos.fill(0.0)
-            valid.fill(False)
+        rows = peers.reshape(-1)
+        shift = 0.0 if t is None else float(t) - float(now)
+        rows["pos"], rows["vel"], rows["advisory"] = 0.0, 0.0, 0
+        rows["stamp"], rows["valid"] = -np.inf, False
         for sysid, est in self.latest.items():
-            j = self.slot[sysid]
-            pos[0, j] = est.pos
-            valid[0, j] = (now - est.t) <= self.stale_after + 1e-9
-        return pos, valid
-
-    def motion(self, now: float, vel: np.ndarray, age: np.ndarray, adv: np.ndarray) -> None:
-        """What the safety layer reads of each peer at time ``now``, in place: velocity
-        ``vel (1, M, 3)``, age of its estimate ``age (1, M)`` (s; inf never heard) and its
-        advisory word ``adv (1, M)`` (0 when the word did not come with that estimate)."""
-        vel.fill(0.0)
-        age.fill(np.inf)
-        adv.fill(0)
-        for sysid, est in self.latest.items():
-            j = self.slot[sysid]
-            vel[0, j] = est.vel
-            age[0, j] = now - est.t
+            r = rows[self.slot[sysid]]
+            r["pos"], r["vel"], r["stamp"] = est.pos, est.vel, est.t + shift
+            r["valid"] = in_neighbourhood(now, est.t, self.stale_after)
             w = self.advisory.get(sysid)
             if w is not None and w[0] == est.t:
-                adv[0, j] = w[1]
+                r["advisory"] = w[1]
+
+    def arrays(self, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """``peer_pos (1, M, 3)`` and ``peer_valid (1, M)`` at time ``now`` (:meth:`fill`'s
+        position and N_i membership, as arrays)."""
+        rows = empty(PEER, (1, self.m))
+        self.fill(rows, now)
+        return np.array(rows["pos"]), np.array(rows["valid"])
 
     def n_valid(self, now: float) -> int:
         return int(self.arrays(now)[1].sum())

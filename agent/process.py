@@ -139,9 +139,6 @@ class AgentProcess(VehicleInput):
         self.clock = VehicleClock(self.gdt, cfg.lockstep)   # which stamps we step on
         self._lat = np.zeros(4096)            # latencies (s), grown by doubling: no list append per step
         self.n_lat = 0
-        self._peer_buf = (np.zeros((1, self.peers.m, 3)), np.zeros((1, self.peers.m), dtype=bool))
-        m = self.peers.m
-        self._peer_motion = (np.zeros((1, m, 3)), np.zeros((1, m)), np.zeros((1, m), np.int64))
         self._own_vel = np.zeros(3)
         self._peer_now = 0.0                  # peer-link time the bound drain callback judges with
         self.timers: list = []
@@ -211,20 +208,17 @@ class AgentProcess(VehicleInput):
         self.radio.drain(_ignore if cut or t_peer is None else self._feed_peer)
         # one geodesy call for our fix and every peer estimate received since the last step
         pos = self.peers.resolve(own_geo=(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3))
-        if not self.hw.ready(pos):       # safety gates (agent/safety.py): no setpoint yet
+        if not self.hw.ready(pos):       # safety gates (agent/gates.py): no setpoint yet
             if self.hw.state == "released":
                 self._request_stop(self.hw.exit_code)
             return
         t_now = t if t_peer is None else t_peer
-        peer_pos, peer_valid = self.peers.arrays(t_now, self._peer_buf)
-        peer_vel, peer_age, peer_adv = self._peer_motion
-        self.peers.motion(t_now, peer_vel, peer_age, peer_adv)
+        self.peers.fill(self.runner.peers, t_now, t_ref)     # the PEER rows the guidance reads
         v = self._own_vel                        # the vehicle's velocity (GLOBAL_POSITION_INT, cm/s)
         v[0], v[1], v[2] = gpi.vx * 0.01, gpi.vy * 0.01, gpi.vz * 0.01
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
-        out = self.runner.step(t_ref, pos, psi, peer_pos, peer_valid, dt, vel=v, peer_vel=peer_vel,
-                               peer_age=peer_age, peer_advisory=peer_adv)
+        out = self.runner.step(t_ref, pos, v, psi, dt)
         self.t_last = t
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
         vst = self.hw.vehicle_state(gpi, pos, psi)
@@ -242,7 +236,7 @@ class AgentProcess(VehicleInput):
         self.n_lat += 1
         self.steps += 1
         if self.log is not None:
-            self.log.row(t, t_ms, pos, psi, out, int(peer_valid.sum()), lat_s)
+            self.log.row(t, t_ms, pos, psi, out, int(self.runner.peers["valid"].sum()), lat_s)
         if self.cfg.duration is not None and t >= self.cfg.duration - 1e-9:
             self._request_stop()
 
@@ -280,7 +274,7 @@ class AgentProcess(VehicleInput):
                           f"{self.cfg.startup_timeout:g} s; exiting")
                 self._request_stop(3)
         verdict = self.hw.check(now)
-        if verdict is not None:          # safety monitor (agent/safety.py)
+        if verdict is not None:          # safety monitor (agent/gates.py)
             action, reasons = verdict
             (self.hw.release if action == "release" else self.hw.handback)(reasons)
             self._request_stop(5 if action == "handback" else 0)

@@ -43,7 +43,7 @@ CONFIG = np.dtype([
     ("clamp", _B),               # clamping anti-windup
     ("any_missing", _B),         # comm_loss_rule = "any_missing"
     ("policy_start", _I),        # 0 command in force, 1 feed-forward
-    # --- the safe guidance (docs/safety.md; agent/tracking.py, barrier.py, sense.py, reconfig.py)
+    # --- the safe guidance (docs/safety.md; agent/safe/tracking.py, barrier.py, sense.py, reconfig.py)
     ("tracking", _I),            # 0 Algorithm 1 lines 23-29, 1 look-ahead law
     ("lookahead", _F),           # m, look-ahead distance of the look-ahead law
     ("filter", _B),              # the barrier filter after the multiplexer
@@ -90,7 +90,7 @@ STATE = np.dtype([
 PAIR = np.dtype([
     ("alert", _B),               # an encounter is declared with this peer
     ("sense", _I),               # latched sense of the relative rotation (+1 / -1; 0 none)
-    ("advisory", _I),            # own advisory against this peer (agent.sense codes)
+    ("advisory", _I),            # own advisory against this peer (agent.safe.sense codes)
     ("t_alert", _F),             # s since the alert
     ("ex_depth", _I), ("ex_q", _I), ("ex_elapsed", _F),   # the encounter policy's place in its tree
     ("ct", _F), ("cn", _F), ("b", _F),   # the barrier's half-plane of this step: ct a_t + cn a_n >= b
@@ -118,7 +118,7 @@ INPUT = np.dtype([
 PEER = np.dtype([
     ("pos", _F, (3,)),           # the peer's reported position estimate x̂_j
     ("vel", _F, (3,)),           # its reported velocity (NED, m/s)
-    ("advisory", _I),            # its advisory word (agent.sense.pack; 0: none or lost)
+    ("advisory", _I),            # its advisory word (agent.safe.sense.pack; 0: none or lost)
     ("stamp", _F),               # time that report refers to (s; -inf: never heard)
     ("valid", _B),               # fresh enough to be in N_i
 ], align=True)
@@ -133,7 +133,7 @@ OUTPUT = np.dtype([
     ("filtered", _B),            # a barrier constraint was active: the filter changed the command
     ("n_alert", _I),             # encounters declared
     ("h_min", _F),               # smallest barrier value over the peers (m/s; inf: none)
-    ("advisory", _I),            # advisory word to broadcast (agent.sense.pack)
+    ("advisory", _I),            # advisory word to broadcast (agent.safe.sense.pack)
 ], align=True)
 
 

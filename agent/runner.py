@@ -1,14 +1,14 @@
 """The agent process's handle on the pure guidance core, B = 1 (docs/interfaces.md).
 
-:class:`GuidanceRunner` holds one agent's guidance state and, per guidance step, builds its
-inputs exactly as the in-process simulator does (tools/sim/engine.py):
-the virtual leader from ``agent.reference.reference_trajectory`` on the plant grid
-``k * dt``, the formation offsets from ``agent.navigation.formation_offsets`` of the places in
-force, then the compiled ``agent.guidance.guidance_kernel`` with a batch of one, on state
-records it keeps (``agent.records``: one STATE, INPUT, OUTPUT row, M PEER reports): the very
-function the simulator's loop calls per row. The agent needs no aircraft model: its initial
-(v, omega) is the scenario's start, or the vehicle's telemetry through :meth:`reset`. No
-guidance logic lives here.
+:class:`GuidanceRunner` holds one agent's guidance state and, per guidance step, writes its
+inputs with the simulator's own writer (:func:`agent.inputs.fill_input` from the scenario's
+:class:`agent.inputs.Leader` on the plant grid ``k * dt``), then calls the compiled
+``agent.guidance.guidance_kernel`` with a batch of one, on state records it keeps
+(``agent.records``: one STATE, INPUT, OUTPUT row, M PAIR latches and M PEER reports): the very
+function the simulator's loop calls per row. The PEER rows (:attr:`GuidanceRunner.peers`) are
+written by the peer table (:meth:`agent.peers.PeerTable.fill`). The agent needs no aircraft
+model: its initial (v, omega) is the scenario's start, or the vehicle's telemetry through
+:meth:`reset`. No guidance logic lives here.
 """
 from __future__ import annotations
 
@@ -17,9 +17,8 @@ import math
 import numpy as np
 
 from agent import guidance as g
-from agent.reconfig import plan_rows
+from agent.inputs import fill_input, leader
 from agent.records import INPUT, OUTPUT, PAIR, PEER, STATE, empty, records
-from agent.reference import reference_trajectory
 
 
 class PolicyLoadError(ValueError):
@@ -69,37 +68,27 @@ class GuidanceRunner:
         self.state = g.init_guidance(self.params, 1, np.array([self.i]), np.array([v0]), np.zeros(1))
         M = scn.n_agents - 1
         self._inp, self._out = empty(INPUT, 1), empty(OUTPUT, 1)
-        self._peers = empty(PEER, (1, M))
+        #: (1, M) PEER: what the agent holds of its peers, written by the peer table before each step
+        self.peers = empty(PEER, (1, M))
+        self.peers["stamp"] = -np.inf
         self._pairs = empty(PAIR, (1, M))
         self.t_max = float(scn.duration) + self.MAX_OVERRUN
         self._extend(float(scn.duration))
         self._compile(float(fl.headings[self.i]))
 
     def _compile(self, psi0: float) -> None:
-        """One dry step from the initial state, then the state restored: the compiled kernel
-        is built (or loaded from the cache) now, not at the first setpoint."""
+        """One dry step from the initial state (peers never heard), then the state restored:
+        the compiled kernel is built (or loaded from the cache) now, not at the first setpoint."""
         st = self.state
         fl = self.scn.fleet
-        M = self.scn.n_agents - 1
-        self.step(0.0, np.asarray(fl.positions, dtype=float)[self.i], psi0, np.zeros((1, M, 3)),
-                  np.zeros((1, M), bool), self.gdt)
+        self.step(0.0, np.asarray(fl.positions, dtype=float)[self.i], np.zeros(3), psi0, self.gdt)
         self.state = st
 
     def _extend(self, t_end: float) -> None:
-        """(Re)compute the reference and this agent's formation offset on the plant grid."""
-        scn = self.scn
+        """(Re)compute the reference and the plan of places on the plant grid."""
         n = int(round(t_end / self.dt)) + 1
-        t = np.arange(n) * self.dt
-        ref = reference_trajectory(scn, t)
-        plan = plan_rows(scn, t, ref.psi)
-        self.t_grid, self.ref, self.f = t, ref, plan.f[:, self.i, :].copy()
-        # read-only views for the per-step inputs (rows sliced, never copied; the core is pure)
-        self._rows = []
-        for a in (ref.pos, ref.psi, ref.v, ref.omega, self.f, plan.f_old[:, self.i, :], plan.layer[:, self.i],
-                  plan.change, plan.t_go):
-            a = np.ascontiguousarray(a).view()
-            a.flags.writeable = False
-            self._rows.append(a)
+        self.lead = leader(self.scn, np.arange(n) * self.dt)
+        self.t_grid = self.lead.t
 
     def step_time(self, time_boot_ms: int, lockstep: bool) -> float:
         """Guidance time of a vehicle stamp: the plant grid time ``k * dt`` nearest to it."""
@@ -134,32 +123,17 @@ class GuidanceRunner:
             self._extend(min(max(t, self.t_grid[-1]) + self.MARGIN, self.t_max))
         return max(0, k)
 
-    def step(self, t: float, pos, psi: float, peer_pos, peer_valid, dt: float, vel=None, peer_vel=None,
-             peer_age=None, peer_advisory=None) -> dict:
-        """One guidance period; returns the scalar outputs of ``GuidanceOutput`` as a dict.
+    def step(self, t: float, pos, vel, psi: float, dt: float) -> dict:
+        """One guidance period at guidance time ``t`` with the peers as :attr:`peers` holds them;
+        returns the scalar outputs of ``GuidanceOutput`` as a dict.
 
-        ``vel (3,)``: own velocity (NED m/s, the vehicle's GLOBAL_POSITION_INT vx, vy, vz);
-        ``peer_vel (M, 3)``, ``peer_age (M,)`` (s since the time each report refers to; inf never
-        heard; default 0 for valid peers), ``peer_advisory (M,)`` (their advisory words,
-        agent/sense.py): what the safety layer reads of its peers (zeros when not given)."""
+        ``pos (3,)``, ``vel (3,)``: own position and velocity estimate (NED m, m/s; the
+        vehicle's GLOBAL_POSITION_INT), ``psi`` its heading."""
         k = self.index(t)
-        ref_pos, ref_psi, v_r, omega_r, f, f_old, layer, change, t_go = self._rows
-        inp, peers, out = self._inp, self._peers, self._out
-        inp["t"][0] = t
-        inp["pos"][0] = np.asarray(pos, dtype=float).reshape(3)
-        inp["vel"][0] = 0.0 if vel is None else np.asarray(vel, dtype=float).reshape(3)
-        inp["psi"][0] = psi
-        inp["ref_pos"][0], inp["ref_psi"][0] = ref_pos[k], ref_psi[k]
-        inp["v_r"][0], inp["omega_r"][0], inp["f"][0] = v_r[k], omega_r[k], f[k]
-        inp["f_old"][0], inp["layer"][0], inp["change"][0], inp["t_go"][0] = f_old[k], layer[k], change[k], t_go[k]
-        valid = np.asarray(peer_valid, dtype=bool).reshape(1, -1)
-        peers["pos"] = np.asarray(peer_pos, dtype=float).reshape(1, -1, 3)
-        peers["valid"] = valid
-        peers["vel"] = 0.0 if peer_vel is None else np.asarray(peer_vel, dtype=float).reshape(1, -1, 3)
-        peers["stamp"] = np.where(valid, t, -np.inf) if peer_age is None else \
-            t - np.asarray(peer_age, dtype=float).reshape(1, -1)
-        peers["advisory"] = 0 if peer_advisory is None else np.asarray(peer_advisory, np.int64).reshape(1, -1)
-        bad = g.guidance_kernel(self.params.record, self._pol, self._enc, self._st, self._pairs, self._inp, peers, out,
+        inp, out = self._inp, self._out
+        fill_input(inp[0], self.lead, k, self.i, float(t), np.asarray(pos, dtype=float).reshape(3),
+                   np.asarray(vel, dtype=float).reshape(3), float(psi))
+        bad = g.guidance_kernel(self.params.record, self._pol, self._enc, self._st, self._pairs, inp, self.peers, out,
                                 float(dt))
         if bad >= 0:
             raise ValueError(f"method {self.method!r} needs a policy, got None")

@@ -18,11 +18,15 @@ from typing import Any
 import numpy as np
 
 from . import scenario_schema as S
-from .scenario_schema import (AIRFRAME, FLEET, FORMATION, GUIDANCE, METRICS, NETWORK,
-                              REFERENCE, SENSORS, SWAP, TOP, ScenarioError)
+from .scenario_schema import AIRFRAME, FLEET, FORMATION, REFERENCE, SWAP, TOP, ScenarioError
 from .scenario_specs import (AirframeSpec, Change, FleetSpec, FormationSpec, GuidanceParams, MetricsSpec,
                              NetworkSpec, OmegaSine, ReferenceSpec, SafetySpec, SensorSpec, Swap,
-                             TrackingSpec, piecewise_linear)
+                             TrackingSpec, piecewise_linear, table_schema)
+
+#: the flat tables' schemas, read from their dataclasses (agent/scenario_specs.py owns the names,
+#: defaults, checks and units)
+GUIDANCE, SENSORS, NETWORK, METRICS, SAFETY, TRACKING = (
+    table_schema(c) for c in (GuidanceParams, SensorSpec, NetworkSpec, MetricsSpec, SafetySpec, TrackingSpec))
 
 __all__ = ["ScenarioError", "Scenario", "ReferenceSpec", "OmegaSine", "FormationSpec", "Swap", "Change",
            "SafetySpec", "TrackingSpec",
@@ -154,8 +158,8 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                     SensorSpec(**S.section("sensors", top["sensors"], SENSORS)),
                     _network(S.section("network", top["network"], _passthrough(NETWORK)), n),
                     MetricsSpec(**S.section("metrics", top["metrics"], METRICS)),
-                    SafetySpec(**S.section("safety", top["safety"], S.SAFETY)),
-                    TrackingSpec(**S.section("tracking", top["tracking"], S.TRACKING)),
+                    SafetySpec(**S.section("safety", top["safety"], SAFETY)),
+                    TrackingSpec(**S.section("tracking", top["tracking"], TRACKING)),
                     raw=copy.deepcopy(raw))
 
 

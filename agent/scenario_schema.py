@@ -10,8 +10,6 @@ from typing import Any, Callable
 
 import numpy as np
 
-from policy_solver.formation import ALPHA_VB, ALPHA_WB
-
 
 class ScenarioError(ValueError):
     """A scenario file or override is malformed: the message names the key and the value."""
@@ -158,9 +156,10 @@ def _join(path: str, key: str) -> str:
 
 
 # ------------------------------------------------------------------ the scenario's tables
-from .multiplexer import METHODS  # noqa: E402  (the code table of the compiled core: hybrid, pid, heuristic, decpomdp, safe)
-MAX_SAFE_AGENTS = 10   #: agent.sense.MAX_AGENTS: 3 bits per agent in the int32 advisory word
-#: {key: (reader, default)}; reader None = checked by agent.scenario (nested tables, shapes)
+MAX_SAFE_AGENTS = 10   #: agent.safe.sense.MAX_AGENTS: 3 bits per agent in the int32 advisory word
+#: {key: (reader, default)}; reader None = checked by agent.scenario (nested tables, shapes). The
+#: flat tables ([guidance], [sensors], [network], [metrics], [safety], [tracking]) are owned by
+#: their dataclasses in agent/scenario_specs.py (``table_schema``)
 TOP = {"name": (string, REQUIRED), "duration": (positive, REQUIRED), "dt": (positive, 0.01),
         "guidance_dt": (positive, 0.02), "reference": (None, REQUIRED), "formation": (None, REQUIRED),
         "guidance": (None, REQUIRED), "airframe": (None, REQUIRED), "fleet": (None, REQUIRED),
@@ -175,37 +174,7 @@ FORMATION = {"r_r": (positive, REQUIRED), "r_d": (positive, REQUIRED), "r_p": (p
               "swaps": (None, []), "changes": (None, [])}
 SWAP = {"t": (nonneg, REQUIRED), "agents": (None, REQUIRED)}
 CHANGE = {"t": (nonneg, REQUIRED), "places": (None, REQUIRED)}
-GUIDANCE = {"method": (choice(*METHODS), "safe"), "d_filter_n": (positive, 100.0),
-             "alpha_vb": (positive, ALPHA_VB), "alpha_wb": (positive, ALPHA_WB),
-             "decision_period": (positive, 0.1), "horizon": (pos_int, 3), "policy": (string, "default"),
-             "heuristic_omega": (positive, 0.9), "heuristic_dv": (nonneg, 10.0),
-             "anti_windup": (choice("clamp", "none"), "clamp"), "bumpless_tau": (nonneg, 0.5),
-             "comm_loss_rule": (choice("none_heard", "any_missing"), "none_heard"),
-             "policy_start": (choice("command", "feedforward"), "command"),
-             **{k: (nonneg, REQUIRED) for k in ("kp_v", "ki_v", "kd_v", "kp_w", "ki_w", "kd_w")}}
 AIRFRAME = {"model": (choice("yf22", "zhang", "jsbsim"), REQUIRED), "v_min": (positive, REQUIRED),
              "v_max": (positive, REQUIRED), "omega_max": (positive, REQUIRED), "params": (free_table, {})}
 FLEET = {"positions": (None, REQUIRED), "headings": (None, REQUIRED), "speeds": (None, REQUIRED),
           "altitude": (number, REQUIRED)}
-SENSORS = {"sigma_pos": (nonneg, 0.0), "sigma_psi": (nonneg, 0.0), "rate": (positive, 100.0),
-           "nav_filter": (choice("none", "complementary"), "none"), "filter_tau": (positive, 1.0),
-           "sigma_vel": (nonneg, 0.1)}
-NETWORK = {"loss": (unit_interval, 0.0), "delay": (nonneg, 0.0), "stale_after": (positive, 0.2),
-           "burst_enter": (unit_interval, 0.0), "burst_exit": (unit_interval, 1.0), "burst_loss": (unit_interval, 1.0),
-           "partition": (None, None)}
-METRICS = {"sse_window": (positive, 50.0), "settle_band": (positive, 2.0)}
-#: the safe guidance (docs/safety.md); defaults are the YF-22's (simplant/yf22.py), checked
-#: against the plant by tests/test_safety_filter.py
-SAFETY = {"filter_all_methods": (boolean, False), "sense": (choice("none", "rules", "decpomdp"), "decpomdp"),
-          "layers": (boolean, True), "d_safe": (positive, 7.5), "v_sep": (positive, 6.0),
-          "a_acc": (positive, 3.0), "a_dec": (positive, 1.5), "a_lat": (positive, 3.0),
-          "bank_max": (positive, 0.7853981633974483), "tau_v": (positive, 2.0), "gamma": (positive, 2.0),
-          "t_pred": (nonneg, 0.5), "fresh_age": (positive, 0.25), "max_age": (positive, 3.0),
-          "a_peer": (nonneg, 4.0), "alert_miss": (positive, 15.0), "alert_time": (positive, 10.0),
-          "clear_range": (positive, 12.0), "kappa": (nonneg, 1.5), "sense_tie": (nonneg, 5.0),
-          "layer_h": (positive, 8.0), "alt_tol": (positive, 2.0), "d_conflict": (positive, 12.0),
-          "climb_rate": (positive, 3.0), "climb_margin": (nonneg, 3.0)}
-#: the safe method's tracking law and PID gains (agent/tracking.py)
-TRACKING = {"law": (choice("lookahead", "paper"), "lookahead"), "lookahead": (positive, 25.0),
-            **{k: (nonneg, v) for k, v in (("kp_v", 0.2), ("ki_v", 0.0), ("kd_v", 1.0), ("kp_w", 5.0),
-                                           ("ki_w", 0.0), ("kd_w", 3.0))}}

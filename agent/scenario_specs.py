@@ -1,13 +1,43 @@
 """The records of a scenario (docs/interfaces.md "Scenario"): frozen dataclasses, one a TOML
 table, each with the accessors its users need (the reference's v_r/omega_r at times, the
-formation's places at times). agent/scenario.py builds them from a validated document."""
+formation's places at times). agent/scenario.py builds them from a validated document.
+
+The flat tables (``[guidance]``, ``[sensors]``, ``[network]``, ``[metrics]``, ``[tracking]``,
+``[safety]``) are owned here: each field is a :func:`knob` carrying its default, the reader that
+checks a TOML value (agent/scenario_schema.py), its unit and what it means; the schema of the
+table (:func:`table_schema`), the guidance's CONFIG record (agent/guidance.py) and the docs are
+read from these fields by name.
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 
 import numpy as np
 
 from policy_solver.formation import ALPHA_VB, ALPHA_WB
+
+from .multiplexer import METHODS
+from .scenario_schema import REQUIRED, boolean, choice, nonneg, positive, string, pos_int, unit_interval
+
+
+def knob(default, check, unit: str = "", doc: str = ""):
+    """A table field: its ``default`` (:data:`~agent.scenario_schema.REQUIRED`: none), the reader
+    ``check(path, value)`` of a TOML value, its unit and its meaning."""
+    meta = {"check": check, "unit": unit, "doc": doc}
+    if default is REQUIRED:
+        return field(metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def table_schema(cls) -> dict:
+    """``{key: (reader, default)}`` of a flat table's dataclass (agent/scenario_schema.section);
+    a field without a default is required. Fields without a :func:`knob` reader are checked by
+    agent/scenario.py (reader None)."""
+    out = {}
+    for f in fields(cls):
+        default = REQUIRED if f.default is MISSING else f.default
+        out[f.name] = (f.metadata.get("check"), default)
+    return out
 
 def piecewise_linear(points: np.ndarray, t) -> np.ndarray:
     """Breakpoints ``[[t, v], ...]`` evaluated at ``t`` (vectorised), held outside the range.
@@ -118,25 +148,25 @@ class FormationSpec:
 @dataclass(frozen=True)
 class GuidanceParams:
     """Guidance choices (Secs. 4.1-4.3, 5.2-5.4); extras documented in docs/guidance.md."""
-    method: str
-    kp_v: float
-    ki_v: float
-    kd_v: float
-    kp_w: float
-    ki_w: float
-    kd_w: float
-    d_filter_n: float = 100.0
-    alpha_vb: float = ALPHA_VB
-    alpha_wb: float = ALPHA_WB
-    decision_period: float = 0.1
-    horizon: int = 3
-    policy: str = "default"
-    heuristic_omega: float = 0.9
-    heuristic_dv: float = 10.0
-    anti_windup: str = "clamp"
-    bumpless_tau: float = 0.5
-    comm_loss_rule: str = "none_heard"
-    policy_start: str = "command"
+    kp_v: float = knob(REQUIRED, nonneg, "", "Eq. 6 proportional gain, speed channel")
+    ki_v: float = knob(REQUIRED, nonneg, "", "Eq. 6 integral gain, speed channel")
+    kd_v: float = knob(REQUIRED, nonneg, "", "Eq. 6 derivative gain, speed channel")
+    kp_w: float = knob(REQUIRED, nonneg, "", "Eq. 6 proportional gain, turn-rate channel")
+    ki_w: float = knob(REQUIRED, nonneg, "", "Eq. 6 integral gain, turn-rate channel")
+    kd_w: float = knob(REQUIRED, nonneg, "", "Eq. 6 derivative gain, turn-rate channel")
+    method: str = knob("safe", choice(*METHODS), "", "hybrid, pid, heuristic, decpomdp (the paper's), safe (ours)")
+    d_filter_n: float = knob(100.0, positive, "1/s", "derivative filter coefficient N (Simulink's PID block)")
+    alpha_vb: float = knob(ALPHA_VB, positive, "m/s^2", "Eq. 2 base linear acceleration")
+    alpha_wb: float = knob(ALPHA_WB, positive, "rad/s^2", "Eq. 2 base angular acceleration")
+    decision_period: float = knob(0.1, positive, "s", "one Dec-POMDP step")
+    horizon: int = knob(3, pos_int, "", "policy horizon h (Sec. 5.1)")
+    policy: str = knob("default", string, "", "policy file, or the shipped solved policy")
+    heuristic_omega: float = knob(0.9, positive, "rad/s", "Sec. 5.3 heuristic turn rate")
+    heuristic_dv: float = knob(10.0, nonneg, "m/s", "Sec. 5.3 heuristic slow-down")
+    anti_windup: str = knob("clamp", choice("clamp", "none"), "", "PID anti-windup")
+    bumpless_tau: float = knob(0.5, nonneg, "s", "decay of the PID take-over offset")
+    comm_loss_rule: str = knob("none_heard", choice("none_heard", "any_missing"), "", "state 7: N_i empty / a peer missing")
+    policy_start: str = knob("command", choice("command", "feedforward"), "", "Eq. 2 integrator start")
 
 
 @dataclass(frozen=True)
@@ -161,12 +191,12 @@ class FleetSpec:
 @dataclass(frozen=True)
 class SensorSpec:
     """Sec. 2 measurement noise (x̂ = x + n_x, ψ̂ = ψ + n_ψ) and the GPS update rate."""
-    sigma_pos: float = 0.0
-    sigma_psi: float = 0.0
-    rate: float = 100.0
-    nav_filter: str = "none"      # beyond the paper: "complementary" (simplant/sensors.py)
-    filter_tau: float = 1.0       # s
-    sigma_vel: float = 0.1        # m/s per axis, receiver velocity noise (filter only)
+    sigma_pos: float = knob(0.0, nonneg, "m", "position noise sigma (Sec. 2)")
+    sigma_psi: float = knob(0.0, nonneg, "rad", "heading noise sigma (Sec. 2; size not given)")
+    rate: float = knob(100.0, positive, "Hz", "fix rate")
+    nav_filter: str = knob("none", choice("none", "complementary"), "", "beyond the paper: a navigation filter (simplant/sensors.py)")
+    filter_tau: float = knob(1.0, positive, "s", "complementary filter time constant")
+    sigma_vel: float = knob(0.1, nonneg, "m/s", "receiver velocity noise per axis (filter only)")
 
 
 @dataclass(frozen=True)
@@ -175,60 +205,62 @@ class NetworkSpec:
     Beyond the paper: Gilbert-Elliott bursts (``burst_enter``, ``burst_exit``, ``burst_loss``, as
     agent/impairment.py) and a timed ``partition = [agent, t0, t1]`` (1-based agent cut off from
     every peer for t0 <= t < t1)."""
-    loss: float = 0.0
-    delay: float = 0.0
-    stale_after: float = 0.2
-    burst_enter: float = 0.0
-    burst_exit: float = 1.0
-    burst_loss: float = 1.0
-    partition: tuple | None = None
+    loss: float = knob(0.0, unit_interval, "", "packet loss probability")
+    delay: float = knob(0.0, nonneg, "s", "one-way delay")
+    stale_after: float = knob(0.2, positive, "s", "a peer unheard this long leaves N_i")
+    burst_enter: float = knob(0.0, unit_interval, "", "Gilbert-Elliott good -> bad per packet")
+    burst_exit: float = knob(1.0, unit_interval, "", "Gilbert-Elliott bad -> good per packet")
+    burst_loss: float = knob(1.0, unit_interval, "", "loss probability in the bad state")
+    partition: tuple | None = knob(None, None, "", "[agent, t0, t1]: agent cut off for t0 <= t < t1")
 
 
 @dataclass(frozen=True)
 class MetricsSpec:
     """Windows of the metrics (paper silent): SSE over the last ``sse_window`` s; settling band (m)."""
-    sse_window: float = 50.0
-    settle_band: float = 2.0
+    sse_window: float = knob(50.0, positive, "s", "SSE over the last this long")
+    settle_band: float = knob(2.0, positive, "m", "settled once within this of the place for good")
 
 
 @dataclass(frozen=True)
 class SafetySpec:
-    """The safe guidance (docs/safety.md): barrier filter, coordinated sense, planned layers."""
-    filter_all_methods: bool = False
-    sense: str = "decpomdp"
-    layers: bool = True
-    d_safe: float = 7.5
-    v_sep: float = 6.0
-    a_acc: float = 3.0
-    a_dec: float = 1.5
-    a_lat: float = 3.0
-    bank_max: float = 0.7853981633974483
-    tau_v: float = 2.0
-    gamma: float = 2.0
-    t_pred: float = 0.5
-    fresh_age: float = 0.25
-    max_age: float = 3.0
-    a_peer: float = 4.0
-    alert_miss: float = 15.0
-    alert_time: float = 10.0
-    clear_range: float = 12.0
-    kappa: float = 1.5
-    sense_tie: float = 5.0
-    layer_h: float = 8.0
-    alt_tol: float = 2.0
-    d_conflict: float = 12.0
-    climb_rate: float = 3.0
-    climb_margin: float = 3.0
+    """The safe guidance (docs/safety.md): barrier filter, coordinated sense, planned layers.
+    The defaults are the YF-22's performance model (simplant/yf22.py), never more optimistic
+    than the plant (tests/test_safety_layer.py); the reason for each is tabled in docs/safety.md."""
+    filter_all_methods: bool = knob(False, boolean, "", "the barrier filter after every method, not only safe")
+    sense: str = knob("decpomdp", choice("none", "rules", "decpomdp"), "", "who yields: the encounter Dec-POMDP, the rules of the air, none")
+    layers: bool = knob(True, boolean, "", "planned reconfigurations: crossing transits on altitude layers")
+    d_safe: float = knob(7.5, positive, "m", "D_s: horizontal separation the barrier keeps (r_p + 2.5 m)")
+    v_sep: float = knob(6.0, positive, "m", "vertical separation that exempts a pair")
+    a_acc: float = knob(3.0, positive, "m/s^2", "guaranteed along-track acceleration (yf22 a_max 4)")
+    a_dec: float = knob(1.5, positive, "m/s^2", "guaranteed deceleration (yf22 a_min -2)")
+    a_lat: float = knob(3.0, positive, "m/s^2", "guaranteed lateral acceleration (45 deg bank, derated for roll lag)")
+    bank_max: float = knob(0.7853981633974483, positive, "rad", "the autopilot's bank limit (yf22 45 deg)")
+    tau_v: float = knob(2.0, positive, "s", "airspeed-hold time constant (yf22)")
+    gamma: float = knob(2.0, positive, "1/s", "barrier class-K gain")
+    t_pred: float = knob(0.5, nonneg, "s", "prediction over the roll lag (yf22 tau_phi)")
+    fresh_age: float = knob(0.25, positive, "s", "a report younger than this shares responsibility")
+    max_age: float = knob(3.0, positive, "s", "a report older than this is not used by the filter")
+    a_peer: float = knob(4.0, nonneg, "m/s^2", "a stale peer's reachable set grows as a_peer age^2 / 2")
+    alert_miss: float = knob(15.0, positive, "m", "alert when the predicted miss is below this ...")
+    alert_time: float = knob(10.0, positive, "s", "... within this time")
+    clear_range: float = knob(12.0, positive, "m", "an opening pair beyond this clears its advisory")
+    kappa: float = knob(1.5, nonneg, "m/s^2", "advisory acceleration")
+    sense_tie: float = knob(5.0, nonneg, "m^2/s", "|L| below this is a tie (rules of the air)")
+    layer_h: float = knob(8.0, positive, "m", "altitude step of the layers")
+    alt_tol: float = knob(2.0, positive, "m", "'at its layer' tolerance of the plan")
+    d_conflict: float = knob(12.0, positive, "m", "transits closer than this conflict (plan)")
+    climb_rate: float = knob(3.0, positive, "m/s", "climb rate the plan counts on")
+    climb_margin: float = knob(3.0, nonneg, "s", "time added to the plan's climbs")
 
 
 @dataclass(frozen=True)
 class TrackingSpec:
-    """The safe method's tracking law (agent/tracking.py) and its PID gains."""
-    law: str = "lookahead"
-    lookahead: float = 25.0
-    kp_v: float = 0.2
-    ki_v: float = 0.0
-    kd_v: float = 1.0
-    kp_w: float = 5.0
-    ki_w: float = 0.0
-    kd_w: float = 3.0
+    """The safe method's tracking law (agent/safe/tracking.py) and its PID gains."""
+    law: str = knob("lookahead", choice("lookahead", "paper"), "", "look-ahead law, or Algorithm 1 lines 23-29")
+    lookahead: float = knob(25.0, positive, "m", "look-ahead distance")
+    kp_v: float = knob(0.2, nonneg, "", "along-track P gain")
+    ki_v: float = knob(0.0, nonneg, "", "along-track I gain")
+    kd_v: float = knob(1.0, nonneg, "", "along-track D gain (the paper's)")
+    kp_w: float = knob(5.0, nonneg, "", "heading P gain (the paper's)")
+    ki_w: float = knob(0.0, nonneg, "", "heading I gain")
+    kd_w: float = knob(3.0, nonneg, "", "heading D gain (the paper's)")

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from agent.barrier import filter_row
+from agent.safe.barrier import filter_row
 from agent.guidance import GuidanceConfig
 from agent.jit import njit
 from agent.records import INPUT, PAIR, PEER, empty

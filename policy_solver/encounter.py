@@ -1,8 +1,8 @@
 """The pairwise encounter Dec-POMDP: who yields when two aircraft of the fleet conflict
-(docs/safety.md; the agent flies it with agent/encounter.py).
+(docs/safety.md; the agent flies it with agent/safe/encounter.py).
 
 Two agents, roles by fleet index. States, observations and actions are those of
-agent/encounter.py (9 geometry classes seen from role 0; each agent observes its own class
+agent/safe/encounter.py (9 geometry classes seen from role 0; each agent observes its own class
 estimate and the peer's last broadcast advisory; 5 advisories: clear, ahead, behind, right,
 layer). The model:
 

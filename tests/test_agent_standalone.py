@@ -28,11 +28,10 @@ from agent.runner import GuidanceRunner
 from agent.scenario import load_scenario
 scn = load_scenario("paper-collision")
 r = GuidanceRunner(scn, 0)
-M = scn.n_agents - 1
 others = [j for j in range(scn.n_agents) if j != 0]
-peer = np.asarray(scn.fleet.positions, float)[others][None]
-out = r.step(0.0, np.asarray(scn.fleet.positions, float)[0], float(scn.fleet.headings[0]), peer,
-             np.ones((1, M), bool), r.gdt, vel=np.zeros(3), peer_vel=np.zeros((M, 3)))
+r.peers["pos"][0] = np.asarray(scn.fleet.positions, float)[others]
+r.peers["stamp"], r.peers["valid"] = 0.0, True
+out = r.step(0.0, np.asarray(scn.fleet.positions, float)[0], np.zeros(3), float(scn.fleet.headings[0]), r.gdt)
 print(json.dumps({"method": r.method, "v_cmd": out["v_cmd"],
                   "loaded": sorted(m for m in sys.modules if m.split(".")[0] in ("simplant", "tools"))}))
 '''

@@ -48,16 +48,18 @@ def test_interpreted_source_flies_the_same_flight(tmp_path):
         assert np.any(r.mode == (1 if m == "hybrid" else 2))     # the policy / heuristic flew
 
 
-def test_cache_key_follows_every_core_source(tmp_path, monkeypatch):
-    for pkg in jit.SOURCES:
+def test_cache_key_follows_every_core_source(tmp_path):
+    for pkg in ("agent", "simplant", "tools"):
         shutil.copytree(REPO / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    monkeypatch.setattr(jit, "_ROOT", tmp_path)
-    k0 = jit.source_key()
-    assert len(k0) == 16 and k0 == jit.source_key()
-    for rel in ("agent/pid.py", "simplant/yf22.py", "tools/sim/network.py"):
+    assert jit._package_dir("tools.sim") == REPO / "tools" / "sim"     # found by package name
+    dirs = {pkg: tmp_path.joinpath(*pkg.split(".")) for pkg in jit.SOURCES}
+    assert jit.source_key(dirs) == jit.source_key()        # the copy hashes as the tree does
+    k0 = jit.source_key(dirs)
+    assert len(k0) == 16
+    for rel in ("agent/pid.py", "agent/safe/barrier.py", "simplant/yf22.py", "tools/sim/network.py"):
         f = tmp_path / rel
         f.write_text(f.read_text() + "\n# edited\n")
-        k1 = jit.source_key()
+        k1 = jit.source_key(dirs)
         assert k1 != k0, rel
         k0 = k1
 

@@ -174,12 +174,14 @@ def test_velocity_age_and_advisory_word_of_a_peer():
     assert tab.feed_bytes(gpi + adv, now=1.0) == 1
     # one peer packet (the word rides with it): the measured peer loss counts position frames
     assert (tab.frames, tab.advisories) == (1, 1)
-    vel, age, word = np.zeros((1, 2, 3)), np.zeros((1, 2)), np.zeros((1, 2), np.int64)
-    tab.motion(1.1, vel, age, word)
-    np.testing.assert_allclose(vel[0, 0], (42.0, -1.5, 0.25))
-    assert age[0, 0] == pytest.approx(0.1) and age[0, 1] == math.inf
-    assert word[0, 0] == 6 << 3 and word[0, 1] == 0
+    from agent.records import PEER, empty
+    rows = empty(PEER, (1, 2))
+    tab.fill(rows, 1.1, t=11.1)                      # a guidance clock 10 s ahead of the link's
+    np.testing.assert_allclose(rows["vel"][0, 0], (42.0, -1.5, 0.25))
+    assert rows["stamp"][0, 0] == pytest.approx(11.0) and rows["stamp"][0, 1] == -math.inf
+    assert rows["valid"].tolist() == [[True, False]]
+    assert rows["advisory"][0, 0] == 6 << 3 and rows["advisory"][0, 1] == 0
     later = encode_estimate(mav, 1.02, lat, lon, alt, alt - HOME[2], vel_ned=(42.0, 0.0, 0.0))
     assert tab.feed_bytes(later, now=1.02) == 1                   # the word lost with this one
-    tab.motion(1.04, vel, age, word)
-    assert word[0, 0] == 0 and vel[0, 0, 1] == 0.0
+    tab.fill(rows, 1.04)
+    assert rows["advisory"][0, 0] == 0 and rows["vel"][0, 0, 1] == 0.0 and rows["stamp"][0, 0] == pytest.approx(1.02)

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
-from agent import sense as S
-from agent.barrier import barrier_values, filter_row
+from agent.safe import sense as S
+from agent.safe.barrier import barrier_values, filter_row
 from agent.guidance import GuidanceConfig
 from agent.jit import njit
-from agent.qp2 import solve
-from agent.reconfig import plan, plan_change
+from agent.safe.qp2 import solve
+from agent.safe.reconfig import plan, plan_change
 from agent.scenario import load_scenario
-from agent.tracking import lookahead_row
+from agent.safe.tracking import lookahead_row
 from simplant.airframes import make_airframe
 
 SCN = load_scenario("paper-collision")
@@ -223,7 +223,7 @@ def test_paper_swap_plan_puts_the_crossing_on_two_layers():
 def test_plan_never_puts_conflicting_movers_on_one_layer(n, seed):
     """Random permutations of n places on a circle: conflicting movers get different layers,
     level movers conflict with nobody."""
-    from agent.reconfig import _segment_distance
+    from agent.safe.reconfig import _segment_distance
 
     rng = np.random.default_rng(seed)
     th = np.sort(rng.uniform(-np.pi, np.pi, n))

@@ -8,7 +8,7 @@ Two pools of two-agent encounters (the pair about to exchange two places 12 m ei
 the leader's track, or ahead and behind it in trail, at 36-50 m/s, headings within 30 deg of the track, along-track offsets up to
 12 m, one in twenty layered 8 m apart, every one at least D_s apart and resolvable by the
 barrier: h >= 0) is drawn once; every one of the 25 joint advisories is flown
-for one decision period (agent/encounter.py ``PERIOD``) from every start, barrier filter on,
+for one decision period (agent/safe/encounter.py ``PERIOD``) from every start, barrier filter on,
 exact sensing; the classes at the start and at the end (``nmac`` if the pair came below r_p
 in between) give the transition counts of policy_solver/encounter.py. The model is solved with
 JESP (20 restarts) at horizon 3 and the policy written with the counts, so the agent rebuilds and
@@ -22,11 +22,11 @@ import time
 
 import numpy as np
 
-from agent import encounter as E
+from agent.safe import encounter as E
 from agent.guidance import GuidanceConfig
 from agent.records import Policy
 from agent.scenario import load_scenario
-from agent.sense import alerting
+from agent.safe.sense import alerting
 
 PLACE = 12.0     # m: the two places either side of the track
 
@@ -48,8 +48,8 @@ def base_scenario(layout: str = "abeam"):
 
 def draw_pool(scn, n: int, rng, layout: str = "abeam") -> tuple:
     """``n`` starts (FleetStarts arrays) whose pair is in an encounter class (or layered) and
-    that the barrier can still resolve (h >= 0 for both: agent/barrier.py), and their classes."""
-    from agent.barrier import barrier_values
+    that the barrier can still resolve (h >= 0 for both: agent/safe/barrier.py), and their classes."""
+    from agent.safe.barrier import barrier_values
 
     cfg = GuidanceConfig.from_scenario(scn)
     c = cfg.record[0]

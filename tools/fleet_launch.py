@@ -26,8 +26,8 @@ import numpy as np
 from agent.cli import (METHODS, OneLineParser, add_impairment_options, impairment_from_args, key_from_args,
                        scenario_from_args)
 from agent.guidance import load_policy
-from agent.reconfig import PLACE_SPACING
-from agent.sense import MAX_AGENTS
+from agent.safe.reconfig import PLACE_SPACING
+from agent.safe.sense import MAX_AGENTS
 from tools.launch import procs, runfolder
 
 

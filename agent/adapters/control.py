@@ -3,7 +3,7 @@
 :class:`HardwareControl` sits between :class:`agent.process.AgentProcess` and its vehicle link:
 it watches the autopilot's telemetry (HEARTBEAT, GPS_RAW_INT, SYSTEM_TIME,
 LOCAL_POSITION_NED), picks the adapter from HEARTBEAT.autopilot (unless forced), runs the
-:mod:`agent.safety` gates before the first setpoint and while in control, turns each guidance
+:mod:`agent.gates` gates before the first setpoint and while in control, turns each guidance
 output into the adapter's messages, and hands control back. Everything it sends goes through
 ``VehicleLink.send`` (one encoder: sequence numbers, MAVLink 2 signing when ``--key`` is set).
 """
@@ -13,7 +13,7 @@ import math
 import time
 from dataclasses import dataclass
 
-from agent.safety import Observed, SafetyConfig, SafetyGate, mode_name, px4_set_mode_params
+from agent.gates import Observed, SafetyConfig, SafetyGate, mode_name, px4_set_mode_params
 
 from . import Command, Limits, State, autopilot_kind, make_adapter, mavlink
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from agent.safety import Fence, SafetyConfig, mode_number
+from agent.gates import Fence, SafetyConfig, mode_number
 
 
 def _fence_polygon(text: str):

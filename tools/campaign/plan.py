@@ -34,7 +34,7 @@ SIGMAS = (0.0, 0.5, 2.0)
 T_CHANGE = 10.0
 T_TAIL = 10.0
 REFORM_WITHIN = 60.0
-SPACING = 20.0        # m: the closest two neighbouring places may be (agent.reconfig.PLACE_SPACING)
+SPACING = 20.0        # m: the closest two neighbouring places may be (agent.safe.reconfig.PLACE_SPACING)
 
 PROFILES = {
     "full": {"n": tuple(range(3, 11)), "seeds": 7, "kinds": KINDS, "links": tuple(LINKS), "senses": SENSES},
@@ -66,8 +66,8 @@ def flights(profile: str) -> list[Flight]:
 
 def formation_radius(n: int) -> float:
     """r_r of an N-agent formation: 15 m (the paper's) or more, so that neighbouring places on
-    the circle are at least :data:`SPACING` apart (agent/reconfig.py)."""
-    from agent.reconfig import formation_radius as radius
+    the circle are at least :data:`SPACING` apart (agent/safe/reconfig.py)."""
+    from agent.safe.reconfig import formation_radius as radius
     return radius(n, SPACING, 15.0)
 
 
@@ -78,8 +78,8 @@ def mirror_index(n: int) -> np.ndarray:
 
 def safe_start(pos, hdg, spd, d_min: float = 15.0) -> bool:
     """Every pair at least ``d_min`` apart and inside its barrier's safe set (h >= 0 both ways,
-    agent/barrier.py with paper-collision's safety model): what the filter can promise to keep."""
-    from agent.barrier import barrier_values
+    agent/safe/barrier.py with paper-collision's safety model): what the filter can promise to keep."""
+    from agent.safe.barrier import barrier_values
     from agent.guidance import GuidanceConfig
     from agent.scenario import load_scenario
 

@@ -48,7 +48,7 @@ def dumps_toml(doc: dict) -> str:
 def scaled_scenario(scn, n: int, out_path: Path, spacing: float | None = None) -> Path:
     """Write ``scn`` re-made for ``n`` agents to ``out_path`` and return the path; with
     ``spacing`` the formation radius grows so that neighbouring places are at least that far
-    apart (``agent.reconfig.formation_radius``)."""
+    apart (``agent.safe.reconfig.formation_radius``)."""
     from policy_solver.formation import default_thetas
     from simplant.world import fleet_initial
 
@@ -57,7 +57,7 @@ def scaled_scenario(scn, n: int, out_path: Path, spacing: float | None = None) -
     fm = raw.setdefault("formation", {})
     fm["thetas"] = [float(x) for x in default_thetas(n)]
     if spacing is not None:
-        from agent.reconfig import formation_radius
+        from agent.safe.reconfig import formation_radius
         fm["r_r"] = max(float(fm["r_r"]), formation_radius(n, spacing, float(fm["r_r"])))
     fm["swaps"] = [s for s in fm.get("swaps", []) if max(s["agents"]) <= n]
     fl = raw.setdefault("fleet", {})

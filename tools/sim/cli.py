@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.scenario_schema import METHODS  # safe: ours (docs/safety.md); the rest: the paper's
+from agent.multiplexer import METHODS  # safe: ours (docs/safety.md); the rest: the paper's
 
 
 class _Parser(argparse.ArgumentParser):

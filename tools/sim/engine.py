@@ -30,16 +30,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.guidance import encounter_arrays
-from agent.reconfig import plan_rows
+from agent.inputs import leader
 from agent.records import INPUT, OUTPUT, PAIR, empty
-from agent.reference import reference_trajectory
 from agent.scenario import Scenario, load_scenario
 from simplant.airframes import PLANT_PARAMS, make_airframe
 from simplant.sensors import RunStreams, Sensors
 
 from . import guidance_api
 from .metrics import MetricParams, change_times, pairs, summarize
-from .loop import MODELS, GuidanceBank, Leader, Plant, Recorder, fly_chunk, truth_rows
+from .loop import MODELS, GuidanceBank, Plant, Recorder, fly_chunk, truth_rows
 from .network import PeerNetwork
 
 _CHUNK = 256   # guidance steps per chunk of precomputed inputs / deferred error rows
@@ -184,10 +183,9 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     sh = _per_run(scn.sensors.sigma_psi if sigma_psi is None else sigma_psi, R, "sigma_psi")
 
     t = np.arange(nsteps + 1) * dt
-    ref = reference_trajectory(scn, t)
+    lead = leader(scn, t)                                            # the reference and the plan
     fm = scn.formation
-    plan = plan_rows(scn, t, ref.psi)
-    x_bar = ref.pos[:, None, :2] + plan.f                            # (T, N, 2)
+    x_bar = lead.pos[:, None, :2] + lead.f                           # (T, N, 2)
 
     af = make_airframe(scn.airframe)
     fl = scn.fleet
@@ -243,7 +241,6 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                   np.zeros((B, 3)), t, dt, ratio, pos_buf)
     rx = sensors.receivers(B)
     used = np.zeros(2, np.int64)
-    lead = Leader(t, *(np.ascontiguousarray(a, dtype=float) for a in (ref.pos, ref.psi, ref.v, ref.omega)), *plan)
     enc = encounter_arrays(guid.params) if encounter is None else encounter
     gd = GuidanceBank(guid.params.record, guid.policy_arrays(), enc, guid.state,
                       empty(PAIR, net.link.table.shape),
@@ -305,8 +302,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     ridx = np.arange(n_rec) * rec_every * ratio
     return SimResult(scenario=scn, method=scn.guidance.method, seed=int(seed), first_run=first_run,
                      sigma_pos=sp, t=t, e=e, d=d, gt=t[np.arange(n_g) * ratio], z=z, s_s=s_s,
-                     e_d=e_d, action=act, mode=mode, safety=safety, rt=t[ridx], rec=rec, ref_pos=ref.pos[ridx],
-                     ref_psi=ref.psi[ridx], x_bar=x_bar[ridx], wall_s=wall,
+                     e_d=e_d, action=act, mode=mode, safety=safety, rt=t[ridx], rec=rec, ref_pos=lead.pos[ridx],
+                     ref_psi=lead.psi[ridx], x_bar=x_bar[ridx], wall_s=wall,
                      timing={"loop": wall},
                      net_stats={"sent": net.sent, "delivered": net.delivered})
 

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent.guidance import guidance_kernel
+from agent.inputs import Leader, fill_input  # noqa: F401 (Leader: the loop's data)
 from agent.jit import njit
 from simplant import yf22, zhang
 from simplant.sensors import measure_batch
@@ -46,26 +47,12 @@ class Plant(NamedTuple):
     pos_buf: np.ndarray   # (>= 256 * ratio + 1, B, 3) true positions after each plant step
 
 
-class Leader(NamedTuple):
-    """The virtual leader and the formation's plan on the plant grid (agent/reconfig.py)."""
-    t: np.ndarray         # (T,) plant times
-    pos: np.ndarray       # (T, 3)
-    psi: np.ndarray       # (T,)
-    v: np.ndarray         # (T,)
-    omega: np.ndarray     # (T,)
-    f: np.ndarray         # (T, N, 2) offsets f_i of the places in force
-    f_old: np.ndarray     # (T, N, 2) offsets before the last change
-    layer: np.ndarray     # (T, N) m, each agent's layer for it
-    change: np.ndarray    # (T,) int, the last change (-1: none)
-    t_go: np.ndarray      # (T,) s
-
-
 class GuidanceBank(NamedTuple):
     """The batch's guidance (agent/records.py): one configuration, the policy, per-agent
     state and advisory latches, inputs, peer reports (the link's table) and outputs."""
     cfg: np.ndarray       # (1,) CONFIG
     pol: tuple            # agent.records.Policy: the formation policy (the paper's Dec-POMDP)
-    enc: tuple            # agent.records.Policy: the encounter policy (agent/encounter.py)
+    enc: tuple            # agent.records.Policy: the encounter policy (agent/safe/encounter.py)
     state: np.ndarray     # (B,) STATE
     pairs: np.ndarray     # (B, M) PAIR
     inp: np.ndarray       # (B,) INPUT
@@ -107,25 +94,11 @@ def plant_fly(model, X, U, p, dt, nsteps, pos_out):
 
 @njit
 def fill_inputs(gd, rx, lead, i0, N):
-    """Each agent's :data:`agent.records.INPUT` of plant step ``i0``: its receiver's
-    estimate, the leader and its place."""
+    """Each agent's :data:`agent.records.INPUT` of plant step ``i0`` (:func:`agent.inputs.fill_input`):
+    its receiver's estimate, the leader and its place."""
     for b in range(gd.inp.shape[0]):
-        inp, row = gd.inp[b], rx.rows[b]
-        inp.t = lead.t[i0]
-        for a in range(3):
-            inp.pos[a] = row.pos_hat[a]
-            inp.vel[a] = row.vel_hat[a]
-            inp.ref_pos[a] = lead.pos[i0, a]
-        inp.psi = row.psi_hat
-        inp.ref_psi = lead.psi[i0]
-        inp.v_r = lead.v[i0]
-        inp.omega_r = lead.omega[i0]
-        i = b % N
-        inp.f[0], inp.f[1] = lead.f[i0, i, 0], lead.f[i0, i, 1]
-        inp.f_old[0], inp.f_old[1] = lead.f_old[i0, i, 0], lead.f_old[i0, i, 1]
-        inp.layer = lead.layer[i0, i]
-        inp.change = lead.change[i0]
-        inp.t_go = lead.t_go[i0]
+        row = rx.rows[b]
+        fill_input(gd.inp[b], lead, i0, b % N, lead.t[i0], row.pos_hat, row.vel_hat, row.psi_hat)
 
 
 @njit

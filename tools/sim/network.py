@@ -1,7 +1,7 @@
 """In-process peer network for R runs of N agents (docs/interfaces.md, docs/sitl.md "Peer link").
 
 Each guidance step k (time t_k) every agent broadcasts its own position estimate x̂_j(t_k),
-its velocity estimate and its advisory word (the safe guidance's coordination, agent/sense.py).
+its velocity estimate and its advisory word (the safe guidance's coordination, agent/safe/sense.py).
 A packet from j to i is delivered when the true distance ||x_i - x_j|| <= r_c at t_k (Sec. 2:
 beyond r_c UAVs "can no longer communicate") and it survives an independent Bernoulli loss
 with probability ``loss``. It arrives ``L = max(1, ceil(delay / guidance_dt))`` guidance
@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from agent.geometry import in_neighbourhood
 from agent.jit import njit
 from agent.records import INPUT, PEER, records
 from simplant.sensors import RunStreams, draw_uniform
@@ -94,7 +95,7 @@ def view(t, link):
     table = link.table
     for b in range(table.shape[0]):
         for m in range(table.shape[1]):
-            table[b, m].valid = (t - table[b, m].stamp) <= link.stale_after + 1e-9
+            table[b, m].valid = in_neighbourhood(t, table[b, m].stamp, link.stale_after)
 
 
 @njit

@@ -32,8 +32,9 @@ import math
 
 import numpy as np
 
-from .jit import njit
-from .navigation import formation_offsets
+from ..geometry import is_usable
+from ..jit import njit
+from ..navigation import formation_offsets
 
 
 @dataclass(frozen=True)
@@ -176,7 +177,7 @@ def plan_row(c, st, inp, peers):
             clear = True
             for j in range(peers.shape[0]):
                 p = peers[j]
-                if (inp.t - p.stamp <= c.max_age and (p.pos[2] - inp.pos[2]) * inp.layer > 0.0
+                if (is_usable(c, inp.t, p.stamp) and (p.pos[2] - inp.pos[2]) * inp.layer > 0.0
                         and math.hypot(p.pos[0] - inp.pos[0], p.pos[1] - inp.pos[1]) < c.d_safe):
                     clear = False                        # a peer between me and the formation's level
             if clear:

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from .jit import njit
+from ..jit import njit
 
 EPS = 1e-9
 

@@ -11,24 +11,24 @@ state  name         condition (first match)
 =====  ===========  ==========================================================
 8      nmac         3-D distance < r_p
 7      vertical     vertical separation >= v_sep (the pair is layered)
-0      clear        no encounter declared (agent/sense.py ``alerting``)
+0      clear        no encounter declared (agent/safe/sense.py ``alerting``)
 1-3    level/ahead/behind        along-track offset of role 0: |a| < a_level / a >= / a <=
-4-6    .../blocked               the same while the barrier blocks the pair (agent/barrier.py:
+4-6    .../blocked               the same while the barrier blocks the pair (agent/safe/barrier.py:
                                  the command pushed into its barrier; side by side or in trail,
                                  each pulled toward a place beyond the other)
 =====  ===========  ==========================================================
 
 An agent observes its own estimate of that class and the last advisory its peer broadcast
 (none when lost): ``z = class * 6 + symbol`` with symbol 0 = none, 1 + k = the peer's action k.
-Actions (advisories, agent/sense.py codes): clear, ahead, behind, right, layer.
+Actions (advisories, agent/safe/sense.py codes): clear, ahead, behind, right, layer.
 """
 from __future__ import annotations
 
 import math
 
-from .jit import njit
-from .policy_executor import tree_step
-from .barrier import relative
+from ..jit import njit
+from ..policy_executor import tree_step
+from ..geometry import is_fresh, relative
 from .sense import AHEAD, BEHIND, CLEAR, LAYER, RIGHT, latch_row, word_get
 
 STATES = ("clear", "level", "ahead", "behind", "level-blocked", "ahead-blocked", "behind-blocked",
@@ -72,13 +72,13 @@ def geometry_class(c, dpn, dpe, dz, d3, role0, alert, blocked, psi_r):
 @njit
 def observation(c, inp, peer, role0, alert, blocked, i):
     """Agent i's observation of the pair: its own class estimate and the peer's last advisory
-    against it (agent/sense.py word; none when the report is not fresh)."""
+    against it (agent/safe/sense.py word; none when the report is not fresh)."""
     dpn, dpe, _, _, _ = relative(inp, peer)
     dz = inp.pos[2] - peer.pos[2]
     d3 = math.sqrt(dpn * dpn + dpe * dpe + dz * dz)
     cls = geometry_class(c, dpn, dpe, dz, d3, role0, alert, blocked, inp.ref_psi)
     sym = 0
-    if inp.t - peer.stamp <= c.fresh_age:
+    if is_fresh(c, inp.t, peer.stamp):
         k = action_index(word_get(peer.advisory, i))
         sym = 0 if k < 0 else 1 + k
     return cls * N_SYMBOLS + sym
@@ -87,7 +87,7 @@ def observation(c, inp, peer, role0, alert, blocked, i):
 @njit
 def policy_row(c, enc, inp, peer, pair, i, j, dt):
     """One step of the encounter policy of agent ``i`` against peer ``j`` (module docstring):
-    the latch of agent/sense.py decides when an encounter starts and ends; at its onset the
+    the latch of agent/safe/sense.py decides when an encounter starts and ends; at its onset the
     agent takes its role's root advisory, then every :data:`PERIOD` it descends its tree with
     its observation (restarting at the root when the horizon runs out). Returns the advisory
     code in force (``CLEAR`` outside encounters)."""

@@ -6,7 +6,7 @@ command and nobody yields (docs/findings.md §3a). This block declares an *encou
 peer when the pair is closing with a predicted horizontal miss below ``alert_miss`` within
 ``alert_time`` (ACAS X's alerting, in the formation's horizontal plane), latches an
 *advisory* against that peer until the pair is opening again, and turns the advisory into a
-small acceleration bias on the command the barrier filter (agent/barrier.py) then makes
+small acceleration bias on the command the barrier filter (agent/safe/barrier.py) then makes
 safe. The filter guarantees the separation whatever the advisory; the advisory breaks the
 symmetry so that the pair passes instead of blocking.
 
@@ -35,8 +35,8 @@ except within ``sense_tie`` of a tie, where both choose ``ROT_NEG`` anyway.
 """
 from __future__ import annotations
 
-from .barrier import course, relative, relative_vec
-from .jit import njit
+from ..geometry import course, is_fresh, is_usable, relative, relative_vec
+from ..jit import njit
 
 CLEAR, ROT_POS, ROT_NEG, AHEAD, BEHIND, RIGHT, LAYER = range(7)
 #: the broadcast word carries 3 bits per fleet member in a MAVLink int32 (NAMED_VALUE_INT)
@@ -96,8 +96,7 @@ def latch_row(c, inp, peer, pair, dt):
     toward a place beyond the other, which no barrier alone resolves); it clears when the pair
     is no longer blocked and opens beyond ``clear_range`` or stops closing, when the report is
     too old, or when the pair is vertically separated."""
-    age = inp.t - peer.stamp
-    usable = age <= c.max_age and abs(peer.pos[2] - inp.pos[2]) < c.v_sep
+    usable = is_usable(c, inp.t, peer.stamp) and abs(peer.pos[2] - inp.pos[2]) < c.v_sep
     dpn, dpe, dvn, dve = relative_vec(inp, peer)
     d2 = dpn * dpn + dpe * dpe
     blocked = pair.blocked and d2 < c.clear_range * c.clear_range
@@ -126,7 +125,7 @@ def encounter_row(c, inp, peer, pair, i, j, dt, code_new):
     state = latch_row(c, inp, peer, pair, dt)
     if state == 0:
         return CLEAR
-    theirs = word_get(peer.advisory, i) if inp.t - peer.stamp <= c.fresh_age else CLEAR
+    theirs = word_get(peer.advisory, i) if is_fresh(c, inp.t, peer.stamp) else CLEAR
     if state == 1:
         pair.advisory = COMPLEMENT[theirs] if theirs != CLEAR else code_new
     elif theirs != CLEAR and COMPLEMENT[theirs] != pair.advisory and j < i:

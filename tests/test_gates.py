@@ -1,4 +1,4 @@
-"""Safety gates (agent/safety.py): each gate refuses or hands back control when its condition is
+"""Safety gates (agent/gates.py): each gate refuses or hands back control when its condition is
 broken; the agent never arms or changes mode unasked; on a hand-back it stops streaming at once.
 Pure tests first, then two bounded SITL runs (loopback, free ports, no process left)."""
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pymavlink import mavutil
 
 from agent.adapters import State, mavlink
 from agent.adapters.control import HardwareControl, HardwareOptions
-from agent.safety import (Fence, Observed, SafetyConfig, SafetyGate, mode_number, point_in_polygon,
+from agent.gates import (Fence, Observed, SafetyConfig, SafetyGate, mode_number, point_in_polygon,
                           px4_set_mode_params)
 from tools.launch import procs
 

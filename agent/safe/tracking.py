@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import math
 
-from .jit import njit
-from .navigation import wrap
+from ..jit import njit
+from ..navigation import wrap
 
 
 @njit

@@ -24,8 +24,8 @@ and splits it: agent i takes the share ``A_i / A`` of the right-hand side when t
 report is fresh (``fresh_age``; the peer runs the same filter), the whole of it when the report
 is stale, whose reachable set then grows: ``D = D_s + a_peer age^2 / 2`` with the peer dead
 reckoned to now; reports older than ``max_age`` are not used. Pairs vertically separated by at
-least ``v_sep`` are exempt (altitude layers, agent/reconfig.py). The QP is
-:func:`agent.qp2.solve`; the box is the airframe's acceleration and speed limits and the
+least ``v_sep`` are exempt (altitude layers, agent/safe/reconfig.py). The QP is
+:func:`agent.safe.qp2.solve`; the box is the airframe's acceleration and speed limits and the
 bank-limited lateral acceleration.
 """
 from __future__ import annotations
@@ -34,7 +34,8 @@ import math
 
 import numpy as np
 
-from .jit import njit
+from ..geometry import course, is_fresh, is_usable, relative, relative_vec  # noqa: F401 (re-exported)
+from ..jit import njit
 from .qp2 import solve
 
 G = 9.80665
@@ -51,37 +52,12 @@ def authority(c, ct, cn, v):
 
 
 @njit
-def course(vn, ve, psi):
-    """Unit course ``(t_N, t_E)`` from a velocity (the heading ``psi`` when nearly still)."""
-    v = math.hypot(vn, ve)
-    if v > 1.0:
-        return vn / v, ve / v, v
-    return math.cos(psi), math.sin(psi), v
-
-
-@njit
-def relative_vec(inp, peer):
-    """Horizontal ``(dp_N, dp_E, dv_N, dv_E)`` of agent i against a peer dead-reckoned to now."""
-    age = max(inp.t - peer.stamp, 0.0)
-    dpn = inp.pos[0] - peer.pos[0] - peer.vel[0] * age
-    dpe = inp.pos[1] - peer.pos[1] - peer.vel[1] * age
-    return dpn, dpe, inp.vel[0] - peer.vel[0], inp.vel[1] - peer.vel[1]
-
-
-@njit
-def relative(inp, peer):
-    """:func:`relative_vec` and the horizontal distance ``d``."""
-    dpn, dpe, dvn, dve = relative_vec(inp, peer)
-    return dpn, dpe, dvn, dve, math.hypot(dpn, dpe)
-
-
-@njit
 def pair_row(c, inp, peer, tn, te, v):
     """The barrier constraint of one pair on agent i's ``(a_t, a_n)``: returns ``(use, ct, cn,
     b, h)`` with the half-plane ``ct a_t + cn a_n >= b`` and the barrier value ``h`` (module
     docstring); ``use`` False when the pair is exempt or the report too old."""
     age = inp.t - peer.stamp
-    if not (age <= c.max_age) or abs(peer.pos[2] - inp.pos[2]) >= c.v_sep:
+    if not is_usable(c, inp.t, peer.stamp) or abs(peer.pos[2] - inp.pos[2]) >= c.v_sep:
         return False, 0.0, 0.0, 0.0, np.inf
     dpn, dpe, dvn, dve = relative_vec(inp, peer)                      # the peer dead-reckoned to now
     w2 = dvn * dvn + dve * dve
@@ -95,7 +71,7 @@ def pair_row(c, inp, peer, tn, te, v):
     rdot = en * dvn + ee * dve
     ct, cn = en * tn + ee * te, -en * te + ee * tn       # e along my course / to my right
     a_i = authority(c, ct, cn, v)
-    fresh = age <= c.fresh_age and peer.valid
+    fresh = is_fresh(c, inp.t, peer.stamp) and peer.valid
     D = c.d_safe + 0.5 * c.a_peer * max(age - c.fresh_age, 0.0) ** 2
     if fresh:
         ptn, pte, pv = course(peer.vel[0], peer.vel[1], 0.0)
@@ -116,7 +92,7 @@ def pair_row(c, inp, peer, tn, te, v):
 def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, bias_t, bias_n):
     """The filtered command ``(v, omega, binding, h_min)`` of one agent (module docstring):
     the upstream ``(v_cmd, omega_cmd)`` as accelerations, plus the advisory's ``(bias_t,
-    bias_n)`` (agent/sense.py), projected on the barrier constraints of its peers (written to
+    bias_n)`` (agent/safe/sense.py), projected on the barrier constraints of its peers (written to
     ``pairs[m].ct, cn, b, h``; an unconstrained pair gets ``0 >= -inf``); ``binding``: some
     barrier constraint was active. Unchanged (bit for bit) when nothing binds and no advisory
     is in force."""
@@ -165,7 +141,7 @@ def barrier_values(cfg, pos, vel, peer_pos, peer_vel) -> np.ndarray:
     """``(B, 4)`` = ``(ct, cn, b, h)`` of agent i's barrier constraint against one peer each
     (:func:`pair_row`, fresh exact reports; ``h = inf`` when exempt): for tests and
     diagnostics. ``cfg`` is a ``GuidanceConfig``; arrays ``(B, 3)``."""
-    from .records import INPUT, PEER, empty
+    from ..records import INPUT, PEER, empty
 
     pos = np.asarray(pos, float).reshape(-1, 3)
     B = pos.shape[0]
@@ -193,7 +169,7 @@ def vertical_guard(c, inp, peers, alt_cmd):
     z = -inp.pos[2]
     for j in range(peers.shape[0]):
         p = peers[j]
-        if not (inp.t - p.stamp <= c.max_age):
+        if not is_usable(c, inp.t, p.stamp):
             continue
         zp = -p.pos[2]
         if abs(z - zp) >= c.v_sep + Z_GUARD or abs(alt_cmd - zp) >= abs(z - zp):

@@ -1,0 +1,66 @@
+"""The one writer of a guidance step's inputs (:data:`agent.records.INPUT`).
+
+The virtual leader and the plan of places are functions of the scenario alone, laid out once
+on the plant grid as a :class:`Leader`; :func:`fill_input` writes one agent's INPUT row of a
+plant step from it and the agent's own estimate. The simulator's loop (tools/sim/loop.py, every
+row of a batch) and the agent process (agent/runner.py, a batch of one) call this same
+function, so both hand the guidance the same inputs.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .jit import njit
+
+
+class Leader(NamedTuple):
+    """The virtual leader and the formation's plan on the plant grid (agent/safe/reconfig.py)."""
+    t: np.ndarray         # (T,) plant times
+    pos: np.ndarray       # (T, 3)
+    psi: np.ndarray       # (T,)
+    v: np.ndarray         # (T,)
+    omega: np.ndarray     # (T,)
+    f: np.ndarray         # (T, N, 2) offsets f_i of the places in force
+    f_old: np.ndarray     # (T, N, 2) offsets before the last change
+    layer: np.ndarray     # (T, N) m, each agent's layer for it
+    change: np.ndarray    # (T,) int, the last change (-1: none)
+    t_go: np.ndarray      # (T,) s
+
+
+def leader(scn, t) -> Leader:
+    """The :class:`Leader` of a scenario on the plant times ``t (T,)``: the reference
+    (agent/reference.py) and the plan of places (agent/safe/reconfig.py), read-only."""
+    from .reference import reference_trajectory
+    from .safe.reconfig import plan_rows
+
+    t = np.ascontiguousarray(t, dtype=float)
+    ref = reference_trajectory(scn, t)
+    plan = plan_rows(scn, t, ref.psi)
+    parts = [t] + [np.ascontiguousarray(a, dtype=float) for a in (ref.pos, ref.psi, ref.v, ref.omega)] + \
+        [np.ascontiguousarray(a) for a in plan]
+    for a in parts:
+        a.flags.writeable = False
+    return Leader(*parts)
+
+
+@njit
+def fill_input(inp, lead, i0, agent, t, pos, vel, psi):
+    """Agent ``agent``'s INPUT row ``inp`` at guidance time ``t`` (plant step ``i0``, the grid
+    time nearest to it): its estimate (``pos (3,)``, ``vel (3,)``, ``psi``), the leader and its
+    place from ``lead`` (every field written)."""
+    inp.t = t
+    for a in range(3):
+        inp.pos[a] = pos[a]
+        inp.vel[a] = vel[a]
+        inp.ref_pos[a] = lead.pos[i0, a]
+    inp.psi = psi
+    inp.ref_psi = lead.psi[i0]
+    inp.v_r = lead.v[i0]
+    inp.omega_r = lead.omega[i0]
+    inp.f[0], inp.f[1] = lead.f[i0, agent, 0], lead.f[i0, agent, 1]
+    inp.f_old[0], inp.f_old[1] = lead.f_old[i0, agent, 0], lead.f_old[i0, agent, 1]
+    inp.layer = lead.layer[i0, agent]
+    inp.change = lead.change[i0]
+    inp.t_go = lead.t_go[i0]
