@@ -26,6 +26,12 @@ STALE_TOL = 1e-9   #: s: a report exactly ``stale_after`` old is still in N_i
 
 
 @njit
+def peer_agent(i, m):
+    """Fleet index of peer slot ``m`` of agent ``i`` (slots are the other agents in index order)."""
+    return m if m < i else m + 1
+
+
+@njit
 def report_age(t, stamp):
     """Age (s) at time ``t`` of a report that refers to time ``stamp`` (inf when never heard)."""
     return t - stamp

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import multiplexer as mx
 from .geometry import relative_vec
-from .safe.barrier import filter_row, vertical_guard
+from .safe.barrier import filter_row
 from .safe.encounter import policy_row
 from .heuristic import heuristic_row, turn_row
 from .integrator import acceleration_table, integrator_row
@@ -208,16 +208,18 @@ def init_guidance(params, batch: int, agent_index, v0, omega0) -> np.ndarray:
     st["prev_mode"] = mx.NONE
     st["ex_action"] = -1
     st["turn_dir"] = 1
+    st["plan_id"] = -2                 # no plan yet: the first plan row (the join-up, or "none") starts one
     return st
 
 
 @njit
-def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, bt, bn):
+def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, alt_cmd, bt, bn):
     """The safety layer after the multiplexer (docs/safety.md): the encounter latches and
     advisories (agent/safe/sense.py: the rules of the air; agent/safe/encounter.py: the encounter policy
-    ``enc``) updated for the next step, and the barrier filter (agent/safe/barrier.py) on the
-    command plus the advisory's acceleration bias ``(bt, bn)``. Returns the command in force
-    ``(v, omega)`` and fills the outputs' ``filtered, n_alert, h_min, advisory``."""
+    ``enc``) updated for the next step, and the 3-D barrier filter (agent/safe/barrier.py) on the
+    command plus the advisory's acceleration bias ``(bt, bn)`` and on the altitude command.
+    Returns the command in force ``(v, omega, alt)`` and fills the outputs' ``filtered,
+    feasible, violation, n_alert, h_min, advisory``."""
     i = st.agent
     word = 0
     n_alert = 0
@@ -233,9 +235,11 @@ def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, bt, bn):
                 n_alert += 1
             if code != CLEAR:
                 word = word_set(word, j, code)
-    v, w, changed, h_min = filter_row(c, inp, peers, pairs, v_cmd, w_cmd, bt, bn)
+    v, w, alt, changed, h_min, feasible, violation = filter_row(c, inp, peers, pairs, v_cmd, w_cmd, alt_cmd, bt,
+                                                                bn, i)
     out.filtered, out.n_alert, out.h_min, out.advisory = changed, n_alert, h_min, word
-    return v, w
+    out.feasible, out.violation = feasible, violation
+    return v, w, alt
 
 
 @njit
@@ -320,9 +324,10 @@ def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
     cmd_w, off_w = mx.multiplex_channel(mode, prev_mode, prev_cmd[1], ff_w, y_w, off_w, integ[1], heur_w, lo_w,
                                         hi_w, tau)
     alt = -inp.ref_pos[2]
+    out.feasible, out.violation = True, 0.0
     if c.filter:                                       # the safety layer: its output is in force
-        cmd_v, cmd_w = safety_row(c, enc, st, pairs, inp, peers, out, dt, cmd_v, cmd_w, bt, bn)
-        alt = vertical_guard(c, inp, peers, alt + layer + dalt)
+        cmd_v, cmd_w, alt = safety_row(c, enc, st, pairs, inp, peers, out, dt, cmd_v, cmd_w, alt + layer + dalt,
+                                       bt, bn)
     prev_cmd[0], prev_cmd[1] = cmd_v, cmd_w
     st.mux_offset[0], st.mux_offset[1] = off_v, off_w
     st.prev_mode = mode

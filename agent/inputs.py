@@ -27,6 +27,7 @@ class Leader(NamedTuple):
     layer: np.ndarray     # (T, N) m, each agent's layer for it
     change: np.ndarray    # (T,) int, the last change (-1: none)
     t_go: np.ndarray      # (T,) s
+    blockers: np.ndarray  # (T, N) int, the plan's blockers of each agent's descent (bit j)
 
 
 def leader(scn, t) -> Leader:
@@ -64,3 +65,4 @@ def fill_input(inp, lead, i0, agent, t, pos, vel, psi):
     inp.layer = lead.layer[i0, agent]
     inp.change = lead.change[i0]
     inp.t_go = lead.t_go[i0]
+    inp.blockers = lead.blockers[i0, agent]

@@ -67,6 +67,12 @@ CONFIG = np.dtype([
     ("sense_tie", _F),           # m^2/s, |L| below this is a tie (rules of the air)
     ("layer_h", _F),             # m, altitude step of an advisory layer
     ("alt_tol", _F),             # m, "at its layer" tolerance of the plan
+    ("k_h", _F),                 # 1/s, the altitude hold's climb-rate gain (climb rate = k_h x altitude error)
+    ("tau_h", _F),               # s, the altitude hold's climb-rate time constant
+    ("climb_rate", _F),          # m/s, the climb / descent rate the filter may command (its vertical box)
+    ("a_vert", _F),              # m/s^2, guaranteed vertical acceleration (the vertical barrier's authority)
+    ("handover", _F),            # m/s, both barriers of a pair are enforced while |h_H - h_V| is below this
+    ("arrive_tol", _F),          # m, a mover at most this far from its new place may descend
 ], align=True)
 
 #: one agent's memory of every Fig. 5 block
@@ -82,7 +88,7 @@ STATE = np.dtype([
     ("prev_mode", _I),           # multiplexer: mode at the previous step (-1 before the first)
     ("turn_dir", _I),            # heuristic: direction latched at take-over
     ("plan_id", _I),             # reconfiguration in force (-1: none yet)
-    ("plan_phase", _I),          # 0 settled, 1 climbing on its old place, 2 in transit, 3 descending
+    ("plan_phase", _I),          # 0 settled (on its place, at the formation's altitude), 1 climbing on its old place, 2 in transit
     ("safe_cmd", _F, (2,)),      # the barrier filter's last output (v, omega)
 ], align=True)
 
@@ -94,8 +100,11 @@ PAIR = np.dtype([
     ("t_alert", _F),             # s since the alert
     ("ex_depth", _I), ("ex_q", _I), ("ex_elapsed", _F),   # the encounter policy's place in its tree
     ("ct", _F), ("cn", _F), ("b", _F),   # the barrier's half-plane of this step: ct a_t + cn a_n >= b
-    ("h", _F),                   # the barrier value of this step (m/s; inf: pair not constrained)
-    ("blocked", _B),             # the upstream command violated this pair's barrier at the last step
+    ("h", _F),                   # the horizontal barrier value of this step (m/s; inf: report unusable)
+    ("cz", _F), ("bz", _F),      # the vertical barrier's half-line of this step: cz a_z >= bz
+    ("hv", _F),                  # the vertical barrier value of this step (m/s; inf: report unusable)
+    ("enforce", _I),             # barriers enforced this step: bit 0 horizontal, bit 1 vertical
+    ("blocked", _B),             # the upstream command violated this pair's horizontal barrier at the last step
 ], align=True)
 
 #: one agent's inputs of one step
@@ -112,6 +121,7 @@ INPUT = np.dtype([
     ("layer", _F),               # m, this agent's altitude layer for that reconfiguration
     ("change", _I),              # index of that reconfiguration (-1: none yet)
     ("t_go", _F),                # s, when its transit may start (after every climb)
+    ("blockers", _I),            # bit j: fleet member j may be in this agent's descent column (plan); unheard, it holds the descent
 ], align=True)
 
 #: what an agent holds of one peer (peer slot m of agent i)
@@ -131,8 +141,10 @@ OUTPUT = np.dtype([
     ("action", _I),              # Dec-POMDP action in force (-1: not flying)
     ("mode", _I),                # block flying (agent.multiplexer PID / POLICY / HEURISTIC)
     ("filtered", _B),            # a barrier constraint was active: the filter changed the command
+    ("feasible", _B),            # the filter's program had a solution (False: the least-violation fallback acted)
+    ("violation", _F),           # m/s^2, the fallback's worst constraint shortfall (0 when feasible)
     ("n_alert", _I),             # encounters declared
-    ("h_min", _F),               # smallest barrier value over the peers (m/s; inf: none)
+    ("h_min", _F),               # smallest 3-D barrier value max(h_H, h_V) over the peers (m/s; inf: none)
     ("advisory", _I),            # advisory word to broadcast (agent.safe.sense.pack)
 ], align=True)
 

@@ -248,9 +248,14 @@ class SafetySpec:
     sense_tie: float = knob(5.0, nonneg, "m^2/s", "|L| below this is a tie (rules of the air)")
     layer_h: float = knob(8.0, positive, "m", "altitude step of the layers")
     alt_tol: float = knob(2.0, positive, "m", "'at its layer' tolerance of the plan")
-    d_conflict: float = knob(12.0, positive, "m", "transits closer than this conflict (plan)")
+    d_conflict: float = knob(16.0, positive, "m", "corridors closer than this conflict (plan; above alert_miss)")
     climb_rate: float = knob(3.0, positive, "m/s", "climb rate the plan counts on")
     climb_margin: float = knob(3.0, nonneg, "s", "time added to the plan's climbs")
+    k_h: float = knob(0.5, positive, "1/s", "the altitude hold's climb-rate gain (yf22 k_h)")
+    tau_h: float = knob(1.0, positive, "s", "the altitude hold's climb-rate time constant (yf22 tau_h)")
+    a_vert: float = knob(1.5, positive, "m/s^2", "guaranteed vertical acceleration of the vertical barrier")
+    handover: float = knob(1.0, positive, "m/s", "both barriers of a pair enforced while |h_H - h_V| is below this")
+    arrive_tol: float = knob(3.0, positive, "m", "a mover this close to its new place may descend")
 
 
 @dataclass(frozen=True)

@@ -56,11 +56,14 @@ def test_qp_is_exact_against_quadprog(u0, box, rows):
 # --------------------------------------------------------------------- the barrier filter
 @njit
 def _filter_all(cfg, inp, peers, pairs, cmd, out):
+    """cmd (B, 5) = v, omega, bias_t, bias_n, alt; out (B, 5) = v, omega, binding, alt, feasible."""
     c = cfg[0]
     for b in range(inp.shape[0]):
-        out[b, 0], out[b, 1], binding, _ = filter_row(c, inp[b], peers[b], pairs[b], cmd[b, 0], cmd[b, 1],
-                                                      cmd[b, 2], cmd[b, 3])
+        v, w, alt, binding, _, ok, _ = filter_row(c, inp[b], peers[b], pairs[b], cmd[b, 0], cmd[b, 1], cmd[b, 4],
+                                                  cmd[b, 2], cmd[b, 3], 0)
+        out[b, 0], out[b, 1], out[b, 3] = v, w, alt
         out[b, 2] = 1.0 if binding else 0.0
+        out[b, 4] = 1.0 if ok else 0.0
 
 
 def _rows(pos, vel, peer_pos, peer_vel):
@@ -86,10 +89,14 @@ def test_filter_never_leaves_the_airframe_limits(data):
     peer_pos = pos[:, None, :] + np.concatenate([rng.uniform(-30, 30, (1, M, 2)), np.zeros((1, M, 1))], axis=2)
     pv, pp = rng.uniform(25, 60, M), rng.uniform(-np.pi, np.pi, M)
     peer_vel = np.stack([pv * np.cos(pp), pv * np.sin(pp), np.zeros(M)], axis=-1)[None]
+    peer_pos[..., 2] += rng.uniform(-12, 12, (1, M))               # peers above and below too
     cmd = np.array([[rng.uniform(CFG.v_min, CFG.v_max), rng.uniform(-CFG.omega_max, CFG.omega_max),
-                     rng.uniform(-3, 3), rng.uniform(-3, 3)]])
-    out = np.empty((1, 3))
+                     rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(60, 140)]])
+    out = np.empty((1, 5))
     _filter_all(CFG.record, *_rows(pos, vel, peer_pos, peer_vel), cmd, out)
+    # the altitude command asks for a climb rate within the box the hold can fly
+    sf = SCN.safety
+    assert abs(sf.k_h * (out[0, 3] - 100.0)) <= sf.climb_rate + 1e-9 or out[0, 3] == cmd[0, 4]
     w_lim = min(9.80665 * math.tan(SCN.safety.bank_max), v * CFG.omega_max) / v
     assert CFG.v_min - 1e-9 <= out[0, 0] <= CFG.v_max + 1e-9
     # the bank-limited turn rate whenever the filter changed the command (the upstream
@@ -101,10 +108,10 @@ def test_filter_passes_formation_flight_through_unchanged():
     """Peers 21 m abeam at the same velocity: nothing binds, the command comes back bit for bit."""
     pos = np.array([[0.0, 0.0, -100.0]])
     vel = np.array([[42.0, 0.0, 0.0]])
-    out = np.empty((1, 3))
-    cmd = np.array([[42.123456789, 0.0123456789, 0.0, 0.0]])
+    out = np.empty((1, 5))
+    cmd = np.array([[42.123456789, 0.0123456789, 0.0, 0.0, 108.123456789]])
     _filter_all(CFG.record, *_rows(pos, vel, np.array([[[0.0, 21.2, -100.0]]]), vel[:, None, :]), cmd, out)
-    assert out[0, 0] == cmd[0, 0] and out[0, 1] == cmd[0, 1] and out[0, 2] == 0.0
+    assert out[0, 0] == cmd[0, 0] and out[0, 1] == cmd[0, 1] and out[0, 3] == cmd[0, 4] and out[0, 2] == 0.0
 
 
 def _pair_scenario(p1, p2, h1, h2, v1, v2, sense="none", method="pid"):
@@ -139,6 +146,57 @@ def test_a_pair_that_starts_safe_stays_safe(d0, ang, h1, h2, v1, v2, method):
     assert d.min() >= SCN.safety.d_safe - 0.5, (d.min(), h0)
 
 
+def _separation_3d(res, D, V):
+    """Per recorded step the worst pair's margin ``max(d_h - D, |dz| - V)`` (m; >= 0 separated)."""
+    pos = res.rec["pos"][0].astype(float)                  # (T, N, 3)
+    i, j = np.triu_indices(pos.shape[1], 1)
+    dh = np.hypot(*(pos[:, i, :2] - pos[:, j, :2]).transpose(2, 0, 1))
+    dz = np.abs(pos[:, i, 2] - pos[:, j, 2])
+    return np.min(np.maximum(dh - D, dz - V), axis=1)
+
+
+@settings(max_examples=20, deadline=None)
+@given(n=st.integers(2, 3), seed=st.integers(0, 2**31), method=st.sampled_from(["pid", "heuristic", "safe"]))
+def test_a_fleet_that_starts_separated_in_3d_stays_so(n, seed, method):
+    """Exact, fresh data, the YF-22's real climb limits: two or three aircraft stacked close
+    above one another (horizontally 0-25 m, vertically 7-14 m apart, so some pairs start
+    separated only vertically), whose upstream commands aim each at a place beyond the other
+    *and* at one common altitude (the formation's), never leave the 3-D separation set: at every
+    step each pair is horizontally beyond D_s or vertically beyond v_sep (less 0.5 m for the
+    lags). The altitude command is filtered, not only the horizontal one."""
+    from tools.sim.engine import simulate
+
+    rng = np.random.default_rng(seed)
+    base = np.array([-30.0, 0.0, -100.0])
+    pos = [base]
+    for k in range(1, n):
+        ang = rng.uniform(-np.pi, np.pi)
+        p = pos[-1] + np.array([*(rng.uniform(0, 25) * np.array([math.cos(ang), math.sin(ang)])),
+                                -rng.choice([-1, 1]) * rng.uniform(7.0, 14.0)])
+        pos.append(p)
+    pos = np.array(pos)
+    hdg = rng.uniform(-0.6, 0.6, n)
+    spd = rng.uniform(35, 50, n)
+    th = [0.3 + 2 * math.pi * k / n for k in range(n)]
+    scn = SCN.override({
+        "formation.thetas": th, "formation.r_r": 15.0, "formation.swaps": [],
+        "formation.changes": [{"t": 0.0, "places": [(k + 1) % n + 1 for k in range(n)]}], "formation.r_c": 5000.0,
+        "fleet.positions": pos.tolist(), "fleet.headings": hdg.tolist(), "fleet.speeds": spd.tolist(),
+        "duration": 25.0, "guidance.method": method, "safety.filter_all_methods": True,
+        "safety.layers": False, "safety.sense": "none"})
+    vel = np.column_stack([spd * np.cos(hdg), spd * np.sin(hdg), np.zeros(n)])
+    i, j = np.triu_indices(n, 1)
+    hv = barrier_values(GuidanceConfig.from_scenario(scn), np.concatenate([pos[i], pos[j]]),
+                        np.concatenate([vel[i], vel[j]]), np.concatenate([pos[j], pos[i]]),
+                        np.concatenate([vel[j], vel[i]]))
+    assume(np.all(np.maximum(hv[:, 3], hv[:, 6]) >= 0))           # starts in the safe set
+    res = simulate(scn, record_dt=0.02)
+    sf = SCN.safety
+    margin = _separation_3d(res, sf.d_safe - 0.5, sf.v_sep - 0.5)
+    assert margin.min() >= 0.0, (margin.min(), int(np.argmin(margin)))
+    assert np.abs(np.diff(res.rec["pos"][0][:, :, 2], axis=0)).max() / 0.02 <= 5.0 + 1e-3   # the climb limit
+
+
 def test_the_safety_model_is_no_more_optimistic_than_the_plant():
     """[safety] of each shipped scenario against its airframe's parameters."""
     for name in ("paper-collision", "paper-tracking", "zhang"):
@@ -154,6 +212,9 @@ def test_the_safety_model_is_no_more_optimistic_than_the_plant():
         if "phi_max" in p:
             assert sf.bank_max <= p["phi_max"] + 1e-12, name
         assert sf.d_safe > scn.formation.r_p > scn.formation.r_s, name
+        assert sf.v_sep > scn.formation.r_p and sf.layer_h > sf.v_sep, name
+        assert sf.climb_rate <= p["hdot_max"] and sf.k_h == p["k_h"] and sf.tau_h == p["tau_h"], name
+        assert sf.a_vert <= p["hdot_max"] / p["tau_h"], name
 
 
 # ----------------------------------------------------------------- the rules of the air
@@ -213,29 +274,29 @@ def test_lookahead_law_cannot_stall_abeam():
 
 
 def test_paper_swap_plan_puts_the_crossing_on_two_layers():
-    (tr,) = plan(SCN)
-    assert tr.t == 150.0 and tr.layer.tolist() == [8.0, 0.0, -8.0]
-    assert tr.t_go == pytest.approx(150.0 + SCN.safety.climb_margin + 8.0 / SCN.safety.climb_rate)
+    join, swap = plan(SCN)                      # the join-up from the line abreast, then the swap
+    assert join.t == 0.0 and join.movers.all() and sorted(join.layer.tolist()) == [-8.0, 8.0, 16.0]
+    assert swap.t == 150.0 and swap.layer.tolist() == [8.0, 0.0, -8.0]
+    assert swap.t_go == pytest.approx(150.0 + SCN.safety.climb_margin + 8.0 / SCN.safety.climb_rate)
 
 
 @settings(max_examples=100, deadline=None)
 @given(n=st.integers(2, 10), seed=st.integers(0, 2**31))
-def test_plan_never_puts_conflicting_movers_on_one_layer(n, seed):
-    """Random permutations of n places on a circle: conflicting movers get different layers,
-    level movers conflict with nobody."""
-    from agent.safe.reconfig import _segment_distance
-
+def test_plan_gives_every_mover_an_altitude_of_its_own(n, seed):
+    """Random permutations of n places on a circle: no two movers share a layer and no mover
+    transits at the stayers' altitude (the plan is separated by construction); a mover's
+    blockers are the movers on its side below it; the band is +-ceil(M / 2) layer_h."""
     rng = np.random.default_rng(seed)
     th = np.sort(rng.uniform(-np.pi, np.pi, n))
     places = 15.0 * np.stack([np.cos(th), np.sin(th)], axis=1)
     old, new = np.arange(n), rng.permutation(n)
-    tr = plan_change(10.0, old, new, places, SCN.safety)
-    mv = [i for i in range(n) if old[i] != new[i]]
+    tr = plan_change(10.0, places[old], places[new], SCN.safety, movers=old != new)
+    mv = np.flatnonzero(old != new)
+    lay = tr.layer[mv]
+    assert len(set(lay.tolist())) == mv.size and np.all(lay != 0.0)
+    assert np.all(tr.layer[old == new] == 0.0)
+    h = SCN.safety.layer_h
+    assert np.max(np.abs(tr.layer), initial=0.0) <= math.ceil(mv.size / 2) * h
     for i in mv:
-        for j in mv:
-            if i < j and _segment_distance(places[old[i]], places[new[i]], places[old[j]],
-                                           places[new[j]]) < SCN.safety.d_conflict:
-                assert tr.layer[i] != tr.layer[j]
-    for i in range(n):
-        if old[i] == new[i]:
-            assert tr.layer[i] == 0.0
+        below = {int(j) for j in mv if tr.layer[j] * tr.layer[i] > 0 and abs(tr.layer[j]) < abs(tr.layer[i])}
+        assert {j for j in range(n) if (tr.blockers[i] >> j) & 1} == below

@@ -1,32 +1,46 @@
-"""Safety filter between the multiplexer and the flight controller: a braking-distance barrier
-on every pair, enforced by changing the command minimally (docs/safety.md).
+"""Safety filter between the multiplexer and the flight controller: a 3-D separation set kept
+by two braking-distance barriers on every pair, enforced by changing the command minimally
+(docs/safety.md, "The barrier filter").
 
-Each agent flies as a unicycle whose inputs the filter may change are its along-track
-acceleration ``a_t`` (the airspeed hold turns a speed command ``V + tau_v a_t`` into exactly
-that acceleration) and its lateral acceleration ``a_n = V omega`` (a coordinated turn). Its
-acceleration vector is ``a = a_t t + a_n n`` (``t`` the course, ``n`` its right normal).
+**The safe set.** A pair is separated when it is horizontally at least ``D`` apart *or*
+vertically at least ``V`` apart (a cylinder around each aircraft; ``D = d_safe``, ``V =
+v_sep``; both exceed r_p, so a separated pair is beyond r_p in 3-D). Each side has its barrier:
 
-For a pair ``(i, j)`` with horizontal relative position ``dp = p_i - p_j`` (predicted ``t_pred``
-ahead over the roll lag: ``dp + dv t_pred``), distance ``d``, unit vector ``e = dp / d``,
-relative velocity ``dv`` and range rate ``r' = e . dv``, the barrier (Wang, Ames & Egerstedt
-2017, braking distance form) is
+- horizontal (Wang, Ames & Egerstedt 2017, braking-distance form): with ``dp = p_i - p_j``
+  (predicted ``t_pred`` ahead over the roll lag), distance ``d``, ``e = dp / d``, relative
+  velocity ``dv`` and range rate ``r' = e . dv``: ``h_H = sqrt(2 A (d - D)) + r'`` (negative
+  inside D), ``A = A_i(e) + A_j(-e)`` the pair's authority along ``e``: each agent's ``|e.t|
+  (a_acc or a_dec, what the speed limits leave) + |e.n| a_lat``. Enforced as
+  ``e . (a_i - a_j) >= -gamma h_H - A r' / sqrt(2 A |d - D|) - (|dv|^2 - r'^2) / d`` on the
+  along-track and lateral accelerations ``(a_t, a_n)``;
+- vertical: with ``g = |z_i - z_j|`` (altitudes, up) and ``s`` the sign of ``z_i - z_j`` (the
+  lower fleet index above on an exact tie): ``h_V = sqrt(2 A_V (g - V)) + g'``, ``A_V`` each
+  agent's guaranteed vertical acceleration (``a_vert``, what the climb-rate box leaves) summed.
+  Enforced as ``s (a_zi - a_zj) >= -gamma h_V - A_V g' / sqrt(2 A_V |g - V|)`` on the vertical
+  accelerations ``a_z``.
 
-    h = sqrt(2 A (d - D)) + r'      (d >= D;   - sqrt(2 A (D - d)) + r' inside D)
+``max(h_H, h_V) >= 0`` is the pair's certificate: it is forward invariant when, at every step,
+the larger barrier is enforced (the upper Dini derivative of a max is the max over its active
+components). **Hand-over**: each agent enforces ``h_H`` while ``h_H >= h_V - handover`` and
+``h_V`` while ``h_V >= h_H - handover``, so in the band both are enforced; the two agents of a
+pair compute the same values from the same data, and a switch of what is enforced needs the
+difference to cross the whole band (no chatter). A barrier is also enforced while the pair is
+inside the *other* side's distance (``h_V`` while horizontally within ``D``, ``h_H`` while
+vertically within ``V``): ``h_H >= 0`` holds for a pair inside ``D`` that opens fast enough, so
+without this rule the vertical separation could be released before the pair is horizontally
+clear and the pair would cross the cylinder opening. Horizontal and vertical accelerations are
+separate inputs, so the enforced set splits into the 2-variable QP of :func:`agent.safe.qp2.solve`
+(box: the airframe's acceleration and speed limits and the bank-limited lateral acceleration)
+and an interval for ``a_z`` (box: the climb-rate limit ``climb_rate`` through the altitude
+hold's lag ``tau_h``). The vertical command is an altitude: ``alt = z + w_c / k_h`` gives the
+hold's climb-rate command ``w_c = w + tau_h a_z`` (``hdot' = (w_c - hdot) / tau_h``).
 
-``h >= 0`` says the closing speed can still be stopped before the pair is ``D`` apart with the
-relative acceleration ``A`` the pair can produce along ``e``: ``A = A_i(e) + A_j(-e)``, each
-agent's directional authority ``A_i(e) = |e.t| (a_acc or a_dec, what the speed limits leave) +
-|e.n| a_lat``. The filter enforces ``dh/dt >= -gamma h``:
-
-    e . (a_i - a_j) >= -gamma h - A r' / sqrt(2 A |d - D|) - (|dv|^2 - r'^2) / d
-
-and splits it: agent i takes the share ``A_i / A`` of the right-hand side when the peer's
-report is fresh (``fresh_age``; the peer runs the same filter), the whole of it when the report
-is stale, whose reachable set then grows: ``D = D_s + a_peer age^2 / 2`` with the peer dead
-reckoned to now; reports older than ``max_age`` are not used. Pairs vertically separated by at
-least ``v_sep`` are exempt (altitude layers, agent/safe/reconfig.py). The QP is
-:func:`agent.safe.qp2.solve`; the box is the airframe's acceleration and speed limits and the
-bank-limited lateral acceleration.
+Responsibility: agent i takes the share ``A_i / A`` of each right-hand side when the peer's
+report is fresh (``fresh_age``; the peer runs the same filter), the whole when stale, whose
+reachable set then grows (``D`` and ``V`` by ``a_peer age^2 / 2`` and ``a_vert age^2 / 2``) with
+the peer dead reckoned to now; reports older than ``max_age`` are not used. When no command
+meets every enforced constraint the filter falls back to the least violation and says so
+(OUTPUT ``feasible``, ``violation``).
 """
 from __future__ import annotations
 
@@ -34,7 +48,7 @@ import math
 
 import numpy as np
 
-from ..geometry import course, is_fresh, is_usable, relative, relative_vec  # noqa: F401 (re-exported)
+from ..geometry import course, is_fresh, is_usable, peer_agent, relative, relative_vec  # noqa: F401 (re-exported)
 from ..jit import njit
 from .qp2 import solve
 
@@ -53,12 +67,13 @@ def authority(c, ct, cn, v):
 
 @njit
 def pair_row(c, inp, peer, tn, te, v):
-    """The barrier constraint of one pair on agent i's ``(a_t, a_n)``: returns ``(use, ct, cn,
-    b, h)`` with the half-plane ``ct a_t + cn a_n >= b`` and the barrier value ``h`` (module
-    docstring); ``use`` False when the pair is exempt or the report too old."""
+    """The horizontal barrier constraint of one pair on agent i's ``(a_t, a_n)``: returns
+    ``(use, ct, cn, b, h, inside)`` with the half-plane ``ct a_t + cn a_n >= b``, the barrier
+    value ``h`` (module docstring) and whether the pair is (predicted) horizontally inside ``D``;
+    ``use`` False when the report is too old."""
     age = inp.t - peer.stamp
-    if not is_usable(c, inp.t, peer.stamp) or abs(peer.pos[2] - inp.pos[2]) >= c.v_sep:
-        return False, 0.0, 0.0, 0.0, np.inf
+    if not is_usable(c, inp.t, peer.stamp):
+        return False, 0.0, 0.0, 0.0, np.inf, False
     dpn, dpe, dvn, dve = relative_vec(inp, peer)                      # the peer dead-reckoned to now
     w2 = dvn * dvn + dve * dve
     closing = dpn * dvn + dpe * dve
@@ -84,30 +99,107 @@ def pair_row(c, inp, peer, tn, te, v):
     s = math.sqrt(2.0 * A * abs(d - D))
     h = (s if d >= D else -s) + rdot                    # inside D: negative, the way out is opening
     tang = max(dvn * dvn + dve * dve - rdot * rdot, 0.0) / d
-    rhs = -c.gamma * h - A * rdot / max(s, S_MIN) - tang
-    return True, ct, cn, share * rhs, h
+    rhs = -c.gamma * h - A * rdot / max(s, S_MIN)
+    return True, ct, cn, share * (rhs - tang), h, d < D
 
 
 @njit
-def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, bias_t, bias_n):
-    """The filtered command ``(v, omega, binding, h_min)`` of one agent (module docstring):
-    the upstream ``(v_cmd, omega_cmd)`` as accelerations, plus the advisory's ``(bias_t,
-    bias_n)`` (agent/safe/sense.py), projected on the barrier constraints of its peers (written to
-    ``pairs[m].ct, cn, b, h``; an unconstrained pair gets ``0 >= -inf``); ``binding``: some
-    barrier constraint was active. Unchanged (bit for bit) when nothing binds and no advisory
-    is in force."""
+def vertical_room(c, w, up):
+    """The vertical acceleration an agent climbing at ``w`` (m/s, up) can give itself upward
+    (``up``) or downward, within ``a_vert`` and the climb-rate box through the hold's lag."""
+    room = (c.climb_rate - w) / c.tau_h if up else (c.climb_rate + w) / c.tau_h
+    return min(c.a_vert, max(room, 0.0))
+
+
+@njit
+def vertical_row(c, inp, peer, i_low):
+    """The vertical barrier constraint of one pair on agent i's ``a_z`` (up): returns ``(cz,
+    bz, hv, inside)`` with the half-line ``cz a_z >= bz``, the barrier value ``hv`` (module
+    docstring) and whether the pair is vertically inside ``V``; ``i_low``: agent i has the
+    lower fleet index (above on an exact tie)."""
+    age = max(inp.t - peer.stamp, 0.0)
+    z_i, z_j = -inp.pos[2], -(peer.pos[2] + peer.vel[2] * age)     # altitudes, the peer dead-reckoned
+    w_i, w_j = -inp.vel[2], -peer.vel[2]
+    dz = z_i - z_j
+    sg = 1.0 if (dz > 0.0 or (dz == 0.0 and i_low)) else -1.0      # +1: I am above
+    g, gdot = abs(dz), sg * (w_i - w_j)
+    a_i = vertical_room(c, w_i, sg > 0.0)
+    V = c.v_sep + 0.5 * c.a_vert * max(age - c.fresh_age, 0.0) ** 2
+    if is_fresh(c, inp.t, peer.stamp) and peer.valid:
+        A = a_i + vertical_room(c, w_j, sg < 0.0)
+        share = a_i / A if A > 0.0 else 0.5
+    else:
+        A, share = a_i, 1.0
+    A = max(A, 1e-3)
+    s = math.sqrt(2.0 * A * abs(g - V))
+    hv = (s if g >= V else -s) + gdot
+    rhs = -c.gamma * hv - A * gdot / max(s, S_MIN)
+    return sg, share * rhs, hv, g < V
+
+
+@njit
+def vertical_filter(c, inp, pairs, alt_cmd):
+    """The altitude command made to meet the enforced vertical half-lines of ``pairs``:
+    ``(alt, binding, feasible, violation)``. The upstream command becomes a climb-rate command
+    through the altitude hold (``w_c = sat(k_h (alt - z), +-climb_rate)``), an acceleration
+    ``a_z = (w_c - w) / tau_h``; it is clipped into the interval every half-line and the box
+    leave, or, when that is empty, set halfway between the tightest upward and downward bounds
+    (the least violation). Unchanged (bit for bit) when no half-line binds."""
+    z, w = -inp.pos[2], -inp.vel[2]
+    box_lo, box_hi = (-c.climb_rate - w) / c.tau_h, (c.climb_rate - w) / c.tau_h
+    lo, hi = -np.inf, np.inf
+    for k in range(pairs.shape[0]):
+        p = pairs[k]
+        if p.enforce & 2:
+            if p.cz > 0.0:
+                lo = max(lo, p.bz)
+            else:
+                hi = min(hi, -p.bz)
+    if lo == -np.inf and hi == np.inf:
+        return alt_cmd, False, True, 0.0
+    w_c0 = min(max(c.k_h * (alt_cmd - z), -c.climb_rate), c.climb_rate)
+    az0 = (w_c0 - w) / c.tau_h
+    if lo <= az0 <= hi:
+        return alt_cmd, False, True, 0.0
+    feasible = max(lo, box_lo) <= min(hi, box_hi)
+    if feasible:
+        az = min(max(az0, max(lo, box_lo)), min(hi, box_hi))
+        violation = 0.0
+    else:
+        az = 0.5 * (lo + hi) if lo <= hi else (0.5 * (lo + hi) if lo > -np.inf and hi < np.inf else
+                                             (lo if lo > -np.inf else hi))
+        az = min(max(az, box_lo), box_hi)
+        violation = max(lo - az, az - hi, 0.0)
+    w_c = w + c.tau_h * az
+    return z + w_c / c.k_h, True, feasible, violation
+
+
+@njit
+def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, i):
+    """The filtered command of agent ``i`` (fleet index): ``(v, omega, alt, binding, h_min,
+    feasible, violation)`` (module docstring). The upstream ``(v_cmd, omega_cmd)`` as
+    accelerations, plus the advisory's ``(bias_t, bias_n)`` (agent/safe/sense.py), projected on
+    the enforced horizontal constraints, the altitude command on the vertical ones (each pair's
+    constraints written to ``pairs[m]``: ``ct, cn, b, h``, ``cz, bz, hv``, ``enforce``);
+    ``binding``: some barrier constraint was active; ``h_min`` the smallest ``max(h_H, h_V)``.
+    Unchanged (bit for bit) when nothing binds and no advisory is in force."""
     tn, te, v = course(inp.vel[0], inp.vel[1], inp.psi)
     v = max(v, c.v_min)
     n = peers.shape[0]
     h_min = np.inf
-    for j in range(n):
-        use, ct, cn, bj, h = pair_row(c, inp, peers[j], tn, te, v)
-        p = pairs[j]
+    for m in range(n):
+        use, ct, cn, bj, h, in_h = pair_row(c, inp, peers[m], tn, te, v)
+        p = pairs[m]
         if use:
-            p.ct, p.cn, p.b, p.h = ct, cn, bj, h
-            h_min = min(h_min, h)
+            cz, bz, hv, in_v = vertical_row(c, inp, peers[m], i < peer_agent(i, m))
+            hand = c.handover
+            p.enforce = (1 if (h >= hv - hand or in_v) else 0) | (2 if (hv >= h - hand or in_h) else 0)
+            p.ct, p.cn, p.h, p.cz, p.bz, p.hv = ct, cn, h, cz, bz, hv
+            p.b = bj if p.enforce & 1 else -np.inf
+            h_min = min(h_min, max(h, hv))
         else:
-            p.ct, p.cn, p.b, p.h = 0.0, 0.0, -np.inf, np.inf
+            p.ct, p.cn, p.b, p.h, p.cz, p.bz, p.hv, p.enforce = 0.0, 0.0, -np.inf, np.inf, 0.0, 0.0, np.inf, 0
+    alt, v_bind, feasible, violation = vertical_filter(c, inp, pairs, alt_cmd)
     ax, ay, b = pairs.ct, pairs.cn, pairs.b
     a_lat = min(G * math.tan(c.bank_max), v * c.omega_max)     # the box: the physical limit
     lo_t = max(-c.a_dec, (c.v_min - v) / c.tau_v)
@@ -120,11 +212,17 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, bias_t, bias_n):
         binding = binding or pairs[k].blocked
     if not binding:
         if bias_t == 0.0 and bias_n == 0.0:
-            return v_cmd, omega_cmd, False, h_min                  # nothing to do: the command as it came
+            return v_cmd, omega_cmd, alt, v_bind, h_min, feasible, violation   # the command as it came
         at, an = min(max(at0, lo_t), hi_t), min(max(an0, -a_lat), a_lat)
     else:
-        at, an, _ = solve(at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n)
-    return v + c.tau_v * at, an / v, binding, h_min
+        at, an, ok = solve(at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n)
+        if not ok:
+            feasible = False
+            for k in range(n):
+                nrm = math.hypot(ax[k], ay[k])
+                if nrm > 0.0:
+                    violation = max(violation, (b[k] - ax[k] * at - ay[k] * an) / nrm)
+    return v + c.tau_v * at, an / v, alt, binding or v_bind, h_min, feasible, violation
 
 
 @njit
@@ -133,14 +231,16 @@ def _pairs_all(cfg, inp, peers, out):
     for b in range(inp.shape[0]):
         tn, te, v = course(inp[b].vel[0], inp[b].vel[1], inp[b].psi)
         v = max(v, c.v_min)
-        use, ct, cn, rhs, h = pair_row(c, inp[b], peers[b, 0], tn, te, v)
+        use, ct, cn, rhs, h, _ = pair_row(c, inp[b], peers[b, 0], tn, te, v)
+        cz, bz, hv, _ = vertical_row(c, inp[b], peers[b, 0], True)
         out[b, 0], out[b, 1], out[b, 2], out[b, 3] = ct, cn, rhs, h if use else np.inf
+        out[b, 4], out[b, 5], out[b, 6] = cz, bz, hv if use else np.inf
 
 
 def barrier_values(cfg, pos, vel, peer_pos, peer_vel) -> np.ndarray:
-    """``(B, 4)`` = ``(ct, cn, b, h)`` of agent i's barrier constraint against one peer each
-    (:func:`pair_row`, fresh exact reports; ``h = inf`` when exempt): for tests and
-    diagnostics. ``cfg`` is a ``GuidanceConfig``; arrays ``(B, 3)``."""
+    """``(B, 7)`` = ``(ct, cn, b, h, cz, bz, hv)`` of agent i's horizontal and vertical barrier
+    constraints against one peer each (:func:`pair_row`, :func:`vertical_row`; fresh exact
+    reports, agent i the lower index): for tests and diagnostics. ``cfg`` is a ``GuidanceConfig``; arrays ``(B, 3)``."""
     from ..records import INPUT, PEER, empty
 
     pos = np.asarray(pos, float).reshape(-1, 3)
@@ -151,32 +251,6 @@ def barrier_values(cfg, pos, vel, peer_pos, peer_vel) -> np.ndarray:
     peers["pos"][:, 0], peers["vel"][:, 0] = np.asarray(peer_pos, float).reshape(B, 3), \
         np.asarray(peer_vel, float).reshape(B, 3)
     peers["valid"] = True
-    out = np.empty((B, 4))
+    out = np.empty((B, 7))
     _pairs_all(cfg.record, inp, peers, out)
     return out
-
-
-Z_GUARD = 4.0   # m: a vertically converging pair is held this far beyond v_sep (the altitude hold's overshoot)
-
-
-@njit
-def vertical_guard(c, inp, peers, alt_cmd):
-    """The filter's vertical half: the altitude command, held at the present altitude when it
-    would bring the agent vertically closer than ``v_sep + Z_GUARD`` to a peer that is
-    horizontally within ``D_s + Z_GUARD`` (or within ``D_s`` two seconds ahead). The horizontal
-    barrier exempts pairs ``v_sep`` apart vertically; this keeps such a pair from closing
-    vertically while they overlap horizontally (an agent leaving its layer onto another)."""
-    z = -inp.pos[2]
-    for j in range(peers.shape[0]):
-        p = peers[j]
-        if not is_usable(c, inp.t, p.stamp):
-            continue
-        zp = -p.pos[2]
-        if abs(z - zp) >= c.v_sep + Z_GUARD or abs(alt_cmd - zp) >= abs(z - zp):
-            continue                                     # far apart vertically, or not closing
-        dn, de = inp.pos[0] - p.pos[0], inp.pos[1] - p.pos[1]
-        vn, ve = inp.vel[0] - p.vel[0], inp.vel[1] - p.vel[1]
-        fn, fe = dn + 2.0 * vn, de + 2.0 * ve
-        if dn * dn + de * de < (c.d_safe + Z_GUARD) ** 2 or fn * fn + fe * fe < c.d_safe * c.d_safe:
-            return z
-    return alt_cmd

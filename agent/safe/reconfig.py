@@ -1,23 +1,31 @@
 """Planned reconfigurations: every agent computes the same plan from common knowledge
-(docs/safety.md).
+(docs/safety.md, "Planned reconfigurations").
 
 A scenario changes places at known times: the paper's pair swaps (``formation.swaps``) or any
-permutation (``formation.changes``: from ``t`` on agent i takes place ``places[i]``). The plan
-of a change is a function of the scenario alone, so every agent computes it identically and no
-message is needed (NASA's implicitly coordinated recovery needs all agents to use the same
-data; here the data is the scenario file):
+permutation (``formation.changes``: from ``t`` on agent i takes place ``places[i]``); the
+fleet's start is a change too (the *join-up*, at t = 0, from the ``[fleet]`` positions to the
+first places). The plan of a change is a function of the scenario alone, so every agent
+computes it identically and no message is needed (NASA's implicitly coordinated recovery needs
+all agents to use the same data; here the data is the scenario file):
 
-- In the formation's frame each mover goes from its old place to its new one along a straight
-  segment. Two movers *conflict* when their segments come within ``d_conflict``; a mover
-  conflicts with an agent that stays when its segment passes within ``d_conflict`` of that
-  agent's place.
-- Movers get altitude layers (``layer_h`` steps: +1, -1, +2, -2, ... x ``layer_h``) by greedy
-  colouring in fleet order: conflicting movers never share a layer; a mover that conflicts
-  with nobody keeps the formation's altitude (layer 0) and moves at once; stayers keep layer 0.
-- A layered mover climbs on its old place, moves only after its climb *and* after ``t_go``
-  (the change time plus the time the highest layer of the change takes to climb to, so no
-  transit crosses an agent still climbing through its level), and returns to the formation's
-  altitude on arrival (agent/guidance.py, the plan phases).
+- A *mover* is an agent whose place changes (for the join-up: which starts farther than
+  ``arrive_tol`` from its place). Every mover gets an altitude *layer* of its own (``layer_h``
+  steps: +1, -1, +2, -2, ... x ``layer_h`` in fleet order); agents that stay keep the formation's
+  altitude. So no two transits, and no transit and a stayer, are ever at one altitude: the plan is
+  separated by construction, whatever path the tracking law flies between the places (layers
+  shared by movers whose straight paths are apart were measured unsafe: the look-ahead law
+  overshoots a large cross-track move by tens of metres, docs/safety.md).
+- Phases, in time: every layered mover climbs on its old position; transits start only after
+  ``t_go`` (the change time plus the time the highest layer takes to climb to, so no transit
+  crosses an agent still climbing) and once the mover is at its layer; a mover descends on
+  arrival (within ``arrive_tol`` of its new place, 20 m from any other place) once the predicted
+  closest approach over its descent to every peer in its descent column is beyond ``d_safe +
+  arrive_tol`` (agent/guidance.py, the plan phases). Its *blockers* are the movers on the same
+  side on a lower layer (their transits may cross its column): while a blocker is not heard, the
+  mover holds its layer. A partitioned agent therefore follows its plan and stays on its layer;
+  its peers, knowing the plan, never share its altitude in transit and never descend through it
+  unheard.
+- The altitude band of a change of M movers is +-ceil(M / 2) layer_h.
 
 This is how ACAS II resolves encounters (vertically) and what the assignment literature
 (Turpin, Michael & Kumar's CAPT) does for interchangeable robots: give crossing transits
@@ -32,23 +40,25 @@ import math
 
 import numpy as np
 
-from ..geometry import is_usable
+from ..geometry import is_usable, peer_agent, relative_vec
 from ..jit import njit
 from ..navigation import formation_offsets
 
 
 @dataclass(frozen=True)
 class Transit:
-    """The plan of one change of places."""
+    """The plan of one change of places (or of the join-up)."""
     t: float              # s, the change
-    old: np.ndarray       # (N,) place index of each agent before (into formation.thetas)
-    new: np.ndarray       # (N,) after
+    old: np.ndarray       # (N, 2) each agent's position before, in the formation's frame (right, fwd)
+    new: np.ndarray       # (N, 2) its place after
     layer: np.ndarray     # (N,) m, altitude offset of each agent's transit (0: stays level)
     t_go: float           # s, when layered movers may start their transits
+    blockers: np.ndarray  # (N,) int: bit j set when agent j may be in this agent's descent column
+    movers_mask: np.ndarray   # (N,) bool
 
     @property
     def movers(self) -> np.ndarray:
-        return self.old != self.new
+        return self.movers_mask
 
 
 class PlanRows(NamedTuple):
@@ -58,24 +68,7 @@ class PlanRows(NamedTuple):
     layer: np.ndarray     # (T, N) m
     change: np.ndarray    # (T,) int: index of the last change (-1: none yet)
     t_go: np.ndarray      # (T,) s
-
-
-def _segment_distance(a0, a1, b0, b1) -> float:
-    """Smallest distance between two segments in the plane (points when degenerate)."""
-    def point_seg(p, s0, s1):
-        d = s1 - s0
-        L = float(d @ d)
-        u = 0.0 if L == 0 else min(max(float((p - s0) @ d) / L, 0.0), 1.0)
-        return float(np.linalg.norm(p - (s0 + u * d)))
-
-    def cross(o, p, q):
-        return (p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0])
-
-    d1, d2 = cross(b0, b1, a0), cross(b0, b1, a1)
-    d3, d4 = cross(a0, a1, b0), cross(a0, a1, b1)
-    if d1 * d2 < 0 and d3 * d4 < 0:
-        return 0.0
-    return min(point_seg(a0, b0, b1), point_seg(a1, b0, b1), point_seg(b0, a0, a1), point_seg(b1, a0, a1))
+    blockers: np.ndarray  # (T, N) int: the movers that may be in each agent's descent column (bit j)
 
 
 def layer_sequence(k: int, layer_h: float) -> float:
@@ -86,40 +79,64 @@ def layer_sequence(k: int, layer_h: float) -> float:
     return float(m * layer_h if k % 2 else -m * layer_h)
 
 
-def plan_change(t: float, old: np.ndarray, new: np.ndarray, places: np.ndarray, safety) -> Transit:
-    """The plan of one change (module docstring); ``places (P, 2)``: the formation places in
-    the formation's frame (right, forward), ``safety``: the scenario's ``SafetySpec``."""
+def plan_change(t: float, old: np.ndarray, new: np.ndarray, safety, movers=None) -> Transit:
+    """The plan of one change (module docstring): ``old``, ``new (N, 2)`` each agent's position
+    before and its place after, in the formation's frame (right, fwd); ``safety``: the
+    scenario's ``SafetySpec``; ``movers``: which agents move (default: those whose place changes
+    by more than ``arrive_tol``). Every mover gets a layer of its own, in fleet order; its
+    blockers are the movers on the same side on a lower layer."""
+    old, new = np.asarray(old, float).reshape(-1, 2), np.asarray(new, float).reshape(-1, 2)
     n = old.shape[0]
-    movers = [i for i in range(n) if old[i] != new[i]]
-    stay = [i for i in range(n) if old[i] == new[i]]
-    seg = {i: (places[old[i]], places[new[i]]) for i in movers}
-    dc = safety.d_conflict
+    mv = (np.hypot(*(new - old).T) > safety.arrive_tol) if movers is None else np.asarray(movers, bool)
     layer = np.zeros(n)
-    given: dict[int, int] = {}
-    for i in movers:
-        with_movers = {j for j in movers if j != i and _segment_distance(*seg[i], *seg[j]) < dc}
-        with_stayer = any(_segment_distance(*seg[i], places[old[s]], places[old[s]]) < dc for s in stay)
-        taken = {given[j] for j in with_movers if j in given}
-        k = 0 if not (with_movers or with_stayer) else 1
-        while k in taken:
+    k = 0
+    for i in range(n):
+        if mv[i]:
             k += 1
-        given[i] = k
-        layer[i] = layer_sequence(k, safety.layer_h)
+            layer[i] = layer_sequence(k, safety.layer_h)
+    blockers = np.zeros(n, np.int64)
+    for i in range(n):
+        for j in range(n):
+            if j != i and mv[i] and mv[j] and layer[j] * layer[i] > 0.0 and abs(layer[j]) < abs(layer[i]):
+                blockers[i] |= 1 << j
     h_max = float(np.max(np.abs(layer))) if n else 0.0
     t_go = t + (safety.climb_margin + h_max / safety.climb_rate if h_max > 0 else 0.0)
-    return Transit(float(t), old.copy(), new.copy(), layer, float(t_go))
+    return Transit(float(t), old.copy(), new.copy(), layer, float(t_go), blockers, mv.copy())
+
+
+def place_points(fm) -> np.ndarray:
+    """The formation's places ``(P, 2)`` in its own frame (right, fwd)."""
+    return np.stack([fm.r_r * np.cos(fm.thetas), fm.r_r * np.sin(fm.thetas)], axis=1)
+
+
+def start_points(scn) -> np.ndarray:
+    """The fleet's start positions ``(N, 2)`` in the formation's frame at t = 0 (right, fwd)."""
+    d = np.asarray(scn.fleet.positions, float)[:, :2] - np.asarray(scn.reference.pos0, float)[:2]
+    c, s_ = math.cos(scn.reference.psi0), math.sin(scn.reference.psi0)
+    return np.stack([-d[:, 0] * s_ + d[:, 1] * c, d[:, 0] * c + d[:, 1] * s_], axis=1)
 
 
 def plan(scn) -> list[Transit]:
-    """The plan of every change of the scenario, in time order."""
+    """The plan of every change of the scenario in time order, the join-up first (when some
+    agent starts away from its place)."""
     fm = scn.formation
-    places = np.stack([fm.r_r * np.cos(fm.thetas), fm.r_r * np.sin(fm.thetas)], axis=1)   # (right, fwd)
+    places = place_points(fm)
     out = []
     cur = np.arange(fm.thetas.shape[0])
+    start = start_points(scn)
+    if np.any(np.hypot(*(places[cur] - start).T) > scn.safety.arrive_tol):
+        out.append(plan_change(0.0, start, places[cur], scn.safety))
     for t, nxt in fm.assignments():
-        out.append(plan_change(t, cur, nxt, places, scn.safety))
+        out.append(plan_change(t, places[cur], places[nxt], scn.safety, movers=cur != nxt))
         cur = nxt
     return out
+
+
+def frame_offsets(rf: np.ndarray, psi_r: np.ndarray) -> np.ndarray:
+    """Offsets ``rf (..., 2)`` given in the formation's frame (right, fwd) in North-East, with
+    the formation turned by ``psi_r`` (as agent.navigation.formation_offsets turns its places)."""
+    cp, sp = np.cos(psi_r), np.sin(psi_r)
+    return np.stack([rf[..., 0] * (-sp) + rf[..., 1] * cp, rf[..., 0] * cp + rf[..., 1] * sp], axis=-1)
 
 
 def plan_rows(scn, t, psi_r) -> PlanRows:
@@ -131,16 +148,18 @@ def plan_rows(scn, t, psi_r) -> PlanRows:
     r = np.full((t.size, n), fm.r_r)
     f = formation_offsets(scn.thetas_at(t), psi_r[:, None], r)
     if not tr:
-        return PlanRows(f, f.copy(), np.zeros((t.size, n)), np.full(t.size, -1, np.int64), np.zeros(t.size))
+        return PlanRows(f, f.copy(), np.zeros((t.size, n)), np.full(t.size, -1, np.int64), np.zeros(t.size),
+                        np.zeros((t.size, n), np.int64))
     times = np.array([x.t for x in tr])
     change = np.searchsorted(times, t, side="right") - 1          # last change at or before t
-    olds = np.stack([fm.thetas[x.old] for x in tr])                # (C, N) theta before each change
-    th_old = np.where((change >= 0)[:, None], olds[np.maximum(change, 0)], fm.thetas[None, :])
-    f_old = formation_offsets(th_old, psi_r[:, None], r)
-    layers = np.stack([x.layer for x in tr])
-    layer = np.where((change >= 0)[:, None], layers[np.maximum(change, 0)], 0.0)
-    t_go = np.where(change >= 0, np.array([x.t_go for x in tr])[np.maximum(change, 0)], 0.0)
-    return PlanRows(f, f_old, layer, change.astype(np.int64), t_go)
+    c = np.maximum(change, 0)
+    on = (change >= 0)[:, None]
+    olds = np.stack([x.old for x in tr])                           # (C, N, 2) positions before each change
+    f_old = np.where(on[..., None], frame_offsets(olds[c], psi_r[:, None]), f)
+    layer = np.where(on, np.stack([x.layer for x in tr])[c], 0.0)
+    blockers = np.where(on, np.stack([x.blockers for x in tr])[c], 0)
+    t_go = np.where(change >= 0, np.array([x.t_go for x in tr])[c], 0.0)
+    return PlanRows(f, f_old, layer, change.astype(np.int64), t_go, blockers.astype(np.int64))
 
 
 SETTLED, CLIMBING, TRANSIT = 0, 1, 2   #: plan phases (STATE.plan_phase)
@@ -153,15 +172,45 @@ def formation_radius(n: int, spacing: float = PLACE_SPACING, r_min: float = 15.0
 
 
 @njit
+def descent_clear(c, inp, peers, i):
+    """May agent ``i`` leave its layer for the formation's altitude now (module docstring)?
+    Every blocker of its plan (``inp.blockers``) must be heard, and every usable peer must be out
+    of its descent column: not vertically between its altitude and the formation's (within
+    ``v_sep``), or predicted (dead reckoned, constant velocity) beyond ``d_safe + arrive_tol``
+    horizontally over the descent (``|layer| / climb_rate + climb_margin``)."""
+    z, z0 = -inp.pos[2], -inp.ref_pos[2]
+    lo, hi = min(z, z0) - c.v_sep, max(z, z0) + c.v_sep
+    t_d = abs(inp.layer) / c.climb_rate + c.alt_tol / c.climb_rate + 1.0
+    reach = c.d_safe + c.arrive_tol
+    for m in range(peers.shape[0]):
+        p = peers[m]
+        j = peer_agent(i, m)
+        if not is_usable(c, inp.t, p.stamp):
+            if (inp.blockers >> j) & 1:
+                return False                             # a blocker unheard: hold the layer
+            continue
+        dpn, dpe, dvn, dve = relative_vec(inp, p)
+        zp = -p.pos[2]
+        if zp < lo or zp > hi:
+            continue                                     # not in the column
+        w2 = dvn * dvn + dve * dve
+        tc = 0.0 if w2 <= 0.0 else min(max(-(dpn * dvn + dpe * dve) / w2, 0.0), t_d)
+        mn, me = dpn + dvn * tc, dpe + dve * tc
+        if mn * mn + me * me < reach * reach:
+            return False
+    return True
+
+
+@njit
 def plan_row(c, st, inp, peers):
     """The plan phase of one agent (module docstring), ``st`` updated in place: returns the
     place to fly to ``(f_N, f_E)`` and the altitude offset (m, up positive).
 
     A new change (``inp.change`` differs from ``st.plan_id``): a layered mover starts
-    CLIMBING (it holds its old place at its layer), a level mover or a stayer is SETTLED on
+    CLIMBING (it holds its old position at its layer), a level mover or a stayer is SETTLED on
     its new place. CLIMBING -> TRANSIT once ``t >= t_go`` and it is within ``alt_tol`` of its
-    layer. TRANSIT -> SETTLED (descend) once within ``r_d`` of its new place with no peer within
-    ``2 d_safe`` horizontally of it."""
+    layer. TRANSIT -> SETTLED (descend) once within ``arrive_tol`` of its new place and
+    :func:`descent_clear`."""
     if inp.change != st.plan_id:
         st.plan_id = inp.change
         st.plan_phase = CLIMBING if inp.layer != 0.0 else SETTLED
@@ -173,15 +222,8 @@ def plan_row(c, st, inp, peers):
     if st.plan_phase == TRANSIT:
         fdn = inp.ref_pos[0] + inp.f[0] - inp.pos[0]
         fde = inp.ref_pos[1] + inp.f[1] - inp.pos[1]
-        if math.hypot(fdn, fde) <= c.r_d:
-            clear = True
-            for j in range(peers.shape[0]):
-                p = peers[j]
-                if (is_usable(c, inp.t, p.stamp) and (p.pos[2] - inp.pos[2]) * inp.layer > 0.0
-                        and math.hypot(p.pos[0] - inp.pos[0], p.pos[1] - inp.pos[1]) < c.d_safe):
-                    clear = False                        # a peer between me and the formation's level
-            if clear:
-                st.plan_phase = SETTLED
+        if math.hypot(fdn, fde) <= c.arrive_tol and descent_clear(c, inp, peers, st.agent):
+            st.plan_phase = SETTLED
         if st.plan_phase == TRANSIT:
             return inp.f[0], inp.f[1], inp.layer
     return inp.f[0], inp.f[1], 0.0

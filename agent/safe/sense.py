@@ -35,7 +35,9 @@ except within ``sense_tie`` of a tie, where both choose ``ROT_NEG`` anyway.
 """
 from __future__ import annotations
 
-from ..geometry import course, is_fresh, is_usable, relative, relative_vec
+import numpy as np
+
+from ..geometry import course, is_fresh, is_usable, peer_agent, relative, relative_vec  # noqa: F401 (peer_agent re-exported)
 from ..jit import njit
 
 CLEAR, ROT_POS, ROT_NEG, AHEAD, BEHIND, RIGHT, LAYER = range(7)
@@ -47,12 +49,6 @@ COMPLEMENT = (CLEAR, ROT_POS, ROT_NEG, BEHIND, AHEAD, RIGHT, LAYER, CLEAR)
 Z_TIE = 0.5   # m: vertical offsets below this are a tie for LAYER
 PSI_BIAS = 0.35  # rad: heading offset of a fully lateral advisory against a blocking peer (20 deg)
 V_MIN_CLOSE = 0.5   # m/s: relative speeds below this never alert (noise, formation flight)
-
-
-@njit
-def peer_agent(i, m):
-    """Fleet index of peer slot ``m`` of agent ``i`` (slots are the other agents in order)."""
-    return m if m < i else m + 1
 
 
 @njit
@@ -160,11 +156,17 @@ def bias_row(c, code, dpn, dpe, d, tn, te, dz, role0):
 
 @njit
 def advisory_row(c, i, pairs, inp, peers):
-    """The advisories latched against the peers, summed: ``(a_t, a_n, d_psi, d_alt)``
-    (:func:`bias_row`; the heading offset only against a peer whose barrier blocks the command
-    and clipped to +-PSI_BIAS, the altitude offset the largest)."""
+    """The advisories latched against the peers, composed: ``(a_t, a_n, d_psi, d_alt)``
+    (:func:`bias_row`). The accelerations add up; the heading offset counts only against a peer
+    whose barrier blocks the command and is clipped to +-PSI_BIAS. The altitude offset is the
+    one of the *most constraining* peer (the smallest 3-D barrier value ``max(h_H, h_V)`` of the
+    last step, ties to the lower fleet index: every agent composes alike), and it is dropped when
+    it would move the agent toward another peer's altitude band (a usable peer within
+    ``clear_range`` horizontally whose altitude lies on that side within ``layer_h + v_sep``):
+    then the vertical barrier arbitrates (agent/safe/barrier.py)."""
     tn, te, _ = course(inp.vel[0], inp.vel[1], inp.psi)
     bt, bn, dpsi, dalt = 0.0, 0.0, 0.0, 0.0
+    worst = np.inf
     for m in range(peers.shape[0]):
         code = pairs[m].advisory if pairs[m].alert else CLEAR
         if code == CLEAR:
@@ -175,6 +177,19 @@ def advisory_row(c, i, pairs, inp, peers):
         bt, bn = bt + t_, bn + n_
         if pairs[m].blocked:                          # side by side or in trail, held by the barrier
             dpsi += p_
-        if abs(a_) > abs(dalt):
-            dalt = a_
+        if a_ != 0.0:
+            hb = max(pairs[m].h, pairs[m].hv)
+            if hb < worst:                            # slots run in fleet order: a tie keeps the lower index
+                worst, dalt = hb, a_
+    if dalt != 0.0:
+        z = -inp.pos[2]
+        for m in range(peers.shape[0]):
+            p = peers[m]
+            if not is_usable(c, inp.t, p.stamp):
+                continue
+            dpn, dpe, _, _, d = relative(inp, p)
+            dzp = -p.pos[2] - z                       # the peer's altitude above mine
+            if d < c.clear_range and dzp * dalt > 0.0 and abs(dzp) < abs(dalt) + c.v_sep:
+                dalt = 0.0                            # toward another peer's band: the filter decides
+                break
     return bt, bn, min(max(dpsi, -PSI_BIAS), PSI_BIAS), dalt

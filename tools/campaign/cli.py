@@ -5,6 +5,9 @@ reconfigurations, noise, links and senses, with the rates that matter (docs/safe
     safety-campaign --out runs/campaign --profile quick # 144 flights, a few minutes
     safety-campaign --out DIR --scheduler tcp://host:8786   # on a Dask cluster
     safety-campaign --out DIR --json                    # one JSON object (verdicts, tables)
+    safety-campaign --profile wide --out DIR            # 10,368 flights nobody tuned to (docs/safety.md)
+    safety-campaign --falsify --budget 20000 --out DIR  # hunt for the worst case (cross-entropy method)
+    safety-campaign --falsify --variant hybrid --budget 500 --out DIR   # ... of the paper's pipeline
 
 Run the same command again to resume: finished flights are kept in ``flights.csv``.
 """
@@ -27,6 +30,12 @@ def build_parser() -> OneLineParser:
     p.add_argument("--jobs", type=int, default=None, help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", default=None, help="a Dask scheduler address (pip install '.[dask]')")
     p.add_argument("--json", action="store_true", help="print one JSON object with the results")
+    p.add_argument("--falsify", action="store_true",
+                   help="search for the smallest 3-D separation instead (tools/campaign/falsify.py)")
+    p.add_argument("--budget", type=int, default=2000, help="--falsify: flights to search (default 2000)")
+    p.add_argument("--pop", type=int, default=100, help="--falsify: flights per generation (default 100)")
+    p.add_argument("--variant", default="default", help="--falsify: default, hybrid, layers-off, dsafe-rp")
+    p.add_argument("--seed", type=int, default=0, help="--falsify: the search's seed (default 0)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -50,6 +59,8 @@ def main(argv=None) -> int:
         ex = DaskPool(a.scheduler) if a.scheduler else (Serial() if jobs == 1 else LocalPool(jobs))
     except ValueError as e:
         p.error(f"--scheduler: {e}")
+    if a.falsify:
+        return _falsify(p, a, out, ex)
     flights = plan.flights(a.profile)
     t0 = time.perf_counter()
     interrupted = False
@@ -72,6 +83,35 @@ def main(argv=None) -> int:
     if interrupted:
         print("safety-campaign: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    return 0
+
+
+def _falsify(p, a, out: Path, ex) -> int:
+    from . import falsify
+
+    if a.variant not in falsify.VARIANTS:
+        ex.close()
+        p.error(f"--variant {a.variant!r}: must be one of {', '.join(falsify.VARIANTS)}")
+    if a.budget < 1 or a.pop < 2:
+        ex.close()
+        p.error(f"--budget {a.budget} / --pop {a.pop}: need budget >= 1 and pop >= 2")
+    t0 = time.perf_counter()
+    try:
+        s = falsify.falsify(out, ex, budget=a.budget, pop=a.pop, seed=a.seed, variant=a.variant,
+                            progress=not a.no_progress)
+    except KeyboardInterrupt:
+        ex.close(cancel=True)
+        print("safety-campaign: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+    ex.close()
+    s["seconds"] = round(time.perf_counter() - t0, 1)
+    if a.json:
+        print(json.dumps({"out": str(out), **s}, default=float))
+    else:
+        w = s["worst"][0] if s["worst"] else {}
+        print(f"safety-campaign --falsify ({a.variant}): {s['flights']} flights in {s['seconds']} s; smallest "
+              f"3-D separation {s['min_distance']:.2f} m ({s['below_rp']} flights below r_p, {s['below_rs']} below "
+              f"r_s); worst case {w.get('file')}")
     return 0
 
 

@@ -10,13 +10,22 @@ random situation drawn from the seed:
 - ``perm``: a random permutation of all the places;
 - ``start``: no change; the fleet starts at random positions +-30 m about its places with
   headings +-0.5 rad and speeds 35-50 m/s (the encounters of joining up), every pair at least
-  15 m apart and inside its barrier's safe set (:func:`safe_start`).
+  15 m apart and inside its barrier's safe set (:func:`safe_start`);
+- ``rperm``: a random permutation at a random time (10-150 s), the fleet starting on its places;
+- ``rabreast``: the fleet starts in line abreast 40 m behind the leader, 25 m apart (a join-up),
+  and a random permutation comes at a random time (60-150 s);
+- ``rpart``: as ``rperm``, and one random agent's radio is cut off from every peer for 20 s at a
+  random moment from 15 s before the change to 10 s after it (``network.partition``);
+- ``jpart``: the line-abreast join-up with no change, one random agent partitioned for 20 s
+  from a random moment in the first 15 s.
 
 A *flight* is a case under a condition: link (``ideal``, ``guideline`` 10 % loss / 5 ms,
 ``bursts``: a Gilbert-Elliott channel of ~9 % mean loss in bursts of ~5 packets) and sense
 (``rules``, ``decpomdp``); the three noise levels sigma_pos = 0 / 0.5 / 2 m (navigation filter
-on) are the runs of one ``simulate`` call. The change comes at :data:`T_CHANGE` (the fleet starts
-on its places; ``start`` has none) and the flight lasts 60 s beyond it plus :data:`T_TAIL`.
+on) are the runs of one ``simulate`` call (``lossy`` links: a random loss up to 30 %, delay up to
+100 ms and heading noise up to 0.01 rad, drawn per flight). For the first four kinds the change
+comes at :data:`T_CHANGE` (the fleet starts on its places; ``start`` has none); every flight lasts
+60 s beyond its change plus :data:`T_TAIL`.
 """
 from __future__ import annotations
 
@@ -26,9 +35,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-KINDS = ("mirror", "pairs", "perm", "start")
+KINDS = ("mirror", "pairs", "perm", "start", "rperm", "rabreast", "rpart", "jpart")
+WIDE = ("rperm", "rabreast", "rpart", "jpart")
 LINKS = {"ideal": {}, "guideline": {"network.loss": 0.10, "network.delay": 0.005},
-         "bursts": {"network.burst_enter": 0.02, "network.burst_exit": 0.2, "network.burst_loss": 1.0}}
+         "bursts": {"network.burst_enter": 0.02, "network.burst_exit": 0.2, "network.burst_loss": 1.0},
+         "lossy": None}    # drawn per flight (:func:`link_overrides`)
 SENSES = ("rules", "decpomdp")
 SIGMAS = (0.0, 0.5, 2.0)
 T_CHANGE = 10.0
@@ -40,6 +51,10 @@ PROFILES = {
     "full": {"n": tuple(range(3, 11)), "seeds": 7, "kinds": KINDS, "links": tuple(LINKS), "senses": SENSES},
     "quick": {"n": (3, 6, 10), "seeds": 1, "kinds": KINDS, "links": ("ideal", "bursts"), "senses": SENSES},
     "tiny": {"n": (3, 5), "seeds": 1, "kinds": ("mirror", "perm"), "links": ("ideal",), "senses": ("rules",)},
+    # the wide campaign: cases nobody tuned to (random permutations at random times, join-ups, partitions)
+    "wide": {"n": tuple(range(3, 11)), "seeds": 18, "kinds": WIDE, "links": ("ideal", "lossy", "bursts"),
+             "senses": SENSES},
+    "wide-quick": {"n": (4, 7, 10), "seeds": 1, "kinds": WIDE, "links": ("ideal", "lossy"), "senses": SENSES},
 }
 
 
@@ -110,16 +125,29 @@ def situation(n: int, kind: str, seed: int) -> dict:
         order = rng.permutation(n)
         for a, b in zip(order[0:2 * k:2], order[1:2 * k:2]):
             new[a], new[b] = b, a
-    elif kind == "perm":
+    elif kind in ("perm", "rperm", "rabreast", "rpart"):
         new = rng.permutation(n)
         while n > 1 and np.all(new == np.arange(n)):
             new = rng.permutation(n)
-    if kind != "start":
-        over["formation.changes"] = [{"t": T_CHANGE, "places": [int(x) + 1 for x in new]}]
+    t_ch = T_CHANGE
+    if kind in ("rperm", "rpart"):
+        t_ch = round(float(rng.uniform(10.0, 150.0)), 2)
+    elif kind == "rabreast":
+        t_ch = round(float(rng.uniform(60.0, 150.0)), 2)
+    elif kind == "jpart":
+        t_ch = 30.0                                      # no change: the join-up is judged like one at 30 s
+    if kind not in ("start", "jpart"):
+        over["formation.changes"] = [{"t": t_ch, "places": [int(x) + 1 for x in new]}]
+    if kind == "rpart":
+        over["network.partition"] = [int(rng.integers(1, n + 1)), *_window(float(rng.uniform(t_ch - 15.0, t_ch + 10.0)))]
+    elif kind == "jpart":
+        over["network.partition"] = [int(rng.integers(1, n + 1)), *_window(float(rng.uniform(0.0, 15.0)))]
     # on the places at t = 0 (North, 42 m/s), or perturbed about them
     f = r * np.stack([np.sin(th), np.cos(th)], axis=1)               # (north, east) when pointing North
     pos = np.column_stack([f, np.full(n, -100.0)])
     hdg, spd = np.zeros(n), np.full(n, 42.0)
+    if kind in ("rabreast", "jpart"):
+        pos = np.array([[-40.0, (k - (n - 1) / 2) * 25.0, -100.0] for k in range(n)])
     if kind == "start":
         base = pos.copy()
         while True:                              # a start every pair of which the barrier can hold
@@ -130,8 +158,31 @@ def situation(n: int, kind: str, seed: int) -> dict:
             if safe_start(pos, hdg, spd):
                 break
     over.update({"fleet.positions": pos.tolist(), "fleet.headings": hdg.tolist(), "fleet.speeds": spd.tolist(),
-                 "duration": T_CHANGE + REFORM_WITHIN + T_TAIL})
+                 "duration": t_ch + REFORM_WITHIN + T_TAIL})
     return over
+
+
+def _window(t0: float) -> list[float]:
+    """A 20 s partition window from ``t0`` (clipped at 0)."""
+    t0 = max(round(t0, 2), 0.0)
+    return [t0, t0 + 20.0]
+
+
+def change_time(over: dict) -> float:
+    """The time a flight's situation is judged from: its change, or 0 for a start (``start``),
+    30 s for a partitioned join-up (``jpart``)."""
+    ch = over.get("formation.changes") or []
+    return float(ch[0]["t"]) if ch else (30.0 if "network.partition" in over else 0.0)
+
+
+def link_overrides(fl: "Flight") -> dict:
+    """The network (and heading-noise) overrides of a flight's link; ``lossy`` is drawn from the
+    flight's own seed: loss up to 30 %, delay up to 100 ms, heading noise up to 0.01 rad."""
+    if fl.link != "lossy":
+        return dict(LINKS[fl.link])
+    rng = np.random.default_rng([fl.n, KINDS.index(fl.kind), fl.seed, 7])
+    return {"network.loss": round(float(rng.uniform(0.0, 0.3)), 3), "network.delay": round(float(rng.uniform(0.0, 0.1)), 3),
+            "sensors.sigma_psi": round(float(rng.uniform(0.0, 0.01)), 4)}
 
 
 def scenario(fl: Flight):
@@ -140,7 +191,7 @@ def scenario(fl: Flight):
     from agent.scenario import load_scenario
 
     over = situation(fl.n, fl.kind, fl.seed)
-    over.update(LINKS[fl.link])
+    over.update(link_overrides(fl))
     over.update({"guidance.method": "safe", "safety.sense": fl.sense, "sensors.nav_filter": "complementary",
                  "name": f"campaign-n{fl.n}-{fl.kind}-{fl.seed}"})
     return load_scenario("paper-collision").override(over)

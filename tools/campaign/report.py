@@ -10,9 +10,9 @@ import numpy as np
 
 from tools.reproduce.stats import wilson
 
-GOALS = {"below_rs": ("flights below r_s", "0 (< 1e-3 per flight at 95 %)"),
-         "below_rp": ("flights below r_p", "<= 1 %"),
-         "reformed": ("re-formed within 60 s", ">= 95 %")}
+GOALS = {"below_rs": ("flights below r_s", "0"),
+         "below_rp": ("flights below r_p", "0 (Wilson upper bound <= 3.7e-4 per flight with >= 10,000 flights)"),
+         "reformed": ("re-formed within 60 s", ">= 99 %")}
 
 
 def rates(rows: list[dict], by: tuple[str, ...]) -> list[dict]:
@@ -29,6 +29,7 @@ def rates(rows: list[dict], by: tuple[str, ...]) -> list[dict]:
             p, lo, hi = wilson(k, len(g))
             item[name] = {"k": k, "rate": p, "low": lo, "high": hi}
         item["mdba_min"] = float(min(r["mdba"] for r in g))
+        item["infeasible_flights"] = int(sum(1 for r in g if r.get("infeasible_fraction", 0.0) > 0.0))
         rt = [r["reform_time"] for r in g if math.isfinite(r["reform_time"])]
         item["reform_median"] = float(np.median(rt)) if rt else None
         out.append(item)
@@ -45,9 +46,9 @@ def verdicts(rows: list[dict]) -> dict:
         if name == "below_rs":           # 0 of n; "< 1e-3 at 95 %" needs n >= ~3000 flights
             out[name] = {"k": k, "n": n, "rate": p, "high": hi, "holds": k == 0, "bound_below_1e-3": hi < 1e-3}
         elif name == "below_rp":
-            out[name] = {"k": k, "n": n, "rate": p, "high": hi, "holds": p <= 0.01}
+            out[name] = {"k": k, "n": n, "rate": p, "high": hi, "holds": k == 0, "bound_below_3.7e-4": hi <= 3.7e-4}
         else:
-            out[name] = {"k": k, "n": n, "rate": p, "low": lo, "holds": p >= 0.95}
+            out[name] = {"k": k, "n": n, "rate": p, "low": lo, "holds": p >= 0.99}
     return out
 
 
@@ -56,12 +57,14 @@ def _fmt(c) -> str:
 
 
 def table(groups: list[dict], by: tuple[str, ...]) -> list[str]:
-    head = " | ".join(by) + " | flights | below r_s | below r_p | re-formed in 60 s | min distance (m) | re-form median (s)"
-    lines = ["| " + head + " |", "|" + "---|" * (len(by) + 6)]
+    head = " | ".join(by) + (" | flights | below r_s | below r_p | re-formed in 60 s | min distance (m) | "
+                             "re-form median (s) | filter infeasible (flights)")
+    lines = ["| " + head + " |", "|" + "---|" * (len(by) + 7)]
     for g in groups:
         med = "n/a" if g["reform_median"] is None else f"{g['reform_median']:.1f}"
         lines.append("| " + " | ".join(str(g[k]) for k in by) + f" | {g['flights']} | {_fmt(g['below_rs'])} | "
-                     f"{_fmt(g['below_rp'])} | {_fmt(g['reformed'])} | {g['mdba_min']:.2f} | {med} |")
+                     f"{_fmt(g['below_rp'])} | {_fmt(g['reformed'])} | {g['mdba_min']:.2f} | {med} | "
+                     f"{g['infeasible_flights']} |")
     return lines
 
 
@@ -84,8 +87,8 @@ def figure(rows: list[dict], path: Path) -> None:
             ax.errorbar(n + (0.08 if sense == "decpomdp" else -0.08), 100 * p, yerr=100 * np.stack([p - lo, hi - p]),
                         marker=mk, capsize=3, label=f"sense: {sense}")
         axes[2].plot(n, [x["mdba_min"] for x in g], marker=mk, label=f"sense: {sense}")
-    axes[0].axhline(1.0, color="r", lw=0.8, ls="--", label="goal 1 %")
-    axes[1].axhline(95.0, color="r", lw=0.8, ls="--", label="goal 95 %")
+    axes[0].axhline(0.0, color="r", lw=0.8, ls="--", label="goal 0")
+    axes[1].axhline(99.0, color="r", lw=0.8, ls="--", label="goal 99 %")
     axes[2].axhline(5.0, color="r", lw=0.8, ls="--", label="r_p")
     axes[2].axhline(3.0, color="k", lw=0.8, ls=":", label="r_s")
     for ax, title, yl in zip(axes, ("flights below r_p", "re-formed within 60 s", "smallest distance"),

@@ -12,10 +12,11 @@ import numpy as np
 
 from tools.sim.metrics import reform_time
 
-from .plan import REFORM_WITHIN, SIGMAS, Flight, scenario
+from .plan import REFORM_WITHIN, SIGMAS, Flight, change_time, scenario, situation
 
 FIELDS = ("key", "n", "kind", "seed", "link", "sense", "sigma_pos", "mdba", "below_rs", "below_rp",
-          "danger_time", "reform_time", "reformed", "filter_fraction", "alert_fraction", "sse_max", "wall_s")
+          "danger_time", "reform_time", "reformed", "filter_fraction", "alert_fraction", "infeasible_fraction",
+          "sse_max", "wall_s")
 
 
 INTS = ("n", "seed", "below_rs", "below_rp", "reformed")
@@ -34,9 +35,10 @@ def fly(task: dict) -> dict:
     wall = (time.perf_counter() - t0) / len(SIGMAS)
     fm = scn.formation
     rows = []
-    # a start (no change): re-formed = formed for good within 60 s of the start
-    rts = reform_time(res.t, res.e, fm.r_d, 0.0) if fl.kind == "start" else \
-        m.get("reform_time", np.full(len(SIGMAS), np.nan))
+    # a start (no change): re-formed = formed for good within 60 s of the start (a partitioned
+    # join-up: of 30 s)
+    rts = m.get("reform_time", np.full(len(SIGMAS), np.nan)) if scn.formation.changes else \
+        reform_time(res.t, res.e, fm.r_d, change_time(situation(fl.n, fl.kind, fl.seed)))
     for r, sg in enumerate(SIGMAS):
         rt = float(rts[r])
         rows.append({"key": task["key"], "n": fl.n, "kind": fl.kind, "seed": fl.seed, "link": fl.link,
@@ -46,6 +48,7 @@ def fly(task: dict) -> dict:
                      "reformed": int(math.isfinite(rt) and rt <= REFORM_WITHIN),
                      "filter_fraction": float(np.max(m["filter_fraction"][r])),
                      "alert_fraction": float(np.max(m["alert_fraction"][r])),
+                     "infeasible_fraction": float(np.max(m["infeasible_fraction"][r])),
                      "sse_max": float(np.max(m["sse"][r])), "wall_s": round(wall, 4)})
     return {"key": task["key"], "rows": rows}
 

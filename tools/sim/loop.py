@@ -68,7 +68,8 @@ class Recorder(NamedTuple):
     e_d: np.ndarray       # float32
     action: np.ndarray
     mode: np.ndarray
-    safety: np.ndarray    # (n_g, B) int8: bit 0 the barrier filter changed the command, bit 1 an encounter declared
+    safety: np.ndarray    # (n_g, B) int8: bit 0 the barrier filter changed the command, bit 1 an encounter
+    #                       declared, bit 2 the filter's program infeasible (its least-violation fallback acted)
     every: int            # guidance steps per row of rec3 / rec1
     rec3: np.ndarray      # (n_rec, B, 2, 3): pos, pos_hat
     rec1: np.ndarray      # (n_rec, B, 9): psi, psi_hat, v, omega, phi, v_cmd, omega_cmd, alt_cmd, e_psi
@@ -114,7 +115,7 @@ def record_step(k, rec, gd, rx, y, U):
         rec.e_d[k, b] = o.e_d
         rec.action[k, b] = o.action
         rec.mode[k, b] = o.mode
-        rec.safety[k, b] = (1 if o.filtered else 0) + (2 if o.n_alert > 0 else 0)
+        rec.safety[k, b] = (1 if o.filtered else 0) + (2 if o.n_alert > 0 else 0) + (0 if o.feasible else 4)
         U[b, 0], U[b, 1], U[b, 2] = o.v_cmd, o.omega_cmd, o.alt_cmd
     if k % rec.every == 0:
         j = k // rec.every

@@ -137,8 +137,9 @@ def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams,
     decpomdp_activations (R,N) how many separate stretches. With ``mode`` (R,Tg,N), the block
     that actually flew (0 PID, 1 policy, 2 heuristic; GuidanceOutput.mode): flying_pid,
     flying_policy, flying_heuristic (R,N) total times (s). With ``safety`` (R,Tg,N) (bit 0:
-    the barrier filter changed the command; bit 1: an encounter was declared):
-    filter_fraction, alert_fraction (R,N) fractions of guidance steps. With ``changes`` (times
+    the barrier filter changed the command; bit 1: an encounter was declared; bit 2: the
+    filter's program was infeasible and its least-violation fallback acted): filter_fraction,
+    alert_fraction, infeasible_fraction (R,N) fractions of guidance steps. With ``changes`` (times
     of the changes of places): reform_time (R,) seconds from the last change until every agent
     stays within r_d (:func:`reform_time`).
     """
@@ -168,7 +169,8 @@ def summarize(t, e, d, s_s, dt: float, guidance_dt: float, params: MetricParams,
             for code, name in ((0, "pid"), (1, "policy"), (2, "heuristic"))}),
         **({} if safety is None else {
             "filter_fraction": (np.asarray(safety) & 1).astype(bool).mean(axis=-2),
-            "alert_fraction": (np.asarray(safety) & 2).astype(bool).mean(axis=-2)}),
+            "alert_fraction": (np.asarray(safety) & 2).astype(bool).mean(axis=-2),
+            "infeasible_fraction": (np.asarray(safety) & 4).astype(bool).mean(axis=-2)}),
         **({} if not changes else {"reform_time": reform_time(t, e, params.r_d, changes[-1])}),
     }
 

@@ -1,0 +1,86 @@
+"""Separation that holds off the tuned distribution (docs/safety.md): the reconfigurations and
+partitions that once brought the safe default below r_p, flown as regression tests.
+
+Each case is a ring of N places 20 m apart (the safe guidance's place spacing), the navigation
+filter on, the paper-collision airframe and safety layer; every pair must stay beyond r_p for the
+whole flight."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agent.scenario import load_scenario
+from tools.sim.engine import simulate
+
+R_P = 5.0
+
+
+def ring(n: int, perm=None, t_ch: float = 60.0, start: str = "places", **over):
+    """The scenario: N places on a ring 20 m apart, one permutation at ``t_ch`` (none: only the
+    start), starting on the places or in line abreast 40 m behind the leader, 25 m apart."""
+    r = 20.0 / (2 * math.sin(math.pi / n))
+    th = [math.pi / 2 + 2 * math.pi * k / n for k in range(n)]
+    if start == "places":
+        pos = [[r * math.sin(t), r * math.cos(t), -100.0] for t in th]
+    else:
+        pos = [[-40.0, (k - (n - 1) / 2) * 25.0, -100.0] for k in range(n)]
+    base = {"formation.thetas": th, "formation.r_r": r, "formation.r_c": max(150.0, 4 * r), "formation.swaps": [],
+            "formation.changes": [] if perm is None else [{"t": t_ch, "places": list(perm)}],
+            "fleet.positions": pos, "fleet.headings": [0.0] * n, "fleet.speeds": [42.0] * n,
+            "duration": t_ch + 80.0, "sensors.nav_filter": "complementary", "guidance.method": "safe"}
+    base.update(over)
+    return load_scenario("paper-collision").override(base)
+
+
+N8 = [6, 5, 7, 4, 3, 1, 8, 2]
+
+
+def test_n8_permutation_stays_beyond_r_p_with_and_without_heading_noise():
+    """Once 4.76 m (pair 1-7) at sigma 0, and 19 of 20 seeds below r_p with sigma_psi = 1e-3."""
+    res = simulate(ring(8, N8), runs=21, seed=1, sigma_psi=[0.0] + [1e-3] * 20, record_dt=1.0)
+    m = res.metrics()
+    assert np.min(m["mdba"]) >= R_P, m["mdba"]
+    assert np.all(m["reform_time"] <= 60.0), m["reform_time"]
+
+
+def test_n6_permutation_with_the_rules_of_the_air_stays_beyond_r_p():
+    """Once a collision (0.65 m at sigma 0; 18 of 20 seeds below r_s)."""
+    scn = ring(6, [3, 5, 6, 1, 4, 2], **{"safety.sense": "rules"})
+    res = simulate(scn, runs=11, seed=2, sigma_psi=[0.0] + [1e-3] * 10, record_dt=1.0)
+    assert np.min(res.metrics()["mdba"]) >= R_P
+
+
+@pytest.mark.parametrize("agent", range(1, 9))
+def test_any_agent_partitioned_for_20_s_across_the_n8_change_stays_beyond_r_p(agent):
+    """The N = 8 change with one agent's radio cut off from every peer for 20 s (before, across
+    and after the change): once a collision (0.05 m, agent 1 over 55-75 s). The partitioned agent
+    follows its plan; its peers keep out of its layer and its descent column."""
+    d = []
+    for t0 in (45.0, 55.0, 62.0):
+        res = simulate(ring(8, N8, **{"network.partition": [agent, t0, t0 + 20.0]}), record_dt=1.0)
+        d.append(float(res.metrics()["mdba"][0]))
+    assert min(d) >= R_P, d
+
+
+@pytest.mark.parametrize("agent", range(1, 9))
+def test_any_agent_partitioned_during_the_join_up_stays_beyond_r_p(agent):
+    """Line abreast to the ring, no change: once a collision (0.32 m) with one agent silent
+    from the start. The join-up has a plan too."""
+    d = []
+    for t0 in (0.0, 6.0, 12.0):
+        scn = ring(8, None, t_ch=40.0, start="abreast", **{"network.partition": [agent, t0, t0 + 20.0]})
+        d.append(float(simulate(scn, record_dt=1.0).metrics()["mdba"][0]))
+    assert min(d) >= R_P, d
+
+
+def test_the_filter_reports_infeasibility_in_output_and_metrics():
+    """Two aircraft started overlapping (inside D horizontally and V vertically, closing): no
+    command meets every barrier; the least-violation fallback acts and the metrics say so."""
+    scn = load_scenario("paper-collision").override({
+        "fleet.positions": [[0.0, -2.0, -100.0], [0.0, 2.0, -101.0], [-200.0, 0.0, -100.0]],
+        "fleet.headings": [0.3, -0.3, 0.0], "duration": 5.0, "formation.swaps": [],
+        "safety.layers": False})
+    m = simulate(scn, record_dt=1.0).metrics()
+    assert m["infeasible_fraction"][0, :2].min() > 0.0 and m["infeasible_fraction"][0, 2] == 0.0
