@@ -43,7 +43,7 @@ def _filter_loop(cfg, inp, peers, pairs, n, v_cmd, w_cmd):
     c = cfg[0]
     acc = 0.0
     for _ in range(n):
-        v, w, _, _ = filter_row(c, inp[0], peers[0], pairs[0], v_cmd, w_cmd, 0.0, 0.0)
+        v, w, _, _, _, _, _ = filter_row(c, inp[0], peers[0], pairs[0], v_cmd, w_cmd, -inp[0].pos[2], 0.0, 0.0, 0)
         acc += v + w
     return acc
 

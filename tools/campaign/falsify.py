@@ -213,6 +213,8 @@ def falsify(out: Path, executor, budget: int = 2000, pop: int = 100, elite: floa
                             "elite_max": float(d[order[k_el - 1]]), "best_so_far": float(min(r["min_distance"]
                                                                                               for r in rows_all))})
             sampler.refit([rows[i]["case"] for i in order[:k_el]])
+            if g % 5 == 4:                               # a summary of the search so far
+                write_summary(out, rows_all, history, budget, pop, variant)
     finally:
         if bar is not None:
             bar.close()

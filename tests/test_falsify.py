@@ -1,0 +1,61 @@
+"""``safety-campaign --falsify`` (tools/campaign/falsify.py), run as a user would: the search
+finds the paper's hybrid colliding within a small budget, resumes from its CSV, writes worst
+cases that fly again to the same separation, a summary and a figure."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from tools.campaign import falsify
+
+
+def _run(out, *args):
+    p = subprocess.run([sys.executable, "-m", "tools.campaign.cli", "--falsify", "--out", str(out), "--jobs", "2",
+                        "--no-progress", "--json", *args], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout[p.stdout.find("{"):])
+
+
+def test_falsifier_finds_the_hybrid_collision_resumes_and_writes_reproducible_worst_cases(tmp_path):
+    s = _run(tmp_path, "--variant", "hybrid", "--budget", "40", "--pop", "20")
+    assert s["flights"] == 40 and s["budget"] == 40 and s["below_rs"] >= 1 and s["min_distance"] < 3.0
+    assert (tmp_path / "figures" / "falsify.png").stat().st_size > 10_000
+    rows = falsify.read_rows(tmp_path / "falsify.csv")
+    assert len(rows) == 40
+    again = _run(tmp_path, "--variant", "hybrid", "--budget", "40", "--pop", "20")    # resumed: nothing new flown
+    assert again["min_distance"] == s["min_distance"] and len(falsify.read_rows(tmp_path / "falsify.csv")) == 40
+    w = s["worst"][0]
+    p = subprocess.run([sys.executable, "-m", "tools.sim.cli", w["file"], "--seed", str(w["seed"]), "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-1000:]
+    mdba = json.loads(p.stdout[p.stdout.find("{"):])["metrics"]["mdba"][0]
+    assert abs(mdba - w["min_distance"]) < 1e-6
+
+
+def test_cross_entropy_refit_moves_toward_the_elites_and_keeps_exploring():
+    rng = np.random.default_rng(0)
+    sm = falsify.Sampler.initial("default")
+    elites = [dict(sm.draw(rng), n=7, t_change=40.0) for _ in range(10)]
+    for _ in range(8):
+        sm.refit(elites)
+    assert sm.probs["n"][falsify.CATS["n"].index(7)] > 0.8 and min(sm.probs["n"]) >= 0.01 / 1.1
+    assert abs(sm.mean["t_change"] - 40.0) < 1.0 and sm.std["t_change"] >= 0.05 * 140.0 - 1e-9
+    hy = falsify.Sampler.initial("hybrid")
+    assert all(hy.draw(rng)["n"] in (3, 4, 5) for _ in range(50))           # the joint policy's sizes
+
+
+def test_case_overrides_are_valid_scenarios_for_every_variant():
+    rng = np.random.default_rng(1)
+    sm = falsify.Sampler.initial("default")
+    for k in range(30):
+        case = sm.draw(rng)
+        scn = falsify.scenario(case, list(falsify.VARIANTS)[k % 4])
+        ch = scn.formation.changes[0]
+        assert sorted(ch.places) != list(ch.places) or scn.n_agents == 1     # never the identity
+        if case["start"] == "abreast":
+            assert ch.t >= 60.0
+        p = scn.network.partition
+        assert p is None or (1 <= p[0] <= scn.n_agents and abs(p[2] - p[1] - 20.0) < 1e-9)
