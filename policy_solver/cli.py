@@ -123,22 +123,22 @@ def check_outputs(a) -> None:
         raise UsageError(f"--plot: {a.plot!r} is the same file as --output")
 
 
-def load_model(a):
-    """The model named by the arguments (formation model unless a problem is given)."""
+def load_model(a, read_places=None):
+    """The model named by the arguments (formation model unless a problem is given);
+    ``read_places(scenario) -> (n_agents, thetas)`` reads ``--scenario`` (ValueError: a bad one)."""
     from .model import ModelError, ModelTooLarge
 
     if a.problem is None:
         from .formation import paper_model
         n, thetas = a.agents or 3, None
-        if a.scenario is not None:                   # the agents' own check (agent.guidance.load_policy)
+        if a.scenario is not None:          # the places the agents check a policy against
+            if read_places is None:
+                raise UsageError("--scenario: run it as the installed `policy-solve` command "
+                                 "(tools/policy_solve.py reads the scenario through the agent package)")
             try:
-                from agent.scenario import ScenarioError, load_scenario
-                scn = load_scenario(a.scenario)
-            except ImportError:
-                raise UsageError("--scenario needs the agent package (pip install -e .)") from None
-            except ScenarioError as e:
+                n, thetas = read_places(a.scenario)
+            except ValueError as e:
                 raise UsageError(f"--scenario: {e}") from None
-            n, thetas = scn.n_agents, tuple(float(t) for t in scn.formation.thetas)
         try:
             return paper_model(n, thetas=thetas, discount=0.9 if a.discount is None else a.discount)
         except ModelTooLarge as e:
@@ -245,13 +245,13 @@ def report_bound(a, model, res, budget, solve_seconds):
     return b.value, b.kind, b.note()
 
 
-def _main(argv) -> int:
+def _main(argv, read_places=None) -> int:
     import time
 
     a = build_parser().parse_args(argv)
     _check_args(a)
     check_outputs(a)
-    model = load_model(a)
+    model = load_model(a, read_places)
     from .budget import Budget, format_size
     from .jesp import JespError
     from .model import ModelError
@@ -305,10 +305,12 @@ def _main(argv) -> int:
         print(f"time:  {res.seconds:.3f} s (memory budget {format_size(budget.memory)})")
         print(f"policy written to {a.output}" + (f", trees drawn in {a.plot}" if a.plot else ""))
     return 0
-def main(argv=None) -> int:
-    """Entry point of ``policy-solve``; returns the exit code (0 ok, 2 bad arguments, 1 failure)."""
+def main(argv=None, read_places=None) -> int:
+    """The solve command; returns the exit code (0 ok, 2 bad arguments, 1 failure). The installed
+    ``policy-solve`` (tools/policy_solve.py) passes ``read_places`` for ``--scenario``
+    (:func:`load_model`): this package sits below the agent's and never imports it."""
     try:
-        return _main(sys.argv[1:] if argv is None else list(argv))
+        return _main(sys.argv[1:] if argv is None else list(argv), read_places)
     except UsageError as e:
         msg = " ".join(str(e).split())
         print(f"policy-solve: error: {msg}", file=sys.stderr)

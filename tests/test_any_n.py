@@ -52,7 +52,7 @@ def test_scaled_scenario_widens_the_circle_for_the_safe_method(tmp_path):
 def test_policy_solve_scenario_solves_for_the_scenarios_own_places(tmp_path):
     """``policy-solve --scenario FILE`` gives the policy a scenario with its own places accepts
     (the agents check the file's model fingerprint against their scenario's)."""
-    from policy_solver.cli import main as solve
+    from tools.policy_solve import main as solve
     from policy_solver.policy_file import PolicyFileError
 
     path = scaled_scenario(load_scenario("paper-tracking"), 4, tmp_path / "s.toml")

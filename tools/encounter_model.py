@@ -154,7 +154,7 @@ def build(samples: int, seed: int, horizon: int, restarts: int, progress: bool =
 
 
 def main(argv=None) -> int:
-    from agent.cli import OneLineParser
+    from agent.cli_args import OneLineParser
 
     p = OneLineParser(prog="encounter-model", description=__doc__.splitlines()[0])
     p.add_argument("--samples", type=int, default=2000, help="Monte Carlo starts per joint advisory (default 2000)")

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 
-from . import G, Adapter, Command, Limits, RateLimit, State, mavlink
+from .base import G, Adapter, Command, Limits, RateLimit, State, mavlink
 
 ROLL_ONLY_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
                   | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from . import Adapter, Command, State, mavlink
+from .base import Adapter, Command, State, mavlink
 
 #: use z, vx, vy and yaw_rate; ignore x, y, vz, accelerations and yaw (docs/sitl.md)
 SETPOINT_TYPE_MASK = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 
-from . import Adapter, Command, Limits, RateLimit, State, mavlink
+from .base import Adapter, Command, Limits, RateLimit, State, mavlink
 
 PATH_MASK = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 
 from ..mavlink_vehicle import mavlink, wrap_pi
-from . import PersonalityBase, course_rate, orbit_course
+from .base import PersonalityBase, course_rate, orbit_course
 
 G = 9.80665
 MANUAL, CIRCLE, STABILIZE, FBWA, FBWB, CRUISE, AUTO, RTL, LOITER, GUIDED = 0, 1, 2, 5, 6, 7, 10, 11, 12, 15

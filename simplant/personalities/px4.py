@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from ..mavlink_vehicle import mavlink
-from . import PersonalityBase, course_rate, orbit_course
+from .base import PersonalityBase, course_rate, orbit_course
 
 MAIN_AUTO, MAIN_OFFBOARD = 4, 6
 SUB_LOITER, SUB_RTL = 3, 5

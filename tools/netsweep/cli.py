@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from agent.cli import OneLineParser, _typed, finite_positive, int_at_least
+from agent.cli_args import OneLineParser, finite_positive, int_at_least, typed
 from tools.netsweep import sweep as sw
 
 ENGINES = ("sitl", "sim", "netns", "rt")
@@ -62,30 +62,30 @@ def _frac(s, option):
 
 def build_parser() -> OneLineParser:
     p = OneLineParser(prog="net-sweep", description="Peer-link impairment sweep of the paper scenarios.")
-    p.add_argument("--engine", default="sitl", type=_typed(_name_in(ENGINES), "--engine"),
+    p.add_argument("--engine", default="sitl", type=typed(_name_in(ENGINES), "--engine"),
                    help="sitl (lockstep world + agent processes), sim (in-process, fast: loss, delay, "
                         "bursts and partitions; no jitter), netns (real time, agents in network namespaces, kernel impairment: "
                         "root + iproute2), rt (real time over loopback, sender-side impairment: netns's "
                         "reference)")
     p.add_argument("--scenarios", default=",".join(sw.SCENARIOS),
-                   type=_typed(_list("scenario", _name_in(sw.SCENARIOS)), "--scenarios"))
+                   type=typed(_list("scenario", _name_in(sw.SCENARIOS)), "--scenarios"))
     p.add_argument("--kinds", default="loss,delay,jitter,burst,partition",
-                   type=_typed(_list("kind", _name_in(sw.KINDS)), "--kinds"))
+                   type=typed(_list("kind", _name_in(sw.KINDS)), "--kinds"))
     for k in sw.KINDS:
-        p.add_argument(f"--{k}-values", default=None, type=_typed(_list(k, _value), f"--{k}-values"),
+        p.add_argument(f"--{k}-values", default=None, type=typed(_list(k, _value), f"--{k}-values"),
                        help=f"grid of {k} values (default {','.join(map(str, sw.GRIDS[k]))})")
-    p.add_argument("--seeds", default=3, type=_typed(int_at_least(1), "--seeds"), help="seeds per point")
-    p.add_argument("--first-seed", default=0, type=_typed(int_at_least(0), "--first-seed"))
-    p.add_argument("--duration", default=None, type=_typed(finite_positive, "--duration"),
+    p.add_argument("--seeds", default=3, type=typed(int_at_least(1), "--seeds"), help="seeds per point")
+    p.add_argument("--first-seed", default=0, type=typed(int_at_least(0), "--first-seed"))
+    p.add_argument("--duration", default=None, type=typed(finite_positive, "--duration"),
                    help="simulated s per run (default: the scenario's)")
-    p.add_argument("--hold-fraction", default=0.9, type=_typed(_frac, "--hold-fraction"),
+    p.add_argument("--hold-fraction", default=0.9, type=typed(_frac, "--hold-fraction"),
                    help="a point holds when this fraction of seeds reach formation (and no extra collisions)")
     p.add_argument("--key", default=None, metavar="PATH", help="fly signed (fleet-key file; sitl)")
     p.add_argument("--out", default=None, help="output folder (default runs/netsweep-<time>)")
     p.add_argument("--quick", action="store_true", help="two values per kind, 1 seed, 20 s: for tests")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-figures", action="store_true")
-    p.add_argument("--run-timeout", default=900.0, type=_typed(finite_positive, "--run-timeout"),
+    p.add_argument("--run-timeout", default=900.0, type=typed(finite_positive, "--run-timeout"),
                    help="wall s allowed per SITL flight")
     return p
 
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
     p = build_parser()
     a = p.parse_args(argv)
     if a.key:
-        from agent.cli import key_from_args
+        from agent.cli_args import key_from_args
         key_from_args(p, a.key)
         a.key = str(Path(a.key).resolve())
     grids = dict(sw.QUICK_GRIDS if a.quick else sw.GRIDS)
