@@ -174,7 +174,8 @@ FORMATION = {"r_r": (positive, REQUIRED), "r_d": (positive, REQUIRED), "r_p": (p
               "swaps": (None, []), "changes": (None, [])}
 SWAP = {"t": (nonneg, REQUIRED), "agents": (None, REQUIRED)}
 CHANGE = {"t": (nonneg, REQUIRED), "places": (None, REQUIRED)}
-AIRFRAME = {"model": (choice("yf22", "zhang", "jsbsim"), REQUIRED), "v_min": (positive, REQUIRED),
+AIRFRAME = {"model": (string, REQUIRED),   # a name of simplant.airframes.AIRFRAMES, checked there
+             "v_min": (positive, REQUIRED),
              "v_max": (positive, REQUIRED), "omega_max": (positive, REQUIRED), "params": (free_table, {})}
 FLEET = {"positions": (None, REQUIRED), "headings": (None, REQUIRED), "speeds": (None, REQUIRED),
           "altitude": (number, REQUIRED)}

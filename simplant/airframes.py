@@ -332,27 +332,60 @@ class Airframe:
         return X, B
 
 
-_REGISTRY: dict[str, str] = {
+#: The airframes by the name a scenario's ``airframe.model`` gives: ``"module:Class"`` (imported
+#: when first built) or the class itself (:func:`register_airframe`). The one door of a new airframe
+#: (docs/interfaces.md, "To add X"): the simulator's loop, the SITL world, ``fleet-sim`` and the
+#: scenario's choice read it.
+AIRFRAMES: dict[str, Any] = {
     "yf22": "simplant.yf22:YF22",
     "zhang": "simplant.zhang:Zhang",
     "jsbsim": "simplant.jsbsim_plant:JSBSimAirframe",
 }
+#: The airframes whose compiled laws (``kernels``) the simulator's loop flies, in the order of its
+#: dispatch (simplant/laws.py): an airframe flies law ``k`` when it shares ``LAWS[k]``'s kernels (a
+#: variant with other parameters needs no entry here); any other is flown one step at a time.
+LAWS = ("yf22", "zhang")
+
+
+def register_airframe(name: str, target) -> None:
+    """Register an airframe class (or ``"module:Class"``) under ``name`` for ``airframe.model``."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"airframe.model = {name!r}: expected a non-empty name")
+    AIRFRAMES[name.lower()] = target
+
+
+def airframe_class(model: str) -> type:
+    """The class registered as ``model``; unknown: ValueError naming ``airframe.model``."""
+    key = str(model).lower()
+    if key not in AIRFRAMES:
+        raise ValueError(f"airframe.model = {model!r}: unknown airframe (known: {', '.join(sorted(AIRFRAMES))})")
+    target = AIRFRAMES[key]
+    if isinstance(target, str):
+        import importlib
+
+        mod_name, cls_name = target.split(":")
+        target = getattr(importlib.import_module(mod_name), cls_name)
+    return target
+
+
+def law_index(af: Airframe) -> int:
+    """The index in :data:`LAWS` of the compiled laws ``af`` flies, or -1 (flown from Python)."""
+    if af.kernels is None or type(af).step is not Airframe.step:
+        return -1
+    for k, name in enumerate(LAWS):
+        if airframe_class(name).kernels is af.kernels:
+            return k
+    return -1
 
 
 def make_airframe(spec: Any) -> Airframe:
     """Build the airframe named by ``spec['model']`` with the spec's limits and parameters.
 
     ``spec`` is the scenario's ``airframe`` table (mapping, dataclass or object; see
-    :func:`spec_to_dict`) or just a model name. Keys the model does not know raise
-    ``ValueError`` naming them.
+    :func:`spec_to_dict`) or just a model name (:data:`AIRFRAMES`). An unknown model, or keys the
+    model does not know, raise ``ValueError`` naming them.
     """
     d = spec_to_dict(spec)
-    model = str(d.pop("model", "yf22")).lower()
-    if model not in _REGISTRY:
-        raise ValueError(f"airframe model {model!r} unknown; choose one of {sorted(_REGISTRY)}")
-    import importlib
-
-    mod_name, cls_name = _REGISTRY[model].split(":")
-    cls = getattr(importlib.import_module(mod_name), cls_name)
+    cls = airframe_class(d.pop("model", "yf22"))
     d = {k: v for k, v in d.items() if v is not None}
     return cls(**d)

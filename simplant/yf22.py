@@ -55,11 +55,11 @@ class YF22(Airframe):
         p = self.params
         for k in ("tau_v", "tau_phi", "tau_h", "a_max", "p_max", "k_h", "hdot_max"):
             if p[k] <= 0:
-                raise ValueError(f"airframe 'yf22': {k} = {p[k]} must be > 0")
+                raise ValueError(f"airframe {self.name!r}: {k} = {p[k]} must be > 0")
         if p["a_min"] >= 0:
-            raise ValueError(f"airframe 'yf22': a_min = {p['a_min']} must be < 0")
+            raise ValueError(f"airframe {self.name!r}: a_min = {p['a_min']} must be < 0")
         if not 0 < p["phi_max"] < np.pi / 2:
-            raise ValueError(f"airframe 'yf22': phi_max = {p['phi_max']} must be in (0, pi/2)")
+            raise ValueError(f"airframe {self.name!r}: phi_max = {p['phi_max']} must be in (0, pi/2)")
 
     def init_state(self, pos, psi, v) -> np.ndarray:
         """Trimmed straight and level flight at ``pos``, heading ``psi``, airspeed ``v``."""

@@ -51,7 +51,7 @@ class Zhang(Airframe):
         p = self.params
         for k in ("omega_max", "tau_v", "a_max", "tau_w", "k_h", "hdot_max", "tau_h"):
             if p[k] <= 0:
-                raise ValueError(f"airframe 'zhang': {k} = {p[k]} must be > 0")
+                raise ValueError(f"airframe {self.name!r}: {k} = {p[k]} must be > 0")
 
     def init_state(self, pos, psi, v) -> np.ndarray:
         """Straight, level flight (omega = 0) at ``pos``, heading ``psi``, speed ``v``."""

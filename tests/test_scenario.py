@@ -94,7 +94,7 @@ BAD = [
     ("guidance_dt", 0.015, "whole multiple of dt"),
     ("guidance.decision_period", 0.01, "must be >= guidance_dt"),
     ("airframe.v_max", 20.0, "must exceed v_min"),
-    ("airframe.model", "cessna", "must be one of"),
+    ("airframe.model", 3, "expected a non-empty string"),   # the name: simplant.airframes checks it
     ("airframe.params", {"tau_v": [1, 2]}, "expected a number, boolean or string"),
     ("fleet.altitude", 120.0, "must equal the reference altitude"),
     ("formation.r_c", 10.0, "must exceed r_r"),

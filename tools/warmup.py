@@ -19,7 +19,7 @@ def warm_up(verbose: bool = False) -> float:
     t0 = time.perf_counter()
     from agent.runner import GuidanceRunner
     from agent.scenario import load_scenario
-    from simplant.airframes import make_airframe
+    from simplant.airframes import LAWS, make_airframe
     from simplant.sensors import Sensors
     from tools.sim.engine import simulate
 
@@ -29,7 +29,7 @@ def warm_up(verbose: bool = False) -> float:
     fix = ned_to_mavlink(np.zeros((2, 3)), DEFAULT_HOME)     # the world's fixes, the agents' positions
     mavlink_to_ned(*fix[:3], DEFAULT_HOME)
     geodetic_to_ned(DEFAULT_HOME[0], DEFAULT_HOME[1], DEFAULT_HOME[2], DEFAULT_HOME)
-    for model in ("yf22", "zhang"):                          # the world's plant calls
+    for model in LAWS:                                       # the world's plant calls
         af = make_airframe(model)
         X = af.init_state(np.zeros((2, 3)), np.zeros(2), np.full(2, 0.5 * (af.v_min + af.v_max)))
         U = np.tile([af.v_min, 0.1, 100.0], (2, 1))

@@ -33,12 +33,12 @@ from agent.guidance import encounter_arrays
 from agent.inputs import leader
 from agent.records import INPUT, OUTPUT, PAIR, empty
 from agent.scenario import Scenario, load_scenario
-from simplant.airframes import PLANT_PARAMS, make_airframe
+from simplant.airframes import PLANT_PARAMS, law_index, make_airframe
 from simplant.sensors import RunStreams, Sensors
 
 from . import guidance_api
 from .metrics import MetricParams, change_times, pairs, summarize
-from .loop import MODELS, GuidanceBank, Plant, Recorder, fly_chunk, truth_rows
+from .loop import GuidanceBank, Plant, Recorder, fly_chunk, truth_rows
 from .network import PeerNetwork
 
 _CHUNK = 256   # guidance steps per chunk of precomputed inputs / deferred error rows
@@ -235,7 +235,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                        e_tm[i_buf:i_buf + n_buf], d_tm[i_buf:i_buf + n_buf])
             i_buf += n_buf
 
-    model = MODELS.index(af.name) if af.kernels is not None and af.name in MODELS else -1
+    model = law_index(af)
     p = af.params_record if model >= 0 else np.full(1, np.nan, PLANT_PARAMS)   # flown by the caller
     plant = Plant(model, X, p, np.zeros((B, 7)),
                   np.zeros((B, 3)), t, dt, ratio, pos_buf)

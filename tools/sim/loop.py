@@ -5,7 +5,7 @@ docstring, Fig. 5): the plant's outputs -> sensors (:func:`simplant.sensors.meas
 -> peer link (:func:`tools.sim.network.deliver` then :func:`~tools.sim.network.view`) ->
 :func:`agent.guidance.guidance_row` per agent -> broadcast (:func:`tools.sim.network.send`)
 -> the records -> the plant flies the command for guidance_dt / dt RK4 steps (zero-order
-hold; ``simplant.yf22.fly`` / ``simplant.zhang.fly``). Every law is the module's own
+hold; the airframe's compiled ``fly``, :func:`simplant.laws.plant_fly`). Every law is the module's own
 compiled function; this loop only sequences them, so a flight here computes exactly what
 the same calls made one at a time from Python compute (the SITL world and agents do).
 
@@ -25,18 +25,14 @@ import numpy as np
 from agent.guidance import guidance_kernel
 from agent.inputs import Leader, fill_input  # noqa: F401 (Leader: the loop's data)
 from agent.jit import njit
-from simplant import yf22, zhang
+from simplant.laws import plant_fly, plant_outputs
 from simplant.sensors import measure_batch
 
 from .network import deliver, send, view
 
-#: compiled plant models, by the index :attr:`Plant.model` takes
-MODELS = ("yf22", "zhang")
-
-
 class Plant(NamedTuple):
     """The aircraft of every run: state, parameters, outputs, command, plant grid."""
-    model: int            # index in MODELS, -1: flown by the caller
+    model: int            # index of the compiled law in simplant.airframes.LAWS, -1: flown by the caller
     X: np.ndarray         # (B, nx) state
     p: np.ndarray         # the model's parameters (Airframe.params_record)
     y: np.ndarray         # (B, 7) outputs [n, e, d, psi, v, omega, phi]
@@ -72,24 +68,6 @@ class Recorder(NamedTuple):
     every: int            # guidance steps per row of rec3 / rec1
     rec3: np.ndarray      # (n_rec, B, 2, 3): pos, pos_hat
     rec1: np.ndarray      # (n_rec, B, 9): psi, psi_hat, v, omega, phi, v_cmd, omega_cmd, alt_cmd, e_psi
-
-
-@njit
-def plant_outputs(model, X, y):
-    """``y (B, 7)`` = [n, e, d, psi, v, omega, phi] of the model's state X."""
-    if model == 0:
-        yf22.outputs(X, y)
-    elif model == 1:
-        zhang.outputs(X, y)
-
-
-@njit
-def plant_fly(model, X, U, p, dt, nsteps, pos_out):
-    """``nsteps`` RK4 steps of the model with U held, positions into ``pos_out``."""
-    if model == 0:
-        yf22.fly(X, U, p, dt, nsteps, pos_out)
-    elif model == 1:
-        zhang.fly(X, U, p, dt, nsteps, pos_out)
 
 
 @njit
