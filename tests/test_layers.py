@@ -155,3 +155,16 @@ def test_policy_solve_reads_a_scenario_through_the_tools_entry_point(capsys):
         assert solve(["--scenario", "no-such-scenario", "--json"]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and err.startswith("policy-solve: error: --scenario") and needle in err, err
+
+
+def test_one_encounter_vocabulary_the_planners():
+    """The encounter Dec-POMDP's states and actions are written once (policy_solver/encounter.py,
+    the lowest layer); the agent's compiled side and the tools read them."""
+    import policy_solver.encounter as P
+    import tools.encounter_model as T
+    from agent.safe import encounter as A
+    from agent.safe import sense
+
+    assert A.STATES is P.STATES and A.ACTION_NAMES is P.ACTIONS and T.STATES is P.STATES
+    assert A.ACTIONS == tuple(getattr(sense, name.upper()) for name in P.ACTIONS)
+    assert (A.NMAC, A.VERTICAL, A.CLEAR_S) == (P.NMAC, P.VERTICAL, P.CLEAR)

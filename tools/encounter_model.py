@@ -27,6 +27,7 @@ from agent.guidance import GuidanceConfig
 from agent.records import Policy
 from agent.scenario import load_scenario
 from agent.safe.sense import alerting
+from policy_solver.encounter import ACTIONS, STATES
 
 PLACE = 12.0     # m: the two places either side of the track
 
@@ -107,7 +108,7 @@ def estimate_counts(samples: int, seed: int, progress: bool = True, workers: int
     from tools.sim.engine import FleetStarts, simulate
 
     rng = np.random.default_rng(seed)
-    nA, nS = len(E.ACTIONS), len(E.STATES)
+    nA, nS = len(ACTIONS), len(STATES)
     counts = np.zeros((nA * nA, nS, nS), np.int64)
     pools = []
     for layout in LAYOUTS:
@@ -132,8 +133,8 @@ def estimate_counts(samples: int, seed: int, progress: bool = True, workers: int
     if bar is not None:
         bar.close()
     summary = {"samples": int(cls_all.size), "seed": int(seed), "seconds": round(time.perf_counter() - t0, 2),
-               "start_classes": {E.STATES[k]: int((cls_all == k).sum()) for k in range(nS)},
-               "nmac_rate": {f"{E.ACTION_NAMES[a // nA]}/{E.ACTION_NAMES[a % nA]}":
+               "start_classes": {STATES[k]: int((cls_all == k).sum()) for k in range(nS)},
+               "nmac_rate": {f"{ACTIONS[a // nA]}/{ACTIONS[a % nA]}":
                              round(float(counts[a, :, E.NMAC].sum() / cls_all.size), 4) for a in range(nA * nA)}}
     return counts, summary
 
@@ -173,7 +174,7 @@ def main(argv=None) -> int:
     if a.out:
         from policy_solver.policy_file import save_policy
         save_policy(a.out, result, model, settings)
-    trees = {f"role{k}": [E.ACTION_NAMES[x] for x in t.actions[0]] for k, t in enumerate(result.policy.trees)}
+    trees = {f"role{k}": [ACTIONS[x] for x in t.actions[0]] for k, t in enumerate(result.policy.trees)}
     out = {"value": float(result.value), "seconds": float(result.seconds), "roots": trees,
            "monte_carlo": settings["monte_carlo"], "out": a.out}
     if a.json:

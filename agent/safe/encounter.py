@@ -30,13 +30,12 @@ from ..jit import njit
 from ..policy_executor import tree_step
 from ..geometry import is_fresh, relative
 from .sense import AHEAD, BEHIND, CLEAR, LAYER, RIGHT, latch_row, word_get
+from policy_solver.encounter import ACTIONS as ACTION_NAMES, STATES  # the vocabulary, written once
 
-STATES = ("clear", "level", "ahead", "behind", "level-blocked", "ahead-blocked", "behind-blocked",
-          "vertical", "nmac")
-CLEAR_S, LEVEL, AHEAD_S, BEHIND_S, LEVEL_BLOCKED, AHEAD_BLOCKED, BEHIND_BLOCKED, VERTICAL, NMAC = range(9)
-#: the policy's actions, as advisory codes
-ACTIONS = (CLEAR, AHEAD, BEHIND, RIGHT, LAYER)
-ACTION_NAMES = ("clear", "ahead", "behind", "right", "layer")
+CLEAR_S, LEVEL, AHEAD_S, BEHIND_S, LEVEL_BLOCKED, AHEAD_BLOCKED, BEHIND_BLOCKED, VERTICAL, NMAC = range(len(STATES))
+#: the policy's actions (policy_solver.encounter.ACTIONS, by name), as advisory codes
+ACTIONS = tuple({"clear": CLEAR, "ahead": AHEAD, "behind": BEHIND, "right": RIGHT, "layer": LAYER}[a]
+                for a in ACTION_NAMES)
 N_SYMBOLS = 1 + len(ACTIONS)          # none + the peer's five advisories
 N_OBS = len(STATES) * N_SYMBOLS
 A_LEVEL = 3.0                          # m: along-track offsets below this are "level"
