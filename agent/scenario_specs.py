@@ -154,18 +154,21 @@ class GuidanceParams:
     kp_w: float = knob(REQUIRED, nonneg, "", "Eq. 6 proportional gain, turn-rate channel")
     ki_w: float = knob(REQUIRED, nonneg, "", "Eq. 6 integral gain, turn-rate channel")
     kd_w: float = knob(REQUIRED, nonneg, "", "Eq. 6 derivative gain, turn-rate channel")
-    method: str = knob("safe", choice(*METHODS), "", "hybrid, pid, heuristic, decpomdp (the paper's), safe (ours)")
-    d_filter_n: float = knob(100.0, positive, "1/s", "derivative filter coefficient N (Simulink's PID block)")
+    method: str = knob("safe", choice(*METHODS), "", "safe (ours, collision-free: docs/safety.md); the paper's pipeline by name: hybrid, pid, heuristic, decpomdp")
+    d_filter_n: float = knob(100.0, positive, "1/s", "derivative filter coefficient N: the Simulink PID block's default (the paper's tooling); N = 10 changes no "
+                              "collision outcome and slows settling (docs/findings.md)")
     alpha_vb: float = knob(ALPHA_VB, positive, "m/s^2", "Eq. 2 base linear acceleration")
     alpha_wb: float = knob(ALPHA_WB, positive, "rad/s^2", "Eq. 2 base angular acceleration")
-    decision_period: float = knob(0.1, positive, "s", "one Dec-POMDP step")
+    decision_period: float = knob(0.1, positive, "s", "one Dec-POMDP step: h = 3 spans 0.3 s (the paper's longest policy stint 0.43 s); 0.02 / 0.5 s fly "
+                                  "the same swap (docs/guidance.md, docs/findings.md)")
     horizon: int = knob(3, pos_int, "", "policy horizon h (Sec. 5.1)")
-    policy: str = knob("default", string, "", "policy file, or the shipped solved policy")
+    policy: str = knob("default", string, "", "policy file, or the shipped JESP policy (policy_solver/defaults.py, 20 restarts: value 12.216 = "
+                                "the GMAA*-ICE optimum, docs/findings.md)")
     heuristic_omega: float = knob(0.9, positive, "rad/s", "Sec. 5.3 heuristic turn rate")
     heuristic_dv: float = knob(10.0, nonneg, "m/s", "Sec. 5.3 heuristic slow-down")
-    anti_windup: str = knob("clamp", choice("clamp", "none"), "", "PID anti-windup")
+    anti_windup: str = knob("clamp", choice("clamp", "none"), "", "PID anti-windup: conditional integration (docs/guidance.md; real with Sec. 5.4's K_Iw = 1)")
     bumpless_tau: float = knob(0.5, nonneg, "s", "decay of the PID take-over offset")
-    comm_loss_rule: str = knob("none_heard", choice("none_heard", "any_missing"), "", "state 7: N_i empty / a peer missing")
+    comm_loss_rule: str = knob("none_heard", choice("none_heard", "any_missing"), "", "state 7: N_i empty (Algorithm 1 line 4, docs/guidance.md) / a peer missing (Table 1)")
     policy_start: str = knob("command", choice("command", "feedforward"), "", "Eq. 2 integrator start")
 
 
@@ -192,8 +195,9 @@ class FleetSpec:
 class SensorSpec:
     """Sec. 2 measurement noise (x̂ = x + n_x, ψ̂ = ψ + n_ψ) and the GPS update rate."""
     sigma_pos: float = knob(0.0, nonneg, "m", "position noise sigma (Sec. 2)")
-    sigma_psi: float = knob(0.0, nonneg, "rad", "heading noise sigma (Sec. 2; size not given)")
-    rate: float = knob(100.0, positive, "Hz", "fix rate")
+    sigma_psi: float = knob(0.0, nonneg, "rad", "heading noise sigma (Sec. 2; size not given: a separate parameter for sweeps)")
+    rate: float = knob(100.0, positive, "Hz", "fix rate: a fresh noisy sample every plant step (Simulink-style white "
+                                                 "noise); a held 25 Hz fix breaks the K_D terms even at sigma = 0 (docs/findings.md)")
     nav_filter: str = knob("none", choice("none", "complementary"), "", "beyond the paper: a navigation filter (simplant/sensors.py)")
     filter_tau: float = knob(1.0, positive, "s", "complementary filter time constant")
     sigma_vel: float = knob(0.1, nonneg, "m/s", "receiver velocity noise per axis (filter only)")
@@ -205,9 +209,9 @@ class NetworkSpec:
     Beyond the paper: Gilbert-Elliott bursts (``burst_enter``, ``burst_exit``, ``burst_loss``, as
     agent/impairment.py) and a timed ``partition = [agent, t0, t1]`` (1-based agent cut off from
     every peer for t0 <= t < t1)."""
-    loss: float = knob(0.0, unit_interval, "", "packet loss probability")
-    delay: float = knob(0.0, nonneg, "s", "one-way delay")
-    stale_after: float = knob(0.2, positive, "s", "a peer unheard this long leaves N_i")
+    loss: float = knob(0.0, unit_interval, "", "packet loss probability (the paper's runs: an ideal link; Sec. 5.6 guideline <= 10 %)")
+    delay: float = knob(0.0, nonneg, "s", "one-way delay (Sec. 5.6 guideline <= 5 ms)")
+    stale_after: float = knob(0.2, positive, "s", "a peer unheard this long leaves N_i (10 missed 50 Hz reports)")
     burst_enter: float = knob(0.0, unit_interval, "", "Gilbert-Elliott good -> bad per packet")
     burst_exit: float = knob(1.0, unit_interval, "", "Gilbert-Elliott bad -> good per packet")
     burst_loss: float = knob(1.0, unit_interval, "", "loss probability in the bad state")
@@ -217,8 +221,9 @@ class NetworkSpec:
 @dataclass(frozen=True)
 class MetricsSpec:
     """Windows of the metrics (paper silent): SSE over the last ``sse_window`` s; settling band (m)."""
-    sse_window: float = knob(50.0, positive, "s", "SSE over the last this long")
-    settle_band: float = knob(2.0, positive, "m", "settled once within this of the place for good")
+    sse_window: float = knob(50.0, positive, "s", "SSE = mean distance to the place over the last this long (well after settling)")
+    settle_band: float = knob(2.0, positive, "m", "settled once within this of the place for good (separates the paper's 0.5-0.9 m SSE from the "
+                                                      "transient)")
 
 
 @dataclass(frozen=True)
@@ -227,17 +232,18 @@ class SafetySpec:
     The defaults are the YF-22's performance model (simplant/yf22.py), never more optimistic
     than the plant (tests/test_safety_layer.py); the reason for each is tabled in docs/safety.md."""
     filter_all_methods: bool = knob(False, boolean, "", "the barrier filter after every method, not only safe")
-    sense: str = knob("decpomdp", choice("none", "rules", "decpomdp"), "", "who yields: the encounter Dec-POMDP, the rules of the air, none")
+    sense: str = knob("decpomdp", choice("none", "rules", "decpomdp"), "", "who yields: the encounter Dec-POMDP (policy_solver/data/encounter.json), the rules of the air "
+                                                      "(ICAO Annex 2), none; campaign: re-formed 100 % vs 95.5 % (docs/safety.md)")
     layers: bool = knob(True, boolean, "", "planned reconfigurations: crossing transits on altitude layers")
-    d_safe: float = knob(7.5, positive, "m", "D_s: horizontal separation the barrier keeps (r_p + 2.5 m)")
-    v_sep: float = knob(6.0, positive, "m", "vertical separation that exempts a pair")
-    a_acc: float = knob(3.0, positive, "m/s^2", "guaranteed along-track acceleration (yf22 a_max 4)")
-    a_dec: float = knob(1.5, positive, "m/s^2", "guaranteed deceleration (yf22 a_min -2)")
-    a_lat: float = knob(3.0, positive, "m/s^2", "guaranteed lateral acceleration (45 deg bank, derated for roll lag)")
-    bank_max: float = knob(0.7853981633974483, positive, "rad", "the autopilot's bank limit (yf22 45 deg)")
-    tau_v: float = knob(2.0, positive, "s", "airspeed-hold time constant (yf22)")
-    gamma: float = knob(2.0, positive, "1/s", "barrier class-K gain")
-    t_pred: float = knob(0.5, nonneg, "s", "prediction over the roll lag (yf22 tau_phi)")
+    d_safe: float = knob(7.5, positive, "m", "D_s: horizontal separation the barrier keeps (r_p = 5 m + 2.5 m for lag and estimation)")
+    v_sep: float = knob(6.0, positive, "m", "vertical separation that exempts a pair (the layers are 8 m apart)")
+    a_acc: float = knob(3.0, positive, "m/s^2", "guaranteed along-track acceleration (yf22 a_max = 4)")
+    a_dec: float = knob(1.5, positive, "m/s^2", "guaranteed deceleration (yf22 a_min = -2)")
+    a_lat: float = knob(3.0, positive, "m/s^2", "guaranteed lateral acceleration (the 45 deg bank gives 9.8; derated for the 0.5 s roll lag)")
+    bank_max: float = knob(0.7853981633974483, positive, "rad", "the autopilot's bank limit (yf22 phi_max = 45 deg)")
+    tau_v: float = knob(2.0, positive, "s", "airspeed-hold time constant (yf22 tau_v)")
+    gamma: float = knob(2.0, positive, "1/s", "barrier class-K gain: the filter acts in 0.3 % of paper-tracking's steps (docs/safety.md)")
+    t_pred: float = knob(0.5, nonneg, "s", "prediction over the roll lag (yf22 tau_phi = 0.5 s)")
     fresh_age: float = knob(0.25, positive, "s", "a report younger than this shares responsibility")
     max_age: float = knob(3.0, positive, "s", "a report older than this is not used by the filter")
     a_peer: float = knob(4.0, nonneg, "m/s^2", "a stale peer's reachable set grows as a_peer age^2 / 2")
@@ -256,9 +262,10 @@ class SafetySpec:
 @dataclass(frozen=True)
 class TrackingSpec:
     """The safe method's tracking law (agent/safe/tracking.py) and its PID gains."""
-    law: str = knob("lookahead", choice("lookahead", "paper"), "", "look-ahead law, or Algorithm 1 lines 23-29")
-    lookahead: float = knob(25.0, positive, "m", "look-ahead distance")
-    kp_v: float = knob(0.2, nonneg, "", "along-track P gain")
+    law: str = knob("lookahead", choice("lookahead", "paper"), "", "look-ahead law psi_d = psi_r + atan2(cross-track error, lookahead), which cannot stall abeam; or "
+                                                                  "Algorithm 1 lines 23-29")
+    lookahead: float = knob(25.0, positive, "m", "look-ahead distance (~1.7 r_r: converges in one approach without overshoot)")
+    kp_v: float = knob(0.2, nonneg, "", "along-track P gain: time constant (1 + kd_v) / kp_v = 10 s (the paper's gains give ~67 s)")
     ki_v: float = knob(0.0, nonneg, "", "along-track I gain")
     kd_v: float = knob(1.0, nonneg, "", "along-track D gain (the paper's)")
     kp_w: float = knob(5.0, nonneg, "", "heading P gain (the paper's)")

@@ -65,7 +65,7 @@ def test_load_by_path_and_override(tmp_path):
 def _set(d, key, value):
     *head, last = key.split(".")
     for h in head:
-        d = d[h]
+        d = d.setdefault(h, {})
     if value is DELETE:
         del d[last]
     else:
