@@ -5,7 +5,7 @@ held constant over the step; "the acceleration a(t) is integrated before being f
 the multiplexer". Exact for piecewise-constant accelerations:
 ``(v, omega)_{k+1} = clip((v, omega)_k + a_k dt, lo, hi)``. **Bumpless**: for an agent that
 enters policy mode at this step, the integrator first takes the command in force (the last
-multiplexer output) as its state (PAPER_NOTES §3).
+multiplexer output) as its state (docs/paper.md §3).
 """
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ accelerations), ``HEURISTIC`` (the Sec. 5.3 baseline in place of the policy); ``
 before the first step, so that whatever block starts also starts bumplessly from the
 initial ``(v0, omega0)``.
 
-Bumpless transfer (PAPER_NOTES §3, docs/guidance.md):
+Bumpless transfer (docs/paper.md §3, docs/guidance.md):
 
 - to POLICY: the Eq. 2 integrator starts from the command in force (agent/integrator.py);
 - to PID: a **decaying output offset**. At the take-over step ``offset = u_prev - (ff + y_pid)``

@@ -1,4 +1,4 @@
-"""Navigation system (paper Sec. 4.3, Algorithm 1 as repaired in PAPER_NOTES §2), batched.
+"""Navigation system (paper Sec. 4.3, Algorithm 1 as repaired in docs/paper.md §2), batched.
 
 Given the agent's own estimate, its neighbours' estimates and the virtual leader, it returns
 the Dec-POMDP observation ``z`` (Table 1 numbering), the selecting signal ``s_s`` and the PID
@@ -24,7 +24,7 @@ TWO_PI = 2.0 * np.pi
 
 @njit
 def wrap(a: float) -> float:
-    """Wrap one angle to (-pi, pi] (every angle difference of Algorithm 1, PAPER_NOTES §2)."""
+    """Wrap one angle to (-pi, pi] (every angle difference of Algorithm 1, docs/paper.md §2)."""
     w = math.pi - np.mod(math.pi - a, TWO_PI)
     return w + TWO_PI if w <= -math.pi else w
 
@@ -44,7 +44,7 @@ def wrap_angle(a) -> np.ndarray:
 
 
 def formation_offsets(thetas, psi_r, r_r) -> np.ndarray:
-    """f_i = r_r (cos theta_i * right + sin theta_i * fwd) in North-East (PAPER_NOTES §2), (B, 2).
+    """f_i = r_r (cos theta_i * right + sin theta_i * fwd) in North-East (docs/paper.md §2), (B, 2).
 
     ``fwd = (cos psi_r, sin psi_r)``, ``right = (-sin psi_r, cos psi_r)``: theta is measured
     from the East axis when the formation points North, and the formation turns with the
@@ -129,7 +129,7 @@ def classify_row(n_member, n_peers, dmin, fd_norm, fdp_norm, d_r, r_r, r_d, r_p,
 
 @njit
 def tracking_row(fdn, fde, psi, psi_r):
-    """Algorithm 1 lines 23-29 (PAPER_NOTES §2) for one agent: ``(psi_e, e_d, e_psi)``.
+    """Algorithm 1 lines 23-29 (docs/paper.md §2) for one agent: ``(psi_e, e_d, e_psi)``.
 
     ``psi_e = atan2(f_dE, f_dN)``; ``e_d = ||f_d|| cos(psi_e - psi)``, computed as the equal
     projection ``f_dN cos psi + f_dE sin psi``; ``e_psi = wrap(psi_r - psi)`` if ``e_d <= 0``
@@ -144,7 +144,7 @@ def tracking_row(fdn, fde, psi, psi_r):
 
 @njit
 def navigate_row(c, inp, peers, fn, fe):
-    """Algorithm 1 (repaired, PAPER_NOTES §2) for one agent: configuration ``c``
+    """Algorithm 1 (repaired, docs/paper.md §2) for one agent: configuration ``c``
     (:data:`agent.records.CONFIG`: r_r, r_d, r_p, r_c, any_missing), its inputs ``inp``
     (:data:`~agent.records.INPUT`), its peer reports ``peers`` (``(M,)``
     :data:`~agent.records.PEER`) and the offset of the place it flies to, ``f_i = (fn, fe)``
@@ -215,7 +215,7 @@ def peer_records(peer_pos, peer_valid, B: int) -> np.ndarray:
 
 
 def navigate(inp: NavInput) -> NavOutput:
-    """Algorithm 1 (repaired, PAPER_NOTES §2) on a batch: :func:`navigate_row` per agent."""
+    """Algorithm 1 (repaired, docs/paper.md §2) on a batch: :func:`navigate_row` per agent."""
     from .records import CONFIG, INPUT, empty
 
     pos = np.asarray(inp.pos, dtype=float).reshape(-1, 3)

@@ -12,7 +12,7 @@ Discrete form at the guidance period ``dt`` (docs/guidance.md):
   ``D_k = (D_{k-1} + K_D N (e_k - e_{k-1})) / (1 + N dt)``. The first call after
   :func:`init_pid` takes ``e_{k-1} = e_k`` (no derivative kick).
 - Output ``y = clip(P + I + D, lo, hi)``. The guidance adds the feed-forward ``(v_r, omega_r)``
-  (PAPER_NOTES §3) and passes ``lo``/``hi`` = airframe limits minus that feed-forward.
+  (docs/paper.md §3) and passes ``lo``/``hi`` = airframe limits minus that feed-forward.
 """
 from __future__ import annotations
 

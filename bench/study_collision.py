@@ -1,7 +1,7 @@
 """Study: what the paper's Sec. 5.3 / 5.2 claims depend on (docs/findings.md).
 
 Flies paper-collision (the Sec. 5.3 swap of agents 1 and 3 at 150 s) and paper-tracking
-(Sec. 5.2) over seeds, methods and the open choices of PAPER_NOTES §3/§4, and prints one
+(Sec. 5.2) over seeds, methods and the open choices of docs/paper.md §3/§4, and prints one
 table per part (``--json``: one JSON document instead).
 
 Parts (``--parts``, comma separated, default all):

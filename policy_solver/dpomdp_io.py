@@ -1,7 +1,7 @@
 """Reader and writer of the MADP Toolbox ``.dpomdp`` text format.
 
 Format source: MADP Toolbox ``problems/example.dpomdp`` and its parser (Oliehoek et al., "The
-MADP Toolbox", JMLR 18, 2017), summarised in ``../shared/dpomdp/README.md``. What is read:
+MADP Toolbox", JMLR 18, 2017). What is read:
 
 * Header keys ``agents`` (count or names, space or comma separated), ``discount``, ``values``
   (``reward`` | ``cost``; cost negates R), ``states`` (count or names), ``start`` (``|S|``

@@ -4,7 +4,7 @@ Kept factored: per-agent transition factors ``T_i(a_i)`` (Eq. 3) and the count-b
 observation law (Table 2, Eq. 5); dense joint tables (Eq. 4) are built on demand by
 :meth:`FormationModel.dense` for the solvers that need them.
 
-Repairs of the printed Appendix A.1 follow PAPER_NOTES §1 (docs/model.md gives the reasons):
+Repairs of the printed Appendix A.1 follow docs/paper.md §1 (docs/model.md gives the reasons):
 ``Tw1(-1)`` row 6 is the mirror of row 5, ``Tw2(-1)`` drops the repeated row and the extra
 leading zeros.
 
@@ -87,7 +87,7 @@ _TV1_POS = _m([
     [0.05, 0.05, 0, 0.6, 0.05, 0.2, 0, 0.05],
     [0.05, 0, 0, 0, 0, 0, 0.2, 0.75],
     [0, 0, 0, 0, 0, 0.3, 0.3, 0.4]])
-_TW1_NEG = _m([  # row 6 repaired: mirror of row 5 (PAPER_NOTES §1)
+_TW1_NEG = _m([  # row 6 repaired: mirror of row 5 (docs/paper.md §1)
     [0.2, 0.2, 0.2, 0.1, 0.1, 0.1, 0.1, 0],
     [0, 0.2, 0.1, 0.3, 0, 0.4, 0, 0],
     [0, 0.1, 0.2, 0, 0.3, 0, 0.4, 0],

@@ -72,7 +72,7 @@ def test_paper_collision_default_start_short(tmp_path):
     assert e.size == 1500
     m = res["metrics"]
     assert len(m["sse"][0]) == 3 and m["params"]["r_d"] == 7.0
-    # converging: each final error is below its starting error (27-45 m, PAPER_NOTES / scenario)
+    # converging: each final error is below its starting error (27-45 m: the scenario's start, docs/guidance.md)
     assert max(res["final_error"]) < 42.0
 
 

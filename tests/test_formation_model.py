@@ -1,4 +1,4 @@
-"""The paper's formation Dec-POMDP (Section 4.1, Table 2, Eqs. 3-5, Appendix A.1, PAPER_NOTES §1)."""
+"""The paper's formation Dec-POMDP (Section 4.1, Table 2, Eqs. 3-5, Appendix A.1, docs/paper.md §1)."""
 from __future__ import annotations
 
 from math import comb

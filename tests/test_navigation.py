@@ -1,4 +1,4 @@
-"""Algorithm 1 (repaired, PAPER_NOTES §2): every branch, hand-computed errors, properties."""
+"""Algorithm 1 (repaired, docs/paper.md §2): every branch, hand-computed errors, properties."""
 from __future__ import annotations
 
 import math

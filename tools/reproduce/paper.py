@@ -1,4 +1,4 @@
-"""The paper's reported numbers, each with its source (PAPER_NOTES §4; seed paper Sec. 5).
+"""The paper's reported numbers, each with its source (docs/paper.md §4; seed paper Sec. 5).
 
 Per-agent values are tuples in agent order 1, 2, 3. Nothing here is used to tune anything:
 the report only prints these beside our measurements.
