@@ -6,8 +6,8 @@ clock is followed through a reset or jump: :class:`~agent.vehicle_clock.VehicleC
 
 1. drain the peer-radio socket into the :class:`~agent.peers.PeerTable` (lockstep: the world
    relayed the peers' packets of the previous step before sending ``t``);
-2. run :class:`~agent.runner.GuidanceRunner` (wraps ``agent.guidance.guidance_step``; no
-   guidance logic here);
+2. run :class:`~agent.runner.GuidanceRunner` (it calls ``agent.guidance.guidance_kernel`` with a
+   batch of one, as the simulator's loop does; no guidance logic here);
 3. broadcast our estimate (:class:`~agent.broadcast.PeerBroadcaster`: the vehicle's
    GLOBAL_POSITION_INT fields, re-sent with our system id and component 191, through the
    sender-side :class:`~agent.impairment.Impairer`, with the lockstep end-of-step marker in the
