@@ -95,25 +95,25 @@ def window(text, option) -> tuple[float, float]:
     return t0, t1
 
 
+#: the impairment options: (option, reader, default, help)
+IMPAIRMENT_OPTIONS = (
+    ("--loss", parse_probability, 0.0, "packet loss probability (0.1 or 10%%)"),
+    ("--delay", parse_duration, 0.0, "fixed delay (5ms, 200us, 0.005)"),
+    ("--jitter", parse_duration, 0.0, "uniform jitter +/- (1ms)"),
+    ("--duplicate", parse_probability, 0.0, None),
+    ("--reorder", parse_probability, 0.0, "probability a packet is held --reorder-extra longer"),
+    ("--reorder-extra", parse_duration, 0.01, None),
+    ("--burst-enter", parse_probability, 0.0, "Gilbert-Elliott P(good->bad) per packet"),
+    ("--burst-exit", parse_probability, 1.0, "Gilbert-Elliott P(bad->good) per packet"),
+    ("--burst-loss", parse_probability, 1.0, "loss probability in the bad state"),
+)
+
+
 def add_impairment_options(p: argparse.ArgumentParser) -> None:
     """The peer-link impairment options (``uav-agent``, ``fleet-launch``)."""
     g = p.add_argument_group("peer-link impairment (applied by the sender, docs/sitl.md)")
-    g.add_argument("--loss", type=typed(parse_probability, "--loss"), default=0.0,
-                   help="packet loss probability (0.1 or 10%%)")
-    g.add_argument("--delay", type=typed(parse_duration, "--delay"), default=0.0,
-                   help="fixed delay (5ms, 200us, 0.005)")
-    g.add_argument("--jitter", type=typed(parse_duration, "--jitter"), default=0.0,
-                   help="uniform jitter +/- (1ms)")
-    g.add_argument("--duplicate", type=typed(parse_probability, "--duplicate"), default=0.0)
-    g.add_argument("--reorder", type=typed(parse_probability, "--reorder"), default=0.0,
-                   help="probability a packet is held --reorder-extra longer")
-    g.add_argument("--reorder-extra", type=typed(parse_duration, "--reorder-extra"), default=0.01)
-    g.add_argument("--burst-enter", type=typed(parse_probability, "--burst-enter"), default=0.0,
-                   help="Gilbert-Elliott P(good->bad) per packet")
-    g.add_argument("--burst-exit", type=typed(parse_probability, "--burst-exit"), default=1.0,
-                   help="Gilbert-Elliott P(bad->good) per packet")
-    g.add_argument("--burst-loss", type=typed(parse_probability, "--burst-loss"), default=1.0,
-                   help="loss probability in the bad state")
+    for option, reader, default, text in IMPAIRMENT_OPTIONS:
+        g.add_argument(option, type=typed(reader, option), default=default, help=text)
 
 
 def impairment_from_args(a: argparse.Namespace) -> ImpairmentConfig:

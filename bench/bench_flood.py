@@ -8,7 +8,6 @@ the flooded socket. Not run by CI.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -17,15 +16,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from bench_args import bench_args  # noqa: E402 (bench/ is the script's folder)
 from test_flood import flood_world  # noqa: E402
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seconds", type=float, default=10.0)
-    p.add_argument("--rounds", type=int, default=1)
-    p.add_argument("--json", action="store_true")
-    a = p.parse_args(argv)
+    a = bench_args(__doc__, argv, seconds=10.0, rounds=1)
     rows = []
     for k in range(a.rounds):
         with tempfile.TemporaryDirectory() as tmp:

@@ -12,13 +12,13 @@ same process.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
 
 import numpy as np
 
+from bench_args import bench_args  # bench/, the script's folder
 from agent.safe.barrier import filter_row
 from agent.guidance import GuidanceConfig
 from agent.jit import njit
@@ -72,11 +72,7 @@ def filter_cost(calls: int) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--calls", type=int, default=200000)
-    p.add_argument("--json", action="store_true")
-    a = p.parse_args(argv)
+    a = bench_args(__doc__, argv, repeat=3, calls=200000)
     from tools.campaign.plan import Flight, scenario
 
     n3 = load_scenario("paper-collision")

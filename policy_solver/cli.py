@@ -79,32 +79,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_args(a) -> None:
-    if a.solver not in SOLVERS:
-        raise UsageError(f"--solver: unknown solver {a.solver!r} (choose from {', '.join(SOLVERS)})")
-    if a.horizon < 1:
-        raise UsageError(f"--horizon: must be >= 1, got {a.horizon}")
-    if a.restarts < 1:
-        raise UsageError(f"--restarts: must be >= 1, got {a.restarts}")
-    if a.seed < 0:
-        raise UsageError(f"--seed: must be >= 0, got {a.seed}")
-    if a.discount is not None and not (0.0 < a.discount <= 1.0):
-        raise UsageError(f"--discount: must be in (0, 1], got {a.discount}")
-    if a.time_limit is not None and not (a.time_limit > 0 and math.isfinite(a.time_limit)):
-        raise UsageError(f"--time-limit: must be a positive number of seconds, got {a.time_limit}")
+    for bad, why in (
+            (a.solver not in SOLVERS, f"--solver: unknown solver {a.solver!r} (choose from {', '.join(SOLVERS)})"),
+            (a.horizon < 1, f"--horizon: must be >= 1, got {a.horizon}"),
+            (a.restarts < 1, f"--restarts: must be >= 1, got {a.restarts}"),
+            (a.seed < 0, f"--seed: must be >= 0, got {a.seed}"),
+            (a.discount is not None and not 0.0 < a.discount <= 1.0, f"--discount: must be in (0, 1], got {a.discount}"),
+            (a.time_limit is not None and not (a.time_limit > 0 and math.isfinite(a.time_limit)),
+             f"--time-limit: must be a positive number of seconds, got {a.time_limit}")):
+        if bad:
+            raise UsageError(why)
     if a.memory is not None:
         from .budget import parse_size
         try:
             a.memory = parse_size(a.memory)
         except ValueError as e:
             raise UsageError(f"--memory: {e}") from None
-    if a.agents is not None and a.problem is not None:
-        raise UsageError("--agents: applies to the formation model only, not to a .dpomdp problem")
-    if a.scenario is not None and (a.problem is not None or a.agents is not None):
-        raise UsageError("--scenario: gives the formation model's agents and places; not with a problem or --agents")
-    if a.agents is not None and a.agents < 2:
-        raise UsageError(f"--agents: the formation model needs >= 2 agents, got {a.agents}")
-    if not a.output:
-        raise UsageError("--output: empty file name")
+    for bad, why in (
+            (a.agents is not None and a.problem is not None,
+             "--agents: applies to the formation model only, not to a .dpomdp problem"),
+            (a.scenario is not None and (a.problem is not None or a.agents is not None),
+             "--scenario: gives the formation model's agents and places; not with a problem or --agents"),
+            (a.agents is not None and a.agents < 2, f"--agents: the formation model needs >= 2 agents, got {a.agents}"),
+            (not a.output, "--output: empty file name")):
+        if bad:
+            raise UsageError(why)
 
 
 def check_outputs(a) -> None:

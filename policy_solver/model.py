@@ -177,18 +177,15 @@ class DecPOMDP:
                                  f"{tuple(int(i) for i in bad)}")
         if abs(self.b0.sum() - 1.0) > ATOL:
             raise ModelError(f"start: probabilities sum to {self.b0.sum():.6g}, not 1")
-        rows = self.T.sum(axis=2)
-        bad = np.argwhere(np.abs(rows - 1.0) > ATOL)
-        if len(bad):
-            a, s = (int(x) for x in bad[0])
-            raise ModelError(f"T: row for joint action {a} {self.describe_joint_action(a)}, state "
-                             f"{s} ({self.states[s]}) sums to {rows[a, s]:.6g}, not 1")
-        cols = self.O.sum(axis=2)
-        bad = np.argwhere(np.abs(cols - 1.0) > ATOL)
-        if len(bad):
-            a, s = (int(x) for x in bad[0])
-            raise ModelError(f"O: distribution for joint action {a}, next state {s} ({self.states[s]}) "
-                             f"sums to {cols[a, s]:.6g}, not 1")
+        for table, sums, what in ((self.T, "T", "row for joint action {a} {joint}, state {s} ({name})"),
+                                  (self.O, "O", "distribution for joint action {a}, next state {s} ({name})")):
+            total = table.sum(axis=2)
+            bad = np.argwhere(np.abs(total - 1.0) > ATOL)
+            if len(bad):
+                a, s = (int(x) for x in bad[0])
+                where = what.format(a=a, s=s, name=self.states[s],
+                                    joint=self.describe_joint_action(a) if sums == "T" else "")
+                raise ModelError(f"{sums}: {where} sums to {total[a, s]:.6g}, not 1")
 
     def describe_joint_action(self, ja: int) -> str:
         parts = self.individual_actions(ja)

@@ -102,22 +102,23 @@ class RunStreams:
         return self._next("uniform", per_row)
 
 
-def draw_normal(rng, B: int, per_row: int) -> np.ndarray:
-    """(B, per_row) standard normals from a Generator or a :class:`RunStreams`."""
+def _draw(rng, B: int, per_row: int, kind: str) -> np.ndarray:
+    """(B, per_row) draws of ``kind`` ("normal" | "uniform") from a Generator or a :class:`RunStreams`."""
     if isinstance(rng, RunStreams):
         if rng.batch != B:
             raise ValueError(f"RunStreams serves {rng.batch} rows, asked for {B}")
-        return rng.normal(per_row)
-    return rng.standard_normal((B, per_row))
+        return rng.normal(per_row) if kind == "normal" else rng.uniform(per_row)
+    return rng.standard_normal((B, per_row)) if kind == "normal" else rng.random((B, per_row))
+
+
+def draw_normal(rng, B: int, per_row: int) -> np.ndarray:
+    """(B, per_row) standard normals from a Generator or a :class:`RunStreams`."""
+    return _draw(rng, B, per_row, "normal")
 
 
 def draw_uniform(rng, B: int, per_row: int) -> np.ndarray:
     """(B, per_row) uniforms on [0, 1) from a Generator or a :class:`RunStreams`."""
-    if isinstance(rng, RunStreams):
-        if rng.batch != B:
-            raise ValueError(f"RunStreams serves {rng.batch} rows, asked for {B}")
-        return rng.uniform(per_row)
-    return rng.random((B, per_row))
+    return _draw(rng, B, per_row, "uniform")
 
 
 def _nonzero(sigma) -> bool:

@@ -67,25 +67,28 @@ def test_bursts_are_longer_than_independent_losses():
     assert runs_iid.mean() < 1.3
 
 
+def impairments(**ranges) -> st.SearchStrategy:
+    """Configurations with each named setting drawn from its ``(lo, hi)``, the others default."""
+    return st.builds(ImpairmentConfig, **{k: st.floats(lo, hi) for k, (lo, hi) in ranges.items()})
+
+
 @settings(max_examples=30, deadline=None)
-@given(delay=st.floats(0.0, 0.05), jitter=st.floats(0.0, 0.02), reorder=st.floats(0.0, 0.5),
-       extra=st.floats(0.0, 0.05), seed=st.integers(0, 2**31))
-def test_delays_within_bounds(delay, jitter, reorder, extra, seed):
-    cfg = ImpairmentConfig(delay=delay, jitter=jitter, reorder=reorder, reorder_extra=extra)
+@given(cfg=impairments(delay=(0.0, 0.05), jitter=(0.0, 0.02), reorder=(0.0, 0.5), reorder_extra=(0.0, 0.05)),
+       seed=st.integers(0, 2**31))
+def test_delays_within_bounds(cfg, seed):
     _, got = run(cfg, 500, seed)
     assert len(got) == 500
     lat = np.array([due - sent for sent, due, _ in got])
     assert lat.min() >= cfg.min_delay - 1e-12
     assert lat.max() <= cfg.max_delay + 1e-12
-    if jitter > 0.005:
-        assert lat.max() - lat.min() > 0.5 * jitter    # jitter actually spreads delays
+    if cfg.jitter > 0.005:
+        assert lat.max() - lat.min() > 0.5 * cfg.jitter    # jitter actually spreads delays
 
 
 @settings(max_examples=30, deadline=None)
-@given(loss=st.floats(0.0, 0.5), delay=st.floats(0.0, 0.03), jitter=st.floats(0.0, 0.03),
-       reorder=st.floats(0.0, 1.0), seed=st.integers(0, 2**31))
-def test_no_duplicates_unless_enabled(loss, delay, jitter, reorder, seed):
-    cfg = ImpairmentConfig(loss=loss, delay=delay, jitter=jitter, reorder=reorder)
+@given(cfg=impairments(loss=(0.0, 0.5), delay=(0.0, 0.03), jitter=(0.0, 0.03), reorder=(0.0, 1.0)),
+       seed=st.integers(0, 2**31))
+def test_no_duplicates_unless_enabled(cfg, seed):
     imp, got = run(cfg, 400, seed)
     ids = [p for _, _, p in got]
     assert len(ids) == len(set(ids))
