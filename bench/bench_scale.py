@@ -35,7 +35,7 @@ EXTRA = [("N8h3", ["--agents", "8", "--horizon", "3"], None, None)]
 def run_case(name, argv, folder) -> dict:
     """Run ``policy-solve ARGV --json`` in a child process; its wall time and peak RSS (wait4)."""
     out = os.path.join(folder, f"{name}.json")
-    cmd = [sys.executable, "-m", "policy_solver.cli", *argv, "--json", "--no-progress", "-o", out]
+    cmd = [sys.executable, "-m", "tools.policy_solve", *argv, "--json", "--no-progress", "-o", out]
     so, se = os.path.join(folder, f"{name}.out"), os.path.join(folder, f"{name}.err")
     t0 = time.perf_counter()
     with open(so, "w") as fo, open(se, "w") as fe:
