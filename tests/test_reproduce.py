@@ -220,7 +220,7 @@ def test_quick_profile_flies_the_full_profiles_flights():
             assert a.config_hash == b.config_hash, (name, var.label)
             keys = {plan.point_key(a.config_hash, 0, p) for p in a.points}
             assert {plan.point_key(b.config_hash, 0, p) for p in b.points} <= keys
-            assert b.raw["formation"]["swaps"] == a.raw["formation"]["swaps"]
+            assert b.raw["formation"].get("swaps", []) == a.raw["formation"].get("swaps", [])
     for exp in specs.EXPERIMENTS:
         if exp.sweep is not None:
             assert set(exp.sweep.values("quick")) <= set(exp.sweep.values("full")), exp.name
