@@ -36,8 +36,13 @@ from tools.launch import procs, runfolder
 def build_parser() -> OneLineParser:
     from agent.cli import _typed, finite_positive, int_at_least
     p = OneLineParser(prog="fleet-launch", description="Fly a formation scenario in SITL (world + N agents).")
-    p.add_argument("--n", type=_typed(int_at_least(1), "--n"), default=3)
-    p.add_argument("--scenario", default="paper-collision", help="shipped name or TOML path")
+    p.add_argument("--n", type=_typed(int_at_least(1), "--n"), default=None, metavar="N",
+                   help="fleet size (default: the scenario's own N, 3 for the shipped scenarios); only a "
+                        "shipped scenario is resized, to a ring of N places (docs/fleet.md); a scenario "
+                        "file flies its own N")
+    p.add_argument("--scenario", default="paper-collision",
+                   help="shipped name (paper-collision, paper-tracking, zhang) or a TOML file path "
+                        "(default paper-collision)")
     p.add_argument("--method", choices=METHODS, default=None, help="override the scenario's method")
     p.add_argument("--policy", default=None, help='policy file or "default"')
     p.add_argument("--duration", type=_typed(finite_positive, "--duration"), default=None,
@@ -57,9 +62,13 @@ def build_parser() -> OneLineParser:
                    help="first vehicle port (refused, naming what holds them, when its ports are in use; default "
                         "14550 when free and nothing sends to it, else free ports, said on stderr)")
     p.add_argument("--free-ports", action="store_true",
-                   help="pick random free ports instead of the docs' defaults 14550/15550/14600")
+                   help="pick random free ports instead of the defaults (vehicles UDP 14550 + 10 i, radio "
+                        "15550, ground station 15560, serial 0 TCP 5760 + 10 i)")
     p.add_argument("--key", default=None, metavar="PATH",
-                   help="fleet signing key file (fleet-key new PATH), given to the world and every agent")
+                   help="fleet signing key file (fleet-key new PATH), given to the world and every agent "
+                        "(default: a new key for this run only, run folder fleet.key, mode 0600)")
+    p.add_argument("--no-sign", action="store_true",
+                   help="unsigned links (MAVLink 2 signing off: anyone on the ports can command the fleet)")
     p.add_argument("--autopilot", default="generic", choices=("generic", "ardupilot", "px4"),
                    help="personality of the emulated vehicles; the agents pick their adapter from "
                         "its HEARTBEAT (docs/hardware.md)")
@@ -159,7 +168,7 @@ class Launch:
             self.agents.append(c)
         for c in self.agents:
             if not procs.wait_for_text(c, "up:", timeout=90.0):
-                raise RuntimeError(f"{c.name} did not start: {c.last_line()}")
+                raise StartError(f"{c.name} did not start: {c.last_line()}")
         wargv = ["--n", str(n), "--scenario", self.scn_arg, "--base-port", str(ports["base"]),
                  "--port-step", "10", "--radio-port", str(ports["radio"]),
                  "--gcs", f"udpout:127.0.0.1:{ports['gcs']}", "--duration", repr(self.duration),
@@ -279,7 +288,7 @@ def summarize_run(launch: Launch) -> dict:
                              scn.guidance_dt)
     res = {"run_dir": str(out), "scenario": scn.name, "n": a.n, "method": a.method or scn.guidance.method,
            "lockstep": a.lockstep, "seed": a.seed, "impairment": impairment_from_args(a).__dict__,
-           "ports": launch.ports, "interrupted": launch.interrupted, "failure": launch.failure,
+           "ports": launch.ports, "signed": bool(a.key), "interrupted": launch.interrupted, "failure": launch.failure,
            "world": world, "agents": agents, "samples": int(data["t"].size),
            "pids": {c.name: c.pid for c in launch.children}}
     wall = world.get("wall_time")
@@ -307,59 +316,131 @@ def summarize_run(launch: Launch) -> dict:
     return res
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = build_parser()
-    a = p.parse_args(argv)
-    try:
-        impairment_from_args(a)
-    except ValueError as e:
-        p.error(str(e))
-    scn = scenario_from_args(p, a.scenario)
-    if a.key:
-        key_from_args(p, a.key)
-        a.key = str(Path(a.key).resolve())
+class StartError(RuntimeError):
+    """A child did not start (a user's error as a rule: bad value, policy file, port clash)."""
+
+
+def _check_fleet(p, a, scn) -> None:
+    """``--n`` against the scenario (a file flies its own N), the options naming agents."""
+    from agent.scenario import shipped_scenarios
+    if a.n is None:
+        a.n = scn.n_agents
+    elif a.n != scn.n_agents and a.scenario not in shipped_scenarios():
+        p.error(f"--n {a.n}: scenario file {a.scenario!r} flies its own N = {scn.n_agents} (its "
+                f"[formation] thetas); --n resizes only the shipped scenarios ({', '.join(shipped_scenarios())}); "
+                f"leave --n out")
     if a.partition and a.partition[0] > a.n:
         p.error(f"--partition {a.partition[0]}=...: no agent {a.partition[0]} in a fleet of {a.n}")
     for sid, _ in a.ref_time_offset:
         if sid > a.n:
             p.error(f"--ref-time-offset {sid}=...: no agent {sid} in a fleet of {a.n}")
+
+
+def _check_policy(p, a, scn, method) -> None:
+    """The policy the agents will load, loaded once here (solved and cached when no shipped
+    file fits): a bad file is one line before anything starts."""
+    if method not in ("hybrid", "decpomdp"):
+        return
+    over = {"guidance.method": method}
+    if a.policy not in (None, "default"):
+        over["guidance.policy"] = str(Path(a.policy).resolve())
+        a.policy = over["guidance.policy"]
+    try:
+        load_policy(scn.override(over), say=lambda m: print(f"fleet-launch: {m}", file=sys.stderr, flush=True))
+    except Exception as e:  # noqa: BLE001 - OSError, ValueError, PolicyFileError...: one line
+        what = f"--policy {a.policy!r}" if a.policy not in (None, "default") else f"--n {a.n}: no policy for method {method!r}"
+        p.error(f"{what}: {e}")
+
+
+def _sign(p, a, out: Path) -> None:
+    """``a.key``: the given key file, a new per-run one in the run folder, or None (--no-sign)."""
+    if a.no_sign:
+        if a.key:
+            p.error("--key and --no-sign: choose one")
+        return
+    if a.key:
+        key_from_args(p, a.key)
+        a.key = str(Path(a.key).resolve())
+        return
+    from agent.link.signing import new_key_file
+    path = out / "fleet.key"
+    try:
+        new_key_file(path, force=True)     # 32 random bytes, mode 0600, this run only
+    except OSError as e:
+        p.error(f"--out {str(out)!r}: cannot write the run's signing key: {e.strerror or e}")
+    a.key = str(path.resolve())
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
+    a = p.parse_args(argv)
+    out = None
+    try:
+        return _run(p, a)
+    except SystemExit:
+        raise
+    except KeyboardInterrupt:
+        print("fleet-launch: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - never a traceback on the terminal: one line, the rest kept
+        import traceback
+        out = getattr(a, "_out", None)
+        where = ""
+        if out is not None:
+            try:
+                (out / "fleet-launch.err").write_text(traceback.format_exc())
+                where = f" (details in {out / 'fleet-launch.err'}; run folder kept)"
+            except OSError:
+                pass
+        print(f"fleet-launch: error: {type(e).__name__}: {e}{where}", file=sys.stderr)
+        return 1
+
+
+def _run(p, a) -> int:
+    try:
+        impairment_from_args(a)
+    except ValueError as e:
+        p.error(str(e))
+    scn = scenario_from_args(p, a.scenario)
+    _check_fleet(p, a, scn)
     out = Path(a.out) if a.out else Path("runs") / time.strftime("fleet-%Y%m%d-%H%M%S")
     method = a.method or scn.guidance.method
     if method == "safe" and a.n > MAX_AGENTS:
         p.error(f"--n {a.n}: the safe guidance coordinates at most {MAX_AGENTS} agents (its advisory word); "
-                f"give --method hybrid/pid for more")
+                f"for more, fly the PID guidance: --method pid")
     try:
         out.mkdir(parents=True, exist_ok=True)
         (out / "agents").mkdir(exist_ok=True)
     except OSError as e:
-        p.error(f"--out {str(out)!r}: {e}")
+        p.error(f"--out {str(out)!r}: {e.strerror or e}")
+    a._out = out
+    _sign(p, a, out)
     scn_arg = a.scenario
     if a.n != scn.n_agents:
         from agent.scenario import load_scenario
         from tools.launch.scaled import scaled_scenario
         # the safe guidance wants places more than 2 D_s apart (docs/safety.md): a wider circle
         spacing = PLACE_SPACING if method == "safe" else None
-        scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml", spacing=spacing))
+        scn_arg = str(scaled_scenario(scn, a.n, out / "scenario.toml", spacing=spacing, method=a.method))
         scn = load_scenario(scn_arg)
     from tools.launch.ports import PortsInUse, plan
     try:                               # before anything starts: never join another fleet
         ports, note = plan(a.n, a.base_port, 10, a.free_ports)
     except PortsInUse as e:
         p.error(str(e))
+    except OSError as e:
+        p.error(f"ports: {e}")
     if note:
         print(f"fleet-launch: {note}", file=sys.stderr, flush=True)
+    _check_policy(p, a, scn, method)
     from tools.warmup import warm_up
     warm_up(verbose=not a.json)        # compiled once here, loaded from the cache by the children
-    if method in ("hybrid", "decpomdp") and a.policy in (None, "default"):
-        try:                           # solved (and cached) once here when no shipped file fits
-            load_policy(scn.override({"guidance.method": method}),
-                        say=lambda m: print(f"fleet-launch: {m}", file=sys.stderr, flush=True))
-        except (OSError, ValueError) as e:
-            p.error(f"--n {a.n}: no policy for method {method!r}: {e}")
     launch = Launch(a, scn, scn_arg, out, ports)
     code = 0
+    started = False
     try:
         launch.start()
+        started = True
         launch.wait()
     except KeyboardInterrupt:
         launch.interrupted = True
@@ -371,16 +452,21 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             procs.stop_all(launch.children, grace=0.5)
     if launch.failure:
-        print(f"fleet-launch: error: {launch.failure}", file=sys.stderr)
-        code = 1
+        print(f"fleet-launch: error: {launch.failure}" + ("" if started else f" (run folder {out} kept)"),
+              file=sys.stderr)
+        code = 1 if started else 2
     res = summarize_run(launch)
     if a.json:
         print(json.dumps({k: v for k, v in res.items() if k != "table"}))
-    else:
+    elif started:
         print(res.get("table", "(no samples)"))
         if res.get("speedup"):
+            ok = res.get("formation_achieved") and not res.get("collision")
+            verdict = ("formation achieved" if ok else
+                       f"COLLISION (MDBA {res['mdba']:.2f} m < r_s {scn.formation.r_s:g} m)" if res.get("collision")
+                       else "formation NOT achieved")
             print(f"sim {res['sim_time']:.2f} s in {res['wall_time']:.2f} s wall ({res['speedup']:.2f}x), "
-                  f"formation {'achieved' if res.get('formation_achieved') else 'NOT achieved'}; run folder {out}")
+                  f"{verdict}; run folder {out}")
     return code if not launch.interrupted else 130
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from . import procs
 
-DEFAULTS = {"base": 14550, "radio": 15550, "gcs": 14600, "tcp": 5760}
+DEFAULTS = {k: procs.DEFAULT_PORTS[k] for k in ("base", "radio", "gcs", "tcp")}
 TCP_STEP = 10           # ArduPilot SITL: instance i's serial 0 on 5760 + 10 i
 LISTEN_S = 0.3          # a world streams GLOBAL_POSITION_INT at 50 Hz: 15 datagrams in this time
 
@@ -122,11 +122,16 @@ def busy(n: int, base: int, step: int, radio: int, gcs: int) -> list[str]:
     """One phrase per port of this plan in use: held by another socket, or (vehicle ports)
     already receiving datagrams."""
     vehicles = [base + step * i for i in range(n)]
-    roles = {p: f"vehicle {i + 1}" for i, p in enumerate(vehicles)}
-    roles.update({radio: "radio", gcs: "ground station"})
+    roles: dict[int, list[str]] = {}
+    for i, p in enumerate(vehicles):
+        roles.setdefault(p, []).append(f"vehicle {i + 1}")
+    roles.setdefault(radio, []).append("radio")
+    roles.setdefault(gcs, []).append("ground station")
+    out = [f"{p}/udp is both {' and '.join(r)}" for p, r in roles.items() if len(r) > 1]
+    roles = {p: " / ".join(r) for p, r in roles.items()}
     taken = [p for p in roles if not procs.udp_port_free(p)]
     held = owners(taken)
-    out = [f"{p}/udp ({roles[p]}) held by {held[p]}" for p in taken]
+    out += [f"{p}/udp ({roles[p]}) held by {held[p]}" for p in taken]
     for p, who in sorted(senders([p for p in vehicles if p not in taken]).items()):
         out.append(f"{p}/udp ({roles[p]}) already receives datagrams from {who}: another world")
     return out

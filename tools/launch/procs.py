@@ -41,17 +41,26 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
     return port
 
 
+#: The port plan's defaults (docs/fleet.md, "Ports"): ArduPilot's conventions -- vehicle i
+#: (0-based) on UDP 14550 + 10 i (sim_vehicle.py's MAVProxy outputs) and TCP 5760 + 10 i (SITL
+#: serial 0) -- with the peer radio and the ground station above the largest vehicle block we
+#: fly (MAX_FLEET vehicles: 14550 ... 15040), so no two roles ever share a port.
+DEFAULT_PORTS = {"base": 14550, "step": 10, "radio": 15550, "gcs": 15560, "tcp": 5760}
+MAX_FLEET = 50
+
+
 def pick_ports(n: int, base: int | None = None, step: int = 10, radio: int | None = None,
                gcs: int | None = None, rng: random.Random | None = None, defaults: bool = True) -> dict:
-    """Vehicle port block ``base + step * i``, radio and GCS ports, all free (chosen at runtime
-    when not given; with ``defaults`` the docs' 14550 / 15550 / 14600 when those are free)."""
+    """Vehicle port block ``base + step * i``, radio and GCS ports, all free and all distinct
+    (chosen at runtime when not given; with ``defaults`` :data:`DEFAULT_PORTS` when free)."""
     rng = rng or random.Random()
+    d = DEFAULT_PORTS
 
     def block_free(b):
         return b + step * (n - 1) < 65536 and all(udp_port_free(b + step * i) for i in range(n))
 
     if base is None:
-        base = 14550 if defaults and block_free(14550) else None
+        base = d["base"] if defaults and block_free(d["base"]) else None
         for _ in range(200):
             if base is not None:
                 break
@@ -70,9 +79,12 @@ def pick_ports(n: int, base: int | None = None, step: int = 10, radio: int | Non
             if p not in taken:
                 return p
 
-    radio = radio if radio is not None else other(15550)
+    radio = radio if radio is not None else other(d["radio"])
     taken.add(radio)
-    gcs = gcs if gcs is not None else other(14600)
+    gcs = gcs if gcs is not None else other(d["gcs"])
+    if len({*vehicle, radio, gcs}) != n + 2:
+        raise OSError(f"port plan clash: vehicles {base} + {step} i (N = {n}), radio {radio}, "
+                      f"ground station {gcs} share a port")
     return {"base": base, "step": step, "vehicles": vehicle, "radio": radio, "gcs": gcs}
 
 

@@ -20,8 +20,11 @@ from pymavlink import mavutil  # noqa: E402
 
 
 def read_tlog_truth(path: Path, sysid: int) -> dict[int, dict]:
-    """time_boot_ms -> {lat, lon, alt, yaw, mode} of vehicle ``sysid`` (component 1) in a .tlog."""
+    """time_boot_ms -> {lat, lon, alt, yaw, mode} of vehicle ``sysid`` (component 1) in a .tlog
+    ({} when there is none: the world never started)."""
     out: dict[int, dict] = {}
+    if not Path(path).is_file():
+        return out
     yaw: dict[int, float] = {}
     mlog = mavutil.mavlink_connection(str(path), robust_parsing=True)
     try:

@@ -45,10 +45,12 @@ def dumps_toml(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def scaled_scenario(scn, n: int, out_path: Path, spacing: float | None = None) -> Path:
+def scaled_scenario(scn, n: int, out_path: Path, spacing: float | None = None,
+                    method: str | None = None) -> Path:
     """Write ``scn`` re-made for ``n`` agents to ``out_path`` and return the path; with
     ``spacing`` the formation radius grows so that neighbouring places are at least that far
-    apart (``agent.safe.reconfig.formation_radius``)."""
+    apart (``agent.safe.reconfig.formation_radius``); with ``method`` the file flies it (a
+    method's own limits on N are checked against the method that flies)."""
     from policy_solver.formation import default_thetas
     from simplant.world import fleet_initial
 
@@ -64,6 +66,8 @@ def scaled_scenario(scn, n: int, out_path: Path, spacing: float | None = None) -
     fl["positions"] = [[float(x) for x in p] for p in pos]
     fl["headings"] = [float(x) for x in psi]
     fl["speeds"] = [float(x) for x in v]
+    if method is not None:
+        raw.setdefault("guidance", {})["method"] = method
     raw["name"] = f"{scn.name}-n{n}"
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(dumps_toml(raw))

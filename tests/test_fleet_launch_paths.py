@@ -1,0 +1,152 @@
+"""A newcomer's next steps with fleet-launch, run as a user runs them: any N on the default
+ports, a scenario file's own N, one-line errors (exit 2, run folder kept), signed by default."""
+from __future__ import annotations
+
+import json
+import os
+import stat
+import subprocess
+import sys
+
+import pytest
+
+from tools.launch import procs
+from tools.launch.ports import DEFAULTS, busy, plan
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+
+def fleet_launch(args, timeout=150):
+    return subprocess.run([sys.executable, "-m", "tools.fleet_launch", *args], capture_output=True, text=True,
+                          timeout=timeout, env=ENV)
+
+
+def defaults_free(n: int) -> bool:
+    return not busy(n, DEFAULTS["base"], 10, DEFAULTS["radio"], DEFAULTS["gcs"])
+
+
+@pytest.mark.parametrize("n", [1, 5, 6, 10, 11, 25, 50])
+def test_default_port_plan_has_no_clash_up_to_50(n):
+    """ArduPilot's vehicle ports 14550 + 10 i and TCP 5760 + 10 i; the radio and the ground
+    station outside every vehicle's block (issue: vehicle 6 was on the ground station's 14600)."""
+    base, gcs, radio = DEFAULTS["base"], DEFAULTS["gcs"], DEFAULTS["radio"]
+    vehicles = [base + 10 * i for i in range(n)]
+    assert not base <= gcs <= vehicles[-1] + 9 and not base <= radio <= vehicles[-1] + 9
+    assert len({*vehicles, gcs, radio}) == n + 2
+    assert not any("is both" in s for s in busy(n, base, 10, radio, gcs))
+    ports, note = plan(n, None)
+    assert len({*ports["vehicles"], ports["radio"], ports["gcs"]}) == n + 2
+    if note is None:
+        assert ports["vehicles"] == vehicles and ports["gcs"] == gcs and ports["tcp"] == 5760
+
+
+def test_a_plan_whose_roles_share_a_port_is_refused_by_name():
+    problems = busy(6, 14550, 10, 15550, 14600)            # the old ground station port
+    assert "14600/udp is both vehicle 6 and ground station" in problems
+
+
+def _flight(args, tmp_path, timeout=150):
+    out = tmp_path / "run"
+    free = defaults_free(10)
+    r = fleet_launch([*args, "--out", str(out), "--json", "--quiet", "--no-figures",
+                      "--wall-timeout", str(timeout - 20)], timeout)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    for name, pid in res["pids"].items():
+        assert not procs.alive(pid), f"{name} (pid {pid}) left behind"
+    if free:                                                  # nobody else on this machine had them
+        assert res["ports"]["base"] == 14550 and res["ports"]["gcs"] == 15560, res["ports"]
+    else:
+        assert "ports in use:" in r.stderr
+    return res, out, r
+
+
+def test_n6_on_the_default_ports_flies(tmp_path):
+    res, out, _ = _flight(["--n", "6", "--duration", "2"], tmp_path)
+    assert res["failure"] is None and res["n"] == 6 and res["samples"] >= 90
+    assert all(not a.get("missing") and a["exit_code"] == 0 for a in res["agents"]), res["agents"]
+    assert not res["collision"]
+
+
+def test_n10_lockstep_on_the_default_ports_flies_signed(tmp_path):
+    res, out, _ = _flight(["--n", "10", "--lockstep", "--duration", "2"], tmp_path)
+    assert res["failure"] is None and res["samples"] == 100 and res["world"]["periods"] == 100
+    assert res["signed"] is True and not res["collision"]
+    key = out / "fleet.key"
+    assert stat.S_IMODE(key.stat().st_mode) == 0o600 and len(bytes.fromhex(key.read_text().strip())) == 32
+    sig = res["world"]["signing"]["vehicles"]
+    assert len(sig) == 10 and all(s["good"] > 0 and s["unsigned"] == 0 for s in sig), sig
+    assert all(a["signing"]["vehicle"]["good"] > 0 for a in res["agents"])
+
+
+def test_n11_hint_works_when_followed(tmp_path):
+    r = fleet_launch(["--n", "11", "--out", str(tmp_path / "refused")], 60)
+    line = r.stderr.strip()
+    assert r.returncode == 2 and line.count("\n") == 0 and "--method pid" in line, line
+    res, _, _ = _flight(["--n", "11", "--method", "pid", "--lockstep", "--duration", "1"], tmp_path)
+    assert res["failure"] is None and res["n"] == 11 and res["samples"] == 50
+
+
+def test_a_users_n5_scenario_flies_its_own_n(tmp_path):
+    from agent.safe.reconfig import PLACE_SPACING
+    from agent.scenario import load_scenario
+    from tools.launch.scaled import scaled_scenario
+    my5 = scaled_scenario(load_scenario("paper-collision"), 5, tmp_path / "my5.toml", spacing=PLACE_SPACING)
+    res, out, _ = _flight(["--scenario", str(my5), "--lockstep", "--duration", "1"], tmp_path)
+    assert res["n"] == 5 and res["failure"] is None and len(res["agents"]) == 5 and res["samples"] == 50
+    assert not (out / "scenario.toml").exists()                    # flown as written, not re-made
+    r = fleet_launch(["--scenario", str(my5), "--n", "4", "--out", str(tmp_path / "r4")], 60)
+    line = r.stderr.strip()
+    assert r.returncode == 2 and line.count("\n") == 0 and "flies its own N = 5" in line, line
+
+
+def test_help_describes_n_and_the_signing():
+    r = fleet_launch(["--help"], 30)
+    text = " ".join(r.stdout.split())
+    assert "--n N fleet size (default: the scenario's own N" in text and "only a shipped scenario is resized" in text
+    assert "--no-sign" in text and "mode 0600" in text
+
+
+def test_a_corrupted_policy_is_one_line_exit_2_and_the_run_folder_is_kept(tmp_path):
+    bad = tmp_path / "policy.json"
+    bad.write_text('{"format": "hybrid-formation-policy", "table": [1, 2')
+    out = tmp_path / "run"
+    r = fleet_launch(["--method", "hybrid", "--policy", str(bad), "--lockstep", "--duration", "1",
+                      "--out", str(out)], 90)
+    line = r.stderr.strip()
+    assert r.returncode == 2 and line.count("\n") == 0, r.stderr
+    assert line.startswith("fleet-launch: error: --policy") and str(bad) in line and "Traceback" not in line
+    assert out.is_dir()
+
+
+def test_a_held_vehicle_port_is_refused_naming_its_holder(tmp_path):
+    import socket
+    ports = procs.pick_ports(2, defaults=False)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", ports["base"]))
+    try:
+        r = fleet_launch(["--n", "2", "--lockstep", "--duration", "1", "--out", str(tmp_path / "run"),
+                          "--base-port", str(ports["base"])], 60)
+    finally:
+        s.close()
+    line = r.stderr.strip()
+    assert r.returncode == 2 and line.count("\n") == 0, r.stderr
+    assert f"{ports['base']}/udp (vehicle 1) held by pid {os.getpid()}" in line
+
+
+def test_an_agent_that_does_not_start_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
+    """The agent's own check of its policy (fleet-launch's check skipped): its line, exit 2, the
+    run folder kept, no traceback from the summary of a flight that never started."""
+    from tools import fleet_launch as FL
+    monkeypatch.setattr(FL, "_check_policy", lambda *a: None)
+    bad = tmp_path / "policy.json"
+    bad.write_text("not json")
+    out = tmp_path / "run"
+    rc = FL.main(["--n", "2", "--method", "hybrid", "--policy", str(bad), "--lockstep", "--duration", "1",
+                  "--out", str(out), "--quiet", "--free-ports"])
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [ln for ln in err if not ln.startswith("warm-up")]
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith("fleet-launch: error: agent") and "did not start" in err[0] and "--policy" in err[0]
+    assert f"run folder {out} kept" in err[0] and (out / "agent1.err").is_file()
