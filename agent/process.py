@@ -105,6 +105,7 @@ class AgentProcess(VehicleInput):
             if cfg.tlog:
                 tlog = self.log_dir / f"vehicle{cfg.sysid}.tlog"
         self.vehicle = VehicleLink(cfg.connect, cfg.sysid, tlog_path=tlog)
+        self.vehicle.say = lambda text: self._say(text, always=True)   # a second source, a move
         try:
             self.radio = PeerRadio(cfg.peer_radio, bind_port=cfg.peer_port)
         except OSError:
@@ -323,6 +324,7 @@ class AgentProcess(VehicleInput):
                             "radio": dict(self.radio.reader.counts)},
                 "radio_packets": self.peers.frames, "radio_advisories": self.peers.advisories,
                 "vehicle_rejected": dict(self.vehicle.rejected),
+                "vehicle_second_sources": dict(self.vehicle.second_sources),
                 "time_rejected": dict(self.time_rejected), "resyncs": list(self.resyncs),
                 "peer_unstamped": self.peer_unstamped,
                 "signing": None if self.cfg.key is None else {

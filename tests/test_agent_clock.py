@@ -222,15 +222,29 @@ def test_junk_datagram_does_not_redirect_the_vehicle_link(signed):
         assert len(_recv_all(veh.sock)) == 1, "the vehicle lost its setpoint stream"
         assert link.rejected["bad_data"] + link.rejected["unsigned"] >= 2
         assert link.peer == veh.sock.getsockname() and link.peer_changes == 1
-        # the vehicle moving to another address (world restart) is followed
+        # a second authentic source while the first lives is ignored and said; once the first
+        # has been silent SOURCE_SILENCE s, the next one is followed (our world restarted)
+        from agent.link.vehicle import SOURCE_SILENCE
+        said = []
+        link.say = said.append
         veh2 = FakeVehicle(veh.dst[1], signing=None)
         if signed:
             veh2.enc = veh.enc                     # same signing stream, new socket
         veh2.hello()
         time.sleep(0.05)
-        link.poll()
+        assert not any(m.get_type() == "HEARTBEAT" for m in link.poll())
+        link.send_heartbeat()
+        assert _recv_all(veh2.sock, 0.1) == [] and len(_recv_all(veh.sock)) == 1
+        who = "%s:%d" % veh2.sock.getsockname()
+        assert link.second_sources == {who: 2} and link.rejected["second_source"] == 2   # HEARTBEAT, GPS_RAW_INT
+        assert len(said) == 1 and who in said[0] and "ignored" in said[0]
+        time.sleep(SOURCE_SILENCE + 0.1)
+        veh2.hello()
+        time.sleep(0.05)
+        assert any(m.get_type() == "HEARTBEAT" for m in link.poll())
         link.send_heartbeat()
         assert len(_recv_all(veh2.sock)) == 1 and link.peer_changes == 2
+        assert len(said) == 2 and "following it" in said[1]
         veh2.close()
     finally:
         atk.close()

@@ -150,3 +150,57 @@ def test_an_agent_that_does_not_start_is_one_line_exit_2(tmp_path, monkeypatch, 
     assert rc == 2 and len(err) == 1, err
     assert err[0].startswith("fleet-launch: error: agent") and "did not start" in err[0] and "--policy" in err[0]
     assert f"run folder {out} kept" in err[0] and (out / "agent1.err").is_file()
+
+
+# ---------------------------------------------------------------- a forger on the vehicle ports
+@pytest.mark.parametrize("sign", [True, False], ids=["default-signed", "no-sign"])
+def test_a_forged_heartbeat_on_a_vehicle_port_changes_nothing(tmp_path, sign):
+    """One forged HEARTBEAT (our vehicle's ids, MAV_STATE_POWEROFF, CRUISE) per vehicle port, sent
+    mid-flight from another socket: the default (signed) run rejects it unsigned, a --no-sign run
+    as a second source (the link is locked to the world's); either way every agent flies the
+    whole flight, no vehicle fails over, no agent sees its vehicle power off."""
+    import socket
+    import time
+
+    from agent.link.dialect import mavlink
+    from agent.peers import make_encoder
+    base = DEFAULTS["base"] if defaults_free(2) else procs.pick_ports(2, defaults=False)["base"]
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "tools.fleet_launch", "--n", "2", "--lockstep", "--duration", "8",
+            "--out", str(out), "--json", "--quiet", "--no-figures", "--wall-timeout", "100"]
+    argv += [] if base == DEFAULTS["base"] else ["--base-port", str(base)]
+    argv += [] if sign else ["--no-sign"]
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        deadline = time.monotonic() + 90
+        csv = out / "agents" / "agent2.csv"          # mid-flight: both agents have stepped
+        while time.monotonic() < deadline and p.poll() is None and not (
+                csv.is_file() and len(csv.read_text().splitlines()) > 20):
+            time.sleep(0.05)
+        for i in range(2):
+            enc = make_encoder(i + 1, 1)
+            hb = enc.heartbeat_encode(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, 0, 7,
+                                      mavlink.MAV_STATE_POWEROFF)
+            forger.sendto(hb.pack(enc), ("127.0.0.1", base + 10 * i))
+        stdout, stderr = p.communicate(timeout=120)
+    finally:
+        forger.close()
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == 0, stderr[-2000:]
+    res = json.loads(stdout.strip().splitlines()[-1])
+    assert res["signed"] is sign and res["failure"] is None and res["samples"] == 400
+    assert res["world"]["periods"] == 400
+    assert all(v["failsafe_events"] == 0 for v in res["world"]["vehicles"]), res["world"]["vehicles"]
+    for a in res["agents"]:
+        assert a["exit_code"] == 0 and a["steps"] >= 399 and a["resyncs"] == [], a
+        err = (out / f"agent{a['sysid']}.err").read_text()
+        assert a["t_last"] >= 7.9, a["t_last"]                   # it flew to the world's end
+        rej = a["vehicle_rejected"]
+        if sign:
+            assert rej["unsigned"] == 1 and rej["second_source"] == 0, rej
+        else:
+            assert rej["second_source"] == 1 and list(a["vehicle_second_sources"].values()) == [1], a
+            assert "second source sends as vehicle" in err

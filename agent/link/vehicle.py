@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import re
+import time
 from collections import deque
 
 from .datagram import BoundedReader, parse_bounded
@@ -56,6 +57,9 @@ def parse_hostport(s: str, what: str) -> tuple[str, int]:
 #: what one poll of the udpin socket may cost (datagrams, frames, bytes): the vehicle sends ~4
 #: datagrams per 20 ms guidance period; a flood beyond it is dropped and counted (reader.counts)
 VEHICLE_LINK_BUDGET = (32, 64, 16384)
+#: udpin: seconds without a packet from the locked source before another source may take the
+#: link (a world restarted on a new socket); a lockstep world answers every step well within it
+SOURCE_SILENCE = 1.0
 
 
 class VehicleLink:
@@ -77,8 +81,11 @@ class VehicleLink:
         # socket ourselves and learn the peer only from packets that decoded (and, signed,
         # authenticated) as our vehicle's (docs/network.md, "Vehicle link peer")
         self.udpin = isinstance(self.conn, mavutil.mavudp) and self.conn.udp_server
-        self.peer = None          # udpin: address of the last authentic packet of our vehicle
+        self.peer = None          # udpin: the address our vehicle's packets come from (locked)
         self.peer_changes = 0
+        self.say = None           # str -> None: told once per second source (AgentProcess._say)
+        self.second_sources: dict[str, int] = {}   # "HOST:PORT" -> packets of our sysid ignored
+        self._peer_heard = 0.0    # time.monotonic() of the locked source's last packet
         self.unsent = 0           # udpin: packets dropped because no vehicle was heard yet
         self.link_errors = 0      # tcp / serial: reads that failed (connection lost, not back yet)
         self._queue: deque = deque()
@@ -98,7 +105,7 @@ class VehicleLink:
             self.conn.write = write
         self.signing = None       # agent.link.signing.LinkSigning (use_signing)
         self.rejected = {"bad_data": 0, "unsigned": 0, "bad_signature": 0, "wrong_link": 0, "replayed": 0,
-                         "stale": 0}
+                         "stale": 0, "second_source": 0}
         self.tlog = TlogWriter(tlog_path) if tlog_path else None
         if self.tlog is not None:
             self.mav.set_send_callback(lambda m: self.tlog.write(m.get_msgbuf()))
@@ -139,15 +146,40 @@ class VehicleLink:
                 self._queue.append((m, addr))
 
     def _recv_udpin(self):
-        """Next queued message of the udpin socket; the peer learned from authentic ones."""
-        if not self._queue:
-            return None
-        m, addr = self._queue.popleft()
-        if m.get_type() != "BAD_DATA" and m.get_srcSystem() == self.sysid and addr != self.peer:
-            self.peer = addr             # decoded, signature checked (use_signing), our vehicle
-            self.peer_changes += 1
-        self.conn.post_message(m)
-        return m
+        """Next queued message of the udpin socket but those of a second source; the peer is
+        locked onto the first source of authentic packets of our vehicle (decoded, signature
+        checked with use_signing, our system id)."""
+        while self._queue:
+            m, addr = self._queue.popleft()
+            if m.get_type() != "BAD_DATA" and m.get_srcSystem() == self.sysid and not self._from_our_vehicle(addr):
+                continue
+            self.conn.post_message(m)
+            return m
+        return None
+
+    def _from_our_vehicle(self, addr) -> bool:
+        """The first source locks the link. Another source of our system id is counted, said once,
+        and ignored while the locked one lives: a second world (or a forger) on our port cannot
+        take the vehicle over. After :data:`SOURCE_SILENCE` s without a packet of the locked
+        source, the next source takes it (our world restarted on a new socket), said too."""
+        now = time.monotonic()
+        if addr == self.peer:
+            self._peer_heard = now
+            return True
+        if self.peer is not None and now - self._peer_heard < SOURCE_SILENCE:
+            who = f"{addr[0]}:{addr[1]}"
+            self.rejected["second_source"] += 1
+            if who not in self.second_sources and self.say is not None:
+                self.say(f"a second source sends as vehicle {self.sysid} from {who}: ignored (the link is "
+                         f"locked to {self.peer[0]}:{self.peer[1]}); another world or a forger on our port?")
+            self.second_sources[who] = self.second_sources.get(who, 0) + 1
+            return False
+        if self.peer is not None and self.say is not None:
+            self.say(f"vehicle {self.sysid} now sends from {addr[0]}:{addr[1]} ({self.peer[0]}:{self.peer[1]} "
+                     f"silent for {now - self._peer_heard:.1f} s): following it")
+        self.peer, self._peer_heard = addr, now
+        self.peer_changes += 1
+        return True
 
     def poll(self) -> list:
         """Every message waiting now (never blocks; udpin: within one poll's budget)."""
