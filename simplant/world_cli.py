@@ -10,6 +10,8 @@ import sys
 
 from .world import World, WorldOptions
 
+DEFAULT_TCP = 5760          # ArduPilot SITL: instance i's serial 0 on TCP 5760 + 10 i
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, not the usage block
@@ -82,12 +84,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent-host", default=None, metavar="H[,H...]",
                    help="address of agent i's vehicle port, one per vehicle (default: --host for all); "
                         "used by net-sweep --engine netns")
-    p.add_argument("--base-port", type=_port, default=14550)
-    p.add_argument("--port-step", type=int, default=10)
-    p.add_argument("--radio-port", type=_port, default=15550)
-    p.add_argument("--tcp-base-port", type=_port_or_0, default=5760, metavar="P",
-                   help="ArduPilot SITL's serial 0: vehicle i listens on TCP P + 10 i (default 5760; 0: none); "
-                        "a port taken is said and skipped")
+    p.add_argument("--base-port", type=_port, default=14550,
+                   help="vehicle i's agent listens on UDP P + step i (default 14550, ArduPilot's)")
+    p.add_argument("--port-step", type=int, default=10, help="(default 10)")
+    p.add_argument("--radio-port", type=_port, default=15550, help="the peer radio's UDP port (default 15550)")
+    p.add_argument("--tcp-base-port", type=_port_or_0, default=None, metavar="P",
+                   help="ArduPilot SITL's serial 0: vehicle i listens on TCP P + 10 i (0: none; default 5760, "
+                        "where a port taken is said, naming its holder, and skipped; a P given is refused "
+                        "when one of its ports is taken)")
     p.add_argument("--no-radio", action="store_true", help="no peer radio")
     p.add_argument("--radio-range", type=_range, default=None,
                    help="metres, or 'unlimited' (default: the scenario's r_c)")
@@ -139,6 +143,9 @@ def make_world(args) -> World:
     vports = {args.base_port + args.port_step * i for i in range(args.n)}
     if not args.no_radio and args.radio_port in vports:
         raise ValueError(f"--radio-port {args.radio_port} collides with a vehicle port")
+    args.tcp_explicit = args.tcp_base_port is not None
+    if args.tcp_base_port is None:
+        args.tcp_base_port = DEFAULT_TCP
     if args.tcp_base_port and args.tcp_base_port + 10 * (args.n - 1) > 65535:
         raise ValueError(f"--tcp-base-port {args.tcp_base_port} + 10 x {args.n - 1} exceeds 65535")
     if not (math.isfinite(args.speed) and args.speed >= 0):
@@ -169,6 +176,32 @@ async def _main(world: World) -> dict:
     return await world.run()
 
 
+def ports_in_use(args, world: World) -> list[str]:
+    """The ports this world would take that are in use (simplant/world_ports.py): its radio
+    port, its TCP ports when given (--tcp-base-port), vehicles another world already flies."""
+    from .world_ports import in_use
+    tcp = [args.tcp_base_port + 10 * i for i in range(args.n)] if args.tcp_base_port and args.tcp_explicit else []
+    return in_use(args.host, world.vehicle_addrs(), None if args.no_radio else args.radio_port, tcp)
+
+
+def startup_line(args, world: World) -> str:
+    """The one line the world says when it starts: what it flies, where, how."""
+    v = world.vehicle_addrs()
+    where = (f"{v[0][0]}:{v[0][1]} + {args.port_step} i" if args.n > 1 else f"{v[0][0]}:{v[0][1]}") \
+        if not args.agent_host else f"{args.agent_host} port {args.base_port} + {args.port_step} i"
+    parts = [f"{args.n} vehicle{'s' if args.n > 1 else ''} ({args.scenario}), agents at udp {where}",
+             "no radio" if args.no_radio else f"radio udp {args.radio_port}"]
+    if args.tcp_base_port:
+        parts.append(f"serial 0 tcp {args.tcp_base_port} + 10 i")
+    if args.gcs:
+        parts.append(f"ground station udp {args.gcs[0]}:{args.gcs[1]}")
+    parts.append("lockstep" if args.lockstep else f"real time x{args.speed:g}")
+    parts.append("signed" if args.key else "unsigned")
+    if args.duration:
+        parts.append(f"{args.duration:g} s")
+    return "simplant-world: " + ", ".join(parts) + "; Ctrl-C stops"
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -176,6 +209,12 @@ def main(argv=None) -> int:
     except Exception as exc:  # ScenarioError, ValueError from the airframe or the checks above
         print(f"simplant-world: error: {exc}", file=sys.stderr)
         return 2
+    problems = ports_in_use(args, world)
+    if problems:
+        print(f"simplant-world: error: ports in use: {'; '.join(problems)}; stop that process, or give "
+              f"other ports (--base-port, --radio-port, --tcp-base-port)", file=sys.stderr)
+        return 2
+    print(startup_line(args, world), file=sys.stderr, flush=True)
     try:
         summary = asyncio.run(_main(world))
     except OSError as exc:  # e.g. the radio port is taken

@@ -177,6 +177,8 @@ class WorldIO:
             link = _Link((o.host, 0), (dst, o.base_port + o.port_step * i), VEHICLE_BUDGET)
             loop.add_reader(link.sock.fileno(), self._reader(i, link))
             self.links.append(link)
+        from .world_ports import claim       # another world can tell that we fly these vehicles
+        self.claims = claim(self.vehicle_addrs())
         if self.radio is not None:
             self.radio_link = _Link((o.host, o.radio_port), None, radio_budget(self.n))
             loop.add_reader(self.radio_link.sock.fileno(), self.on_radio)
@@ -192,6 +194,12 @@ class WorldIO:
         self.ports = {"vehicles": [link.sock.getsockname()[1] for link in self.links],
                       "radio": self.radio_link.sock.getsockname()[1] if self.radio_link else None}
 
+    def vehicle_addrs(self) -> list[tuple[str, int]]:
+        """Where vehicle i's agent listens: (host, port) for i = 0 .. n-1."""
+        o = self.o
+        return [(o.agent_hosts[i] if o.agent_hosts else o.host, o.base_port + o.port_step * i)
+                for i in range(self.n)]
+
     def _open_tcp(self, loop) -> None:
         """Vehicle i's serial 0 on TCP ``tcp_base_port + 10 i``; a port taken is said and skipped."""
         from .world_tcp import TcpPort
@@ -200,8 +208,10 @@ class WorldIO:
             try:
                 t = TcpPort(self.o.host, port, i, self.tcp_signing[i] if self.tcp_signing else None)
             except OSError as e:
+                from .world_ports import owners
                 print(f"simplant-world: TCP port {port} (vehicle {i + 1} serial 0) not opened: "
-                      f"{e.strerror or e}; its UDP link works as before", file=sys.stderr, flush=True)
+                      f"{e.strerror or e} (held by {owners([port], 'tcp')[port]}); its UDP link works as "
+                      f"before", file=sys.stderr, flush=True)
                 self.tcp.append(None)
                 continue
             self.tcp.append(t)
@@ -246,6 +256,9 @@ class WorldIO:
             except Exception:
                 pass
             link.sock.close()
+        for c in getattr(self, "claims", []):
+            c.close()
+        self.claims = []
         self.datagrams = self._link_counts()
         self.inbound = self._inbound_counts()
         for t in self.tcp:

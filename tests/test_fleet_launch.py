@@ -185,8 +185,7 @@ def test_a_second_fleet_on_busy_ports_is_refused_naming_them(foreign_world, tmp_
     line = r.stderr.strip()
     assert line.count("\n") == 0 and line.startswith("fleet-launch: error: --base-port"), line
     for i in range(3):
-        assert f"{ports['base'] + 10 * i}/udp (vehicle {i + 1}) already receives datagrams from 127.0.0.1:" in line
-    assert f"pid {w.pid} (simplant-world)" in line
+        assert f"{ports['base'] + 10 * i}/udp (vehicle {i + 1}) already flown by pid {w.pid} (simplant-world)" in line
     assert not (tmp_path / "run" / "agents" / "agent1.csv").exists()        # nothing was started
 
 
@@ -198,5 +197,5 @@ def test_busy_default_ports_are_replaced_by_free_ones_and_said(foreign_world, mo
     got, note = P.plan(3, None)
     assert got["base"] != fw["base"] and got["radio"] != fw["radio"]
     assert f"{fw['radio']}/udp (radio) held by pid {w.pid} (simplant-world)" in note
-    assert f"{fw['base']}/udp (vehicle 1) already receives datagrams" in note
+    assert f"{fw['base']}/udp (vehicle 1) already flown by pid {w.pid} (simplant-world)" in note
     assert f"using free ports instead: vehicles {got['base']} + 10 i" in note

@@ -65,6 +65,7 @@ def _flight(args, tmp_path, timeout=150):
 def test_n6_on_the_default_ports_flies(tmp_path):
     res, out, _ = _flight(["--n", "6", "--duration", "2"], tmp_path)
     assert res["failure"] is None and res["n"] == 6 and res["samples"] >= 90
+    assert res["live_min_sep"] == pytest.approx(res["mdba"], abs=0.05), (res["live_min_sep"], res["mdba"])
     assert all(not a.get("missing") and a["exit_code"] == 0 for a in res["agents"]), res["agents"]
     assert not res["collision"]
 
@@ -78,6 +79,8 @@ def test_n10_lockstep_on_the_default_ports_flies_signed(tmp_path):
     sig = res["world"]["signing"]["vehicles"]
     assert len(sig) == 10 and all(s["good"] > 0 and s["unsigned"] == 0 for s in sig), sig
     assert all(a["signing"]["vehicle"]["good"] > 0 for a in res["agents"])
+    # the live status line's "min sep" is the final MDBA (same definition: same stamp, 3-D)
+    assert res["live_min_sep"] == pytest.approx(res["mdba"], abs=1e-6), (res["live_min_sep"], res["mdba"])
 
 
 def test_n11_hint_works_when_followed(tmp_path):

@@ -75,3 +75,48 @@ def test_cli_bad_option_subprocess():
     p = _cli("--n", "-2")
     out, err = p.communicate(timeout=20)
     assert p.returncode == 2 and err.strip() == "simplant-world: error: --n -2 must be >= 1"
+
+
+# ---------------------------------------------------------------- a second world on the same ports
+def test_a_second_world_on_the_vehicle_ports_is_refused_naming_them(tmp_path):
+    """The first world says one line when it starts; a second one on its vehicle ports (and its
+    radio port, or another radio) is refused before it sends anything, naming each port and the
+    first world's pid, so it cannot take the first one's agents over."""
+    import socket
+    base, _, radio, radio2 = free_ports(4)        # vehicles base, base + 1
+    first = _cli("--n", "2", "--base-port", str(base), "--port-step", "1", "--radio-port", str(radio),
+                 "--tcp-base-port", "0")
+    agent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    agent.bind(("127.0.0.1", base))             # vehicle 1's agent
+    agent.settimeout(20)
+    try:
+        _, world_src = agent.recvfrom(65535)    # the first world flies
+        for radio_arg, radio_held in ((radio, True), (radio2, False)):
+            r = subprocess.run([sys.executable, "-m", "simplant.world_cli", "--n", "2", "--base-port", str(base),
+                                "--port-step", "1", "--radio-port", str(radio_arg), "--tcp-base-port", "0"],
+                               capture_output=True, text=True, timeout=60, env=dict(os.environ, OMP_NUM_THREADS="1"))
+            line = r.stderr.strip()
+            assert r.returncode == 2 and line.count("\n") == 0, r.stderr
+            assert line.startswith("simplant-world: error: ports in use:"), line
+            for i in range(2):
+                assert f"{base + i}/udp (vehicle {i + 1}) already flown by pid {first.pid} (simplant-world)" in line
+            assert (f"{radio}/udp (radio) held by pid {first.pid} (simplant-world)" in line) == radio_held, line
+        agent.settimeout(0.0)
+        srcs = set()
+        while True:                              # nothing from a second world reached the agent
+            try:
+                srcs.add(agent.recvfrom(65535)[1])
+            except BlockingIOError:
+                break
+        assert srcs == {world_src}, srcs
+        first.send_signal(signal.SIGTERM)
+        out, err = first.communicate(timeout=20)
+    finally:
+        agent.close()
+        if first.poll() is None:
+            first.kill()
+            first.communicate()
+    assert first.returncode == 0
+    lines = err.strip().splitlines()
+    assert lines[0] == (f"simplant-world: 2 vehicles (paper-collision), agents at udp 127.0.0.1:{base} + 1 i, "
+                        f"radio udp {radio}, real time x1, unsigned; Ctrl-C stops"), lines

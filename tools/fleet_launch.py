@@ -144,7 +144,7 @@ class Launch:
         home = self.home
         from tools.launch.gcs import GroundStation
         self.gcs = GroundStation(ports["gcs"], n, lambda la, lo, al: np.asarray(
-            geodetic_to_ned(la, lo, al, home), dtype=float).reshape(3))
+            geodetic_to_ned(la, lo, al, home), dtype=float).reshape(3), guidance_dt=self.scn.guidance_dt)
         common = ["--scenario", self.scn_arg, "--peer-radio", f"127.0.0.1:{ports['radio']}",
                   "--log", str(out / "agents"), "--no-tlog", "--seed", str(a.seed),
                   "--silence-timeout", "30", *_impairment_argv(a)]
@@ -288,9 +288,12 @@ def summarize_run(launch: Launch) -> dict:
                              scn.guidance_dt)
     res = {"run_dir": str(out), "scenario": scn.name, "n": a.n, "method": a.method or scn.guidance.method,
            "lockstep": a.lockstep, "seed": a.seed, "impairment": impairment_from_args(a).__dict__,
-           "ports": launch.ports, "signed": bool(a.key), "interrupted": launch.interrupted, "failure": launch.failure,
+           "ports": launch.ports, "signed": bool(getattr(a, "key", None)), "interrupted": launch.interrupted, "failure": launch.failure,
            "world": world, "agents": agents, "samples": int(data["t"].size),
            "pids": {c.name: c.pid for c in launch.children}}
+    gcs = getattr(launch, "gcs", None)
+    live = gcs.min_sep if gcs is not None else math.inf
+    res["live_min_sep"] = live if math.isfinite(live) else None      # the status line's "min sep"
     wall = world.get("wall_time")
     sim = float(data["t"][-1]) if data["t"].size else 0.0
     res.update(sim_time=sim, wall_time=wall, speedup=(sim / wall) if wall else None)

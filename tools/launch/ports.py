@@ -1,20 +1,21 @@
 """fleet-launch's ports, checked before anything starts (docs/fleet.md, "Ports").
 
-A port is in use when another socket holds it (``bind`` fails) **or**, for the vehicle ports
-(where our agents listen and a world sends), when something already sends MAVLink to it: a
-``simplant-world`` running without its agents holds no vehicle port, it only sends to them, and
-an agent started there would join that other flight. :func:`plan` picks the ports; a taken or
+A port is in use when another socket holds it (``bind`` fails), when two roles of the plan share
+it, **or**, for the vehicle ports (where our agents listen and a world sends), when a world
+already flies it (its claim socket, simplant/world_ports.py) or something already sends MAVLink
+to it: a ``simplant-world`` running without its agents holds no vehicle port, it only sends to
+them, and an agent started there would join that other flight. :func:`plan` picks the ports; a taken or
 busy default is replaced by free ports and said in one line, a taken or busy explicit
 ``--base-port`` is refused with a line naming each port, what holds it (pid and command, from
 /proc on Linux) or who sends to it.
 """
 from __future__ import annotations
 
-import os
 import select
 import socket
 import time
-from pathlib import Path
+
+from simplant.world_ports import owners, served_by
 
 from . import procs
 
@@ -25,67 +26,6 @@ LISTEN_S = 0.3          # a world streams GLOBAL_POSITION_INT at 50 Hz: 15 datag
 
 class PortsInUse(OSError):
     """Explicit ports taken; the message names each one and what holds it."""
-
-
-def _proc_net_inodes(proto: str = "udp") -> dict[int, list[int]]:
-    """local port -> socket inodes, from /proc/net/<proto>(6); {} where /proc has none."""
-    out: dict[int, list[int]] = {}
-    for name in (proto, proto + "6"):
-        try:
-            lines = Path(f"/proc/net/{name}").read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            f = line.split()
-            try:
-                out.setdefault(int(f[1].rsplit(":", 1)[1], 16), []).append(int(f[9]))
-            except (IndexError, ValueError):
-                continue
-    return out
-
-
-def _pids_of_inodes(inodes: set[int]) -> dict[int, int]:
-    """socket inode -> pid (the first process holding it that we may look at)."""
-    want = {f"socket:[{i}]": i for i in inodes}
-    found: dict[int, int] = {}
-    for d in Path("/proc").iterdir() if want else ():
-        if not d.name.isdigit():
-            continue
-        try:
-            for fd in (d / "fd").iterdir():
-                i = want.get(os.readlink(fd))
-                if i is not None and i not in found:
-                    found[i] = int(d.name)
-        except OSError:                      # gone, or another user's
-            continue
-        if len(found) == len(want):
-            break
-    return found
-
-
-def _command(pid: int) -> str:
-    try:
-        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    except OSError:
-        return "?"
-    argv = [a.decode(errors="replace") for a in argv if a]
-    if len(argv) >= 3 and argv[1] == "-m":   # python -m module ...: the module says what it is
-        return {"simplant.world_cli": "simplant-world", "agent.cli": "uav-agent",
-                "tools.fleet_launch": "fleet-launch"}.get(argv[2], argv[2])
-    return os.path.basename(argv[0]) if argv else "?"
-
-
-def owners(ports, proto: str = "udp") -> dict[int, str]:
-    """port -> "pid N (command)" of the process holding each local ``proto`` port (where /proc
-    tells; "another process" when it does not)."""
-    table = _proc_net_inodes(proto)
-    inodes = {i for p in ports for i in table.get(p, [])}
-    pids = _pids_of_inodes(inodes)
-    out = {}
-    for p in ports:
-        pid = next((pids[i] for i in table.get(p, []) if i in pids), None)
-        out[p] = f"pid {pid} ({_command(pid)})" if pid is not None else "another process"
-    return out
 
 
 def senders(ports, wait: float = LISTEN_S, host: str = "127.0.0.1") -> dict[int, str]:
@@ -132,8 +72,13 @@ def busy(n: int, base: int, step: int, radio: int, gcs: int) -> list[str]:
     taken = [p for p in roles if not procs.udp_port_free(p)]
     held = owners(taken)
     out += [f"{p}/udp ({roles[p]}) held by {held[p]}" for p in taken]
+    flown = served_by([("127.0.0.1", p) for p in vehicles])
+    for p in vehicles:
+        if ("127.0.0.1", p) in flown:
+            out.append(f"{p}/udp ({roles[p]}) already flown by {flown[('127.0.0.1', p)]}")
     for p, who in sorted(senders([p for p in vehicles if p not in taken]).items()):
-        out.append(f"{p}/udp ({roles[p]}) already receives datagrams from {who}: another world")
+        if ("127.0.0.1", p) not in flown:
+            out.append(f"{p}/udp ({roles[p]}) already receives datagrams from {who}: another world")
     return out
 
 
