@@ -104,7 +104,7 @@ def test_ctrl_c_stops_everything_and_still_writes_the_summary(tmp_path):
 
 # ---------------------------------------------------------------- the README's command, figures included
 README_CMD = ["--n", "3", "--loss", "0.1", "--delay", "5ms", "--lockstep"]     # README "Quick start"
-FIGURES = ("trajectories.png", "formation_error.png", "distances.png", "selecting_signal.png")
+FIGURES = ("trajectories.png", "altitude.png", "formation_error.png", "distances.png", "selecting_signal.png")
 
 
 def _readme_run(tmp_path, extra, timeout):

@@ -118,8 +118,9 @@ def test_cli_json_and_errors(tmp_path, capsys):
     out = tmp_path / "out"
     assert cli.main([str(toml), "--method", "pid", "--out", str(out)]) == 0
     assert json.loads((out / "metrics.json").read_text())["method"] == "pid"
-    assert {p.name for p in out.glob("*.png")} == {"trajectories.png", "formation_error.png",
-                                                   "distances.png", "selecting_signal.png"}
+    assert {p.name for p in (out / "figures").glob("*.png")} == {
+        "trajectories.png", "altitude.png", "formation_error.png", "distances.png", "selecting_signal.png"}
+    assert not list(out.glob("*.png"))               # one layout: DIR/figures/, as fleet-launch
     # --set overrides any scenario key with a TOML value (bare words are strings)
     capsys.readouterr()
     assert cli.main(["paper-tracking", "--duration", "1", "--set", "sensors.nav_filter=complementary",

@@ -155,7 +155,7 @@ def figures(run: Path, scn, data: dict, method: str) -> list[str]:
     params = data["params"]
     res = SimpleNamespace(
         scenario=scn, method=method, t=data["t"], e=data["e"][None], d=data["d"][None],
-        gt=data["t"], s_s=data["s_s"][None], rec={"pos": data["pos"][None]},
+        gt=data["t"], rt=data["t"], s_s=data["s_s"][None], rec={"pos": data["pos"][None]},
         ref_pos=data["ref_pos"], ref_psi=data["ref_psi"], x_bar=data["x_bar"], n_agents=n,
         pairs=pairs(n), metric_params=lambda: params)
     return [str(p) for p in figs.write_figures(res, run / "figures")]

@@ -6,8 +6,10 @@
 
 The scenario is a shipped name or a TOML path. ``--sigma`` is a number (every run) or
 ``start:stop:count`` (one run per value, ``numpy.linspace``). With ``--out DIR``: DIR/metrics.json,
-DIR/metrics.txt (table of run 0) and the figures of run 0 (tools/sim/figures.py). Bad input:
-one line on stderr, exit status 2.
+DIR/metrics.txt (table of run 0, and a summary of every run for a batch) and DIR/figures/: the
+figures of run 0 (tools/sim/figures.py, the layout of fleet-launch's run folder) and, for a
+``--sigma`` sweep, ``sweep.png`` (MDBA and SSE of every run against sigma). Bad input: one line
+on stderr, exit status 2.
 """
 from __future__ import annotations
 
@@ -82,6 +84,21 @@ def _overrides(items: list[str]) -> dict:
     return out
 
 
+def sweep_text(sigma, summary) -> str:
+    """Every run of a batch in a few lines: MDBA, collisions and SSE over the runs, the worst run."""
+    mdba = np.asarray(summary["mdba"], float)
+    coll = np.asarray(summary["collision"], bool)
+    sse = np.asarray(summary["sse"], float).max(axis=-1)
+    worst = int(np.argmin(mdba))
+    sig = np.asarray(sigma, float)
+    lines = [f"all {mdba.size} runs: MDBA min {mdba.min():.3f} / median {np.median(mdba):.3f} / max "
+             f"{mdba.max():.3f} m, collisions {int(coll.sum())} of {mdba.size}; worst SSE per run min "
+             f"{sse.min():.3f} / median {np.median(sse):.3f} / max {sse.max():.3f} m",
+             f"closest run: {worst} (sigma {sig[worst] if sig.size == mdba.size else sig[0]:g} m), MDBA "
+             f"{mdba[worst]:.3f} m{' (collision)' if coll[worst] else ''}"]
+    return "\n".join(lines)
+
+
 def run(args) -> dict:
     from agent.scenario import ScenarioError  # noqa: F401  (import errors surface early)
 
@@ -123,20 +140,26 @@ def run(args) -> dict:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "metrics.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
         (args.out / "metrics.txt").write_text(
-            f"{res.scenario.name} / {res.method} / seed {args.seed} / run 0 of {res.runs}\n" + text + "\n")
+            f"{res.scenario.name} / {res.method} / seed {args.seed} / run 0 of {res.runs}\n" + text + "\n"
+            + (sweep_text(res.sigma_pos, summary) + "\n" if res.runs > 1 else ""))
         if not args.no_figures:
-            from .figures import write_figures
+            from .figures import write_figures, write_sweep
 
-            write_figures(res, args.out)
+            write_figures(res, args.out / "figures")          # the run folder layout of fleet-launch
+            if res.runs > 1 and sig is not None and sig.size > 1:
+                write_sweep(res.sigma_pos, summary, params, args.out / "figures", res.scenario.name, res.method)
     if args.json:
         print(json.dumps(doc, allow_nan=False))
     else:
         print(f"{res.scenario.name} / {res.method}: {res.runs} run(s) of {res.scenario.duration:g} s "
               f"in {res.wall_s:.1f} s")
+        if res.runs > 1:
+            print(sweep_text(res.sigma_pos, summary))
+            print(f"run 0 of {res.runs}:")
         print(text)
         if args.out is not None:
             print(f"wrote {args.out}/metrics.json, metrics.txt" +
-                  ("" if args.no_figures else " and figures"))
+                  ("" if args.no_figures else f" and {args.out / 'figures'}/"))
     return doc
 
 

@@ -1,11 +1,18 @@
-"""Figures of one run of a :class:`tools.sim.engine.SimResult` (paper Figs. 8, 9, 12, 13, 14).
+"""Figures of one run of a :class:`tools.sim.engine.SimResult` (paper Figs. 8, 9, 12, 13, 14),
+written by ``fleet-sim --out DIR`` and ``fleet-launch`` alike into ``DIR/figures/``.
 
-- ``trajectories.png``: true paths in the North-East plane (East on x, North on y), with the
-  virtual leader and the end places (Figs. 8, 12), beside the same paths seen from the leader;
+- ``trajectories.png``: the paths seen from the virtual leader (the formation, its convergence
+  and the changes of places), beside the true paths in the North-East plane, the latter's axes
+  sized to the flight (Figs. 8, 12);
+- ``altitude.png``: altitude of every aircraft over time, the formation altitude, the safe
+  method's altitude layers and the changes of places marked; below it a side view of each
+  change (leader-frame position across the move against altitude: who passes over whom);
 - ``formation_error.png``: e_i(t) with the r_d line and the SSE window shaded (Fig. 9);
 - ``distances.png``: inter-agent distances with r_s and r_p lines (Fig. 13);
-- ``selecting_signal.png``: s_s per agent, -1 = Dec-POMDP, +1 = PID (Fig. 14).
-Non-interactive (Agg backend).
+- ``selecting_signal.png``: s_s per agent, -1 = Dec-POMDP, +1 = PID (Fig. 14);
+- ``sweep.png`` (:func:`write_sweep`, ``fleet-sim --sigma a:b:n``): MDBA and SSE of every run
+  against sigma.
+Log axes are labelled at 1, 2, 5 per decade. Non-interactive (Agg backend).
 """
 from __future__ import annotations
 
@@ -25,11 +32,37 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _log_ticks(ax, axis: str = "y") -> None:
+    """Readable ticks on a symlog axis (linthresh 1): 0, 1, 2, 5, 10, 20, 50, ... labelled."""
+    from matplotlib.ticker import FuncFormatter, SymmetricalLogLocator
+    a = ax.yaxis if axis == "y" else ax.xaxis
+    a.set_major_locator(SymmetricalLogLocator(base=10, linthresh=1.0, subs=(1.0, 2.0, 5.0)))
+    a.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    a.set_minor_locator(SymmetricalLogLocator(base=10, linthresh=1.0, subs=tuple(float(k) for k in range(1, 10))))
+
+
+def _sized_to(ax, east, north, margin: float = 0.06) -> None:
+    """Axis limits that hold the flight with a margin; equal scales when the flight's extent
+    allows it in a roughly square panel, else each axis to its data (said in the labels)."""
+    e0, e1, n0, n1 = np.nanmin(east), np.nanmax(east), np.nanmin(north), np.nanmax(north)
+    span_e, span_n = max(e1 - e0, 1.0), max(n1 - n0, 1.0)
+    ax.set_xlim(e0 - margin * span_e, e1 + margin * span_e)
+    ax.set_ylim(n0 - margin * span_n, n1 + margin * span_n)
+    ratio = span_n / span_e
+    if 1 / 3 <= ratio <= 3:
+        ax.set_aspect("equal", adjustable="datalim")
+    else:                                # a long straight flight: a 1:1 panel would be one line
+        ax.set_title(ax.get_title() + f"\n(axes not to scale: {'East' if ratio > 1 else 'North'} "
+                     f"exaggerated {ratio if ratio > 1 else 1 / ratio:.0f}x)", fontsize=9)
+
+
 def plot_trajectories(res, run: int = 0, ax=None):
-    """Paths in the North-East plane (Figs. 8, 12); alone on ``ax``, or beside :func:`plot_relative`."""
+    """Paths in the North-East plane (Figs. 8, 12), sized to the flight; alone on ``ax``, or to
+    the right of :func:`plot_relative` (the leader-frame panel first: that is where the
+    formation shows)."""
     fig = None
     if ax is None:
-        fig, (ax, ax_rel) = plt.subplots(1, 2, figsize=(12, 5.6))
+        fig, (ax_rel, ax) = plt.subplots(1, 2, figsize=(12.5, 5.8), gridspec_kw={"width_ratios": [1.0, 1.15]})
         plot_relative(res, run, ax_rel)
     pos = res.rec["pos"][run]                           # (Tr, N, 3)
     ax.plot(res.ref_pos[:, 1], res.ref_pos[:, 0], "k--", lw=1, label="reference")
@@ -40,7 +73,8 @@ def plot_trajectories(res, run: int = 0, ax=None):
     ax.set_xlabel("East (m)")
     ax.set_ylabel("North (m)")
     ax.set_title(f"{res.scenario.name}, {res.method}: North-East trajectories")
-    ax.axis("equal")
+    _sized_to(ax, np.concatenate([pos[:, :, 1].ravel(), res.ref_pos[:, 1]]),
+              np.concatenate([pos[:, :, 0].ravel(), res.ref_pos[:, 0]]))
     ax.legend(fontsize=8)
     return fig
 
@@ -95,6 +129,7 @@ def plot_formation_error(res, run: int = 0, ax=None, sse_window: float | None = 
     ax.axvspan(res.t[-1] - w, res.t[-1], color="0.9", zorder=0, label="SSE window")
     ax.set_yscale("symlog", linthresh=1.0)
     ax.set_ylim(bottom=0.0)
+    _log_ticks(ax)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("e_i = ||x̄_i - x_i|| (m)")
     ax.set_title("Formation error")
@@ -114,6 +149,7 @@ def plot_distances(res, run: int = 0, ax=None):
     ax.axhline(fm.r_p, color="orange", ls=":", lw=1, label=f"r_p = {fm.r_p:g} m")
     ax.set_yscale("symlog", linthresh=1.0)
     ax.set_ylim(bottom=0.0)
+    _log_ticks(ax)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("||x_i - x_j|| (m)")
     ax.set_title(f"Inter-agent distances (MDBA {float(res.d[run].min()):.2f} m)")
@@ -136,11 +172,146 @@ def plot_selecting_signal(res, run: int = 0):
     return fig
 
 
+def _leader_frame(res, pos_ne):
+    """NE positions (T, N, 2) -> (right, ahead) of the virtual leader's heading, (T, N) each."""
+    d = pos_ne - res.ref_pos[:, None, :2]
+    c, s = np.cos(res.ref_psi)[:, None], np.sin(res.ref_psi)[:, None]
+    return -s * d[..., 0] + c * d[..., 1], c * d[..., 0] + s * d[..., 1]
+
+
+def _formation_altitude(res) -> float:
+    fl = getattr(res.scenario, "fleet", None)
+    alt = getattr(fl, "altitude", None)
+    return float(alt) if alt is not None else float(-res.ref_pos[0, 2])
+
+
+def _layers(res) -> list[float]:
+    """Altitude offsets of the safe method's layers (+h, -h, +2h, ...; docs/safety.md), [] when
+    the flight flies none."""
+    sf = getattr(res.scenario, "safety", None)
+    if res.method != "safe" or sf is None or not getattr(sf, "layers", False):
+        return []
+    n_movers = max(2, res.n_agents)
+    h = float(sf.layer_h)
+    return [k * h for j in range(1, n_movers // 2 + 2) for k in (j, -j)]
+
+
+def _change_windows(res, t, alt, alt0, changes):
+    """Per change of places at t_c: the span around it where some aircraft is off the formation
+    altitude by more than 1 m (the layered transit), else t_c - 5 .. t_c + 25 s."""
+    out = []
+    for k, tc in enumerate(changes):
+        t_next = changes[k + 1] if k + 1 < len(changes) else t[-1]
+        inside = (t >= tc - 1.0) & (t <= t_next)
+        off = inside & (np.abs(alt - alt0) > 1.0).any(axis=1)
+        if off.any():
+            idx = np.flatnonzero(off)
+            lo, hi = t[idx[0]] - 2.0, t[idx[-1]] + 2.0
+        else:
+            lo, hi = tc - 5.0, tc + 25.0
+        out.append((tc, max(lo, t[0]), min(hi, t[-1])))
+    return [w for w in out if w[2] > w[1]]
+
+
+def plot_altitude(res, run: int = 0):
+    """Altitude of every aircraft over time (layers and changes of places marked), and under it a
+    side view of each change: position across the move in the leader's frame against altitude."""
+    from tools.sim.metrics import change_times
+    t = np.asarray(getattr(res, "rt", None) if getattr(res, "rt", None) is not None else res.t)
+    pos = res.rec["pos"][run]                           # (Tr, N, 3) NED
+    alt = -pos[:, :, 2]
+    n = pos.shape[1]
+    alt0 = _formation_altitude(res)
+    changes = [float(c) for c in change_times(res.scenario) if t[0] <= c <= t[-1]]
+    windows = _change_windows(res, t, alt, alt0, changes)
+    rows = 1 + (1 if windows else 0)
+    fig = plt.figure(figsize=(11, 4.2 + 3.6 * (rows - 1)))
+    gs = fig.add_gridspec(rows, max(1, len(windows)))
+    ax = fig.add_subplot(gs[0, :])
+    colours = [f"C{i % 10}" for i in range(n)]
+    for i in range(n):
+        ax.plot(t, alt[:, i], lw=1.1, color=colours[i], label=f"UAV {i + 1}")
+    ax.axhline(alt0, color="k", lw=0.8, ls="--", label=f"formation {alt0:g} m")
+    for k, dz in enumerate(_layers(res)):
+        ax.axhline(alt0 + dz, color="0.6", lw=0.7, ls=":", label="safe layers" if k == 0 else None)
+        ax.annotate(f"{dz:+g} m", (t[0], alt0 + dz), xytext=(2, 1), textcoords="offset points",
+                    fontsize=7, color="0.4")
+    for k, tc in enumerate(changes):
+        ax.axvline(tc, color="m", lw=1.0, ls="-.", label="change of places" if k == 0 else None)
+    for (tc, lo, hi) in windows:
+        ax.axvspan(lo, hi, color="m", alpha=0.06, zorder=0)
+    lo_alt, hi_alt = np.nanmin(alt), np.nanmax(alt)
+    pad = max(2.0, 0.1 * (hi_alt - lo_alt))
+    ax.set_ylim(min(lo_alt, alt0) - pad, max(hi_alt, alt0) + pad)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("altitude above home (m)")
+    ax.set_title(f"{res.scenario.name}, {res.method}: altitude of every aircraft")
+    ax.legend(fontsize=7, ncol=min(6, n + 3), loc="upper right")
+    if windows:
+        right, ahead = _leader_frame(res, pos[:, :, :2])
+        for w, (tc, lo, hi) in enumerate(windows):
+            axs = fig.add_subplot(gs[1, w])
+            sel = (t >= lo) & (t <= hi)
+            moved = np.abs(right[sel][-1] - right[sel][0]) + np.abs(ahead[sel][-1] - ahead[sel][0])
+            movers = [i for i in range(n) if moved[i] > 2.0] or list(range(n))
+            # the horizontal axis along which the movers' places change most
+            span_r = np.ptp(right[sel][:, movers], axis=0).max()
+            span_a = np.ptp(ahead[sel][:, movers], axis=0).max()
+            x, xlabel = (right, "right of the leader's heading (m)") if span_r >= span_a else \
+                (ahead, "ahead of the leader (m)")
+            for i in range(n):
+                lw, a = (1.6, 1.0) if i in movers else (0.8, 0.35)
+                axs.plot(x[sel, i], alt[sel, i], lw=lw, alpha=a, color=colours[i], label=f"UAV {i + 1}")
+                axs.plot(x[sel, i][0], alt[sel, i][0], "o", ms=4, color=colours[i], alpha=a)
+                axs.plot(x[sel, i][-1], alt[sel, i][-1], "x", ms=7, color=colours[i], alpha=a)
+            axs.axhline(alt0, color="k", lw=0.8, ls="--")
+            axs.set_xlabel(xlabel)
+            axs.set_ylabel("altitude (m)")
+            axs.set_title(f"side view of the change at t = {tc:g} s ({lo:.0f}-{hi:.0f} s; o start, x end)",
+                          fontsize=9)
+    return fig
+
+
 def write_figures(res, out_dir, run: int = 0) -> list[Path]:
-    """Write the four PNGs of ``run`` into ``out_dir``; returns their paths."""
+    """Write the PNGs of ``run`` into ``out_dir``; returns their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return [_save(plot_trajectories(res, run), out / "trajectories.png"),
+            _save(plot_altitude(res, run), out / "altitude.png"),
             _save(plot_formation_error(res, run), out / "formation_error.png"),
             _save(plot_distances(res, run), out / "distances.png"),
             _save(plot_selecting_signal(res, run), out / "selecting_signal.png")]
+
+
+def plot_sweep(sigma, summary, params, name: str = "", method: str = ""):
+    """MDBA and SSE of every run of a sigma sweep against sigma (``fleet-sim --sigma a:b:n``)."""
+    sigma = np.asarray(sigma, float)
+    mdba = np.asarray(summary["mdba"], float)
+    sse = np.asarray(summary["sse"], float)             # (R, N)
+    coll = np.asarray(summary["collision"], bool)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8.5, 7), sharex=True)
+    a1.plot(sigma, mdba, "-", color="C0", lw=0.8, alpha=0.6)
+    a1.plot(sigma[~coll], mdba[~coll], "o", color="C0", ms=3.5, label="MDBA")
+    if coll.any():
+        a1.plot(sigma[coll], mdba[coll], "X", color="r", ms=7, label=f"collision ({int(coll.sum())} of {coll.size})")
+    a1.axhline(params.r_s, color="r", ls="--", lw=1, label=f"r_s = {params.r_s:g} m")
+    a1.axhline(params.r_p, color="orange", ls=":", lw=1, label=f"r_p = {params.r_p:g} m")
+    a1.set_ylim(bottom=0.0)
+    a1.set_ylabel("MDBA (m)")
+    a1.set_title(f"{name}, {method}: sweep of {sigma.size} runs over GPS sigma")
+    a1.legend(fontsize=8)
+    for i in range(sse.shape[1]):
+        a2.plot(sigma, sse[:, i], "o-", ms=2.5, lw=0.7, label=f"UAV {i + 1}")
+    a2.set_yscale("symlog", linthresh=1.0)
+    a2.set_ylim(bottom=0.0)
+    _log_ticks(a2)
+    a2.set_xlabel("GPS sigma (m)")
+    a2.set_ylabel("SSE (m)")
+    a2.legend(fontsize=8, ncol=min(5, sse.shape[1]))
+    return fig
+
+
+def write_sweep(sigma, summary, params, out_dir, name: str = "", method: str = "") -> Path:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return _save(plot_sweep(sigma, summary, params, name, method), out / "sweep.png")
