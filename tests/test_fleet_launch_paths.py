@@ -207,3 +207,21 @@ def test_a_forged_heartbeat_on_a_vehicle_port_changes_nothing(tmp_path, sign):
         else:
             assert rej["second_source"] == 1 and list(a["vehicle_second_sources"].values()) == [1], a
             assert "second source sends as vehicle" in err
+
+
+def test_the_summary_line_never_says_achieved_beside_a_collision(tmp_path):
+    """The paper's PID through a swap at t = 1 s (on-place start): the aircraft collide and are
+    back on their places at the end; the line says COLLISION with the MDBA, not "achieved"."""
+    from tools.launch.scaled import on_place_scenario
+    text = on_place_scenario("paper-collision", tmp_path / "on_place.toml").read_text()
+    swap1 = tmp_path / "swap1.toml"
+    swap1.write_text(text.replace("swaps = [{ t = 150.0, agents = [1, 3] }]", "swaps = [{ t = 1.0, agents = [1, 3] }]"))
+    assert "t = 1.0, agents" in swap1.read_text()
+    out = tmp_path / "run"
+    r = fleet_launch(["--scenario", str(swap1), "--method", "pid", "--lockstep", "--duration", "12",
+                      "--out", str(out), "--quiet", "--no-figures", "--free-ports"], 120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["collision"] and m["formation_achieved"]          # both true: the case that matters
+    last = r.stdout.strip().splitlines()[-1]
+    assert "achieved" not in last and f"COLLISION (MDBA {m['mdba']:.2f} m < r_s 3 m)" in last, last
