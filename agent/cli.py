@@ -1,8 +1,11 @@
 """``uav-agent``: one UAV's on-board guidance process (docs/sitl.md).
 
     uav-agent --connect udpin:0.0.0.0:14550 --sysid 1 --scenario paper-collision \\
-              [--policy default] [--method hybrid] [--loss 0.1 --delay 5ms --jitter 1ms] \\
-              [--lockstep] [--log DIR]
+              [--method safe (default) | hybrid | pid | heuristic | decpomdp] [--policy default] \\
+              [--loss 0.1 --delay 5ms --jitter 1ms] [--lockstep] [--log DIR] [--key fleet.key]
+
+The vehicle link locks onto the first source of our vehicle's packets; a second source is
+ignored and said (agent/link/vehicle.py).
 
 Bad options print one line naming the option and the value and exit with status 2.
 """
@@ -113,7 +116,9 @@ def impairment_from_args(a: argparse.Namespace) -> ImpairmentConfig:
 
 
 def build_parser() -> OneLineParser:
-    p = OneLineParser(prog="uav-agent", description="One UAV's hybrid Dec-POMDP/PID guidance process.")
+    p = OneLineParser(prog="uav-agent", description="One UAV's formation-flight guidance process: the safe "
+                      "guidance by default (docs/safety.md); --method hybrid, pid, heuristic or decpomdp flies "
+                      "the paper's pipeline (Hybrid Dec-POMDP/PID).")
     p.add_argument("--connect", default="udpin:0.0.0.0:14550",
                    type=_typed(lambda s, o: check_connection_string(s, o), "--connect"),
                    help="vehicle link, MAVProxy style (udpin:/udpout:/tcp:/tcpin:HOST:PORT, /dev/...[,BAUD])")
@@ -121,7 +126,8 @@ def build_parser() -> OneLineParser:
                    help="MAVLink system id of our vehicle (agent index + 1)")
     p.add_argument("--scenario", default="paper-collision", help="shipped name or TOML path")
     p.add_argument("--policy", default=None, help='policy file, or "default" (the scenario\'s)')
-    p.add_argument("--method", default=None, choices=METHODS, help="override the scenario's method")
+    p.add_argument("--method", default=None, choices=METHODS,
+                   help="guidance method (default: the scenario's, safe in every shipped scenario)")
     p.add_argument("--peer-radio", default="127.0.0.1:15550",
                    type=_typed(parse_hostport, "--peer-radio"), help="the world's radio HOST:PORT")
     p.add_argument("--peer-port", default=0, type=_typed(_int_range(0, 65535), "--peer-port"),

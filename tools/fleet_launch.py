@@ -43,7 +43,8 @@ def build_parser() -> OneLineParser:
     p.add_argument("--scenario", default="paper-collision",
                    help="shipped name (paper-collision, paper-tracking, zhang) or a TOML file path "
                         "(default paper-collision)")
-    p.add_argument("--method", choices=METHODS, default=None, help="override the scenario's method")
+    p.add_argument("--method", choices=METHODS, default=None,
+                   help="guidance method (default: the scenario's, safe in every shipped scenario)")
     p.add_argument("--policy", default=None, help='policy file or "default"')
     p.add_argument("--duration", type=_typed(finite_positive, "--duration"), default=None,
                    help="simulated seconds (default: the scenario's)")
