@@ -225,3 +225,37 @@ def test_the_summary_line_never_says_achieved_beside_a_collision(tmp_path):
     assert m["collision"] and m["formation_achieved"]          # both true: the case that matters
     last = r.stdout.strip().splitlines()[-1]
     assert "achieved" not in last and f"COLLISION (MDBA {m['mdba']:.2f} m < r_s 3 m)" in last, last
+
+
+def test_help_texts_are_current():
+    r = subprocess.run([sys.executable, "-m", "agent.cli", "--help"], capture_output=True, text=True, timeout=30)
+    text = " ".join(r.stdout.split())
+    assert "the safe guidance by default" in text and "hybrid Dec-POMDP/PID guidance process" not in text
+    assert "default: the scenario's, safe in every shipped scenario" in text
+    r = subprocess.run([sys.executable, "-m", "simplant.world_cli", "--help"], capture_output=True, text=True,
+                       timeout=30)
+    text = " ".join(r.stdout.split())
+    assert "default 14550" in text and "default 15550" in text and "default 5760" in text
+
+
+def test_readme_examples_write_distinct_files():
+    """Each example of the README writes its own file: run one after the other, none overwrites
+    another's output (policy-solve writes policy.json unless -o)."""
+    import re
+    from pathlib import Path
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split("Examples:", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+    targets = []
+    for line in block.strip().splitlines():
+        cmd = line.split("#", 1)[0].split()
+        if cmd[0] == "policy-solve":
+            targets.append(cmd[cmd.index("-o") + 1] if "-o" in cmd else "policy.json")
+        for opt in ("--plot", "--out"):
+            if opt in cmd:
+                targets.append(cmd[cmd.index(opt) + 1])
+    assert len(targets) >= 6 and len(targets) == len(set(targets)), targets
+    repo = Path(__file__).resolve().parents[1]
+    if (repo / ".git").exists():                     # a clone (CI's): the outputs are never committed
+        ignored = subprocess.run(["git", "check-ignore", *targets], capture_output=True, text=True, cwd=repo)
+        assert sorted(ignored.stdout.split()) == sorted(targets), ignored.stdout
+    assert re.search(r"fleet-launch --scenario \S+\.toml", block)

@@ -2,6 +2,8 @@
 
     fleet-launch --n 3 --loss 0.1                       # paper-collision, shipped policy, real time
     fleet-launch --n 3 --loss 0.1 --delay 5ms --lockstep --duration 60 --json
+    fleet-launch --n 10 --lockstep --duration 60                # any N up to 50 on the default ports
+    fleet-launch --scenario my5.toml --lockstep                 # a scenario file: its own N
 
 Starts the agents (each in its own process group), waits until they listen, starts the world
 (``simplant-world``) with a ground-station stream to us, shows a live status line (sim time,
@@ -10,8 +12,12 @@ stops everything at the end, on Ctrl-C or on a failure, leaving no process behin
 writes the run folder (``--out``; default ``runs/fleet-<time>``): ``agents/agentN.csv|json``
 (the agents' truth-free logs), ``tlog/vehicleN.tlog`` (each vehicle's MAVLink traffic),
 ``truth.csv``, ``estimates.csv``, ``metrics.json``, ``figures/`` (tools/sim/figures.py), the
-processes' stderr; and prints the metrics (tools/sim/metrics.py), or one JSON object with
-``--json``. Bad options: one line on stderr, exit status 2.
+processes' stderr, ``fleet.key`` (the run's signing key: every link is signed unless
+``--no-sign``); and prints the metrics (tools/sim/metrics.py), or one JSON object with
+``--json``. ``--scenario FILE`` flies the file's own N; ``--n`` resizes a shipped scenario.
+The ports (tools/launch/ports.py) are planned and checked before anything starts. Every user
+error (option, scenario, policy file, port, an agent that does not start): one line on
+stderr, exit status 2, the run folder kept (docs/fleet.md).
 """
 from __future__ import annotations
 
