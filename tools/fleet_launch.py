@@ -339,6 +339,9 @@ def _check_fleet(p, a, scn) -> None:
         p.error(f"--n {a.n}: scenario file {a.scenario!r} flies its own N = {scn.n_agents} (its "
                 f"[formation] thetas); --n resizes only the shipped scenarios ({', '.join(shipped_scenarios())}); "
                 f"leave --n out")
+    if a.base_port is not None and a.base_port + 10 * (a.n - 1) > 65535:
+        p.error(f"--base-port {a.base_port}: vehicle {a.n}'s port {a.base_port} + 10 x {a.n - 1} = "
+                f"{a.base_port + 10 * (a.n - 1)} exceeds 65535")
     if a.partition and a.partition[0] > a.n:
         p.error(f"--partition {a.partition[0]}=...: no agent {a.partition[0]} in a fleet of {a.n}")
     for sid, _ in a.ref_time_offset:

@@ -59,8 +59,8 @@ def senders(ports, wait: float = LISTEN_S, host: str = "127.0.0.1") -> dict[int,
 
 
 def busy(n: int, base: int, step: int, radio: int, gcs: int) -> list[str]:
-    """One phrase per port of this plan in use: held by another socket, or (vehicle ports)
-    already receiving datagrams."""
+    """One phrase per port of this plan in use: shared by two roles, held by another socket,
+    or (vehicle ports) flown by another world or already receiving datagrams."""
     vehicles = [base + step * i for i in range(n)]
     roles: dict[int, list[str]] = {}
     for i, p in enumerate(vehicles):
@@ -71,13 +71,12 @@ def busy(n: int, base: int, step: int, radio: int, gcs: int) -> list[str]:
     roles = {p: " / ".join(r) for p, r in roles.items()}
     taken = [p for p in roles if not procs.udp_port_free(p)]
     held = owners(taken)
-    out += [f"{p}/udp ({roles[p]}) held by {held[p]}" for p in taken]
-    flown = served_by([("127.0.0.1", p) for p in vehicles])
-    for p in vehicles:
-        if ("127.0.0.1", p) in flown:
-            out.append(f"{p}/udp ({roles[p]}) already flown by {flown[('127.0.0.1', p)]}")
+    flown = {p: who for (_, p), who in served_by([("127.0.0.1", p) for p in vehicles]).items()}
+    out += [f"{p}/udp ({roles[p]}) held by {held[p]}" + (f", flown by {flown[p]}" if p in flown else "")
+            for p in taken]
+    out += [f"{p}/udp ({roles[p]}) already flown by {flown[p]}" for p in vehicles if p in flown and p not in taken]
     for p, who in sorted(senders([p for p in vehicles if p not in taken]).items()):
-        if ("127.0.0.1", p) not in flown:
+        if p not in flown:
             out.append(f"{p}/udp ({roles[p]}) already receives datagrams from {who}: another world")
     return out
 
