@@ -97,3 +97,21 @@ def test_sigma_sweep_summary_covers_every_run(tmp_path, capsys):
     assert sorted(np.round(pts, 6)) == sorted(np.round(np.asarray(res.metrics()["mdba"]), 6))
     assert len([ln for ln in sse_ax.get_lines() if ln.get_label().startswith("UAV")]) == 3
     plt.close(fig)
+
+
+def test_distances_of_a_large_fleet_name_the_closest_pairs(tmp_path):
+    """N = 10 has 45 pairs: the five closest are named, the others drawn grey under one entry."""
+    from agent.safe.reconfig import PLACE_SPACING
+    from agent.scenario import load_scenario
+    from tools.launch.scaled import scaled_scenario
+    from tools.sim.engine import simulate
+    path = scaled_scenario(load_scenario("paper-collision"), 10, tmp_path / "n10.toml", spacing=PLACE_SPACING)
+    res = simulate(str(path), duration=3.0)
+    fig = figures.plot_distances(res)
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    closest = np.argsort(res.d[0].min(axis=0))[:5]
+    assert labels[0] == "the other 40 pairs" and len(labels) == 8, labels
+    assert labels[1:6] == [f"UAV {res.pairs[p][0] + 1}-{res.pairs[p][1] + 1}" for p in closest]
+    assert len(ax.get_lines()) == 45 + 2                     # every pair drawn, and r_s, r_p
+    plt.close(fig)

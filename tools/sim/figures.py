@@ -46,14 +46,16 @@ def _sized_to(ax, east, north, margin: float = 0.06) -> None:
     allows it in a roughly square panel, else each axis to its data (said in the labels)."""
     e0, e1, n0, n1 = np.nanmin(east), np.nanmax(east), np.nanmin(north), np.nanmax(north)
     span_e, span_n = max(e1 - e0, 1.0), max(n1 - n0, 1.0)
+    ratio = span_n / span_e
+    if 1 / 3 <= ratio <= 3:              # the data's limits, one of them widened to keep 1:1
+        ax.margins(margin)
+        ax.set_aspect("equal", adjustable="datalim")
+        return
     ax.set_xlim(e0 - margin * span_e, e1 + margin * span_e)
     ax.set_ylim(n0 - margin * span_n, n1 + margin * span_n)
-    ratio = span_n / span_e
-    if 1 / 3 <= ratio <= 3:
-        ax.set_aspect("equal", adjustable="datalim")
-    else:                                # a long straight flight: a 1:1 panel would be one line
-        ax.set_title(ax.get_title() + f"\n(axes not to scale: {'East' if ratio > 1 else 'North'} "
-                     f"exaggerated {ratio if ratio > 1 else 1 / ratio:.0f}x)", fontsize=9)
+    # a long straight flight: a 1:1 panel would be one line; each axis to its data, said
+    ax.set_title(ax.get_title() + f"\n(axes not to scale: {'East' if ratio > 1 else 'North'} "
+                 f"exaggerated {ratio if ratio > 1 else 1 / ratio:.0f}x)", fontsize=9)
 
 
 def plot_trajectories(res, run: int = 0, ax=None):
@@ -100,7 +102,7 @@ def plot_relative(res, run: int = 0, ax=None):
     b_right, b_fwd = frame(db)
     r_r = res.scenario.formation.r_r
     th = np.linspace(0, 2 * np.pi, 181)
-    ax.plot(r_r * np.cos(th), r_r * np.sin(th), color="0.7", lw=0.8, label=f"r_r = {r_r:g} m")
+    ax.plot(r_r * np.cos(th), r_r * np.sin(th), color="0.7", lw=0.8, label=f"r_r = {r_r:.4g} m")
     ax.plot(0, 0, "k+", ms=10, label="virtual leader")
     for i in range(pos.shape[1]):
         ln, = ax.plot(right[:, i], fwd[:, i], lw=1.0, label=f"UAV {i + 1}")
@@ -142,8 +144,17 @@ def plot_distances(res, run: int = 0, ax=None):
     if ax is None:
         fig, ax = plt.subplots(figsize=(8, 4))
     step = max(1, res.t.size // 20000)
-    for p, (i, j) in enumerate(res.pairs):
-        ax.plot(res.t[::step], res.d[run, ::step, p], lw=1, label=f"UAV {i + 1}-{j + 1}")
+    d = res.d[run]
+    shown = range(len(res.pairs))
+    if len(res.pairs) > 10:          # a legend of 45 pairs hides the plot: the 5 closest named
+        shown = np.argsort(d.min(axis=0))[:5]
+        for p in range(len(res.pairs)):
+            if p not in shown:
+                ax.plot(res.t[::step], d[::step, p], lw=0.5, color="0.75",
+                        label=f"the other {len(res.pairs) - 5} pairs" if p == min(set(range(len(res.pairs))) - set(shown)) else None)
+    for p in shown:
+        i, j = res.pairs[p]
+        ax.plot(res.t[::step], d[::step, p], lw=1, label=f"UAV {i + 1}-{j + 1}")
     fm = res.scenario.formation
     ax.axhline(fm.r_s, color="r", ls="--", lw=1, label=f"r_s = {fm.r_s:g} m")
     ax.axhline(fm.r_p, color="orange", ls=":", lw=1, label=f"r_p = {fm.r_p:g} m")
@@ -241,7 +252,9 @@ def plot_altitude(res, run: int = 0):
     for (tc, lo, hi) in windows:
         ax.axvspan(lo, hi, color="m", alpha=0.06, zorder=0)
     lo_alt, hi_alt = np.nanmin(alt), np.nanmax(alt)
-    pad = max(2.0, 0.1 * (hi_alt - lo_alt))
+    first = [dz for dz in _layers(res) if abs(dz) == min(map(abs, _layers(res)))]
+    lo_alt, hi_alt = min([lo_alt, *(alt0 + dz for dz in first)]), max([hi_alt, *(alt0 + dz for dz in first)])
+    pad = max(2.0, 0.1 * (hi_alt - lo_alt))           # the flight and the first layers in view
     ax.set_ylim(min(lo_alt, alt0) - pad, max(hi_alt, alt0) + pad)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("altitude above home (m)")
