@@ -365,15 +365,18 @@ def _check_policy(p, a, scn, method) -> None:
         p.error(f"{what}: {e}")
 
 
-def _sign(p, a, out: Path) -> None:
-    """``a.key``: the given key file, a new per-run one in the run folder, or None (--no-sign)."""
-    if a.no_sign:
-        if a.key:
-            p.error("--key and --no-sign: choose one")
-        return
+def _check_key(p, a) -> None:
+    """A given ``--key`` checked (before the run folder exists), or refused beside --no-sign."""
+    if a.no_sign and a.key:
+        p.error("--key and --no-sign: choose one")
     if a.key:
         key_from_args(p, a.key)
         a.key = str(Path(a.key).resolve())
+
+
+def _sign(p, a, out: Path) -> None:
+    """``a.key``: the given key file, a new per-run one in the run folder, or None (--no-sign)."""
+    if a.no_sign or a.key:
         return
     from agent.link.signing import new_key_file
     path = out / "fleet.key"
@@ -387,7 +390,6 @@ def _sign(p, a, out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = build_parser()
     a = p.parse_args(argv)
-    out = None
     try:
         return _run(p, a)
     except SystemExit:
@@ -416,6 +418,7 @@ def _run(p, a) -> int:
         p.error(str(e))
     scn = scenario_from_args(p, a.scenario)
     _check_fleet(p, a, scn)
+    _check_key(p, a)
     out = Path(a.out) if a.out else Path("runs") / time.strftime("fleet-%Y%m%d-%H%M%S")
     method = a.method or scn.guidance.method
     if method == "safe" and a.n > MAX_AGENTS:
