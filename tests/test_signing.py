@@ -262,7 +262,7 @@ def test_signed_fleet_flies_as_the_unsigned_one_at_10pct_loss(tmp_path):
     key = tmp_path / "fleet.key"
     new_key_file(key)
     signed, out_s = _launch(tmp_path, "signed", ["--key", str(key)])
-    plain, out_p = _launch(tmp_path, "plain", [])
+    plain, out_p = _launch(tmp_path, "plain", ["--no-sign"])          # fleet-launch signs by default
     assert signed["failure"] is None and plain["failure"] is None
     ts = np.loadtxt(out_s / "truth.csv", delimiter=",", skiprows=1)
     tp = np.loadtxt(out_p / "truth.csv", delimiter=",", skiprows=1)
