@@ -20,8 +20,11 @@ from pymavlink import mavutil  # noqa: E402
 
 
 def read_tlog_truth(path: Path, sysid: int) -> dict[int, dict]:
-    """time_boot_ms -> {lat, lon, alt, yaw, mode} of vehicle ``sysid`` (component 1) in a .tlog."""
+    """time_boot_ms -> {lat, lon, alt, yaw, mode} of vehicle ``sysid`` (component 1) in a .tlog
+    ({} when there is none: the world never started)."""
     out: dict[int, dict] = {}
+    if not Path(path).is_file():
+        return out
     yaw: dict[int, float] = {}
     mlog = mavutil.mavlink_connection(str(path), robust_parsing=True)
     try:
@@ -152,7 +155,7 @@ def figures(run: Path, scn, data: dict, method: str) -> list[str]:
     params = data["params"]
     res = SimpleNamespace(
         scenario=scn, method=method, t=data["t"], e=data["e"][None], d=data["d"][None],
-        gt=data["t"], s_s=data["s_s"][None], rec={"pos": data["pos"][None]},
+        gt=data["t"], rt=data["t"], s_s=data["s_s"][None], rec={"pos": data["pos"][None]},
         ref_pos=data["ref_pos"], ref_psi=data["ref_psi"], x_bar=data["x_bar"], n_agents=n,
         pairs=pairs(n), metric_params=lambda: params)
     return [str(p) for p in figs.write_figures(res, run / "figures")]
