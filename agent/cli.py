@@ -20,7 +20,6 @@ from agent.link.vehicle import check_connection_string, parse_hostport
 from agent.multiplexer import METHODS  # safe: ours (docs/safety.md); the rest: the paper's
 
 # the former private names, still imported by tools/fleet_launch.py (to move to agent.cli_args)
-_typed, _window, _finite_seconds = typed, window, finite_seconds
 __all__ = ["METHODS", "OneLineParser", "add_impairment_options", "build_parser", "finite_positive",
            "impairment_from_args", "int_at_least", "key_from_args", "main", "scenario_from_args"]
 

@@ -11,7 +11,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 LAYERS = ("policy_solver", "agent", "simplant", "tools")   # lowest first
 #: modules still importing a private name, each with its owner's pending change
-PENDING_PRIVATE = {"tools.fleet_launch"}    # agent.cli's _typed/_window/_finite_seconds -> agent.cli_args
+PENDING_PRIVATE: set[str] = set()
 
 
 def _modules() -> dict[str, Path]:

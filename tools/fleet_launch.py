@@ -40,7 +40,7 @@ from tools.launch import procs, runfolder
 
 
 def build_parser() -> OneLineParser:
-    from agent.cli import _typed, finite_positive, int_at_least
+    from agent.cli_args import finite_positive, int_at_least, typed as _typed
     p = OneLineParser(prog="fleet-launch", description="Fly a formation scenario in SITL (world + N agents).")
     p.add_argument("--n", type=_typed(int_at_least(1), "--n"), default=None, metavar="N",
                    help="fleet size (default: the scenario's own N, 3 for the shipped scenarios); only a "
@@ -102,7 +102,7 @@ def _nonneg(text):
 
 
 def _sysid_window(text, option):
-    from agent.cli import _window
+    from agent.cli_args import window as _window
     sid, sep, win = str(text).partition("=")
     if not sep or not sid.strip().isdigit() or not 1 <= int(sid) <= 255:
         raise ValueError(f"{option} {text!r}: expected SYSID=T0:T1, e.g. 2=60:80")
@@ -110,7 +110,7 @@ def _sysid_window(text, option):
 
 
 def _sysid_offset(text, option):
-    from agent.cli import _finite_seconds
+    from agent.cli_args import finite_seconds as _finite_seconds
     sid, sep, sec = str(text).partition("=")
     if not sep or not sid.strip().isdigit() or not 1 <= int(sid) <= 255:
         raise ValueError(f"{option} {text!r}: expected SYSID=SECONDS, e.g. 2=0.5")
