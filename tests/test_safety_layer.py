@@ -12,7 +12,7 @@ from agent.safe import sense as S
 from agent.safe.barrier import barrier_values, filter_row
 from agent.guidance import GuidanceConfig
 from agent.jit import njit
-from agent.safe.qp2 import solve
+from agent.safe.qp2 import _bits, _margin, _perm, solve, solve_enumerate
 from agent.safe.reconfig import plan, plan_change
 from agent.scenario import load_scenario
 from agent.safe.tracking import lookahead_row
@@ -26,31 +26,104 @@ CFG = GuidanceConfig.from_scenario(SCN)
 finite = st.floats(-20, 20, allow_nan=False)
 
 
+def _quadprog(u0, lo0, lo1, hi0, hi1, ax, ay, b):
+    """quadprog's optimum of the filter's QP (None when it finds the constraints inconsistent)."""
+    quadprog = pytest.importorskip("quadprog")
+    C = np.vstack([np.column_stack([ax, ay]).reshape(-1, 2), np.eye(2), -np.eye(2)]).T
+    bb = np.concatenate([b, [lo0, lo1, -hi0, -hi1]])
+    try:
+        return quadprog.solve_qp(np.eye(2), np.asarray(u0, float), C, bb)[0]
+    except ValueError:                               # "constraints are inconsistent"
+        return None
+
+
+def _least_violation_lp(lo0, lo1, hi0, hi1, ax, ay, b):
+    """The largest smallest normalised margin over the box, by HiGHS: max t s.t.
+    a_k . u / |a_k| - t >= b_k / |a_k|."""
+    from scipy.optimize import linprog
+
+    nrm = np.hypot(ax, ay)
+    A = np.column_stack([-ax / nrm, -ay / nrm, np.ones(len(ax))])
+    r = linprog([0.0, 0.0, -1.0], A_ub=A, b_ub=-b / nrm, bounds=[(lo0, hi0), (lo1, hi1), (None, None)],
+                method="highs")
+    assert r.status == 0, r.message
+    return -r.fun
+
+
+def check_qp(u0, lo0, lo1, hi0, hi1, ax, ay, b):
+    """The incremental solver against the enumeration (the same point to 1e-9; bit for bit is
+    the rule, not asserted) and both against quadprog (1e-9) when feasible, against HiGHS's
+    least violation (1e-9) when not; the result always inside the box. Returns ``feasible``."""
+    n = len(ax)
+    x, y, ok = solve(u0[0], u0[1], lo0, lo1, hi0, hi1, ax, ay, b, n)
+    xe, ye, oke = solve_enumerate(u0[0], u0[1], lo0, lo1, hi0, hi1, ax, ay, b, n)
+    for px, py in ((x, y), (xe, ye)):
+        assert lo0 - 1e-9 <= px <= hi0 + 1e-9 and lo1 - 1e-9 <= py <= hi1 + 1e-9   # always inside the box
+    ref = _quadprog(u0, lo0, lo1, hi0, hi1, ax, ay, b)
+    viol = max([0.0] + [b[k] - ax[k] * x - ay[k] * y for k in range(n)])
+    if ref is None:                                  # infeasible, or degenerate within round-off
+        assert not ok or viol <= 1e-7, (x, y, viol)
+    else:
+        assert ok and oke and viol <= 1e-7
+        np.testing.assert_allclose([x, y], ref, rtol=0, atol=1e-9)
+    assert ok == oke
+    if ok:
+        np.testing.assert_allclose([x, y], [xe, ye], rtol=0, atol=1e-9)
+    elif n:
+        best = _least_violation_lp(lo0, lo1, hi0, hi1, ax, ay, b)
+        assert _margin(ax, ay, b, n, x, y) == pytest.approx(best, abs=1e-9)
+        assert _margin(ax, ay, b, n, xe, ye) == pytest.approx(best, abs=1e-9)
+    return ok
+
+
 @settings(max_examples=300, deadline=None)
 @given(u0=st.tuples(finite, finite), box=st.tuples(st.floats(0.1, 5), st.floats(0.1, 5), st.floats(0.1, 5),
                                                 st.floats(0.1, 5)),
        rows=st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-6, 6)), min_size=0, max_size=9))
 def test_qp_is_exact_against_quadprog(u0, box, rows):
-    """The enumeration solver returns quadprog's optimum (1e-6) when the QP is feasible and says
-    infeasible when quadprog does."""
-    quadprog = pytest.importorskip("quadprog")
+    """Seidel's solver returns quadprog's optimum (1e-9) and the enumeration's when the QP is
+    feasible, says infeasible when quadprog does, and then the least violation (check_qp)."""
     lo0, lo1, hi0, hi1 = -box[0], -box[1], box[2], box[3]
     rows = [r for r in rows if math.hypot(r[0], r[1]) > 1e-3]
     ax, ay, b = (np.array([r[k] for r in rows], float) for k in range(3))
-    x, y, ok = solve(u0[0], u0[1], lo0, lo1, hi0, hi1, ax, ay, b, len(rows))
-    C = np.vstack([np.column_stack([ax, ay]).reshape(-1, 2), np.eye(2), -np.eye(2)]).T
-    bb = np.concatenate([b, [lo0, lo1, -hi0, -hi1]])
-    try:
-        ref = quadprog.solve_qp(np.eye(2), np.asarray(u0, float), C, bb)[0]
-    except ValueError:                               # "constraints are inconsistent"
-        ref = None
-    viol = max([0.0] + [b[k] - ax[k] * x - ay[k] * y for k in range(len(rows))])
-    assert lo0 - 1e-9 <= x <= hi0 + 1e-9 and lo1 - 1e-9 <= y <= hi1 + 1e-9   # always inside the box
-    if ref is None:                                  # infeasible, or degenerate within round-off
-        assert not ok or viol <= 1e-7, (x, y, viol)
-    else:
-        assert ok and viol <= 1e-7
-        np.testing.assert_allclose([x, y], ref, atol=1e-6)
+    check_qp(u0, lo0, lo1, hi0, hi1, ax, ay, b)
+
+
+def test_qp_least_violation_on_random_infeasible_programs():
+    """Random infeasible programs (up to 50 half-planes that mostly demand more than the box
+    holds): the fallback's smallest margin is the linear program's optimum (HiGHS, 1e-9), as
+    is the enumeration's; and feasible random programs of the same sizes agree as above."""
+    rng = np.random.default_rng(25)
+    kinds = {True: 0, False: 0}
+    for it in range(400):
+        n = int(rng.integers(1, 51 if it % 4 == 0 else 12))
+        ax, ay = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+        b = rng.uniform(-6.0, 6.0 if it % 2 else 1.0, n)
+        box = rng.uniform(0.1, 5.0, 4)
+        kinds[check_qp(rng.uniform(-20, 20, 2), -box[0], -box[1], box[2], box[3], ax, ay, b)] += 1
+    assert min(kinds.values()) > 100, kinds            # both kinds well represented
+
+
+def test_qp_handles_the_filters_unconstrained_rows_and_degenerate_lines():
+    """Rows ``0 . u >= -inf`` (a pair the filter does not constrain) are met; the same line
+    twice, and a line with its opposite (an equality), solve as one; 0 . u >= 1 is infeasible."""
+    inf = np.inf
+    x, y, ok = solve(3.0, -3.0, -2.0, -2.0, 2.0, 2.0, np.array([0.0, 1.0, 0.0]), np.array([0.0, 1.0, 0.0]),
+                     np.array([-inf, 1.0, -inf]), 3)
+    assert ok and (x, y) == (2.0, -1.0)                 # the corner (2, -2) violates x + y >= 1
+    ax, ay, b = np.array([1.0, 2.0, -1.0]), np.array([1.0, 2.0, -1.0]), np.array([1.0, 2.0, -1.0])
+    x, y, ok = solve(0.0, 0.0, -2.0, -2.0, 2.0, 2.0, ax, ay, b, 3)
+    assert ok and (x, y) == pytest.approx((0.5, 0.5), abs=1e-12)
+    x, y, ok = solve(0.0, 0.0, -2.0, -2.0, 2.0, 2.0, np.array([0.0, 1.0]), np.array([0.0, 0.0]),
+                     np.array([1.0, 0.5]), 2)
+    assert not ok and x >= 0.5 - 1e-12                  # the row with a normal still counts
+
+
+def test_qp_order_is_a_permutation():
+    """The processing order visits every constraint once for every size (cycle walking)."""
+    for n in range(1, 300):
+        m = _bits(n)
+        assert sorted(_perm(i, n, m) for i in range(n)) == list(range(n))
 
 
 # --------------------------------------------------------------------- the barrier filter
@@ -73,6 +146,19 @@ def _rows(pos, vel, peer_pos, peer_vel):
     return inp, peers, empty(PAIR, (B, M))
 
 
+def _check_filter_qp(pairs, v, cmd):
+    """check_qp on the half-planes the filter wrote for its pairs, with its box and its
+    unfiltered input (the filter's own arithmetic, agent/safe/barrier.py filter_row)."""
+    r = CFG.record[0]
+    v = max(v, r["v_min"])
+    a_lat = min(9.80665 * math.tan(r["bank_max"]), v * r["omega_max"])
+    lo_t = max(-r["a_dec"], (r["v_min"] - v) / r["tau_v"])
+    hi_t = min(r["a_acc"], (r["v_max"] - v) / r["tau_v"])
+    u0 = (min(max((cmd[0] - v) / r["tau_v"], lo_t), hi_t) + cmd[2], min(max(cmd[1] * v, -a_lat), a_lat) + cmd[3])
+    use = pairs["b"] > -np.inf
+    check_qp(u0, lo_t, -a_lat, hi_t, a_lat, *(np.ascontiguousarray(pairs[k][use]) for k in ("ct", "cn", "b")))
+
+
 @settings(max_examples=200, deadline=None)
 @given(data=st.data())
 def test_filter_never_leaves_the_airframe_limits(data):
@@ -89,12 +175,33 @@ def test_filter_never_leaves_the_airframe_limits(data):
     cmd = np.array([[rng.uniform(CFG.v_min, CFG.v_max), rng.uniform(-CFG.omega_max, CFG.omega_max),
                      rng.uniform(-3, 3), rng.uniform(-3, 3)]])
     out = np.empty((1, 3))
-    _filter_all(CFG.record, *_rows(pos, vel, peer_pos, peer_vel), cmd, out)
+    rows = _rows(pos, vel, peer_pos, peer_vel)
+    _filter_all(CFG.record, *rows, cmd, out)
+    _check_filter_qp(rows[2][0], v, cmd[0])
     w_lim = min(9.80665 * math.tan(SCN.safety.bank_max), v * CFG.omega_max) / v
     assert CFG.v_min - 1e-9 <= out[0, 0] <= CFG.v_max + 1e-9
     # the bank-limited turn rate whenever the filter changed the command (the upstream
     # command, itself within omega_max, only when it passed through unchanged)
     assert abs(out[0, 1]) <= max(w_lim, abs(cmd[0, 1])) + 1e-9
+
+
+@settings(max_examples=100, deadline=None)
+@given(m=st.integers(10, 49), seed=st.integers(0, 2**31), closing=st.booleans())
+def test_filter_qp_is_exact_with_many_peers(m, seed, closing):
+    """Up to 49 peers around the agent (a random crowd, or all flying at it): the filter's QP
+    by Seidel's algorithm agrees with the enumeration and quadprog (check_qp)."""
+    rng = np.random.default_rng(seed)
+    v = rng.uniform(25, 60)
+    pos, vel = np.array([[0.0, 0.0, -100.0]]), np.array([[v, 0.0, 0.0]])
+    ang, r = rng.uniform(-np.pi, np.pi, m), rng.uniform(8, 60, m)
+    peer_pos = np.stack([r * np.cos(ang), r * np.sin(ang), np.full(m, -100.0)], axis=-1)[None]
+    pv, pp = rng.uniform(25, 60, m), (ang + np.pi if closing else rng.uniform(-np.pi, np.pi, m))
+    peer_vel = np.stack([pv * np.cos(pp), pv * np.sin(pp), np.zeros(m)], axis=-1)[None]
+    cmd = np.array([[rng.uniform(CFG.v_min, CFG.v_max), rng.uniform(-CFG.omega_max, CFG.omega_max), 0.0, 0.0]])
+    rows = _rows(pos, vel, peer_pos, peer_vel)
+    out = np.empty((1, 3))
+    _filter_all(CFG.record, *rows, cmd, out)
+    _check_filter_qp(rows[2][0], v, cmd[0])
 
 
 def test_filter_passes_formation_flight_through_unchanged():
