@@ -13,6 +13,13 @@ available and :meth:`step` advances the aircraft). The autopilot turns the guida
 
 Position is read back from JSBSim's geodetic position through :mod:`agent.geo` around a home
 point. ``X = [n, e, d, psi, v, phi, hdot]`` mirrors the yf22 layout (read-only copies).
+
+Speed: the property nodes a step touches (:data:`READ`, :data:`WRITE`) are bound once per
+aircraft (``FGPropertyManager.get_node``; a look-up by name costs ~8x a bound node's
+``get_double_value``); the autopilot of every row and the geodetic conversion of every row are
+one compiled call each per step (:func:`autopilot_rows`, :func:`state_rows`), so the Python
+work per aircraft and step is its three commands, ``run`` and the read-back.
+``bench/bench_anchors.py`` measures it against bare JSBSim (docs/airframes.md).
 """
 from __future__ import annotations
 
@@ -23,9 +30,59 @@ import sys
 
 import numpy as np
 
+from agent.geo import geo_to_ned_row
+from agent.jit import njit
+
 from .airframes import G, Airframe, wrap_pi
 
 FT = 0.3048
+
+
+#: properties read after every JSBSim step (columns of the raw state ``R``, JSBSim's units)
+READ = ("position/lat-geod-deg", "position/long-gc-deg", "position/h-sl-ft", "attitude/psi-rad",
+        "velocities/vt-fps", "attitude/phi-rad", "attitude/theta-rad", "velocities/h-dot-fps",
+        "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/psidot-rad_sec")
+LAT, LON, H_FT, PSI, VT_FPS, PHI, THETA, HDOT_FPS, P, Q, PSIDOT = range(len(READ))
+#: the autopilot's outputs, written before every step
+WRITE = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/throttle-cmd-norm")
+#: the autopilot's parameters, in the order of :func:`autopilot_rows`'s ``k``
+GAINS = ("v_min", "v_max", "omega_max", "phi_max", "k_phi", "k_p", "k_h", "k_hd", "theta_max", "k_theta",
+         "k_q", "k_v", "k_iv")
+
+
+@njit
+def _sat(x, lim):
+    return min(max(x, -lim), lim)
+
+
+@njit
+def autopilot_rows(R, U, trim, vint, k, dt, cmd):
+    """The module docstring's autopilot for every row: ``cmd[b] = (aileron, elevator,
+    throttle)`` from the raw JSBSim state ``R[b]`` (columns :data:`READ`), the guidance command
+    ``U[b] = (v_cmd, omega_cmd, alt_cmd)`` and the trim ``(throttle, theta)``; updates the speed
+    integral ``vint[b]`` (clamped to +-20 m s)."""
+    v_min, v_max, w_max, phi_max, k_phi, k_p, k_h, k_hd, th_max, k_th, k_q, k_v, k_iv = (
+        k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12])
+    for b in range(R.shape[0]):
+        v, phi, theta = R[b, VT_FPS] * FT, R[b, PHI], R[b, THETA]
+        h, hdot = R[b, H_FT] * FT, R[b, HDOT_FPS] * FT
+        v_c = min(max(U[b, 0], v_min), v_max)
+        w_c = min(max(U[b, 1], -w_max), w_max)
+        phi_c = min(max(math.atan(v * w_c / G), -phi_max), phi_max)
+        cmd[b, 0] = _sat(k_phi * (phi_c - phi) - k_p * R[b, P], 1.0)
+        th_c = trim[b, 1] + _sat(k_h * (U[b, 2] - h) - k_hd * hdot, th_max)
+        cmd[b, 1] = _sat(-k_th * (th_c - theta) + k_q * R[b, Q], 1.0)
+        vint[b] = min(max(vint[b] + (v_c - v) * dt, -20.0), 20.0)
+        cmd[b, 2] = min(max(trim[b, 0] + k_v * (v_c - v) + k_iv * vint[b], 0.0), 1.0)
+
+
+@njit
+def state_rows(R, p0, north, east, up, alt0, X):
+    """``X[b] = [n, e, d, psi, v, phi, hdot]`` from the raw JSBSim state ``R[b]``: the
+    geodetic position around home by :func:`agent.geo.geo_to_ned_row`, feet to metres."""
+    for b in range(R.shape[0]):
+        X[b, 0], X[b, 1], X[b, 2] = geo_to_ned_row(R[b, LAT], R[b, LON], R[b, H_FT] * FT, p0, north, east, up, alt0)
+        X[b, 3], X[b, 4], X[b, 5], X[b, 6] = R[b, PSI], R[b, VT_FPS] * FT, R[b, PHI], R[b, HDOT_FPS] * FT
 
 
 class JSBSimAirframe(Airframe):
@@ -53,16 +110,22 @@ class JSBSimAirframe(Airframe):
 
     # contract ---------------------------------------------------------------------------
     def init_state(self, pos, psi, v) -> np.ndarray:
-        """Create and trim one JSBSim instance per row in level flight at pos, psi, v."""
+        """Create and trim one JSBSim instance per row in level flight at pos, psi, v, and bind
+        the property nodes the steps use (:data:`READ`, :data:`WRITE`) once."""
         import jsbsim
 
-        from agent.geo import ned_to_geodetic
+        from agent.geo import _frame, ned_to_geodetic
 
         X, B = self._base_state(pos, psi, v)
         home = (self._home_lat, self._home_lon, 0.0)
         lat, lon, alt = ned_to_geodetic(X[:, 0:3], home)
-        self._home, self._fdms, self._trim = home, [], []
+        self._home, self._frame = home, _frame(home)
+        self._fdms, self._io, self._dt = [], [], None
         self._vint = np.zeros(B)
+        self._trim = np.empty((B, 2))
+        self._R = np.empty((B, len(READ)))
+        self._cmd = np.empty((B, len(WRITE)))
+        self._k = np.array([float(self.params[g]) for g in GAINS])
         for b in range(B):
             with _quiet_stdout():          # JSBSim's C++ banner would corrupt `--json` output
                 f = jsbsim.FGFDMExec(None)
@@ -77,53 +140,59 @@ class JSBSimAirframe(Airframe):
             f.run_ic()
             f["simulation/do_simple_trim"] = 1
             self._fdms.append(f)
-            self._trim.append((f["fcs/throttle-cmd-norm"], f["attitude/theta-rad"]))
+            self._trim[b] = f["fcs/throttle-cmd-norm"], f["attitude/theta-rad"]
+            pm = f.get_property_manager()
+            node = [pm.get_node(name, False) for name in READ + WRITE]
+            if any(nd is None for nd in node):
+                missing = [name for name, nd in zip(READ + WRITE, node) if nd is None]
+                raise ValueError(f"jsbsim aircraft {self.aircraft!r} has no property {missing[0]!r}")
+            self._io.append((f.run, tuple(nd.get_double_value for nd in node[:len(READ)]),
+                             tuple(nd.set_double_value for nd in node[len(READ):])))
+            self._fetch(b)
         return self._read()
+
+    def _fetch(self, b: int) -> None:
+        """The raw state of row ``b`` from its bound nodes into ``self._R[b]``."""
+        r = self._R[b]
+        for c, get in enumerate(self._io[b][1]):
+            r[c] = get()
 
     def derivatives(self, X, U):
         raise NotImplementedError("jsbsim plant is a stepper: use step(X, U, dt)")
 
     def step(self, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
-        """Autopilot + one JSBSim step per row (dt must equal the plant step)."""
-        p = self.params
-        for b, f in enumerate(self._fdms):
-            if abs(f.get_delta_t() - dt) > 1e-12:
-                f.set_dt(dt)
-            thr0, th0 = self._trim[b]
-            v = f["velocities/vt-fps"] * FT
-            phi, theta = f["attitude/phi-rad"], f["attitude/theta-rad"]
-            h, hdot = f["position/h-sl-ft"] * FT, f["velocities/h-dot-fps"] * FT
-            v_c = min(max(float(U[b, 0]), p["v_min"]), p["v_max"])
-            w_c = min(max(float(U[b, 1]), -p["omega_max"]), p["omega_max"])
-            phi_c = min(max(math.atan(v * w_c / G), -p["phi_max"]), p["phi_max"])
-            f["fcs/aileron-cmd-norm"] = _sat(p["k_phi"] * (phi_c - phi) - p["k_p"] * f["velocities/p-rad_sec"])
-            th_c = th0 + _sat(p["k_h"] * (float(U[b, 2]) - h) - p["k_hd"] * hdot, p["theta_max"])
-            f["fcs/elevator-cmd-norm"] = _sat(-p["k_theta"] * (th_c - theta) + p["k_q"] * f["velocities/q-rad_sec"])
-            self._vint[b] = min(max(self._vint[b] + (v_c - v) * dt, -20.0), 20.0)
-            f["fcs/throttle-cmd-norm"] = min(max(thr0 + p["k_v"] * (v_c - v) + p["k_iv"] * self._vint[b], 0.0), 1.0)
-            f.run()
+        """Autopilot + one JSBSim step per row (dt must equal the plant step): the autopilot of
+        every row in one compiled call, then per aircraft its three commands, ``run`` and the
+        state read back through the bound nodes, then the state of every row in one compiled
+        call (the geodetic conversion included)."""
+        if dt != self._dt:
+            for f in self._fdms:
+                if abs(f.get_delta_t() - dt) > 1e-12:
+                    f.set_dt(dt)
+            self._dt = dt
+        autopilot_rows(self._R, np.asarray(U, dtype=float), self._trim, self._vint, self._k, float(dt), self._cmd)
+        R, cmd = self._R, self._cmd.tolist()
+        for b, (run, get, put) in enumerate(self._io):
+            c = cmd[b]
+            put[0](c[0])
+            put[1](c[1])
+            put[2](c[2])
+            run()
+            r = R[b]
+            for j, g in enumerate(get):
+                r[j] = g()
         return self._read()
 
     def _read(self) -> np.ndarray:
-        from agent.geo import geodetic_to_ned
-
-        fs = self._fdms
-        lat = np.array([f["position/lat-geod-deg"] for f in fs])
-        lon = np.array([f["position/long-gc-deg"] for f in fs])
-        alt = np.array([f["position/h-sl-ft"] * FT for f in fs])
-        X = np.empty((len(fs), self.nx))
-        X[:, 0:3] = geodetic_to_ned(lat, lon, alt, self._home)
-        X[:, 3] = [f["attitude/psi-rad"] for f in fs]
-        X[:, 4] = [f["velocities/vt-fps"] * FT for f in fs]
-        X[:, 5] = [f["attitude/phi-rad"] for f in fs]
-        X[:, 6] = [f["velocities/h-dot-fps"] * FT for f in fs]
+        X = np.empty((len(self._fdms), self.nx))
+        p0, north, east, up, alt0 = self._frame
+        state_rows(self._R, p0, north, east, up, alt0, X)
         return X
 
     def outputs(self, X: np.ndarray) -> dict:
         v = X[:, 4]
         return {"pos": X[:, 0:3], "psi": wrap_pi(X[:, 3]), "v": v,
-                "omega": np.array([f["velocities/psidot-rad_sec"] for f in self._fdms])
-                if self._fdms else G * np.tan(X[:, 5]) / v, "phi": X[:, 5]}
+                "omega": self._R[:, PSIDOT].copy() if self._fdms else G * np.tan(X[:, 5]) / v, "phi": X[:, 5]}
 
     def turn_rate_limit(self, v) -> np.ndarray:
         v = np.asarray(v, dtype=float)
@@ -148,7 +217,3 @@ def _quiet_stdout():
         os.dup2(saved, 1)
         os.close(saved)
         os.close(null)
-
-
-def _sat(x: float, lim: float = 1.0) -> float:
-    return min(max(x, -lim), lim)

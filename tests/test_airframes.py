@@ -164,6 +164,58 @@ def test_jsbsim_plant_optional():
     assert H[-1, 0, 4] == pytest.approx(45.0, abs=0.5)
 
 
+def test_jsbsim_plant_equals_the_autopilot_by_property_name():
+    """The plant's bound nodes and compiled autopilot fly bit for bit as the module docstring's
+    autopilot written with JSBSim's look-ups by name on a twin set of aircraft (300 steps,
+    three aircraft turning, climbing and descending at different speeds)."""
+    pytest.importorskip("jsbsim")
+    from agent.geo import geodetic_to_ned
+    from simplant.jsbsim_plant import FT
+
+    def twin_step(af, fdms, vint, U, dt):
+        p = af.params
+        for b, f in enumerate(fdms):
+            if abs(f.get_delta_t() - dt) > 1e-12:
+                f.set_dt(dt)
+            thr0, th0 = af._trim[b]
+            v = f["velocities/vt-fps"] * FT
+            phi, theta = f["attitude/phi-rad"], f["attitude/theta-rad"]
+            h, hdot = f["position/h-sl-ft"] * FT, f["velocities/h-dot-fps"] * FT
+            v_c = min(max(float(U[b, 0]), p["v_min"]), p["v_max"])
+            w_c = min(max(float(U[b, 1]), -p["omega_max"]), p["omega_max"])
+            phi_c = min(max(math.atan(v * w_c / 9.80665), -p["phi_max"]), p["phi_max"])
+            sat = lambda x, lim=1.0: min(max(x, -lim), lim)   # noqa: E731
+            f["fcs/aileron-cmd-norm"] = sat(p["k_phi"] * (phi_c - phi) - p["k_p"] * f["velocities/p-rad_sec"])
+            th_c = th0 + sat(p["k_h"] * (float(U[b, 2]) - h) - p["k_hd"] * hdot, p["theta_max"])
+            f["fcs/elevator-cmd-norm"] = sat(-p["k_theta"] * (th_c - theta) + p["k_q"] * f["velocities/q-rad_sec"])
+            vint[b] = min(max(vint[b] + (v_c - v) * dt, -20.0), 20.0)
+            f["fcs/throttle-cmd-norm"] = min(max(thr0 + p["k_v"] * (v_c - v) + p["k_iv"] * vint[b], 0.0), 1.0)
+            f.run()
+        X = np.empty((len(fdms), 7))
+        X[:, 0:3] = geodetic_to_ned([f["position/lat-geod-deg"] for f in fdms],
+                                    [f["position/long-gc-deg"] for f in fdms],
+                                    [f["position/h-sl-ft"] * FT for f in fdms], af._home)
+        X[:, 3:7] = [[f["attitude/psi-rad"], f["velocities/vt-fps"] * FT, f["attitude/phi-rad"],
+                      f["velocities/h-dot-fps"] * FT] for f in fdms]
+        return X, np.array([f["velocities/psidot-rad_sec"] for f in fdms])
+
+    pos = np.array([[0.0, 0.0, -100.0], [30.0, 20.0, -110.0], [-20.0, 40.0, -90.0]])
+    psi, v = np.array([0.0, 1.0, -2.0]), np.array([42.0, 40.0, 45.0])
+    U = np.array([[45.0, 0.05, 105.0], [38.0, -0.3, 100.0], [55.0, 0.0, 80.0]])
+    af, twin = make_airframe({"model": "jsbsim"}), make_airframe({"model": "jsbsim"})
+    X, Y = af.init_state(pos, psi, v), twin.init_state(pos, psi, v)
+    assert np.array_equal(X, Y)
+    vint = np.zeros(3)
+    for _ in range(300):
+        X = af.step(X, U, 0.01)
+        Y, omega = twin_step(twin, twin._fdms, vint, U, 0.01)
+        assert np.array_equal(X, Y)
+        assert np.array_equal(af.outputs(X)["omega"], omega)
+    # it followed the commands: faster, climbing, turning right; banked left, descending; descending
+    assert X[0, 4] > 43.0 and X[0, 2] < -101.0 and X[0, 3] > 0.05
+    assert X[1, 5] < -0.3 and X[1, 2] > -105.0 and X[2, 2] > -88.0
+
+
 # ---- compiled kernels (simplant/airframes.py docstring) --------------------------------
 def mixed_flight(model):
     """Four rows of one model in varied flight (turning, climbing, descending, fast, slow)
