@@ -125,8 +125,8 @@ def _interval(px, py, dx, dy, ax, ay, b, n, m, upto, lo0, lo1, hi0, hi1, bis, c1
             if g1 == 0.0 and g2 == 0.0:
                 continue                       # a row without a normal (met, or ignored: solve)
             if bis:
-                nrm = math.hypot(g1, g2)
-                g1, g2, h = g1 / nrm - c1, g2 / nrm - c2, h / nrm - cd
+                w = 1.0 / math.sqrt(g1 * g1 + g2 * g2)
+                g1, g2, h = g1 * w - c1, g2 * w - c2, h * w - cd
                 if g1 * g1 + g2 * g2 <= PARALLEL2:
                     continue                   # the same normal: no bisector (module docstring)
             slack = EPS * (1.0 + abs(h))
@@ -189,8 +189,8 @@ def _lp_step(ax, ay, b, n, m, i, c1, c2, cd, lo0, lo1, hi0, hi1):
         g1, g2, h = ax[j], ay[j], b[j]
         if g1 == 0.0 and g2 == 0.0:
             continue
-        nrm = math.hypot(g1, g2)
-        g1, g2, h = g1 / nrm - c1, g2 / nrm - c2, h / nrm - cd
+        w = 1.0 / math.sqrt(g1 * g1 + g2 * g2)
+        g1, g2, h = g1 * w - c1, g2 * w - c2, h * w - cd
         gg = g1 * g1 + g2 * g2
         if gg <= PARALLEL2 or g1 * x + g2 * y >= h - EPS * (1.0 + abs(h)):
             continue
@@ -216,10 +216,11 @@ def _least_violation(ax, ay, b, n, m, start, x, y, worst, lo0, lo1, hi0, hi1):
     smallest normalised margin over all rows (module docstring, 3.)."""
     for i in range(start, n):
         k = _perm(i, n, m)
-        nrm = math.hypot(ax[k], ay[k])
-        if nrm == 0.0:
+        nn = ax[k] * ax[k] + ay[k] * ay[k]
+        if nn == 0.0:
             continue                           # rows without a normal have no margin (as _margin)
-        c1, c2, cd = ax[k] / nrm, ay[k] / nrm, b[k] / nrm
+        w = 1.0 / math.sqrt(nn)
+        c1, c2, cd = ax[k] * w, ay[k] * w, b[k] * w
         if c1 * x + c2 * y - cd >= worst:
             continue
         ok, x2, y2 = _lp_step(ax, ay, b, n, m, i, c1, c2, cd, lo0, lo1, hi0, hi1)
