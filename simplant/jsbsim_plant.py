@@ -23,8 +23,10 @@ work per aircraft and step is its three commands, ``run`` and the read-back.
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import math
+import operator
 import os
 import sys
 
@@ -36,6 +38,12 @@ from agent.jit import njit
 from .airframes import G, Airframe, wrap_pi
 
 FT = 0.3048
+_call = getattr(operator, "call", lambda f, *a: f(*a))     # operator.call: Python >= 3.11
+
+
+def _drain(it) -> None:
+    """Run an iterator to its end in C (the calls of a ``map``)."""
+    collections.deque(it, maxlen=0)
 
 
 #: properties read after every JSBSim step (columns of the raw state ``R``, JSBSim's units)
@@ -56,11 +64,11 @@ def _sat(x, lim):
 
 
 @njit
-def autopilot_rows(R, U, trim, vint, k, dt, cmd):
+def autopilot_rows(R, U, ap, k, dt, cmd):
     """The module docstring's autopilot for every row: ``cmd[b] = (aileron, elevator,
     throttle)`` from the raw JSBSim state ``R[b]`` (columns :data:`READ`), the guidance command
-    ``U[b] = (v_cmd, omega_cmd, alt_cmd)`` and the trim ``(throttle, theta)``; updates the speed
-    integral ``vint[b]`` (clamped to +-20 m s)."""
+    ``U[b] = (v_cmd, omega_cmd, alt_cmd)`` and ``ap[b] = (trim throttle, trim theta, speed
+    integral)``; updates the speed integral (clamped to +-20 m s)."""
     v_min, v_max, w_max, phi_max, k_phi, k_p, k_h, k_hd, th_max, k_th, k_q, k_v, k_iv = (
         k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12])
     for b in range(R.shape[0]):
@@ -70,18 +78,20 @@ def autopilot_rows(R, U, trim, vint, k, dt, cmd):
         w_c = min(max(U[b, 1], -w_max), w_max)
         phi_c = min(max(math.atan(v * w_c / G), -phi_max), phi_max)
         cmd[b, 0] = _sat(k_phi * (phi_c - phi) - k_p * R[b, P], 1.0)
-        th_c = trim[b, 1] + _sat(k_h * (U[b, 2] - h) - k_hd * hdot, th_max)
+        th_c = ap[b, 1] + _sat(k_h * (U[b, 2] - h) - k_hd * hdot, th_max)
         cmd[b, 1] = _sat(-k_th * (th_c - theta) + k_q * R[b, Q], 1.0)
-        vint[b] = min(max(vint[b] + (v_c - v) * dt, -20.0), 20.0)
-        cmd[b, 2] = min(max(trim[b, 0] + k_v * (v_c - v) + k_iv * vint[b], 0.0), 1.0)
+        ap[b, 2] = min(max(ap[b, 2] + (v_c - v) * dt, -20.0), 20.0)
+        cmd[b, 2] = min(max(ap[b, 0] + k_v * (v_c - v) + k_iv * ap[b, 2], 0.0), 1.0)
 
 
 @njit
-def state_rows(R, p0, north, east, up, alt0, X):
+def state_rows(R, frame, alt0, X):
     """``X[b] = [n, e, d, psi, v, phi, hdot]`` from the raw JSBSim state ``R[b]``: the
-    geodetic position around home by :func:`agent.geo.geo_to_ned_row`, feet to metres."""
+    geodetic position around home by :func:`agent.geo.geo_to_ned_row` (``frame`` the rows
+    ``p0, north, east, up`` of home's frame), feet to metres."""
     for b in range(R.shape[0]):
-        X[b, 0], X[b, 1], X[b, 2] = geo_to_ned_row(R[b, LAT], R[b, LON], R[b, H_FT] * FT, p0, north, east, up, alt0)
+        X[b, 0], X[b, 1], X[b, 2] = geo_to_ned_row(R[b, LAT], R[b, LON], R[b, H_FT] * FT, frame[0], frame[1],
+                                                   frame[2], frame[3], alt0)
         X[b, 3], X[b, 4], X[b, 5], X[b, 6] = R[b, PSI], R[b, VT_FPS] * FT, R[b, PHI], R[b, HDOT_FPS] * FT
 
 
@@ -119,11 +129,11 @@ class JSBSimAirframe(Airframe):
         X, B = self._base_state(pos, psi, v)
         home = (self._home_lat, self._home_lon, 0.0)
         lat, lon, alt = ned_to_geodetic(X[:, 0:3], home)
-        self._home, self._frame = home, _frame(home)
-        self._fdms, self._io, self._dt = [], [], None
-        self._vint = np.zeros(B)
-        self._trim = np.empty((B, 2))
-        self._R = np.empty((B, len(READ)))
+        p0, north, east, up, self._alt0 = _frame(home)
+        self._home, self._frame = home, np.vstack([p0, north, east, up])
+        self._fdms, self._dt = [], None
+        gets, puts = [], []                # the bound nodes' methods, row after row (READ, WRITE)
+        self._ap = np.zeros((B, 3))      # trim throttle, trim theta, the speed integral
         self._cmd = np.empty((B, len(WRITE)))
         self._k = np.array([float(self.params[g]) for g in GAINS])
         for b in range(B):
@@ -140,53 +150,42 @@ class JSBSimAirframe(Airframe):
             f.run_ic()
             f["simulation/do_simple_trim"] = 1
             self._fdms.append(f)
-            self._trim[b] = f["fcs/throttle-cmd-norm"], f["attitude/theta-rad"]
+            self._ap[b, 0:2] = f["fcs/throttle-cmd-norm"], f["attitude/theta-rad"]
             pm = f.get_property_manager()
             node = [pm.get_node(name, False) for name in READ + WRITE]
             if any(nd is None for nd in node):
                 missing = [name for name, nd in zip(READ + WRITE, node) if nd is None]
                 raise ValueError(f"jsbsim aircraft {self.aircraft!r} has no property {missing[0]!r}")
-            self._io.append((f.run, tuple(nd.get_double_value for nd in node[:len(READ)]),
-                             tuple(nd.set_double_value for nd in node[len(READ):])))
-            self._fetch(b)
+            gets += [nd.get_double_value for nd in node[:len(READ)]]
+            puts += [nd.set_double_value for nd in node[len(READ):]]
+        self._gets, self._puts, self._runs = tuple(gets), tuple(puts), tuple(f.run for f in self._fdms)
+        self._R = np.fromiter(map(_call, self._gets), float, len(self._gets)).reshape(-1, len(READ))
         return self._read()
-
-    def _fetch(self, b: int) -> None:
-        """The raw state of row ``b`` from its bound nodes into ``self._R[b]``."""
-        r = self._R[b]
-        for c, get in enumerate(self._io[b][1]):
-            r[c] = get()
 
     def derivatives(self, X, U):
         raise NotImplementedError("jsbsim plant is a stepper: use step(X, U, dt)")
 
     def step(self, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
         """Autopilot + one JSBSim step per row (dt must equal the plant step): the autopilot of
-        every row in one compiled call, then per aircraft its three commands, ``run`` and the
-        state read back through the bound nodes, then the state of every row in one compiled
-        call (the geodetic conversion included)."""
+        every row in one compiled call, then the commands written, ``run`` and the state read
+        back through the bound nodes (each a loop in C over the fleet's bound methods), then the
+        state of every row in one compiled call (the geodetic conversion included). The rows
+        are independent aircraft, so writing all, running all, then reading all is the same as
+        doing it aircraft by aircraft."""
         if dt != self._dt:
             for f in self._fdms:
                 if abs(f.get_delta_t() - dt) > 1e-12:
                     f.set_dt(dt)
             self._dt = dt
-        autopilot_rows(self._R, np.asarray(U, dtype=float), self._trim, self._vint, self._k, float(dt), self._cmd)
-        R, cmd = self._R, self._cmd.tolist()
-        for b, (run, get, put) in enumerate(self._io):
-            c = cmd[b]
-            put[0](c[0])
-            put[1](c[1])
-            put[2](c[2])
-            run()
-            r = R[b]
-            for j, g in enumerate(get):
-                r[j] = g()
+        autopilot_rows(self._R, np.asarray(U, dtype=float), self._ap, self._k, float(dt), self._cmd)
+        _drain(map(_call, self._puts, self._cmd.ravel().tolist()))
+        _drain(map(_call, self._runs))
+        self._R = np.fromiter(map(_call, self._gets), float, len(self._gets)).reshape(-1, len(READ))
         return self._read()
 
     def _read(self) -> np.ndarray:
         X = np.empty((len(self._fdms), self.nx))
-        p0, north, east, up, alt0 = self._frame
-        state_rows(self._R, p0, north, east, up, alt0, X)
+        state_rows(self._R, self._frame, self._alt0, X)
         return X
 
     def outputs(self, X: np.ndarray) -> dict:

@@ -177,7 +177,7 @@ def test_jsbsim_plant_equals_the_autopilot_by_property_name():
         for b, f in enumerate(fdms):
             if abs(f.get_delta_t() - dt) > 1e-12:
                 f.set_dt(dt)
-            thr0, th0 = af._trim[b]
+            thr0, th0 = af._ap[b, 0], af._ap[b, 1]
             v = f["velocities/vt-fps"] * FT
             phi, theta = f["attitude/phi-rad"], f["attitude/theta-rad"]
             h, hdot = f["position/h-sl-ft"] * FT, f["velocities/h-dot-fps"] * FT
