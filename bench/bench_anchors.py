@@ -5,7 +5,8 @@ against bare JSBSim, measured in one run (docs/safety.md "Speed", docs/airframes
     OMP_NUM_THREADS=1 python3 bench/bench_anchors.py --json     # one JSON object
 
 Optional bench dependencies, not CI: ``pip install pyrvo`` (RVO2 2-D, C++ ``do_step``) and
-``pip install jsbsim``; a missing one leaves its column empty with the reason.
+``pip install jsbsim`` (``pip install -e '.[bench]'``); a missing one leaves its figures
+``null`` with the reason in ``notes``.
 
 - **filter / rvo2**, per control step of the whole fleet, every agent considering every other:
   ``N10_random``, ``N50_random`` (a random non-colliding layout, neighbours at least two safety
@@ -24,7 +25,8 @@ Optional bench dependencies, not CI: ``pip install pyrvo`` (RVO2 2-D, C++ ``do_s
   enumerates O(P^4) points, so that ratio overstates the gain over an O(P^3) enumeration).
 - **jsbsim**: 3 aircraft (c172p) at 0.01 s for ``--seconds`` simulated seconds: bare JSBSim
   (``run`` of each FDM, controls held) against our plant (autopilot, ``run``, state read-back,
-  geodetic conversion), the same trimmed aircraft; seconds, the minimum of ``--repeat``.
+  geodetic conversion), the same trimmed aircraft, advanced in alternating chunks (both see the
+  same load); seconds, the minimum of ``--repeat`` (at most 3).
 """
 from __future__ import annotations
 
@@ -44,6 +46,9 @@ from agent.records import INPUT, PAIR, PEER, empty  # noqa: E402
 from agent.safe.barrier import filter_row  # noqa: E402
 from agent.safe.qp2 import solve, solve_enumerate  # noqa: E402
 from agent.scenario import load_scenario  # noqa: E402
+
+# The bench's own kernels are compiled per run (cache=False): numba's disk cache keys a function by
+# its module, and this file runs both as a script and loaded by path from tests.
 
 V = 42.0
 G = 9.80665
@@ -82,7 +87,7 @@ def fleet_rows(pos, vel):
     return inp, peers, pairs
 
 
-@njit
+@njit(cache=False)
 def _fleet_steps(cfg, inp, peers, pairs, steps):
     """``steps`` fleet steps of the filter: every agent's filter_row, command "fly on"."""
     c = cfg[0]
@@ -139,7 +144,7 @@ def time_rvo2(pos, vel, dsafe: float, dt: float, steps: int, repeat: int) -> flo
     return best * 1e6
 
 
-@njit
+@njit(cache=False)
 def _agent_steps(cfg, inp, peers, pairs, calls):
     c = cfg[0]
     acc = 0.0
@@ -149,7 +154,7 @@ def _agent_steps(cfg, inp, peers, pairs, calls):
     return acc
 
 
-@njit
+@njit(cache=False)
 def _qp_calls(fn, u0x, u0y, lo0, lo1, hi0, hi1, ax, ay, b, calls):
     acc = 0.0
     ok = True
@@ -194,8 +199,10 @@ def filter_worst(cfg, peers_n: int, calls: int, repeat: int) -> dict:
             "qp_ratio": round(qp["enumerate"][0] / qp["seidel"][0], 1), "qp_feasible": qp["seidel"][1]}
 
 
-def jsbsim_anchor(seconds: float, repeat: int, dt: float = 0.01) -> dict:
-    """Bare JSBSim against our plant, 3 trimmed c172p, ``seconds`` at ``dt`` (module docstring)."""
+def jsbsim_anchor(seconds: float, repeat: int, dt: float = 0.01, chunk: int = 500) -> dict:
+    """Bare JSBSim against our plant, 3 trimmed c172p, ``seconds`` at ``dt`` (module docstring).
+    The two flights advance in alternating chunks of ``chunk`` steps, so that both see the same
+    load on a shared machine; each total is the sum over its chunks, the minimum of ``repeat``."""
     from simplant.airframes import make_airframe
 
     pos = np.array([[0.0, 0.0, -100.0], [30.0, 20.0, -110.0], [-20.0, 40.0, -90.0]])
@@ -204,22 +211,26 @@ def jsbsim_anchor(seconds: float, repeat: int, dt: float = 0.01) -> dict:
     steps = int(round(seconds / dt))
     bare, ours = math.inf, math.inf
     for _ in range(repeat):
-        af = make_airframe({"model": "jsbsim"})
-        af.init_state(pos, psi, v)
-        fdms = af._fdms
+        ref = make_airframe({"model": "jsbsim"})
+        ref.init_state(pos, psi, v)
+        fdms = ref._fdms
         for f in fdms:
             f.set_dt(dt)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            for f in fdms:
-                f.run()
-        bare = min(bare, time.perf_counter() - t0)
         af = make_airframe({"model": "jsbsim"})
         X = af.init_state(pos, psi, v)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            X = af.step(X, U, dt)
-        ours = min(ours, time.perf_counter() - t0)
+        tb = to = 0.0
+        for k0 in range(0, steps, chunk):
+            k1 = min(k0 + chunk, steps)
+            t0 = time.perf_counter()
+            for _ in range(k0, k1):
+                for f in fdms:
+                    f.run()
+            t1 = time.perf_counter()
+            for _ in range(k0, k1):
+                X = af.step(X, U, dt)
+            t2 = time.perf_counter()
+            tb, to = tb + t1 - t0, to + t2 - t1
+        bare, ours = min(bare, tb), min(ours, to)
     return {"bare_s": round(bare, 4), "ours_s": round(ours, 4), "ratio": round(ours / bare, 2),
             "aircraft": 3, "model": "c172p", "dt": dt, "seconds": seconds}
 
@@ -230,6 +241,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=200, help="fleet steps per repeat (filter, rvo2)")
     p.add_argument("--calls", type=int, default=100000, help="calls per repeat (filter_worst)")
     p.add_argument("--seconds", type=float, default=300.0, help="simulated seconds (jsbsim)")
+    p.add_argument("--only", choices=("fleet", "worst", "jsbsim"), help="one part only")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     for name in ("repeat", "steps", "calls"):
@@ -244,26 +256,31 @@ def main(argv=None) -> int:
         import pyrvo  # noqa: F401
     except ImportError as e:
         res["notes"]["rvo2"] = f"not measured: {e} (pip install pyrvo)"
-    for n in (10, 50):
+    for n in (10, 50) if a.only in (None, "fleet") else ():
         for kind in ("random", "circle"):
             key = f"N{n}_{kind}"
             pos, vel = layout(kind, n, dsafe)
             us, nbind = time_filter(cfg, *fleet_rows(pos, vel), a.steps, a.repeat)
             res["filter"][key] = round(us, 2)
             res["filter_binding_agents"][key] = nbind
-            if "rvo2" not in res["notes"]:
-                res["rvo2"][key] = round(time_rvo2(pos, vel, dsafe, 0.02, a.steps, a.repeat), 2)
-    res["filter_worst"] = [filter_worst(cfg, k, a.calls, a.repeat) for k in (9, 49)]
+            res["rvo2"][key] = None if "rvo2" in res["notes"] else \
+                round(time_rvo2(pos, vel, dsafe, 0.02, a.steps, a.repeat), 2)
+    res["filter_worst"] = [filter_worst(cfg, k, a.calls, a.repeat) for k in (9, 49)] \
+        if a.only in (None, "worst") else []
     try:
-        res["jsbsim"] = jsbsim_anchor(a.seconds, max(1, min(a.repeat, 3)))
+        if a.only in (None, "jsbsim"):
+            res["jsbsim"] = jsbsim_anchor(a.seconds, max(1, min(a.repeat, 3)))
     except ImportError as e:
+        res["jsbsim"] = {"bare_s": None, "ours_s": None}
         res["notes"]["jsbsim"] = f"not measured: {e} (pip install jsbsim)"
     res["loadavg"] = open("/proc/loadavg").read().split()[:3] if os.path.exists("/proc/loadavg") else None
     if a.json:
         print(json.dumps(res))
         return 0
-    print(f"per fleet step, every agent considering every other (us, min of {a.repeat}); load {res['loadavg']}")
-    print(f"  {'case':12s} {'filter':>10s} {'rvo2':>10s} {'filter/rvo2':>12s}  binding agents")
+    print(f"load average {' '.join(res['loadavg'] or [])}")
+    if res["filter"]:
+        print(f"per fleet step, every agent considering every other (us, min of {a.repeat})")
+        print(f"  {'case':12s} {'filter':>10s} {'rvo2':>10s} {'filter/rvo2':>12s}  binding agents")
     for key, us in res["filter"].items():
         r = res["rvo2"].get(key)
         ratio = f"{us / r:12.2f}" if r else f"{'-':>12s}"
@@ -275,7 +292,7 @@ def main(argv=None) -> int:
               f"step; QP alone {w['qp_us']:.2f} us (enumeration {w['qp_enumerate_us']:.2f} us, "
               f"{w['qp_ratio']}x; feasible {w['qp_feasible']})")
     j = res["jsbsim"]
-    if j:
+    if j and j["bare_s"] is not None:
         print(f"jsbsim, {j['aircraft']} x {j['model']}, {j['seconds']:.0f} s at {j['dt']} s: bare {j['bare_s']:.3f} s, "
               f"ours {j['ours_s']:.3f} s ({j['ratio']}x)")
     return 0

@@ -8,7 +8,8 @@ same process.
   default (safe) and with the paper's hybrid (N = 3; PID at N = 10, which needs no policy):
   wall time and real-time factor, best of ``--repeat``;
 - the barrier filter's worst case per agent step: ``filter_row`` against 9 peers that all
-  bind (the QP enumerates every candidate), per call, against the pass-through case.
+  bind (the QP is infeasible and its least-violation fallback runs), per call, against the
+  pass-through case. bench/bench_anchors.py has the 49-peer case and RVO2 beside it.
 """
 from __future__ import annotations
 
@@ -49,18 +50,19 @@ def _filter_loop(cfg, inp, peers, pairs, n, v_cmd, w_cmd):
 
 
 def filter_cost(calls: int) -> dict:
-    """Seconds per filter_row call: 9 peers closing head-on from every side (every constraint
-    binds: the worst case) and 9 peers in formation (nothing binds)."""
+    """Seconds per filter_row call: 9 peers closing on the agent from every side (every
+    constraint binds, the QP is infeasible: the worst case) and 9 peers in formation (nothing
+    binds)."""
     cfg = GuidanceConfig.from_scenario(load_scenario("paper-collision"))
     out = {}
     for case in ("worst", "formation"):
         inp, peers, pairs = empty(INPUT, 1), empty(PEER, (1, 9)), empty(PAIR, (1, 9))
         inp["pos"][0], inp["vel"][0], inp["psi"][0] = (0.0, 0.0, -100.0), (42.0, 0.0, 0.0), 0.0
         ang = np.linspace(0, 2 * np.pi, 9, endpoint=False)
-        r = 12.0 if case == "worst" else 30.0
+        r = 25.0 if case == "worst" else 30.0
         peers["pos"][0] = np.column_stack([r * np.cos(ang), r * np.sin(ang), np.full(9, -100.0)])
-        if case == "worst":                                   # each flying at me at 42 m/s
-            peers["vel"][0] = np.column_stack([-42 * np.cos(ang), -42 * np.sin(ang), np.zeros(9)])
+        if case == "worst":                                   # each closing on me at 42 m/s relative to me
+            peers["vel"][0] = np.column_stack([42 - 42 * np.cos(ang), -42 * np.sin(ang), np.zeros(9)])
         else:
             peers["vel"][0] = (42.0, 0.0, 0.0)
         peers["valid"] = True
