@@ -39,7 +39,8 @@ def _quadprog(u0, lo0, lo1, hi0, hi1, ax, ay, b):
 
 def _least_violation_lp(lo0, lo1, hi0, hi1, ax, ay, b):
     """The largest smallest normalised margin over the box, by HiGHS: max t s.t.
-    a_k . u / |a_k| - t >= b_k / |a_k|."""
+    a_k . u / |a_k| - t >= b_k / |a_k| (to HiGHS's tolerances, 1e-7; it drops coefficients
+    below 1e-9, so a row (1, 3e-10) is (1, 0) to it)."""
     from scipy.optimize import linprog
 
     nrm = np.hypot(ax, ay)
@@ -52,8 +53,9 @@ def _least_violation_lp(lo0, lo1, hi0, hi1, ax, ay, b):
 
 def check_qp(u0, lo0, lo1, hi0, hi1, ax, ay, b):
     """The incremental solver against the enumeration (the same point to 1e-9; bit for bit is
-    the rule, not asserted) and both against quadprog (1e-9) when feasible, against HiGHS's
-    least violation (1e-9) when not; the result always inside the box. Returns ``feasible``."""
+    the rule, not asserted) and both against quadprog (1e-9) when feasible; when not, the same
+    least violation (smallest normalised margin) as the enumeration's exact search (1e-9) and
+    HiGHS's (1e-7, its tolerance); the result always inside the box. Returns ``feasible``."""
     n = len(ax)
     x, y, ok = solve(u0[0], u0[1], lo0, lo1, hi0, hi1, ax, ay, b, n)
     xe, ye, oke = solve_enumerate(u0[0], u0[1], lo0, lo1, hi0, hi1, ax, ay, b, n)
@@ -70,9 +72,9 @@ def check_qp(u0, lo0, lo1, hi0, hi1, ax, ay, b):
     if ok:
         np.testing.assert_allclose([x, y], [xe, ye], rtol=0, atol=1e-9)
     elif n:
-        best = _least_violation_lp(lo0, lo1, hi0, hi1, ax, ay, b)
-        assert _margin(ax, ay, b, n, x, y) == pytest.approx(best, abs=1e-9)
-        assert _margin(ax, ay, b, n, xe, ye) == pytest.approx(best, abs=1e-9)
+        worst = _margin(ax, ay, b, n, x, y)
+        assert worst == pytest.approx(_margin(ax, ay, b, n, xe, ye), abs=1e-9)
+        assert worst == pytest.approx(_least_violation_lp(lo0, lo1, hi0, hi1, ax, ay, b), abs=1e-7)
     return ok
 
 

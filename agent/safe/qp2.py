@@ -26,8 +26,10 @@ collision avoidance", 2011) with the airframe's box in place of RVO2's speed cir
 The result is written with the closed form of its active constraints (the projection of
 ``u0`` on one line, or the intersection of two), the same arithmetic as the enumeration
 :func:`solve_enumerate`, which is kept as the test oracle. Tolerances: a constraint counts as
-met within ``EPS (1 + |b_k|)`` (the box within ``EPS``); two lines whose directions differ by
-less than 1e-12 rad count as parallel. No allocation: the box edges are constraint lines
+met within ``TOL (|a_kx| + |a_ky| + |b_k|)`` (:func:`_slack`: a few thousand times the round-off
+of ``a_k . u - b_k``, and unchanged by scaling a row, so that a point accepted within it is
+within ~1e-11 of the exact one for a line that passes near the box); two lines whose directions
+differ by less than 1e-12 rad count as parallel. No allocation: the box edges are constraint lines
 ``K .. K + 3`` read by :func:`_line`, and the order is a hash, not an array. Rows with a zero
 normal and ``b_k = -inf`` (the filter's unconstrained pairs) are always met.
 """
@@ -39,7 +41,7 @@ import numpy as np
 
 from ..jit import njit
 
-EPS = 1e-9
+TOL = 1e-12           # relative tolerance of a constraint (_slack)
 PARALLEL2 = 1e-24     # (sin of the angle between two lines)^2 below which they are parallel
 
 
@@ -57,6 +59,12 @@ def _line(ax, ay, b, n, k, lo0, lo1, hi0, hi1):
     if k == 2:
         return 0.0, 1.0, lo1
     return 0.0, -1.0, -hi1
+
+
+@njit
+def _slack(a1, a2, c):
+    """How far ``a . u >= c`` may be missed and still count as met (module docstring)."""
+    return TOL * (abs(a1) + abs(a2) + abs(c))
 
 
 # ------------------------------------------------------------------ the incremental solver
@@ -118,7 +126,7 @@ def _interval(px, py, dx, dy, ax, ay, b, n, m, upto, lo0, lo1, hi0, hi1, bis, c1
         if q < 4:
             j = n + q
             g1, g2, h = _line(ax, ay, b, n, j, lo0, lo1, hi0, hi1)
-            slack = EPS
+            slack = _slack(g1, g2, h)
         else:
             j = _perm(q - 4, n, m)
             g1, g2, h = ax[j], ay[j], b[j]
@@ -129,7 +137,7 @@ def _interval(px, py, dx, dy, ax, ay, b, n, m, upto, lo0, lo1, hi0, hi1, bis, c1
                 g1, g2, h = g1 * w - c1, g2 * w - c2, h * w - cd
                 if g1 * g1 + g2 * g2 <= PARALLEL2:
                     continue                   # the same normal: no bisector (module docstring)
-            slack = EPS * (1.0 + abs(h))
+            slack = _slack(g1, g2, h)
         den = g1 * dx + g2 * dy                # g . (p + t d) >= h  <=>  den t >= num
         num = h - g1 * px - g2 * py
         if den * den <= PARALLEL2 * (g1 * g1 + g2 * g2):
@@ -192,7 +200,7 @@ def _lp_step(ax, ay, b, n, m, i, c1, c2, cd, lo0, lo1, hi0, hi1):
         w = 1.0 / math.sqrt(g1 * g1 + g2 * g2)
         g1, g2, h = g1 * w - c1, g2 * w - c2, h * w - cd
         gg = g1 * g1 + g2 * g2
-        if gg <= PARALLEL2 or g1 * x + g2 * y >= h - EPS * (1.0 + abs(h)):
+        if gg <= PARALLEL2 or g1 * x + g2 * y >= h - _slack(g1, g2, h):
             continue
         r = math.sqrt(gg)
         dx, dy = -g2 / r, g1 / r
@@ -244,7 +252,7 @@ def solve(u0x, u0y, lo0, lo1, hi0, hi1, ax, ay, b, n):
     impossible = False
     for i in range(n):                                           # 2. the half-planes
         k = _perm(i, n, m)
-        if ax[k] * x + ay[k] * y >= b[k] - EPS * (1.0 + abs(b[k])):
+        if ax[k] * x + ay[k] * y >= b[k] - _slack(ax[k], ay[k], b[k]):
             continue
         if ax[k] == 0.0 and ay[k] == 0.0:
             impossible = True                  # 0 >= b > 0: no point meets it; the rest decide u
@@ -274,17 +282,18 @@ def _margin(ax, ay, b, n, x, y):
 
 @njit
 def _feasible(ax, ay, b, n, lo0, lo1, hi0, hi1, x, y):
-    if x < lo0 - EPS or x > hi0 + EPS or y < lo1 - EPS or y > hi1 + EPS:
+    if not _in_box(lo0, lo1, hi0, hi1, x, y):
         return False
     for k in range(n):
-        if ax[k] * x + ay[k] * y < b[k] - EPS * (1.0 + abs(b[k])):
+        if ax[k] * x + ay[k] * y < b[k] - _slack(ax[k], ay[k], b[k]):
             return False
     return True
 
 
 @njit
 def _in_box(lo0, lo1, hi0, hi1, x, y):
-    return lo0 - EPS <= x <= hi0 + EPS and lo1 - EPS <= y <= hi1 + EPS
+    return (x >= lo0 - _slack(1.0, 0.0, lo0) and x <= hi0 + _slack(1.0, 0.0, hi0)
+            and y >= lo1 - _slack(1.0, 0.0, lo1) and y <= hi1 + _slack(1.0, 0.0, hi1))
 
 
 @njit
