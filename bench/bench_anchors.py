@@ -14,8 +14,9 @@ Optional bench dependencies, not CI: ``pip install pyrvo`` (RVO2 2-D, C++ ``do_s
   ``d_safe`` so that its collision distance is our safety distance) and ``N10_circle``,
   ``N50_circle`` (N agents on a circle, neighbours two safety distances apart, all flying at
   the antipode). Ours: :func:`agent.safe.barrier.filter_row` for every agent against its N - 1
-  peers (fresh exact reports), upstream command "fly on". RVO2: ``do_step`` (kd-tree,
-  neighbour search, ORCA's linear programs, position update) from the same state each time.
+  peers (fresh exact reports, all at one altitude), upstream command "fly on, hold altitude".
+  RVO2: ``do_step`` (kd-tree, neighbour search, ORCA's linear programs, position update) from
+  the same state each time.
   Microseconds, the mean over ``--steps`` steps, the minimum of ``--repeat`` repeats.
 - **filter_worst**: one agent (north at 42 m/s) against P peers on a 25 m ring, each closing on
   it at 42 m/s relative to it (every constraint binds: ``binding`` counts them; the QP is then
@@ -89,15 +90,16 @@ def fleet_rows(pos, vel):
 
 @njit(cache=False)
 def _fleet_steps(cfg, inp, peers, pairs, steps):
-    """``steps`` fleet steps of the filter: every agent's filter_row, command "fly on"."""
+    """``steps`` fleet steps of the filter: every agent's filter_row, command "fly on, hold altitude"."""
     c = cfg[0]
     acc, nbind = 0.0, 0
     for _ in range(steps):
         nbind = 0
         for i in range(inp.shape[0]):
             sp = math.hypot(inp[i].vel[0], inp[i].vel[1])
-            v, w, binding, _ = filter_row(c, inp[i], peers[i], pairs[i], sp, 0.0, 0.0, 0.0)
-            acc += v + w
+            v, w, alt, binding, _, _, _ = filter_row(c, inp[i], peers[i], pairs[i], sp, 0.0, -inp[i].pos[2],
+                                                     0.0, 0.0, i)
+            acc += v + w + alt
             nbind += binding
     return acc, nbind
 
@@ -149,8 +151,8 @@ def _agent_steps(cfg, inp, peers, pairs, calls):
     c = cfg[0]
     acc = 0.0
     for _ in range(calls):
-        v, w, _, _ = filter_row(c, inp[0], peers[0], pairs[0], V, 0.0, 0.0, 0.0)
-        acc += v + w
+        v, w, alt, _, _, _, _ = filter_row(c, inp[0], peers[0], pairs[0], V, 0.0, -inp[0].pos[2], 0.0, 0.0, 0)
+        acc += v + w + alt
     return acc
 
 
