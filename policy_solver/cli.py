@@ -79,32 +79,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_args(a) -> None:
-    if a.solver not in SOLVERS:
-        raise UsageError(f"--solver: unknown solver {a.solver!r} (choose from {', '.join(SOLVERS)})")
-    if a.horizon < 1:
-        raise UsageError(f"--horizon: must be >= 1, got {a.horizon}")
-    if a.restarts < 1:
-        raise UsageError(f"--restarts: must be >= 1, got {a.restarts}")
-    if a.seed < 0:
-        raise UsageError(f"--seed: must be >= 0, got {a.seed}")
-    if a.discount is not None and not (0.0 < a.discount <= 1.0):
-        raise UsageError(f"--discount: must be in (0, 1], got {a.discount}")
-    if a.time_limit is not None and not (a.time_limit > 0 and math.isfinite(a.time_limit)):
-        raise UsageError(f"--time-limit: must be a positive number of seconds, got {a.time_limit}")
+    for bad, why in (
+            (a.solver not in SOLVERS, f"--solver: unknown solver {a.solver!r} (choose from {', '.join(SOLVERS)})"),
+            (a.horizon < 1, f"--horizon: must be >= 1, got {a.horizon}"),
+            (a.restarts < 1, f"--restarts: must be >= 1, got {a.restarts}"),
+            (a.seed < 0, f"--seed: must be >= 0, got {a.seed}"),
+            (a.discount is not None and not 0.0 < a.discount <= 1.0, f"--discount: must be in (0, 1], got {a.discount}"),
+            (a.time_limit is not None and not (a.time_limit > 0 and math.isfinite(a.time_limit)),
+             f"--time-limit: must be a positive number of seconds, got {a.time_limit}")):
+        if bad:
+            raise UsageError(why)
     if a.memory is not None:
         from .budget import parse_size
         try:
             a.memory = parse_size(a.memory)
         except ValueError as e:
             raise UsageError(f"--memory: {e}") from None
-    if a.agents is not None and a.problem is not None:
-        raise UsageError("--agents: applies to the formation model only, not to a .dpomdp problem")
-    if a.scenario is not None and (a.problem is not None or a.agents is not None):
-        raise UsageError("--scenario: gives the formation model's agents and places; not with a problem or --agents")
-    if a.agents is not None and a.agents < 2:
-        raise UsageError(f"--agents: the formation model needs >= 2 agents, got {a.agents}")
-    if not a.output:
-        raise UsageError("--output: empty file name")
+    for bad, why in (
+            (a.agents is not None and a.problem is not None,
+             "--agents: applies to the formation model only, not to a .dpomdp problem"),
+            (a.scenario is not None and (a.problem is not None or a.agents is not None),
+             "--scenario: gives the formation model's agents and places; not with a problem or --agents"),
+            (a.agents is not None and a.agents < 2, f"--agents: the formation model needs >= 2 agents, got {a.agents}"),
+            (not a.output, "--output: empty file name")):
+        if bad:
+            raise UsageError(why)
 
 
 def check_outputs(a) -> None:
@@ -123,22 +122,22 @@ def check_outputs(a) -> None:
         raise UsageError(f"--plot: {a.plot!r} is the same file as --output")
 
 
-def load_model(a):
-    """The model named by the arguments (formation model unless a problem is given)."""
+def load_model(a, read_places=None):
+    """The model named by the arguments (formation model unless a problem is given);
+    ``read_places(scenario) -> (n_agents, thetas)`` reads ``--scenario`` (ValueError: a bad one)."""
     from .model import ModelError, ModelTooLarge
 
     if a.problem is None:
         from .formation import paper_model
         n, thetas = a.agents or 3, None
-        if a.scenario is not None:                   # the agents' own check (agent.guidance.load_policy)
+        if a.scenario is not None:          # the places the agents check a policy against
+            if read_places is None:
+                raise UsageError("--scenario: run it as the installed `policy-solve` command "
+                                 "(tools/policy_solve.py reads the scenario through the agent package)")
             try:
-                from agent.scenario import ScenarioError, load_scenario
-                scn = load_scenario(a.scenario)
-            except ImportError:
-                raise UsageError("--scenario needs the agent package (pip install -e .)") from None
-            except ScenarioError as e:
+                n, thetas = read_places(a.scenario)
+            except ValueError as e:
                 raise UsageError(f"--scenario: {e}") from None
-            n, thetas = scn.n_agents, tuple(float(t) for t in scn.formation.thetas)
         try:
             return paper_model(n, thetas=thetas, discount=0.9 if a.discount is None else a.discount)
         except ModelTooLarge as e:
@@ -245,13 +244,13 @@ def report_bound(a, model, res, budget, solve_seconds):
     return b.value, b.kind, b.note()
 
 
-def _main(argv) -> int:
+def _main(argv, read_places=None) -> int:
     import time
 
     a = build_parser().parse_args(argv)
     _check_args(a)
     check_outputs(a)
-    model = load_model(a)
+    model = load_model(a, read_places)
     from .budget import Budget, format_size
     from .jesp import JespError
     from .model import ModelError
@@ -305,10 +304,12 @@ def _main(argv) -> int:
         print(f"time:  {res.seconds:.3f} s (memory budget {format_size(budget.memory)})")
         print(f"policy written to {a.output}" + (f", trees drawn in {a.plot}" if a.plot else ""))
     return 0
-def main(argv=None) -> int:
-    """Entry point of ``policy-solve``; returns the exit code (0 ok, 2 bad arguments, 1 failure)."""
+def main(argv=None, read_places=None) -> int:
+    """The solve command; returns the exit code (0 ok, 2 bad arguments, 1 failure). The installed
+    ``policy-solve`` (tools/policy_solve.py) passes ``read_places`` for ``--scenario``
+    (:func:`load_model`): this package sits below the agent's and never imports it."""
     try:
-        return _main(sys.argv[1:] if argv is None else list(argv))
+        return _main(sys.argv[1:] if argv is None else list(argv), read_places)
     except UsageError as e:
         msg = " ".join(str(e).split())
         print(f"policy-solve: error: {msg}", file=sys.stderr)
