@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 OUTSIDE = re.compile(r"PAPER_NOTES|SAFETY_NOTES|/work/shared|shared/seed|\.\./shared/[A-Za-z_]+\.md|"
                      r"shared/dpomdp/README")
 #: files whose owner is changing them now, each with the citation still to move
-PENDING = {"agent/safe/qp2.py"}     # "SAFETY_NOTES measured ...": the figures are in docs/safety.md
+PENDING: set[str] = set()
 SECTION = re.compile(r"docs/paper\.md §(\d+)")
 
 
