@@ -258,15 +258,18 @@ def figure(rows, history, path: Path, variant: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(8, 4))
     rs = sorted(rows, key=lambda r: (r["gen"], r["idx"]))
-    ax.scatter(np.arange(1, len(rs) + 1), [r["min_distance"] for r in rs], s=4, alpha=0.35, label="flight")
+    floor = 1e-2                                   # m: what the log axis shows of a collision
+    ax.scatter(np.arange(1, len(rs) + 1), np.maximum([r["min_distance"] for r in rs], floor), s=4, alpha=0.35,
+               label="flight")
     fl = [h["flights"] for h in history]
-    ax.plot(fl, [h["elite_max"] for h in history], "g-", lw=1.2, label="elite threshold")
-    ax.plot(fl, [h["best_so_far"] for h in history], "k-", lw=1.5, label="smallest so far")
+    ax.plot(fl, np.maximum([h["elite_max"] for h in history], floor), "g-", lw=1.2, label="elite threshold")
+    ax.plot(fl, np.maximum([h["best_so_far"] for h in history], floor), "k-", lw=1.5, label="smallest so far")
     ax.axhline(5.0, color="r", ls="--", lw=0.8, label="r_p")
     ax.axhline(3.0, color="r", ls=":", lw=0.8, label="r_s")
     ax.set_xlabel("flights searched")
     ax.set_ylabel("smallest 3-D separation (m)")
-    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_yscale("log")
+    ax.set_ylim(floor * 0.8, None)
     ax.set_title(f"falsifier (cross-entropy method), variant {variant}")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="upper right")
