@@ -354,6 +354,41 @@ def test_the_rule_is_the_same_decision_for_both_agents(x):
     assert _code(p_i, v_i, p_j, v_j) == _code(p_j, v_j, p_i, v_i)
 
 
+def _advised(peer_rel, codes, h):
+    """advisory_row of agent 0 at 100 m heading North against peers at ``peer_rel`` (N, E, up
+    offsets), with latched advisories ``codes`` and last-step 3-D barrier values ``h``."""
+    from agent.records import INPUT, PAIR, PEER, empty
+    M = len(peer_rel)
+    inp, peers, pairs = empty(INPUT, 1), empty(PEER, (1, M)), empty(PAIR, (1, M))
+    inp["pos"][0] = (0.0, 0.0, -100.0)
+    inp["vel"][0] = (42.0, 0.0, 0.0)
+    for m, (dn, de, up) in enumerate(peer_rel):
+        peers["pos"][0, m] = (dn, de, -100.0 - up)
+        peers["vel"][0, m] = (42.0, 0.0, 0.0)
+    peers["valid"] = True
+    pairs["alert"], pairs["advisory"] = True, codes
+    pairs["h"], pairs["hv"] = h, -np.inf
+    return S.advisory_row(CFG.record[0], 0, pairs[0], inp[0], peers[0])
+
+
+def test_advisories_compose_across_peers_most_constraining_first():
+    """Two peers ask opposite altitude changes: the one with the smaller barrier value (the more
+    urgent) decides, ties to the lower fleet index, and never toward a third peer's band."""
+    L, h = S.LAYER, SCN.safety.layer_h
+    # peer 1 (slot 0) 2 m above asks me down; peer 2 (slot 1) 2 m below, 18 m away, asks me up
+    above, below = (5.0, 3.0, 2.0), (-15.0, -10.0, -2.0)
+    assert _advised([above, below], [L, L], [0.5, 3.0])[3] == -h       # the peer above is more urgent
+    assert _advised([above, below], [L, L], [3.0, 0.5])[3] == +h       # the peer below is
+    assert _advised([above, below], [L, L], [1.0, 1.0])[3] == -h       # a tie: the lower index (slot 0)
+    # both close (each direction moves toward the other's band): no offset, the filter arbitrates
+    assert _advised([above, (-5.0, -3.0, -2.0)], [L, L], [0.5, 3.0])[3] == 0.0
+    # descending toward a third peer 6 m below (within clear_range) is dropped: the filter decides
+    third = (8.0, -4.0, -6.0)
+    assert _advised([above, third], [L, S.CLEAR], [0.5, 20.0])[3] == 0.0
+    # a third peer far away horizontally does not stop it
+    assert _advised([above, (80.0, 0.0, -6.0)], [L, S.CLEAR], [0.5, 20.0])[3] == -h
+
+
 def test_rules_of_the_air():
     """Head-on and the mirror swap are ties: ROT_NEG, in which the left agent of the swap slows
     (passes behind) and the right one speeds up; a pair already passing the other way keeps it."""
