@@ -378,8 +378,9 @@ def test_advisories_compose_across_peers_most_constraining_first():
     # peer 1 (slot 0) 2 m above asks me down; peer 2 (slot 1) 2 m below, 18 m away, asks me up
     above, below = (5.0, 3.0, 2.0), (-15.0, -10.0, -2.0)
     assert _advised([above, below], [L, L], [0.5, 3.0])[3] == -h       # the peer above is more urgent
-    assert _advised([above, below], [L, L], [3.0, 0.5])[3] == +h       # the peer below is
-    assert _advised([above, below], [L, L], [1.0, 1.0])[3] == -h       # a tie: the lower index (slot 0)
+    far_above, near_below = (15.0, 10.0, 2.0), (-5.0, -3.0, -2.0)
+    assert _advised([far_above, near_below], [L, L], [3.0, 0.5])[3] == +h     # the peer below is more urgent
+    assert _advised([(15.0, 10.0, 2.0), below], [L, L], [1.0, 1.0])[3] == -h  # a tie: the lower index (slot 0)
     # both close (each direction moves toward the other's band): no offset, the filter arbitrates
     assert _advised([above, (-5.0, -3.0, -2.0)], [L, L], [0.5, 3.0])[3] == 0.0
     # descending toward a third peer 6 m below (within clear_range) is dropped: the filter decides
