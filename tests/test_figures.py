@@ -115,3 +115,26 @@ def test_distances_of_a_large_fleet_name_the_closest_pairs(tmp_path):
     assert labels[1:6] == [f"UAV {res.pairs[p][0] + 1}-{res.pairs[p][1] + 1}" for p in closest]
     assert len(ax.get_lines()) == 45 + 2                     # every pair drawn, and r_s, r_p
     plt.close(fig)
+
+
+def test_reproduce_agents_figure_has_no_negative_distance_and_whole_fleet_ticks(tmp_path):
+    """reproduce-paper's agents_N figure: the MDBA band is clipped at 0 and the N axis ticks only
+    whole fleets, even when the replicates' interval would reach below 0."""
+    import matplotlib.pyplot as plt
+
+    from tools.reproduce import plots
+
+    rows = [{"n_agents": n, "mdba": m, "sse": [1.0, 2.0], "collision": m < 3.0}
+            for n in (3, 4) for m in (0.05, 9.0, 0.1)]
+    captured = {}
+    orig = plots._finish
+    plots._finish = lambda fig, path: captured.setdefault("fig", fig) and orig(fig, path)
+    try:
+        plots.agents_figure(rows, tmp_path / "agents_N.png")
+    finally:
+        plots._finish = orig
+    ax = captured["fig"].axes[0]
+    assert ax.get_ylim()[0] >= 0.0
+    assert all(float(t).is_integer() for t in ax.get_xticks())
+    assert (tmp_path / "agents_N.png").is_file()
+    plt.close("all")

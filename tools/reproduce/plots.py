@@ -31,8 +31,12 @@ def _xy(rows, x, metric, agent=None):
     return np.array(xs, float), np.array(out)
 
 
-def _curve(ax, rows, x, metric, label, agent=None, **kw):
+def _curve(ax, rows, x, metric, label, agent=None, floor=None, **kw):
+    """The mean of ``metric`` against ``x`` with its 95 % band; ``floor``: the band is clipped
+    there (a distance or an error cannot be negative)."""
     xs, ci = _xy(rows, x, metric, agent)
+    if floor is not None:
+        ci = np.maximum(ci, floor)
     (line,) = ax.plot(xs, ci[:, 0], lw=1.2, label=label, **kw)
     if np.any(ci[:, 2] > ci[:, 1]):
         ax.fill_between(xs, ci[:, 1], ci[:, 2], color=line.get_color(), alpha=0.2, lw=0)
@@ -99,9 +103,9 @@ def mdba_sweep(by_variant: dict, title, path, r_s=3.0, sse_rows=None, r_d=7.0, s
 
 def agents_figure(rows, path, r_s=3.0):
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    _curve(axes[0], rows, "n_agents", "mdba", "MDBA")
+    _curve(axes[0], rows, "n_agents", "mdba", "MDBA", floor=0.0)
     axes[0].axhline(r_s, color="r", ls="--", lw=1, label=f"r_s = {r_s:g} m")
-    _curve(axes[1], rows, "n_agents", "sse", "max SSE over agents")
+    _curve(axes[1], rows, "n_agents", "sse", "max SSE over agents", floor=0.0)
     ns = sorted({r["n_agents"] for r in rows})
     rates = np.array([wilson(sum(bool(r["collision"]) for r in rows if r["n_agents"] == n),
                              sum(r["n_agents"] == n for r in rows)) for n in ns])
@@ -110,6 +114,8 @@ def agents_figure(rows, path, r_s=3.0):
     for ax, yl in zip(axes, ("MDBA (m)", "SSE (m)", "collision rate")):
         ax.set_xlabel("N agents")
         ax.set_ylabel(yl)
+        ax.set_xticks(ns)                      # whole fleets only (no N = 3.5 ticks)
+    axes[0].set_ylim(bottom=0.0)
     axes[1].set_yscale("symlog", linthresh=1.0)
     fig.suptitle("Collision scenario with N agents (mean, 95 % CI over replicates)", fontsize=10)
     return _finish(fig, path)
