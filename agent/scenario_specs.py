@@ -254,7 +254,6 @@ class SafetySpec:
     sense_tie: float = knob(5.0, nonneg, "m^2/s", "|L| below this is a tie (rules of the air)")
     layer_h: float = knob(8.0, positive, "m", "altitude step of the layers")
     alt_tol: float = knob(2.0, positive, "m", "'at its layer' tolerance of the plan")
-    d_conflict: float = knob(16.0, positive, "m", "corridors closer than this conflict (plan; above alert_miss)")
     climb_rate: float = knob(3.0, positive, "m/s", "climb rate the plan counts on")
     climb_margin: float = knob(3.0, nonneg, "s", "time added to the plan's climbs")
     k_h: float = knob(0.5, positive, "1/s", "the altitude hold's climb-rate gain (yf22 k_h)")
