@@ -88,7 +88,7 @@ def ecef_to_geodetic(xyz):
     return out[:, 0].reshape(shape), out[:, 1].reshape(shape), out[:, 2].reshape(shape)
 
 
-def _frame(home):
+def home_frame(home):
     """ECEF origin of home and its (north, east, up) unit vectors (cached per home: the arrays
     are shared, read-only)."""
     return _frame_of(*(float(v) for v in home))
@@ -109,7 +109,7 @@ def _frame_of(lat0: float, lon0: float, alt0: float):
 
 @njit
 def ned_to_geo_row(n, e, d, p0, north, east, alt0):
-    """One NED point around home (frame ``p0, north, east, alt0`` of :func:`_frame`) ->
+    """One NED point around home (frame ``p0, north, east, alt0`` of :func:`home_frame`) ->
     (lat, lon, alt): the tangent-plane point ``p0 + n north + e east``, its geodetic
     latitude / longitude, and ``alt0 - d``."""
     qx = p0[0] + n * north[0] + e * east[0]
@@ -152,7 +152,7 @@ def _geo_to_ned_all(geo, p0, north, east, up, alt0, out):
 def ned_to_geodetic(ned, home):
     """NED (..., 3) metres around ``home`` -> ``(lat, lon, alt)`` arrays of shape (...)."""
     ned = np.asarray(ned, dtype=float)
-    p0, north, east, _, alt0 = _frame(home)
+    p0, north, east, _, alt0 = home_frame(home)
     flat = np.ascontiguousarray(ned.reshape(-1, 3))
     out = np.empty((flat.shape[0], 3))
     _ned_to_geo_all(flat, p0, north, east, alt0, out)
@@ -164,7 +164,7 @@ def geodetic_to_ned(lat, lon, alt, home):
     """Inverse of :func:`ned_to_geodetic`: arrays (...) -> NED (..., 3) (:func:`geo_to_ned_row`)."""
     lat, lon, alt = np.broadcast_arrays(np.asarray(lat, dtype=float), np.asarray(lon, dtype=float),
                                         np.asarray(alt, dtype=float))
-    p0, north, east, up, alt0 = _frame(home)
+    p0, north, east, up, alt0 = home_frame(home)
     geo = np.ascontiguousarray(np.stack([lat.ravel(), lon.ravel(), alt.ravel()], axis=-1))
     out = np.empty((geo.shape[0], 3))
     _geo_to_ned_all(geo, p0, north, east, up, alt0, out)

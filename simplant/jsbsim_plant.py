@@ -124,12 +124,12 @@ class JSBSimAirframe(Airframe):
         the property nodes the steps use (:data:`READ`, :data:`WRITE`) once."""
         import jsbsim
 
-        from agent.geo import _frame, ned_to_geodetic
+        from agent.geo import home_frame, ned_to_geodetic
 
         X, B = self._base_state(pos, psi, v)
         home = (self._home_lat, self._home_lon, 0.0)
         lat, lon, alt = ned_to_geodetic(X[:, 0:3], home)
-        p0, north, east, up, self._alt0 = _frame(home)
+        p0, north, east, up, self._alt0 = home_frame(home)
         self._home, self._frame = home, np.vstack([p0, north, east, up])
         self._fdms, self._dt = [], None
         gets, puts = [], []                # the bound nodes' methods, row after row (READ, WRITE)

@@ -64,8 +64,11 @@ def test_lockstep_sitl_matches_in_process_simulator(tmp_path, method):
     assert summary["periods"] == 600 and summary["radio"]["relayed"] >= 3 * 2 * 600
 
     res = simulate("paper-collision", method=method, duration=duration, record_dt=0.02)
-    # the agent's estimate is the vehicle's GLOBAL_POSITION_INT: degE7 / mm, ~1 cm steps
+    # the agent's estimate is the vehicle's GLOBAL_POSITION_INT: degE7 / mm, ~1 cm steps; the
+    # safe default's altitude command also reads its cm/s climb rate (the vertical barrier and
+    # the join-up's climbs): 3.5 cm seen
     logs = assert_agents_match_simulator(tmp_path / "agents", res, 3, 600, ref="pos",
+                                         atol_pos=0.03 if method == "hybrid" else 0.05,
                                          z_match=1.0 if method == "hybrid" else 0.99)
     for i, log in enumerate(logs):
         # the turn command follows the simulator's to the quantisation's effect on the D term

@@ -164,8 +164,9 @@ def test_noisy_lockstep_sitl_matches_in_process_simulator(tmp_path):
     noise = np.linalg.norm(res.rec["pos_hat"][0] - res.rec["pos"][0], axis=-1)
     assert 0.05 < noise.mean() < 0.1                              # the simulator's run is noisy
     # the agent's estimate is the simulator's pos_hat to the degE7 / mm quantisation and its
-    # effect on the commands (as without noise: max 1.5 cm seen); with --seed 1 it is 0.28-0.30 m
-    logs = assert_agents_match_simulator(tmp_path / "agents", res, n, 600, ref="pos_hat")
+    # effect on the commands (the altitude command reads the cm/s climb rate: 3.9 cm seen); with
+    # --seed 1 it is 0.28-0.30 m
+    logs = assert_agents_match_simulator(tmp_path / "agents", res, n, 600, ref="pos_hat", atol_pos=0.05)
     for i, log in enumerate(logs):
         assert np.linalg.norm(log["est"] - res.rec["pos"][0, :600, i], axis=1).mean() > 0.05   # not the truth
 
