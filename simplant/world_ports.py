@@ -121,8 +121,12 @@ def claim(addrs) -> list[socket.socket]:
     return out
 
 
-def udp_free(host: str, port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+def port_free(kind: int, port: int, host: str = "127.0.0.1") -> bool:
+    """Whether a socket of ``kind`` (SOCK_DGRAM / SOCK_STREAM) could bind ``host:port`` now (a
+    TCP port with SO_REUSEADDR, as the world binds it)."""
+    s = socket.socket(socket.AF_INET, kind)
+    if kind == socket.SOCK_STREAM:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         s.bind((host, port))
         return True
@@ -130,18 +134,14 @@ def udp_free(host: str, port: int) -> bool:
         return False
     finally:
         s.close()
+
+
+def udp_free(host: str, port: int) -> bool:
+    return port_free(socket.SOCK_DGRAM, port, host)
 
 
 def tcp_free(host: str, port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as the world binds it
-    try:
-        s.bind((host, port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
+    return port_free(socket.SOCK_STREAM, port, host)
 
 
 def in_use(host: str, vehicles, radio: int | None, tcp=()) -> list[str]:

@@ -12,6 +12,7 @@ import pytest
 
 from tools.launch import procs
 from tools.launch.ports import DEFAULTS, busy, plan
+from world_helpers import ensure_stopped
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -189,9 +190,7 @@ def test_a_forged_heartbeat_on_a_vehicle_port_changes_nothing(tmp_path, sign):
         stdout, stderr = p.communicate(timeout=120)
     finally:
         forger.close()
-        if p.poll() is None:
-            p.kill()
-            p.communicate()
+        ensure_stopped(p)
     assert p.returncode == 0, stderr[-2000:]
     res = json.loads(stdout.strip().splitlines()[-1])
     assert res["signed"] is sign and res["failure"] is None and res["samples"] == 400

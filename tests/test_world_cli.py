@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from world_helpers import agents, free_ports
+from world_helpers import agents, free_ports, ensure_stopped
 
 
 def _cli(*args):
@@ -113,9 +113,7 @@ def test_a_second_world_on_the_vehicle_ports_is_refused_naming_them(tmp_path):
         out, err = first.communicate(timeout=20)
     finally:
         agent.close()
-        if first.poll() is None:
-            first.kill()
-            first.communicate()
+        ensure_stopped(first)
     assert first.returncode == 0
     lines = err.strip().splitlines()
     assert lines[0] == (f"simplant-world: 2 vehicles (paper-collision), agents at udp 127.0.0.1:{base} + 1 i, "

@@ -165,3 +165,10 @@ def lockstep(ags, steps, policy, k0=0):
     for a in ags:                                   # the world took the last answers
         a.gpi(20 * (k0 + steps))
     return traj
+
+
+def ensure_stopped(proc) -> None:
+    """Kill a child process that is still running and reap it (a test's ``finally``)."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()

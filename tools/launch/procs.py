@@ -11,17 +11,7 @@ import time
 from pathlib import Path
 
 
-def _port_free(kind: int, port: int, host: str) -> bool:
-    s = socket.socket(socket.AF_INET, kind)
-    if kind == socket.SOCK_STREAM:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as the world binds it
-    try:
-        s.bind((host, port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
+from simplant.world_ports import port_free as _port_free
 
 
 def udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
