@@ -15,6 +15,17 @@ GLOBAL_POSITION_INT [other_msg], our own system id [own_sysid], a system id outs
 seconds ahead of ours [future], a time older than the estimate held [old] or equal to it
 [duplicate].
 
+A second, independent source per peer: ADS-B. The peer's transponder keeps broadcasting when its
+agent is dead or frozen; our autopilot forwards what its ADS-B In hears as MAVLink ``ADSB_VEHICLE``
+on the vehicle link (:meth:`PeerTable.feed_adsb`; simplant/adsb.py in SITL, AP_ADSB / PX4's
+ADS-B driver on hardware, docs/hardware.md). A report is matched to a peer by its ICAO address,
+``ADSB_ICAO_BASE + sysid``; it has no time stamp of its own, so it refers to our vehicle time at
+receipt minus its ``tslc``. Rejected, counted apart (:meth:`adsb_counters`): an ICAO address not
+in the fleet [unknown_icao] or ours [own_icao], no valid coordinates or altitude [incomplete],
+NaN / out-of-range lat, lon, alt, heading, speeds or tslc [bad_value], [too_far], [old],
+[duplicate]. Each source keeps its own estimate and age; :meth:`PeerTable.fill` writes the
+fresher (the radio's when it is at least as fresh: it carries the advisory word).
+
 Geodesy is batched: accepted messages wait as raw (lat, lon, alt) until :meth:`resolve`
 converts all of them, and optionally our own fix, in one ``to_ned`` call (one call costs
 about as much as twenty); only then is the distance gate applied and the estimate replaced.
@@ -42,6 +53,13 @@ REJECT_REASONS = ("bad_data", "other_msg", "own_sysid", "unknown_sysid", "bad_va
                   "future", "old", "duplicate", "unsigned", "bad_signature", "wrong_link", "replayed",
                   "stale")
 #: the last five only with a signing state (agent/link/signing.py REASONS, docs/network.md)
+ADSB_REJECT_REASONS = ("unknown_icao", "own_icao", "incomplete", "bad_value", "too_far", "old", "duplicate",
+                       "no_clock")   # no_clock: before our first guidance step (agent/process_input.py)
+ADSB_ICAO_BASE = 0xF00000   #: ICAO address of system id s = ADSB_ICAO_BASE + s (simplant/adsb.py)
+_ADSB_NEED = mavlink2.ADSB_FLAGS_VALID_COORDS | mavlink2.ADSB_FLAGS_VALID_ALTITUDE
+_ADSB_VEL = mavlink2.ADSB_FLAGS_VALID_HEADING | mavlink2.ADSB_FLAGS_VALID_VELOCITY
+ADSB_MAX_SPEED = 300.0      #: m/s: a faster horizontal speed is refused [bad_value]
+ADSB_MAX_CLIMB = 100.0      #: m/s: a faster vertical speed is refused [bad_value]
 
 
 def default_to_ned(home: Sequence[float]) -> ToNed:
@@ -90,6 +108,12 @@ class PeerTable:
         #                           the advisory word riding with an estimate is not a packet of its own)
         self.advisories = 0       # advisory words (NAMED_VALUE_INT "ADV") parsed
         self.signing = None    # agent.link.signing.LinkSigning: require signed packets
+        self.adsb: dict[int, PeerEstimate] = {}        # sysid -> freshest ADS-B estimate
+        self._pending_adsb: dict[int, tuple] = {}
+        self.adsb_rejected: Counter[str] = Counter()
+        self.adsb_accepted = 0
+        self.source: list[str] = [""] * self.m         # per slot, what fill wrote: "radio", "adsb" or ""
+        self.filled: Counter[str] = Counter()           # slot-steps written from each source
 
     @property
     def m(self) -> int:
@@ -155,6 +179,59 @@ class PeerTable:
         self._pending[sysid] = (t, lat, lon, alt, float(now), (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01))
         return True
 
+    def feed_adsb(self, msg, now: float) -> bool:
+        """One ``ADSB_VEHICLE`` our autopilot forwarded, received at our (peer-link) time ``now``
+        (s): checked (module docstring) and queued for :meth:`resolve`. True when queued."""
+        try:
+            icao, flags, tslc = int(msg.ICAO_address), int(msg.flags), int(msg.tslc)
+            lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.altitude * 1e-3
+            hdg, hv, vv = float(msg.heading), msg.hor_velocity * 0.01, msg.ver_velocity * 0.01
+            now = float(now)
+        except (AttributeError, TypeError, ValueError, OverflowError):
+            return self._adsb_reject("bad_value")
+        sysid = icao - ADSB_ICAO_BASE
+        if sysid == self.own_sysid:
+            return self._adsb_reject("own_icao")
+        if sysid not in self.slot:
+            return self._adsb_reject("unknown_icao")
+        if flags & _ADSB_NEED != _ADSB_NEED:
+            return self._adsb_reject("incomplete")
+        if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and -1000.0 < alt < 50000.0 and math.isfinite(now)
+                and 0 <= tslc <= 255):
+            return self._adsb_reject("bad_value")
+        vel = (0.0, 0.0, 0.0)
+        if flags & _ADSB_VEL == _ADSB_VEL:
+            if not (0.0 <= hdg < 36000.0 and 0.0 <= hv <= ADSB_MAX_SPEED):
+                return self._adsb_reject("bad_value")
+            c = math.radians(hdg * 0.01)
+            vd = 0.0
+            if flags & mavlink2.ADSB_FLAGS_VERTICAL_VELOCITY_VALID:
+                if not abs(vv) <= ADSB_MAX_CLIMB:
+                    return self._adsb_reject("bad_value")
+                vd = -vv
+            vel = (hv * math.cos(c), hv * math.sin(c), vd)
+        t = now - tslc
+        held = self._pending_adsb.get(sysid) or self.adsb.get(sysid)
+        if held is not None:
+            ht = held[0] if isinstance(held, tuple) else held.t
+            if t < ht:
+                return self._adsb_reject("old")
+            if t == ht:
+                return self._adsb_reject("duplicate")
+        self._pending_adsb[sysid] = (t, lat, lon, alt, now, vel)
+        return True
+
+    def _adsb_reject(self, reason: str) -> bool:
+        self.adsb_rejected[reason] += 1
+        return False
+
+    def clear(self) -> None:
+        """Forget every estimate and queued report of both sources (a vehicle clock reset)."""
+        self.latest.clear()
+        self._pending.clear()
+        self.adsb.clear()
+        self._pending_adsb.clear()
+
     def _advisory(self, msg) -> bool:
         """A peer's advisory word (NAMED_VALUE_INT "ADV", stamped as its estimate): kept with the
         stamp; it counts only with the estimate of the same stamp (same datagram: lost together).
@@ -169,11 +246,14 @@ class PeerTable:
         one call, gate them by distance and take them. Returns our NED position or None."""
         items = sorted(self._pending.items())
         self._pending.clear()
-        if not items and own_geo is None:
+        adsb = sorted(self._pending_adsb.items())
+        self._pending_adsb.clear()
+        if not items and not adsb and own_geo is None:
             return None
-        lat = [it[1][1] for it in items]
-        lon = [it[1][2] for it in items]
-        alt = [it[1][3] for it in items]
+        both = [(self.latest, False, it) for it in items] + [(self.adsb, True, it) for it in adsb]
+        lat = [it[1][1] for _, _, it in both]
+        lon = [it[1][2] for _, _, it in both]
+        alt = [it[1][3] for _, _, it in both]
         if own_geo is not None:
             lat.append(own_geo[0])
             lon.append(own_geo[1])
@@ -181,20 +261,24 @@ class PeerTable:
         ned = np.asarray(self.to_ned(np.array(lat), np.array(lon), np.array(alt)),
                          dtype=float).reshape(-1, 3)
         own = ned[-1] if own_geo is not None else (None if own_pos is None else np.asarray(own_pos, float))
-        if not items:
+        if not both:
             return ned[-1].copy()
         finite = np.isfinite(ned).all(axis=1).tolist()        # one call for every row
         own_ok = own is not None and bool(np.isfinite(own).all())
         norm = np.linalg.norm
-        for (sysid, (t, _, _, _, now, vel)), pos, fin in zip(items, ned, finite):
+        for (store, is_adsb, (sysid, (t, _, _, _, now, vel))), pos, fin in zip(both, ned, finite):
+            reject = self._adsb_reject if is_adsb else self._reject
             if not fin:
-                self._reject("bad_value")
+                reject("bad_value")
             elif norm(pos) > self.max_distance * 10.0 or (
                     own_ok and norm(pos - own) > self.max_distance):
-                self._reject("too_far")
+                reject("too_far")
             else:
-                self.latest[sysid] = PeerEstimate(sysid, t, pos.copy(), now, vel)
-                self.accepted += 1
+                store[sysid] = PeerEstimate(sysid, t, pos.copy(), now, vel)
+                if is_adsb:
+                    self.adsb_accepted += 1
+                else:
+                    self.accepted += 1
         return ned[-1].copy() if own_geo is not None else None
 
     def put(self, sysid: int, t: float, pos: np.ndarray, now: float) -> bool:
@@ -223,22 +307,33 @@ class PeerTable:
     def fill(self, peers, now: float, t: float | None = None) -> None:
         """Write the PEER rows the guidance reads (``peers (M,)`` or ``(1, M)``
         :data:`agent.records.PEER`, slot j = the j-th fleet system id other than ours), in place,
-        at peer-link time ``now``: each peer's freshest estimate (position, velocity, the advisory
-        word that came with it, else 0), ``stamp`` = the time it refers to, and ``valid`` = in N_i
+        at peer-link time ``now``: each peer's freshest estimate of either source (the radio's
+        when it is at least as fresh as the ADS-B one; position, velocity, the advisory word that
+        came with a radio estimate, else 0; :attr:`source` says which), ``stamp`` = the time it refers to, and ``valid`` = in N_i
         (:func:`agent.geometry.in_neighbourhood`, ``stale_after``). ``t``: the guidance time
         when its clock differs from the peer link's (``--time-source``, docs/hardware.md): the
         stamps are moved to it by ``t - now``. A peer never heard: zeros, stamp -inf, not valid."""
-        if self._pending:
+        if self._pending or self._pending_adsb:
             self.resolve()
         rows = peers.reshape(-1)
         shift = 0.0 if t is None else float(t) - float(now)
         rows["pos"], rows["vel"], rows["advisory"] = 0.0, 0.0, 0
         rows["stamp"], rows["valid"] = -np.inf, False
-        for sysid, est in self.latest.items():
-            r = rows[self.slot[sysid]]
+        src = self.source
+        for j, sysid in enumerate(self.peer_ids):
+            est, a = self.latest.get(sysid), self.adsb.get(sysid)
+            radio = est is not None and (a is None or est.t >= a.t)
+            if not radio:
+                est = a
+            if est is None:
+                src[j] = ""
+                continue
+            src[j] = "radio" if radio else "adsb"
+            self.filled[src[j]] += 1
+            r = rows[j]
             r["pos"], r["vel"], r["stamp"] = est.pos, est.vel, est.t + shift
             r["valid"] = in_neighbourhood(now, est.t, self.stale_after)
-            w = self.advisory.get(sysid)
+            w = self.advisory.get(sysid) if radio else None
             if w is not None and w[0] == est.t:
                 r["advisory"] = w[1]
 
@@ -251,6 +346,13 @@ class PeerTable:
 
     def n_valid(self, now: float) -> int:
         return int(self.arrays(now)[1].sum())
+
+    def adsb_counters(self) -> dict:
+        """ADS-B reports accepted, rejected per reason, and slot-steps filled from each source."""
+        out = {"accepted": self.adsb_accepted}
+        out.update({r: int(self.adsb_rejected.get(r, 0)) for r in ADSB_REJECT_REASONS})
+        out["filled_radio"], out["filled_adsb"] = int(self.filled["radio"]), int(self.filled["adsb"])
+        return out
 
     def counters(self) -> dict[str, int]:
         out = {"accepted": self.accepted}

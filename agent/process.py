@@ -74,6 +74,7 @@ class AgentConfig:
 
 
 class AgentProcess(VehicleInput):
+    _rx_step = None            # perf_counter when the fix of the last guidance step arrived (ADS-B clock)
     def __init__(self, cfg: AgentConfig):
         from agent.geo import DEFAULT_HOME, geodetic_to_ned
         self.cfg = cfg
@@ -321,6 +322,7 @@ class AgentProcess(VehicleInput):
                 "radio_sent": self.radio.sent, "radio_received": self.radio.received,
                 "inbound": {"vehicle": dict(self.vehicle.reader.counts) if self.vehicle.reader else None,
                             "radio": dict(self.radio.reader.counts)},
+                "adsb": self.peers.adsb_counters(),
                 "radio_packets": self.peers.frames, "radio_advisories": self.peers.advisories,
                 "vehicle_rejected": dict(self.vehicle.rejected),
                 "time_rejected": dict(self.time_rejected), "resyncs": list(self.resyncs),

@@ -1,7 +1,8 @@
 """What comes in to the agent process (docs/sitl.md): its vehicle's messages, judged by
 :class:`~agent.vehicle_clock.VehicleClock` (step, early, ignore; resynchronise to a new
 clock; join a flight in progress), the vehicle powering off at the world's end, and the peer
-radio's datagrams between steps. :class:`VehicleInput` is a part of
+radio's datagrams between steps, and the ADS-B traffic the autopilot forwards (ADSB_VEHICLE, to the
+peer table as its second source). :class:`VehicleInput` is a part of
 :class:`agent.process.AgentProcess` (which owns the state it uses and the step it calls).
 """
 from __future__ import annotations
@@ -35,12 +36,26 @@ class VehicleInput:
                     self.att = m
                 elif mt == "GLOBAL_POSITION_INT":
                     self._on_position(m, t_rx)
+                elif mt == "ADSB_VEHICLE":
+                    self._on_adsb(m)
                 elif mt == "HEARTBEAT" and m.system_status == mavlink.MAV_STATE_POWEROFF and \
                         m.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
                     self._vehicle_off()
                     return
         except Exception as e:  # noqa: BLE001 - any failure ends the process cleanly, logs flushed
             self._fail(e)
+
+    def _on_adsb(self, msg) -> None:
+        """The peer table's ADS-B input (:meth:`agent.peers.PeerTable.feed_adsb`) bound to our
+        peer-link time now: that of the last guidance step plus, in lockstep, one period (the
+        world forwards ADS-B in the datagram of the next fix, before it), in real time the
+        wall time since that step's fix arrived (at most 5 periods)."""
+        base = self._t_peer if self.hw.o.time_source == "vehicle" else self.t_last
+        if base is None or self._rx_step is None:
+            self.peers._adsb_reject("no_clock")
+            return
+        lag = self.gdt if self.cfg.lockstep else min(max(time.perf_counter() - self._rx_step, 0.0), 5 * self.gdt)
+        self.peers.feed_adsb(msg, base + lag)
 
     def _vehicle_off(self) -> None:
         """Our autopilot powers off (HEARTBEAT MAV_STATE_POWEROFF: the world ended normally):
@@ -73,6 +88,7 @@ class VehicleInput:
             if self.cfg.lockstep and self._last_sp is not None and gpi.time_boot_ms == self._last_sp[0]:
                 self.hw.resend_last()                        # the world repeats t_k: answer again
             return
+        self._rx_step = t_rx
         self.step(gpi, t_rx)
 
     def _resync(self, gpi, t: float, why: str) -> None:
@@ -82,8 +98,7 @@ class VehicleInput:
         att = self.att
         omega = float(att.yawspeed) if att is not None and abs(att.time_boot_ms - gpi.time_boot_ms) < 200 else 0.0
         self.runner.reset(v, omega)
-        self.peers.latest.clear()
-        self.peers._pending.clear()
+        self.peers.clear()
         if self.imp is not None:
             self.imp.flush()
         self.t_last = None

@@ -3,7 +3,8 @@
 One airframe batch of N integrated with RK4 at the scenario's ``dt``; vehicle ``i`` (system id
 ``i + 1``) has its own UDP socket that sends to ``host:base_port + port_step * i`` and takes
 the replies (ArduPilot multi-vehicle SITL style); an optional ground-station socket sees every
-vehicle; the radio (:mod:`simplant.radio`) relays peer packets within r_c.
+vehicle; the radio (:mod:`simplant.radio`) relays peer packets within r_c; every aircraft's ADS-B Out is
+heard by the others' autopilots and forwarded to their agents (:mod:`simplant.adsb`, ``adsb_rate``).
 
 This module owns the options, the fleet's state and physics, the real-time loop and the
 summary; the sockets, datagrams and tlogs are :mod:`simplant.world_io`, the lockstep barrier
@@ -39,6 +40,7 @@ from agent.geo import DEFAULT_HOME, ned_to_mavlink
 from .lockstep import ATT, GPI, Lockstep
 from .mavlink_vehicle import VehicleConfig
 from .vehicle_telemetry import DEFAULT_RATES, VehicleState
+from .adsb import AdsbTraffic
 from .radio import Radio
 from .world_io import _Link, WorldIO  # noqa: F401  (_Link: importable from here as before)
 
@@ -70,6 +72,8 @@ class WorldOptions:
     realtime_io: str = "step"            # real time: read every socket once per physics step ("step")
     #                                      or on receipt ("receipt", as lockstep does); module docstring
     seed: int = 0                        # sensor noise: the engine's sensor stream of run 0 (docs/sitl.md)
+    adsb_rate: float = 2.0               # Hz of every aircraft's emulated ADS-B Out (0: off; simplant/adsb.py)
+    adsb_loss: float = 0.0               # probability an ADS-B report is not heard by one receiver
 
 
 def fleet_initial(scn, n: int):
@@ -160,6 +164,8 @@ class World(Lockstep, WorldIO):
                                          name=f"vehicle {i + 1} TCP port") for i in range(self.n)]
         r_c = opts.radio_range if opts.radio_range is not None else scn.formation.r_c
         self.radio = Radio(self.n, r_c, signing=radio_signing) if opts.radio_port is not None else None
+        self.adsb = AdsbTraffic(self.n, opts.adsb_rate, scn.dt, opts.adsb_loss, opts.seed) \
+            if opts.adsb_rate > 0 else None
         self.prev_pos = pos.copy()
         self.answered = [False] * self.n
         self.links: list[_Link] = []
@@ -236,8 +242,12 @@ class World(Lockstep, WorldIO):
         if fix:
             self._gpi_msgs = []
         rep = sts if self.sensors is None else self.reported(sts)
+        adsb = self.adsb.messages(self.vehicles, sts) if self.adsb is not None and self.adsb.due(self.steps) \
+            else None                    # ADS-B In: the other aircraft's true state, on the step schedule
         for i, (veh, st) in enumerate(zip(self.vehicles, rep)):
             msgs = veh.tick(self.t_us, st, stream_gpi=stream_gpi)
+            if adsb is not None:
+                msgs = [*msgs, *adsb[i]]
             if fix:
                 fx = [veh.message(ATT), veh.message(GPI)]
                 self._gpi_msgs.append(fx)
@@ -334,6 +344,7 @@ class World(Lockstep, WorldIO):
                           "commands": v.counts["commands"], "failsafe_events": v.counts["failsafe_events"],
                           "failsafe": v.failsafe} for v in self.vehicles],
             "radio": dict(self.radio.counts) if self.radio else None,
+            "adsb": self.adsb.summary() if self.adsb is not None else None,
             "inbound": self._inbound_counts(),
             "tcp": self.tcp_summary,
             "signing": None if not self.signing else {

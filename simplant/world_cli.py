@@ -41,6 +41,16 @@ def _nonneg_s(text: str) -> float:
     return x
 
 
+def _nonneg_hz(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of Hz") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0 Hz")
+    return v
+
+
 def _range(text: str) -> float:
     if text.lower() in ("unlimited", "inf", "none"):
         return math.inf
@@ -94,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs", type=_gcs, default=None, help="udpout:HOST:PORT for a ground station")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (the scenario's [sensors]; the in-process "
                         "simulator's sensor stream of run 0 for this seed, docs/sitl.md); recorded in the summary")
+    p.add_argument("--adsb-rate", type=_nonneg_hz, default=2.0, metavar="HZ",
+                   help="emulated ADS-B Out of every aircraft, forwarded to the other agents as ADSB_VEHICLE "
+                        "(default 2 Hz; 0: off; docs/sitl.md)")
     p.add_argument("--setpoint-timeout", type=_positive, default=1.0, help="s without setpoint -> failsafe")
     p.add_argument("--speed", type=float, default=1.0, help="real-time factor (0: as fast as possible)")
     p.add_argument("--duration", type=_positive, default=None, help="stop after this simulated time (s)")
@@ -160,6 +173,7 @@ def make_world(args) -> World:
                         peer_wait=args.peer_wait, home=args.home, agent_hosts=agent_hosts,
                         seed=args.seed, tcp_base_port=args.tcp_base_port or None)
     opts.barrier_timeout = args.barrier_timeout or None
+    opts.adsb_rate = args.adsb_rate
     return World(scn, opts)
 
 
