@@ -193,6 +193,62 @@ def test_peer_table_hostile_values(many, now):
         assert np.linalg.norm(pos[valid], axis=-1).max() <= tab.max_distance * 10
 
 
+def hostile_adsb():
+    """ADSB_VEHICLE with hostile values: every field over its whole wire range, the ICAO address
+    biased to the fleet's (0xF00000 + sysid) and ours, the flags to the valid ones."""
+    from agent.peers import ADSB_ICAO_BASE
+    icao = st.one_of(st.integers(0, 2**32 - 1), st.integers(ADSB_ICAO_BASE - 1, ADSB_ICAO_BASE + 4))
+    i32 = st.integers(-2**31, 2**31 - 1)
+    near = st.tuples(st.integers(-353732621, -353532621), st.integers(1491552374, 1491752374),
+                     st.integers(-100000, 300000))           # about home: passes the range checks
+    flags = st.one_of(st.integers(0, 65535), st.just(0x1DF), st.just(0x1CF), st.just(0x3))
+    return st.tuples(icao, st.one_of(st.tuples(i32, i32, i32), near), st.integers(0, 255),
+                     st.integers(0, 65535), st.integers(0, 65535), st.integers(-32768, 32767),
+                     st.binary(min_size=0, max_size=9), st.integers(0, 255), st.integers(0, 255), flags,
+                     st.integers(0, 65535))
+
+
+def encode_adsb(args, flip=()):
+    icao, (lat, lon, alt), at, hdg, hv, vv, cs, em, tslc, flags, sq = args
+    enc = mavlink.MAVLink(None, 1, 1)
+    data = bytearray(enc.adsb_vehicle_encode(icao, lat, lon, at, alt, hdg, hv, vv, cs, em, tslc, flags,
+                                             sq).pack(enc))
+    for i, x in flip:
+        data[i % len(data)] ^= x
+    return bytes(data)
+
+
+@FUZZ
+@given(many=st.lists(st.tuples(hostile_adsb(), st.lists(st.tuples(st.integers(0, 60), st.integers(1, 255)),
+                                                        max_size=2)), min_size=1, max_size=12),
+       now=st.one_of(st.floats(0, 1e6), st.just(float("nan")), st.just(float("inf"))))
+def test_peer_table_hostile_adsb(many, now):
+    """ADSB_VEHICLE as the agent's vehicle link decodes it (pymavlink; some frames bit-flipped):
+    never an exception, every decoded report accepted or counted, whatever got in finite and near."""
+    tab = _table(False)
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    fed = 0
+    for args, flip in many:
+        for m in parser.parse_buffer(encode_adsb(args, flip)) or []:
+            if m.get_type() == "ADSB_VEHICLE":
+                tab.feed_adsb(m, now)
+                fed += 1
+        count("peers_adsb")
+    queued = len(tab._pending_adsb)
+    tab.resolve(own_pos=np.zeros(3))
+    c = tab.adsb_counters()
+    assert c["accepted"] + sum(c[r] for r in c if r not in ("accepted", "filled_radio", "filled_adsb")) == fed
+    assert queued >= c["accepted"]
+    rows_now = now if np.isfinite(now) else 0.0
+    pos, valid = tab.arrays(rows_now)
+    assert np.all(np.isfinite(pos))
+    assert np.linalg.norm(pos, axis=-1).max() <= tab.max_distance * 10
+    for est in tab.adsb.values():
+        assert est.sysid in (2, 3) and np.isfinite(est.t) and np.all(np.isfinite(est.vel))
+        assert np.hypot(est.vel[0], est.vel[1]) <= 300.0 + 1e-9
+
+
 # ---------------------------------------------------------------- agent vehicle link (mavutil)
 @pytest.fixture(scope="module")
 def agent_links():

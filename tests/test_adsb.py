@@ -1,0 +1,200 @@
+"""ADS-B (docs/sitl.md "ADS-B"): the world's emulated ADS-B Out / In forwarding (simplant/adsb.py)
+and the peer table's second source (agent/peers.py feed_adsb, fill)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agent.geo import geodetic_to_ned
+from agent.link.dialect import mavlink
+from agent.peers import ADSB_ICAO_BASE, PeerTable
+from agent.records import PEER, empty
+from agent.scenario import load_scenario
+from simplant.world import World, WorldOptions
+from tests.test_peers import HOME, flat_to_ned, ned_to_geo, packet
+
+SCN = load_scenario("paper-collision")
+
+
+# ---------------------------------------------------------------- the world's ADS-B Out / In
+def world_ticks(steps, **kw):
+    """Run an in-process world (no sockets) for ``steps`` physics steps; the messages each
+    vehicle would send, per step: {step: [msgs of vehicle 1, ...]}."""
+    w = World(SCN, WorldOptions(n=3, radio_port=None, **kw))
+    out = {}
+    parser = mavlink.MAVLink(None)
+
+    def emit(i, msgs):                     # as the agent would decode the datagram
+        got = out.setdefault(w.steps, [[] for _ in range(w.n)])[i]
+        for m in msgs:
+            if m is not None:
+                got.extend(parser.parse_buffer(w.vehicles[i].encode(m)) or [])
+    w.emit = emit
+    truth = {}
+    for _ in range(steps):
+        truth[w.steps] = w.states()
+        w.tick()
+        w.advance()
+    return w, out, truth
+
+
+def adsb_of(msgs):
+    return [m for m in msgs if m.get_type() == "ADSB_VEHICLE"]
+
+
+def test_world_forwards_the_others_adsb_at_the_rate_in_mavlink_units():
+    w, out, truth = world_ticks(120)                  # 1.2 s at dt = 0.01, default 2 Hz
+    steps = sorted(k for k, per in out.items() if any(adsb_of(m) for m in per))
+    assert steps == [0, 50, 100]
+    home = w.home
+    for k in steps:
+        for i, msgs in enumerate(out[k]):
+            got = {m.ICAO_address: m for m in adsb_of(msgs)}
+            assert sorted(got) == sorted(ADSB_ICAO_BASE + j + 1 for j in range(3) if j != i)   # never its own
+            for j in range(3):
+                if j == i:
+                    continue
+                m, st = got[ADSB_ICAO_BASE + j + 1], truth[k][j]
+                ned = geodetic_to_ned(np.array([m.lat * 1e-7]), np.array([m.lon * 1e-7]),
+                                      np.array([m.altitude * 1e-3]), home).reshape(3)
+                assert np.linalg.norm(ned - st.pos) < 0.05                 # degE7, mm AMSL
+                vn, ve = st.vel_ne
+                assert m.hor_velocity == pytest.approx(math.hypot(vn, ve) * 100, abs=1)   # cm/s
+                assert m.heading == round(math.degrees(math.atan2(ve, vn)) * 100) % 36000  # cdeg
+                assert m.ver_velocity == round(st.climb * 100)                # cm/s, up
+                assert m.callsign == f"UAV{j + 1}" and m.tslc == 0
+                assert m.altitude_type == mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC
+                need = (mavlink.ADSB_FLAGS_VALID_COORDS | mavlink.ADSB_FLAGS_VALID_ALTITUDE
+                        | mavlink.ADSB_FLAGS_VALID_HEADING | mavlink.ADSB_FLAGS_VALID_VELOCITY)
+                assert m.flags & need == need
+                assert m.get_srcSystem() == i + 1 and m.get_srcComponent() == 1    # from our autopilot
+    assert w.summary()["adsb"]["forwarded"] == 3 * 2 * 3
+
+
+def test_world_adsb_rate_zero_is_off_and_rate_is_configurable():
+    w, out, _ = world_ticks(120, adsb_rate=0.0)
+    assert not any(adsb_of(m) for per in out.values() for m in per) and w.summary()["adsb"] is None
+    _, out, _ = world_ticks(120, adsb_rate=1.0)
+    assert sorted(k for k, per in out.items() if any(adsb_of(m) for m in per)) == [0, 100]
+
+
+def test_world_adsb_loss_is_seeded_and_about_its_probability():
+    def lost(seed):
+        w, out, _ = world_ticks(1001, adsb_rate=10.0, adsb_loss=0.3, seed=seed)
+        return w.summary()["adsb"], [[len(adsb_of(m)) for m in per] for _, per in sorted(out.items())]
+    a, b, c = lost(1), lost(1), lost(2)
+    assert a == b and a != c                           # deterministic per seed
+    s = a[0]
+    assert s["forwarded"] + s["lost"] == 101 * 6
+    assert 0.2 < s["lost"] / (101 * 6) < 0.4
+
+
+def test_world_cli_adsb_rate_option():
+    from simplant.world_cli import build_parser
+    p = build_parser()
+    assert p.parse_args([]).adsb_rate == 2.0
+    assert p.parse_args(["--adsb-rate", "0"]).adsb_rate == 0.0
+    with pytest.raises(SystemExit):
+        p.parse_args(["--adsb-rate", "-1"])
+
+
+# ---------------------------------------------------------------- the peer table's second source
+ENC = mavlink.MAVLink(None, 1, 1)
+FLAGS = 0x1DF
+
+
+def adsb_msg(sysid, ned, tslc=0, vel=(40.0, 0.0, 0.0), flags=FLAGS, icao=None, heading=None, hv=None):
+    lat, lon, alt = ned_to_geo(ned)
+    hdg = round(math.degrees(math.atan2(vel[1], vel[0])) * 100) % 36000 if heading is None else heading
+    hv = round(math.hypot(vel[0], vel[1]) * 100) if hv is None else hv
+    m = ENC.adsb_vehicle_encode(ADSB_ICAO_BASE + sysid if icao is None else icao, round(lat * 1e7),
+                                round(lon * 1e7), 1, round(alt * 1000), hdg, hv, round(-vel[2] * 100),
+                                b"UAV", 14, tslc, flags, 0)
+    return ENC.decode(bytearray(m.pack(ENC)))
+
+
+def table(own=1, stale=0.2):
+    return PeerTable(own, [1, 2, 3], flat_to_ned, stale_after=stale)
+
+
+def fill(tab, now):
+    rows = empty(PEER, (tab.m,))
+    tab.fill(rows, now)
+    return rows
+
+
+def test_adsb_alone_fills_the_peer_with_advisory_zero_and_its_age():
+    tab = table()
+    assert tab.feed_adsb(adsb_msg(3, (100.0, 20.0, -100.0), tslc=1, vel=(0.0, 30.0, -2.0)), now=10.0)
+    rows = fill(tab, 10.0)
+    r = rows[1]                                        # slot 1 = sysid 3
+    assert np.allclose(r["pos"], (100.0, 20.0, -100.0), atol=0.02)
+    assert np.allclose(r["vel"], (0.0, 30.0, -2.0), atol=0.01)
+    assert r["stamp"] == pytest.approx(9.0) and r["advisory"] == 0
+    assert not r["valid"]                              # 1 s old > stale_after 0.2: not in N_i
+    assert tab.source == ["", "adsb"] and not rows[0]["valid"] and rows[0]["stamp"] == -np.inf
+    assert fill(tab, 9.1)[1]["valid"]                  # 0.1 s old: in N_i by the same rule
+
+
+def test_fill_takes_the_fresher_source_radio_on_a_tie():
+    tab = table()
+    tab.feed_bytes(packet(2, 5.0, (10.0, 0.0, -100.0)), now=5.0)
+    tab.advisory[2] = (5.0, 7)
+    tab.feed_adsb(adsb_msg(2, (11.0, 0.0, -100.0)), now=5.0)       # same age: the radio's
+    rows = fill(tab, 5.0)
+    assert tab.source[0] == "radio" and rows[0]["advisory"] == 7
+    assert rows[0]["pos"][0] == pytest.approx(10.0, abs=0.02)
+    tab.feed_adsb(adsb_msg(2, (14.0, 0.0, -100.0)), now=5.1)       # fresher: ADS-B, advisory 0
+    rows = fill(tab, 5.1)
+    assert tab.source[0] == "adsb" and rows[0]["advisory"] == 0 and rows[0]["valid"]
+    assert rows[0]["pos"][0] == pytest.approx(14.0, abs=0.02) and rows[0]["stamp"] == pytest.approx(5.1)
+    tab.feed_bytes(packet(2, 5.2, (18.0, 0.0, -100.0)), now=5.2)   # the radio again
+    assert fill(tab, 5.2)[0]["pos"][0] == pytest.approx(18.0, abs=0.02) and tab.source[0] == "radio"
+    c = tab.adsb_counters()
+    assert c["accepted"] == 2 and c["filled_radio"] == 2 and c["filled_adsb"] == 1
+
+
+def test_adsb_keeps_a_peer_whose_radio_went_silent():
+    tab = table()
+    tab.feed_bytes(packet(2, 1.0, (0.0, 0.0, -100.0)), now=1.0)
+    for k in range(1, 20):                             # 2 Hz for 9.5 s after the radio stopped
+        tab.feed_adsb(adsb_msg(2, (k * 21.0, 0.0, -100.0)), now=1.0 + 0.5 * k)
+        rows = fill(tab, 1.0 + 0.5 * k + 0.02)
+        assert tab.source[0] == "adsb" and rows[0]["stamp"] == pytest.approx(1.0 + 0.5 * k)
+    assert rows[0]["pos"][0] == pytest.approx(19 * 21.0, abs=0.05)
+
+
+@pytest.mark.parametrize("kw, reason", [
+    ({"icao": ADSB_ICAO_BASE + 1}, "own_icao"), ({"icao": ADSB_ICAO_BASE + 9}, "unknown_icao"),
+    ({"icao": 0xABCDEF}, "unknown_icao"), ({"flags": 0}, "incomplete"),
+    ({"flags": FLAGS & ~mavlink.ADSB_FLAGS_VALID_ALTITUDE}, "incomplete"),
+    ({"heading": 36000}, "bad_value"), ({"hv": 65535}, "bad_value"),
+    ({"vel": (40.0, 0.0, -200.0)}, "bad_value"),
+])
+def test_adsb_rejections_are_counted(kw, reason):
+    tab = table()
+    assert not tab.feed_adsb(adsb_msg(2, (0.0, 0.0, -100.0), **kw), now=1.0)
+    assert tab.adsb_counters()[reason] == 1 and tab.adsb_counters()["accepted"] == 0
+    assert tab.counters()["accepted"] == 0 and sum(tab.counters().values()) == 0   # the radio's untouched
+
+
+def test_adsb_old_duplicate_far_and_bad_position():
+    tab = table()
+    assert tab.feed_adsb(adsb_msg(2, (0.0, 0.0, -100.0)), now=2.0)
+    assert not tab.feed_adsb(adsb_msg(2, (0.0, 0.0, -100.0)), now=2.0)            # duplicate
+    tab.resolve(own_pos=np.zeros(3))
+    assert not tab.feed_adsb(adsb_msg(2, (0.0, 0.0, -100.0), tslc=1), now=2.5)   # refers to 1.5 s: old
+    assert tab.feed_adsb(adsb_msg(3, (9000.0, 0.0, -100.0)), now=2.0)
+    tab.resolve(own_pos=np.zeros(3))                                             # 9 km: too far
+    m = adsb_msg(3, (0.0, 0.0, -100.0))
+    m.lat = 91 * 10 ** 7
+    assert not tab.feed_adsb(m, now=3.0)
+    m = adsb_msg(3, (0.0, 0.0, -100.0))
+    m.altitude = None                                                            # hostile object
+    assert not tab.feed_adsb(m, now=3.0)
+    c = tab.adsb_counters()
+    assert (c["accepted"], c["duplicate"], c["old"], c["too_far"], c["bad_value"]) == (1, 1, 1, 1, 2)
+    tab.clear()
+    assert not tab.adsb and fill(tab, 3.0)["stamp"][0] == -np.inf
