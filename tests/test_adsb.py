@@ -3,6 +3,7 @@ and the peer table's second source (agent/peers.py feed_adsb, fill)."""
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -198,3 +199,36 @@ def test_adsb_old_duplicate_far_and_bad_position():
     assert (c["accepted"], c["duplicate"], c["old"], c["too_far"], c["bad_value"]) == (1, 1, 1, 1, 2)
     tab.clear()
     assert not tab.adsb and fill(tab, 3.0)["stamp"][0] == -np.inf
+
+
+# ---------------------------------------------------------------- from an autopilot (hardware path)
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4", "generic"])
+def test_agent_reads_adsb_vehicle_from_its_autopilot(autopilot):
+    """An in-process agent on vehicle 1 of an emulated ArduPlane / PX4 / generic fleet (real time,
+    real sockets): the adapter is the autopilot's, and the ADSB_VEHICLE its autopilot forwards
+    become the peer table's ADS-B estimates of vehicles 2 and 3 -- dead reckoned to the world's
+    time they are where the world has them (the receipt-time stamp holds in real time)."""
+    from agent.process import AgentConfig, AgentProcess
+    from tests.agent_helpers import pump
+    from tests.world_helpers import running_world
+    with running_world(n=3, autopilot=autopilot) as (world, ports):
+        proc = AgentProcess(AgentConfig(connect=f"udpin:127.0.0.1:{ports[0]}", sysid=1, scenario=SCN,
+                                        peer_radio=("127.0.0.1", ports[3]), quiet=True, tlog=False))
+        try:
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and proc.peers.adsb_accepted < 6:
+                pump(proc, 0.05)
+            assert proc.hw.kind == autopilot
+            assert proc.peers.adsb_accepted >= 6, proc.peers.adsb_counters()
+            c = proc.peers.adsb_counters()
+            assert c["own_icao"] == c["unknown_icao"] == c["bad_value"] == c["incomplete"] == 0
+            pump(proc, 0.05)
+            t_w, truth = world.t_us * 1e-6, world.true_positions()
+            lag = proc._t_peer + (time.perf_counter() - proc._rx_step) - t_w    # our clock vs the world's
+            for sysid in (2, 3):
+                est = proc.peers.adsb[sysid]
+                dr = est.pos + np.asarray(est.vel) * (t_w + lag - est.t)
+                assert np.linalg.norm(dr - truth[sysid - 1]) < 4.0, (sysid, dr, truth[sysid - 1])
+                assert np.hypot(est.vel[0], est.vel[1]) == pytest.approx(42.0, abs=1.0)
+        finally:
+            proc.close()
