@@ -155,7 +155,9 @@ def test_noisy_lockstep_sitl_matches_in_process_simulator(tmp_path):
     path.write_text(src.replace("sigma_pos = 0.0 ", "sigma_pos = 0.05 "))
     assert load_scenario(path).sensors.sigma_pos == 0.05
     duration, n = 12.0, 3
-    world, agents, _ = start_fleet(tmp_path, n, True, duration, scenario=path, extra_world=("--seed", "0"))
+    # no ADS-B: the in-process simulator has no second channel (ADS-B reports the true state)
+    world, agents, _ = start_fleet(tmp_path, n, True, duration, scenario=path,
+                                   extra_world=("--seed", "0", "--adsb-rate", "0"))
     run_to_end(world, agents)
     summary = json.loads((tmp_path / "world.out").read_text().strip().splitlines()[-1])
     assert summary["periods"] == 600 and summary["seed"] == 0
