@@ -23,7 +23,7 @@ ADS-B driver on hardware, docs/hardware.md). A report is matched to a peer by it
 receipt minus its ``tslc``. Rejected, counted apart (:meth:`adsb_counters`): an ICAO address not
 in the fleet [unknown_icao] or ours [own_icao], no valid coordinates or altitude [incomplete],
 NaN / out-of-range lat, lon, alt, heading, speeds or tslc [bad_value], [too_far], [old],
-[duplicate]. Each source keeps its own estimate and age; :meth:`PeerTable.fill` writes the
+[duplicate]; a queued report replaced by a newer one before :meth:`resolve` [superseded]. Each source keeps its own estimate and age; :meth:`PeerTable.fill` writes the
 fresher (the radio's when it is at least as fresh: it carries the advisory word).
 
 Geodesy is batched: accepted messages wait as raw (lat, lon, alt) until :meth:`resolve`
@@ -54,7 +54,9 @@ REJECT_REASONS = ("bad_data", "other_msg", "own_sysid", "unknown_sysid", "bad_va
                   "stale")
 #: the last five only with a signing state (agent/link/signing.py REASONS, docs/network.md)
 ADSB_REJECT_REASONS = ("unknown_icao", "own_icao", "incomplete", "bad_value", "too_far", "old", "duplicate",
-                       "no_clock")   # no_clock: before our first guidance step (agent/process_input.py)
+                       "superseded", "no_clock")
+#: superseded: a newer report of the same peer came before the batch was resolved; no_clock: before
+#: our first guidance step (agent/process_input.py)
 ADSB_ICAO_BASE = 0xF00000   #: ICAO address of system id s = ADSB_ICAO_BASE + s (simplant/adsb.py)
 _ADSB_NEED = mavlink2.ADSB_FLAGS_VALID_COORDS | mavlink2.ADSB_FLAGS_VALID_ALTITUDE
 _ADSB_VEL = mavlink2.ADSB_FLAGS_VALID_HEADING | mavlink2.ADSB_FLAGS_VALID_VELOCITY
@@ -218,6 +220,8 @@ class PeerTable:
                 return self._adsb_reject("old")
             if t == ht:
                 return self._adsb_reject("duplicate")
+            if isinstance(held, tuple):
+                self._adsb_reject("superseded")
         self._pending_adsb[sysid] = (t, lat, lon, alt, now, vel)
         return True
 

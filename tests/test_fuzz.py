@@ -202,10 +202,15 @@ def hostile_adsb():
     near = st.tuples(st.integers(-353732621, -353532621), st.integers(1491552374, 1491752374),
                      st.integers(-100000, 300000))           # about home: passes the range checks
     flags = st.one_of(st.integers(0, 65535), st.just(0x1DF), st.just(0x1CF), st.just(0x3))
-    return st.tuples(icao, st.one_of(st.tuples(i32, i32, i32), near), st.integers(0, 255),
-                     st.integers(0, 65535), st.integers(0, 65535), st.integers(-32768, 32767),
-                     st.binary(min_size=0, max_size=9), st.integers(0, 255), st.integers(0, 255), flags,
-                     st.integers(0, 65535))
+    hostile = st.tuples(icao, st.one_of(st.tuples(i32, i32, i32), near), st.integers(0, 255),
+                        st.integers(0, 65535), st.integers(0, 65535), st.integers(-32768, 32767),
+                        st.binary(min_size=0, max_size=9), st.integers(0, 255), st.integers(0, 255), flags,
+                        st.integers(0, 65535))
+    plausible = st.tuples(st.sampled_from([ADSB_ICAO_BASE + 2, ADSB_ICAO_BASE + 3]), near, st.integers(0, 1),
+                          st.integers(0, 35999), st.integers(0, 30000), st.integers(-10000, 10000),
+                          st.binary(min_size=0, max_size=9), st.integers(0, 255), st.integers(0, 255),
+                          st.just(0x1DF), st.integers(0, 65535))    # within every check: accepted
+    return st.one_of(hostile, plausible)
 
 
 def encode_adsb(args, flip=()):
@@ -240,6 +245,7 @@ def test_peer_table_hostile_adsb(many, now):
     c = tab.adsb_counters()
     assert c["accepted"] + sum(c[r] for r in c if r not in ("accepted", "filled_radio", "filled_adsb")) == fed
     assert queued >= c["accepted"]
+    CASES["peers_adsb_accepted"] = CASES.get("peers_adsb_accepted", 0) + c["accepted"]
     rows_now = now if np.isfinite(now) else 0.0
     pos, valid = tab.arrays(rows_now)
     assert np.all(np.isfinite(pos))
@@ -291,4 +297,6 @@ def test_agent_vehicle_link(agent_links, signed, data):
 
 
 def test_case_count_at_least_10k():
+    accepted = CASES.pop("peers_adsb_accepted", None)
+    assert accepted is None or accepted >= 20, accepted     # the ADS-B fuzz reaches the accepted path (<= 2 a case)
     assert sum(CASES.values()) >= 10_000, CASES
