@@ -75,6 +75,7 @@ class AgentConfig:
 
 class AgentProcess(VehicleInput):
     _rx_step = None            # perf_counter when the fix of the last guidance step arrived (ADS-B clock)
+
     def __init__(self, cfg: AgentConfig):
         from agent.geo import DEFAULT_HOME, geodetic_to_ned
         self.cfg = cfg

@@ -11,7 +11,7 @@ ICAO address of system id ``s``: ``ICAO_BASE + s`` (:func:`icao_of`; the agent's
 :class:`agent.peers.PeerTable` inverts it). Callsign ``"UAV<s>"``.
 
 Schedule: reports go out on physics steps ``k`` with ``k % every == 0`` (``every`` = the
-number of ``dt`` steps in ``1 / rate``), in the datagram of that step's telemetry, before a
+number of ``dt`` steps in ``1 / rate``, at least 1: at most one report per step), in the datagram of that step's telemetry, before a
 lockstep fix (so in lockstep the schedule, and with ``seed`` the losses, are deterministic).
 
 Units (MAVLink common.xml ADSB_VEHICLE): lat / lon degE7, altitude mm (geometric, AMSL), heading

@@ -37,10 +37,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
+from .adsb import AdsbTraffic
 from .lockstep import ATT, GPI, Lockstep
 from .mavlink_vehicle import VehicleConfig
 from .vehicle_telemetry import DEFAULT_RATES, VehicleState
-from .adsb import AdsbTraffic
 from .radio import Radio
 from .world_io import _Link, WorldIO  # noqa: F401  (_Link: importable from here as before)
 
