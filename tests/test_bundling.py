@@ -168,7 +168,8 @@ def test_lockstep_tick_one_datagram_per_vehicle_and_tlog_one_record_per_message(
     assert [len(g) for g in got] == [1, 1]          # one datagram per vehicle (7 sends before)
     types = [m.get_type() for m in parse(got[0][0])]
     assert types[-2:] == ["ATTITUDE", "GLOBAL_POSITION_INT"]
-    assert types[0] == "HEARTBEAT" and len(types) == w.vehicles[0].counts["tx"] == 7
+    assert types[0] == "HEARTBEAT" and len(types) == w.vehicles[0].counts["tx"] == 8
+    assert types.count("ADSB_VEHICLE") == 1         # the other aircraft's ADS-B, forwarded (docs/sitl.md)
     assert all(m.get_srcSystem() == 1 for m in parse(got[0][0]))
     assert all(m.get_srcSystem() == 2 for m in parse(got[1][0]))
     g = datagrams(gcs)
@@ -187,15 +188,15 @@ def test_lockstep_tick_one_datagram_per_vehicle_and_tlog_one_record_per_message(
     w.close(loop)
     assert w.summary()["datagrams_sent"] == sent   # kept after close
     recs = tlog_msgs(tmp_path / "vehicle1.tlog")
-    assert len(recs) == tx == 7 + 2 + 2             # one record per message, not per datagram
+    assert len(recs) == tx == 8 + 2 + 2             # one record per message, not per datagram
     wire = got[0][0] + rep[0][0] + b""
-    assert b"".join(m.get_msgbuf() for m in recs[:9]) == wire
+    assert b"".join(m.get_msgbuf() for m in recs[:10]) == wire
     assert all(m._timestamp == 1e9 for m in recs)   # epoch_us + t_us, microseconds -> s
 
 
 def test_realtime_tick_sends_its_due_messages_as_one_datagram(world_on_sockets):
     w, agents, gcs, loop = world_on_sockets
-    veh, seen = w.vehicles[0], []
+    veh, seen, adsb = w.vehicles[0], [], []
     for _ in range(20):                             # 0.2 s of 10 ms ticks, real-time streaming
         tx = veh.counts["tx"]
         w.tick()
@@ -203,14 +204,17 @@ def test_realtime_tick_sends_its_due_messages_as_one_datagram(world_on_sockets):
         due = veh.counts["tx"] - tx
         d = datagrams(agents[0], first=1.0 if due else 0.05)
         assert len(d) == (1 if due else 0)          # every tick's messages in one datagram
-        seen.append([m.get_type() for m in parse(d[0])] if d else [])
-        assert len(seen[-1]) == due
+        types = [m.get_type() for m in parse(d[0])] if d else []
+        adsb.append(types.count("ADSB_VEHICLE"))    # the other aircraft's ADS-B, forwarded (docs/sitl.md)
+        seen.append([t for t in types if t != "ADSB_VEHICLE"])
+        assert len(types) == due
         datagrams(agents[1], first=0.05)
     assert seen[0] == ["HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "GPS_RAW_INT", "ATTITUDE", "VFR_HUD",
                        "GLOBAL_POSITION_INT"]               # 7 frames, one datagram (7 sends before)
     gpi_only, att_gpi = ["GLOBAL_POSITION_INT"], ["ATTITUDE", "GLOBAL_POSITION_INT"]  # 50 / 10 Hz
     assert seen[1::2] == [[]] * 10 and seen[2::2] == [gpi_only] * 4 + [att_gpi] + [gpi_only] * 4
-    assert sum(map(len, seen)) == veh.counts["tx"] == 7 + 9 + 1
+    assert sum(map(len, seen)) + sum(adsb) == veh.counts["tx"] == 7 + 9 + 1 + 1
+    assert adsb == [1] + [0] * 19                   # 2 Hz: in tick 0's datagram, with its telemetry
 
 
 def test_realtime_step_reads_every_socket_once_and_relays_one_bundle_per_receiver(tmp_path):
