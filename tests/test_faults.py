@@ -114,11 +114,12 @@ def test_kill_and_restart_an_agent(tmp_path):
     assert world["vehicles"][0]["failsafe_events"] == world["vehicles"][2]["failsafe_events"] == 0
     t_back = agent_rows(fl.out, 2)["t"][0]   # the restarted agent's first setpoint (its new log)
     assert t_join <= t_back < t_join + 3.0
-    for sid in (1, 3):                     # agent 2 left N_i of the others, then came back
-        r = agent_rows(fl.out, sid)
-        gone = (r["t"] > t_kill + 0.5) & (r["t"] < t_join - 0.5)
+    for sid in (1, 3):     # agent 2's radio went silent, then came back; its aircraft stayed heard
+        r = agent_rows(fl.out, sid)   # through its ADS-B (2 Hz): in N_i only within stale_after (0.2 s)
+        gone = (r["t"] > t_kill + 0.5) & (r["t"] < t_join - 0.5)   # of each report, 11 steps in 25
         back = r["t"] > t_back + 0.5
-        assert gone.any() and (r["n_peers"][gone] == 1).all(), sid
+        assert gone.any() and set(np.unique(r["n_peers"][gone])) == {1, 2}, sid
+        assert 0.35 < np.mean(r["n_peers"][gone] == 2) < 0.55, (sid, np.mean(r["n_peers"][gone] == 2))
         assert back.any() and (r["n_peers"][back] == 2).all(), sid
     print(f"\nkill at {t_kill:.2f} s, join at {t_join:.2f} s, streaming at {t_back:.2f} s; error at restart {np.round(e_failsafe, 2)}, "
           f"8 s after {np.round(e_after, 2)}; min separation {fl.gcs.min_sep:.2f} m")
