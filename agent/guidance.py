@@ -18,9 +18,7 @@ from functools import cached_property
 import numpy as np
 
 from . import multiplexer as mx
-from .geometry import relative_vec
-from .safe.barrier import filter_row
-from .safe.encounter import policy_row
+from .safe.layer import safety_row
 from .heuristic import heuristic_row, turn_row
 from .integrator import acceleration_table, integrator_row
 from .jit import njit
@@ -29,7 +27,7 @@ from .pid import PIDGains, anti_windup_code, clip, pid_channel
 from .policy_executor import compile_policy, executor_row, policy_record
 from .safe.reconfig import plan_row
 from .records import CONFIG, INPUT, OUTPUT, PAIR, STATE, Policy, empty, records
-from .safe.sense import CLEAR, advisory_row, encounter_row, peer_agent, rule_code, word_set
+from .safe.sense import advisory_row
 from .safe.tracking import lookahead_row
 from .scenario import SafetySpec, TrackingSpec
 
@@ -210,36 +208,6 @@ def init_guidance(params, batch: int, agent_index, v0, omega0) -> np.ndarray:
     st["turn_dir"] = 1
     st["plan_id"] = -2                 # no plan yet: the first plan row (the join-up, or "none") starts one
     return st
-
-
-@njit
-def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, alt_cmd, bt, bn):
-    """The safety layer after the multiplexer (docs/safety.md): the encounter latches and
-    advisories (agent/safe/sense.py: the rules of the air; agent/safe/encounter.py: the encounter policy
-    ``enc``) updated for the next step, and the 3-D barrier filter (agent/safe/barrier.py) on the
-    command plus the advisory's acceleration bias ``(bt, bn)`` and on the altitude command.
-    Returns the command in force ``(v, omega, alt)`` and fills the outputs' ``filtered,
-    feasible, violation, n_alert, h_min, advisory``."""
-    i = st.agent
-    word = 0
-    n_alert = 0
-    if c.sense > 0:
-        for m in range(peers.shape[0]):
-            j = peer_agent(i, m)
-            if c.sense == 1:
-                dpn, dpe, dvn, dve = relative_vec(inp, peers[m])
-                code = encounter_row(c, inp, peers[m], pairs[m], i, j, dt, rule_code(c, dpn, dpe, dvn, dve))
-            else:
-                code = policy_row(c, enc, inp, peers[m], pairs[m], i, j, dt)
-            if pairs[m].alert:
-                n_alert += 1
-            if code != CLEAR:
-                word = word_set(word, j, code)
-    v, w, alt, changed, h_min, feasible, violation = filter_row(c, inp, peers, pairs, v_cmd, w_cmd, alt_cmd, bt,
-                                                                bn, i)
-    out.filtered, out.n_alert, out.h_min, out.advisory = changed, n_alert, h_min, word
-    out.feasible, out.violation = feasible, violation
-    return v, w, alt
 
 
 @njit
