@@ -84,3 +84,30 @@ def test_the_filter_reports_infeasibility_in_output_and_metrics():
         "safety.layers": False})
     m = simulate(scn, record_dt=1.0).metrics()
     assert m["infeasible_fraction"][0, :2].min() > 0.0 and m["infeasible_fraction"][0, 2] == 0.0
+
+
+#: the falsifier's worst case of the shipped guidance (safety-campaign --falsify --budget 20000,
+#: docs/safety.md "The falsifier"): N = 5, agent 3 cut off 103-123 s, 5 m position noise, the rules
+FALSIFIED = {"n": 5, "start": "places", "bursts": 0, "part": 3, "sense": "rules", "t_change": 119.05976970678134,
+             "sigma_pos": 5.0, "sigma_psi": 0.007159053605603349, "loss": 0.1144847421152055,
+             "delay": 0.0389437679058226, "part_t0": -15.863017200616598, "key0": -0.9853401533377109,
+             "key1": 0.05069834264589858, "key2": -0.06710089561973548, "key3": 1.5248050825983417,
+             "key4": 1.4259492304947659, "key5": 0.5052042117429947, "key6": 0.16035821035832812,
+             "key7": -0.8415072136421291, "key8": 0.27049617412107296, "key9": 0.8627310411575324}
+
+
+@pytest.mark.xfail(strict=True, reason="known failure found by the falsifier: a partitioned peer is dropped "
+                                       "after max_age while 5 m noise moves the fleet off its places")
+def test_the_falsifiers_worst_case_stays_beyond_r_p():
+    """Fails today (0.018 m at 116.5 s, before the change): when it passes, the strict mark fails
+    and the finding in docs/safety.md is to be updated."""
+    from tools.campaign.falsify import scenario as falsified
+    res = simulate(falsified(FALSIFIED), seed=14083, record_dt=1.0)
+    assert res.metrics()["mdba"][0] >= R_P
+
+
+def test_the_falsifiers_worst_case_is_safe_at_the_campaigns_noise():
+    """The same case at sigma_pos = 2 m (the campaigns' largest noise) keeps every pair beyond r_p."""
+    from tools.campaign.falsify import scenario as falsified
+    res = simulate(falsified({**FALSIFIED, "sigma_pos": 2.0}), seed=14083, record_dt=1.0)
+    assert res.metrics()["mdba"][0] >= R_P
