@@ -166,9 +166,7 @@ def vertical_filter(c, inp, pairs, alt_cmd):
         az = min(max(az0, max(lo, box_lo)), min(hi, box_hi))
         violation = 0.0
     else:
-        az = 0.5 * (lo + hi) if lo <= hi else (0.5 * (lo + hi) if lo > -np.inf and hi < np.inf else
-                                             (lo if lo > -np.inf else hi))
-        az = min(max(az, box_lo), box_hi)
+        az = min(max(0.5 * (lo + hi), box_lo), box_hi)      # one side unbounded: the box edge toward it
         violation = max(lo - az, az - hi, 0.0)
     w_c = w + c.tau_h * az
     return z + w_c / c.k_h, True, feasible, violation
