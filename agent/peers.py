@@ -86,6 +86,15 @@ class PeerEstimate:
 ADVISORY_NAME = "ADV"      #: NAMED_VALUE_INT name of the advisory word (agent/safe/sense.py) in a peer's datagram
 
 
+def _order(held, t: float) -> str | None:
+    """Why a report of time ``t`` is refused against the one ``held`` (a queued tuple, whose
+    first item is its time, or a :class:`PeerEstimate`): "old", "duplicate", or None."""
+    if held is None:
+        return None
+    ht = held[0] if isinstance(held, tuple) else held.t
+    return "old" if t < ht else ("duplicate" if t == ht else None)
+
+
 class PeerTable:
     """Freshest estimate per peer; see the module docstring for what is rejected."""
 
@@ -171,13 +180,9 @@ class PeerTable:
         t = msg.time_boot_ms * 1e-3
         if t > now + self.max_future:
             return self._reject("future")
-        held = self._pending.get(sysid) or self.latest.get(sysid)
-        if held is not None:
-            ht = held[0] if isinstance(held, tuple) else held.t
-            if t < ht:
-                return self._reject("old")
-            if t == ht:
-                return self._reject("duplicate")
+        why = _order(self._pending.get(sysid) or self.latest.get(sysid), t)
+        if why:
+            return self._reject(why)
         self._pending[sysid] = (t, lat, lon, alt, float(now), (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01))
         return True
 
@@ -214,14 +219,11 @@ class PeerTable:
             vel = (hv * math.cos(c), hv * math.sin(c), vd)
         t = now - tslc
         held = self._pending_adsb.get(sysid) or self.adsb.get(sysid)
-        if held is not None:
-            ht = held[0] if isinstance(held, tuple) else held.t
-            if t < ht:
-                return self._adsb_reject("old")
-            if t == ht:
-                return self._adsb_reject("duplicate")
-            if isinstance(held, tuple):
-                self._adsb_reject("superseded")
+        why = _order(held, t)
+        if why:
+            return self._adsb_reject(why)
+        if isinstance(held, tuple):
+            self._adsb_reject("superseded")
         self._pending_adsb[sysid] = (t, lat, lon, alt, now, vel)
         return True
 
