@@ -54,11 +54,7 @@ class Transit:
     layer: np.ndarray     # (N,) m, altitude offset of each agent's transit (0: stays level)
     t_go: float           # s, when layered movers may start their transits
     blockers: np.ndarray  # (N,) int: bit j set when agent j may be in this agent's descent column
-    movers_mask: np.ndarray   # (N,) bool
-
-    @property
-    def movers(self) -> np.ndarray:
-        return self.movers_mask
+    movers: np.ndarray    # (N,) bool: the agents whose place changes
 
 
 class PlanRows(NamedTuple):

@@ -168,11 +168,11 @@ def _window(t0: float) -> list[float]:
     return [t0, t0 + 20.0]
 
 
-def change_time(over: dict) -> float:
-    """The time a flight's situation is judged from: its change, or 0 for a start (``start``),
-    30 s for a partitioned join-up (``jpart``)."""
-    ch = over.get("formation.changes") or []
-    return float(ch[0]["t"]) if ch else (30.0 if "network.partition" in over else 0.0)
+def change_time(scn) -> float:
+    """The time a flight's situation is judged from (a campaign Scenario): its change, or 0 for a
+    start (``start``), 30 s for a partitioned join-up (``jpart``)."""
+    ch = scn.formation.changes
+    return float(ch[0].t) if ch else (30.0 if scn.network.partition is not None else 0.0)
 
 
 def link_overrides(fl: "Flight") -> dict:

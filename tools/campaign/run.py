@@ -12,7 +12,7 @@ import numpy as np
 
 from tools.sim.metrics import reform_time
 
-from .plan import REFORM_WITHIN, SIGMAS, Flight, change_time, scenario, situation
+from .plan import REFORM_WITHIN, SIGMAS, Flight, change_time, scenario
 
 FIELDS = ("key", "n", "kind", "seed", "link", "sense", "sigma_pos", "mdba", "below_rs", "below_rp",
           "danger_time", "reform_time", "reformed", "filter_fraction", "alert_fraction", "infeasible_fraction",
@@ -38,7 +38,7 @@ def fly(task: dict) -> dict:
     # a start (no change): re-formed = formed for good within 60 s of the start (a partitioned
     # join-up: of 30 s)
     rts = m.get("reform_time", np.full(len(SIGMAS), np.nan)) if scn.formation.changes else \
-        reform_time(res.t, res.e, fm.r_d, change_time(situation(fl.n, fl.kind, fl.seed)))
+        reform_time(res.t, res.e, fm.r_d, change_time(scn))
     for r, sg in enumerate(SIGMAS):
         rt = float(rts[r])
         rows.append({"key": task["key"], "n": fl.n, "kind": fl.kind, "seed": fl.seed, "link": fl.link,

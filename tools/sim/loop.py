@@ -12,7 +12,7 @@ the same calls made one at a time from Python compute (the SITL world and agents
 A plant without compiled kernels (``model = -1``, the JSBSim airframe) is flown by the
 caller: the loop then runs one guidance step and leaves the command in ``plant.U``.
 
-The loop's data are named tuples of arrays (:class:`Plant`, :class:`Leader`,
+The loop's data are named tuples of arrays (:class:`Plant`, agent/inputs.py's ``Leader``,
 :class:`GuidanceBank`, :class:`Recorder`; the sensors' ``Receivers`` and the link's ``Link``),
 each updated in place.
 """
@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent.guidance import guidance_kernel
-from agent.inputs import Leader, fill_input  # noqa: F401 (Leader: the loop's data)
+from agent.inputs import fill_input
 from agent.jit import njit
 from simplant.laws import plant_fly, plant_outputs
 from simplant.sensors import measure_batch
