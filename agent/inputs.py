@@ -8,10 +8,12 @@ function, so both hand the guidance the same inputs.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
+from .geometry import peer_agent
 from .jit import njit
 
 
@@ -28,6 +30,7 @@ class Leader(NamedTuple):
     change: np.ndarray    # (T,) int, the last change (-1: none)
     t_go: np.ndarray      # (T,) s
     blockers: np.ndarray  # (T, N) int, the plan's blockers of each agent's descent (bit j)
+    settled: np.ndarray   # (T, N) bool, the plan holds the agent on its place f
 
 
 def leader(scn, t) -> Leader:
@@ -47,10 +50,13 @@ def leader(scn, t) -> Leader:
 
 
 @njit
-def fill_input(inp, lead, i0, agent, t, pos, vel, psi):
+def fill_input(inp, peers, lead, i0, agent, t, pos, vel, psi):
     """Agent ``agent``'s INPUT row ``inp`` at guidance time ``t`` (plant step ``i0``, the grid
     time nearest to it): its estimate (``pos (3,)``, ``vel (3,)``, ``psi``), the leader and its
-    place from ``lead`` (every field written)."""
+    place from ``lead`` (every field written); and in its PEER rows ``peers (M,)`` the plan's
+    prediction of each peer (``plan_pos``, ``plan_vel``, ``plan_on``: the peer's place in force,
+    at the formation's altitude, moving with the formation; the received fields are the peer
+    table's)."""
     inp.t = t
     for a in range(3):
         inp.pos[a] = pos[a]
@@ -66,3 +72,11 @@ def fill_input(inp, lead, i0, agent, t, pos, vel, psi):
     inp.change = lead.change[i0]
     inp.t_go = lead.t_go[i0]
     inp.blockers = lead.blockers[i0, agent]
+    vn, ve, w = lead.v[i0] * math.cos(lead.psi[i0]), lead.v[i0] * math.sin(lead.psi[i0]), lead.omega[i0]
+    for m in range(peers.shape[0]):
+        j = peer_agent(agent, m)
+        p = peers[m]
+        fn, fe = lead.f[i0, j, 0], lead.f[i0, j, 1]
+        p.plan_pos[0], p.plan_pos[1], p.plan_pos[2] = lead.pos[i0, 0] + fn, lead.pos[i0, 1] + fe, lead.pos[i0, 2]
+        p.plan_vel[0], p.plan_vel[1], p.plan_vel[2] = vn - w * fe, ve + w * fn, 0.0   # d f / dt = omega x f
+        p.plan_on = lead.settled[i0, j]

@@ -73,6 +73,8 @@ CONFIG = np.dtype([
     ("a_vert", _F),              # m/s^2, guaranteed vertical acceleration (the vertical barrier's authority)
     ("handover", _F),            # m/s, both barriers of a pair are enforced while |h_H - h_V| is below this
     ("arrive_tol", _F),          # m, a mover at most this far from its new place may descend
+    ("predict_silent", _B),      # a peer unheard past max_age is predicted on its planned place
+    ("silent_radius", _F),       # m, how far from its place such a peer may be (added to d_safe)
 ], align=True)
 
 #: one agent's memory of every Fig. 5 block
@@ -131,6 +133,10 @@ PEER = np.dtype([
     ("advisory", _I),            # its advisory word (agent.safe.sense.pack; 0: none or lost)
     ("stamp", _F),               # time that report refers to (s; -inf: never heard)
     ("valid", _B),               # fresh enough to be in N_i
+    # --- the plan's prediction of the peer (agent.inputs.fill_input; the filter's when the report is too old)
+    ("plan_pos", _F, (3,)),      # where the plan holds the peer now: its place, at the formation's altitude (NED)
+    ("plan_vel", _F, (3,)),      # that place's velocity (NED, m/s)
+    ("plan_on", _B),             # the plan holds the peer on that place now (not in a transit of its own)
 ], align=True)
 
 #: one agent's outputs of one step

@@ -131,7 +131,7 @@ class GuidanceRunner:
         vehicle's GLOBAL_POSITION_INT), ``psi`` its heading."""
         k = self.index(t)
         inp, out = self._inp, self._out
-        fill_input(inp[0], self.lead, k, self.i, float(t), np.asarray(pos, dtype=float).reshape(3),
+        fill_input(inp[0], self.peers[0], self.lead, k, self.i, float(t), np.asarray(pos, dtype=float).reshape(3),
                    np.asarray(vel, dtype=float).reshape(3), float(psi))
         bad = g.guidance_kernel(self.params.record, self._pol, self._enc, self._st, self._pairs, inp, self.peers, out,
                                 float(dt))

@@ -261,6 +261,11 @@ class SafetySpec:
     a_vert: float = knob(1.5, positive, "m/s^2", "guaranteed vertical acceleration of the vertical barrier")
     handover: float = knob(1.0, positive, "m/s", "both barriers of a pair enforced while |h_H - h_V| is below this")
     arrive_tol: float = knob(3.0, positive, "m", "a mover this close to its new place may descend")
+    predict_silent: bool = knob(True, boolean, "", "a peer unheard for max_age is predicted on the place the plan holds it on, not dropped")
+    silent_radius: float = knob(5.0, nonneg, "m", "how far from its place a silent peer may be (the barrier keeps d_safe + this; "
+                                                   "place errors measured at 5 m noise: <= 4.9 m)")
+    settle_after: float = knob(60.0, positive, "s", "a mover is taken to be back on its place this long after its transits may start "
+                                                     "(the campaigns re-form >= 99 % within 60 s)")
 
 
 @dataclass(frozen=True)

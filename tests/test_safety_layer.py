@@ -458,3 +458,39 @@ def test_plan_gives_every_mover_an_altitude_of_its_own(n, seed):
     for i in mv:
         below = {int(j) for j in mv if tr.layer[j] * tr.layer[i] > 0 and abs(tr.layer[j]) < abs(tr.layer[i])}
         assert {j for j in range(n) if (tr.blockers[i] >> j) & 1} == below
+
+
+def test_a_silent_peer_is_predicted_where_the_plan_holds_it():
+    """A peer never heard (stamp -inf): with ``plan_on`` the barrier keeps d_safe + silent_radius
+    from its planned place, with the whole responsibility; without, nothing constrains."""
+    from agent.records import INPUT, PEER, PAIR, empty
+    c = CFG.record[0]
+    inp, peers, pairs = empty(INPUT, 1), empty(PEER, (1, 1)), empty(PAIR, (1, 1))
+    inp["pos"][0], inp["vel"][0], inp["psi"][0], inp["t"][0] = (0.0, 0.0, -100.0), (42.0, 0.0, 0.0), 0.0, 50.0
+    peers["stamp"] = -np.inf
+    peers["plan_pos"][0, 0], peers["plan_vel"][0, 0] = (30.0, 0.0, -100.0), (42.0 - 10.0, 0.0, 0.0)   # 30 m ahead, closing 10 m/s
+    from agent.safe.barrier import pair_row, vertical_row
+    for on in (True, False):
+        peers["plan_on"] = on
+        use, ct, cn, b, h, inside = pair_row(c, inp[0], peers[0, 0], 1.0, 0.0, 42.0)
+        assert use == on
+        if on:
+            D = SCN.safety.d_safe + SCN.safety.silent_radius
+            A = min(c["a_dec"], (42.0 - c["v_min"]) / c["tau_v"])          # only I brake (the whole responsibility)
+            # closing 10 m/s over t_pred: the prediction of the pair ahead of the roll lag
+            d = 30.0 - 10.0 * c["t_pred"]
+            assert h == pytest.approx(math.sqrt(2 * A * (d - D)) - 10.0)
+            cz, bz, hv, in_v = vertical_row(c, inp[0], peers[0, 0], True)
+            assert in_v and hv < 0.0                              # at its altitude: the horizontal barrier must hold
+
+
+def test_the_plan_holds_stayers_on_their_places_and_movers_after_settle_after():
+    """``settled``: agent 2 of the paper's swap stays on its place throughout; the movers 1 and 3
+    are not predicted on a place from the swap until ``settle_after`` past the transits' start."""
+    from agent.safe.reconfig import plan_rows
+    scn = SCN.override({"guidance.method": "safe"})
+    tr = [x for x in plan(scn) if x.t > 0.0][0]
+    t = np.array([tr.t - 1.0, tr.t, tr.t_go + 59.0, tr.t_go + 60.0])
+    rows = plan_rows(scn, t, np.zeros(t.size))
+    assert rows.settled[:, 1].all()
+    assert rows.settled[:, [0, 2]].tolist() == [[True, True], [False, False], [False, False], [True, True]]

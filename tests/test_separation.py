@@ -96,11 +96,10 @@ FALSIFIED = {"n": 5, "start": "places", "bursts": 0, "part": 3, "sense": "rules"
              "key7": -0.8415072136421291, "key8": 0.27049617412107296, "key9": 0.8627310411575324}
 
 
-@pytest.mark.xfail(strict=True, reason="known failure found by the falsifier: a partitioned peer is dropped "
-                                       "after max_age while 5 m noise moves the fleet off its places")
 def test_the_falsifiers_worst_case_stays_beyond_r_p():
-    """Fails today (0.018 m at 116.5 s, before the change): when it passes, the strict mark fails
-    and the finding in docs/safety.md is to be updated."""
+    """Once 0.018 m at 116.5 s, before the change: the rules' alerts, raised by 5 m noise in
+    formation flight and latched until the pair opened, pushed the fleet 13-45 m off its places,
+    where the partitioned agent met a neighbour no barrier watched (docs/safety.md)."""
     from tools.campaign.falsify import scenario as falsified
     res = simulate(falsified(FALSIFIED), seed=14083, record_dt=1.0)
     assert res.metrics()["mdba"][0] >= R_P
@@ -111,3 +110,25 @@ def test_the_falsifiers_worst_case_is_safe_at_the_campaigns_noise():
     from tools.campaign.falsify import scenario as falsified
     res = simulate(falsified({**FALSIFIED, "sigma_pos": 2.0}), seed=14083, record_dt=1.0)
     assert res.metrics()["mdba"][0] >= R_P
+
+
+def test_the_rules_hold_the_formation_under_5_m_noise():
+    """Alerts that noise raises in formation flight clear once the pair no longer alerts: with
+    5 m position noise the rules of the air hold the places as the Dec-POMDP sense does (their
+    latched advisories once pushed the fleet 45 m off its places)."""
+    from tools.campaign.falsify import scenario as falsified
+    for sense in ("rules", "decpomdp"):
+        res = simulate(falsified({**FALSIFIED, "part": 0, "sense": sense}), seed=14083, record_dt=1.0)
+        e = res.e[0][(res.t > 20.0) & (res.t < 115.0)]          # before the change
+        assert e.max() < 6.0, (sense, e.max())
+
+
+@pytest.mark.parametrize("predict", [True, False])
+def test_a_silent_stayer_is_predicted_on_its_place(predict):
+    """N = 5, agents 2 and 4 exchange places across agent 3's, which is partitioned for the whole
+    flight; layers off, so only the barrier can keep the transits off it. Predicted on the place
+    the plan holds it on, it is flown around (10.5 m); dropped as unheard, it is flown into."""
+    scn = ring(5, [1, 4, 3, 2, 5], 60.0, **{"safety.layers": False, "network.partition": [3, 0.0, 200.0],
+                                           "safety.predict_silent": predict})
+    mdba = simulate(scn, seed=0, record_dt=1.0).metrics()["mdba"][0]
+    assert (mdba >= 10.0) if predict else (mdba < R_P), mdba

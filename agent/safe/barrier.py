@@ -38,7 +38,14 @@ hold's climb-rate command ``w_c = w + tau_h a_z`` (``hdot' = (w_c - hdot) / tau_
 Responsibility: agent i takes the share ``A_i / A`` of each right-hand side when the peer's
 report is fresh (``fresh_age``; the peer runs the same filter), the whole when stale, whose
 reachable set then grows (``D`` and ``V`` by ``a_peer age^2 / 2`` and ``a_vert age^2 / 2``) with
-the peer dead reckoned to now; reports older than ``max_age`` are not used. When no command
+the peer dead reckoned to now.
+
+**Silent peers.** A report older than ``max_age`` (or none yet) is not used; the peer is then
+predicted where the plan, common knowledge, holds it (agent/safe/reconfig.py ``settled``): on its
+place in force, at the formation's altitude, moving with the formation, with ``D = d_safe +
+silent_radius`` (how far from its place a partitioned agent flying its plan may be) and the
+whole responsibility. A mover in a transit of its own is not predicted: the plan's layers keep
+it apart. So a partitioned agent and its peers still keep each other's places clear. When no command
 meets every enforced constraint the filter falls back to the least violation and says so
 (OUTPUT ``feasible``, ``violation``).
 """
@@ -66,15 +73,29 @@ def authority(c, ct, cn, v):
 
 
 @njit
+def planned(c, peer):
+    """The filter predicts a peer whose report is too old (or that was never heard) on the
+    place the plan holds it on (module docstring, "Silent peers")."""
+    return c.predict_silent and peer.plan_on
+
+
+@njit
 def pair_row(c, inp, peer, tn, te, v):
     """The horizontal barrier constraint of one pair on agent i's ``(a_t, a_n)``: returns
     ``(use, ct, cn, b, h, inside)`` with the half-plane ``ct a_t + cn a_n >= b``, the barrier
     value ``h`` (module docstring) and whether the pair is (predicted) horizontally inside ``D``;
-    ``use`` False when the report is too old."""
+    ``use`` False when the report is too old and the plan does not hold the peer on a place."""
     age = inp.t - peer.stamp
-    if not is_usable(c, inp.t, peer.stamp):
+    if is_usable(c, inp.t, peer.stamp):
+        dpn, dpe, dvn, dve = relative_vec(inp, peer)                  # the peer dead-reckoned to now
+        D = c.d_safe + 0.5 * c.a_peer * max(age - c.fresh_age, 0.0) ** 2
+        fresh = is_fresh(c, inp.t, peer.stamp) and peer.valid
+    elif planned(c, peer):
+        dpn, dpe = inp.pos[0] - peer.plan_pos[0], inp.pos[1] - peer.plan_pos[1]   # on its place, as planned
+        dvn, dve = inp.vel[0] - peer.plan_vel[0], inp.vel[1] - peer.plan_vel[1]
+        D, fresh = c.d_safe + c.silent_radius, False
+    else:
         return False, 0.0, 0.0, 0.0, np.inf, False
-    dpn, dpe, dvn, dve = relative_vec(inp, peer)                      # the peer dead-reckoned to now
     w2 = dvn * dvn + dve * dve
     closing = dpn * dvn + dpe * dve
     tp = c.t_pred if closing >= 0.0 or w2 <= 0.0 else min(c.t_pred, -closing / w2)   # never past the CPA
@@ -86,8 +107,6 @@ def pair_row(c, inp, peer, tn, te, v):
     rdot = en * dvn + ee * dve
     ct, cn = en * tn + ee * te, -en * te + ee * tn       # e along my course / to my right
     a_i = authority(c, ct, cn, v)
-    fresh = is_fresh(c, inp.t, peer.stamp) and peer.valid
-    D = c.d_safe + 0.5 * c.a_peer * max(age - c.fresh_age, 0.0) ** 2
     if fresh:
         ptn, pte, pv = course(peer.vel[0], peer.vel[1], 0.0)
         a_j = authority(c, -(en * ptn + ee * pte), -(-en * pte + ee * ptn), pv)
@@ -118,13 +137,17 @@ def vertical_row(c, inp, peer, i_low):
     docstring) and whether the pair is vertically inside ``V``; ``i_low``: agent i has the
     lower fleet index (above on an exact tie)."""
     age = max(inp.t - peer.stamp, 0.0)
-    z_i, z_j = -inp.pos[2], -(peer.pos[2] + peer.vel[2] * age)     # altitudes, the peer dead-reckoned
-    w_i, w_j = -inp.vel[2], -peer.vel[2]
+    z_i = -inp.pos[2]
+    if is_usable(c, inp.t, peer.stamp) or not planned(c, peer):
+        z_j = -(peer.pos[2] + peer.vel[2] * age)                 # the peer dead-reckoned
+        w_i, w_j = -inp.vel[2], -peer.vel[2]
+        V = c.v_sep + 0.5 * c.a_vert * max(age - c.fresh_age, 0.0) ** 2
+    else:
+        z_j, w_i, w_j, V = -peer.plan_pos[2], -inp.vel[2], -peer.plan_vel[2], c.v_sep   # on its place, as planned
     dz = z_i - z_j
     sg = 1.0 if (dz > 0.0 or (dz == 0.0 and i_low)) else -1.0      # +1: I am above
     g, gdot = abs(dz), sg * (w_i - w_j)
     a_i = vertical_room(c, w_i, sg > 0.0)
-    V = c.v_sep + 0.5 * c.a_vert * max(age - c.fresh_age, 0.0) ** 2
     if is_fresh(c, inp.t, peer.stamp) and peer.valid:
         A = a_i + vertical_room(c, w_j, sg < 0.0)
         share = a_i / A if A > 0.0 else 0.5

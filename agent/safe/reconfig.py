@@ -65,6 +65,7 @@ class PlanRows(NamedTuple):
     change: np.ndarray    # (T,) int: index of the last change (-1: none yet)
     t_go: np.ndarray      # (T,) s
     blockers: np.ndarray  # (T, N) int: the movers that may be in each agent's descent column (bit j)
+    settled: np.ndarray   # (T, N) bool: the plan holds the agent on its place (f) at the formation's altitude
 
 
 def layer_sequence(k: int, layer_h: float) -> float:
@@ -136,7 +137,10 @@ def frame_offsets(rf: np.ndarray, psi_r: np.ndarray) -> np.ndarray:
 
 
 def plan_rows(scn, t, psi_r) -> PlanRows:
-    """The plan on the grid ``t (T,)`` with the reference heading ``psi_r (T,)``."""
+    """The plan on the grid ``t (T,)`` with the reference heading ``psi_r (T,)``. An agent is
+    ``settled`` (on its place at the formation's altitude) unless it is a mover of the change in
+    force and less than ``settle_after`` has passed since that change's ``t_go``: the peers of
+    an agent they cannot hear predict it there (agent/safe/barrier.py)."""
     fm = scn.formation
     n = fm.thetas.shape[0]
     t = np.asarray(t, dtype=float)
@@ -145,7 +149,7 @@ def plan_rows(scn, t, psi_r) -> PlanRows:
     f = formation_offsets(scn.thetas_at(t), psi_r[:, None], r)
     if not tr:
         return PlanRows(f, f.copy(), np.zeros((t.size, n)), np.full(t.size, -1, np.int64), np.zeros(t.size),
-                        np.zeros((t.size, n), np.int64))
+                        np.zeros((t.size, n), np.int64), np.ones((t.size, n), bool))
     times = np.array([x.t for x in tr])
     change = np.searchsorted(times, t, side="right") - 1          # last change at or before t
     c = np.maximum(change, 0)
@@ -155,7 +159,9 @@ def plan_rows(scn, t, psi_r) -> PlanRows:
     layer = np.where(on, np.stack([x.layer for x in tr])[c], 0.0)
     blockers = np.where(on, np.stack([x.blockers for x in tr])[c], 0)
     t_go = np.where(change >= 0, np.array([x.t_go for x in tr])[c], 0.0)
-    return PlanRows(f, f_old, layer, change.astype(np.int64), t_go, blockers.astype(np.int64))
+    moving = np.where(on, np.stack([x.movers for x in tr])[c], False)
+    settled = ~moving | (t >= t_go + scn.safety.settle_after)[:, None]
+    return PlanRows(f, f_old, layer, change.astype(np.int64), t_go, blockers.astype(np.int64), settled)
 
 
 SETTLED, CLIMBING, TRANSIT = 0, 1, 2   #: plan phases (STATE.plan_phase)

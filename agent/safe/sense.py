@@ -91,7 +91,10 @@ def latch_row(c, inp, peer, pair, dt):
     barrier at the last step, within ``clear_range``: two aircraft side by side, each pulled
     toward a place beyond the other, which no barrier alone resolves); it clears when the pair
     is no longer blocked and opens beyond ``clear_range`` or stops closing, when the report is
-    too old, or when the pair is vertically separated."""
+    too old, or when the pair is vertically separated. It also clears, unblocked, beyond
+    ``clear_range`` once the pair no longer alerts (the conflict is resolved): latched until
+    opening, an alert that noise raised in formation flight (5 m position noise: 13 % of steps)
+    kept its advisory pushing both aircraft off their places, which raised more alerts."""
     usable = is_usable(c, inp.t, peer.stamp) and abs(peer.pos[2] - inp.pos[2]) < c.v_sep
     dpn, dpe, dvn, dve = relative_vec(inp, peer)
     d2 = dpn * dpn + dpe * dpe
@@ -104,8 +107,9 @@ def latch_row(c, inp, peer, pair, dt):
         return 0
     pair.t_alert += dt
     opening = dpn * dvn + dpe * dve >= 0.0
-    if not usable or (not blocked and opening and (d2 > c.clear_range * c.clear_range
-                                                   or dvn * dvn + dve * dve < V_MIN_CLOSE ** 2)):
+    if not usable or (not blocked and ((opening and (d2 > c.clear_range * c.clear_range
+                                                   or dvn * dvn + dve * dve < V_MIN_CLOSE ** 2))
+                                       or (d2 > c.clear_range * c.clear_range and not alerting(c, dpn, dpe, dvn, dve)))):
         pair.alert = False
         pair.advisory = CLEAR
         return 0

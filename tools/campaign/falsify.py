@@ -20,7 +20,8 @@ with ``summary.json`` and ``figures/falsify.png``.
 
 Variants (``--variant``): ``default`` (the safe guidance as shipped); ``hybrid`` (the paper's
 pipeline); ``layers-off`` (the safe guidance without its planned layers, partitions made likely);
-``dsafe-rp`` (the barrier's distance at r_p, no margin).
+``dsafe-rp`` (the barrier's distance at r_p, no margin); ``silent-off`` (a peer unheard past
+``max_age`` dropped instead of predicted on its planned place).
 """
 from __future__ import annotations
 
@@ -42,7 +43,8 @@ CATS = {"n": tuple(range(3, N_MAX + 1)), "start": ("places", "abreast"), "bursts
 CONTS = {"t_change": (10.0, 150.0), "sigma_pos": (0.0, 5.0), "sigma_psi": (0.0, 0.01), "loss": (0.0, 0.3),
          "delay": (0.0, 0.1), "part_t0": (-20.0, 20.0), **{f"key{k}": (-3.0, 3.0) for k in range(N_MAX)}}
 VARIANTS = {"default": {}, "hybrid": {"guidance.method": "hybrid"},
-            "layers-off": {"safety.layers": False}, "dsafe-rp": {"safety.d_safe": 5.0}}
+            "layers-off": {"safety.layers": False}, "dsafe-rp": {"safety.d_safe": 5.0},
+            "silent-off": {"safety.predict_silent": False}}
 FIELDS = ("gen", "idx", "seed", "case", "min_distance", "wall_s")
 
 
@@ -65,7 +67,7 @@ class Sampler:
         if variant in N_ALLOWED:
             mask["n"] = np.isin(np.array(CATS["n"]), N_ALLOWED[variant])
         probs = {k: mask[k] / mask[k].sum() for k in CATS}
-        if variant == "layers-off":                      # partitions made likely
+        if variant in ("layers-off", "silent-off"):      # partitions made likely
             probs["part"] = np.r_[0.1, np.full(N_MAX, 0.9 / N_MAX)]
         mean = {k: 0.5 * (lo + hi) for k, (lo, hi) in CONTS.items()}
         std = {k: 0.5 * (hi - lo) for k, (lo, hi) in CONTS.items()}

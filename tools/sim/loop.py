@@ -77,7 +77,7 @@ def fill_inputs(gd, rx, lead, i0, N):
     its receiver's estimate, the leader and its place."""
     for b in range(gd.inp.shape[0]):
         row = rx.rows[b]
-        fill_input(gd.inp[b], lead, i0, b % N, lead.t[i0], row.pos_hat, row.vel_hat, row.psi_hat)
+        fill_input(gd.inp[b], gd.peers[b], lead, i0, b % N, lead.t[i0], row.pos_hat, row.vel_hat, row.psi_hat)
 
 
 @njit
