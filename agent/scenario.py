@@ -19,7 +19,7 @@ import numpy as np
 
 from . import scenario_schema as S
 from .scenario_schema import AIRFRAME, FLEET, FORMATION, REFERENCE, SWAP, TOP, ScenarioError
-from .scenario_specs import (AirframeSpec, Change, FleetSpec, FormationSpec, GuidanceParams, MetricsSpec,
+from .scenario_specs import (FAULT_KINDS, AirframeSpec, Change, Fault, FleetSpec, FormationSpec, GuidanceParams, MetricsSpec,
                              NetworkSpec, OmegaSine, ReferenceSpec, SafetySpec, SensorSpec, Swap,
                              TrackingSpec, piecewise_linear, table_schema)
 
@@ -51,6 +51,7 @@ class Scenario:
     metrics: MetricsSpec
     safety: SafetySpec = SafetySpec()
     tracking: TrackingSpec = TrackingSpec()
+    faults: tuple = ()     # Fault, in the [[faults]] order
     raw: dict = field(repr=False, compare=False, default_factory=dict)
 
     @property
@@ -160,7 +161,32 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                     MetricsSpec(**S.section("metrics", top["metrics"], METRICS)),
                     SafetySpec(**S.section("safety", top["safety"], SAFETY)),
                     TrackingSpec(**S.section("tracking", top["tracking"], TRACKING)),
-                    raw=copy.deepcopy(raw))
+                    faults=_faults(top["faults"], n, top["duration"]), raw=copy.deepcopy(raw))
+
+
+def _faults(raw, n: int, duration: float) -> tuple:
+    """``[[faults]]`` (agent/scenario_specs.py ``Fault``), checked: kinds, agents, a freeze's
+    duration, a restart only of a killed agent."""
+    if not isinstance(raw, list):
+        raise S.fail("faults", raw, "expected a list of tables {kind, agent, t, duration}")
+    out = []
+    for k, f in enumerate(raw):
+        d = S.section(f"faults[{k}]", f, _passthrough(S.FAULT))
+        if d["kind"] not in FAULT_KINDS:
+            raise S.fail(f"faults[{k}].kind", d["kind"], f"expected one of {', '.join(FAULT_KINDS)}")
+        a = d["agent"]
+        if isinstance(a, bool) or not isinstance(a, int) or not 1 <= a <= n:
+            raise S.fail(f"faults[{k}].agent", a, f"expected an agent in 1..{n}")
+        if d["kind"] == "freeze" and not d["duration"] > 0:
+            raise S.fail(f"faults[{k}].duration", d["duration"], "a freeze needs a duration > 0 s")
+        out.append(Fault(d["kind"], a, float(d["t"]), float(d["duration"])))
+    for a in range(1, n + 1):
+        dead = False
+        for k, f in sorted(((k, f) for k, f in enumerate(out) if f.agent == a), key=lambda x: x[1].t):
+            if f.kind == "restart" and not dead:
+                raise S.fail(f"faults[{k}]", f.label(), f"agent {a} is not dead at t = {f.t:g} s (kill it first)")
+            dead = (dead or f.kind == "kill") and f.kind != "restart"
+    return tuple(out)
 
 
 def _network(d: dict, n: int) -> NetworkSpec:

@@ -10,6 +10,8 @@ read from these fields by name.
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import MISSING, dataclass, field, fields
 
 import numpy as np
@@ -216,6 +218,67 @@ class NetworkSpec:
     burst_exit: float = knob(1.0, unit_interval, "", "Gilbert-Elliott bad -> good per packet")
     burst_loss: float = knob(1.0, unit_interval, "", "loss probability in the bad state")
     partition: tuple | None = knob(None, None, "", "[agent, t0, t1]: agent cut off for t0 <= t < t1")
+    adsb_rate: float = knob(0.0, nonneg, "Hz", "in-process ADS-B Out of every aircraft (its true GPS state, heard by all, "
+                                                 "independent of the agents and of the partition; simplant-world: --adsb-rate); 0 off")
+    adsb_loss: float = knob(0.0, unit_interval, "", "ADS-B report loss probability per receiver")
+
+
+FAULT_KINDS = ("kill", "freeze", "restart")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault of one agent's process (``[[faults]]``, ``--fault KIND:AGENT@T[:DURATION]``):
+    ``kill`` (it dies at ``t``), ``freeze`` (it is suspended for ``duration`` s), ``restart`` (a
+    killed agent is started again). Its aircraft flies on: the last setpoint, then the
+    autopilot's failsafe (CRUISE: course and altitude held) after the setpoint timeout."""
+    kind: str
+    agent: int          # 1-based
+    t: float
+    duration: float = 0.0
+
+    def label(self) -> str:
+        return f"{self.kind}:{self.agent}@{self.t:g}" + (f":{self.duration:g}" if self.kind == "freeze" else "")
+
+
+def parse_fault(text: str) -> dict:
+    """``KIND:AGENT@T[:DURATION]`` (``kill:1@140``, ``freeze:3@145:10``, ``restart:1@200``) as a
+    ``[[faults]]`` table; ValueError naming the text when it is not one."""
+    head, at, tail = str(text).partition("@")
+    kind, colon, agent = head.partition(":")
+    t, _, dur = tail.partition(":")
+    try:
+        if not (at and colon) or kind not in FAULT_KINDS:
+            raise ValueError
+        out = {"kind": kind, "agent": int(agent), "t": float(t)}
+        if dur:
+            out["duration"] = float(dur)
+        if (kind == "freeze") != bool(dur) or not all(math.isfinite(v) for v in (out["t"], out.get("duration", 0.0))):
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"--fault {text!r}: expected KIND:AGENT@T (kill, restart) or freeze:AGENT@T:DURATION, "
+                         f"e.g. kill:1@140, freeze:3@145:10, restart:1@200") from None
+    return out
+
+
+def down_windows(faults, n: int) -> list[tuple[int, float, float, str]]:
+    """The intervals ``(agent 0-based, t0, t1, how it ends)`` in which an agent's process is
+    down (a kill without restart: ``t1 = inf``); ``how``: ``restart``, ``resume`` or ``end``."""
+    out = []
+    for a in range(1, n + 1):
+        mine = sorted((f for f in faults if f.agent == a), key=lambda f: f.t)
+        killed = None
+        for f in mine:
+            if f.kind == "kill" and killed is None:
+                killed = f.t
+            elif f.kind == "restart" and killed is not None:
+                out.append((a - 1, killed, f.t, "restart"))
+                killed = None
+            elif f.kind == "freeze" and killed is None:
+                out.append((a - 1, f.t, f.t + f.duration, "resume"))
+        if killed is not None:
+            out.append((a - 1, killed, float("inf"), "end"))
+    return out
 
 
 @dataclass(frozen=True)

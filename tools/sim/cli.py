@@ -64,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key (dotted, TOML value; bare words are strings), e.g. "
                         "--set sensors.nav_filter=complementary --set formation.r_r=20; repeatable")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:AGENT@T[:DURATION]",
+                   help="a fault of one agent's process, added to the scenario's [[faults]]: kill:1@140 (dies), "
+                        "freeze:3@145:10 (suspended 10 s), restart:1@200; its aircraft flies its last setpoint, then "
+                        "the autopilot's CRUISE failsafe (docs/fleet.md, Faults); repeatable")
     return p
 
 
@@ -121,9 +125,18 @@ def run(args) -> dict:
     if args.sigma_psi is not None and args.sigma_psi < 0:
         raise _BadInput(f"--sigma-psi {args.sigma_psi}: must be >= 0")
     scenario = args.scenario
-    if args.set:
+    if args.set or args.fault:
         from agent.scenario import load_scenario
-        scenario = load_scenario(scenario).override(_overrides(args.set))
+        from agent.scenario_specs import parse_fault
+        try:
+            added = [parse_fault(f) for f in args.fault]
+        except ValueError as e:
+            raise _BadInput(str(e)) from None
+        over = _overrides(args.set)
+        if added:
+            base = load_scenario(scenario).override(over)
+            over["faults"] = list(base.raw.get("faults", [])) + added
+        scenario = load_scenario(scenario).override(over)
     res = simulate(scenario, method=args.method, runs=runs, seed=args.seed,
                    sigma_pos=None if sig is None else (sig if sig.size > 1 else float(sig[0])),
                    sigma_psi=args.sigma_psi, duration=args.duration, record_dt=args.record_dt,
@@ -134,6 +147,7 @@ def run(args) -> dict:
            "runs": res.runs, "duration": res.scenario.duration,
            "sigma_pos": res.sigma_pos.tolist(), "wall_s": round(res.wall_s, 3),
            "realtime_factor": round(res.scenario.duration * res.runs / max(res.wall_s, 1e-9), 1),
+           "faults": [f.label() for f in res.scenario.faults], "network": res.net_stats,
            "metrics": to_jsonable(summary, params)}
     text = table(summary)
     if args.out is not None:

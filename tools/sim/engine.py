@@ -24,16 +24,19 @@ joined result is the same).
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from agent import guidance as g
 from agent.guidance import encounter_arrays
 from agent.inputs import leader
 from agent.records import INPUT, OUTPUT, PAIR, empty
 from agent.scenario import Scenario, load_scenario
 from simplant.airframes import PLANT_PARAMS, law_index, make_airframe
+from simplant.mavlink_vehicle import HEADING_HOLD_GAIN, VehicleConfig
 from simplant.sensors import RunStreams, Sensors
 
 from . import guidance_api
@@ -203,7 +206,9 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     nw = scn.network
     net = PeerNetwork(R, N, fm.r_c, gdt, nw.loss, nw.delay, nw.stale_after, net_rng,
                       burst=(nw.burst_enter, nw.burst_exit, nw.burst_loss),
-                      partition=None if nw.partition is None else (nw.partition[0] - 1, *nw.partition[1:]))
+                      partition=None if nw.partition is None else (nw.partition[0] - 1, *nw.partition[1:]),
+                      adsb_rate=nw.adsb_rate, adsb_loss=nw.adsb_loss,
+                      adsb_keys=[int(s[1].generate_state(1, np.uint64)[0]) for s in seqs])
     guid = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy)
 
     P = len(pairs(N))
@@ -238,7 +243,9 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     model = law_index(af)
     p = af.params_record if model >= 0 else np.full(1, np.nan, PLANT_PARAMS)   # flown by the caller
     plant = Plant(model, X, p, np.zeros((B, 7)),
-                  np.zeros((B, 3)), t, dt, ratio, pos_buf)
+                  np.zeros((B, 3)), t, dt, ratio, pos_buf, np.zeros((B, 3)), np.zeros(B), np.full((B, 3), np.nan),
+                  VehicleConfig.setpoint_timeout, HEADING_HOLD_GAIN)
+    faults = FaultSchedule(scn, gdt, n_g)
     rx = sensors.receivers(B)
     used = np.zeros(2, np.int64)
     enc = encounter_arrays(guid.params) if encounter is None else encounter
@@ -257,7 +264,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
         bar = tqdm(total=n_g, desc=f"{scn.name} x{R}", unit="step", mininterval=1.0)
     k = 0
     while k < n_g:
-        k_end = min(k + chunk, n_g) if model >= 0 else k + 1
+        faults.apply(k, net.link, gd, plant, guid.params)
+        k_end = min(k + chunk, n_g, faults.next_after(k)) if model >= 0 else k + 1
         if model < 0:                                # the loop's plant outputs, from Python
             yd = af.outputs(X)
             y = plant.y
@@ -305,7 +313,48 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                      e_d=e_d, action=act, mode=mode, safety=safety, rt=t[ridx], rec=rec, ref_pos=lead.pos[ridx],
                      ref_psi=lead.psi[ridx], x_bar=x_bar[ridx], wall_s=wall,
                      timing={"loop": wall},
-                     net_stats={"sent": net.sent, "delivered": net.delivered})
+                     net_stats={"sent": net.sent, "delivered": net.delivered,
+                                "adsb_heard": int(net.link.adsb_counts[0]), "adsb_taken": int(net.link.adsb_counts[1])})
+
+
+class FaultSchedule:
+    """The scenario's ``[[faults]]`` on the guidance grid (agent/scenario_specs.py
+    ``down_windows``): an agent is down for the steps ``k0 <= k < k1`` of its window (no
+    guidance flies, no broadcast; its autopilot holds the last setpoint, then CRUISE:
+    tools/sim/loop.py ``autopilot_rows``). Coming back it starts its guidance bumplessly from
+    its aircraft's speed and turn rate, as uav-agent does when it joins a flight; a restarted
+    process has an empty peer table, a resumed one keeps what it held."""
+
+    def __init__(self, scn, gdt: float, n_g: int):
+        from agent.scenario_specs import down_windows
+        self.N = scn.n_agents
+        self.win = [(a, math.ceil(t0 / gdt - 1e-9), math.ceil(t1 / gdt - 1e-9) if math.isfinite(t1) else n_g + 1, how)
+                    for a, t0, t1, how in down_windows(scn.faults, self.N)]
+        self.edges = sorted({k for _, k0, k1, _ in self.win for k in (k0, k1)})
+
+    def next_after(self, k: int) -> int:
+        """The first window edge after step ``k`` (a chunk ends there)."""
+        for e in self.edges:
+            if e > k:
+                return e
+        return 1 << 62
+
+    def apply(self, k: int, link, gd, plant, params) -> None:
+        """The window edges at step ``k``: agents going down, and coming back."""
+        R = link.down.shape[0] // max(self.N, 1)
+        for a, k0, k1, how in self.win:
+            rows = np.arange(R) * self.N + a
+            if k == k0:
+                link.down[rows] = True
+            elif k == k1:
+                link.down[rows] = False
+                st = g.init_guidance(params, R, np.full(R, a), plant.y[rows, 4], plant.y[rows, 5])
+                gd.state[rows] = st
+                gd.pairs[rows] = 0
+                if how == "restart":
+                    tab = gd.peers[rows]
+                    tab["pos"], tab["vel"], tab["advisory"], tab["stamp"], tab["valid"] = 0.0, 0.0, 0, -np.inf, False
+                    gd.peers[rows] = tab
 
 
 def _simulate_chunk(kw: dict) -> SimResult:

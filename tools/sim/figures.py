@@ -139,6 +139,14 @@ def plot_formation_error(res, run: int = 0, ax=None, sse_window: float | None = 
     return fig
 
 
+def _fault_bands(ax, res) -> None:
+    """Shade the windows in which an agent's process is down (the scenario's faults)."""
+    from agent.scenario_specs import down_windows
+    for k, (a, t0, t1, how) in enumerate(down_windows(res.scenario.faults, res.n_agents)):
+        ax.axvspan(t0, min(t1, float(res.t[-1])), color="r", alpha=0.08, zorder=0,
+                   label=f"UAV {a + 1} down ({'killed' if how != 'resume' else 'frozen'})")
+
+
 def plot_distances(res, run: int = 0, ax=None):
     fig = None
     if ax is None:
@@ -155,6 +163,7 @@ def plot_distances(res, run: int = 0, ax=None):
     for p in shown:
         i, j = res.pairs[p]
         ax.plot(res.t[::step], d[::step, p], lw=1, label=f"UAV {i + 1}-{j + 1}")
+    _fault_bands(ax, res)
     fm = res.scenario.formation
     ax.axhline(fm.r_s, color="r", ls="--", lw=1, label=f"r_s = {fm.r_s:g} m")
     ax.axhline(fm.r_p, color="orange", ls=":", lw=1, label=f"r_p = {fm.r_p:g} m")

@@ -18,6 +18,7 @@ each updated in place.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -28,7 +29,7 @@ from agent.jit import njit
 from simplant.laws import plant_fly, plant_outputs
 from simplant.sensors import measure_batch
 
-from .network import deliver, send, view
+from .network import adsb, deliver, send, view
 
 class Plant(NamedTuple):
     """The aircraft of every run: state, parameters, outputs, command, plant grid."""
@@ -41,6 +42,12 @@ class Plant(NamedTuple):
     dt: float             # plant step
     ratio: int            # plant steps per guidance step
     pos_buf: np.ndarray   # (>= 256 * ratio + 1, B, 3) true positions after each plant step
+    # the autopilot's setpoint failsafe (simplant/mavlink_vehicle.py): while an agent is down
+    u_last: np.ndarray    # (B, 3) the last setpoint its agent sent
+    sp_age: np.ndarray    # (B,) s since it (inf: never)
+    fs: np.ndarray        # (B, 3) CRUISE's hold: speed, course, altitude; fs[:, 1] nan: not engaged
+    sp_timeout: float     # s without a setpoint -> CRUISE
+    hold_gain: float      # 1/s, CRUISE's heading hold omega = k wrap(psi_hold - psi)
 
 
 class GuidanceBank(NamedTuple):
@@ -114,6 +121,33 @@ def record_step(k, rec, gd, rx, y, U):
 
 
 @njit
+def autopilot_rows(k, plant, down, gdt, rec):
+    """The command each autopilot flies (simplant/mavlink_vehicle.py): its agent's setpoint;
+    with the agent down (a fault), the last one for ``sp_timeout`` s, then CRUISE: the speed of
+    the last setpoint, the course and altitude held from that moment. A down agent's guidance is
+    not flying (``rec.mode`` -1)."""
+    y, U = plant.y, plant.U
+    for b in range(U.shape[0]):
+        if not down[b]:
+            for a in range(3):
+                plant.u_last[b, a] = U[b, a]
+            plant.sp_age[b] = 0.0
+            plant.fs[b, 1] = np.nan
+            continue
+        rec.mode[k, b] = -1
+        plant.sp_age[b] += gdt
+        for a in range(3):
+            U[b, a] = plant.u_last[b, a]
+        if plant.sp_age[b] > plant.sp_timeout:
+            if np.isnan(plant.fs[b, 1]):
+                plant.fs[b, 0], plant.fs[b, 1], plant.fs[b, 2] = plant.u_last[b, 0], y[b, 3], -y[b, 2]
+            e = plant.fs[b, 1] - y[b, 3]
+            U[b, 0] = plant.fs[b, 0]
+            U[b, 1] = plant.hold_gain * math.atan2(math.sin(e), math.cos(e))
+            U[b, 2] = plant.fs[b, 2]
+
+
+@njit
 def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used):
     """Guidance steps ``k0 .. k1 - 1`` (module docstring), every array updated in place.
 
@@ -144,7 +178,9 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used)
             return n_buf, -1 - bad
         if N >= 2:
             nc += send(k, tk, link, gd.inp, gd.out.advisory, y[:, 0:3], net_u, nc)
+            adsb(k, tk, link, y, rx.rows)
         record_step(k, rec, gd, rx, y, U)
+        autopilot_rows(k, plant, link.down, gd.gdt, rec)
         if plant.model < 0:
             used[0], used[1] = sc, nc
             return n_buf, k + 1

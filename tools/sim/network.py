@@ -57,6 +57,11 @@ class Link(NamedTuple):
     part_agent: int        # partition: this agent (0-based) hears nobody and is heard by nobody ...
     part_t0: float         # ... from part_t0 ...
     part_t1: float         # ... to part_t1 (s); -1: no partition
+    down: np.ndarray       # (B,) bool: the agent's process is down (a fault): it broadcasts nothing
+    adsb_every: int        # guidance steps between ADS-B reports (0: no ADS-B)
+    adsb_loss: float       # ADS-B report loss per receiver
+    adsb_key: np.ndarray   # (R,) uint64: each run's key of its ADS-B loss draws
+    adsb_counts: np.ndarray  # (2,) int64: ADS-B reports heard, taken into the peer tables (fresher than held)
 
 
 @njit
@@ -76,7 +81,7 @@ def deliver(k, link) -> int:
         r, i = b // N, b % N
         for m in range(M):
             held = table[b, m]
-            if link.q_heard[slot, b, m] and t_sent > held.stamp:
+            if link.q_heard[slot, b, m] and t_sent >= held.stamp:   # >=: the radio wins a tie with ADS-B
                 pk = q[slot, r * N + link.peer_index[i, m]]
                 for a in range(3):
                     held.pos[a] = pk.pos[a]
@@ -127,7 +132,7 @@ def send(k, t, link, inp, advisory, pos_true, u, u_cursor) -> int:
             de = pos_true[j, 1] - pos_true[b, 1]
             dd = pos_true[j, 2] - pos_true[b, 2]
             ok = dn * dn + de * de + dd * dd <= rc2
-            if cut and (i == link.part_agent or jj == link.part_agent):
+            if (cut and (i == link.part_agent or jj == link.part_agent)) or link.down[j]:
                 ok = False
             p = loss
             if bursts:
@@ -144,6 +149,50 @@ def send(k, t, link, inp, advisory, pos_true, u, u_cursor) -> int:
     return 1 if (loss > 0 or bursts) else 0
 
 
+@njit
+def hash_uniform(key, k, i, j):
+    """A uniform draw in [0, 1) that depends only on ``(key, k, i, j)`` (splitmix64): the ADS-B
+    losses of a run are the same flown alone or in any batch."""
+    x = np.uint64(key) ^ (np.uint64(k + 1) * np.uint64(0x9E3779B97F4A7C15)) ^ np.uint64(i * 65536 + j)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    x = x ^ (x >> np.uint64(31))
+    return float(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit
+def adsb(k, t, link, y, rows) -> int:
+    """ADS-B at step ``k`` (every ``adsb_every`` steps): every aircraft's transponder sends its
+    true GPS state (position ``y[:, 0:3]``, course and ground speed ``y[:, 3:5]``, the climb of
+    its receiver ``rows[:].vel_hat[2]``, down positive), whatever its agent does and whatever the peer radio's partition; every
+    other aircraft of the run hears it unless lost (``adsb_loss``), and its agent takes it into
+    the peer table when fresher than what it holds (advisory word none). Heard before the next
+    guidance step, as simplant-world forwards ADSB_VEHICLE. Returns the reports taken."""
+    if link.adsb_every <= 0 or k % link.adsb_every != 0:
+        return 0
+    N, M = link.peer_index.shape
+    table = link.table
+    n = 0
+    for b in range(table.shape[0]):
+        r, i = b // N, b % N
+        for m in range(M):
+            jj = link.peer_index[i, m]
+            if link.adsb_loss > 0.0 and hash_uniform(link.adsb_key[r], k, i, jj) < link.adsb_loss:
+                continue
+            link.adsb_counts[0] += 1
+            held = table[b, m]
+            if t > held.stamp:
+                j = r * N + jj
+                for a in range(3):
+                    held.pos[a] = y[j, a]
+                held.vel[0], held.vel[1], held.vel[2] = y[j, 4] * math.cos(y[j, 3]), y[j, 4] * math.sin(y[j, 3]), rows[j].vel_hat[2]
+                held.advisory = 0
+                held.stamp = t
+                n += 1
+    link.adsb_counts[1] += n
+    return n
+
+
 class PeerNetwork:
     """Broadcast peer link with range r_c, loss, fixed delay and staleness (module docstring).
 
@@ -154,7 +203,8 @@ class PeerNetwork:
 
     def __init__(self, runs: int, n: int, r_c: float, guidance_dt: float, loss: float = 0.0,
                  delay: float = 0.0, stale_after: float = 0.2, rng: RunStreams | None = None,
-                 burst=(0.0, 1.0, 1.0), partition=None):
+                 burst=(0.0, 1.0, 1.0), partition=None, adsb_rate: float = 0.0, adsb_loss: float = 0.0,
+                 adsb_keys=None):
         if not 0.0 <= loss <= 1.0:
             raise ValueError(f"network loss = {loss} must lie in [0, 1]")
         be, bx, bl = (float(x) for x in burst)
@@ -177,7 +227,10 @@ class PeerNetwork:
         q_due = np.full(L, -1, np.int64)                 # step a slot's packets are due, -1 empty
         self.link = Link(L, peer_index(n).astype(np.int64).reshape(n, M), records(np.zeros((L, B), PACKET)),
                          np.zeros((L, B, M), bool), np.zeros(L), q_due, table, self.r_c, self.loss,
-                         self.stale_after, np.zeros(2, np.int64), be, bx, bl, np.zeros((B, M), bool), pa, p0, p1)
+                         self.stale_after, np.zeros(2, np.int64), be, bx, bl, np.zeros((B, M), bool), pa, p0, p1,
+                         np.zeros(B, bool), max(1, int(round(1.0 / (adsb_rate * guidance_dt)))) if adsb_rate > 0 else 0,
+                         float(adsb_loss), np.asarray(np.zeros(runs) if adsb_keys is None else adsb_keys, np.uint64),
+                         np.zeros(2, np.int64))
 
     @property
     def sent(self) -> int:

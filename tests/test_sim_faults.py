@@ -1,0 +1,97 @@
+"""Faults in the in-process simulator (``[[faults]]``, ``fleet-sim --fault``) and its ADS-B
+channel (``network.adsb_rate``): a dead or frozen agent's aircraft flies on (its last setpoint,
+then the autopilot's CRUISE failsafe) and stays visible through its transponder."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+
+from agent.scenario import load_scenario
+from agent.scenario_specs import FAULT_KINDS, parse_fault
+from tools.sim import cli
+from tools.sim.engine import simulate
+
+R_P = 5.0
+SAFE = load_scenario("paper-collision").override({"guidance.method": "safe"})
+
+
+def fly(over: dict, **kw):
+    return simulate(SAFE.override(over), record_dt=0.5, **kw)
+
+
+def test_a_killed_agents_aircraft_flies_cruise_and_is_avoided_through_adsb():
+    """Agent 1 killed at 140 s, before the paper's swap: without ADS-B its peers lose it and one
+    flies into it; with ADS-B at 2 Hz every pair stays beyond r_p (SITL: 8.22 m,
+    tests/test_adsb_sitl.py)."""
+    kill = [{"kind": "kill", "agent": 1, "t": 140.0}]
+    blind, seen = fly({"faults": kill}), fly({"faults": kill, "network.adsb_rate": 2.0})
+    assert blind.metrics()["mdba"][0] < R_P
+    assert seen.metrics()["mdba"][0] >= R_P
+    # the dead agent's aircraft holds its course in CRUISE: no guidance flies (mode -1) ...
+    k = np.searchsorted(seen.gt, 145.0)
+    k0 = np.searchsorted(seen.gt, 100.0)
+    assert (seen.mode[0, k:, 0] == -1).all() and (seen.mode[0, k0:k0 + 1500, 0] >= 0).all()
+    # ... and it is no longer broadcast: only ADS-B reports of it reach the others
+    assert seen.net_stats["delivered"] < fly({"network.adsb_rate": 2.0}).net_stats["delivered"]
+    psi = seen.rec["psi"][0, :, 0]
+    kk = np.searchsorted(seen.rt, 142.0)
+    assert np.ptp(psi[kk:]) < 0.02
+
+
+def test_a_frozen_agent_resumes_and_the_fleet_reforms():
+    """Agent 1 frozen for 15 s across the swap (past the world's 10 s lockstep timeout): every
+    pair beyond r_p; resumed, it flies its guidance again and the formation re-forms."""
+    res = fly({"faults": [{"kind": "freeze", "agent": 1, "t": 140.0, "duration": 15.0}], "network.adsb_rate": 2.0})
+    m = res.metrics()
+    assert m["mdba"][0] >= R_P
+    assert (res.mode[0, np.searchsorted(res.gt, 156.0):, 0] >= 0).all()
+    assert m["sse"][0].max() < 1.0
+
+
+def test_a_killed_agent_restarted_takes_control_again():
+    res = fly({"faults": [{"kind": "kill", "agent": 1, "t": 140.0}, {"kind": "restart", "agent": 1, "t": 170.0}],
+               "network.adsb_rate": 2.0})
+    m = res.metrics()
+    assert m["mdba"][0] >= R_P and m["sse"][0].max() < 1.0
+
+
+def test_without_faults_or_adsb_nothing_changes_and_adsb_losses_batch_alike():
+    """ADS-B losses are drawn per (run, step, receiver, sender): a batch of runs flies exactly as
+    its runs flown one by one."""
+    over = {"network.adsb_rate": 1.0, "network.adsb_loss": 0.3, "network.loss": 0.2,
+            "faults": [{"kind": "kill", "agent": 2, "t": 100.0}]}
+    both = fly(over, runs=2, seed=4)
+    one = fly(over, runs=1, seed=4, first_run=1)
+    assert np.array_equal(both.d[1], one.d[0])
+    assert 0 < both.net_stats["adsb_heard"] < 2 * 2 * 6 * 300
+
+
+def test_fleet_sim_fault_flag_reports_and_shades_the_fault(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = cli.main(["paper-collision", "--method", "safe", "--fault", "kill:1@140", "--fault", "restart:1@170",
+                   "--set", "network.adsb_rate=2", "--duration", "200", "--out", str(out), "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert rc == 0 and doc["faults"] == ["kill:1@140", "restart:1@170"] and doc["network"]["adsb_taken"] > 0
+    assert doc["metrics"]["mdba"][0] >= R_P
+    assert (out / "figures" / "distances.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("bad", ["kil:1@140", "kill:1", "freeze:1@10", "kill:x@1", "kill:1@nan", "restart:1@5"])
+def test_bad_faults_get_one_line_errors(bad, capsys):
+    rc = cli.main(["paper-collision", "--fault", bad, "--duration", "5"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "fault" in err[0]
+
+
+@given(st.text(max_size=30))
+def test_the_fault_parser_never_crashes(text):
+    try:
+        f = parse_fault(text)
+    except ValueError as e:
+        assert "--fault" in str(e)
+    else:
+        assert f["kind"] in FAULT_KINDS and math.isfinite(f["t"])
