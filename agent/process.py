@@ -46,6 +46,9 @@ from agent.timer import PeriodicTimer
 from agent.vehicle_clock import VehicleClock
 
 
+STALL_S = 1.0   #: s without running any handler: this process was stopped (the vehicles' setpoint timeout)
+
+
 @dataclass
 class AgentConfig:
     connect: str
@@ -150,6 +153,8 @@ class AgentProcess(VehicleInput):
         self.ended = False         # our vehicle powered off (the world ended): nothing more to check
         self.t_start = time.monotonic()
         self.last_rx = None
+        self._t_alive = time.monotonic()
+        self._backlog = False          # a stall was seen: the vehicle's queued messages are old
         self._stop: asyncio.Event | None = None
 
     @property
@@ -267,9 +272,24 @@ class AgentProcess(VehicleInput):
         except Exception as e:  # noqa: BLE001
             self._fail(e)
 
+    def _alive(self) -> None:
+        """Called first by every handler: a gap of more than :data:`STALL_S` since the last call
+        means this process did not run (suspended, SIGSTOP, a hung host), not that the vehicle
+        went silent: the silence clock restarts and the gates re-attach (agent/adapters/control.py
+        ``reattach``: the setpoint failsafe our silence caused is not a pilot taking over)."""
+        now = time.monotonic()
+        gap = now - self._t_alive
+        self._t_alive = now
+        if gap > STALL_S and not self.ended:
+            if self.last_rx is not None:
+                self.last_rx = now
+            self._backlog = True
+            self.hw.reattach(gap)
+
     def _watch(self) -> None:
         if self.ended:
             return
+        self._alive()
         now = time.monotonic()
         if self.last_rx is None:
             if now - self.t_start > self.cfg.startup_timeout:

@@ -23,9 +23,23 @@ class VehicleInput:
 
     def _on_vehicle(self) -> None:
         try:
+            self._alive()
             t_rx = time.perf_counter()
-            for m in self.vehicle.poll():
+            msgs = self.vehicle.poll()
+            last_gpi = None
+            if self._backlog:            # after a stall: what queued meanwhile is old; every message
+                for _ in range(1000):    # is observed (the newest HEARTBEAT says the mode), only the
+                    more = self.vehicle.poll()   # newest position is flown
+                    if not more:
+                        break
+                    msgs += more
+            for m in msgs:
                 if m.get_srcSystem() != self.cfg.sysid:
+                    continue
+                if self._backlog and m.get_type() == "GLOBAL_POSITION_INT":
+                    last_gpi = m
+                    self.last_rx = time.monotonic()
+                    self.hw.observe(m)
                     continue
                 if self.last_rx is None:
                     self._first_contact()
@@ -42,6 +56,10 @@ class VehicleInput:
                         m.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
                     self._vehicle_off()
                     return
+            if self._backlog:
+                self._backlog = False
+                if last_gpi is not None:
+                    self._on_position(last_gpi, t_rx)
         except Exception as e:  # noqa: BLE001 - any failure ends the process cleanly, logs flushed
             self._fail(e)
 

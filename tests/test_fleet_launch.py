@@ -25,6 +25,9 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
     (["--scenario", "nope"], "--scenario 'nope'"),
     (["--method", "magic"], "--method"),
     (["--n", "11"], "--n 11"),                   # the safe guidance coordinates at most 10
+    (["--fault", "kil:1@140"], "--fault: 'kil:1@140': expected KIND:AGENT@T"),
+    (["--fault", "restart:2@10"], "agent 2 is not dead at t = 10 s"),
+    (["--fault", "kill:4@10"], "faults[0].agent = 4"),
 ])
 def test_bad_options_one_line_exit_2(argv, needle, capsys, tmp_path):
     with pytest.raises(SystemExit) as ei:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
 import time
 from pathlib import Path
@@ -34,6 +35,7 @@ from agent.cli import (METHODS, OneLineParser, add_impairment_options, impairmen
 from agent.guidance import load_policy
 from agent.safe.reconfig import PLACE_SPACING
 from agent.safe.sense import MAX_AGENTS
+from agent.scenario_specs import parse_fault
 from tools.launch import procs, runfolder
 
 
@@ -87,6 +89,11 @@ def build_parser() -> OneLineParser:
                                      "its barrier (simplant-world --barrier-timeout; default its 10 s)")
     p.add_argument("--partition", default=None, metavar="SYSID=T0:T1", type=_typed(_sysid_window, "--partition"),
                    help="cut agent SYSID's peer link both ways for T0 <= t < T1 (s)")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:AGENT@T[:DURATION]",
+                   type=_typed(lambda s, o: parse_fault(s), "--fault"),
+                   help="a fault of one agent's process at fleet time T (s): kill:1@140 (SIGKILL), freeze:3@145:10 "
+                        "(SIGSTOP for 10 s, then SIGCONT), restart:1@200 (started again, asks for GUIDED); added "
+                        "to the scenario's [[faults]]; the rest of the fleet flies on (docs/fleet.md, Faults); repeatable")
     add_impairment_options(p)
     return p
 
@@ -142,6 +149,7 @@ class Launch:
         self.home = tuple(getattr(scn, "home", None) or DEFAULT_HOME)
         self.ports: dict = ports or {}
         self.t0 = time.monotonic()
+        self.faults = FaultPlan(getattr(scn, "faults", ()))
 
     def start(self) -> None:
         a, n, out = self.a, self.a.n, self.out
@@ -163,6 +171,8 @@ class Launch:
             common.append("--lockstep")
         if a.key:
             common += ["--key", a.key]
+        if any(f.kind == "freeze" for f in self.faults.faults):
+            common.append("--set-mode")      # resumed, an agent asks for GUIDED again (agent/adapters/control.py)
         offsets = dict(a.ref_time_offset)
         for i in range(n):
             extra = ["--ref-time-offset", repr(offsets[i + 1])] if i + 1 in offsets else []
@@ -250,8 +260,11 @@ class Launch:
             if self.world.poll() is not None:
                 self.gcs.poll()
                 break
-            for c in self.agents:
+            self.faults.tick(self, self.gcs.sim_time())
+            for i, c in enumerate(self.agents):
                 rc = c.poll()
+                if rc is not None and i in self.faults.dead:
+                    continue                             # killed on purpose: the fleet flies on
                 if rc is not None:
                     if rc == 0 and procs.world_ends(self.world, 5.0, self.gcs.poll):   # powered off: the end
                         self.gcs.poll()
@@ -263,7 +276,23 @@ class Launch:
                 return
             time.sleep(0.02)
 
+    def restart_agent(self, i: int) -> None:
+        """Agent ``i`` (0-based) started again with its own command and ``--set-mode`` (its
+        vehicle is in CRUISE: it asks for GUIDED); its earlier logs kept as ``agentN-lifeK.*``."""
+        old = self.agents[i]
+        life = sum(1 for c in self.children if c.name == f"agent{i + 1}" or c.name.startswith(f"agent{i + 1}-"))
+        for ext in ("csv", "json"):
+            src = self.out / "agents" / f"agent{i + 1}.{ext}"
+            if src.exists():
+                src.rename(src.with_name(f"agent{i + 1}-life{life}.{ext}"))
+        argv = old.argv if "--set-mode" in old.argv else [*old.argv, "--set-mode"]
+        c = procs.Child(f"agent{i + 1}-restart{life}", argv, self.out)
+        self.children.append(c)
+        self.agents[i] = c
+
     def stop(self) -> None:
+        for i in self.faults.frozen:                     # a stopped agent must run to take SIGTERM
+            self.agents[i].signal_group(signal.SIGCONT)
         if self.world is not None:
             procs.stop_all([self.world])                 # world first: it flushes its tlogs
         procs.stop_all(self.agents)
@@ -297,6 +326,7 @@ def summarize_run(launch: Launch) -> dict:
            "lockstep": a.lockstep, "seed": a.seed, "impairment": impairment_from_args(a).__dict__,
            "ports": launch.ports, "signed": bool(getattr(a, "key", None)), "interrupted": launch.interrupted, "failure": launch.failure,
            "world": world, "agents": agents, "samples": int(data["t"].size),
+           "faults": launch.faults.log,
            "pids": {c.name: c.pid for c in launch.children}}
     gcs = getattr(launch, "gcs", None)
     live = gcs.min_sep if gcs is not None else math.inf
@@ -324,6 +354,44 @@ def summarize_run(launch: Launch) -> dict:
                       f"{out})", file=sys.stderr)
     (out / "metrics.json").write_text(json.dumps({k: v for k, v in res.items() if k != "table"}, indent=1))
     return res
+
+
+class FaultPlan:
+    """The faults of a launch (agent/scenario_specs.py ``Fault``) on fleet time, applied to the
+    agents' process groups as the ground-station stream's time reaches them."""
+
+    def __init__(self, faults):
+        ev = []
+        for f in faults:
+            ev.append((f.t, f.kind, f.agent - 1, f))
+            if f.kind == "freeze":
+                ev.append((f.t + f.duration, "resume", f.agent - 1, f))
+        self.faults = tuple(faults)
+        self.events = sorted(ev, key=lambda e: e[0])
+        self.dead: set[int] = set()
+        self.frozen: set[int] = set()
+        self.log: list[dict] = []
+
+    def tick(self, launch, t: float) -> None:
+        while self.events and self.events[0][0] <= t:
+            t_f, kind, i, f = self.events.pop(0)
+            c = launch.agents[i]
+            if kind == "kill":
+                c.signal_group(signal.SIGKILL)
+                self.dead.add(i)
+            elif kind == "freeze":
+                c.signal_group(signal.SIGSTOP)
+                self.frozen.add(i)
+            elif kind == "resume":
+                c.signal_group(signal.SIGCONT)
+                self.frozen.discard(i)
+            elif kind == "restart":
+                c.p.wait(timeout=10)
+                launch.restart_agent(i)
+                self.dead.discard(i)
+            self.log.append({"fault": f.label(), "event": kind, "agent": i + 1, "t_planned": t_f, "t_fleet": round(t, 3)})
+            if not launch.a.quiet:
+                print(f"\nfleet-launch: fault {f.label()}: {kind} agent {i + 1} at t = {t:.2f} s", file=sys.stderr, flush=True)
 
 
 class StartError(RuntimeError):
@@ -449,6 +517,11 @@ def _run(p, a) -> int:
     if note:
         print(f"fleet-launch: {note}", file=sys.stderr, flush=True)
     _check_policy(p, a, scn, method)
+    if a.fault:                        # the command line's faults after the scenario's own, checked alike
+        try:
+            scn = scn.override({"faults": list(scn.raw.get("faults", [])) + list(a.fault)})
+        except ValueError as e:
+            p.error(str(e).splitlines()[0])
     from tools.warmup import warm_up
     warm_up(verbose=not a.json)        # compiled once here, loaded from the cache by the children
     launch = Launch(a, scn, scn_arg, out, ports)

@@ -209,6 +209,23 @@ class HardwareControl:
         else:
             self.say(f"handing back ({text}): setpoints stopped, the autopilot's failsafe takes over")
 
+    def reattach(self, gap: float) -> None:
+        """This process was stopped for ``gap`` s (agent/process.py ``_alive``): its vehicle may be
+        in the setpoint failsafe our silence caused. In control (or streaming), go back to
+        waiting: the gates run again, asking for the expected mode with ``--set-mode``, else
+        taking control once the vehicle is back in it. A released agent stays released."""
+        if self.state not in ("control", "streaming"):
+            return
+        self.state = "waiting"
+        self.obs.armed = self.obs.custom_mode = None      # what we heard before the stall is old: a fresh HEARTBEAT decides
+        self.last_refusal = None
+        self._t_req = -math.inf
+        self.events.append(f"stalled {gap:.1f} s: re-attaching")
+        name = self.gate.expected_name if self.gate is not None else "the expected mode"
+        self.say(f"stalled for {gap:.1f} s (this process did not run): re-attaching, control again in {name}"
+                 + (" (asking for it, --set-mode)" if self.gate is not None and self.gate.cfg.set_mode else
+                    " once the vehicle is back in it"))
+
     def release(self, reasons) -> None:
         """Someone else took the vehicle: stop at once, send nothing more."""
         if self.state != "released":

@@ -1,0 +1,73 @@
+"""Faults a user injects with ``fleet-launch --fault`` (docs/fleet.md, Faults): the world and the
+agents are separate processes; a killed agent's aircraft flies its CRUISE failsafe and stays
+visible through its ADS-B (2 Hz), a frozen one resumes and takes control again, a restarted one
+asks for GUIDED and re-forms. Every pair must stay beyond r_p for the whole flight."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import types
+
+import pytest
+
+from agent.adapters.control import HardwareControl, HardwareOptions
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+R_P, R_D = 5.0, 7.0
+
+
+def launch(tmp_path, *args, timeout=600):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "tools.fleet_launch", "--n", "3", *args, "--out", str(out),
+                        "--json", "--quiet", "--free-ports", "--no-figures"],
+                       capture_output=True, text=True, timeout=timeout, env=ENV)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout), out
+
+
+def test_kill_freeze_and_restart_in_one_lockstep_flight(tmp_path):
+    """Agent 1 killed at 140 s (before the paper's swap) and restarted at 170 s, agent 3 frozen
+    for 15 s from 145 s (past the world's 10 s lockstep barrier timeout)."""
+    res, out = launch(tmp_path, "--lockstep", "--duration", "200", "--fault", "kill:1@140", "--fault",
+                      "freeze:3@145:15", "--fault", "restart:1@170")
+    assert [(f["event"], f["agent"]) for f in res["faults"]] == [("kill", 1), ("freeze", 3), ("resume", 3),
+                                                                  ("restart", 1)]
+    assert all(abs(f["t_fleet"] - f["t_planned"]) < 2.0 for f in res["faults"]), res["faults"]
+    assert res["failure"] is None and res["mdba"] >= R_P, res["mdba"]
+    assert max(res["final_error"]) <= R_D, res["final_error"]          # everyone back on its place
+    assert res["world"]["barrier_rejoins"] >= 2                          # both came back into lockstep
+    assert all(a.get("exit_code") == 0 for a in res["agents"]), res["agents"]
+    assert (out / "agents" / "agent1-life1.csv").stat().st_size > 0      # the first life's log kept
+    err3 = (out / "agent3.err").read_text()
+    assert "re-attaching" in err3 and err3.rindex("in control") > err3.index("re-attaching")
+
+
+@pytest.mark.slow
+def test_a_real_time_freeze_of_10_s_across_the_swap(tmp_path):
+    """Agent 1 stopped (SIGSTOP) for 10 s of real time across the paper's swap (0.88 m before)."""
+    res, _ = launch(tmp_path, "--duration", "175", "--fault", "freeze:1@140:10", timeout=400)
+    assert res["mdba"] >= R_P and max(res["final_error"]) <= R_D, (res["mdba"], res["final_error"])
+
+
+def _hw(state: str):
+    hw = HardwareControl(HardwareOptions(autopilot="generic"), 1, types.SimpleNamespace(send=lambda m: None),
+                         lambda text: None)
+    hw.state = state
+    hw.obs.armed, hw.obs.custom_mode = True, 4
+    return hw
+
+
+@pytest.mark.parametrize("state, after", [("control", "waiting"), ("streaming", "waiting"),
+                                          ("released", "released"), ("waiting", "waiting")])
+def test_reattach_after_a_stall_forgets_the_old_mode(state, after):
+    """After a stall the mode heard before it is old: the agent waits for a fresh HEARTBEAT; an
+    agent someone else took (released) stays released."""
+    hw = _hw(state)
+    hw.reattach(11.0)
+    assert hw.state == after
+    if state in ("control", "streaming"):
+        assert hw.obs.custom_mode is None and "stalled 11.0 s: re-attaching" in hw.events
+    else:
+        assert hw.obs.custom_mode == 4
