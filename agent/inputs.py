@@ -74,8 +74,11 @@ def fill_input(inp, peers, lead, i0, agent, t, pos, vel, psi):
     inp.blockers = lead.blockers[i0, agent]
     vn, ve, w = lead.v[i0] * math.cos(lead.psi[i0]), lead.v[i0] * math.sin(lead.psi[i0]), lead.omega[i0]
     for m in range(peers.shape[0]):
-        j = peer_agent(agent, m)
         p = peers[m]
+        if p.traffic:
+            p.plan_on = False                           # no plan of ours holds it anywhere
+            continue
+        j = peer_agent(agent, m)
         fn, fe = lead.f[i0, j, 0], lead.f[i0, j, 1]
         p.plan_pos[0], p.plan_pos[1], p.plan_pos[2] = lead.pos[i0, 0] + fn, lead.pos[i0, 1] + fe, lead.pos[i0, 2]
         p.plan_vel[0], p.plan_vel[1], p.plan_vel[2] = vn - w * fe, ve + w * fn, 0.0   # d f / dt = omega x f

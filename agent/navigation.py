@@ -97,7 +97,7 @@ def member_row(pos, peer, r_c):
     """``(in N_i, 3-D distance)`` of one peer report (Sec. 2): a peer is a neighbour when its
     report is fresh (``peer.valid``) and it is estimated inside ``r_c``."""
     d = math.sqrt((peer.pos[0] - pos[0]) ** 2 + (peer.pos[1] - pos[1]) ** 2 + (peer.pos[2] - pos[2]) ** 2)
-    return peer.valid and d < r_c, d
+    return peer.valid and not peer.traffic and d < r_c, d
 
 
 @njit
@@ -162,14 +162,16 @@ def navigate_row(c, inp, peers, fn, fe):
     fpn, fpe = reln - fn, rele - fe
     d_r = math.hypot(reln, rele)
     n_member = 0
+    n_fleet = 0
     dmin = np.inf
     for j in range(peers.shape[0]):
+        n_fleet += 0 if peers[j].traffic else 1
         inside, d = member_row(pos, peers[j], c.r_c)
         if inside:
             n_member += 1
             if d < dmin:
                 dmin = d
-    z = classify_row(n_member, peers.shape[0], dmin, math.hypot(fdn, fde), math.hypot(fpn, fpe),
+    z = classify_row(n_member, n_fleet, dmin, math.hypot(fdn, fde), math.hypot(fpn, fpe),
                      d_r, c.r_r, c.r_d, c.r_p, c.any_missing)
     psi_e, e_d, e_psi = tracking_row(fdn, fde, inp.psi, inp.ref_psi)
     return z, (-1 if z <= 2 else 1), e_d, e_psi, fdn, fde, psi_e

@@ -324,7 +324,7 @@ class PeerTable:
         rows = peers.reshape(-1)
         shift = 0.0 if t is None else float(t) - float(now)
         rows["pos"], rows["vel"], rows["advisory"] = 0.0, 0.0, 0
-        rows["stamp"], rows["valid"] = -np.inf, False
+        rows["stamp"], rows["valid"], rows["adsb"] = -np.inf, False, False
         src = self.source
         for j, sysid in enumerate(self.peer_ids):
             est, a = self.latest.get(sysid), self.adsb.get(sysid)
@@ -339,6 +339,7 @@ class PeerTable:
             r = rows[j]
             r["pos"], r["vel"], r["stamp"] = est.pos, est.vel, est.t + shift
             r["valid"] = in_neighbourhood(now, est.t, self.stale_after)
+            r["adsb"] = not radio
             w = self.advisory.get(sysid) if radio else None
             if w is not None and w[0] == est.t:
                 r["advisory"] = w[1]

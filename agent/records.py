@@ -133,6 +133,8 @@ PEER = np.dtype([
     ("advisory", _I),            # its advisory word (agent.safe.sense.pack; 0: none or lost)
     ("stamp", _F),               # time that report refers to (s; -inf: never heard)
     ("valid", _B),               # fresh enough to be in N_i
+    ("adsb", _B),                # that report came by ADS-B, not the peer radio (no shared responsibility, no advisory word)
+    ("traffic", _B),             # the slot is no fleet member: an aircraft heard by ADS-B only (only the barrier reads it)
     # --- the plan's prediction of the peer (agent.inputs.fill_input; the filter's when the report is too old)
     ("plan_pos", _F, (3,)),      # where the plan holds the peer now: its place, at the formation's altitude (NED)
     ("plan_vel", _F, (3,)),      # that place's velocity (NED, m/s)

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import scenario_schema as S
 from .scenario_schema import AIRFRAME, FLEET, FORMATION, REFERENCE, SWAP, TOP, ScenarioError
-from .scenario_specs import (FAULT_KINDS, AirframeSpec, Change, Fault, FleetSpec, FormationSpec, GuidanceParams, MetricsSpec,
+from .scenario_specs import (FAULT_KINDS, AirframeSpec, Change, Fault, Intruder, FleetSpec, FormationSpec, GuidanceParams, MetricsSpec,
                              NetworkSpec, OmegaSine, ReferenceSpec, SafetySpec, SensorSpec, Swap,
                              TrackingSpec, piecewise_linear, table_schema)
 
@@ -52,6 +52,7 @@ class Scenario:
     safety: SafetySpec = SafetySpec()
     tracking: TrackingSpec = TrackingSpec()
     faults: tuple = ()     # Fault, in the [[faults]] order
+    intruders: tuple = ()  # Intruder: aircraft outside the fleet, heard by ADS-B only
     raw: dict = field(repr=False, compare=False, default_factory=dict)
 
     @property
@@ -161,7 +162,15 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                     MetricsSpec(**S.section("metrics", top["metrics"], METRICS)),
                     SafetySpec(**S.section("safety", top["safety"], SAFETY)),
                     TrackingSpec(**S.section("tracking", top["tracking"], TRACKING)),
-                    faults=_faults(top["faults"], n, top["duration"]), raw=copy.deepcopy(raw))
+                    faults=_faults(top["faults"], n, top["duration"]), intruders=_intruders(top["intruders"]),
+                    raw=copy.deepcopy(raw))
+
+
+def _intruders(raw) -> tuple:
+    """``[[intruders]]`` (agent/scenario_specs.py ``Intruder``), checked."""
+    if not isinstance(raw, list):
+        raise S.fail("intruders", raw, "expected a list of tables {t_cpa, angle, speed, alt, miss, adsb_rate}")
+    return tuple(Intruder(**S.section(f"intruders[{k}]", x, S.INTRUDER)) for k, x in enumerate(raw))
 
 
 def _faults(raw, n: int, duration: float) -> tuple:

@@ -164,7 +164,7 @@ TOP = {"name": (string, REQUIRED), "duration": (positive, REQUIRED), "dt": (posi
         "guidance_dt": (positive, 0.02), "reference": (None, REQUIRED), "formation": (None, REQUIRED),
         "guidance": (None, REQUIRED), "airframe": (None, REQUIRED), "fleet": (None, REQUIRED),
         "sensors": (None, {}), "network": (None, {}), "metrics": (None, {}), "safety": (None, {}),
-        "tracking": (None, {}), "faults": (None, [])}
+        "tracking": (None, {}), "faults": (None, []), "intruders": (None, [])}
 REFERENCE = {"psi0": (number, REQUIRED), "pos0": (array((3,)), REQUIRED),
               "v_r": (breakpoints, REQUIRED), "omega_r": (breakpoints, REQUIRED),
               "omega_sine": (lambda p, v: section(p, v, SINE), None)}
@@ -174,6 +174,8 @@ FORMATION = {"r_r": (positive, REQUIRED), "r_d": (positive, REQUIRED), "r_p": (p
               "swaps": (None, []), "changes": (None, [])}
 SWAP = {"t": (nonneg, REQUIRED), "agents": (None, REQUIRED)}
 CHANGE = {"t": (nonneg, REQUIRED), "places": (None, REQUIRED)}
+INTRUDER = {"t_cpa": (nonneg, REQUIRED), "angle": (number, 90.0), "speed": (positive, 40.0), "alt": (number, 0.0),
+            "miss": (number, 0.0), "adsb_rate": (positive, 1.0)}
 FAULT = {"kind": (string, REQUIRED), "agent": (None, REQUIRED), "t": (nonneg, REQUIRED), "duration": (nonneg, 0.0)}
 AIRFRAME = {"model": (string, REQUIRED),   # a name of simplant.airframes.AIRFRAMES, checked there
              "v_min": (positive, REQUIRED),

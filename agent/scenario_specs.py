@@ -241,6 +241,30 @@ class Fault:
         return f"{self.kind}:{self.agent}@{self.t:g}" + (f":{self.duration:g}" if self.kind == "freeze" else "")
 
 
+@dataclass(frozen=True)
+class Intruder:
+    """An aircraft outside the fleet (``[[intruders]]``): it flies a straight line, level, and
+    is heard only through its ADS-B. Its course is the reference's at ``t_cpa`` turned by
+    ``angle`` (deg; 0 overtaking along the formation's course, 90 crossing from its left, 180
+    head-on); at ``t_cpa`` it passes ``miss`` m to the right of the virtual leader (seen along its
+    own course), ``alt`` m above the formation's altitude."""
+    t_cpa: float
+    angle: float = 90.0
+    speed: float = 40.0
+    alt: float = 0.0
+    miss: float = 0.0
+    adsb_rate: float = 1.0
+
+    def state(self, ref_pos, ref_psi) -> tuple:
+        """``(c (3,) NED, v (3,))``: where it is at ``t_cpa`` and its velocity, from the
+        reference's position and heading at ``t_cpa``."""
+        chi = float(ref_psi) + math.radians(self.angle)
+        v = (self.speed * math.cos(chi), self.speed * math.sin(chi), 0.0)
+        c = (float(ref_pos[0]) - math.sin(chi) * self.miss, float(ref_pos[1]) + math.cos(chi) * self.miss,
+             float(ref_pos[2]) - self.alt)
+        return c, v
+
+
 def parse_fault(text: str) -> dict:
     """``KIND:AGENT@T[:DURATION]`` (``kill:1@140``, ``freeze:3@145:10``, ``restart:1@200``) as a
     ``[[faults]]`` table; ValueError naming the text when it is not one."""

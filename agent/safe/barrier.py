@@ -73,10 +73,18 @@ def authority(c, ct, cn, v):
 
 
 @njit
+def cooperative(c, t, peer):
+    """The peer shares the responsibility for the pair: a fleet member whose radio report is
+    fresh (it runs this filter on data as fresh as ours). An ADS-B report or a non-fleet
+    aircraft (``traffic``) leaves the whole responsibility to us."""
+    return is_fresh(c, t, peer.stamp) and peer.valid and not peer.adsb and not peer.traffic
+
+
+@njit
 def planned(c, peer):
     """The filter predicts a peer whose report is too old (or that was never heard) on the
     place the plan holds it on (module docstring, "Silent peers")."""
-    return c.predict_silent and peer.plan_on
+    return c.predict_silent and peer.plan_on and not peer.traffic
 
 
 @njit
@@ -89,7 +97,7 @@ def pair_row(c, inp, peer, tn, te, v):
     if is_usable(c, inp.t, peer.stamp):
         dpn, dpe, dvn, dve = relative_vec(inp, peer)                  # the peer dead-reckoned to now
         D = c.d_safe + 0.5 * c.a_peer * max(age - c.fresh_age, 0.0) ** 2
-        fresh = is_fresh(c, inp.t, peer.stamp) and peer.valid
+        fresh = cooperative(c, inp.t, peer)
     elif planned(c, peer):
         dpn, dpe = inp.pos[0] - peer.plan_pos[0], inp.pos[1] - peer.plan_pos[1]   # on its place, as planned
         dvn, dve = inp.vel[0] - peer.plan_vel[0], inp.vel[1] - peer.plan_vel[1]
@@ -148,7 +156,7 @@ def vertical_row(c, inp, peer, i_low):
     sg = 1.0 if (dz > 0.0 or (dz == 0.0 and i_low)) else -1.0      # +1: I am above
     g, gdot = abs(dz), sg * (w_i - w_j)
     a_i = vertical_room(c, w_i, sg > 0.0)
-    if is_fresh(c, inp.t, peer.stamp) and peer.valid:
+    if cooperative(c, inp.t, peer):
         A = a_i + vertical_room(c, w_j, sg < 0.0)
         share = a_i / A if A > 0.0 else 0.5
     else:

@@ -24,6 +24,8 @@ def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, alt_cmd, bt
     n_alert = 0
     if c.sense > 0:
         for m in range(peers.shape[0]):
+            if peers[m].traffic:
+                continue                      # no coordination with an aircraft outside the fleet
             j = peer_agent(i, m)
             if c.sense == 1:
                 dpn, dpe, dvn, dve = relative_vec(inp, peers[m])

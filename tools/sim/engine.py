@@ -77,6 +77,14 @@ class SimResult:
     wall_s: float = 0.0
     timing: dict = field(default_factory=dict)  # seconds in guidance / plant (+ metrics rows)
     net_stats: dict = field(default_factory=dict)
+    dq: np.ndarray | None = None              # (R, T, N, K) 3-D distance of each agent to each intruder, float32
+
+    @property
+    def traffic_min(self) -> np.ndarray:
+        """(R,) the smallest 3-D distance of any fleet aircraft to any intruder (inf: none)."""
+        if self.dq is None or self.dq.shape[-1] == 0:
+            return np.full(self.runs, np.inf)
+        return self.dq.min(axis=(1, 2, 3)).astype(float)
 
     @property
     def runs(self) -> int:
@@ -204,11 +212,12 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     sensors = Sensors(np.repeat(sp, N), np.repeat(sh, N), sn.rate, nav_filter=sn.nav_filter,
                       filter_tau=sn.filter_tau, sigma_vel=sn.sigma_vel)
     nw = scn.network
+    traffic = traffic_rows(scn, lead, gdt)
     net = PeerNetwork(R, N, fm.r_c, gdt, nw.loss, nw.delay, nw.stale_after, net_rng,
                       burst=(nw.burst_enter, nw.burst_exit, nw.burst_loss),
                       partition=None if nw.partition is None else (nw.partition[0] - 1, *nw.partition[1:]),
                       adsb_rate=nw.adsb_rate, adsb_loss=nw.adsb_loss,
-                      adsb_keys=[int(s[1].generate_state(1, np.uint64)[0]) for s in seqs])
+                      adsb_keys=[int(s[1].generate_state(1, np.uint64)[0]) for s in seqs], traffic=traffic)
     guid = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy)
 
     P = len(pairs(N))
@@ -216,6 +225,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     n_rec = -(-n_g // rec_every)
     # time-major buffers (one row per step), transposed at the end
     e_tm = np.empty((T, R, N), np.float32)
+    K = traffic.shape[0]
+    dq_tm = np.empty((T, R, N, K), np.float32)
     d_tm = np.empty((T, R, P), np.float32)
     z_tm = np.empty((n_g, B), np.int8)
     s_tm = np.empty((n_g, B), np.int8)
@@ -238,6 +249,10 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
         if n_buf:
             truth_rows(pos_buf[:n_buf].reshape(n_buf, R, N, 3), x_bar[i_buf:i_buf + n_buf], ii, jj,
                        e_tm[i_buf:i_buf + n_buf], d_tm[i_buf:i_buf + n_buf])
+            if K:
+                q = traffic_positions(traffic, t[i_buf:i_buf + n_buf])                 # (n, K, 3)
+                dd = pos_buf[:n_buf].reshape(n_buf, R, N, 1, 3) - q[:, None, None, :, :]
+                dq_tm[i_buf:i_buf + n_buf] = np.sqrt((dd * dd).sum(axis=-1))
             i_buf += n_buf
 
     model = law_index(af)
@@ -301,7 +316,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
             a = a.reshape(a.shape[0], R, N, *a.shape[2:])
         return np.ascontiguousarray(np.swapaxes(a, 0, 1))
 
-    e, d = runs_first(e_tm, False), runs_first(d_tm, False)
+    e, d, dq = runs_first(e_tm, False), runs_first(d_tm, False), runs_first(dq_tm, False)
     del e_tm, d_tm
     z, s_s, e_d, act, mode, safety = (runs_first(a) for a in (z_tm, s_tm, ed_tm, act_tm, mode_tm, safe_tm))
     rec = {"pos": runs_first(rec3[:, :, 0]), "pos_hat": runs_first(rec3[:, :, 1])}
@@ -313,8 +328,25 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                      e_d=e_d, action=act, mode=mode, safety=safety, rt=t[ridx], rec=rec, ref_pos=lead.pos[ridx],
                      ref_psi=lead.psi[ridx], x_bar=x_bar[ridx], wall_s=wall,
                      timing={"loop": wall},
-                     net_stats={"sent": net.sent, "delivered": net.delivered,
+                     dq=dq, net_stats={"sent": net.sent, "delivered": net.delivered,
                                 "adsb_heard": int(net.link.adsb_counts[0]), "adsb_taken": int(net.link.adsb_counts[1])})
+
+
+def traffic_rows(scn, lead, gdt: float) -> np.ndarray:
+    """``(K, 8)`` rows of the scenario's intruders for the peer link (tools/sim/network.py
+    ``traffic_adsb``): position at t_cpa, velocity, t_cpa, ADS-B period in guidance steps."""
+    rows = []
+    for x in scn.intruders:
+        k = int(np.clip(np.searchsorted(lead.t, x.t_cpa), 0, lead.t.size - 1))
+        c, v = x.state(lead.pos[k], lead.psi[k])
+        rows.append([*c, *v, x.t_cpa, max(1, int(round(1.0 / (x.adsb_rate * gdt))))])
+    return np.array(rows, float).reshape(-1, 8)
+
+
+def traffic_positions(traffic: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``(n, K, 3)``: the intruders' true positions at times ``t (n,)`` (straight and level)."""
+    dt = t[:, None] - traffic[None, :, 6]
+    return traffic[None, :, 0:3] + traffic[None, :, 3:6] * dt[..., None]
 
 
 class FaultSchedule:
@@ -409,4 +441,4 @@ def join_results(parts: list[SimResult], wall: float | None = None) -> SimResult
                      rec={k: np.concatenate([p.rec[k] for p in parts], axis=0) for k in first.rec},
                      mode=mode, safety=safety, ref_pos=first.ref_pos, ref_psi=first.ref_psi, x_bar=first.x_bar,
                      wall_s=sum(p.wall_s for p in parts) if wall is None else wall,
-                     timing=timing, net_stats=net)
+                     timing=timing, net_stats=net, dq=cat("dq"))

@@ -62,6 +62,7 @@ class Link(NamedTuple):
     adsb_loss: float       # ADS-B report loss per receiver
     adsb_key: np.ndarray   # (R,) uint64: each run's key of its ADS-B loss draws
     adsb_counts: np.ndarray  # (2,) int64: ADS-B reports heard, taken into the peer tables (fresher than held)
+    traffic: np.ndarray    # (K, 8): each intruder's position at t_cpa (3), velocity (3), t_cpa, ADS-B period (steps)
 
 
 @njit
@@ -87,6 +88,7 @@ def deliver(k, link) -> int:
                     held.pos[a] = pk.pos[a]
                     held.vel[a] = pk.vel[a]
                 held.advisory = pk.advisory
+                held.adsb = False
                 held.stamp = t_sent
                 n += 1
     link.counts[1] += n
@@ -169,7 +171,7 @@ def adsb(k, t, link, y, rows) -> int:
     the peer table when fresher than what it holds (advisory word none). Heard before the next
     guidance step, as simplant-world forwards ADSB_VEHICLE. Returns the reports taken."""
     if link.adsb_every <= 0 or k % link.adsb_every != 0:
-        return 0
+        return traffic_adsb(k, t, link)
     N, M = link.peer_index.shape
     table = link.table
     n = 0
@@ -187,8 +189,38 @@ def adsb(k, t, link, y, rows) -> int:
                     held.pos[a] = y[j, a]
                 held.vel[0], held.vel[1], held.vel[2] = y[j, 4] * math.cos(y[j, 3]), y[j, 4] * math.sin(y[j, 3]), rows[j].vel_hat[2]
                 held.advisory = 0
+                held.adsb = True
                 held.stamp = t
                 n += 1
+    link.adsb_counts[1] += n
+    return n + traffic_adsb(k, t, link)
+
+
+@njit
+def traffic_adsb(k, t, link) -> int:
+    """The intruders' ADS-B at step ``k``: intruder q (peer slot ``M + q`` of every agent, a
+    ``traffic`` slot) sends its state every ``traffic[q, 7]`` steps, lost per receiver with
+    ``adsb_loss``. Returns the reports taken."""
+    N, M = link.peer_index.shape
+    table = link.table
+    n = 0
+    for q in range(link.traffic.shape[0]):
+        tr = link.traffic[q]
+        every = int(tr[7])
+        if every <= 0 or k % every != 0:
+            continue
+        for b in range(table.shape[0]):
+            r, i = b // N, b % N
+            if link.adsb_loss > 0.0 and hash_uniform(link.adsb_key[r], k, i, N + q) < link.adsb_loss:
+                continue
+            held = table[b, M + q]
+            dt = t - tr[6]
+            for a in range(3):
+                held.pos[a] = tr[a] + tr[3 + a] * dt
+                held.vel[a] = tr[3 + a]
+            held.advisory, held.adsb, held.stamp = 0, True, t
+            n += 1
+    link.adsb_counts[0] += n
     link.adsb_counts[1] += n
     return n
 
@@ -204,7 +236,7 @@ class PeerNetwork:
     def __init__(self, runs: int, n: int, r_c: float, guidance_dt: float, loss: float = 0.0,
                  delay: float = 0.0, stale_after: float = 0.2, rng: RunStreams | None = None,
                  burst=(0.0, 1.0, 1.0), partition=None, adsb_rate: float = 0.0, adsb_loss: float = 0.0,
-                 adsb_keys=None):
+                 adsb_keys=None, traffic=None):
         if not 0.0 <= loss <= 1.0:
             raise ValueError(f"network loss = {loss} must lie in [0, 1]")
         be, bx, bl = (float(x) for x in burst)
@@ -222,15 +254,17 @@ class PeerNetwork:
         self.lag = max(1, math.ceil(delay / guidance_dt - 1e-9))
         M = max(n - 1, 0)
         B, L = runs * n, self.lag
-        table = records(np.zeros((B, M), PEER))        # freshest received estimate per peer
+        traffic = np.zeros((0, 8)) if traffic is None else np.asarray(traffic, float).reshape(-1, 8)
+        table = records(np.zeros((B, M + traffic.shape[0]), PEER))   # freshest received estimate per peer
         table["stamp"] = -np.inf                         # time it refers to: never heard
+        table["traffic"][:, M:] = True                   # the intruders' slots after the fleet's
         q_due = np.full(L, -1, np.int64)                 # step a slot's packets are due, -1 empty
         self.link = Link(L, peer_index(n).astype(np.int64).reshape(n, M), records(np.zeros((L, B), PACKET)),
                          np.zeros((L, B, M), bool), np.zeros(L), q_due, table, self.r_c, self.loss,
                          self.stale_after, np.zeros(2, np.int64), be, bx, bl, np.zeros((B, M), bool), pa, p0, p1,
                          np.zeros(B, bool), max(1, int(round(1.0 / (adsb_rate * guidance_dt)))) if adsb_rate > 0 else 0,
                          float(adsb_loss), np.asarray(np.zeros(runs) if adsb_keys is None else adsb_keys, np.uint64),
-                         np.zeros(2, np.int64))
+                         np.zeros(2, np.int64), np.ascontiguousarray(traffic))
 
     @property
     def sent(self) -> int:
