@@ -64,3 +64,26 @@ def test_reproduce_paper_flies_the_campaign_as_an_experiment(tmp_path, capsys):
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["campaign"]["flights"] == 12 and res["campaign"]["verdicts"]["below_rp"]["k"] == 0
     assert (out / "campaign" / "REPORT.md").is_file() and "safety campaign" in (out / "REPORT.md").read_text()
+
+
+def test_the_faults_profile_flies_dead_frozen_and_intruded_fleets():
+    """The ``faults`` kinds: a kill and restart or a freeze of one agent about its change, an
+    intruder heard by ADS-B only crossing at a random angle, speed and altitude; each flight's
+    separation counts the fleet's distance to the intruder too."""
+    from tools.campaign.run import fly
+    kinds = {}
+    for seed in range(6):
+        f = P.situation(6, "fault", seed)
+        kinds[f["faults"][0]["kind"]] = f
+        assert f["network.adsb_rate"] == 2.0 and f["formation.changes"]
+    assert set(kinds) == {"kill", "freeze"} and kinds["kill"][
+        "faults"][1]["kind"] == "restart"
+    x = P.situation(6, "intruder", 0)
+    it = x["intruders"][0]
+    assert x["formation.changes"] == [] and 25 <= it["speed"] <= 60 and abs(it["alt"]) <= 10
+    fl = P.Flight(4, "intruder", 0, "ideal", "decpomdp")
+    rows = fly({"key": fl.key, "flight": vars(fl)})["rows"]
+    assert len(rows) == len(P.SIGMAS)
+    for r in rows:
+        assert r["mdba"] == min(r["mdba"], r["traffic_min"]) and np.isfinite(r["traffic_min"])
+        assert r["below_rp"] == int(r["mdba"] < 5.0)

@@ -17,7 +17,15 @@ random situation drawn from the seed:
 - ``rpart``: as ``rperm``, and one random agent's radio is cut off from every peer for 20 s at a
   random moment from 15 s before the change to 10 s after it (``network.partition``);
 - ``jpart``: the line-abreast join-up with no change, one random agent partitioned for 20 s
-  from a random moment in the first 15 s.
+  from a random moment in the first 15 s;
+- ``fault``: as ``rperm``, and one random agent's process fails at a random moment from 15 s
+  before the change to 10 s after it: killed and restarted 20 s later, or frozen for 5-15 s
+  (``[[faults]]``), every aircraft's ADS-B at 2 Hz;
+- ``intruder``: the fleet on its places, no change, and an aircraft outside it heard only by
+  its ADS-B at 1 Hz crossing the formation (``[[intruders]]``): course at any angle to the
+  formation's, 25-60 m/s, within +-10 m of the fleet's altitude, passing within +-20 m of the
+  leader at a random time in 30-150 s; the fleet's ADS-B at 2 Hz too. Judged like a change at
+  that time; a flight's separation is the smaller of the fleet's own and the fleet's to it.
 
 A *flight* is a case under a condition: link (``ideal``, ``guideline`` 10 % loss / 5 ms,
 ``bursts``: a Gilbert-Elliott channel of ~9 % mean loss in bursts of ~5 packets) and sense
@@ -35,8 +43,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-KINDS = ("mirror", "pairs", "perm", "start", "rperm", "rabreast", "rpart", "jpart")
+KINDS = ("mirror", "pairs", "perm", "start", "rperm", "rabreast", "rpart", "jpart", "fault", "intruder")
 WIDE = ("rperm", "rabreast", "rpart", "jpart")
+FAULTS = ("fault", "intruder")
 LINKS = {"ideal": {}, "guideline": {"network.loss": 0.10, "network.delay": 0.005},
          "bursts": {"network.burst_enter": 0.02, "network.burst_exit": 0.2, "network.burst_loss": 1.0},
          "lossy": None}    # drawn per flight (:func:`link_overrides`)
@@ -55,6 +64,9 @@ PROFILES = {
     "wide": {"n": tuple(range(3, 11)), "seeds": 18, "kinds": WIDE, "links": ("ideal", "lossy", "bursts"),
              "senses": SENSES},
     "wide-quick": {"n": (4, 7, 10), "seeds": 1, "kinds": WIDE, "links": ("ideal", "lossy"), "senses": SENSES},
+    # silent aircraft: dead, frozen and restarted agents, intruders heard by ADS-B only
+    "faults": {"n": tuple(range(3, 11)), "seeds": 11, "kinds": FAULTS, "links": ("ideal", "lossy"), "senses": SENSES},
+    "faults-quick": {"n": (3, 6, 10), "seeds": 1, "kinds": FAULTS, "links": ("ideal",), "senses": SENSES},
 }
 
 
@@ -125,23 +137,37 @@ def situation(n: int, kind: str, seed: int) -> dict:
         order = rng.permutation(n)
         for a, b in zip(order[0:2 * k:2], order[1:2 * k:2]):
             new[a], new[b] = b, a
-    elif kind in ("perm", "rperm", "rabreast", "rpart"):
+    elif kind in ("perm", "rperm", "rabreast", "rpart", "fault"):
         new = rng.permutation(n)
         while n > 1 and np.all(new == np.arange(n)):
             new = rng.permutation(n)
     t_ch = T_CHANGE
-    if kind in ("rperm", "rpart"):
+    if kind in ("rperm", "rpart", "fault"):
         t_ch = round(float(rng.uniform(10.0, 150.0)), 2)
+    elif kind == "intruder":
+        t_ch = round(float(rng.uniform(30.0, 150.0)), 2)
     elif kind == "rabreast":
         t_ch = round(float(rng.uniform(60.0, 150.0)), 2)
     elif kind == "jpart":
         t_ch = 30.0                                      # no change: the join-up is judged like one at 30 s
-    if kind not in ("start", "jpart"):
+    if kind not in ("start", "jpart", "intruder"):
         over["formation.changes"] = [{"t": t_ch, "places": [int(x) + 1 for x in new]}]
     if kind == "rpart":
         over["network.partition"] = [int(rng.integers(1, n + 1)), *_window(float(rng.uniform(t_ch - 15.0, t_ch + 10.0)))]
     elif kind == "jpart":
         over["network.partition"] = [int(rng.integers(1, n + 1)), *_window(float(rng.uniform(0.0, 15.0)))]
+    elif kind == "fault":
+        a, t_f = int(rng.integers(1, n + 1)), round(max(float(rng.uniform(t_ch - 15.0, t_ch + 10.0)), 1.0), 2)
+        if rng.random() < 0.5:
+            over["faults"] = [{"kind": "kill", "agent": a, "t": t_f}, {"kind": "restart", "agent": a, "t": t_f + 20.0}]
+        else:
+            over["faults"] = [{"kind": "freeze", "agent": a, "t": t_f, "duration": round(float(rng.uniform(5.0, 15.0)), 2)}]
+        over["network.adsb_rate"] = 2.0
+    elif kind == "intruder":
+        over["intruders"] = [{"t_cpa": t_ch, "angle": round(float(rng.uniform(-180.0, 180.0)), 2),
+                              "speed": round(float(rng.uniform(25.0, 60.0)), 2), "alt": round(float(rng.uniform(-10.0, 10.0)), 2),
+                              "miss": round(float(rng.uniform(-20.0, 20.0)), 2), "adsb_rate": 1.0}]
+        over["network.adsb_rate"] = 2.0
     # on the places at t = 0 (North, 42 m/s), or perturbed about them
     f = r * np.stack([np.sin(th), np.cos(th)], axis=1)               # (north, east) when pointing North
     pos = np.column_stack([f, np.full(n, -100.0)])
@@ -172,6 +198,8 @@ def change_time(scn) -> float:
     """The time a flight's situation is judged from (a campaign Scenario): its change, or 0 for a
     start (``start``), 30 s for a partitioned join-up (``jpart``)."""
     ch = scn.formation.changes
+    if scn.intruders:
+        return float(scn.intruders[0].t_cpa)
     return float(ch[0].t) if ch else (30.0 if scn.network.partition is not None else 0.0)
 
 

@@ -16,7 +16,7 @@ from .plan import REFORM_WITHIN, SIGMAS, Flight, change_time, scenario
 
 FIELDS = ("key", "n", "kind", "seed", "link", "sense", "sigma_pos", "mdba", "below_rs", "below_rp",
           "danger_time", "reform_time", "reformed", "filter_fraction", "alert_fraction", "infeasible_fraction",
-          "sse_max", "wall_s")
+          "sse_max", "traffic_min", "wall_s")
 
 
 INTS = ("n", "seed", "below_rs", "below_rp", "reformed")
@@ -39,17 +39,19 @@ def fly(task: dict) -> dict:
     # join-up: of 30 s)
     rts = m.get("reform_time", np.full(len(SIGMAS), np.nan)) if scn.formation.changes else \
         reform_time(res.t, res.e, fm.r_d, change_time(scn))
+    tq = res.traffic_min                 # to intruders (inf: none)
     for r, sg in enumerate(SIGMAS):
         rt = float(rts[r])
+        sep = min(float(m["mdba"][r]), float(tq[r]))      # the fleet's own and the fleet's to intruders
         rows.append({"key": task["key"], "n": fl.n, "kind": fl.kind, "seed": fl.seed, "link": fl.link,
-                     "sense": fl.sense, "sigma_pos": sg, "mdba": float(m["mdba"][r]),
-                     "below_rs": int(m["mdba"][r] < fm.r_s), "below_rp": int(m["mdba"][r] < fm.r_p),
+                     "sense": fl.sense, "sigma_pos": sg, "mdba": sep,
+                     "below_rs": int(sep < fm.r_s), "below_rp": int(sep < fm.r_p),
                      "danger_time": float(m["danger_time_max"][r]), "reform_time": rt,
                      "reformed": int(math.isfinite(rt) and rt <= REFORM_WITHIN),
                      "filter_fraction": float(np.max(m["filter_fraction"][r])),
                      "alert_fraction": float(np.max(m["alert_fraction"][r])),
                      "infeasible_fraction": float(np.max(m["infeasible_fraction"][r])),
-                     "sse_max": float(np.max(m["sse"][r])), "wall_s": round(wall, 4)})
+                     "sse_max": float(np.max(m["sse"][r])), "traffic_min": float(tq[r]), "wall_s": round(wall, 4)})
     return {"key": task["key"], "rows": rows}
 
 
@@ -71,6 +73,7 @@ def read_rows(path: Path) -> list[dict]:
     out = []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
+            row.setdefault("traffic_min", "inf")        # a campaign flown before intruders were
             if len(row) != len(FIELDS) or any(v is None for v in row.values()):
                 continue
             try:
