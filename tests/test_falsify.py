@@ -52,10 +52,33 @@ def test_case_overrides_are_valid_scenarios_for_every_variant():
     sm = falsify.Sampler.initial("default")
     for k in range(30):
         case = sm.draw(rng)
-        scn = falsify.scenario(case, list(falsify.VARIANTS)[k % 4])
+        scn = falsify.scenario(case, list(falsify.VARIANTS)[k % len(falsify.VARIANTS)])
         ch = scn.formation.changes[0]
         assert sorted(ch.places) != list(ch.places) or scn.n_agents == 1     # never the identity
         if case["start"] == "abreast":
             assert ch.t >= 60.0
         p = scn.network.partition
         assert p is None or (1 <= p[0] <= scn.n_agents and abs(p[2] - p[1] - 20.0) < 1e-9)
+
+
+def test_the_faults_variant_searches_dead_frozen_agents_and_intruders():
+    """``--variant faults``: every draw carries a fault dimension; its overrides kill and
+    restart, freeze, or send an intruder across, with every aircraft's ADS-B on."""
+    from tools.campaign import falsify as F
+    s = F.Sampler.initial("faults")
+    rng = np.random.default_rng(0)
+    seen = set()
+    for _ in range(60):
+        case = s.draw(rng)
+        over = F.overrides(case, "faults")
+        seen.add(case["fault"])
+        assert over["network.adsb_rate"] == 2.0
+        if case["fault"] == "kill":
+            assert [f["kind"] for f in over["faults"]] == ["kill", "restart"]
+        elif case["fault"] == "freeze":
+            assert 5.0 <= over["faults"][0]["duration"] <= 20.0
+        elif case["fault"] == "intruder":
+            assert 25.0 <= over["intruders"][0]["speed"] <= 60.0
+        F.scenario(case, "faults")                          # a valid scenario every time
+    assert seen == {"none", "kill", "freeze", "intruder"}
+    assert "fault" not in F.Sampler.initial("default").draw(rng)

@@ -21,7 +21,9 @@ with ``summary.json`` and ``figures/falsify.png``.
 Variants (``--variant``): ``default`` (the safe guidance as shipped); ``hybrid`` (the paper's
 pipeline); ``layers-off`` (the safe guidance without its planned layers, partitions made likely);
 ``dsafe-rp`` (the barrier's distance at r_p, no margin); ``silent-off`` (a peer unheard past
-``max_age`` dropped instead of predicted on its planned place).
+``max_age`` dropped instead of predicted on its planned place); ``faults`` (the default, every
+aircraft's ADS-B at 2 Hz, and the search space widened by :data:`FAULT_CATS` and
+:data:`FAULT_CONTS`: a killed-and-restarted or frozen agent, or an intruder heard by ADS-B only).
 """
 from __future__ import annotations
 
@@ -44,7 +46,13 @@ CONTS = {"t_change": (10.0, 150.0), "sigma_pos": (0.0, 5.0), "sigma_psi": (0.0, 
          "delay": (0.0, 0.1), "part_t0": (-20.0, 20.0), **{f"key{k}": (-3.0, 3.0) for k in range(N_MAX)}}
 VARIANTS = {"default": {}, "hybrid": {"guidance.method": "hybrid"},
             "layers-off": {"safety.layers": False}, "dsafe-rp": {"safety.d_safe": 5.0},
-            "silent-off": {"safety.predict_silent": False}}
+            "silent-off": {"safety.predict_silent": False}, "faults": {"network.adsb_rate": 2.0}}
+#: the ``faults`` variant's further dimensions: a fault of one agent's process (kill, restarted
+#: ``fault_s`` later; freeze for ``fault_s``) at ``t_change + fault_t``, or an intruder heard by
+#: ADS-B only (1 Hz) passing the leader then at ``int_miss`` m, ``int_alt`` m above the fleet
+FAULT_CATS = {"fault": ("none", "kill", "freeze", "intruder"), "fault_agent": tuple(range(1, N_MAX + 1))}
+FAULT_CONTS = {"fault_t": (-20.0, 20.0), "fault_s": (5.0, 20.0), "int_angle": (-180.0, 180.0), "int_speed": (25.0, 60.0),
+               "int_alt": (-10.0, 10.0), "int_miss": (-20.0, 20.0)}
 FIELDS = ("gen", "idx", "seed", "case", "min_distance", "wall_s")
 
 
@@ -60,20 +68,27 @@ class Sampler:
     mean: dict
     std: dict
     mask: dict
+    cats: dict
+    conts: dict
 
     @classmethod
     def initial(cls, variant: str) -> "Sampler":
-        mask = {k: np.ones(len(v), bool) for k, v in CATS.items()}
+        cats, conts = dict(CATS), dict(CONTS)
+        if variant == "faults":
+            cats.update(FAULT_CATS)
+            conts.update(FAULT_CONTS)
+        mask = {k: np.ones(len(v), bool) for k, v in cats.items()}
         if variant in N_ALLOWED:
             mask["n"] = np.isin(np.array(CATS["n"]), N_ALLOWED[variant])
-        probs = {k: mask[k] / mask[k].sum() for k in CATS}
+        probs = {k: mask[k] / mask[k].sum() for k in cats}
         if variant in ("layers-off", "silent-off"):      # partitions made likely
             probs["part"] = np.r_[0.1, np.full(N_MAX, 0.9 / N_MAX)]
-        mean = {k: 0.5 * (lo + hi) for k, (lo, hi) in CONTS.items()}
-        std = {k: 0.5 * (hi - lo) for k, (lo, hi) in CONTS.items()}
-        return cls(probs, mean, std, mask)
+        mean = {k: 0.5 * (lo + hi) for k, (lo, hi) in conts.items()}
+        std = {k: 0.5 * (hi - lo) for k, (lo, hi) in conts.items()}
+        return cls(probs, mean, std, mask, cats, conts)
 
     def draw(self, rng: np.random.Generator) -> dict:
+        CATS, CONTS = self.cats, self.conts
         case = {k: CATS[k][int(rng.choice(len(CATS[k]), p=self.probs[k]))] for k in CATS}
         for k, (lo, hi) in CONTS.items():
             case[k] = float(np.clip(rng.normal(self.mean[k], self.std[k]), lo, hi))
@@ -82,6 +97,7 @@ class Sampler:
     def refit(self, elites: list[dict], smooth: float = 0.7) -> None:
         """Move the distribution toward the elite cases (smoothed; spreads floored at 5 % of
         the range and categorical probabilities at 1 %)."""
+        CATS, CONTS = self.cats, self.conts
         for k, opts in CATS.items():
             f = np.array([sum(1 for e in elites if e[k] == o) for o in opts], float) / max(len(elites), 1)
             p = smooth * f + (1 - smooth) * self.probs[k]
@@ -129,6 +145,15 @@ def overrides(case: dict, variant: str = "default") -> dict:
         t0 = abs(case["part_t0"]) if case["start"] == "abreast" and case["part_t0"] < 0 else t_ch + case["part_t0"]
         t0 = round(max(t0, 0.0), 2)
         over["network.partition"] = [agent, t0, t0 + 20.0]
+    fault = case.get("fault", "none")
+    if fault in ("kill", "freeze"):
+        a, t_f, s = (int(case["fault_agent"]) - 1) % n + 1, round(max(t_ch + case["fault_t"], 1.0), 2), round(case["fault_s"], 2)
+        over["faults"] = ([{"kind": "kill", "agent": a, "t": t_f}, {"kind": "restart", "agent": a, "t": t_f + s}]
+                          if fault == "kill" else [{"kind": "freeze", "agent": a, "t": t_f, "duration": s}])
+    elif fault == "intruder":
+        over["intruders"] = [{"t_cpa": round(max(t_ch + case["fault_t"], 1.0), 2), "angle": round(case["int_angle"], 2),
+                              "speed": round(case["int_speed"], 2), "alt": round(case["int_alt"], 2),
+                              "miss": round(case["int_miss"], 2), "adsb_rate": 1.0}]
     over.update(VARIANTS[variant])
     return over
 
@@ -139,14 +164,15 @@ def scenario(case: dict, variant: str = "default"):
 
 
 def fly(task: dict) -> dict:
-    """Worker: fly one case; its smallest 3-D distance between any two aircraft."""
+    """Worker: fly one case; its smallest 3-D distance between any two aircraft (intruders
+    included)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from tools.sim.engine import simulate
 
     t0 = time.perf_counter()
     res = simulate(scenario(task["case"], task["variant"]), seed=int(task["seed"]), record_dt=1.0)
     return {"gen": task["gen"], "idx": task["idx"], "seed": int(task["seed"]), "case": task["case"],
-            "min_distance": float(res.metrics()["mdba"][0]), "wall_s": round(time.perf_counter() - t0, 3)}
+            "min_distance": min(float(res.metrics()["mdba"][0]), float(res.traffic_min[0])), "wall_s": round(time.perf_counter() - t0, 3)}
 
 
 def read_rows(path: Path) -> dict:
