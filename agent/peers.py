@@ -44,7 +44,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from agent.geometry import in_neighbourhood  # noqa: E402
 from agent.link.datagram import datagram_parser, parse_bounded  # noqa: E402
-from agent.records import PEER, empty  # noqa: E402
+from agent.records import PEER, TRAFFIC_SLOTS, empty  # noqa: E402
 
 #: (lat (K,), lon (K,), alt (K,)) degrees / m AMSL -> NED (K, 3)
 ToNed = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -95,11 +95,14 @@ def _order(held, t: float) -> str | None:
     return "old" if t < ht else ("duplicate" if t == ht else None)
 
 
+
+
 class PeerTable:
     """Freshest estimate per peer; see the module docstring for what is rejected."""
 
     def __init__(self, own_sysid: int, fleet_sysids: Iterable[int], to_ned: ToNed,
-                 stale_after: float, max_distance: float = 5000.0, max_future: float = 1.0):
+                 stale_after: float, max_distance: float = 5000.0, max_future: float = 1.0,
+                 traffic_slots: int = TRAFFIC_SLOTS):
         self.own_sysid = int(own_sysid)
         fleet = sorted({int(s) for s in fleet_sysids})
         if self.own_sysid not in fleet:
@@ -124,6 +127,7 @@ class PeerTable:
         self.adsb_rejected: Counter[str] = Counter()
         self.adsb_accepted = 0
         self.source: list[str] = [""] * self.m         # per slot, what fill wrote: "radio", "adsb" or ""
+        self.traffic: list[int | None] = [None] * int(traffic_slots)   # traffic slot -> ICAO address it holds
         self.filled: Counter[str] = Counter()           # slot-steps written from each source
 
     @property
@@ -200,7 +204,9 @@ class PeerTable:
         if sysid == self.own_sysid:
             return self._adsb_reject("own_icao")
         if sysid not in self.slot:
-            return self._adsb_reject("unknown_icao")
+            if not self.traffic or not 0 < icao <= 0xFFFFFF:
+                return self._adsb_reject("unknown_icao")
+            sysid = -icao                               # an aircraft outside the fleet: a traffic slot
         if flags & _ADSB_NEED != _ADSB_NEED:
             return self._adsb_reject("incomplete")
         if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and -1000.0 < alt < 50000.0 and math.isfinite(now)
@@ -325,6 +331,8 @@ class PeerTable:
         shift = 0.0 if t is None else float(t) - float(now)
         rows["pos"], rows["vel"], rows["advisory"] = 0.0, 0.0, 0
         rows["stamp"], rows["valid"], rows["adsb"] = -np.inf, False, False
+        rows["traffic"][:self.m], rows["traffic"][self.m:] = False, True
+        self._fill_traffic(rows[self.m:], now, shift)
         src = self.source
         for j, sysid in enumerate(self.peer_ids):
             est, a = self.latest.get(sysid), self.adsb.get(sysid)
@@ -344,6 +352,33 @@ class PeerTable:
             if w is not None and w[0] == est.t:
                 r["advisory"] = w[1]
 
+    def _fill_traffic(self, rows, now: float, shift: float) -> None:
+        """The traffic slots (after the fleet's): each ICAO address outside the fleet keeps its
+        slot while heard; a new one takes a free slot, else the one whose report is oldest."""
+        if not len(rows):
+            return
+        heard = {k: e for k, e in self.adsb.items() if k < 0}
+        for s, k in enumerate(self.traffic):
+            if k is not None and k not in heard:
+                self.traffic[s] = None
+        for k in sorted(heard, key=lambda k: -heard[k].t):
+            if k in self.traffic:
+                continue
+            free = [s for s, x in enumerate(self.traffic) if x is None]
+            if free:
+                self.traffic[free[0]] = k
+            else:
+                old = min(range(len(self.traffic)), key=lambda s: heard[self.traffic[s]].t)
+                if heard[self.traffic[old]].t < heard[k].t:
+                    self.traffic[old] = k
+        for s, k in enumerate(self.traffic[:len(rows)]):
+            if k is None:
+                continue
+            est, r = heard[k], rows[s]
+            r["pos"], r["vel"], r["stamp"], r["adsb"] = est.pos, est.vel, est.t + shift, True
+            r["valid"] = in_neighbourhood(now, est.t, self.stale_after)
+            self.filled["traffic"] += 1
+
     def arrays(self, now: float) -> tuple[np.ndarray, np.ndarray]:
         """``peer_pos (1, M, 3)`` and ``peer_valid (1, M)`` at time ``now`` (:meth:`fill`'s
         position and N_i membership, as arrays)."""
@@ -359,6 +394,7 @@ class PeerTable:
         out = {"accepted": self.adsb_accepted}
         out.update({r: int(self.adsb_rejected.get(r, 0)) for r in ADSB_REJECT_REASONS})
         out["filled_radio"], out["filled_adsb"] = int(self.filled["radio"]), int(self.filled["adsb"])
+        out["filled_traffic"] = int(self.filled["traffic"])     # slot-steps of aircraft outside the fleet
         return out
 
     def counters(self) -> dict[str, int]:

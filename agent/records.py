@@ -141,6 +141,9 @@ PEER = np.dtype([
     ("plan_on", _B),             # the plan holds the peer on that place now (not in a transit of its own)
 ], align=True)
 
+#: PEER rows an agent process holds after its fleet's, for aircraft outside the fleet (ADS-B only)
+TRAFFIC_SLOTS = 4
+
 #: one agent's outputs of one step
 OUTPUT = np.dtype([
     ("v_cmd", _F), ("omega_cmd", _F), ("alt_cmd", _F),   # to the flight controller

@@ -18,7 +18,7 @@ import numpy as np
 
 from agent import guidance as g
 from agent.inputs import fill_input, leader
-from agent.records import INPUT, OUTPUT, PAIR, PEER, STATE, empty, records
+from agent.records import INPUT, OUTPUT, PAIR, PEER, STATE, TRAFFIC_SLOTS, empty, records
 
 
 class PolicyLoadError(ValueError):
@@ -69,9 +69,11 @@ class GuidanceRunner:
         M = scn.n_agents - 1
         self._inp, self._out = empty(INPUT, 1), empty(OUTPUT, 1)
         #: (1, M) PEER: what the agent holds of its peers, written by the peer table before each step
-        self.peers = empty(PEER, (1, M))
+        #: then TRAFFIC_SLOTS rows for aircraft outside the fleet (ADS-B only, agent/peers.py)
+        self.peers = empty(PEER, (1, M + TRAFFIC_SLOTS))
         self.peers["stamp"] = -np.inf
-        self._pairs = empty(PAIR, (1, M))
+        self.peers["traffic"][:, M:] = True
+        self._pairs = empty(PAIR, (1, M + TRAFFIC_SLOTS))
         self.t_max = float(scn.duration) + self.MAX_OVERRUN
         self._extend(float(scn.duration))
         self._compile(float(fl.headings[self.i]))
@@ -107,7 +109,7 @@ class GuidanceRunner:
     @state.setter
     def state(self, st) -> None:
         self._st = records(np.array(st, dtype=STATE).reshape(1))
-        self._pairs = empty(PAIR, (1, self.scn.n_agents - 1))
+        self._pairs = empty(PAIR, (1, self.scn.n_agents - 1 + TRAFFIC_SLOTS))
 
     def reset(self, v: float, omega: float) -> None:
         """Bumpless restart of the guidance state from the vehicle's current speed and turn

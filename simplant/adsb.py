@@ -81,6 +81,53 @@ class AdsbTraffic:
         return {"rate": self.rate, "loss": self.loss, "icao_base": ICAO_BASE, **self.counts}
 
 
+INTRUDER_ICAO_BASE = 0xE00000   #: ICAO address of the scenario's intruder k: INTRUDER_ICAO_BASE + k
+
+
+class IntruderTraffic:
+    """The ADS-B Out of the scenario's intruders (``[[intruders]]``, agent/scenario_specs.py
+    ``Intruder``: straight and level, outside the fleet), heard by every aircraft's ADS-B In and
+    forwarded to its agent, each at its own rate on the physics steps (``every`` as
+    :class:`AdsbTraffic`). The same straight lines as the in-process simulator's
+    (tools/sim/engine.py ``traffic_rows``), from the scenario's reference."""
+
+    def __init__(self, scn, home, dt: float):
+        from agent.reference import reference_trajectory
+        self.home, self.dt = home, float(dt)
+        self.rows = []
+        for x in scn.intruders:
+            k = int(np.searchsorted(np.arange(int(math.ceil(x.t_cpa / dt)) + 2) * dt, x.t_cpa))   # the engine's plant step
+            ref = reference_trajectory(scn, np.arange(k + 1) * dt)
+            c, v = x.state(ref.pos[-1], ref.psi[-1])
+            self.rows.append((np.array(c), np.array(v), float(x.t_cpa), max(1, int(round(1.0 / (x.adsb_rate * dt))))))
+        self.counts = {"reports": 0, "forwarded": 0}
+
+    def positions(self, t) -> np.ndarray:
+        """``(K, 3)`` NED true positions at time ``t``."""
+        return np.array([c + v * (t - tc) for c, v, tc, _ in self.rows]).reshape(-1, 3)
+
+    def messages(self, vehicles, step: int) -> list[list]:
+        """Per vehicle, the ADSB_VEHICLE messages of the intruders due at physics ``step``."""
+        from agent.geo import ned_to_mavlink
+        due = [k for k, r in enumerate(self.rows) if step % r[3] == 0]
+        if not due:
+            return [[] for _ in vehicles]
+        t = step * self.dt
+        pos = np.array([self.rows[k][0] + self.rows[k][1] * (t - self.rows[k][2]) for k in due])
+        la, lo, am, _ = ned_to_mavlink(pos, self.home)
+        fields = []
+        for q, k in enumerate(due):
+            vn, ve, vd = self.rows[k][1]
+            hdg = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000
+            hv = int(max(0, min(65535, round(math.hypot(vn, ve) * 100.0))))
+            fields.append((INTRUDER_ICAO_BASE + k, int(la[q]), int(lo[q]), mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                           int(am[q]), hdg, hv, int(round(-vd * 100.0)), f"INT{k}".encode(),
+                           mavlink.ADSB_EMITTER_TYPE_LIGHT, 0, FLAGS, 0))
+        self.counts["reports"] += len(due)
+        self.counts["forwarded"] += len(due) * len(vehicles)
+        return [[veh.mav.adsb_vehicle_encode(*f) for f in fields] for veh in vehicles]
+
+
 def _fields(sysid: int, st) -> tuple:
     vn, ve = st.vel_ne
     course = math.atan2(ve, vn)

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
-from .adsb import AdsbTraffic
+from .adsb import AdsbTraffic, IntruderTraffic
 from .lockstep import ATT, GPI, Lockstep
 from .mavlink_vehicle import VehicleConfig
 from .vehicle_telemetry import DEFAULT_RATES, VehicleState
@@ -166,6 +166,7 @@ class World(Lockstep, WorldIO):
         self.radio = Radio(self.n, r_c, signing=radio_signing) if opts.radio_port is not None else None
         self.adsb = AdsbTraffic(self.n, opts.adsb_rate, scn.dt, opts.adsb_loss, opts.seed) \
             if opts.adsb_rate > 0 else None
+        self.intruders = IntruderTraffic(scn, self.home, scn.dt) if scn.intruders else None
         self.prev_pos = pos.copy()
         self.answered = [False] * self.n
         self.links: list[_Link] = []
@@ -244,10 +245,13 @@ class World(Lockstep, WorldIO):
         rep = sts if self.sensors is None else self.reported(sts)
         adsb = self.adsb.messages(self.vehicles, sts) if self.adsb is not None and self.adsb.due(self.steps) \
             else None                    # ADS-B In: the other aircraft's true state, on the step schedule
+        intr = self.intruders.messages(self.vehicles, self.steps) if self.intruders is not None else None
         for i, (veh, st) in enumerate(zip(self.vehicles, rep)):
             msgs = veh.tick(self.t_us, st, stream_gpi=stream_gpi)
             if adsb is not None:
                 msgs = [*msgs, *adsb[i]]
+            if intr is not None and intr[i]:
+                msgs = [*msgs, *intr[i]]
             if fix:
                 fx = [veh.message(ATT), veh.message(GPI)]
                 self._gpi_msgs.append(fx)
@@ -345,6 +349,7 @@ class World(Lockstep, WorldIO):
                           "failsafe": v.failsafe} for v in self.vehicles],
             "radio": dict(self.radio.counts) if self.radio else None,
             "adsb": self.adsb.summary() if self.adsb is not None else None,
+            "intruders": self.intruders.counts if self.intruders is not None else None,
             "inbound": self._inbound_counts(),
             "tcp": self.tcp_summary,
             "signing": None if not self.signing else {

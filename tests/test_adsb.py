@@ -168,8 +168,7 @@ def test_adsb_keeps_a_peer_whose_radio_went_silent():
 
 
 @pytest.mark.parametrize("kw, reason", [
-    ({"icao": ADSB_ICAO_BASE + 1}, "own_icao"), ({"icao": ADSB_ICAO_BASE + 9}, "unknown_icao"),
-    ({"icao": 0xABCDEF}, "unknown_icao"), ({"flags": 0}, "incomplete"),
+    ({"icao": ADSB_ICAO_BASE + 1}, "own_icao"), ({"icao": 0}, "unknown_icao"), ({"flags": 0}, "incomplete"),
     ({"flags": FLAGS & ~mavlink.ADSB_FLAGS_VALID_ALTITUDE}, "incomplete"),
     ({"heading": 36000}, "bad_value"), ({"hv": 65535}, "bad_value"),
     ({"vel": (40.0, 0.0, -200.0)}, "bad_value"),
@@ -232,3 +231,24 @@ def test_agent_reads_adsb_vehicle_from_its_autopilot(autopilot):
                 assert np.hypot(est.vel[0], est.vel[1]) == pytest.approx(42.0, abs=1.0)
         finally:
             proc.close()
+
+
+def test_aircraft_outside_the_fleet_fill_the_traffic_slots():
+    """An ICAO address that is no fleet member is traffic: it takes one of the TRAFFIC_SLOTS rows
+    after the fleet's (``traffic`` and ``adsb`` set), keeps it while heard; a fifth takes the slot
+    of the oldest report. With no traffic slots it is rejected as unknown."""
+    from agent.records import TRAFFIC_SLOTS
+    tab = table()
+    for k in range(TRAFFIC_SLOTS + 1):
+        assert tab.feed_adsb(adsb_msg(0, (100.0 * (k + 1), 0.0, -100.0), icao=0xE00000 + k), now=1.0 + k)
+    rows = empty(PEER, (tab.m + TRAFFIC_SLOTS,))
+    tab.fill(rows, 6.0)
+    assert not rows["traffic"][:tab.m].any() and rows["traffic"][tab.m:].all()
+    assert rows["adsb"][tab.m:].all() and not np.isfinite(rows["stamp"][:tab.m]).any()
+    held = sorted(round(float(p)) for p in rows["pos"][tab.m:, 0])
+    assert held == [200, 300, 400, 500]                    # the oldest (100 m, t = 1 s) gave way
+    assert fill(tab, 6.0)["stamp"].tolist() == [-np.inf, -np.inf]   # a table of fleet rows only
+    none = PeerTable(1, [1, 2, 3], flat_to_ned, stale_after=0.2, traffic_slots=0)
+    assert not none.feed_adsb(adsb_msg(0, (0.0, 0.0, -100.0), icao=0xABCDEF), now=1.0)
+    assert none.adsb_counters()["unknown_icao"] == 1
+

@@ -29,8 +29,9 @@ from agent.scenario import load_scenario
 scn = load_scenario("paper-collision")
 r = GuidanceRunner(scn, 0)
 others = [j for j in range(scn.n_agents) if j != 0]
-r.peers["pos"][0] = np.asarray(scn.fleet.positions, float)[others]
-r.peers["stamp"], r.peers["valid"] = 0.0, True
+M = len(others)                      # the fleet's rows; the traffic rows after them stay unheard
+r.peers["pos"][0, :M] = np.asarray(scn.fleet.positions, float)[others]
+r.peers["stamp"][0, :M], r.peers["valid"][0, :M] = 0.0, True
 out = r.step(0.0, np.asarray(scn.fleet.positions, float)[0], np.zeros(3), float(scn.fleet.headings[0]), r.gdt)
 print(json.dumps({"method": r.method, "v_cmd": out["v_cmd"],
                   "loaded": sorted(m for m in sys.modules if m.split(".")[0] in ("simplant", "tools"))}))

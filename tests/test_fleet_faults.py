@@ -71,3 +71,23 @@ def test_reattach_after_a_stall_forgets_the_old_mode(state, after):
         assert hw.obs.custom_mode is None and "stalled 11.0 s: re-attaching" in hw.events
     else:
         assert hw.obs.custom_mode == 4
+
+
+def test_an_intruder_in_sitl_is_heard_by_adsb_and_avoided(tmp_path):
+    """A scenario's intruder in the world (simplant/adsb.py IntruderTraffic): its ADSB_VEHICLE
+    reaches every agent, which holds it in a traffic slot; crossing the formation at its
+    altitude, 40 m/s from the right, it passes every aircraft beyond r_p."""
+    import copy
+    from agent.scenario import load_scenario
+    from tools.launch.scaled import dumps_toml, on_place_scenario
+    base = on_place_scenario("paper-collision", tmp_path / "on_place.toml")
+    raw = copy.deepcopy(load_scenario(str(base)).raw)
+    raw["formation"]["swaps"] = []
+    raw["intruders"] = [{"t_cpa": 30.0, "angle": -90.0, "speed": 40.0, "alt": 0.0, "miss": 0.0, "adsb_rate": 1.0}]
+    path = tmp_path / "intruder.toml"
+    path.write_text(dumps_toml(raw))
+    res, out = launch(tmp_path, "--scenario", str(path), "--lockstep", "--duration", "60")
+    assert res["world"]["intruders"]["reports"] >= 59
+    assert res["traffic_min"] >= R_P and res["mdba"] >= R_P, (res["traffic_min"], res["mdba"])
+    for a in res["agents"]:
+        assert a["adsb"]["filled_traffic"] > 0, a["adsb"]
