@@ -92,32 +92,29 @@ class IntruderTraffic:
     (tools/sim/engine.py ``traffic_rows``), from the scenario's reference."""
 
     def __init__(self, scn, home, dt: float):
-        from agent.reference import reference_trajectory
+        from agent.traffic import intruder_rows
         self.home, self.dt = home, float(dt)
-        self.rows = []
-        for x in scn.intruders:
-            k = int(np.searchsorted(np.arange(int(math.ceil(x.t_cpa / dt)) + 2) * dt, x.t_cpa))   # the engine's plant step
-            ref = reference_trajectory(scn, np.arange(k + 1) * dt)
-            c, v = x.state(ref.pos[-1], ref.psi[-1])
-            self.rows.append((np.array(c), np.array(v), float(x.t_cpa), max(1, int(round(1.0 / (x.adsb_rate * dt))))))
+        rows = intruder_rows(scn, dt)
+        rows[:, 7] = np.maximum(1, np.round(1.0 / (np.array([x.adsb_rate for x in scn.intruders]) * dt)))   # physics steps
+        self.rows = rows
         self.counts = {"reports": 0, "forwarded": 0}
 
     def positions(self, t) -> np.ndarray:
-        """``(K, 3)`` NED true positions at time ``t``."""
-        return np.array([c + v * (t - tc) for c, v, tc, _ in self.rows]).reshape(-1, 3)
+        """``(n, K, 3)`` NED true positions at times ``t (n,)`` (agent/traffic.py)."""
+        from agent.traffic import intruder_positions
+        return intruder_positions(self.rows, t)
 
     def messages(self, vehicles, step: int) -> list[list]:
         """Per vehicle, the ADSB_VEHICLE messages of the intruders due at physics ``step``."""
         from agent.geo import ned_to_mavlink
-        due = [k for k, r in enumerate(self.rows) if step % r[3] == 0]
+        due = [k for k in range(self.rows.shape[0]) if step % int(self.rows[k, 7]) == 0]
         if not due:
             return [[] for _ in vehicles]
-        t = step * self.dt
-        pos = np.array([self.rows[k][0] + self.rows[k][1] * (t - self.rows[k][2]) for k in due])
+        pos = self.positions(step * self.dt)[0, due]
         la, lo, am, _ = ned_to_mavlink(pos, self.home)
         fields = []
         for q, k in enumerate(due):
-            vn, ve, vd = self.rows[k][1]
+            vn, ve, vd = self.rows[k, 3:6]
             hdg = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000
             hv = int(max(0, min(65535, round(math.hypot(vn, ve) * 100.0))))
             fields.append((INTRUDER_ICAO_BASE + k, int(la[q]), int(lo[q]), mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC,

@@ -102,7 +102,7 @@ def test_an_intruder_is_heard_by_adsb_only_and_its_distance_measured():
     slot of every agent's peer table at its 1 Hz rate; the fleet's distance to it is measured at
     the plant rate, and it is no formation member (the fleet's own flight is unchanged while it
     is far away)."""
-    from tools.sim.engine import traffic_positions
+    from agent.traffic import intruder_positions
     over = {"duration": 120.0, "intruders": [{"t_cpa": 60.0, "angle": 90.0, "speed": 40.0, "alt": 30.0}]}
     res = fly(over)
     plain = fly({"duration": 120.0})
@@ -110,7 +110,7 @@ def test_an_intruder_is_heard_by_adsb_only_and_its_distance_measured():
     assert res.net_stats["adsb_taken"] == 3 * 120                # 1 Hz (t = 0, 1, .. 119 s), three receivers
     # 30 m above everyone: nothing to avoid, the fleet flies exactly as without it
     assert np.array_equal(res.d, plain.d)
-    q = traffic_positions(np.array([[0.0] * 8]), np.array([0.0]))
+    q = intruder_positions(np.array([[0.0] * 8]), np.array([0.0]))
     assert q.shape == (1, 1, 3)
     k = np.searchsorted(res.t, 60.0)
     assert abs(res.dq[0, k].min() - 30.0) < 25.0 and res.traffic_min[0] >= 29.0

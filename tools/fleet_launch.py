@@ -346,7 +346,7 @@ def summarize_run(launch: Launch) -> dict:
         res["mdba"] = m["mdba"][0]
         if scn.intruders:               # the fleet's true distance to the intruders (their straight lines)
             from simplant.adsb import IntruderTraffic
-            q = np.stack([IntruderTraffic(scn, launch.home, scn.dt).positions(t) for t in data["t"]])   # (T, K, 3)
+            q = IntruderTraffic(scn, launch.home, scn.dt).positions(data["t"])          # (T, K, 3)
             dq = np.linalg.norm(data["pos"][:, :, None, :] - q[:, None, :, :], axis=-1)
             res["traffic_min"] = float(np.nanmin(dq))
         res["table"] = table(summ)

@@ -5,7 +5,7 @@ reconfigurations, noise, links and senses, with the rates that matter (docs/safe
     safety-campaign --out runs/campaign --profile quick # 144 flights, a few minutes
     safety-campaign --out DIR --scheduler tcp://host:8786   # on a Dask cluster
     safety-campaign --out DIR --json                    # one JSON object (verdicts, tables)
-    safety-campaign --profile wide --out DIR            # 10,368 flights nobody tuned to (docs/safety.md)
+    safety-campaign --profile wide --out DIR            # 10,944 flights nobody tuned to (docs/safety.md)
     safety-campaign --falsify --budget 20000 --out DIR  # hunt for the worst case (cross-entropy method)
     safety-campaign --falsify --variant hybrid --budget 500 --out DIR   # ... of the paper's pipeline
 

@@ -61,7 +61,7 @@ PROFILES = {
     "quick": {"n": (3, 6, 10), "seeds": 1, "kinds": KINDS, "links": ("ideal", "bursts"), "senses": SENSES},
     "tiny": {"n": (3, 5), "seeds": 1, "kinds": ("mirror", "perm"), "links": ("ideal",), "senses": ("rules",)},
     # the wide campaign: cases nobody tuned to (random permutations at random times, join-ups, partitions)
-    "wide": {"n": tuple(range(3, 11)), "seeds": 18, "kinds": WIDE, "links": ("ideal", "lossy", "bursts"),
+    "wide": {"n": tuple(range(3, 11)), "seeds": 19, "kinds": WIDE, "links": ("ideal", "lossy", "bursts"),
              "senses": SENSES},
     "wide-quick": {"n": (4, 7, 10), "seeds": 1, "kinds": WIDE, "links": ("ideal", "lossy"), "senses": SENSES},
     # silent aircraft: dead, frozen and restarted agents, intruders heard by ADS-B only

@@ -34,6 +34,7 @@ from agent import guidance as g
 from agent.guidance import encounter_arrays
 from agent.inputs import leader
 from agent.records import INPUT, OUTPUT, PAIR, empty
+from agent.traffic import intruder_positions, intruder_rows
 from agent.scenario import Scenario, load_scenario
 from simplant.airframes import PLANT_PARAMS, law_index, make_airframe
 from simplant.mavlink_vehicle import HEADING_HOLD_GAIN, VehicleConfig
@@ -212,7 +213,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     sensors = Sensors(np.repeat(sp, N), np.repeat(sh, N), sn.rate, nav_filter=sn.nav_filter,
                       filter_tau=sn.filter_tau, sigma_vel=sn.sigma_vel)
     nw = scn.network
-    traffic = traffic_rows(scn, lead, gdt)
+    traffic = intruder_rows(scn, gdt)
     net = PeerNetwork(R, N, fm.r_c, gdt, nw.loss, nw.delay, nw.stale_after, net_rng,
                       burst=(nw.burst_enter, nw.burst_exit, nw.burst_loss),
                       partition=None if nw.partition is None else (nw.partition[0] - 1, *nw.partition[1:]),
@@ -250,7 +251,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
             truth_rows(pos_buf[:n_buf].reshape(n_buf, R, N, 3), x_bar[i_buf:i_buf + n_buf], ii, jj,
                        e_tm[i_buf:i_buf + n_buf], d_tm[i_buf:i_buf + n_buf])
             if K:
-                q = traffic_positions(traffic, t[i_buf:i_buf + n_buf])                 # (n, K, 3)
+                q = intruder_positions(traffic, t[i_buf:i_buf + n_buf])                # (n, K, 3)
                 dd = pos_buf[:n_buf].reshape(n_buf, R, N, 1, 3) - q[:, None, None, :, :]
                 dq_tm[i_buf:i_buf + n_buf] = np.sqrt((dd * dd).sum(axis=-1))
             i_buf += n_buf
@@ -330,23 +331,6 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                      timing={"loop": wall},
                      dq=dq, net_stats={"sent": net.sent, "delivered": net.delivered,
                                 "adsb_heard": int(net.link.adsb_counts[0]), "adsb_taken": int(net.link.adsb_counts[1])})
-
-
-def traffic_rows(scn, lead, gdt: float) -> np.ndarray:
-    """``(K, 8)`` rows of the scenario's intruders for the peer link (tools/sim/network.py
-    ``traffic_adsb``): position at t_cpa, velocity, t_cpa, ADS-B period in guidance steps."""
-    rows = []
-    for x in scn.intruders:
-        k = int(np.clip(np.searchsorted(lead.t, x.t_cpa), 0, lead.t.size - 1))
-        c, v = x.state(lead.pos[k], lead.psi[k])
-        rows.append([*c, *v, x.t_cpa, max(1, int(round(1.0 / (x.adsb_rate * gdt))))])
-    return np.array(rows, float).reshape(-1, 8)
-
-
-def traffic_positions(traffic: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """``(n, K, 3)``: the intruders' true positions at times ``t (n,)`` (straight and level)."""
-    dt = t[:, None] - traffic[None, :, 6]
-    return traffic[None, :, 0:3] + traffic[None, :, 3:6] * dt[..., None]
 
 
 class FaultSchedule:
