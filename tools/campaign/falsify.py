@@ -49,7 +49,9 @@ VARIANTS = {"default": {}, "hybrid": {"guidance.method": "hybrid"},
             "silent-off": {"safety.predict_silent": False}, "faults": {"network.adsb_rate": 2.0}}
 #: the ``faults`` variant's further dimensions: a fault of one agent's process (kill, restarted
 #: ``fault_s`` later; freeze for ``fault_s``) at ``t_change + fault_t``, or an intruder heard by
-#: ADS-B only (1 Hz) passing the leader then at ``int_miss`` m, ``int_alt`` m above the fleet
+#: ADS-B only (1 Hz) passing the leader then (at least :data:`INTRUDER_LEAD` s into the flight)
+#: at ``int_miss`` m, ``int_alt`` m above the fleet
+INTRUDER_LEAD = 30.0   #: s: an intruder passes no earlier than this: first heard >= 750 m away (ADS-B is heard for tens of km)
 FAULT_CATS = {"fault": ("none", "kill", "freeze", "intruder"), "fault_agent": tuple(range(1, N_MAX + 1))}
 FAULT_CONTS = {"fault_t": (-20.0, 20.0), "fault_s": (5.0, 20.0), "int_angle": (-180.0, 180.0), "int_speed": (25.0, 60.0),
                "int_alt": (-10.0, 10.0), "int_miss": (-20.0, 20.0)}
@@ -151,7 +153,7 @@ def overrides(case: dict, variant: str = "default") -> dict:
         over["faults"] = ([{"kind": "kill", "agent": a, "t": t_f}, {"kind": "restart", "agent": a, "t": t_f + s}]
                           if fault == "kill" else [{"kind": "freeze", "agent": a, "t": t_f, "duration": s}])
     elif fault == "intruder":
-        over["intruders"] = [{"t_cpa": round(max(t_ch + case["fault_t"], 1.0), 2), "angle": round(case["int_angle"], 2),
+        over["intruders"] = [{"t_cpa": round(max(t_ch + case["fault_t"], INTRUDER_LEAD), 2), "angle": round(case["int_angle"], 2),
                               "speed": round(case["int_speed"], 2), "alt": round(case["int_alt"], 2),
                               "miss": round(case["int_miss"], 2), "adsb_rate": 1.0}]
     over.update(VARIANTS[variant])
