@@ -75,6 +75,7 @@ CONFIG = np.dtype([
     ("arrive_tol", _F),          # m, a mover at most this far from its new place may descend
     ("predict_silent", _B),      # a peer unheard past max_age is predicted on its planned place
     ("silent_radius", _F),       # m, how far from its place such a peer may be (added to d_safe)
+    ("traffic_last", _B),        # an infeasible program keeps the fleet's pairs first, traffic after
 ], align=True)
 
 #: one agent's memory of every Fig. 5 block

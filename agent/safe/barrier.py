@@ -245,6 +245,8 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
         at, an = min(max(at0, lo_t), hi_t), min(max(an0, -a_lat), a_lat)
     else:
         at, an, ok = solve(at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n)
+        if not ok and c.traffic_last:
+            at, an = fleet_first(c, peers, at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n, at, an)
         if not ok:
             feasible = False
             for k in range(n):
@@ -252,6 +254,24 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
                 if nrm > 0.0:
                     violation = max(violation, (b[k] - ax[k] * at - ay[k] * an) / nrm)
     return v + c.tau_v * at, an / v, alt, binding or v_bind, h_min, feasible, violation
+
+
+@njit
+def fleet_first(c, peers, at0, an0, lo0, lo1, hi0, hi1, ax, ay, b, n, at, an):
+    """No command meets every pair's constraint: when one exists for the fleet's pairs alone
+    (the traffic rows left out), fly it, the traffic's constraints then least violated from
+    there; else the least violation of all (``(at, an)`` as given)."""
+    has = False
+    for k in range(n):
+        has = has or peers[k].traffic
+    if not has:
+        return at, an
+    bf = b.copy()
+    for k in range(n):
+        if peers[k].traffic:
+            bf[k] = -np.inf
+    x, y, ok = solve(at0, an0, lo0, lo1, hi0, hi1, ax, ay, bf, n)
+    return (x, y) if ok else (at, an)
 
 
 @njit
