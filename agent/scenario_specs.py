@@ -351,8 +351,8 @@ class SafetySpec:
     predict_silent: bool = knob(True, boolean, "", "a peer unheard for max_age is predicted on the place the plan holds it on, not dropped")
     silent_radius: float = knob(5.0, nonneg, "m", "how far from its place a silent peer may be (the barrier keeps d_safe + this; "
                                                    "place errors measured at 5 m noise: <= 4.9 m)")
-    traffic_last: bool = knob(True, boolean, "", "when no command keeps every pair, keep the fleet's pairs and let aircraft outside "
-                                                  "the fleet take the violation (docs/safety.md)")
+    traffic_last: bool = knob(True, boolean, "", "when no command keeps every pair, keep the fleet's pairs and violate the constraints "
+                                                  "of aircraft outside the fleet least (docs/safety.md)")
     settle_after: float = knob(60.0, positive, "s", "a mover is taken to be back on its place this long after its transits may start "
                                                      "(the campaigns re-form >= 99 % within 60 s)")
 

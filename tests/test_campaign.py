@@ -87,3 +87,22 @@ def test_the_faults_profile_flies_dead_frozen_and_intruded_fleets():
     for r in rows:
         assert r["mdba"] == min(r["mdba"], r["traffic_min"]) and np.isfinite(r["traffic_min"])
         assert r["below_rp"] == int(r["mdba"] < 5.0)
+
+
+def test_a_folder_of_an_earlier_version_resumes_with_its_rows(tmp_path):
+    """flights.csv written before a column existed: opened to resume, it is rewritten under
+    today's header, its rows kept (the new column read as inf), and new rows append cleanly."""
+    import csv
+    from tools.campaign.run import FIELDS, Store, read_rows
+    old = [f for f in FIELDS if f != "traffic_min"]
+    row = {f: "1" for f in old} | {"key": "k1", "kind": "rperm", "link": "ideal", "sense": "rules"}
+    with open(tmp_path / "flights.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=old)
+        w.writeheader()
+        w.writerow(row)
+    st = Store(tmp_path)
+    st.add([{**row, "key": "k2", "traffic_min": 9.5}])
+    st.close()
+    rows = read_rows(tmp_path / "flights.csv")
+    assert [r["key"] for r in rows] == ["k1", "k2"]
+    assert rows[0]["traffic_min"] == float("inf") and rows[1]["traffic_min"] == 9.5

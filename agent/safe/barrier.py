@@ -258,9 +258,10 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
 
 @njit
 def fleet_first(c, peers, at0, an0, lo0, lo1, hi0, hi1, ax, ay, b, n, at, an):
-    """No command meets every pair's constraint: when one exists for the fleet's pairs alone
-    (the traffic rows left out), fly it, the traffic's constraints then least violated from
-    there; else the least violation of all (``(at, an)`` as given)."""
+    """No command meets every pair's constraint: when one meets the fleet's pairs (the traffic
+    rows relaxed), fly the one that also violates the traffic's constraints least, every one
+    relaxed by the same normalised slack (bisection on the slack, 16 solves); else the least
+    violation of all (``(at, an)`` as given)."""
     has = False
     for k in range(n):
         has = has or peers[k].traffic
@@ -271,7 +272,26 @@ def fleet_first(c, peers, at0, an0, lo0, lo1, hi0, hi1, ax, ay, b, n, at, an):
         if peers[k].traffic:
             bf[k] = -np.inf
     x, y, ok = solve(at0, an0, lo0, lo1, hi0, hi1, ax, ay, bf, n)
-    return (x, y) if ok else (at, an)
+    if not ok:
+        return at, an
+    hi = 0.0                                        # the slack the fleet-only point needs
+    for k in range(n):
+        if peers[k].traffic:
+            nrm = math.hypot(ax[k], ay[k])
+            if nrm > 0.0:
+                hi = max(hi, (b[k] - ax[k] * x - ay[k] * y) / nrm)
+    lo = 0.0
+    for _ in range(16):
+        mid = 0.5 * (lo + hi)
+        for k in range(n):
+            if peers[k].traffic:
+                bf[k] = b[k] - mid * math.hypot(ax[k], ay[k])
+        xm, ym, okm = solve(at0, an0, lo0, lo1, hi0, hi1, ax, ay, bf, n)
+        if okm:
+            hi, x, y = mid, xm, ym
+        else:
+            lo = mid
+    return x, y
 
 
 @njit

@@ -90,11 +90,30 @@ class Store:
     def __init__(self, out: Path):
         self.path = Path(out) / "flights.csv"
         new = not self.path.is_file()
+        if not new:
+            self._upgrade()
         self.f = open(self.path, "a", newline="")
         self.w = csv.DictWriter(self.f, fieldnames=FIELDS)
         if new:
             self.w.writeheader()
             self.f.flush()
+
+    def _upgrade(self) -> None:
+        """A folder an earlier version wrote, with fewer columns: its rows rewritten under
+        today's header (the missing columns read as :func:`read_rows` reads them), atomically."""
+        with open(self.path, newline="") as f:
+            header = next(csv.reader(f), None)
+        if header is None or list(header) == list(FIELDS):
+            return
+        rows = read_rows(self.path)
+        tmp = self.path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
 
     def done(self) -> set[str]:
         return {r["key"] for r in read_rows(self.path)}
