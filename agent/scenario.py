@@ -168,7 +168,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
 
 def _intruders(raw) -> tuple:
     """``[[intruders]]`` (agent/scenario_specs.py ``Intruder``), checked."""
-    if not isinstance(raw, list):
+    if not isinstance(raw, (list, tuple)):
         raise S.fail("intruders", raw, "expected a list of tables {t_cpa, angle, speed, alt, miss, adsb_rate}")
     return tuple(Intruder(**S.section(f"intruders[{k}]", x, S.INTRUDER)) for k, x in enumerate(raw))
 
@@ -176,7 +176,7 @@ def _intruders(raw) -> tuple:
 def _faults(raw, n: int, duration: float) -> tuple:
     """``[[faults]]`` (agent/scenario_specs.py ``Fault``), checked: kinds, agents, a freeze's
     duration, a restart only of a killed agent."""
-    if not isinstance(raw, list):
+    if not isinstance(raw, (list, tuple)):
         raise S.fail("faults", raw, "expected a list of tables {kind, agent, t, duration}")
     out = []
     for k, f in enumerate(raw):

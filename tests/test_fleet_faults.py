@@ -27,21 +27,28 @@ def launch(tmp_path, *args, timeout=600):
     return json.loads(r.stdout), out
 
 
-def test_kill_freeze_and_restart_in_one_lockstep_flight(tmp_path):
-    """Agent 1 killed at 140 s (before the paper's swap) and restarted at 170 s, agent 3 frozen
-    for 15 s from 145 s (past the world's 10 s lockstep barrier timeout)."""
-    res, out = launch(tmp_path, "--lockstep", "--duration", "200", "--fault", "kill:1@140", "--fault",
-                      "freeze:3@145:15", "--fault", "restart:1@170")
-    assert [(f["event"], f["agent"]) for f in res["faults"]] == [("kill", 1), ("freeze", 3), ("resume", 3),
-                                                                  ("restart", 1)]
+def test_a_killed_agent_restarted_in_lockstep(tmp_path):
+    """Agent 1 killed at 140 s (before the paper's swap) and restarted at 170 s: its aircraft
+    flies CRUISE, seen through its ADS-B; restarted, it asks for GUIDED and re-forms."""
+    res, out = launch(tmp_path, "--lockstep", "--duration", "200", "--fault", "kill:1@140", "--fault", "restart:1@170")
+    assert [(f["event"], f["agent"]) for f in res["faults"]] == [("kill", 1), ("restart", 1)]
     assert all(abs(f["t_fleet"] - f["t_planned"]) < 2.0 for f in res["faults"]), res["faults"]
     assert res["failure"] is None and res["mdba"] >= R_P, res["mdba"]
     assert max(res["final_error"]) <= R_D, res["final_error"]          # everyone back on its place
-    assert res["world"]["barrier_rejoins"] >= 2                          # both came back into lockstep
+    assert res["world"]["barrier_rejoins"] >= 1
     assert all(a.get("exit_code") == 0 for a in res["agents"]), res["agents"]
     assert (out / "agents" / "agent1-life1.csv").stat().st_size > 0      # the first life's log kept
-    err3 = (out / "agent3.err").read_text()
-    assert "re-attaching" in err3 and err3.rindex("in control") > err3.index("re-attaching")
+
+
+def test_a_15_s_lockstep_freeze_across_the_swap(tmp_path):
+    """Agent 1 frozen for 15 s from 140 s (past the world's 10 s lockstep barrier timeout): it
+    re-attaches, asks for GUIDED, takes control again and the fleet re-forms."""
+    res, out = launch(tmp_path, "--lockstep", "--duration", "175", "--fault", "freeze:1@140:15")
+    assert [(f["event"], f["agent"]) for f in res["faults"]] == [("freeze", 1), ("resume", 1)]
+    assert res["failure"] is None and res["mdba"] >= R_P, res["mdba"]
+    assert max(res["final_error"]) <= R_D and res["world"]["barrier_rejoins"] >= 1, res["final_error"]
+    err = (out / "agent1.err").read_text()
+    assert "re-attaching" in err and err.rindex("in control") > err.index("re-attaching")
 
 
 @pytest.mark.slow

@@ -243,15 +243,20 @@ def test_peer_table_hostile_adsb(many, now):
     queued = len(tab._pending_adsb)
     tab.resolve(own_pos=np.zeros(3))
     c = tab.adsb_counters()
-    assert c["accepted"] + sum(c[r] for r in c if r not in ("accepted", "filled_radio", "filled_adsb")) == fed
+    assert c["accepted"] + sum(c[r] for r in c if r not in ("accepted", "filled_radio", "filled_adsb", "filled_traffic")) == fed
     assert queued >= c["accepted"]
     CASES["peers_adsb_accepted"] = CASES.get("peers_adsb_accepted", 0) + c["accepted"]
     rows_now = now if np.isfinite(now) else 0.0
     pos, valid = tab.arrays(rows_now)
     assert np.all(np.isfinite(pos))
     assert np.linalg.norm(pos, axis=-1).max() <= tab.max_distance * 10
-    for est in tab.adsb.values():
-        assert est.sysid in (2, 3) and np.isfinite(est.t) and np.all(np.isfinite(est.vel))
+    from agent.records import PEER, TRAFFIC_SLOTS, empty
+    rows = empty(PEER, (tab.m + TRAFFIC_SLOTS,))           # the fleet's rows and the traffic slots
+    tab.fill(rows, rows_now)
+    assert np.all(np.isfinite(rows["pos"])) and rows["traffic"][tab.m:].all()
+    for est in tab.adsb.values():                         # a fleet peer, or traffic (-ICAO address)
+        assert (est.sysid in (2, 3) or -0xFFFFFF <= est.sysid < 0) and np.isfinite(est.t)
+        assert np.all(np.isfinite(est.vel))
         assert np.hypot(est.vel[0], est.vel[1]) <= 300.0 + 1e-9
 
 

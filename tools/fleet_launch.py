@@ -326,7 +326,7 @@ def summarize_run(launch: Launch) -> dict:
            "lockstep": a.lockstep, "seed": a.seed, "impairment": impairment_from_args(a).__dict__,
            "ports": launch.ports, "signed": bool(getattr(a, "key", None)), "interrupted": launch.interrupted, "failure": launch.failure,
            "world": world, "agents": agents, "samples": int(data["t"].size),
-           "faults": launch.faults.log,
+           "faults": launch.faults.log if getattr(launch, "faults", None) is not None else [],
            "pids": {c.name: c.pid for c in launch.children}}
     gcs = getattr(launch, "gcs", None)
     live = gcs.min_sep if gcs is not None else math.inf
