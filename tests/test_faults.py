@@ -70,6 +70,8 @@ class Flight:
         argv = list(child.argv)
         if duration is not None:                 # the same command with another --duration
             argv[argv.index("--duration") + 1] = repr(float(duration))
+        if "--barrier-timeout" in argv and name.startswith("world"):
+            argv[argv.index("--barrier-timeout") + 1] = "5"
         c = procs.Child(name, [*argv, *extra], self.out)
         self.extra.append(c)
         return c
@@ -134,7 +136,8 @@ def test_world_restart_agents_reconnect(tmp_path):
         old = fl.L.world
         procs.stop_all([old], grace=10)
         assert old.p.returncode == 0
-        new = fl.restart(old, "world2", duration=12.0)
+        new = fl.restart(old, "world2", duration=12.0)   # (its barrier waits 5 s: the agents first
+        #     follow the new source, then confirm its clock reset on the repeats of t = 0)
         fl.L.world = new
         fl.gcs.failsafe_text = [False] * 3
         fl.until(lambda: (fl.gcs.t_ms < 4000).all(), "the new world's clock")
