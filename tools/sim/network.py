@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from agent.geometry import in_neighbourhood
@@ -151,15 +152,31 @@ def send(k, t, link, inp, advisory, pos_true, u, u_cursor) -> int:
     return 1 if (loss > 0 or bursts) else 0
 
 
+_M64 = (1 << 64) - 1
+
+
+def _hash_uniform_py(key, k, i, j):
+    """:func:`hash_uniform` in Python integers (``NUMBA_DISABLE_JIT=1``: the same numbers,
+    the 64-bit wrap-around written out)."""
+    x = int(key) ^ (((k + 1) * 0x9E3779B97F4A7C15) & _M64) ^ (i * 65536 + j)
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _M64
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _M64
+    x = x ^ (x >> 31)
+    return float(x >> 11) * (1.0 / 9007199254740992.0)
+
+
 @njit
-def hash_uniform(key, k, i, j):
-    """A uniform draw in [0, 1) that depends only on ``(key, k, i, j)`` (splitmix64): the ADS-B
-    losses of a run are the same flown alone or in any batch."""
+def _hash_uniform_jit(key, k, i, j):
     x = np.uint64(key) ^ (np.uint64(k + 1) * np.uint64(0x9E3779B97F4A7C15)) ^ np.uint64(i * 65536 + j)
     x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     x = x ^ (x >> np.uint64(31))
     return float(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+#: a uniform draw in [0, 1) that depends only on ``(key, k, i, j)`` (splitmix64): the ADS-B
+#: losses of a run are the same flown alone or in any batch
+hash_uniform = _hash_uniform_py if numba.config.DISABLE_JIT else _hash_uniform_jit
 
 
 @njit
