@@ -47,7 +47,9 @@ silent_radius`` (how far from its place a partitioned agent flying its plan may 
 whole responsibility. A mover in a transit of its own is not predicted: the plan's layers keep
 it apart. So a partitioned agent and its peers still keep each other's places clear. When no command
 meets every enforced constraint the filter falls back to the least violation and says so
-(OUTPUT ``feasible``, ``violation``).
+(OUTPUT ``feasible``, ``violation``); with aircraft outside the fleet among the pairs
+(``traffic_last``) it keeps the fleet's pairs first when it can and violates the traffic's least
+(:func:`fleet_first`).
 """
 from __future__ import annotations
 
@@ -246,7 +248,7 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
     else:
         at, an, ok = solve(at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n)
         if not ok and c.traffic_last:
-            at, an = fleet_first(c, peers, at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n, at, an)
+            at, an = fleet_first(peers, at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n, at, an)
         if not ok:
             feasible = False
             for k in range(n):
@@ -257,7 +259,7 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
 
 
 @njit
-def fleet_first(c, peers, at0, an0, lo0, lo1, hi0, hi1, ax, ay, b, n, at, an):
+def fleet_first(peers, at0, an0, lo0, lo1, hi0, hi1, ax, ay, b, n, at, an):
     """No command meets every pair's constraint: when one meets the fleet's pairs (the traffic
     rows relaxed), fly the one that also violates the traffic's constraints least, every one
     relaxed by the same normalised slack (bisection on the slack, 16 solves); else the least
