@@ -8,9 +8,10 @@ import math
 import numpy as np
 
 
-def intruder_rows(scn, gdt: float) -> np.ndarray:
+def intruder_rows(scn, step: float) -> np.ndarray:
     """``(K, 8)``: each intruder's position at ``t_cpa`` (3, NED), velocity (3), ``t_cpa`` and
-    ADS-B period in guidance steps; the reference taken at the first plant step at or after
+    ADS-B period in steps of ``step`` s (the simulator's guidance steps, the world's physics
+    steps); the reference taken at the first plant step at or after
     ``t_cpa`` (the plant grid ``k dt``)."""
     from .reference import reference_trajectory
 
@@ -20,7 +21,7 @@ def intruder_rows(scn, gdt: float) -> np.ndarray:
         k = min(int(np.searchsorted(grid, x.t_cpa)), grid.size - 1)
         ref = reference_trajectory(scn, grid[:k + 1])
         c, v = x.state(ref.pos[k], ref.psi[k])
-        rows.append([*c, *v, x.t_cpa, max(1, int(round(1.0 / (x.adsb_rate * gdt))))])
+        rows.append([*c, *v, x.t_cpa, max(1, int(round(1.0 / (x.adsb_rate * step))))])
     return np.array(rows, float).reshape(-1, 8)
 
 

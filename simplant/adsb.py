@@ -94,9 +94,7 @@ class IntruderTraffic:
     def __init__(self, scn, home, dt: float):
         from agent.traffic import intruder_rows
         self.home, self.dt = home, float(dt)
-        rows = intruder_rows(scn, dt)
-        rows[:, 7] = np.maximum(1, np.round(1.0 / (np.array([x.adsb_rate for x in scn.intruders]) * dt)))   # physics steps
-        self.rows = rows
+        self.rows = intruder_rows(scn, dt)              # its ADS-B period in physics steps (dt)
         self.counts = {"reports": 0, "forwarded": 0}
 
     def positions(self, t) -> np.ndarray:

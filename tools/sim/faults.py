@@ -38,6 +38,9 @@ class FaultSchedule:
             rows = np.arange(R) * self.N + a
             if k == k0:
                 link.down[rows] = True
+                plant.u_last[rows] = plant.U[rows]       # the last setpoint its agent sent
+                plant.sp_age[rows] = 0.0
+                plant.fs[rows, 1] = np.nan               # CRUISE not engaged yet
             elif k == k1:
                 link.down[rows] = False
                 st = g.init_guidance(params, R, np.full(R, a), plant.y[rows, 4], plant.y[rows, 5])

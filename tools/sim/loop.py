@@ -29,7 +29,7 @@ from agent.jit import njit
 from simplant.laws import plant_fly, plant_outputs
 from simplant.sensors import measure_batch
 
-from .network import adsb, deliver, send, view
+from .network import adsb, deliver, send, traffic_adsb, view
 
 class Plant(NamedTuple):
     """The aircraft of every run: state, parameters, outputs, command, plant grid."""
@@ -43,8 +43,8 @@ class Plant(NamedTuple):
     ratio: int            # plant steps per guidance step
     pos_buf: np.ndarray   # (>= 256 * ratio + 1, B, 3) true positions after each plant step
     # the autopilot's setpoint failsafe (simplant/mavlink_vehicle.py): while an agent is down
-    u_last: np.ndarray    # (B, 3) the last setpoint its agent sent
-    sp_age: np.ndarray    # (B,) s since it (inf: never)
+    u_last: np.ndarray    # (B, 3) the last setpoint its agent sent (set when it goes down: tools/sim/faults.py)
+    sp_age: np.ndarray    # (B,) s since it
     fs: np.ndarray        # (B, 3) CRUISE's hold: speed, course, altitude; fs[:, 1] nan: not engaged
     sp_timeout: float     # s without a setpoint -> CRUISE
     hold_gain: float      # 1/s, CRUISE's heading hold omega = k wrap(psi_hold - psi)
@@ -129,10 +129,6 @@ def autopilot_rows(k, plant, down, gdt, rec):
     y, U = plant.y, plant.U
     for b in range(U.shape[0]):
         if not down[b]:
-            for a in range(3):
-                plant.u_last[b, a] = U[b, a]
-            plant.sp_age[b] = 0.0
-            plant.fs[b, 1] = np.nan
             continue
         rec.mode[k, b] = -1
         plant.sp_age[b] += gdt
@@ -179,6 +175,7 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used)
         if N >= 2:
             nc += send(k, tk, link, gd.inp, gd.out.advisory, y[:, 0:3], net_u, nc)
             adsb(k, tk, link, y, rx.rows)
+        traffic_adsb(k, tk, link)
         record_step(k, rec, gd, rx, y, U)
         autopilot_rows(k, plant, link.down, gd.gdt, rec)
         if plant.model < 0:

@@ -188,7 +188,7 @@ def adsb(k, t, link, y, rows) -> int:
     the peer table when fresher than what it holds (advisory word none). Heard before the next
     guidance step, as simplant-world forwards ADSB_VEHICLE. Returns the reports taken."""
     if link.adsb_every <= 0 or k % link.adsb_every != 0:
-        return traffic_adsb(k, t, link)
+        return 0
     N, M = link.peer_index.shape
     table = link.table
     n = 0
@@ -210,7 +210,7 @@ def adsb(k, t, link, y, rows) -> int:
                 held.stamp = t
                 n += 1
     link.adsb_counts[1] += n
-    return n + traffic_adsb(k, t, link)
+    return n
 
 
 @njit
