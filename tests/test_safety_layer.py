@@ -305,7 +305,9 @@ def test_a_fleet_that_starts_separated_in_3d_stays_so(n, seed, method):
     hv = barrier_values(GuidanceConfig.from_scenario(scn), np.concatenate([pos[i], pos[j]]),
                         np.concatenate([vel[i], vel[j]]), np.concatenate([pos[j], pos[i]]),
                         np.concatenate([vel[j], vel[i]]))
-    assume(np.all(np.maximum(hv[:, 3], hv[:, 6]) >= 0))           # starts in the safe set
+    assume(np.all(np.maximum(hv[:, 3], hv[:, 6]) >= 0))           # starts in the safe set ...
+    dh0, dz0 = np.hypot(*(pos[i, :2] - pos[j, :2]).T), np.abs(pos[i, 2] - pos[j, 2])
+    assume(np.all((dh0 >= SCN.safety.d_safe) | (dz0 >= SCN.safety.v_sep)))   # ... and separated in 3-D
     res = simulate(scn, record_dt=0.02)
     sf = SCN.safety
     margin = _separation_3d(res, sf.d_safe - 1.0, sf.v_sep - 1.0)
