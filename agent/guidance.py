@@ -54,23 +54,27 @@ class GuidanceConfig:
     omega_max: float
     safety: SafetySpec = SafetySpec()
     tracking: TrackingSpec = TrackingSpec()
+    uncoop: int = 0       # bit j: fleet member j flies a method without the safety filter (:func:`uncoop_mask`)
 
     @classmethod
     def from_scenario(cls, scn, method: str | None = None) -> "GuidanceConfig":
         """Gather Secs. 5.2-5.4 parameters (gains, radii, limits) and the safe guidance's
-        (``[safety]``, ``[tracking]``) from a Scenario. The ``safe`` method flies the PID with
-        the ``[tracking]`` gains; the paper's methods with the ``[guidance]`` gains."""
+        (``[safety]``, ``[tracking]``) from a Scenario, for ``method`` (default the fleet's
+        ``guidance.method``; a member of a mixed fleet passes its own, ``scn.methods[i]``).
+        The ``safe`` method flies the PID with the ``[tracking]`` gains; the paper's methods
+        with the ``[guidance]`` gains."""
         g, fm, af = scn.guidance, scn.formation, scn.airframe
         method = g.method if method is None else method
         gains = PIDGains.from_params(scn.tracking if method == "safe" else g, g.d_filter_n, g.anti_windup)
         return cls(method, gains, g.alpha_vb, g.alpha_wb, g.decision_period,
                    g.heuristic_omega, g.heuristic_dv, g.bumpless_tau, fm.r_r, fm.r_d, fm.r_p, fm.r_c,
-                   g.comm_loss_rule, g.policy_start, af.v_min, af.v_max, af.omega_max, scn.safety, scn.tracking)
+                   g.comm_loss_rule, g.policy_start, af.v_min, af.v_max, af.omega_max, scn.safety, scn.tracking,
+                   uncoop_mask(scn))
 
     @property
     def safe(self) -> bool:
         """The safety layer flies (the safe method, or any method with ``filter_all_methods``)."""
-        return self.method == "safe" or self.safety.filter_all_methods
+        return filters(self.method, self.safety)
 
     @cached_property
     def record(self) -> np.ndarray:
@@ -98,6 +102,18 @@ class GuidanceConfig:
     def hi(self) -> np.ndarray:
         """Upper airframe limits (v_max, omega_max), read-only, built once."""
         return _frozen(np.array([self.v_max, self.omega_max]))
+
+
+def filters(method: str, safety) -> bool:
+    """Does an aircraft flying ``method`` run the safety layer (the safe method, or any with
+    ``filter_all_methods``)?"""
+    return method == "safe" or safety.filter_all_methods
+
+
+def uncoop_mask(scn) -> int:
+    """Bit j set: fleet member j flies a method without the safety layer (``fleet.methods``), so
+    its peers take the whole responsibility for their pair with it and expect no advisory."""
+    return sum(1 << j for j, m in enumerate(scn.methods) if not filters(m, scn.safety))
 
 
 POLICY_STARTS = ("command", "feedforward")
@@ -134,13 +150,14 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def load_policy(scn, say=None):
+def load_policy(scn, say=None, methods=None):
     """The scenario's compiled policy (``guidance.policy``: "default" = the shipped solved
     policy for (N, horizon) when the scenario is its model, else solved for the scenario's own
     places on first use and cached, ``say`` told when it solves; or a policy file path),
-    checked against the paper's model with the scenario's formation places; None for the
-    methods that fly no policy."""
-    if scn.guidance.method in ("pid", "heuristic", "safe"):
+    checked against the paper's model with the scenario's formation places; None when none of
+    ``methods`` (default: the fleet's, ``scn.methods``) flies a policy."""
+    methods = scn.methods if methods is None else methods
+    if all(m in ("pid", "heuristic", "safe") for m in methods):
         return None
     from policy_solver.defaults import load_or_solve
     from policy_solver.formation import paper_model
@@ -306,12 +323,12 @@ def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
 
 @njit
 def guidance_kernel(cfg, pol, enc, state, pairs, inp, peers, out, dt) -> int:
-    """:func:`guidance_row` for every row of the batch (``cfg`` the one-element CONFIG array;
+    """:func:`guidance_row` for every row of the batch (``cfg`` the CONFIG array, a row per
+    method flown, each agent's by its ``STATE.cfg``;
     ``state, inp, out (B,)``, ``pairs, peers (B, M)``), state updated in place; returns the
     first row whose policy is missing, or -1."""
-    c = cfg[0]
     for b in range(state.shape[0]):
-        if not guidance_row(c, pol, enc, state[b], pairs[b], inp[b], peers[b], out[b], dt):
+        if not guidance_row(cfg[state[b].cfg], pol, enc, state[b], pairs[b], inp[b], peers[b], out[b], dt):
             return b
     return -1
 

@@ -43,6 +43,7 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from agent.geometry import in_neighbourhood  # noqa: E402
+from agent.traffic import turn_rate  # noqa: E402
 from agent.link.datagram import datagram_parser, parse_bounded  # noqa: E402
 from agent.records import PEER, TRAFFIC_SLOTS, empty  # noqa: E402
 
@@ -81,6 +82,7 @@ class PeerEstimate:
     pos: np.ndarray        # NED (3,)
     received: float        # our vehicle time when it arrived (s)
     vel: tuple = (0.0, 0.0, 0.0)   # NED velocity (m/s), GLOBAL_POSITION_INT vx, vy, vz
+    turn: float = 0.0      # rad/s, + right: turn rate from this and the previous ADS-B report (agent/traffic.py)
 
 
 ADVISORY_NAME = "ADV"      #: NAMED_VALUE_INT name of the advisory word (agent/safe/sense.py) in a peer's datagram
@@ -286,7 +288,11 @@ class PeerTable:
                     own_ok and norm(pos - own) > self.max_distance):
                 reject("too_far")
             else:
-                store[sysid] = PeerEstimate(sysid, t, pos.copy(), now, vel)
+                w = 0.0
+                prev = store.get(sysid) if is_adsb else None
+                if prev is not None:
+                    w = turn_rate(prev.vel[0], prev.vel[1], prev.t, vel[0], vel[1], t)
+                store[sysid] = PeerEstimate(sysid, t, pos.copy(), now, vel, w)
                 if is_adsb:
                     self.adsb_accepted += 1
                 else:
@@ -330,7 +336,7 @@ class PeerTable:
         rows = peers.reshape(-1)
         shift = 0.0 if t is None else float(t) - float(now)
         rows["pos"], rows["vel"], rows["advisory"] = 0.0, 0.0, 0
-        rows["stamp"], rows["valid"], rows["adsb"] = -np.inf, False, False
+        rows["stamp"], rows["valid"], rows["adsb"], rows["turn"] = -np.inf, False, False, 0.0
         rows["traffic"][:self.m], rows["traffic"][self.m:] = False, True
         self._fill_traffic(rows[self.m:], now, shift)
         src = self.source
@@ -375,7 +381,7 @@ class PeerTable:
             if k is None:
                 continue
             est, r = heard[k], rows[s]
-            r["pos"], r["vel"], r["stamp"], r["adsb"] = est.pos, est.vel, est.t + shift, True
+            r["pos"], r["vel"], r["stamp"], r["adsb"], r["turn"] = est.pos, est.vel, est.t + shift, True, est.turn
             r["valid"] = in_neighbourhood(now, est.t, self.stale_after)
             self.filled["traffic"] += 1
 

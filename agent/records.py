@@ -76,11 +76,17 @@ CONFIG = np.dtype([
     ("predict_silent", _B),      # a peer unheard past max_age is predicted on its planned place
     ("silent_radius", _F),       # m, how far from its place such a peer may be (added to d_safe)
     ("traffic_last", _B),        # an infeasible program keeps the fleet's pairs first, traffic after
+    ("traffic_cone", _B),        # traffic pairs: the collision-cone barrier besides the braking-distance one
+    ("cone_bias", _F),           # m, the cone's disk moved away from agent i and widened by this (a side is kept)
+    ("predict_turn", _B),        # traffic turning (PEER.turn) is predicted on its turn, not on a straight line
+    ("traffic_vertical", _B),    # an encounter with traffic (alert_miss / alert_time) also enforces its vertical barrier
+    ("uncoop", _I),              # bit j: fleet member j flies a method without this filter (the whole responsibility, no advisories)
 ], align=True)
 
 #: one agent's memory of every Fig. 5 block
 STATE = np.dtype([
     ("agent", _I),               # index 0..N-1: the policy tree it flies
+    ("cfg", _I),                 # the CONFIG row it flies (a fleet whose members fly different methods has one per method)
     ("pid_i", _F, (2,)), ("pid_e", _F, (2,)), ("pid_d", _F, (2,)),   # Eq. 6 (v, omega channels)
     ("pid_started", _B),
     ("ex_active", _B), ("ex_depth", _I), ("ex_q", _I), ("ex_action", _I),   # policy executor
@@ -108,6 +114,8 @@ PAIR = np.dtype([
     ("hv", _F),                  # the vertical barrier value of this step (m/s; inf: report unusable)
     ("enforce", _I),             # barriers enforced this step: bit 0 horizontal, bit 1 vertical
     ("blocked", _B),             # the upstream command violated this pair's horizontal barrier at the last step
+    ("side", _F),                # traffic: the side of its relative line latched for the collision cone (+1 right, -1 left; 0 none)
+    ("vsense", _F),              # traffic: the vertical sense latched for its encounter (+1 stay above it, -1 below; 0 none)
 ], align=True)
 
 #: one agent's inputs of one step
@@ -136,6 +144,7 @@ PEER = np.dtype([
     ("valid", _B),               # fresh enough to be in N_i
     ("adsb", _B),                # that report came by ADS-B, not the peer radio (no shared responsibility, no advisory word)
     ("traffic", _B),             # the slot is no fleet member: an aircraft heard by ADS-B only (only the barrier reads it)
+    ("turn", _F),                # rad/s, + right: its turn rate from its last two ADS-B reports (traffic; agent/traffic.py turn_rate)
     # --- the plan's prediction of the peer (agent.inputs.fill_input; the filter's when the report is too old)
     ("plan_pos", _F, (3,)),      # where the plan holds the peer now: its place, at the formation's altitude (NED)
     ("plan_vel", _F, (3,)),      # that place's velocity (NED, m/s)

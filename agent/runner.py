@@ -50,12 +50,12 @@ class GuidanceRunner:
                 raise PolicyLoadError(str(e)) from None
         self.scn = scn
         self.i = int(agent_index)
-        self.method = scn.guidance.method
+        self.method = scn.methods[self.i]          # its own (``fleet.methods``), else the fleet's
         self.dt = float(scn.dt)
         self.gdt = float(scn.guidance_dt)
-        self.params = g.GuidanceConfig.from_scenario(scn)
+        self.params = g.GuidanceConfig.from_scenario(scn, self.method)
         try:
-            pol = g.load_policy(scn)     # the scenario's policy, checked against its model
+            pol = g.load_policy(scn, methods=(self.method,))     # the scenario's policy, checked against its model
             self.policy = None if pol is None else g.compile_policy(pol)
             self._pol = g.policy_arrays(self.params, self.policy, self.i + 1)
             self._enc = g.encounter_arrays(self.params)

@@ -60,6 +60,13 @@ class Scenario:
         """N, the number of formation places."""
         return int(self.formation.thetas.shape[0])
 
+    @property
+    def methods(self) -> tuple:
+        """Each aircraft's guidance method: ``fleet.methods`` where it names one, else the
+        fleet's ``guidance.method``."""
+        m = self.fleet.methods or ("",) * self.n_agents
+        return tuple(x or self.guidance.method for x in m)
+
     def v_r(self, t) -> np.ndarray:
         """Shortcut for ``reference.v_r``."""
         return self.reference.v_r(t)
@@ -151,7 +158,11 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
     fl = S.section("fleet", top["fleet"], _passthrough(FLEET))
     fleet = FleetSpec(S.array((n, 3))("fleet.positions", fl["positions"]),
                       S.array((n,))("fleet.headings", fl["headings"]),
-                      S.array((n,), S.positive)("fleet.speeds", fl["speeds"]), fl["altitude"])
+                      S.array((n,), S.positive)("fleet.speeds", fl["speeds"]), fl["altitude"],
+                      _methods(fl["methods"], n))
+    if "safe" in fleet.methods and n > S.MAX_SAFE_AGENTS:
+        raise S.fail("fleet.methods", list(fleet.methods),
+                     f"{n} agents: the safe guidance coordinates at most {S.MAX_SAFE_AGENTS} (its advisory word)")
     if abs(fleet.altitude + reference.pos0[2]) > 1e-9:
         raise S.fail("fleet.altitude", fleet.altitude,
                      f"must equal the reference altitude -reference.pos0[2] = {-reference.pos0[2]}")
@@ -164,6 +175,17 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                     TrackingSpec(**S.section("tracking", top["tracking"], TRACKING)),
                     faults=_faults(top["faults"], n, top["duration"]), intruders=_intruders(top["intruders"]),
                     raw=copy.deepcopy(raw))
+
+
+def _methods(raw, n: int) -> tuple:
+    """``fleet.methods``: empty, or one method name per aircraft ("" for the fleet's)."""
+    from .multiplexer import METHODS
+    if not isinstance(raw, (list, tuple)) or (raw and len(raw) != n):
+        raise S.fail("fleet.methods", raw, f"expected a list of {n} method names (\"\" for the fleet's guidance.method)")
+    for k, m in enumerate(raw):
+        if m != "" and m not in METHODS:
+            raise S.fail(f"fleet.methods[{k}]", m, f"expected one of {', '.join(METHODS)} or \"\" (the fleet's)")
+    return tuple(raw)
 
 
 def _intruders(raw) -> tuple:

@@ -175,10 +175,10 @@ FORMATION = {"r_r": (positive, REQUIRED), "r_d": (positive, REQUIRED), "r_p": (p
 SWAP = {"t": (nonneg, REQUIRED), "agents": (None, REQUIRED)}
 CHANGE = {"t": (nonneg, REQUIRED), "places": (None, REQUIRED)}
 INTRUDER = {"t_cpa": (nonneg, REQUIRED), "angle": (number, 90.0), "speed": (positive, 40.0), "alt": (number, 0.0),
-            "miss": (number, 0.0), "adsb_rate": (positive, 1.0)}
+            "miss": (number, 0.0), "adsb_rate": (positive, 1.0), "turn": (number, 0.0)}
 FAULT = {"kind": (string, REQUIRED), "agent": (None, REQUIRED), "t": (nonneg, REQUIRED), "duration": (nonneg, 0.0)}
 AIRFRAME = {"model": (string, REQUIRED),   # a name of simplant.airframes.AIRFRAMES, checked there
              "v_min": (positive, REQUIRED),
              "v_max": (positive, REQUIRED), "omega_max": (positive, REQUIRED), "params": (free_table, {})}
 FLEET = {"positions": (None, REQUIRED), "headings": (None, REQUIRED), "speeds": (None, REQUIRED),
-          "altitude": (number, REQUIRED)}
+          "altitude": (number, REQUIRED), "methods": (None, [])}

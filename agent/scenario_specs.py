@@ -186,11 +186,14 @@ class AirframeSpec:
 
 @dataclass(frozen=True)
 class FleetSpec:
-    """Initial conditions: NED positions (N, 3), headings (N,), speeds (N,), formation altitude."""
+    """Initial conditions: NED positions (N, 3), headings (N,), speeds (N,), formation altitude;
+    ``methods``: each aircraft's guidance method ("": the fleet's ``guidance.method``; empty:
+    every aircraft flies the fleet's)."""
     positions: np.ndarray
     headings: np.ndarray
     speeds: np.ndarray
     altitude: float
+    methods: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -243,17 +246,19 @@ class Fault:
 
 @dataclass(frozen=True)
 class Intruder:
-    """An aircraft outside the fleet (``[[intruders]]``): it flies a straight line, level, and
-    is heard only through its ADS-B. Its course is the reference's at ``t_cpa`` turned by
-    ``angle`` (deg; 0 overtaking along the formation's course, 90 crossing from its left, 180
-    head-on); at ``t_cpa`` it passes ``miss`` m to the right of the virtual leader (seen along its
-    own course), ``alt`` m above the formation's altitude."""
+    """An aircraft outside the fleet (``[[intruders]]``): it flies level, on a straight line or
+    a constant turn (``turn`` deg/s, + to the right: an orbit of radius ``speed / turn``), and is
+    heard only through its ADS-B. Its course at ``t_cpa`` is the reference's turned by ``angle``
+    (deg; 0 overtaking along the formation's course, 90 crossing from its left, 180 head-on);
+    at ``t_cpa`` it passes ``miss`` m to the right of the virtual leader (seen along its own
+    course), ``alt`` m above the formation's altitude."""
     t_cpa: float
     angle: float = 90.0
     speed: float = 40.0
     alt: float = 0.0
     miss: float = 0.0
     adsb_rate: float = 1.0
+    turn: float = 0.0
 
     def state(self, ref_pos, ref_psi) -> tuple:
         """``(c (3,) NED, v (3,))``: where it is at ``t_cpa`` and its velocity, from the
@@ -282,6 +287,24 @@ def parse_fault(text: str) -> dict:
     except ValueError:
         raise ValueError(f"--fault {text!r}: expected KIND:AGENT@T (kill, restart) or freeze:AGENT@T:DURATION, "
                          f"e.g. kill:1@140, freeze:3@145:10, restart:1@200") from None
+    return out
+
+
+def methods_with(scn, items) -> list:
+    """``fleet.methods`` with ``--method-of AGENT=METHOD`` items applied (``2=pid``: aircraft 2
+    flies the PID guidance, the others what the scenario says); ValueError naming the item."""
+    from .multiplexer import METHODS
+    out = list(scn.fleet.methods) or [""] * scn.n_agents
+    for text in items:
+        a, eq, m = str(text).partition("=")
+        try:
+            k = int(a)
+        except ValueError:
+            k = 0
+        if not eq or not 1 <= k <= scn.n_agents or m not in METHODS:
+            raise ValueError(f"--method-of {text!r}: expected AGENT=METHOD with AGENT in 1..{scn.n_agents} and METHOD one "
+                             f"of {', '.join(METHODS)}, e.g. 2=pid")
+        out[k - 1] = m
     return out
 
 
@@ -353,6 +376,15 @@ class SafetySpec:
                                                    "place errors measured at 5 m noise: <= 4.9 m)")
     traffic_last: bool = knob(True, boolean, "", "when no command keeps every pair, keep the fleet's pairs and violate the constraints "
                                                   "of aircraft outside the fleet least (docs/safety.md)")
+    traffic_cone: bool = knob(True, boolean, "", "an aircraft outside the fleet is also kept out of the collision cone (its relative "
+                                                  "velocity may not point within d_safe of it), not only braked for (docs/safety.md)")
+    cone_bias: float = knob(2.0, nonneg, "m", "the collision cone's disk is moved this far away from the agent and widened by as much, "
+                                              "so a head-on intruder is passed on the side the agent is on (latched)")
+    predict_turn: bool = knob(True, boolean, "", "an aircraft outside the fleet that turns (its ADS-B heading changing) is "
+                                                  "predicted on its turn, to the tangent it will pass on (docs/safety.md)")
+    traffic_vertical: bool = knob(True, boolean, "", "an encounter with an aircraft outside the fleet (closing on a miss below "
+                                                      "alert_miss within alert_time) also enforces the pair's vertical barrier, its "
+                                                      "sense latched: the aircraft steps v_sep above or below it (docs/safety.md)")
     settle_after: float = knob(60.0, positive, "s", "a mover is taken to be back on its place this long after its transits may start "
                                                      "(the campaigns re-form >= 99 % within 60 s)")
 

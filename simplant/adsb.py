@@ -88,7 +88,7 @@ class IntruderTraffic:
     """The ADS-B Out of the scenario's intruders (``[[intruders]]``, agent/scenario_specs.py
     ``Intruder``: straight and level, outside the fleet), heard by every aircraft's ADS-B In and
     forwarded to its agent, each at its own rate on the physics steps (``every`` as
-    :class:`AdsbTraffic`). The same straight lines as the in-process simulator's
+    :class:`AdsbTraffic`). The same lines and turns as the in-process simulator's
     (tools/sim/engine.py ``traffic_rows``), from the scenario's reference."""
 
     def __init__(self, scn, home, dt: float):
@@ -108,11 +108,12 @@ class IntruderTraffic:
         due = [k for k in range(self.rows.shape[0]) if step % int(self.rows[k, 7]) == 0]
         if not due:
             return [[] for _ in vehicles]
-        pos = self.positions(step * self.dt)[0, due]
-        la, lo, am, _ = ned_to_mavlink(pos, self.home)
+        from agent.traffic import intruder_states
+        x = intruder_states(self.rows, step * self.dt)[0, due]
+        la, lo, am, _ = ned_to_mavlink(x[:, 0:3], self.home)
         fields = []
         for q, k in enumerate(due):
-            vn, ve, vd = self.rows[k, 3:6]
+            vn, ve, vd = x[q, 3:6]
             hdg = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000
             hv = int(max(0, min(65535, round(math.hypot(vn, ve) * 100.0))))
             fields.append((INTRUDER_ICAO_BASE + k, int(la[q]), int(lo[q]), mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC,

@@ -252,3 +252,23 @@ def test_aircraft_outside_the_fleet_fill_the_traffic_slots():
     assert not none.feed_adsb(adsb_msg(0, (0.0, 0.0, -100.0), icao=0xABCDEF), now=1.0)
     assert none.adsb_counters()["unknown_icao"] == 1
 
+
+
+def test_a_turning_aircraft_gets_its_turn_rate_from_two_reports():
+    """Two ADS-B reports of an aircraft outside the fleet whose heading went from 0 to 6 deg in
+    1 s: its traffic row carries 6 deg/s (agent/traffic.py turn_rate); a first report, or two
+    more than TURN_GAP apart, carry none."""
+    from agent.records import TRAFFIC_SLOTS
+    tab = table()
+    icao = 0xE00001
+    v0, v1 = (40.0, 0.0, 0.0), (40.0 * math.cos(math.radians(6)), 40.0 * math.sin(math.radians(6)), 0.0)
+    rows = empty(PEER, (tab.m + TRAFFIC_SLOTS,))
+    assert tab.feed_adsb(adsb_msg(0, (500.0, 0.0, -100.0), vel=v0, icao=icao), now=1.0)
+    tab.fill(rows, 1.0)
+    assert rows["turn"][tab.m] == 0.0
+    assert tab.feed_adsb(adsb_msg(0, (540.0, 2.0, -100.0), vel=v1, icao=icao), now=2.0)
+    tab.fill(rows, 2.0)
+    assert math.degrees(rows["turn"][tab.m]) == pytest.approx(6.0, abs=0.02)
+    assert tab.feed_adsb(adsb_msg(0, (700.0, 9.0, -100.0), vel=v0, icao=icao), now=6.0)
+    tab.fill(rows, 6.0)
+    assert rows["turn"][tab.m] == 0.0                                     # 4 s later: no rate

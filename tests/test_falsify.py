@@ -79,6 +79,12 @@ def test_the_faults_variant_searches_dead_frozen_agents_and_intruders():
             assert 5.0 <= over["faults"][0]["duration"] <= 20.0
         elif case["fault"] == "intruder":
             assert 25.0 <= over["intruders"][0]["speed"] <= 60.0
+        elif case["fault"] == "pid":
+            assert sorted(over["fleet.methods"]).count("pid") == 1
         F.scenario(case, "faults")                          # a valid scenario every time
-    assert seen == {"none", "kill", "freeze", "intruder"}
+    assert seen == {"none", "kill", "freeze", "intruder", "pid"}
     assert "fault" not in F.Sampler.initial("default").draw(rng)
+    # the same search with traffic kept by the braking-distance barrier alone
+    case = F.Sampler.initial("faults-braking").draw(rng)
+    sf = F.scenario(case, "faults-braking").safety
+    assert "fault" in case and not (sf.traffic_cone or sf.traffic_vertical or sf.predict_turn)

@@ -82,15 +82,17 @@ def test_reattach_after_a_stall_forgets_the_old_mode(state, after):
 
 def test_an_intruder_in_sitl_is_heard_by_adsb_and_avoided(tmp_path):
     """A scenario's intruder in the world (simplant/adsb.py IntruderTraffic): its ADSB_VEHICLE
-    reaches every agent, which holds it in a traffic slot; crossing the formation at its
-    altitude, 40 m/s from the right, it passes every aircraft beyond r_p."""
+    reaches every agent, which holds it in a traffic slot and its turn rate from two reports;
+    crossing the formation at its altitude, 40 m/s from the right while turning at 6 deg/s, it
+    passes every aircraft beyond r_p."""
     import copy
     from agent.scenario import load_scenario
     from tools.launch.scaled import dumps_toml, on_place_scenario
     base = on_place_scenario("paper-collision", tmp_path / "on_place.toml")
     raw = copy.deepcopy(load_scenario(str(base)).raw)
     raw["formation"]["swaps"] = []
-    raw["intruders"] = [{"t_cpa": 30.0, "angle": -90.0, "speed": 40.0, "alt": 0.0, "miss": 0.0, "adsb_rate": 1.0}]
+    raw["intruders"] = [{"t_cpa": 30.0, "angle": -90.0, "speed": 40.0, "alt": 0.0, "miss": 0.0, "adsb_rate": 1.0,
+                         "turn": 6.0}]
     path = tmp_path / "intruder.toml"
     path.write_text(dumps_toml(raw))
     res, out = launch(tmp_path, "--scenario", str(path), "--lockstep", "--duration", "60")
@@ -98,3 +100,15 @@ def test_an_intruder_in_sitl_is_heard_by_adsb_and_avoided(tmp_path):
     assert res["traffic_min"] >= R_P and res["mdba"] >= R_P, (res["traffic_min"], res["mdba"])
     for a in res["agents"]:
         assert a["adsb"]["filled_traffic"] > 0, a["adsb"]
+
+
+def test_one_aircraft_on_the_pid_guidance_in_a_launched_fleet(tmp_path):
+    """``fleet-launch --method-of 1=pid``: agent 1 flies the PID guidance through the paper's
+    swap, agents 2 and 3 the safe guidance, each its own process reading who flies what from the
+    run folder's scenario.toml; its peers take the whole responsibility (in-process: 10.68 m)."""
+    import tomllib
+    res, out = launch(tmp_path, "--lockstep", "--duration", "175", "--method-of", "1=pid")
+    assert res["methods"] == ["pid", "safe", "safe"]
+    assert tomllib.loads((out / "scenario.toml").read_text())["fleet"]["methods"] == ["pid", "", ""]
+    assert res["failure"] is None and res["mdba"] >= R_P + 2.0, res["mdba"]
+    assert all(a.get("exit_code") == 0 for a in res["agents"]), res["agents"]

@@ -474,7 +474,7 @@ def test_a_silent_peer_is_predicted_where_the_plan_holds_it():
     from agent.safe.barrier import pair_row, vertical_row
     for on in (True, False):
         peers["plan_on"] = on
-        use, ct, cn, b, h, inside = pair_row(c, inp[0], peers[0, 0], 1.0, 0.0, 42.0)
+        use, ct, cn, b, h, inside, _ = pair_row(c, inp[0], peers[0, 0], 1.0, 0.0, 42.0)
         assert use == on
         if on:
             D = SCN.safety.d_safe + SCN.safety.silent_radius

@@ -110,7 +110,53 @@ def test_an_intruder_is_heard_by_adsb_only_and_its_distance_measured():
     assert res.net_stats["adsb_taken"] == 3 * 120                # 1 Hz (t = 0, 1, .. 119 s), three receivers
     # 30 m above everyone: nothing to avoid, the fleet flies exactly as without it
     assert np.array_equal(res.d, plain.d)
-    q = intruder_positions(np.array([[0.0] * 8]), np.array([0.0]))
+    q = intruder_positions(np.array([[0.0] * 9]), np.array([0.0]))
     assert q.shape == (1, 1, 3)
     k = np.searchsorted(res.t, 60.0)
     assert abs(res.dq[0, k].min() - 30.0) < 25.0 and res.traffic_min[0] >= 29.0
+
+
+def test_one_aircraft_flying_the_pid_guidance_is_avoided_with_the_whole_responsibility():
+    """``fleet.methods``: aircraft 1 of the paper's swap flies the PID guidance (no filter, no
+    plan, no advisories) while 2 and 3 fly the safe guidance. Its peers know it from the
+    scenario (CONFIG ``uncoop``) and take the whole responsibility for their pairs with it; the
+    swap stays beyond r_p, where the whole fleet on PID collides."""
+    from agent.guidance import GuidanceConfig, uncoop_mask
+    mixed = SAFE.override({"fleet.methods": ["pid", "", ""]})
+    assert mixed.methods == ("pid", "safe", "safe") and uncoop_mask(mixed) == 0b001
+    assert GuidanceConfig.from_scenario(mixed, "safe").record[0]["uncoop"] == 1
+    res = simulate(mixed, runs=3, seed=3, sigma_pos=np.array([0.0, 0.5, 2.0]), record_dt=0.5)
+    assert np.min(res.metrics()["mdba"]) >= R_P + 2.0
+    assert fly({"fleet.methods": ["pid"] * 3}).metrics()["mdba"][0] < R_P
+    # the PID aircraft flies no filter: its mode is the PID's throughout, its safety bits never set
+    assert (res.mode[0, :, 0] == 0).all() and not res.safety[0, :, 0].any() and res.safety[0, :, 1:].any()
+
+
+def test_fleet_methods_are_checked_with_one_line_errors(capsys):
+    from agent.scenario_schema import ScenarioError
+    for bad, field in ((["pid", ""], "fleet.methods"), (["pid", "fly", ""], "fleet.methods[1]")):
+        with pytest.raises(ScenarioError) as e:
+            SAFE.override({"fleet.methods": bad})
+        assert field in str(e.value)
+    for item in ("4=pid", "1=fly", "pid"):
+        assert cli.main(["paper-collision", "--method-of", item, "--json"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"--method-of {item!r}" in err
+    assert cli.main(["paper-collision", "--method-of", "2=pid", "--duration", "5", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["methods"] == ["safe", "pid", "safe"]
+
+
+def test_a_mover_holds_its_layer_over_a_dead_aircraft_on_its_new_place():
+    """Agent 3 killed at 150 s, the moment the paper's swap starts: its aircraft flies CRUISE on
+    its old place, agent 1's new one. Agent 1 arrives on its layer and, heard through ADS-B, the
+    dead aircraft is in its descent column (agent/safe/reconfig.py ``descent_clear``): it holds
+    its layer 8 m above for the rest of the flight instead of descending into it. Without ADS-B
+    the dead aircraft is unheard, and agent 1 descends onto it."""
+    kill = {"faults": [{"kind": "kill", "agent": 3, "t": 150.0}]}
+    seen, blind = fly({**kill, "network.adsb_rate": 2.0}), fly(kill)
+    pos = seen.rec["pos"][0]
+    k = np.searchsorted(seen.rt, 200.0)
+    assert seen.metrics()["mdba"][0] >= R_P + 2.0 and blind.metrics()["mdba"][0] < R_P
+    up = -(pos[k:, 0, 2] - pos[k:, 2, 2])                           # agent 1 above the dead aircraft
+    horiz = np.linalg.norm(pos[k:, 0, :2] - pos[k:, 2, :2], axis=-1)
+    assert horiz.max() < 3.0 and up.min() > SAFE.safety.layer_h - 1.0

@@ -95,6 +95,10 @@ def build_parser() -> OneLineParser:
                    help="a fault of one agent's process at fleet time T (s): kill:1@140 (SIGKILL), freeze:3@145:10 "
                         "(SIGSTOP for 10 s, then SIGCONT), restart:1@200 (started again, asks for GUIDED); added "
                         "to the scenario's [[faults]]; the rest of the fleet flies on (docs/fleet.md, Faults); repeatable")
+    p.add_argument("--method-of", action="append", default=[], metavar="AGENT=METHOD",
+                   help="one aircraft flies another method than the fleet's, e.g. 2=pid (the scenario's fleet.methods, "
+                        "written to the run folder's scenario.toml): its peers take the whole responsibility for their "
+                        "pairs with it (docs/safety.md); repeatable")
     add_impairment_options(p)
     return p
 
@@ -324,6 +328,7 @@ def summarize_run(launch: Launch) -> dict:
     data = runfolder.collect(out, a.n, lambda la, lo, al: geodetic_to_ned(la, lo, al, launch.home),
                              scn.guidance_dt)
     res = {"run_dir": str(out), "scenario": scn.name, "n": a.n, "method": a.method or scn.guidance.method,
+           "methods": list(scn.override({"guidance.method": a.method}).methods if a.method else scn.methods),
            "lockstep": a.lockstep, "seed": a.seed, "impairment": impairment_from_args(a).__dict__,
            "ports": launch.ports, "signed": bool(getattr(a, "key", None)), "interrupted": launch.interrupted, "failure": launch.failure,
            "world": world, "agents": agents, "samples": int(data["t"].size),
@@ -388,9 +393,10 @@ def _check_fleet(p, a, scn) -> None:
 def _check_policy(p, a, scn, method) -> None:
     """The policy the agents will load, loaded once here (solved and cached when no shipped
     file fits): a bad file is one line before anything starts."""
-    if method not in ("hybrid", "decpomdp"):
+    flown = [m for m in scn.override({"guidance.method": method}).methods if m in ("hybrid", "decpomdp")]
+    if not flown:
         return
-    over = {"guidance.method": method}
+    over = {"guidance.method": flown[0]}
     if a.policy not in (None, "default"):
         over["guidance.policy"] = str(Path(a.policy).resolve())
         a.policy = over["guidance.policy"]
@@ -484,6 +490,15 @@ def _run(p, a) -> int:
         p.error(f"ports: {e}")
     if note:
         print(f"fleet-launch: {note}", file=sys.stderr, flush=True)
+    if a.method_of:                    # some aircraft fly another method: every agent reads who from the scenario
+        from agent.scenario_specs import methods_with
+        from tools.launch.scaled import dumps_toml
+        try:
+            scn = scn.override({"fleet.methods": methods_with(scn, a.method_of)})
+        except ValueError as e:
+            p.error(str(e).splitlines()[0])
+        scn_arg = str(out / "scenario.toml")
+        Path(scn_arg).write_text(dumps_toml(scn.raw))
     _check_policy(p, a, scn, method)
     if a.fault:                        # the command line's faults after the scenario's own, checked alike
         try:

@@ -50,6 +50,27 @@ meets every enforced constraint the filter falls back to the least violation and
 (OUTPUT ``feasible``, ``violation``); with aircraft outside the fleet among the pairs
 (``traffic_last``) it keeps the fleet's pairs first when it can and violates the traffic's least
 (:func:`fleet_first`).
+
+**Traffic** (an aircraft outside the fleet, ADS-B only; whole responsibility). Braking cannot
+remove the closing speed of an aircraft that does not brake: head-on at 78 m/s the braking
+barrier binds 2 km out (along the line its only authority is ``a_dec``) and the whole fleet
+brakes into itself. So a traffic pair's horizontal barrier is the larger of the braking one
+and a **collision cone** (:func:`cone_row`; Chakravarthy & Ghose 1998, as a barrier function:
+Tayal et al. 2024): with ``r = p_i - p_j``, ``w = v_i - v_j``, ``rho = |r|`` and ``L =
+sqrt(rho^2 - D^2)``, ``h_C = e . w + |w| L / rho`` is >= 0 exactly when the straight relative
+line misses the disk of radius ``D``; ``dh_C/dt = (e + w_hat L / rho) . a + (|w|^2 - r'^2) /
+rho + |w| D^2 r' / (rho^2 L)`` gives the half-plane on ``a``. Its disk is moved ``cone_bias``
+away from agent i (and widened by as much), on the side of the relative line agent i is on,
+latched (PAIR ``side``), so a head-on intruder is passed on one side, never braked for.
+A **turning** aircraft (its ADS-B heading changing: PEER ``turn``) is dead reckoned on its turn
+and replaced by the tangent of its turn at the predicted closest approach
+(:func:`turning_relative`). An **encounter** with traffic (closing on a miss below
+``alert_miss`` within ``alert_time``, as agent/safe/sense.py declares one between fleet
+members) also enforces the pair's vertical barrier, on a sense latched at its onset (PAIR
+``vsense``: above it when at or above its altitude): the aircraft near its path step
+``v_sep`` over or under it, out of reach of the fleet's horizontal conflicts. A fleet member
+flying another method (``fleet.methods``; CONFIG ``uncoop``) is kept with the whole
+responsibility and no advisory.
 """
 from __future__ import annotations
 
@@ -60,9 +81,12 @@ import numpy as np
 from ..geometry import course, is_fresh, is_usable, peer_agent, relative, relative_vec  # noqa: F401 (re-exported)
 from ..jit import njit
 from .qp2 import solve
+from .sense import alerting
 
 G = 9.80665
 S_MIN = 0.05   # m/s: floor of sqrt(2 A (d - D)) (the barrier's slope at the boundary stays finite)
+W_CONE = 5.0   # m/s: below this relative speed a traffic pair keeps the braking-distance barrier alone
+T_TURN = 60.0  # s: how far ahead a turning aircraft outside the fleet is predicted on its turn
 
 
 @njit
@@ -90,22 +114,60 @@ def planned(c, peer):
 
 
 @njit
-def pair_row(c, inp, peer, tn, te, v):
+def _arc(pn, pe, vn, ve, w, tau):
+    """A level constant turn (``w`` rad/s, + right; agent/traffic.py) from ``(p, v)`` over ``tau``."""
+    if w == 0.0:
+        return pn + vn * tau, pe + ve * tau, vn, ve
+    s, k = math.sin(w * tau), math.cos(w * tau)
+    return (pn + (s * vn - (1.0 - k) * ve) / w, pe + ((1.0 - k) * vn + s * ve) / w,
+            k * vn - s * ve, s * vn + k * ve)
+
+
+@njit
+def turning_relative(inp, peer):
+    """Agent i relative to a turning aircraft outside the fleet (``peer.turn``, from its ADS-B
+    reports): the traffic dead reckoned on its turn to now and replaced by the tangent of its
+    turn at the predicted closest approach (three fixed-point steps on that time, at most half
+    a turn and :data:`T_TURN` ahead), so both barriers see the line it will be on when it
+    passes. Returns ``(dpn, dpe, dvn, dve)`` as ``relative_vec``."""
+    w = peer.turn
+    qn, qe, un, ue = _arc(peer.pos[0], peer.pos[1], peer.vel[0], peer.vel[1], w, inp.t - peer.stamp)
+    t_max = min(T_TURN, math.pi / abs(w))
+    tau = 0.0
+    rn, re, wn, we = inp.pos[0] - qn, inp.pos[1] - qe, inp.vel[0] - un, inp.vel[1] - ue
+    for _ in range(3):
+        an, ae, vn, ve = _arc(qn, qe, un, ue, w, tau)
+        rn, re = inp.pos[0] - (an - vn * tau), inp.pos[1] - (ae - ve * tau)
+        wn, we = inp.vel[0] - vn, inp.vel[1] - ve
+        w2 = wn * wn + we * we
+        tau = 0.0 if w2 <= 0.0 else min(max(-(rn * wn + re * we) / w2, 0.0), t_max)
+    return rn, re, wn, we
+
+
+@njit
+def pair_row(c, inp, peer, tn, te, v, side=0.0, alone=False):
     """The horizontal barrier constraint of one pair on agent i's ``(a_t, a_n)``: returns
-    ``(use, ct, cn, b, h, inside)`` with the half-plane ``ct a_t + cn a_n >= b``, the barrier
-    value ``h`` (module docstring) and whether the pair is (predicted) horizontally inside ``D``;
-    ``use`` False when the report is too old and the plan does not hold the peer on a place."""
+    ``(use, ct, cn, b, h, inside, lat)`` with the half-plane ``ct a_t + cn a_n >= b``, the
+    barrier value ``h`` (module docstring) and whether the pair is (predicted) horizontally
+    inside ``D``; ``use`` False when the report is too old and the plan does not hold the peer
+    on a place. With traffic (``traffic_cone``), the larger of the braking-distance and the
+    collision-cone barrier (:func:`cone_row`, ``side`` its latched side): ``lat`` the cone's
+    side when it is the one returned, else 0. ``alone``: the peer flies no filter of ours (a
+    fleet member of another method): the whole responsibility."""
     age = inp.t - peer.stamp
     if is_usable(c, inp.t, peer.stamp):
-        dpn, dpe, dvn, dve = relative_vec(inp, peer)                  # the peer dead-reckoned to now
+        if peer.traffic and c.predict_turn and peer.turn != 0.0:
+            dpn, dpe, dvn, dve = turning_relative(inp, peer)          # on the line it will pass on
+        else:
+            dpn, dpe, dvn, dve = relative_vec(inp, peer)              # the peer dead-reckoned to now
         D = c.d_safe + 0.5 * c.a_peer * max(age - c.fresh_age, 0.0) ** 2
-        fresh = cooperative(c, inp.t, peer)
+        fresh = cooperative(c, inp.t, peer) and not alone
     elif planned(c, peer):
         dpn, dpe = inp.pos[0] - peer.plan_pos[0], inp.pos[1] - peer.plan_pos[1]   # on its place, as planned
         dvn, dve = inp.vel[0] - peer.plan_vel[0], inp.vel[1] - peer.plan_vel[1]
         D, fresh = c.d_safe + c.silent_radius, False
     else:
-        return False, 0.0, 0.0, 0.0, np.inf, False
+        return False, 0.0, 0.0, 0.0, np.inf, False, 0.0
     w2 = dvn * dvn + dve * dve
     closing = dpn * dvn + dpe * dve
     tp = c.t_pred if closing >= 0.0 or w2 <= 0.0 else min(c.t_pred, -closing / w2)   # never past the CPA
@@ -129,7 +191,40 @@ def pair_row(c, inp, peer, tn, te, v):
     h = (s if d >= D else -s) + rdot                    # inside D: negative, the way out is opening
     tang = max(dvn * dvn + dve * dve - rdot * rdot, 0.0) / d
     rhs = -c.gamma * h - A * rdot / max(s, S_MIN)
-    return True, ct, cn, share * (rhs - tang), h, d < D
+    if peer.traffic and c.traffic_cone:
+        ok, kt, kn, kb, hc, lat = cone_row(c, dpn, dpe, dvn, dve, D, side, tn, te)
+        if ok and hc > h:
+            return True, kt, kn, kb, hc, d < D, lat
+    return True, ct, cn, share * (rhs - tang), h, d < D, 0.0
+
+
+@njit
+def cone_row(c, dpn, dpe, dvn, dve, D, side, tn, te):
+    """The collision-cone barrier of a pair with an aircraft outside the fleet (module
+    docstring, "Traffic"): ``(ok, ct, cn, b, h, lat)`` with the half-plane ``ct a_t + cn a_n >=
+    b`` on agent i's accelerations, the value ``h`` (m/s) and the side ``lat`` (+1 / -1) of the
+    relative line agent i is on; ``ok`` False when the relative speed is below ``W_CONE`` or the
+    pair is inside the (widened) disk. ``dp, dv``: agent i relative to the traffic (NE);
+    ``side``: the latched side (0: none yet, taken from the geometry)."""
+    w = math.hypot(dvn, dve)
+    if w < W_CONE:
+        return False, 0.0, 0.0, 0.0, np.inf, 0.0
+    wn, we = dvn / w, dve / w
+    lat = -dpn * we + dpe * wn                            # agent i's offset to the right of the relative line
+    sd = side if side != 0.0 else (1.0 if lat >= 0.0 else -1.0)
+    rn, re = dpn - sd * c.cone_bias * we, dpe + sd * c.cone_bias * wn   # the disk's centre moved away from agent i
+    Dc = D + c.cone_bias                                  # and widened to hold the true disk
+    rho = math.hypot(rn, re)
+    if rho <= Dc:
+        return False, 0.0, 0.0, 0.0, np.inf, sd
+    en, ee = rn / rho, re / rho
+    L = math.sqrt(rho * rho - Dc * Dc)
+    rdot = en * dvn + ee * dve
+    h = rdot + w * L / rho                                # >= 0: the relative velocity outside the cone
+    gn, ge = en + wn * L / rho, ee + we * L / rho         # dh/da (module docstring)
+    ct, cn = gn * tn + ge * te, -gn * te + ge * tn
+    rhs = -c.gamma * h - max(w * w - rdot * rdot, 0.0) / rho - w * Dc * Dc * rdot / (rho * rho * max(L, 1e-3))
+    return True, ct, cn, rhs, h, sd
 
 
 @njit
@@ -141,11 +236,13 @@ def vertical_room(c, w, up):
 
 
 @njit
-def vertical_row(c, inp, peer, i_low):
+def vertical_row(c, inp, peer, i_low, alone=False, sense=0.0):
     """The vertical barrier constraint of one pair on agent i's ``a_z`` (up): returns ``(cz,
     bz, hv, inside)`` with the half-line ``cz a_z >= bz``, the barrier value ``hv`` (module
     docstring) and whether the pair is vertically inside ``V``; ``i_low``: agent i has the
-    lower fleet index (above on an exact tie)."""
+    lower fleet index (above on an exact tie); ``alone`` as :func:`pair_row`; ``sense`` (+1 /
+    -1) the side to keep, latched for an encounter with traffic (0: the side agent i is on;
+    kept on the other, the separation ``g`` counts negative)."""
     age = max(inp.t - peer.stamp, 0.0)
     z_i = -inp.pos[2]
     if is_usable(c, inp.t, peer.stamp) or not planned(c, peer):
@@ -155,10 +252,13 @@ def vertical_row(c, inp, peer, i_low):
     else:
         z_j, w_i, w_j, V = -peer.plan_pos[2], -inp.vel[2], -peer.plan_vel[2], c.v_sep   # on its place, as planned
     dz = z_i - z_j
-    sg = 1.0 if (dz > 0.0 or (dz == 0.0 and i_low)) else -1.0      # +1: I am above
-    g, gdot = abs(dz), sg * (w_i - w_j)
+    if sense != 0.0:
+        sg = sense
+    else:
+        sg = 1.0 if (dz > 0.0 or (dz == 0.0 and i_low)) else -1.0  # +1: I am above
+    g, gdot = sg * dz, sg * (w_i - w_j)
     a_i = vertical_room(c, w_i, sg > 0.0)
-    if cooperative(c, inp.t, peer):
+    if cooperative(c, inp.t, peer) and not alone:
         A = a_i + vertical_room(c, w_j, sg < 0.0)
         share = a_i / A if A > 0.0 else 0.5
     else:
@@ -167,7 +267,28 @@ def vertical_row(c, inp, peer, i_low):
     s = math.sqrt(2.0 * A * abs(g - V))
     hv = (s if g >= V else -s) + gdot
     rhs = -c.gamma * hv - A * gdot / max(s, S_MIN)
-    return sg, share * rhs, hv, g < V
+    return sg, share * rhs, hv, abs(dz) < V
+
+
+@njit
+def traffic_sense(c, inp, peer, sense, inside):
+    """The vertical sense of an encounter with an aircraft outside the fleet (module docstring,
+    "Traffic"): set when the pair starts alerting (closing on a predicted miss below
+    ``alert_miss`` within ``alert_time``, agent/safe/sense.py ``alerting``; the turn-aware
+    relative state of :func:`turning_relative`): +1 (stay above it) when agent i is at or above
+    its altitude, else -1; kept while it alerts or is horizontally inside ``D`` (``inside``),
+    then 0."""
+    if peer.turn != 0.0 and c.predict_turn:
+        dpn, dpe, dvn, dve = turning_relative(inp, peer)
+    else:
+        dpn, dpe, dvn, dve = relative_vec(inp, peer)
+    if alerting(c, dpn, dpe, dvn, dve):
+        if sense == 0.0:
+            age = max(inp.t - peer.stamp, 0.0)
+            dz = -inp.pos[2] + (peer.pos[2] + peer.vel[2] * age)
+            return 1.0 if dz >= 0.0 else -1.0
+        return sense
+    return sense if inside else 0.0
 
 
 @njit
@@ -219,12 +340,17 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
     n = peers.shape[0]
     h_min = np.inf
     for m in range(n):
-        use, ct, cn, bj, h, in_h = pair_row(c, inp, peers[m], tn, te, v)
         p = pairs[m]
+        j = peer_agent(i, m)
+        alone = j < 63 and (c.uncoop >> j) & 1 == 1      # a fleet member flying no filter of ours
+        use, ct, cn, bj, h, in_h, lat = pair_row(c, inp, peers[m], tn, te, v, p.side, alone)
+        p.side = lat                                   # the cone's side, kept while the cone is in force
         if use:
-            cz, bz, hv, in_v = vertical_row(c, inp, peers[m], i < peer_agent(i, m))
+            if peers[m].traffic and c.traffic_vertical:
+                p.vsense = traffic_sense(c, inp, peers[m], p.vsense, in_h)
+            cz, bz, hv, in_v = vertical_row(c, inp, peers[m], i < j, alone, p.vsense)
             hand = c.handover
-            p.enforce = (1 if (h >= hv - hand or in_v) else 0) | (2 if (hv >= h - hand or in_h) else 0)
+            p.enforce = (1 if (h >= hv - hand or in_v) else 0) | (2 if (hv >= h - hand or in_h or p.vsense != 0.0) else 0)
             p.ct, p.cn, p.h, p.cz, p.bz, p.hv = ct, cn, h, cz, bz, hv
             p.b = bj if p.enforce & 1 else -np.inf
             h_min = min(h_min, max(h, hv))
@@ -302,7 +428,7 @@ def _pairs_all(cfg, inp, peers, out):
     for b in range(inp.shape[0]):
         tn, te, v = course(inp[b].vel[0], inp[b].vel[1], inp[b].psi)
         v = max(v, c.v_min)
-        use, ct, cn, rhs, h, _ = pair_row(c, inp[b], peers[b, 0], tn, te, v)
+        use, ct, cn, rhs, h, _, _ = pair_row(c, inp[b], peers[b, 0], tn, te, v)
         cz, bz, hv, _ = vertical_row(c, inp[b], peers[b, 0], True)
         out[b, 0], out[b, 1], out[b, 2], out[b, 3] = ct, cn, rhs, h if use else np.inf
         out[b, 4], out[b, 5], out[b, 6] = cz, bz, hv if use else np.inf

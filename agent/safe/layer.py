@@ -24,9 +24,9 @@ def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, alt_cmd, bt
     n_alert = 0
     if c.sense > 0:
         for m in range(peers.shape[0]):
-            if peers[m].traffic:
-                continue                      # no coordination with an aircraft outside the fleet
             j = peer_agent(i, m)
+            if peers[m].traffic or (j < 63 and (c.uncoop >> j) & 1 == 1):
+                continue                      # no coordination with an aircraft outside the fleet, or flying no filter
             if c.sense == 1:
                 dpn, dpe, dvn, dve = relative_vec(inp, peers[m])
                 code = encounter_row(c, inp, peers[m], pairs[m], i, j, dt, rule_code(c, dpn, dpe, dvn, dve))

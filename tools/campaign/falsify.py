@@ -23,7 +23,10 @@ pipeline); ``layers-off`` (the safe guidance without its planned layers, partiti
 ``dsafe-rp`` (the barrier's distance at r_p, no margin); ``silent-off`` (a peer unheard past
 ``max_age`` dropped instead of predicted on its planned place); ``faults`` (the default, every
 aircraft's ADS-B at 2 Hz, and the search space widened by :data:`FAULT_CATS` and
-:data:`FAULT_CONTS`: a killed-and-restarted or frozen agent, or an intruder heard by ADS-B only).
+:data:`FAULT_CONTS`: a killed-and-restarted or frozen agent, an intruder heard by ADS-B only, or
+one aircraft flying the PID guidance, no filter of ours);
+``faults-braking`` (the same search, traffic kept by the braking-distance barrier alone: no
+collision cone, no vertical step, predicted on a straight line).
 """
 from __future__ import annotations
 
@@ -46,15 +49,20 @@ CONTS = {"t_change": (10.0, 150.0), "sigma_pos": (0.0, 5.0), "sigma_psi": (0.0, 
          "delay": (0.0, 0.1), "part_t0": (-20.0, 20.0), **{f"key{k}": (-3.0, 3.0) for k in range(N_MAX)}}
 VARIANTS = {"default": {}, "hybrid": {"guidance.method": "hybrid"},
             "layers-off": {"safety.layers": False}, "dsafe-rp": {"safety.d_safe": 5.0},
-            "silent-off": {"safety.predict_silent": False}, "faults": {"network.adsb_rate": 2.0}}
+            "silent-off": {"safety.predict_silent": False}, "faults": {"network.adsb_rate": 2.0},
+            "faults-braking": {"network.adsb_rate": 2.0, "safety.traffic_cone": False, "safety.traffic_vertical": False,
+                               "safety.predict_turn": False}}
+#: the variants searching the faults' space too
+FAULT_VARIANTS = ("faults", "faults-braking")
 #: the ``faults`` variant's further dimensions: a fault of one agent's process (kill, restarted
-#: ``fault_s`` later; freeze for ``fault_s``) at ``t_change + fault_t``, or an intruder heard by
+#: ``fault_s`` later; freeze for ``fault_s``) at ``t_change + fault_t``, an intruder heard by
 #: ADS-B only (1 Hz) passing the leader then (at least :data:`INTRUDER_LEAD` s into the flight)
-#: at ``int_miss`` m, ``int_alt`` m above the fleet
+#: at ``int_miss`` m, ``int_alt`` m above the fleet, turning at ``int_turn`` deg/s (0: a straight
+#: line; 12 deg/s at 40 m/s: an orbit of 190 m radius), or one aircraft flying the PID guidance
 INTRUDER_LEAD = 30.0   #: s: an intruder passes no earlier than this: first heard >= 750 m away (ADS-B is heard for tens of km)
-FAULT_CATS = {"fault": ("none", "kill", "freeze", "intruder"), "fault_agent": tuple(range(1, N_MAX + 1))}
+FAULT_CATS = {"fault": ("none", "kill", "freeze", "intruder", "pid"), "fault_agent": tuple(range(1, N_MAX + 1))}
 FAULT_CONTS = {"fault_t": (-20.0, 20.0), "fault_s": (5.0, 20.0), "int_angle": (-180.0, 180.0), "int_speed": (25.0, 60.0),
-               "int_alt": (-10.0, 10.0), "int_miss": (-20.0, 20.0)}
+               "int_alt": (-10.0, 10.0), "int_miss": (-20.0, 20.0), "int_turn": (-12.0, 12.0)}
 FIELDS = ("gen", "idx", "seed", "case", "min_distance", "wall_s")
 
 
@@ -76,7 +84,7 @@ class Sampler:
     @classmethod
     def initial(cls, variant: str) -> "Sampler":
         cats, conts = dict(CATS), dict(CONTS)
-        if variant == "faults":
+        if variant in FAULT_VARIANTS:
             cats.update(FAULT_CATS)
             conts.update(FAULT_CONTS)
         mask = {k: np.ones(len(v), bool) for k, v in cats.items()}
@@ -152,10 +160,13 @@ def overrides(case: dict, variant: str = "default") -> dict:
         a, t_f, s = (int(case["fault_agent"]) - 1) % n + 1, round(max(t_ch + case["fault_t"], 1.0), 2), round(case["fault_s"], 2)
         over["faults"] = ([{"kind": "kill", "agent": a, "t": t_f}, {"kind": "restart", "agent": a, "t": t_f + s}]
                           if fault == "kill" else [{"kind": "freeze", "agent": a, "t": t_f, "duration": s}])
+    elif fault == "pid":                 # one aircraft flies the PID guidance: no filter, no plan, no advisories
+        over["fleet.methods"] = ["pid" if k == (int(case["fault_agent"]) - 1) % n else "" for k in range(n)]
     elif fault == "intruder":
         over["intruders"] = [{"t_cpa": round(max(t_ch + case["fault_t"], INTRUDER_LEAD), 2), "angle": round(case["int_angle"], 2),
                               "speed": round(case["int_speed"], 2), "alt": round(case["int_alt"], 2),
-                              "miss": round(case["int_miss"], 2), "adsb_rate": 1.0}]
+                              "miss": round(case["int_miss"], 2), "adsb_rate": 1.0,
+                              "turn": round(case.get("int_turn", 0.0), 2)}]
     over.update(VARIANTS[variant])
     return over
 

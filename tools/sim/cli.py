@@ -68,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a fault of one agent's process, added to the scenario's [[faults]]: kill:1@140 (dies), "
                         "freeze:3@145:10 (suspended 10 s), restart:1@200; its aircraft flies its last setpoint, then "
                         "the autopilot's CRUISE failsafe (docs/fleet.md, Faults); repeatable")
+    p.add_argument("--method-of", action="append", default=[], metavar="AGENT=METHOD",
+                   help="one aircraft flies another method than the fleet's (fleet.methods), e.g. 2=pid: its peers "
+                        "take the whole responsibility for their pairs with it (docs/safety.md); repeatable")
     return p
 
 
@@ -125,17 +128,22 @@ def run(args) -> dict:
     if args.sigma_psi is not None and args.sigma_psi < 0:
         raise _BadInput(f"--sigma-psi {args.sigma_psi}: must be >= 0")
     scenario = args.scenario
-    if args.set or args.fault:
+    if args.set or args.fault or args.method_of:
         from agent.scenario import load_scenario
-        from agent.scenario_specs import parse_fault
+        from agent.scenario_specs import methods_with, parse_fault
         try:
             added = [parse_fault(f) for f in args.fault]
         except ValueError as e:
             raise _BadInput(str(e)) from None
         over = _overrides(args.set)
+        base = load_scenario(scenario).override(over)
         if added:
-            base = load_scenario(scenario).override(over)
             over["faults"] = list(base.raw.get("faults", [])) + added
+        if args.method_of:
+            try:
+                over["fleet.methods"] = methods_with(base, args.method_of)
+            except ValueError as e:
+                raise _BadInput(str(e)) from None
         scenario = load_scenario(scenario).override(over)
     res = simulate(scenario, method=args.method, runs=runs, seed=args.seed,
                    sigma_pos=None if sig is None else (sig if sig.size > 1 else float(sig[0])),
@@ -143,7 +151,7 @@ def run(args) -> dict:
                    progress=args.progress)
     summary = res.metrics()
     params = res.metric_params()
-    doc = {"scenario": res.scenario.name, "method": res.method, "seed": args.seed,
+    doc = {"scenario": res.scenario.name, "method": res.method, "methods": list(res.scenario.methods), "seed": args.seed,
            "runs": res.runs, "duration": res.scenario.duration,
            "sigma_pos": res.sigma_pos.tolist(), "wall_s": round(res.wall_s, 3),
            "realtime_factor": round(res.scenario.duration * res.runs / max(res.wall_s, 1e-9), 1),

@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.guidance import encounter_arrays
 from agent.inputs import leader
 from agent.records import INPUT, OUTPUT, PAIR, empty
 from agent.traffic import intruder_positions, intruder_rows
@@ -263,8 +262,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     faults = FaultSchedule(scn, gdt, n_g)
     rx = sensors.receivers(B)
     used = np.zeros(2, np.int64)
-    enc = encounter_arrays(guid.params) if encounter is None else encounter
-    gd = GuidanceBank(guid.params.record, guid.policy_arrays(), enc, guid.state,
+    enc = guid.encounter_arrays() if encounter is None else encounter
+    gd = GuidanceBank(guid.records, guid.policy_arrays(), enc, guid.state,
                       empty(PAIR, net.link.table.shape),
                       empty(INPUT, B), net.link.table, empty(OUTPUT, B), gdt)
     s_noisy = sensors.noisy

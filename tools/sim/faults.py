@@ -44,6 +44,7 @@ class FaultSchedule:
             elif k == k1:
                 link.down[rows] = False
                 st = g.init_guidance(params, R, np.full(R, a), plant.y[rows, 4], plant.y[rows, 5])
+                st["cfg"] = gd.state["cfg"][rows]             # the method it flies
                 gd.state[rows] = st
                 gd.pairs[rows] = 0
                 if how == "restart":

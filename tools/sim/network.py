@@ -26,6 +26,7 @@ import numpy as np
 from agent.geometry import in_neighbourhood
 from agent.jit import njit
 from agent.records import INPUT, PEER, records
+from agent.traffic import ROW as TRAFFIC_ROW, intruder_state, turn_rate
 from simplant.sensors import RunStreams, draw_uniform
 
 
@@ -63,7 +64,7 @@ class Link(NamedTuple):
     adsb_loss: float       # ADS-B report loss per receiver
     adsb_key: np.ndarray   # (R,) uint64: each run's key of its ADS-B loss draws
     adsb_counts: np.ndarray  # (2,) int64: ADS-B reports heard, taken into the peer tables (fresher than held)
-    traffic: np.ndarray    # (K, 8): each intruder's position at t_cpa (3), velocity (3), t_cpa, ADS-B period (steps)
+    traffic: np.ndarray    # (K, 9): agent/traffic.py rows (position, velocity at t_cpa, t_cpa, ADS-B period in steps, turn rate)
 
 
 @njit
@@ -221,21 +222,23 @@ def traffic_adsb(k, t, link) -> int:
     N, M = link.peer_index.shape
     table = link.table
     n = 0
+    x = np.empty(6)
     for q in range(link.traffic.shape[0]):
         tr = link.traffic[q]
         every = int(tr[7])
         if every <= 0 or k % every != 0:
             continue
+        intruder_state(tr, t, x)
         for b in range(table.shape[0]):
             r, i = b // N, b % N
             if link.adsb_loss > 0.0 and hash_uniform(link.adsb_key[r], k, i, N + q) < link.adsb_loss:
                 continue
             held = table[b, M + q]
-            dt = t - tr[6]
+            w = turn_rate(held.vel[0], held.vel[1], held.stamp, x[3], x[4], t)
             for a in range(3):
-                held.pos[a] = tr[a] + tr[3 + a] * dt
-                held.vel[a] = tr[3 + a]
-            held.advisory, held.adsb, held.stamp = 0, True, t
+                held.pos[a] = x[a]
+                held.vel[a] = x[3 + a]
+            held.advisory, held.adsb, held.stamp, held.turn = 0, True, t, w
             n += 1
     link.adsb_counts[0] += n
     link.adsb_counts[1] += n
@@ -271,7 +274,8 @@ class PeerNetwork:
         self.lag = max(1, math.ceil(delay / guidance_dt - 1e-9))
         M = max(n - 1, 0)
         B, L = runs * n, self.lag
-        traffic = np.zeros((0, 8)) if traffic is None else np.asarray(traffic, float).reshape(-1, 8)
+        traffic = (np.zeros((0, TRAFFIC_ROW)) if traffic is None
+                   else np.asarray(traffic, float).reshape(-1, TRAFFIC_ROW))
         table = records(np.zeros((B, M + traffic.shape[0]), PEER))   # freshest received estimate per peer
         table["stamp"] = -np.inf                         # time it refers to: never heard
         table["traffic"][:, M:] = True                   # the intruders' slots after the fleet's
