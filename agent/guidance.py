@@ -12,6 +12,7 @@ derivative filter stays current, and its integral is held while another block fl
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -228,6 +229,34 @@ def init_guidance(params, batch: int, agent_index, v0, omega0) -> np.ndarray:
 
 
 @njit
+def ground_frame(inp, tau_v):
+    """The safe guidance flies the ground track in wind (``inp.wind``, docs/safety.md):
+    ``(course, v_ff, omega_ff)``: its course (the heading turned by the drift angle between its
+    ground and air velocities), and the feed-forward that holds its place's ground velocity
+    ``v_p = v_r t_r + omega_r z x f`` and course rate ``omega_r`` in the air: the airspeed
+    ``v_a = |v_p - W|`` and the heading rate ``omega_r |v_p| / (v_a cos(drift_p))`` (Beard & McLain 2012,
+    sec. 9.3: course rate ``(g / V_g) tan(phi) cos(chi - psi)``, heading rate ``g tan(phi) /
+    V_a``), the airspeed led by the airspeed hold's lag ``tau_v`` (it changes as the place's
+    course turns against the wind). In calm air exactly ``(psi, v_r, omega_r)``."""
+    wn, we = inp.wind[0], inp.wind[1]
+    if wn == 0.0 and we == 0.0:
+        return inp.psi, inp.v_r, inp.omega_r
+    vn, ve = inp.vel[0], inp.vel[1]
+    qn, qe = vn - wn, ve - we                                           # its air velocity
+    drift = math.atan2(qn * ve - qe * vn, qn * vn + qe * ve)            # from the air velocity to the ground velocity
+    c_r, s_r = math.cos(inp.ref_psi), math.sin(inp.ref_psi)
+    gn = inp.v_r * c_r - inp.omega_r * inp.f[1]                         # its place's ground velocity
+    ge = inp.v_r * s_r + inp.omega_r * inp.f[0]
+    an, ae = gn - wn, ge - we                                           # the air velocity it needs
+    v_a = max(math.hypot(an, ae), 1.0)
+    v_g = max(math.hypot(gn, ge), 1e-9)
+    cos_r = (an * gn + ae * ge) / (v_a * v_g)                           # cos of its drift angle
+    w_ff = inp.omega_r * v_g / (v_a * max(cos_r, 0.2))
+    dva = inp.omega_r * (-ge * an + gn * ae) / v_a                    # d v_a / dt as the place turns
+    return inp.psi + drift, v_a + tau_v * dva, w_ff
+
+
+@njit
 def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
     """One guidance period of Fig. 5 for one agent, its state updated in place (module docstring).
 
@@ -254,14 +283,15 @@ def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
     if c.filter and c.sense > 0:                       # the advisories in force (agent/safe/sense.py)
         bt, bn, dpsi, dalt = advisory_row(c, st.agent, pairs, inp, peers)
     z, s_s, e_d, e_psi, fdn, fde, _ = navigate_row(c, inp, peers, fn, fe)
+    ff_v, ff_w = inp.v_r, inp.omega_r
     if c.tracking == 1:
-        e_d, e_psi = lookahead_row(fdn, fde, inp.psi, inp.ref_psi, c.lookahead)
+        psi_g, ff_v, ff_w = ground_frame(inp, c.tau_v)
+        e_d, e_psi = lookahead_row(fdn, fde, psi_g, inp.ref_psi, c.lookahead)
         e_psi += dpsi
     mode = mx.mode_row(c.method, s_s)
     prev_mode = st.prev_mode
     tau = c.bumpless_tau
     lo_v, lo_w, hi_v, hi_w = c.v_min, -c.omega_max, c.v_max, c.omega_max
-    ff_v, ff_w = inp.v_r, inp.omega_r
     prev_cmd, integ = st.prev_cmd, st.integ
     off_v, off_w = mx.decay(st.mux_offset[0], dt, tau), mx.decay(st.mux_offset[1], dt, tau)
 

@@ -146,6 +146,7 @@ class AgentProcess(VehicleInput):
         self._lat = np.zeros(4096)            # latencies (s), grown by doubling: no list append per step
         self.n_lat = 0
         self._own_vel = np.zeros(3)
+        self._wind = np.zeros(3)             # the autopilot's wind estimate (WIND / WIND_COV), NED m/s
         self._peer_now = 0.0                  # peer-link time the bound drain callback judges with
         self.timers: list = []
         self.error: BaseException | None = None
@@ -226,7 +227,7 @@ class AgentProcess(VehicleInput):
         v[0], v[1], v[2] = gpi.vx * 0.01, gpi.vy * 0.01, gpi.vz * 0.01
         dt = self.gdt if (self.cfg.lockstep or self.t_last is None) else \
             min(max(t - self.t_last, 0.5 * self.gdt), 5.0 * self.gdt)
-        out = self.runner.step(t_ref, pos, v, psi, dt)
+        out = self.runner.step(t_ref, pos, v, psi, dt, self._wind)
         self.t_last = t
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
         vst = self.hw.vehicle_state(gpi, pos, psi)

@@ -18,6 +18,21 @@ def _ignore(data, budget) -> None:
     """A datagram read and dropped (partition, clock unknown)."""
 
 
+def wind_of(msg):
+    """The wind (NED m/s, horizontal) an autopilot's message reports: ArduPilot's WIND (the
+    direction it blows from, degrees, and its speed) or PX4's WIND_COV (NED components); None
+    for a non-finite or implausible one (over 100 m/s)."""
+    try:
+        if msg.get_type() == "WIND":
+            c, sp = math.radians(float(msg.direction)), float(msg.speed)
+            w = (-sp * math.cos(c), -sp * math.sin(c), 0.0)
+        else:
+            w = (float(msg.wind_x), float(msg.wind_y), 0.0)
+    except (AttributeError, TypeError, ValueError, OverflowError):
+        return None
+    return w if all(math.isfinite(x) for x in w) and math.hypot(w[0], w[1]) <= 100.0 else None
+
+
 class VehicleInput:
     """The input handlers of :class:`agent.process.AgentProcess`."""
 
@@ -52,6 +67,8 @@ class VehicleInput:
                     self._on_position(m, t_rx)
                 elif mt == "ADSB_VEHICLE":
                     self._on_adsb(m)
+                elif mt in ("WIND", "WIND_COV"):
+                    self._on_wind(m)
                 elif mt == "HEARTBEAT" and m.system_status == mavlink.MAV_STATE_POWEROFF and \
                         m.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
                     self._vehicle_off()
@@ -74,6 +91,12 @@ class VehicleInput:
             return
         lag = self.gdt if self.cfg.lockstep else min(max(time.perf_counter() - self._rx_step, 0.0), 5 * self.gdt)
         self.peers.feed_adsb(msg, base + lag)
+
+    def _on_wind(self, msg) -> None:
+        """The autopilot's wind estimate (:func:`wind_of`) held for the guidance (INPUT ``wind``)."""
+        w = wind_of(msg)
+        if w is not None:
+            self._wind[:] = w
 
     def _vehicle_off(self) -> None:
         """Our autopilot powers off (HEARTBEAT MAV_STATE_POWEROFF: the world ended normally):

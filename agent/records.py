@@ -133,6 +133,7 @@ INPUT = np.dtype([
     ("change", _I),              # index of that reconfiguration (-1: none yet)
     ("t_go", _F),                # s, when its transit may start (after every climb)
     ("blockers", _I),            # bit j: fleet member j may be in this agent's descent column (plan); unheard, it holds the descent
+    ("wind", _F, (3,)),          # the autopilot's wind estimate (NED, m/s): air velocity = vel - wind
 ], align=True)
 
 #: what an agent holds of one peer (peer slot m of agent i)

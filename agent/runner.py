@@ -125,16 +125,18 @@ class GuidanceRunner:
             self._extend(min(max(t, self.t_grid[-1]) + self.MARGIN, self.t_max))
         return max(0, k)
 
-    def step(self, t: float, pos, vel, psi: float, dt: float) -> dict:
+    def step(self, t: float, pos, vel, psi: float, dt: float, wind=None) -> dict:
         """One guidance period at guidance time ``t`` with the peers as :attr:`peers` holds them;
         returns the scalar outputs of ``GuidanceOutput`` as a dict.
 
         ``pos (3,)``, ``vel (3,)``: own position and velocity estimate (NED m, m/s; the
-        vehicle's GLOBAL_POSITION_INT), ``psi`` its heading."""
+        vehicle's GLOBAL_POSITION_INT), ``psi`` its heading, ``wind (3,)`` the autopilot's wind
+        estimate (NED m/s; None: calm)."""
         k = self.index(t)
         inp, out = self._inp, self._out
         fill_input(inp[0], self.peers[0], self.lead, k, self.i, float(t), np.asarray(pos, dtype=float).reshape(3),
                    np.asarray(vel, dtype=float).reshape(3), float(psi))
+        inp[0]["wind"] = (0.0, 0.0, 0.0) if wind is None else wind
         bad = g.guidance_kernel(self.params.record, self._pol, self._enc, self._st, self._pairs, inp, self.peers, out,
                                 float(dt))
         if bad >= 0:

@@ -21,12 +21,12 @@ from . import scenario_schema as S
 from .scenario_schema import AIRFRAME, FLEET, FORMATION, REFERENCE, SWAP, TOP, ScenarioError
 from .scenario_specs import (FAULT_KINDS, AirframeSpec, Change, Fault, Intruder, FleetSpec, FormationSpec, GuidanceParams, MetricsSpec,
                              NetworkSpec, OmegaSine, ReferenceSpec, SafetySpec, SensorSpec, Swap,
-                             TrackingSpec, piecewise_linear, table_schema)
+                             TrackingSpec, WindSpec, piecewise_linear, table_schema)
 
 #: the flat tables' schemas, read from their dataclasses (agent/scenario_specs.py owns the names,
 #: defaults, checks and units)
-GUIDANCE, SENSORS, NETWORK, METRICS, SAFETY, TRACKING = (
-    table_schema(c) for c in (GuidanceParams, SensorSpec, NetworkSpec, MetricsSpec, SafetySpec, TrackingSpec))
+GUIDANCE, SENSORS, NETWORK, METRICS, SAFETY, TRACKING, WIND = (
+    table_schema(c) for c in (GuidanceParams, SensorSpec, NetworkSpec, MetricsSpec, SafetySpec, TrackingSpec, WindSpec))
 
 __all__ = ["ScenarioError", "Scenario", "ReferenceSpec", "OmegaSine", "FormationSpec", "Swap", "Change",
            "SafetySpec", "TrackingSpec",
@@ -53,6 +53,7 @@ class Scenario:
     tracking: TrackingSpec = TrackingSpec()
     faults: tuple = ()     # Fault, in the [[faults]] order
     intruders: tuple = ()  # Intruder: aircraft outside the fleet, heard by ADS-B only
+    wind: WindSpec = WindSpec()
     raw: dict = field(repr=False, compare=False, default_factory=dict)
 
     @property
@@ -174,7 +175,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                     SafetySpec(**S.section("safety", top["safety"], SAFETY)),
                     TrackingSpec(**S.section("tracking", top["tracking"], TRACKING)),
                     faults=_faults(top["faults"], n, top["duration"]), intruders=_intruders(top["intruders"]),
-                    raw=copy.deepcopy(raw))
+                    wind=WindSpec(**S.section("wind", top["wind"], WIND)), raw=copy.deepcopy(raw))
 
 
 def _methods(raw, n: int) -> tuple:

@@ -164,7 +164,7 @@ TOP = {"name": (string, REQUIRED), "duration": (positive, REQUIRED), "dt": (posi
         "guidance_dt": (positive, 0.02), "reference": (None, REQUIRED), "formation": (None, REQUIRED),
         "guidance": (None, REQUIRED), "airframe": (None, REQUIRED), "fleet": (None, REQUIRED),
         "sensors": (None, {}), "network": (None, {}), "metrics": (None, {}), "safety": (None, {}),
-        "tracking": (None, {}), "faults": (None, ()), "intruders": (None, ())}
+        "tracking": (None, {}), "faults": (None, ()), "intruders": (None, ()), "wind": (None, {})}
 REFERENCE = {"psi0": (number, REQUIRED), "pos0": (array((3,)), REQUIRED),
               "v_r": (breakpoints, REQUIRED), "omega_r": (breakpoints, REQUIRED),
               "omega_sine": (lambda p, v: section(p, v, SINE), None)}

@@ -19,7 +19,7 @@ import numpy as np
 from policy_solver.formation import ALPHA_VB, ALPHA_WB
 
 from .multiplexer import METHODS
-from .scenario_schema import REQUIRED, boolean, choice, nonneg, positive, string, pos_int, unit_interval
+from .scenario_schema import REQUIRED, boolean, choice, nonneg, number, positive, string, pos_int, unit_interval
 
 
 def knob(default, check, unit: str = "", doc: str = ""):
@@ -326,6 +326,22 @@ def down_windows(faults, n: int) -> list[tuple[int, float, float, str]]:
         if killed is not None:
             out.append((a - 1, killed, float("inf"), "end"))
     return out
+
+
+@dataclass(frozen=True)
+class WindSpec:
+    """The air the fleet flies in (simplant/wind.py): a mean wind and Dryden turbulence."""
+    speed: float = knob(0.0, nonneg, "m/s", "mean wind speed (the same everywhere)")
+    from_deg: float = knob(0.0, number, "deg", "the direction the wind blows from, degrees true (meteorological)")
+    turbulence: str = knob("none", choice("none", "light", "moderate", "severe"), "",
+                           "Dryden turbulence (MIL-HDBK-1797, low altitude: W20 = 15, 30, 45 kt)")
+    gust_spacing: float = knob(20.0, nonneg, "m", "neighbours this far apart share gusts as Dryden's correlation at that "
+                                                  "distance says (simplant/wind.py); 1e6: every aircraft independent gusts")
+
+    @property
+    def calm(self) -> bool:
+        """No wind and no turbulence: every law flies exactly as without a ``[wind]`` table."""
+        return self.speed == 0.0 and self.turbulence == "none"
 
 
 @dataclass(frozen=True)

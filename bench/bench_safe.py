@@ -4,7 +4,8 @@ same process.
     OMP_NUM_THREADS=1 python3 bench/bench_safe.py            # tables on stdout
     OMP_NUM_THREADS=1 python3 bench/bench_safe.py --json
 
-- a 300 s flight of N = 3 (paper-collision) and N = 10 (the campaign's mirror swap) with the
+- a 300 s flight of N = 3 (paper-collision) and N = 10 (the campaign's mirror swap; also in a
+  10 m/s crosswind with moderate turbulence) with the
   default (safe) and with the paper's hybrid (N = 3; PID at N = 10, which needs no policy):
   wall time and real-time factor, best of ``--repeat``;
 - the barrier filter's worst case per agent step: ``filter_row`` against 9 peers that all
@@ -81,18 +82,24 @@ def main(argv=None) -> int:
     n10 = scenario(Flight(10, "mirror", 0, "ideal", "rules")).override({"duration": 300.0, "sensors.nav_filter": "none"})
     rows = [flight(n3, "safe", a.repeat), flight(n3, "hybrid", a.repeat), flight(n10, "safe", a.repeat),
             flight(n10, "pid", a.repeat)]
+    windy = flight(n10.override({"wind.speed": 10.0, "wind.from_deg": 90.0, "wind.turbulence": "moderate"}), "safe", a.repeat)
+    windy["wind"] = "10 m/s crosswind, moderate turbulence"
+    rows.append(windy)
     res = {"flights": rows, **filter_cost(a.calls)}
+    res["ratio_wind_n10"] = round(windy["seconds"] / next(r for r in rows if r["n"] == 10 and r["method"] == "safe")["seconds"], 2)
     for n in (3, 10):
         safe = next(r for r in rows if r["n"] == n and r["method"] == "safe")
-        other = next(r for r in rows if r["n"] == n and r["method"] != "safe")
+        other = next(r for r in rows if r["n"] == n and r["method"] != "safe" and "wind" not in r)
         res[f"ratio_n{n}"] = round(safe["seconds"] / other["seconds"], 2)
     if a.json:
         print(json.dumps(res))
         return 0
     print("300 s flights (best of %d, one core):" % a.repeat)
     for r in rows:
-        print(f"  N = {r['n']:2d}  {r['method']:7s}  {r['seconds'] * 1000:8.1f} ms  {r['realtime_x']:8.0f}x real time")
-    print(f"  safe / paper-literal: N = 3 {res['ratio_n3']}x, N = 10 {res['ratio_n10']}x (vs pid)")
+        print(f"  N = {r['n']:2d}  {r['method']:7s}  {r['seconds'] * 1000:8.1f} ms  {r['realtime_x']:8.0f}x real time"
+              + (f"  ({r['wind']})" if "wind" in r else ""))
+    print(f"  safe / paper-literal: N = 3 {res['ratio_n3']}x, N = 10 {res['ratio_n10']}x (vs pid); "
+          f"in wind / calm at N = 10: {res['ratio_wind_n10']}x")
     f = res["filter_us_per_call"]
     print(f"barrier filter per agent step, 9 peers: worst case (all bind) {f['worst']:.2f} us, "
           f"formation (none binds) {f['formation']:.2f} us")

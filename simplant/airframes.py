@@ -61,10 +61,11 @@ wrap_angle = wrap
 
 @njit
 def kinematics(psi, v, hdot):
-    """Flight-path kinematics without wind (Beard & McLain ch. 9, guidance models).
+    """Flight-path kinematics in the air (Beard & McLain ch. 9, guidance models).
 
     n' = v cos(gamma) cos(psi), e' = v cos(gamma) sin(psi), d' = -hdot with
-    sin(gamma) = hdot / v (heading = course: no wind, no sideslip); v cos(gamma) is
+    sin(gamma) = hdot / v (relative to the air mass, no sideslip; the wind carries the aircraft
+    on top: simplant/wind.py ``drift_rows``); v cos(gamma) is
     sqrt(max(v^2 - hdot^2, 0)). Returns (n', e', d').
     """
     vh = v * v - hdot * hdot

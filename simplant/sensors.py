@@ -151,7 +151,7 @@ class Receivers(NamedTuple):
 
 
 @njit
-def measure_row(rx, row, y, nz, have_prev, dt_fix):
+def measure_row(rx, row, y, nz, have_prev, dt_fix, wind):
     """One receiver's fix (module docstring) in place from the true outputs ``y = [n, e, d,
     psi, v, ...]``: ``row.pos_hat`` holds the previous output on entry (used by the filter) and
     the new one on return; returns psi_hat. ``row.vel_hat`` is the receiver's velocity.
@@ -161,8 +161,9 @@ def measure_row(rx, row, y, nz, have_prev, dt_fix):
     velocity over the interval), ``x̄ = x̂_prev + u dt_fix``, ``x̂ = x̄ + k (z - x̄)``,
     ``k = min(dt_fix / tau, 1)``. The receiver velocity ``row.vel_hat`` is what an autopilot
     reports (GLOBAL_POSITION_INT vx, vy, vz, as simplant/world.py does): horizontally the true
-    ground velocity ``v (cos ψ, sin ψ)`` (``+ sigma_vel n[4:6]`` with the filter), vertically the
-    mean over the interval (0 at the first fix).
+    ground velocity ``v (cos ψ, sin ψ) + wind`` (``+ sigma_vel n[4:6]`` with the filter; ``wind``
+    the air's velocity at the aircraft, simplant/wind.py), vertically the mean over the interval
+    (0 at the first fix).
     """
     k = min(dt_fix / rx.tau, 1.0)
     pos_hat, vel_hat = row.pos_hat, row.vel_hat
@@ -180,7 +181,7 @@ def measure_row(rx, row, y, nz, have_prev, dt_fix):
         else:
             w = 0.0
         if a < 2:                                           # horizontal: the instantaneous ground velocity
-            w = y[4] * (math.cos(y[3]) if a == 0 else math.sin(y[3]))
+            w = y[4] * (math.cos(y[3]) if a == 0 else math.sin(y[3])) + wind[a]
             if rx.filtered and use_noise:
                 w = w + row.sigma_vel * nz[4 + a]
         vel_hat[a] = w
@@ -189,9 +190,10 @@ def measure_row(rx, row, y, nz, have_prev, dt_fix):
 
 
 @njit
-def measure_batch(t, y, noise, cursor, rows_per_run, rx) -> int:
+def measure_batch(t, y, noise, cursor, rows_per_run, rx, wind) -> int:
     """One call of the sensors at time ``t`` for the batch (true outputs ``y (B, >= 5)`` =
-    ``[n, e, d, psi, v, ...]``), in place on ``rx`` (:class:`Receivers`); returns the noise calls used (0 or 1).
+    ``[n, e, d, psi, v, ...]``; ``wind (B, 3)`` the air's velocity at each), in place on ``rx``
+    (:class:`Receivers`); returns the noise calls used (0 or 1).
     ``noise (R, calls, rows_per_run * width)``: row b reads ``noise[b // rows_per_run, cursor]``.
     ``rx.rate = 0``: a fix every call.
     """
@@ -206,7 +208,7 @@ def measure_batch(t, y, noise, cursor, rows_per_run, rx) -> int:
     for b in range(y.shape[0]):
         nz = noise[b // rows_per_run, cursor, (b % rows_per_run) * width:(b % rows_per_run + 1) * width]
         row = rx.rows[b]
-        row.psi_hat = measure_row(rx, row, y[b], nz, have_prev, dt_fix)
+        row.psi_hat = measure_row(rx, row, y[b], nz, have_prev, dt_fix, wind[b])
         row.pos_true[0], row.pos_true[1], row.pos_true[2] = y[b, 0], y[b, 1], y[b, 2]
     t_first = clock.t_first if held else t
     clock.t_first = t_first
@@ -307,10 +309,10 @@ class Sensors:
                          0.0 if self.rate is None else float(self.rate), records(np.zeros(1, CLOCK)), rows)
 
     def measure(self, rng, t: float, pos: np.ndarray, psi: np.ndarray,
-                held: SensorHold | None = None, v=None):
+                held: SensorHold | None = None, v=None, wind=None):
         """(pos_hat (B,3), psi_hat (B,), held) at time ``t`` from true ``pos``, ``psi`` (and
-        airspeed ``v``, for the first fix's velocity; :func:`measure_batch`); the receiver
-        velocity is ``held.vel_hat``.
+        airspeed ``v``, for the first fix's velocity, and the air's velocity ``wind (B, 3)``;
+        :func:`measure_batch`); the receiver velocity is ``held.vel_hat``.
 
         Draws 4 standard normals per row (n, e, d, psi) at each fix when some sigma is
         not zero, none between fixes; with the navigation filter, 7 per row (the same four,
@@ -334,7 +336,7 @@ class Sensors:
                 held.t_first, held.t_fix
             c["has_true"] = True
             rows["pos_hat"], rows["psi_hat"], rows["pos_true"] = held.pos_hat, held.psi_hat, held.pos_true
-        measure_batch(float(t), y, noise, 0, B, rx)
+        measure_batch(float(t), y, noise, 0, B, rx, np.zeros((B, 3)) if wind is None else np.asarray(wind, float).reshape(B, 3))
         pos_hat, psi_hat = np.array(rows["pos_hat"]), np.array(rows["psi_hat"])
         return pos_hat, psi_hat, SensorHold(pos_hat, psi_hat, float(c["t_next"][0]), int(c["n_fix"][0]),
                                             float(c["t_first"][0]), float(t), np.array(rows["pos_true"]),

@@ -53,12 +53,14 @@ class VehicleState(NamedTuple):
     alt_mm: int
     rel_alt_mm: int
     course: float | None = None     # direction of the reported velocity; None: psi
+    wind: tuple = (0.0, 0.0, 0.0)   # the air's velocity at the aircraft (NED m/s; simplant/wind.py)
 
     @property
     def vel_ne(self) -> tuple[float, float]:
-        """Horizontal velocity (north, east), m/s, along ``course`` (``psi`` when not given)."""
+        """Horizontal velocity over the ground (north, east), m/s: the airspeed along ``course``
+        (``psi`` when not given) plus the wind."""
         c = self.psi if self.course is None else self.course
-        return self.v * math.cos(c), self.v * math.sin(c)
+        return self.v * math.cos(c) + self.wind[0], self.v * math.sin(c) + self.wind[1]
 
 
 
@@ -102,14 +104,22 @@ class Telemetry:
             return self.mav.attitude_encode(ms, s.phi, pitch, wrap_pi(s.psi), 0.0, 0.0, s.omega)
         if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
             thr = int(max(0, min(100, round(100 * s.v / 60.0))))
-            return self.mav.vfr_hud_encode(s.v, s.v, hdg // 100, thr, s.alt_mm / 1000.0, s.climb)
+            return self.mav.vfr_hud_encode(s.v, math.hypot(vn, ve), hdg // 100, thr, s.alt_mm / 1000.0, s.climb)
+        if msg_id == mavlink.MAVLINK_MSG_ID_WIND:           # ArduPilot's: where it blows from, its speed
+            wn, we, wd = s.wind
+            return self.mav.wind_encode(math.degrees(math.atan2(-we, -wn)) % 360.0, math.hypot(wn, we), -wd)
+        if msg_id == mavlink.MAVLINK_MSG_ID_WIND_COV:       # PX4's: NED components
+            wn, we, wd = s.wind
+            return self.mav.wind_cov_encode(self.t_us, wn, we, wd, 0.0, 0.0, s.alt_mm / 1000.0, 0.0, 0.0)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             return self.mav.sys_status_encode(SENSORS, SENSORS, SENSORS | GEOFENCE_HEALTHY, 100, 12600, -1, -1,
                                               0, 0, 0, 0, 0, 0)
         if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
             return self.mav.gps_raw_int_encode(
                 self.t_us, mavlink.GPS_FIX_TYPE_3D_FIX, s.lat_e7, s.lon_e7, s.alt_mm, 80, 120,
-                _u16(s.v * 100), hdg if s.course is None else int(round(math.degrees(s.course) * 100)) % 36000, 12)
+                _u16(math.hypot(vn, ve) * 100), int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
+                if s.wind != (0.0, 0.0, 0.0) else (hdg if s.course is None else int(round(math.degrees(s.course) * 100)) % 36000),
+                12)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
             return self.mav.system_time_encode(self.cfg.epoch_us + self.t_us, ms)
         return None

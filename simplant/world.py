@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.geo import DEFAULT_HOME, ned_to_mavlink
+from agent.link.dialect import mavlink
 from .adsb import AdsbTraffic, IntruderTraffic
 from .lockstep import ATT, GPI, Lockstep
 from .mavlink_vehicle import VehicleConfig
@@ -74,6 +75,15 @@ class WorldOptions:
     seed: int = 0                        # sensor noise: the engine's sensor stream of run 0 (docs/sitl.md)
     adsb_rate: float = 2.0               # Hz of every aircraft's emulated ADS-B Out (0: off; simplant/adsb.py)
     adsb_loss: float = 0.0               # probability an ADS-B report is not heard by one receiver
+
+
+def _rates(rates: dict, kind: str, windy: bool) -> dict:
+    """A vehicle's stream rates: the defaults, and in wind its autopilot's wind estimate at 4 Hz
+    (ArduPilot's WIND, PX4's WIND_COV; the generic autopilot sends WIND as ArduPilot does)."""
+    out = dict(rates)
+    if windy:
+        out[mavlink.MAVLINK_MSG_ID_WIND_COV if kind == "px4" else mavlink.MAVLINK_MSG_ID_WIND] = 4.0
+    return out
 
 
 def fleet_initial(scn, n: int):
@@ -138,8 +148,11 @@ class World(Lockstep, WorldIO):
         lim = {"v_min": getattr(self.af, "params", {}).get("v_min", 25.0),
                "v_max": getattr(self.af, "params", {}).get("v_max", 60.0),
                "roll_max": getattr(self.af, "params", {}).get("phi_max", math.radians(45.0))}
+        self.windy = not scn.wind.calm
+        if self.windy and getattr(self.af, "kernels", None) is None:
+            raise ValueError(f"wind: the {scn.airframe.model!r} plant flies no [wind] (yf22 and zhang do)")
         self.vehicles = [make_vehicle(kinds[i], VehicleConfig(
-            sysid=i + 1, home=self.home, setpoint_timeout=opts.setpoint_timeout, rates=dict(rates),
+            sysid=i + 1, home=self.home, setpoint_timeout=opts.setpoint_timeout, rates=_rates(rates, kinds[i], self.windy),
             max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i],
             pos0=(pos[i, 0], pos[i, 1]), limits=lim)
             for i in range(self.n)]
@@ -167,6 +180,14 @@ class World(Lockstep, WorldIO):
         self.adsb = AdsbTraffic(self.n, opts.adsb_rate, scn.dt, opts.adsb_loss, opts.seed) \
             if opts.adsb_rate > 0 else None
         self.intruders = IntruderTraffic(scn, self.home, scn.dt) if scn.intruders else None
+        # the air (simplant/wind.py): the mean wind and each aircraft's gusts, sampled per guidance period
+        from .wind import turbulence
+        self._air_rng = np.random.default_rng(np.random.SeedSequence([int(opts.seed), 0xA1A]))
+        gusty = scn.wind.turbulence != "none"
+        self.air = turbulence(scn.wind, self.n, float(np.mean(v)), float(-pos[:, 2].mean()), scn.guidance_dt,
+                              self._air_rng.standard_normal((1, (self.n + 1) * 5)) if gusty else None)
+        self.gusty = gusty
+        self.W = np.tile(self.air.mean, (self.n, 1))
         self.prev_pos = pos.copy()
         self.answered = [False] * self.n
         self.links: list[_Link] = []
@@ -210,8 +231,10 @@ class World(Lockstep, WorldIO):
         la, lo, am, ra = ned_to_mavlink(pos, self.home)
         psi, v = np.asarray(out["psi"]), np.asarray(out["v"])
         om, phi = np.asarray(out.get("omega", np.zeros(self.n))), np.asarray(out.get("phi", np.zeros(self.n)))
+        W = self.W
         return [VehicleState(pos[i], float(psi[i]), float(v[i]), float(om[i]), float(phi[i]),
-                             float(climb[i]), int(la[i]), int(lo[i]), int(am[i]), int(ra[i]))
+                             float(climb[i]), int(la[i]), int(lo[i]), int(am[i]), int(ra[i]),
+                             wind=(float(W[i, 0]), float(W[i, 1]), float(W[i, 2])) if self.windy else (0.0, 0.0, 0.0))
                 for i in range(self.n)]
 
     def reported(self, sts: list[VehicleState]) -> list[VehicleState]:
@@ -262,12 +285,19 @@ class World(Lockstep, WorldIO):
     def advance(self) -> None:
         """One RK4 step of the whole fleet with each vehicle's current command."""
         U = np.array([veh.command() for veh in self.vehicles])
-        self.prev_pos = np.asarray(self.af.outputs(self.X)["pos"], dtype=float).copy()
+        out = self.af.outputs(self.X)
+        self.prev_pos = np.asarray(out["pos"], dtype=float).copy()
+        if self.gusty and self.steps % self.period_steps == 0:     # the gusts of this guidance period
+            from .wind import gust_rows
+            gust_rows(self.air, np.asarray(out["psi"], dtype=float), self._air_rng.standard_normal((1, (self.n + 1) * 5)),
+                      self.W)
         if self._step_fn is not None:
             self.X = self._step_fn(self.X, U, self.dt_us * 1e-6)
         else:
             from simplant.integrators import rk4_step
             self.X = rk4_step(self.af.derivatives, self.X, U, self.dt_us * 1e-6)
+        if self.windy and getattr(self.af, "kernels", None) is not None:   # the air mass carries them
+            self.X[:, 0:3] += self.W * (self.dt_us * 1e-6)
         self.t_us += self.dt_us
         self.steps += 1
 

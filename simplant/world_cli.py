@@ -111,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--adsb-rate", type=_nonneg_hz, default=2.0, metavar="HZ",
                    help="emulated ADS-B Out of every aircraft, forwarded to the other agents as ADSB_VEHICLE "
                         "(default 2 Hz; 0: off; docs/sitl.md)")
+    p.add_argument("--wind", default=None, metavar="SPEED@FROM_DEG",
+                   help="mean wind, e.g. 10@270 (10 m/s from the west); default the scenario's [wind]")
+    p.add_argument("--turbulence", default=None, choices=("none", "light", "moderate", "severe"),
+                   help="Dryden turbulence level (default the scenario's [wind])")
     p.add_argument("--setpoint-timeout", type=_positive, default=1.0, help="s without setpoint -> failsafe")
     p.add_argument("--speed", type=float, default=1.0, help="real-time factor (0: as fast as possible)")
     p.add_argument("--duration", type=_positive, default=None, help="stop after this simulated time (s)")
@@ -171,6 +175,19 @@ def make_world(args) -> World:
         except KeyFileError as e:
             raise ValueError(f"--key {e}") from None
     scn = load_scenario(args.scenario)
+    over = {}
+    if args.wind is not None:
+        sp, at, fr = str(args.wind).partition("@")
+        try:
+            over["wind.speed"], over["wind.from_deg"] = float(sp), float(fr)
+            if not (at and over["wind.speed"] >= 0.0 and math.isfinite(over["wind.speed"] + over["wind.from_deg"])):
+                raise ValueError
+        except ValueError:
+            raise ValueError(f"--wind {args.wind!r}: expected SPEED@FROM_DEG, e.g. 10@270 (m/s, degrees true)") from None
+    if args.turbulence is not None:
+        over["wind.turbulence"] = args.turbulence
+    if over:
+        scn = scn.override(over)
     if not isinstance(args.autopilot, str) and len(args.autopilot) != args.n:
         raise ValueError(f"--autopilot: {len(args.autopilot)} personalities for --n {args.n}")
     opts = WorldOptions(autopilot=args.autopilot, key=key, n=args.n, lockstep=args.lockstep, host=args.host, base_port=args.base_port,

@@ -5,7 +5,7 @@ formation flight control", for the autopilot-hold form) model the fixed-wing UAV
 autopilot as a unicycle whose speed and turn rate follow their commands through first-order
 lags, both saturated:
 
-    n' = v cos(psi),  e' = v sin(psi)                      (level flight, no wind)
+    n' = v cos(psi),  e' = v sin(psi)                      (level flight, in the air mass)
     v' = sat((sat(v_c, v_min, v_max) - v) / tau_v, +-a_max)
     omega' = (sat(omega_c, +-omega_max) - omega) / tau_w,  psi' = omega
     altitude: second-order hold (:func:`simplant.airframes.altitude_hold`)

@@ -106,3 +106,19 @@ def test_a_folder_of_an_earlier_version_resumes_with_its_rows(tmp_path):
     rows = read_rows(tmp_path / "flights.csv")
     assert [r["key"] for r in rows] == ["k1", "k2"]
     assert rows[0]["traffic_min"] == float("inf") and rows[1]["traffic_min"] == 9.5
+
+
+def test_the_wind_profiles_fly_permutations_and_join_ups_in_wind():
+    """``--profile wind``: 2112 flights (N = 3..10, a random permutation or a join-up, 11 seeds,
+    two links, two senses, three noise levels), each in a wind of 0-15 m/s from anywhere and
+    turbulence none, light or moderate; ``wind-severe`` the same in severe turbulence."""
+    assert len(P.flights("wind")) * len(P.SIGMAS) == 2112 == len(P.flights("wind-severe")) * len(P.SIGMAS)
+    levels = set()
+    for seed in range(12):
+        for kind in P.WINDS:
+            x = P.situation(7, kind, seed)
+            assert 0.0 <= x["wind.speed"] <= 15.0 and 0.0 <= x["wind.from_deg"] <= 360.0 and x["formation.changes"]
+            levels.add(x["wind.turbulence"])
+        assert P.situation(7, "swind", seed)["wind.turbulence"] == "severe"
+    assert levels == {"none", "light", "moderate"}
+    assert P.scenario(P.Flight(5, "wjoin", 2, "ideal", "rules")).wind.speed == P.situation(5, "wjoin", 2)["wind.speed"]

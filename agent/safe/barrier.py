@@ -180,7 +180,7 @@ def pair_row(c, inp, peer, tn, te, v, side=0.0, alone=False):
     ct, cn = en * tn + ee * te, -en * te + ee * tn       # e along my course / to my right
     a_i = authority(c, ct, cn, v)
     if fresh:
-        ptn, pte, pv = course(peer.vel[0], peer.vel[1], 0.0)
+        ptn, pte, pv = course(peer.vel[0] - inp.wind[0], peer.vel[1] - inp.wind[1], 0.0)   # its air velocity
         a_j = authority(c, -(en * ptn + ee * pte), -(-en * pte + ee * ptn), pv)
         A = a_i + a_j
         share = a_i / A if A > 0.0 else 0.5
@@ -335,7 +335,7 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
     constraints written to ``pairs[m]``: ``ct, cn, b, h``, ``cz, bz, hv``, ``enforce``);
     ``binding``: some barrier constraint was active; ``h_min`` the smallest ``max(h_H, h_V)``.
     Unchanged (bit for bit) when nothing binds and no advisory is in force."""
-    tn, te, v = course(inp.vel[0], inp.vel[1], inp.psi)
+    tn, te, v = course(inp.vel[0] - inp.wind[0], inp.vel[1] - inp.wind[1], inp.psi)   # in the air: heading, airspeed
     v = max(v, c.v_min)
     n = peers.shape[0]
     h_min = np.inf
@@ -426,7 +426,7 @@ def fleet_first(peers, at0, an0, lo0, lo1, hi0, hi1, ax, ay, b, n, at, an):
 def _pairs_all(cfg, inp, peers, out):
     c = cfg[0]
     for b in range(inp.shape[0]):
-        tn, te, v = course(inp[b].vel[0], inp[b].vel[1], inp[b].psi)
+        tn, te, v = course(inp[b].vel[0] - inp[b].wind[0], inp[b].vel[1] - inp[b].wind[1], inp[b].psi)
         v = max(v, c.v_min)
         use, ct, cn, rhs, h, _, _ = pair_row(c, inp[b], peers[b, 0], tn, te, v)
         cz, bz, hv, _ = vertical_row(c, inp[b], peers[b, 0], True)

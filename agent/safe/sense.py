@@ -168,7 +168,7 @@ def advisory_row(c, i, pairs, inp, peers):
     it would move the agent toward another peer's altitude band (a usable peer within
     ``clear_range`` horizontally whose altitude lies on that side within ``layer_h + v_sep``):
     then the vertical barrier arbitrates (agent/safe/barrier.py)."""
-    tn, te, _ = course(inp.vel[0], inp.vel[1], inp.psi)
+    tn, te, _ = course(inp.vel[0] - inp.wind[0], inp.vel[1] - inp.wind[1], inp.psi)   # in the air
     bt, bn, dpsi, dalt = 0.0, 0.0, 0.0, 0.0
     worst = np.inf
     for m in range(peers.shape[0]):

@@ -26,7 +26,8 @@ aircraft's ADS-B at 2 Hz, and the search space widened by :data:`FAULT_CATS` and
 :data:`FAULT_CONTS`: a killed-and-restarted or frozen agent, an intruder heard by ADS-B only, or
 one aircraft flying the PID guidance, no filter of ours);
 ``faults-braking`` (the same search, traffic kept by the braking-distance barrier alone: no
-collision cone, no vertical step, predicted on a straight line).
+collision cone, no vertical step, predicted on a straight line); ``wind`` (the default's search
+in wind, :data:`WIND_CATS` and :data:`WIND_CONTS`: 0-15 m/s from anywhere, any turbulence level).
 """
 from __future__ import annotations
 
@@ -50,10 +51,15 @@ CONTS = {"t_change": (10.0, 150.0), "sigma_pos": (0.0, 5.0), "sigma_psi": (0.0, 
 VARIANTS = {"default": {}, "hybrid": {"guidance.method": "hybrid"},
             "layers-off": {"safety.layers": False}, "dsafe-rp": {"safety.d_safe": 5.0},
             "silent-off": {"safety.predict_silent": False}, "faults": {"network.adsb_rate": 2.0},
+            "wind": {},
             "faults-braking": {"network.adsb_rate": 2.0, "safety.traffic_cone": False, "safety.traffic_vertical": False,
                                "safety.predict_turn": False}}
 #: the variants searching the faults' space too
 FAULT_VARIANTS = ("faults", "faults-braking")
+#: the ``wind`` variant's further dimensions: a mean wind of ``wind_speed`` m/s from ``wind_from``
+#: deg and a Dryden turbulence level (simplant/wind.py)
+WIND_CATS = {"turbulence": ("none", "light", "moderate", "severe")}
+WIND_CONTS = {"wind_speed": (0.0, 15.0), "wind_from": (0.0, 360.0)}
 #: the ``faults`` variant's further dimensions: a fault of one agent's process (kill, restarted
 #: ``fault_s`` later; freeze for ``fault_s``) at ``t_change + fault_t``, an intruder heard by
 #: ADS-B only (1 Hz) passing the leader then (at least :data:`INTRUDER_LEAD` s into the flight)
@@ -87,6 +93,9 @@ class Sampler:
         if variant in FAULT_VARIANTS:
             cats.update(FAULT_CATS)
             conts.update(FAULT_CONTS)
+        if variant == "wind":
+            cats.update(WIND_CATS)
+            conts.update(WIND_CONTS)
         mask = {k: np.ones(len(v), bool) for k, v in cats.items()}
         if variant in N_ALLOWED:
             mask["n"] = np.isin(np.array(CATS["n"]), N_ALLOWED[variant])
@@ -167,6 +176,9 @@ def overrides(case: dict, variant: str = "default") -> dict:
                               "speed": round(case["int_speed"], 2), "alt": round(case["int_alt"], 2),
                               "miss": round(case["int_miss"], 2), "adsb_rate": 1.0,
                               "turn": round(case.get("int_turn", 0.0), 2)}]
+    if "wind_speed" in case:
+        over.update({"wind.speed": round(case["wind_speed"], 2), "wind.from_deg": round(case["wind_from"], 1),
+                     "wind.turbulence": case["turbulence"]})
     over.update(VARIANTS[variant])
     return over
 

@@ -25,7 +25,10 @@ random situation drawn from the seed:
   its ADS-B at 1 Hz crossing the formation (``[[intruders]]``): course at any angle to the
   formation's, 25-60 m/s, within +-10 m of the fleet's altitude, passing within +-20 m of the
   leader at a random time in 30-150 s; the fleet's ADS-B at 2 Hz too. Judged like a change at
-  that time; a flight's separation is the smaller of the fleet's own and the fleet's to it.
+  that time; a flight's separation is the smaller of the fleet's own and the fleet's to it;
+- ``wind``, ``wjoin``: as ``rperm`` and ``rabreast`` in wind: 0-15 m/s from any direction, Dryden
+  turbulence none, light or moderate (``[wind]``, simplant/wind.py), drawn per case; ``swind``,
+  ``sjoin``: the same in severe turbulence.
 
 A *flight* is a case under a condition: link (``ideal``, ``guideline`` 10 % loss / 5 ms,
 ``bursts``: a Gilbert-Elliott channel of ~9 % mean loss in bursts of ~5 packets) and sense
@@ -43,9 +46,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-KINDS = ("mirror", "pairs", "perm", "start", "rperm", "rabreast", "rpart", "jpart", "fault", "intruder")
+KINDS = ("mirror", "pairs", "perm", "start", "rperm", "rabreast", "rpart", "jpart", "fault", "intruder", "wind", "wjoin",
+         "swind", "sjoin")
 WIDE = ("rperm", "rabreast", "rpart", "jpart")
 FAULTS = ("fault", "intruder")
+WINDS = ("wind", "wjoin")
+SEVERE = ("swind", "sjoin")
 LINKS = {"ideal": {}, "guideline": {"network.loss": 0.10, "network.delay": 0.005},
          "bursts": {"network.burst_enter": 0.02, "network.burst_exit": 0.2, "network.burst_loss": 1.0},
          "lossy": None}    # drawn per flight (:func:`link_overrides`)
@@ -67,6 +73,10 @@ PROFILES = {
     # silent aircraft: dead, frozen and restarted agents, intruders heard by ADS-B only
     "faults": {"n": tuple(range(3, 11)), "seeds": 11, "kinds": FAULTS, "links": ("ideal", "lossy"), "senses": SENSES},
     "faults-quick": {"n": (3, 6, 10), "seeds": 1, "kinds": FAULTS, "links": ("ideal",), "senses": SENSES},
+    # the air it will meet: wind 0-15 m/s from anywhere, Dryden turbulence none to severe
+    "wind": {"n": tuple(range(3, 11)), "seeds": 11, "kinds": WINDS, "links": ("ideal", "lossy"), "senses": SENSES},
+    "wind-quick": {"n": (3, 6, 10), "seeds": 1, "kinds": WINDS, "links": ("ideal",), "senses": SENSES},
+    "wind-severe": {"n": tuple(range(3, 11)), "seeds": 11, "kinds": SEVERE, "links": ("ideal", "lossy"), "senses": SENSES},
 }
 
 
@@ -137,16 +147,16 @@ def situation(n: int, kind: str, seed: int) -> dict:
         order = rng.permutation(n)
         for a, b in zip(order[0:2 * k:2], order[1:2 * k:2]):
             new[a], new[b] = b, a
-    elif kind in ("perm", "rperm", "rabreast", "rpart", "fault"):
+    elif kind in ("perm", "rperm", "rabreast", "rpart", "fault", "wind", "wjoin", "swind", "sjoin"):
         new = rng.permutation(n)
         while n > 1 and np.all(new == np.arange(n)):
             new = rng.permutation(n)
     t_ch = T_CHANGE
-    if kind in ("rperm", "rpart", "fault"):
+    if kind in ("rperm", "rpart", "fault", "wind", "swind"):
         t_ch = round(float(rng.uniform(10.0, 150.0)), 2)
     elif kind == "intruder":
         t_ch = round(float(rng.uniform(30.0, 150.0)), 2)
-    elif kind == "rabreast":
+    elif kind in ("rabreast", "wjoin", "sjoin"):
         t_ch = round(float(rng.uniform(60.0, 150.0)), 2)
     elif kind == "jpart":
         t_ch = 30.0                                      # no change: the join-up is judged like one at 30 s
@@ -168,11 +178,15 @@ def situation(n: int, kind: str, seed: int) -> dict:
                               "speed": round(float(rng.uniform(25.0, 60.0)), 2), "alt": round(float(rng.uniform(-10.0, 10.0)), 2),
                               "miss": round(float(rng.uniform(-20.0, 20.0)), 2), "adsb_rate": 1.0}]
         over["network.adsb_rate"] = 2.0
+    if kind in WINDS + SEVERE:
+        levels = ("none", "light", "moderate") if kind in WINDS else ("severe",)
+        over.update({"wind.speed": round(float(rng.uniform(0.0, 15.0)), 2), "wind.from_deg": round(float(rng.uniform(0.0, 360.0)), 1),
+                     "wind.turbulence": levels[int(rng.integers(0, len(levels)))]})
     # on the places at t = 0 (North, 42 m/s), or perturbed about them
     f = r * np.stack([np.sin(th), np.cos(th)], axis=1)               # (north, east) when pointing North
     pos = np.column_stack([f, np.full(n, -100.0)])
     hdg, spd = np.zeros(n), np.full(n, 42.0)
-    if kind in ("rabreast", "jpart"):
+    if kind in ("rabreast", "jpart", "wjoin", "sjoin"):
         pos = np.array([[-40.0, (k - (n - 1) / 2) * 25.0, -100.0] for k in range(n)])
     if kind == "start":
         base = pos.copy()

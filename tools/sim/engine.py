@@ -32,6 +32,7 @@ import numpy as np
 from agent.inputs import leader
 from agent.records import INPUT, OUTPUT, PAIR, empty
 from agent.traffic import intruder_positions, intruder_rows
+from simplant.wind import turbulence
 from agent.scenario import Scenario, load_scenario
 from simplant.airframes import PLANT_PARAMS, law_index, make_airframe
 from simplant.mavlink_vehicle import HEADING_HOLD_GAIN, VehicleConfig
@@ -204,9 +205,10 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     else:
         X0 = (starts.positions.reshape(R * N, 3), starts.headings.reshape(-1), starts.speeds.reshape(-1))
     X = np.ascontiguousarray(af.init_state(*X0), dtype=float)
-    seqs = [s.spawn(2) for s in run_seeds(seed, R, first_run)]
+    seqs = [s.spawn(3) for s in run_seeds(seed, R, first_run)]
     sens_rng = RunStreams([np.random.default_rng(s[0]) for s in seqs], N)
     net_rng = RunStreams([np.random.default_rng(s[1]) for s in seqs], N)
+    air_rng = RunStreams([np.random.default_rng(s[2]) for s in seqs], N + 1)  # the turbulence's: each aircraft's, the fleet's
     sn = scn.sensors
     sensors = Sensors(np.repeat(sp, N), np.repeat(sh, N), sn.rate, nav_filter=sn.nav_filter,
                       filter_tau=sn.filter_tau, sigma_vel=sn.sigma_vel)
@@ -256,9 +258,17 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
 
     model = law_index(af)
     p = af.params_record if model >= 0 else np.full(1, np.nan, PLANT_PARAMS)   # flown by the caller
+    wind = scn.wind
+    if model < 0 and not wind.calm:
+        raise ValueError(f"wind: the {scn.airframe.model!r} plant flies no [wind] (yf22 and zhang do)")
+    gusty = wind.turbulence != "none"
+    air = turbulence(wind, B, float(np.mean(fl.speeds)), float(fl.altitude), gdt,
+                     _air_draws(air_rng, 1)[0] if gusty else None, rows_per_run=N)
+    if gusty:
+        air_rng.advance("normal", 5, 1)
     plant = Plant(model, X, p, np.zeros((B, 7)),
                   np.zeros((B, 3)), t, dt, ratio, pos_buf, np.zeros((B, 3)), np.zeros(B), np.full((B, 3), np.nan),
-                  VehicleConfig.setpoint_timeout, HEADING_HOLD_GAIN)
+                  VehicleConfig.setpoint_timeout, HEADING_HOLD_GAIN, np.tile(air.mean, (B, 1)), air, gusty)
     faults = FaultSchedule(scn, gdt, n_g)
     rx = sensors.receivers(B)
     used = np.zeros(2, np.int64)
@@ -286,8 +296,11 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
             y[:, 0:3] = yd["pos"]
             y[:, 3], y[:, 4], y[:, 5], y[:, 6] = yd["psi"], yd["v"], yd["omega"], yd["phi"]
         s_noise = sens_rng.window("normal", sensors.width, k_end - k) if s_noisy else np.zeros((R, 1, 1))
+        a_noise = _air_draws(air_rng, k_end - k) if gusty else np.zeros((1, R, (N + 1) * 5))
         n_buf, k_next = fly_chunk(k, k_end, plant, n_buf, rx, s_noise, net.link, net.uniforms(k_end - k),
-                                  gd, lead, rec, used)
+                                  gd, lead, rec, used, a_noise)
+        if gusty:
+            air_rng.advance("normal", 5, k_next - k)
         if s_noisy:
             sens_rng.advance("normal", sensors.width, int(used[0]))
         if used[1]:
@@ -329,6 +342,12 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                      timing={"loop": wall},
                      dq=dq, net_stats={"sent": net.sent, "delivered": net.delivered,
                                 "adsb_heard": int(net.link.adsb_counts[0]), "adsb_taken": int(net.link.adsb_counts[1])})
+
+
+def _air_draws(rng, n: int) -> np.ndarray:
+    """``(n, R, (N + 1) * 5)``: the turbulence's standard normals of the next ``n`` guidance
+    steps (simplant/wind.py ``gust_rows``), each run from its own stream."""
+    return np.ascontiguousarray(rng.window("normal", 5, n)[:, :n].transpose(1, 0, 2))
 
 
 def _simulate_chunk(kw: dict) -> SimResult:

@@ -28,6 +28,7 @@ from agent.inputs import fill_input
 from agent.jit import njit
 from simplant.laws import plant_fly, plant_outputs
 from simplant.sensors import measure_batch
+from simplant.wind import drift_rows, gust_rows
 
 from .network import adsb, deliver, send, traffic_adsb, view
 
@@ -48,6 +49,9 @@ class Plant(NamedTuple):
     fs: np.ndarray        # (B, 3) CRUISE's hold: speed, course, altitude; fs[:, 1] nan: not engaged
     sp_timeout: float     # s without a setpoint -> CRUISE
     hold_gain: float      # 1/s, CRUISE's heading hold omega = k wrap(psi_hold - psi)
+    W: np.ndarray         # (B, 3) the air's velocity at each aircraft this guidance step (simplant/wind.py)
+    air: tuple            # simplant.wind.Turbulence: the mean wind and every aircraft's gust filters
+    gusty: bool           # turbulence flies (its draws are the chunk's ``air_noise``)
 
 
 class GuidanceBank(NamedTuple):
@@ -79,12 +83,15 @@ class Recorder(NamedTuple):
 
 
 @njit
-def fill_inputs(gd, rx, lead, i0, N):
+def fill_inputs(gd, rx, lead, i0, N, wind):
     """Each agent's :data:`agent.records.INPUT` of plant step ``i0`` (:func:`agent.inputs.fill_input`):
-    its receiver's estimate, the leader and its place."""
+    its receiver's estimate, the leader and its place, and the wind at it (``wind (B, 3)``: what
+    ground velocity less airspeed along the heading gives, the agent's air data)."""
     for b in range(gd.inp.shape[0]):
         row = rx.rows[b]
         fill_input(gd.inp[b], gd.peers[b], lead, i0, b % N, lead.t[i0], row.pos_hat, row.vel_hat, row.psi_hat)
+        for a in range(3):
+            gd.inp[b].wind[a] = wind[b, a]
 
 
 @njit
@@ -144,12 +151,13 @@ def autopilot_rows(k, plant, down, gdt, rec):
 
 
 @njit
-def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used):
+def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used, air_noise):
     """Guidance steps ``k0 .. k1 - 1`` (module docstring), every array updated in place.
 
     ``plant.pos_buf[n_buf:]`` receives the true
     positions after each plant step; ``noise``, ``net_u``: the sensors' and the link's draws
-    of the chunk; ``used = [sensor calls, loss calls]`` of them (set on return).
+    of the chunk, ``air_noise (k1 - k0, R, (N + 1) * 5)`` the turbulence's; ``used = [sensor calls, loss
+    calls]`` of them (set on return).
     Returns ``(n_buf, k)``: ``k = k1`` normally; ``-1 - b`` when row b's method needs a policy
     and none was given; the next step to fly when ``plant.model < 0`` (one step, plant left
     to the caller).
@@ -164,10 +172,12 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used)
         tk = lead.t[i0]
         if plant.model >= 0:
             plant_outputs(plant.model, X, y)
-        sc += measure_batch(tk, y, noise, sc, N, rx)
+        if plant.gusty:
+            gust_rows(plant.air, y[:, 3], air_noise[k - k0], plant.W)
+        sc += measure_batch(tk, y, noise, sc, N, rx, plant.W)
         deliver(k, link)
         view(tk, link)
-        fill_inputs(gd, rx, lead, i0, N)
+        fill_inputs(gd, rx, lead, i0, N, plant.W)
         bad = guidance_kernel(gd.cfg, gd.pol, gd.enc, gd.state, gd.pairs, gd.inp, gd.peers, gd.out, gd.gdt)
         if bad >= 0:
             used[0], used[1] = sc, nc
@@ -183,6 +193,7 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used)
             return n_buf, k + 1
         ns = min(ratio, nsteps - i0)
         plant_fly(plant.model, X, U, plant.p, plant.dt, ns, plant.pos_buf[n_buf:n_buf + ns])
+        drift_rows(X, plant.W, plant.dt, ns, plant.pos_buf[n_buf:n_buf + ns])
         n_buf += ns
     used[0], used[1] = sc, nc
     return n_buf, k1
