@@ -217,6 +217,10 @@ class World(Lockstep, WorldIO):
             U = np.array([veh.command() for veh in self.vehicles])
             self.af.outputs(self._step_fn(self.X.copy(), U, self.dt_us * 1e-6))
         ned_to_mavlink(np.asarray(self.af.outputs(self.X)["pos"], dtype=float), self.home)
+        if self.gusty:                       # the gust filters, on a copy of their state
+            from .wind import gust_rows
+            gust_rows(self.air._replace(x=self.air.x.copy(), xc=self.air.xc.copy(), gc=self.air.gc.copy()),
+                      np.zeros(self.n), np.zeros((1, (self.n + 1) * 5)), self.W.copy())
         sn = make_sensors(self.scn, self.n, self.o.seed)
         if sn is not None:
             from .sensors import RunStreams
