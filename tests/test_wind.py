@@ -149,26 +149,27 @@ def test_the_autopilot_reports_wind_as_arduplane_and_px4_do_and_the_agent_reads_
 
 
 def test_a_launched_fleet_flies_its_places_in_a_crosswind(tmp_path):
-    """``simplant-world --wind 10@90 --turbulence light`` under ``fleet-launch`` (lockstep,
-    60 s, the paper's places): the agents read the autopilots' WIND and hold their places over
-    the ground (final errors a few metres; the world's air carries the aircraft 600 m sideways)."""
-    import copy
+    """``fleet-launch --wind 10@90 --turbulence light`` (lockstep, 60 s, the paper's places):
+    the world's air carries the aircraft 600 m sideways, the agents read the autopilots' WIND
+    and hold their places over the ground (final errors a few metres); the run folder's
+    scenario.toml says what was flown. A malformed ``--wind`` is a one-line error."""
     import json
     import os
     import subprocess
     import sys
-    from tools.launch.scaled import dumps_toml
-    raw = copy.deepcopy(load_scenario("paper-collision").raw)
-    raw["formation"]["swaps"] = []
-    raw["wind"] = {"speed": 10.0, "from_deg": 90.0, "turbulence": "light"}
-    path = tmp_path / "crosswind.toml"
-    path.write_text(dumps_toml(raw))
-    r = subprocess.run([sys.executable, "-m", "tools.fleet_launch", "--scenario", str(path), "--lockstep", "--duration", "60",
-                        "--out", str(tmp_path / "run"), "--json", "--quiet", "--free-ports", "--no-figures"],
-                       capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    import tomllib
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "tools.fleet_launch", "--wind", "10@90", "--turbulence", "light", "--lockstep",
+                        "--duration", "60", "--out", str(out), "--json", "--quiet", "--free-ports", "--no-figures"],
+                       capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(r.stdout)
     assert res["failure"] is None and res["mdba"] >= R_P and max(res["final_error"]) < 4.0, res["final_error"]
+    assert tomllib.loads((out / "scenario.toml").read_text())["wind"] == {"speed": 10.0, "from_deg": 90.0, "turbulence": "light"}
+    bad = subprocess.run([sys.executable, "-m", "tools.fleet_launch", "--wind", "10", "--out", str(tmp_path / "bad")],
+                         capture_output=True, text=True, timeout=120, env=env)
+    assert bad.returncode == 2 and "--wind '10': expected SPEED@FROM_DEG" in bad.stderr
 
 
 def test_the_world_takes_its_wind_from_the_command_line(capsys):

@@ -95,6 +95,10 @@ def build_parser() -> OneLineParser:
                    help="a fault of one agent's process at fleet time T (s): kill:1@140 (SIGKILL), freeze:3@145:10 "
                         "(SIGSTOP for 10 s, then SIGCONT), restart:1@200 (started again, asks for GUIDED); added "
                         "to the scenario's [[faults]]; the rest of the fleet flies on (docs/fleet.md, Faults); repeatable")
+    p.add_argument("--wind", default=None, metavar="SPEED@FROM_DEG",
+                   help="the world's mean wind, e.g. 10@270 (10 m/s from the west; the scenario's [wind] otherwise)")
+    p.add_argument("--turbulence", default=None, choices=("none", "light", "moderate", "severe"),
+                   help="the world's Dryden turbulence (docs/safety.md, Wind)")
     p.add_argument("--method-of", action="append", default=[], metavar="AGENT=METHOD",
                    help="one aircraft flies another method than the fleet's, e.g. 2=pid (the scenario's fleet.methods, "
                         "written to the run folder's scenario.toml): its peers take the whole responsibility for their "
@@ -490,11 +494,27 @@ def _run(p, a) -> int:
         p.error(f"ports: {e}")
     if note:
         print(f"fleet-launch: {note}", file=sys.stderr, flush=True)
+    over = {}
     if a.method_of:                    # some aircraft fly another method: every agent reads who from the scenario
         from agent.scenario_specs import methods_with
+        try:
+            over["fleet.methods"] = methods_with(scn, a.method_of)
+        except ValueError as e:
+            p.error(str(e).splitlines()[0])
+    if a.wind is not None:             # the world's air (its autopilots tell the agents the wind)
+        sp, at, fr = str(a.wind).partition("@")
+        try:
+            over["wind.speed"], over["wind.from_deg"] = float(sp), float(fr)
+            if not (at and over["wind.speed"] >= 0.0 and math.isfinite(over["wind.speed"] + over["wind.from_deg"])):
+                raise ValueError
+        except ValueError:
+            p.error(f"--wind {a.wind!r}: expected SPEED@FROM_DEG, e.g. 10@270 (m/s, degrees true)")
+    if a.turbulence is not None:
+        over["wind.turbulence"] = a.turbulence
+    if over:                           # written to the run folder: the world and every agent read the same file
         from tools.launch.scaled import dumps_toml
         try:
-            scn = scn.override({"fleet.methods": methods_with(scn, a.method_of)})
+            scn = scn.override(over)
         except ValueError as e:
             p.error(str(e).splitlines()[0])
         scn_arg = str(out / "scenario.toml")

@@ -39,6 +39,14 @@ def warm_up(verbose: bool = False) -> float:
     Sensors(0.5, 0.01, nav_filter="complementary").measure(np.random.default_rng(0), 0.0, np.zeros((2, 3)),
                                                            np.zeros(2))
     simulate(scn, duration=0.1)                              # the simulator's loop
+    from agent.traffic import ROW, intruder_states, turn_rate
+    turn_rate(40.0, 0.0, 0.0, 40.0, 1.0, 1.0)                # the peer table's ADS-B turn rate
+    intruder_states(np.zeros((1, ROW)), np.zeros(1))         # the world's intruders
+    from agent.scenario_specs import WindSpec
+    from simplant.wind import drift_rows, gust_rows, turbulence
+    air = turbulence(WindSpec(10.0, 0.0, "light", 20.0), 2, 42.0, 100.0, 0.02, np.zeros((1, 15)), rows_per_run=2)
+    gust_rows(air, np.zeros(2), np.zeros((1, 15)), np.zeros((2, 3)))   # the world's gusts
+    drift_rows(np.zeros((2, 7)), np.zeros((2, 3)), 0.01, 1, np.zeros((1, 2, 3)))
     took = time.perf_counter() - t0
     if verbose and took > 3.0:
         print(f"compiled the guidance core and the plant in {took:.0f} s (once after an install or an "
