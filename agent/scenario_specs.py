@@ -290,6 +290,19 @@ def parse_fault(text: str) -> dict:
     return out
 
 
+def parse_wind(text: str) -> dict:
+    """``SPEED@FROM_DEG`` (``10@270``: 10 m/s from the west) as ``[wind]`` overrides; ValueError
+    naming the text when it is not one."""
+    sp, at, fr = str(text).partition("@")
+    try:
+        speed, frm = float(sp), float(fr)
+        if not (at and speed >= 0.0 and math.isfinite(speed + frm)):
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"--wind {text!r}: expected SPEED@FROM_DEG, e.g. 10@270 (m/s, degrees true)") from None
+    return {"wind.speed": speed, "wind.from_deg": frm}
+
+
 def methods_with(scn, items) -> list:
     """``fleet.methods`` with ``--method-of AGENT=METHOD`` items applied (``2=pid``: aircraft 2
     flies the PID guidance, the others what the scenario says); ValueError naming the item."""

@@ -177,13 +177,8 @@ def make_world(args) -> World:
     scn = load_scenario(args.scenario)
     over = {}
     if args.wind is not None:
-        sp, at, fr = str(args.wind).partition("@")
-        try:
-            over["wind.speed"], over["wind.from_deg"] = float(sp), float(fr)
-            if not (at and over["wind.speed"] >= 0.0 and math.isfinite(over["wind.speed"] + over["wind.from_deg"])):
-                raise ValueError
-        except ValueError:
-            raise ValueError(f"--wind {args.wind!r}: expected SPEED@FROM_DEG, e.g. 10@270 (m/s, degrees true)") from None
+        from agent.scenario_specs import parse_wind
+        over.update(parse_wind(args.wind))
     if args.turbulence is not None:
         over["wind.turbulence"] = args.turbulence
     if over:

@@ -502,13 +502,11 @@ def _run(p, a) -> int:
         except ValueError as e:
             p.error(str(e).splitlines()[0])
     if a.wind is not None:             # the world's air (its autopilots tell the agents the wind)
-        sp, at, fr = str(a.wind).partition("@")
+        from agent.scenario_specs import parse_wind
         try:
-            over["wind.speed"], over["wind.from_deg"] = float(sp), float(fr)
-            if not (at and over["wind.speed"] >= 0.0 and math.isfinite(over["wind.speed"] + over["wind.from_deg"])):
-                raise ValueError
-        except ValueError:
-            p.error(f"--wind {a.wind!r}: expected SPEED@FROM_DEG, e.g. 10@270 (m/s, degrees true)")
+            over.update(parse_wind(a.wind))
+        except ValueError as e:
+            p.error(str(e))
     if a.turbulence is not None:
         over["wind.turbulence"] = a.turbulence
     if over:                           # written to the run folder: the world and every agent read the same file
