@@ -21,19 +21,20 @@ TURN_GAP = 3.0    #: s: two ADS-B reports further apart than this give no turn r
 
 
 @njit
+def turn_arc(pn, pe, vn, ve, w, tau):
+    """A level constant turn (module docstring) from ``(p, v)`` (NE) over ``tau`` at ``w`` rad/s:
+    ``(pn, pe, vn, ve)``; a straight line when ``|w| < 1e-9``."""
+    if abs(w) < 1e-9:
+        return pn + vn * tau, pe + ve * tau, vn, ve
+    s, c = math.sin(w * tau), math.cos(w * tau)
+    return pn + (s * vn - (1.0 - c) * ve) / w, pe + ((1.0 - c) * vn + s * ve) / w, c * vn - s * ve, s * vn + c * ve
+
+
+@njit
 def intruder_state(row, t, out):
     """One intruder's true state at ``t``: ``out[0:3]`` position, ``out[3:6]`` velocity (NED)."""
     tau = t - row[6]
-    w = row[8]
-    vn, ve = row[3], row[4]
-    if abs(w) < 1e-9:
-        out[0], out[1] = row[0] + vn * tau, row[1] + ve * tau
-        out[3], out[4] = vn, ve
-    else:
-        s, c = math.sin(w * tau), math.cos(w * tau)
-        out[0] = row[0] + (s * vn - (1.0 - c) * ve) / w
-        out[1] = row[1] + ((1.0 - c) * vn + s * ve) / w
-        out[3], out[4] = c * vn - s * ve, s * vn + c * ve
+    out[0], out[1], out[3], out[4] = turn_arc(row[0], row[1], row[3], row[4], row[8], tau)
     out[2] = row[2] + row[5] * tau
     out[5] = row[5]
 

@@ -80,6 +80,7 @@ import numpy as np
 
 from ..geometry import course, is_fresh, is_usable, peer_agent, relative, relative_vec  # noqa: F401 (re-exported)
 from ..jit import njit
+from ..traffic import turn_arc
 from .qp2 import solve
 from .sense import alerting
 
@@ -114,16 +115,6 @@ def planned(c, peer):
 
 
 @njit
-def _arc(pn, pe, vn, ve, w, tau):
-    """A level constant turn (``w`` rad/s, + right; agent/traffic.py) from ``(p, v)`` over ``tau``."""
-    if w == 0.0:
-        return pn + vn * tau, pe + ve * tau, vn, ve
-    s, k = math.sin(w * tau), math.cos(w * tau)
-    return (pn + (s * vn - (1.0 - k) * ve) / w, pe + ((1.0 - k) * vn + s * ve) / w,
-            k * vn - s * ve, s * vn + k * ve)
-
-
-@njit
 def turning_relative(inp, peer):
     """Agent i relative to a turning aircraft outside the fleet (``peer.turn``, from its ADS-B
     reports): the traffic dead reckoned on its turn to now and replaced by the tangent of its
@@ -131,12 +122,12 @@ def turning_relative(inp, peer):
     a turn and :data:`T_TURN` ahead), so both barriers see the line it will be on when it
     passes. Returns ``(dpn, dpe, dvn, dve)`` as ``relative_vec``."""
     w = peer.turn
-    qn, qe, un, ue = _arc(peer.pos[0], peer.pos[1], peer.vel[0], peer.vel[1], w, inp.t - peer.stamp)
+    qn, qe, un, ue = turn_arc(peer.pos[0], peer.pos[1], peer.vel[0], peer.vel[1], w, inp.t - peer.stamp)
     t_max = min(T_TURN, math.pi / abs(w))
     tau = 0.0
     rn, re, wn, we = inp.pos[0] - qn, inp.pos[1] - qe, inp.vel[0] - un, inp.vel[1] - ue
     for _ in range(3):
-        an, ae, vn, ve = _arc(qn, qe, un, ue, w, tau)
+        an, ae, vn, ve = turn_arc(qn, qe, un, ue, w, tau)
         rn, re = inp.pos[0] - (an - vn * tau), inp.pos[1] - (ae - ve * tau)
         wn, we = inp.vel[0] - vn, inp.vel[1] - ve
         w2 = wn * wn + we * we
