@@ -67,9 +67,11 @@ def test_the_cone_constraint_is_the_values_time_derivative(rng, off, phi, w, at,
         return
     an_, ae_ = at * tn - an * te, at * te + an * tn         # (a_t, a_n) in NE (a_n to the right)
     eps = 1e-4
-    ok2, *_, h2, _ = cone_row(c, dpn + dvn * eps + 0.5 * an_ * eps ** 2, dpe + dve * eps + 0.5 * ae_ * eps ** 2,
-                              dvn + an_ * eps, dve + ae_ * eps, D, 0.0, tn, te)
-    hdot = (h2 - h) / eps
+
+    def h_at(dt):                     # the value after dt with the acceleration held (both sides: a central difference)
+        return cone_row(c, dpn + dvn * dt + 0.5 * an_ * dt ** 2, dpe + dve * dt + 0.5 * ae_ * dt ** 2,
+                        dvn + an_ * dt, dve + ae_ * dt, D, 0.0, tn, te)[4]
+    hdot = (h_at(eps) - h_at(-eps)) / (2 * eps)
     assert hdot == pytest.approx(ct * at + cn * an - (b + c["gamma"] * h), rel=1e-3, abs=1e-5)
 
 
