@@ -172,7 +172,7 @@ def test_jsbsim_plant_equals_the_autopilot_by_property_name():
     from agent.geo import geodetic_to_ned
     from simplant.jsbsim_plant import FT
 
-    def twin_step(af, fdms, vint, U, dt):
+    def twin_step(af, fdms, vint, hint, U, dt):
         p = af.params
         for b, f in enumerate(fdms):
             if abs(f.get_delta_t() - dt) > 1e-12:
@@ -186,7 +186,8 @@ def test_jsbsim_plant_equals_the_autopilot_by_property_name():
             phi_c = min(max(math.atan(v * w_c / 9.80665), -p["phi_max"]), p["phi_max"])
             sat = lambda x, lim=1.0: min(max(x, -lim), lim)   # noqa: E731
             f["fcs/aileron-cmd-norm"] = sat(p["k_phi"] * (phi_c - phi) - p["k_p"] * f["velocities/p-rad_sec"])
-            th_c = th0 + sat(p["k_h"] * (float(U[b, 2]) - h) - p["k_hd"] * hdot, p["theta_max"])
+            hint[b] = sat(hint[b] + (float(U[b, 2]) - h) * dt, p["theta_max"] / p["k_ih"])
+            th_c = th0 + sat(p["k_h"] * (float(U[b, 2]) - h) + p["k_ih"] * hint[b] - p["k_hd"] * hdot, p["theta_max"])
             f["fcs/elevator-cmd-norm"] = sat(-p["k_theta"] * (th_c - theta) + p["k_q"] * f["velocities/q-rad_sec"])
             vint[b] = min(max(vint[b] + (v_c - v) * dt, -20.0), 20.0)
             f["fcs/throttle-cmd-norm"] = min(max(thr0 + p["k_v"] * (v_c - v) + p["k_iv"] * vint[b], 0.0), 1.0)
@@ -205,10 +206,10 @@ def test_jsbsim_plant_equals_the_autopilot_by_property_name():
     af, twin = make_airframe({"model": "jsbsim"}), make_airframe({"model": "jsbsim"})
     X, Y = af.init_state(pos, psi, v), twin.init_state(pos, psi, v)
     assert np.array_equal(X, Y)
-    vint = np.zeros(3)
+    vint, hint = np.zeros(3), np.zeros(3)
     for _ in range(300):
         X = af.step(X, U, 0.01)
-        Y, omega = twin_step(twin, twin._fdms, vint, U, 0.01)
+        Y, omega = twin_step(twin, twin._fdms, vint, hint, U, 0.01)
         assert np.array_equal(X, Y)
         assert np.array_equal(af.outputs(X)["omega"], omega)
     # it followed the commands: faster, climbing, turning right; banked left, descending; descending
