@@ -37,27 +37,13 @@ from typing import NamedTuple
 import numpy as np
 
 from agent.jit import njit
-
-FT = 0.3048            #: m per ft
-KT = 0.514444          #: m/s per knot
-#: W20, the wind at 20 ft that sets the turbulence intensity (MIL-HDBK-1797 fig. 10)
-W20_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
-LEVELS = tuple(W20_KT)
+from agent.safe.rough_air import FT, KT, LEVELS, W20_KT, dryden_params  # noqa: F401  (the one intensity table)
 
 
 def mean_wind(speed: float, from_deg: float) -> np.ndarray:
     """The mean wind (NED, m/s) of ``speed`` blowing from ``from_deg`` (deg true)."""
     c = math.radians(from_deg)
     return np.array([-speed * math.cos(c), -speed * math.sin(c), 0.0])
-
-
-def dryden_params(level: str, altitude_m: float) -> tuple[float, float, float, float]:
-    """``(sigma_u, sigma_w, L_u, L_w)`` (m/s, m) of the low-altitude Dryden model (module
-    docstring) at ``altitude_m`` (kept within 10-1000 ft, the model's range)."""
-    h = min(max(altitude_m / FT, 10.0), 1000.0)
-    k = 0.177 + 0.000823 * h
-    sigma_w = 0.1 * W20_KT[level] * KT
-    return sigma_w / k ** 0.4, sigma_w, h / k ** 1.2 * FT, h * FT
 
 
 def _second_order(T: float, sigma: float, dt: float):
@@ -76,6 +62,17 @@ def _second_order(T: float, sigma: float, dt: float):
     return Phi, fac(Q), fac(P), C
 
 
+#: s: the gusts are sampled this often (a zero-order hold between samples). At 42 m/s the Dryden
+#: spectra hold 98.7 % (vertical, the shortest scale) to 99.7 % (longitudinal) of their variance
+#: below this rate's Nyquist frequency (5 Hz), and each sample is exact for its period.
+GUST_DT = 0.1
+
+
+def gust_every(guidance_dt: float) -> int:
+    """Guidance steps between two gust samples (:data:`GUST_DT`, at least one)."""
+    return max(1, int(round(GUST_DT / guidance_dt)))
+
+
 class Turbulence(NamedTuple):
     """The shaping filters of every aircraft (compiled with :func:`gust_rows`)."""
     a_u: float            # first-order transition exp(-V dt / L_u)
@@ -92,14 +89,18 @@ class Turbulence(NamedTuple):
     rho: np.ndarray       # (3,) sqrt of the shared share (u, v, w) at gust_spacing
     rows_per_run: int     # N: aircraft b belongs to run b // N
     mean: np.ndarray      # (3,) the mean wind (NED)
+    every: int            # guidance steps between two samples (:func:`gust_every`)
 
 
 def turbulence(spec, n_rows: int, airspeed: float, altitude_m: float, dt: float, rng_rows=None,
                rows_per_run: int | None = None) -> Turbulence:
     """The shaping filters of ``n_rows`` aircraft (runs of ``rows_per_run``, default one run)
-    for ``spec`` (a ``WindSpec``) at the formation's ``airspeed`` and ``altitude_m``, sampled
-    every ``dt`` s; their states drawn stationary from ``rng_rows`` (``(R, (N + 1) * 5)``
-    normals: each aircraft's five, then its run's shared five; zeros when None or calm)."""
+    for ``spec`` (a ``WindSpec``) at the formation's ``airspeed`` and ``altitude_m``, flown with
+    guidance steps of ``dt`` s and sampled every :func:`gust_every` of them; their states drawn
+    stationary from ``rng_rows`` (``(R, (N + 1) * 5)`` normals: each aircraft's five, then its
+    run's shared five; zeros when None or calm)."""
+    every = gust_every(dt)
+    dt = dt * every
     su, sw, Lu, Lw = dryden_params(spec.turbulence, altitude_m)
     N = n_rows if rows_per_run is None else int(rows_per_run)
     R = max(n_rows // max(N, 1), 1)
@@ -117,19 +118,22 @@ def turbulence(spec, n_rows: int, airspeed: float, altitude_m: float, dt: float,
     sp = float(spec.gust_spacing)
     rho = np.array([math.exp(-sp / Lu), (1 - sp / (2 * Lu)) * math.exp(-sp / Lu), (1 - sp / (2 * Lw)) * math.exp(-sp / Lw)])
     return Turbulence(a_u, su * math.sqrt(1.0 - a_u * a_u), phi_v, q_v, c_v, phi_w, q_w, c_w, x, xc, np.zeros((R, 3)),
-                      np.sqrt(np.clip(rho, 0.0, 1.0)), N, mean_wind(spec.speed, spec.from_deg))
+                      np.sqrt(np.clip(rho, 0.0, 1.0)), N, mean_wind(spec.speed, spec.from_deg), every)
 
 
 @njit
-def _advance(air, x, nz):
-    """One step of one set of filter states ``x (5,)`` with normals ``nz (5,)``: its (u, v, w)."""
-    x[0] = air.a_u * x[0] + air.g_u * nz[0]
-    v0 = air.phi_v[0, 0] * x[1] + air.phi_v[0, 1] * x[2] + air.q_v[0, 0] * nz[1]
-    v1 = air.phi_v[1, 0] * x[1] + air.phi_v[1, 1] * x[2] + air.q_v[1, 0] * nz[1] + air.q_v[1, 1] * nz[2]
-    w0 = air.phi_w[0, 0] * x[3] + air.phi_w[0, 1] * x[4] + air.q_w[0, 0] * nz[3]
-    w1 = air.phi_w[1, 0] * x[3] + air.phi_w[1, 1] * x[4] + air.q_w[1, 0] * nz[3] + air.q_w[1, 1] * nz[4]
-    x[1], x[2], x[3], x[4] = v0, v1, w0, w1
-    return x[0], air.c_v[0] * v0 + air.c_v[1] * v1, air.c_w[0] * w0 + air.c_w[1] * w1
+def _advance(air, x, b, nz, r, o):
+    """One step of the filter states ``x[b] (5,)`` with the normals ``nz[r, o:o + 5]``: its
+    (u, v, w). Indexed in place (no array views: this runs for every aircraft at every step)."""
+    x[b, 0] = air.a_u * x[b, 0] + air.g_u * nz[r, o]
+    x1, x2, x3, x4 = x[b, 1], x[b, 2], x[b, 3], x[b, 4]
+    n1, n2, n3, n4 = nz[r, o + 1], nz[r, o + 2], nz[r, o + 3], nz[r, o + 4]
+    v0 = air.phi_v[0, 0] * x1 + air.phi_v[0, 1] * x2 + air.q_v[0, 0] * n1
+    v1 = air.phi_v[1, 0] * x1 + air.phi_v[1, 1] * x2 + air.q_v[1, 0] * n1 + air.q_v[1, 1] * n2
+    w0 = air.phi_w[0, 0] * x3 + air.phi_w[0, 1] * x4 + air.q_w[0, 0] * n3
+    w1 = air.phi_w[1, 0] * x3 + air.phi_w[1, 1] * x4 + air.q_w[1, 0] * n3 + air.q_w[1, 1] * n4
+    x[b, 1], x[b, 2], x[b, 3], x[b, 4] = v0, v1, w0, w1
+    return x[b, 0], air.c_v[0] * v0 + air.c_v[1] * v1, air.c_w[0] * w0 + air.c_w[1] * w1
 
 
 @njit
@@ -140,12 +144,12 @@ def gust_rows(air, psi, noise, W):
     own parts mixed by ``rho``), turned from each aircraft's axes (heading ``psi (B,)``) to NED."""
     x, N, gc = air.x, air.rows_per_run, air.gc
     for r in range(air.xc.shape[0]):
-        gc[r, 0], gc[r, 1], gc[r, 2] = _advance(air, air.xc[r], noise[r, N * 5:N * 5 + 5])
+        gc[r, 0], gc[r, 1], gc[r, 2] = _advance(air, air.xc, r, noise, r, N * 5)
     ru, rv, rw = air.rho[0], air.rho[1], air.rho[2]
     ou, ov, ow = math.sqrt(1.0 - ru * ru), math.sqrt(1.0 - rv * rv), math.sqrt(1.0 - rw * rw)
     for b in range(x.shape[0]):
         r, i = b // N, b % N
-        gu, gv, gw = _advance(air, x[b], noise[r, i * 5:i * 5 + 5])
+        gu, gv, gw = _advance(air, x, b, noise, r, i * 5)
         gu, gv, gw = ru * gc[r, 0] + ou * gu, rv * gc[r, 1] + ov * gv, rw * gc[r, 2] + ow * gw
         c, s = math.cos(psi[b]), math.sin(psi[b])
         W[b, 0] = air.mean[0] + gu * c - gv * s

@@ -135,6 +135,10 @@ class World(Lockstep, WorldIO):
             raise ValueError(f"guidance_dt = {scn.guidance_dt} must be a multiple of dt = {scn.dt}")
         self.home = tuple(opts.home or getattr(scn, "home", None) or DEFAULT_HOME)
         pos, psi, v = fleet_initial(scn, self.n)
+        if getattr(self.af, "own_air", False) and not scn.wind.calm:     # JSBSim's own wind and gusts
+            from .wind import mean_wind
+            self.af.set_air(mean_wind(scn.wind.speed, scn.wind.from_deg), scn.wind.turbulence,
+                            [(int(opts.seed) * 1009 + i) % (1 << 31) for i in range(self.n)])
         self.X = self.af.init_state(pos, psi, v)
         self._step_fn = getattr(self.af, "step", None)
         self.t_us, self.steps, self.periods = 0, 0, 0
@@ -149,8 +153,9 @@ class World(Lockstep, WorldIO):
                "v_max": getattr(self.af, "params", {}).get("v_max", 60.0),
                "roll_max": getattr(self.af, "params", {}).get("phi_max", math.radians(45.0))}
         self.windy = not scn.wind.calm
-        if self.windy and getattr(self.af, "kernels", None) is None:
-            raise ValueError(f"wind: the {scn.airframe.model!r} plant flies no [wind] (yf22 and zhang do)")
+        self.own_air = self.windy and getattr(self.af, "own_air", False)      # JSBSim flies its own air
+        if self.windy and getattr(self.af, "kernels", None) is None and not self.own_air:
+            raise ValueError(f"wind: the {scn.airframe.model!r} plant flies no [wind] (yf22, zhang and jsbsim do)")
         self.vehicles = [make_vehicle(kinds[i], VehicleConfig(
             sysid=i + 1, home=self.home, setpoint_timeout=opts.setpoint_timeout, rates=_rates(rates, kinds[i], self.windy),
             max_rate=1e6 / self.dt_us, epoch_us=opts.epoch_us), v[i], alt0[i], psi[i],
@@ -183,7 +188,7 @@ class World(Lockstep, WorldIO):
         # the air (simplant/wind.py): the mean wind and each aircraft's gusts, sampled per guidance period
         from .wind import turbulence
         self._air_rng = np.random.default_rng(np.random.SeedSequence([int(opts.seed), 0xA1A]))
-        gusty = scn.wind.turbulence != "none"
+        gusty = scn.wind.turbulence != "none" and not self.own_air
         self.air = turbulence(scn.wind, self.n, float(np.mean(v)), float(-pos[:, 2].mean()), scn.guidance_dt,
                               self._air_rng.standard_normal((1, (self.n + 1) * 5)) if gusty else None)
         self.gusty = gusty
@@ -291,7 +296,7 @@ class World(Lockstep, WorldIO):
         U = np.array([veh.command() for veh in self.vehicles])
         out = self.af.outputs(self.X)
         self.prev_pos = np.asarray(out["pos"], dtype=float).copy()
-        if self.gusty and self.steps % self.period_steps == 0:     # the gusts of this guidance period
+        if self.gusty and self.steps % (self.period_steps * self.air.every) == 0:     # a gust sample (wind.GUST_DT)
             from .wind import gust_rows
             gust_rows(self.air, np.asarray(out["psi"], dtype=float), self._air_rng.standard_normal((1, (self.n + 1) * 5)),
                       self.W)
@@ -302,6 +307,8 @@ class World(Lockstep, WorldIO):
             self.X = rk4_step(self.af.derivatives, self.X, U, self.dt_us * 1e-6)
         if self.windy and getattr(self.af, "kernels", None) is not None:   # the air mass carries them
             self.X[:, 0:3] += self.W * (self.dt_us * 1e-6)
+        elif self.own_air:
+            self.W = self.af.wind()
         self.t_us += self.dt_us
         self.steps += 1
 

@@ -32,7 +32,7 @@ import numpy as np
 from agent.inputs import leader
 from agent.records import INPUT, OUTPUT, PAIR, empty
 from agent.traffic import intruder_positions, intruder_rows
-from simplant.wind import turbulence
+from simplant.wind import mean_wind, turbulence
 from agent.scenario import Scenario, load_scenario
 from simplant.airframes import PLANT_PARAMS, law_index, make_airframe
 from simplant.mavlink_vehicle import HEADING_HOLD_GAIN, VehicleConfig
@@ -204,8 +204,12 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
         X0 = (np.tile(fl.positions, (R, 1)), np.tile(fl.headings, R), np.tile(fl.speeds, R))
     else:
         X0 = (starts.positions.reshape(R * N, 3), starts.headings.reshape(-1), starts.speeds.reshape(-1))
-    X = np.ascontiguousarray(af.init_state(*X0), dtype=float)
     seqs = [s.spawn(3) for s in run_seeds(seed, R, first_run)]
+    own_air = getattr(af, "own_air", False) and not scn.wind.calm      # JSBSim flies its own air
+    if own_air:
+        af.set_air(mean_wind(scn.wind.speed, scn.wind.from_deg), scn.wind.turbulence,
+                   [int(s[2].generate_state(1, np.uint32)[0]) % (1 << 31) + i for s in seqs for i in range(N)])
+    X = np.ascontiguousarray(af.init_state(*X0), dtype=float)
     sens_rng = RunStreams([np.random.default_rng(s[0]) for s in seqs], N)
     net_rng = RunStreams([np.random.default_rng(s[1]) for s in seqs], N)
     air_rng = RunStreams([np.random.default_rng(s[2]) for s in seqs], N + 1)  # the turbulence's: each aircraft's, the fleet's
@@ -259,9 +263,9 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
     model = law_index(af)
     p = af.params_record if model >= 0 else np.full(1, np.nan, PLANT_PARAMS)   # flown by the caller
     wind = scn.wind
-    if model < 0 and not wind.calm:
-        raise ValueError(f"wind: the {scn.airframe.model!r} plant flies no [wind] (yf22 and zhang do)")
-    gusty = wind.turbulence != "none"
+    if model < 0 and not wind.calm and not own_air:
+        raise ValueError(f"wind: the {scn.airframe.model!r} plant flies no [wind] (yf22, zhang and jsbsim do)")
+    gusty = wind.turbulence != "none" and not own_air
     air = turbulence(wind, B, float(np.mean(fl.speeds)), float(fl.altitude), gdt,
                      _air_draws(air_rng, 1)[0] if gusty else None, rows_per_run=N)
     if gusty:
@@ -296,11 +300,11 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
             y[:, 0:3] = yd["pos"]
             y[:, 3], y[:, 4], y[:, 5], y[:, 6] = yd["psi"], yd["v"], yd["omega"], yd["phi"]
         s_noise = sens_rng.window("normal", sensors.width, k_end - k) if s_noisy else np.zeros((R, 1, 1))
-        a_noise = _air_draws(air_rng, k_end - k) if gusty else np.zeros((1, R, (N + 1) * 5))
+        a_noise = _air_draws(air_rng, _samples(k, k_end, air.every)) if gusty else np.zeros((1, R, (N + 1) * 5))
         n_buf, k_next = fly_chunk(k, k_end, plant, n_buf, rx, s_noise, net.link, net.uniforms(k_end - k),
                                   gd, lead, rec, used, a_noise)
         if gusty:
-            air_rng.advance("normal", 5, k_next - k)
+            air_rng.advance("normal", 5, _samples(k, k_next, air.every))
         if s_noisy:
             sens_rng.advance("normal", sensors.width, int(used[0]))
         if used[1]:
@@ -312,6 +316,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
             ns = min(ratio, nsteps - i0)
             af.fly(X, plant.U.copy(), dt, ns, pos_buf[n_buf:n_buf + ns])
             n_buf += ns
+            if own_air:
+                plant.W[:] = af.wind()                # the air JSBSim flew in: what the air data report
         if model >= 0 or n_buf > chunk * ratio - ratio or k_next >= n_g:
             flush(n_buf)
             n_buf = 0
@@ -344,9 +350,14 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                                 "adsb_heard": int(net.link.adsb_counts[0]), "adsb_taken": int(net.link.adsb_counts[1])})
 
 
+def _samples(k0: int, k1: int, every: int) -> int:
+    """How many gust samples guidance steps ``k0 .. k1 - 1`` take (those with ``k % every == 0``)."""
+    return max(-(-k1 // every) - -(-k0 // every), 0)
+
+
 def _air_draws(rng, n: int) -> np.ndarray:
-    """``(n, R, (N + 1) * 5)``: the turbulence's standard normals of the next ``n`` guidance
-    steps (simplant/wind.py ``gust_rows``), each run from its own stream."""
+    """``(n, R, (N + 1) * 5)``: the turbulence's standard normals of the next ``n`` gust samples
+    (simplant/wind.py ``gust_rows``), each run from its own stream."""
     return np.ascontiguousarray(rng.window("normal", 5, n)[:, :n].transpose(1, 0, 2))
 
 

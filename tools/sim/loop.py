@@ -156,7 +156,8 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used,
 
     ``plant.pos_buf[n_buf:]`` receives the true
     positions after each plant step; ``noise``, ``net_u``: the sensors' and the link's draws
-    of the chunk, ``air_noise (k1 - k0, R, (N + 1) * 5)`` the turbulence's; ``used = [sensor calls, loss
+    of the chunk, ``air_noise (samples, R, (N + 1) * 5)`` the turbulence's (one row per gust sample
+    in the chunk, simplant/wind.py ``gust_every``); ``used = [sensor calls, loss
     calls]`` of them (set on return).
     Returns ``(n_buf, k)``: ``k = k1`` normally; ``-1 - b`` when row b's method needs a policy
     and none was given; the next step to fly when ``plant.model < 0`` (one step, plant left
@@ -165,6 +166,7 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used,
     N = link.peer_index.shape[0]
     ratio, y, X, U = plant.ratio, plant.y, plant.X, plant.U
     nsteps = plant.t.shape[0] - 1
+    g0 = -(-k0 // plant.air.every)                    # the chunk's first gust sample
     sc = 0
     nc = 0
     for k in range(k0, k1):
@@ -172,8 +174,8 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used,
         tk = lead.t[i0]
         if plant.model >= 0:
             plant_outputs(plant.model, X, y)
-        if plant.gusty:
-            gust_rows(plant.air, y[:, 3], air_noise[k - k0], plant.W)
+        if plant.gusty and k % plant.air.every == 0:
+            gust_rows(plant.air, y[:, 3], air_noise[k // plant.air.every - g0], plant.W)
         sc += measure_batch(tk, y, noise, sc, N, rx, plant.W)
         deliver(k, link)
         view(tk, link)
