@@ -49,6 +49,7 @@ CONFIG = np.dtype([
     ("filter", _B),              # the barrier filter after the multiplexer
     ("sense", _I),               # 0 none, 1 rules of the air, 2 Dec-POMDP advisories
     ("plan", _B),                # planned reconfigurations (altitude layers)
+    ("layer_keep", _B),          # an unheard mover's layer is kept v_sep clear everywhere (agent/safe/barrier.py layer_row)
     ("d_safe", _F),              # m, D_s: separation the barrier keeps (horizontal)
     ("v_sep", _F),               # m, vertical separation that exempts a pair
     ("a_acc", _F), ("a_dec", _F),   # m/s^2, guaranteed along-track acceleration / deceleration
@@ -150,6 +151,9 @@ PEER = np.dtype([
     ("plan_pos", _F, (3,)),      # where the plan holds the peer now: its place, at the formation's altitude (NED)
     ("plan_vel", _F, (3,)),      # that place's velocity (NED, m/s)
     ("plan_on", _B),             # the plan holds the peer on that place now (not in a transit of its own)
+    ("plan_layer", _F),          # the peer's layer in the change in force (m above the formation's altitude; 0: none)
+    ("plan_old", _F, (3,)),      # its position before that change (its old place, at the formation's altitude, NED)
+    ("plan_old_vel", _F, (3,)),  # that old place's velocity (NED, m/s)
 ], align=True)
 
 #: PEER rows an agent process holds after its fleet's, for aircraft outside the fleet (ADS-B only)

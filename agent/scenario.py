@@ -19,6 +19,7 @@ import numpy as np
 
 from . import scenario_schema as S
 from .scenario_schema import AIRFRAME, FLEET, FORMATION, REFERENCE, SWAP, TOP, ScenarioError
+from .safe.rough_air import check_envelope, spaced
 from .scenario_specs import (FAULT_KINDS, AirframeSpec, Change, Fault, Intruder, FleetSpec, FormationSpec, GuidanceParams, MetricsSpec,
                              NetworkSpec, OmegaSine, ReferenceSpec, SafetySpec, SensorSpec, Swap,
                              TrackingSpec, WindSpec, piecewise_linear, table_schema)
@@ -168,14 +169,17 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
         raise S.fail("fleet.altitude", fleet.altitude,
                      f"must equal the reference altitude -reference.pos0[2] = {-reference.pos0[2]}")
 
-    return Scenario(top["name"], top["duration"], dt, gdt, reference, formation, guidance, airframe, fleet,
+    wind = WindSpec(**S.section("wind", top["wind"], WIND))
+    scn = Scenario(top["name"], top["duration"], dt, gdt, reference, formation, guidance, airframe, fleet,
                     SensorSpec(**S.section("sensors", top["sensors"], SENSORS)),
                     _network(S.section("network", top["network"], _passthrough(NETWORK)), n),
                     MetricsSpec(**S.section("metrics", top["metrics"], METRICS)),
-                    SafetySpec(**S.section("safety", top["safety"], SAFETY)),
+                    spaced(SafetySpec(**S.section("safety", top["safety"], SAFETY)), wind.turbulence, fleet.altitude),
                     TrackingSpec(**S.section("tracking", top["tracking"], TRACKING)),
                     faults=_faults(top["faults"], n, top["duration"]), intruders=_intruders(top["intruders"]),
-                    wind=WindSpec(**S.section("wind", top["wind"], WIND)), raw=copy.deepcopy(raw))
+                    wind=wind, raw=copy.deepcopy(raw))
+    check_envelope(scn)
+    return scn
 
 
 def _methods(raw, n: int) -> tuple:

@@ -414,6 +414,16 @@ class SafetySpec:
     traffic_vertical: bool = knob(True, boolean, "", "an encounter with an aircraft outside the fleet (closing on a miss below "
                                                       "alert_miss within alert_time) also enforces the pair's vertical barrier, its "
                                                       "sense latched: the aircraft steps v_sep above or below it (docs/safety.md)")
+    rough_air: bool = knob(True, boolean, "", "in turbulence ([wind] turbulence, the briefed level) the spacing grows: v_sep and "
+                                              "layer_h by 1 + rough_v sigma_w / v_sep, d_safe by rough_h sigma_u (agent/safe/rough_air.py)")
+    rough_v: float = knob(1.3, nonneg, "s", "vertical spacing added per m/s of vertical gust intensity sigma_w (severe: +3 m)")
+    rough_h: float = knob(0.0, nonneg, "s", "horizontal separation added per m/s of along-track gust intensity sigma_u")
+    envelope: bool = knob(True, boolean, "", "refuse a flight whose mean wind needs an airspeed within airspeed_margin of v_min or "
+                                            "v_max to hold the places (agent/safe/rough_air.py)")
+    airspeed_margin: float = knob(5.0, nonneg, "m/s", "the wind envelope's airspeed margin: braking and gusts need room above v_min "
+                                                       "(a 15 m/s tailwind on 42 m/s leaves 2 m/s: pairs below r_p)")
+    layer_keep: bool = knob(True, boolean, "", "the layer of a mover unheard in its transit is kept v_sep clear everywhere, so an "
+                                                "aircraft squeezed off its own layer stops short of it (docs/safety.md)")
     settle_after: float = knob(60.0, positive, "s", "a mover is taken to be back on its place this long after its transits may start "
                                                      "(the campaigns re-form >= 99 % within 60 s)")
 

@@ -88,11 +88,13 @@ def test_the_faults_variant_searches_dead_frozen_agents_and_intruders():
     case = F.Sampler.initial("faults-braking").draw(rng)
     sf = F.scenario(case, "faults-braking").safety
     assert "fault" in case and not (sf.traffic_cone or sf.traffic_vertical or sf.predict_turn)
-    # the default's search in wind: every draw flies a wind of 0-15 m/s and a turbulence level
-    levels = set()
-    for _ in range(40):
-        case = F.Sampler.initial("wind").draw(rng)
-        w = F.scenario(case, "wind").wind
-        assert 0.0 <= w.speed <= 15.0 and 0.0 <= w.from_deg <= 360.0 and "fault" not in case
-        levels.add(w.turbulence)
-    assert levels == {"none", "light", "moderate", "severe"}
+    # the default's search in wind: every draw flies a wind of 0-15 m/s and a turbulence level of
+    # the envelope (up to moderate); wind-severe flies severe turbulence alone
+    for variant, want in (("wind", {"none", "light", "moderate"}), ("wind-severe", {"severe"})):
+        levels = set()
+        for _ in range(40):
+            case = F.Sampler.initial(variant).draw(rng)
+            w = F.scenario(case, variant).wind
+            assert 0.0 <= w.speed <= 15.0 and 0.0 <= w.from_deg <= 360.0 and "fault" not in case
+            levels.add(w.turbulence)
+        assert levels == want, variant

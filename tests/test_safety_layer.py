@@ -496,3 +496,97 @@ def test_the_plan_holds_stayers_on_their_places_and_movers_after_settle_after():
     rows = plan_rows(scn, t, np.zeros(t.size))
     assert rows.settled[:, 1].all()
     assert rows.settled[:, [0, 2]].tolist() == [[True, True], [False, False], [False, False], [True, True]]
+
+
+def test_an_unheard_movers_layer_is_kept_clear_everywhere():
+    """A fleet member unheard in a transit of its own (``plan_on`` False, ``plan_layer`` set) may
+    be anywhere along its transit: its layer (the formation's altitude + ``plan_layer``) is kept
+    ``v_sep`` clear over the whole plane (agent/safe/barrier.py ``layer_row``). An aircraft 2 m
+    below that band climbing at 3 m/s is stopped short of it, from any horizontal distance; with
+    ``layer_keep`` off, or the mover heard, or settled, nothing constrains."""
+    from agent.records import INPUT, PAIR, PEER, empty
+    from agent.safe.barrier import filter_row, silent_mover
+    inp, peers, pairs = empty(INPUT, 1), empty(PEER, (1, 1)), empty(PAIR, (1, 1))
+    v_sep = SCN.safety.v_sep
+    inp["pos"][0], inp["vel"][0], inp["psi"][0], inp["t"][0] = (0.0, 0.0, -(124.0 - v_sep - 2.0)), (42.0, 0.0, -3.0), 0.0, 50.0
+    peers["stamp"], peers["plan_on"], peers["plan_layer"] = -np.inf, False, 24.0
+    peers["plan_pos"][0, 0] = (500.0, 900.0, -100.0)                 # its place, far away: the layer counts anyway
+    for keep, heard, on, held in ((True, False, False, True), (False, False, False, False), (True, True, False, False),
+                                  (True, False, True, False)):
+        cfg = GuidanceConfig.from_scenario(SCN.override({"guidance.method": "safe", "safety.layer_keep": keep}))
+        c = cfg.record[0]
+        peers["stamp"] = 49.9 if heard else -np.inf
+        peers["pos"][0, 0] = (500.0, 900.0, -124.0)
+        peers["plan_on"] = on
+        assert silent_mover(c, inp[0], peers[0, 0]) == held
+        v, w, alt, binding, h_min, ok, _ = filter_row(c, inp[0], peers[0], pairs[0], 42.0, 0.0, 130.0, 0.0, 0.0, 0)
+        z = -inp["pos"][0, 2]
+        w_c = c["k_h"] * (alt - z)                      # the climb rate the altitude hold is commanded
+        if held:
+            assert binding and ok and h_min < 0.0 and w_c < 0.5, (binding, ok, alt, w_c, h_min)   # stops climbing toward the band
+            assert pairs["enforce"][0, 0] == 2 and pairs["cz"][0, 0] == -1.0
+        else:
+            assert alt == 130.0 and not binding
+
+
+def test_a_mover_holds_its_layer_over_a_peer_last_heard_off_its_place():
+    """``descent_clear``: a peer unheard now (and no blocker) counts as on its place only if it was
+    last heard within ``silent_radius`` of it (its report carried on at the formation's
+    velocity); last heard 12 m off, the mover holds its layer (agent/safe/reconfig.py
+    ``off_place``)."""
+    from agent.records import INPUT, PEER, empty
+    from agent.safe.reconfig import descent_clear
+    c = GuidanceConfig.from_scenario(SCN.override({"guidance.method": "safe"})).record[0]
+    inp, peers = empty(INPUT, 1), empty(PEER, (1, 1))
+    inp["pos"][0], inp["vel"][0], inp["t"][0], inp["layer"][0] = (0.0, 0.0, -108.0), (42.0, 0.0, 0.0), 60.0, 8.0
+    inp["ref_pos"][0] = (0.0, 0.0, -100.0)
+    peers["plan_on"], peers["plan_vel"][0, 0] = True, (42.0, 0.0, 0.0)
+    peers["plan_pos"][0, 0] = (0.0, 20.0, -100.0)                  # its place, 20 m to my right
+    for off, clear in ((2.0, True), (12.0, False)):
+        peers["stamp"] = 50.0                                       # 10 s ago: unheard now
+        peers["pos"][0, 0] = (-420.0, 20.0 - off, -100.0)            # then: 10 s back along the track, `off` toward me
+        peers["vel"][0, 0] = (42.0, 0.0, 0.0)
+        assert descent_clear(c, inp[0], peers[0], 0) == clear, off
+
+
+def test_the_wind_envelope_refuses_a_tailwind_that_leaves_no_airspeed_margin():
+    """The places of paper-collision move at 42 m/s: a 15 m/s tailwind needs 27 m/s of airspeed,
+    2 m/s above the YF-22's v_min (one-line error naming wind.speed); 12 m/s from behind is the
+    edge (42 - 25 - 5), 13 m/s ahead the other (60 - 5 - 42); the paper's pipeline and
+    ``safety.envelope = false`` fly it."""
+    from agent.safe.rough_air import airspeed_span, max_wind
+    from agent.scenario_schema import ScenarioError
+    with pytest.raises(ScenarioError) as e:
+        SCN.override({"guidance.method": "safe", "wind.speed": 15.0, "wind.from_deg": 180.0})
+    msg = str(e.value)
+    assert msg.startswith("wind.speed = 15.0: ") and "27.0 m/s" in msg and "at most 12.0" in msg and "\n" not in msg
+    safe = SCN.override({"guidance.method": "safe"})
+    assert max_wind(safe, 180.0) == pytest.approx(12.0, abs=0.02)
+    assert max_wind(safe, 0.0) == pytest.approx(13.0, abs=0.02)
+    assert airspeed_span(safe, 10.0, 90.0) == pytest.approx((math.hypot(42.0, 10.0),) * 2)
+    SCN.override({"guidance.method": "hybrid", "wind.speed": 15.0, "wind.from_deg": 180.0})
+    SCN.override({"guidance.method": "safe", "wind.speed": 15.0, "wind.from_deg": 180.0, "safety.envelope": False})
+
+
+def test_an_unheard_mover_is_predicted_on_its_old_place_until_the_transits_start():
+    """Before ``t_go`` an unheard mover climbs to its layer on its old place (agent/safe/reconfig.py
+    phases): that column is kept ``d_safe + silent_radius`` clear horizontally whatever the
+    altitude (only the horizontal barrier, enforce = 1), the whole responsibility; from ``t_go``
+    on its layer is kept instead (``layer_row``)."""
+    from agent.records import INPUT, PAIR, PEER, empty
+    from agent.safe.barrier import climbing, filter_row, pair_row
+    c = GuidanceConfig.from_scenario(SCN.override({"guidance.method": "safe"})).record[0]
+    inp, peers, pairs = empty(INPUT, 1), empty(PEER, (1, 1)), empty(PAIR, (1, 1))
+    inp["pos"][0], inp["vel"][0], inp["psi"][0], inp["t"][0], inp["t_go"][0] = (0.0, 0.0, -130.0), (42.0, 0.0, 0.0), 0.0, 50.0, 60.0
+    peers["stamp"], peers["plan_on"], peers["plan_layer"] = -np.inf, False, 16.0
+    peers["plan_old"][0, 0], peers["plan_old_vel"][0, 0] = (30.0, 0.0, -100.0), (32.0, 0.0, 0.0)   # its old place, 30 m ahead, closing 10 m/s
+    peers["plan_pos"][0, 0] = (30.0, 300.0, -100.0)
+    assert climbing(c, inp[0], peers[0, 0])
+    use, ct, cn, b, h, inside, _ = pair_row(c, inp[0], peers[0, 0], 1.0, 0.0, 42.0)
+    D = SCN.safety.d_safe + SCN.safety.silent_radius
+    A = min(c["a_dec"], (42.0 - c["v_min"]) / c["tau_v"])
+    assert use and h == pytest.approx(math.sqrt(2 * A * (30.0 - 10.0 * c["t_pred"] - D)) - 10.0)
+    filter_row(c, inp[0], peers[0], pairs[0], 42.0, 0.0, 130.0, 0.0, 0.0, 0)
+    assert pairs["enforce"][0, 0] == 1                      # 30 m above its old place: still its column
+    inp["t"][0] = 61.0
+    assert not climbing(c, inp[0], peers[0, 0]) and not pair_row(c, inp[0], peers[0, 0], 1.0, 0.0, 42.0)[0]

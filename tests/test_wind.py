@@ -11,15 +11,16 @@ import pytest
 from agent.scenario import load_scenario
 from agent.scenario_schema import ScenarioError
 from agent.scenario_specs import WindSpec
-from simplant.wind import drift_rows, dryden_params, gust_rows, mean_wind, turbulence
+from simplant.wind import GUST_DT, drift_rows, dryden_params, gust_rows, mean_wind, turbulence
 from tools.sim.engine import simulate
 
 R_P = 5.0
 
 
-def _gusts(level: str, rows: int = 400, steps: int = 6000, dt: float = 0.02, V: float = 42.0, seed: int = 0,
+def _gusts(level: str, rows: int = 400, steps: int = 1200, dt: float = 0.02, V: float = 42.0, seed: int = 0,
            spacing: float = 1e9, per_run: int = 1):
-    """Gusts of ``rows`` aircraft in runs of ``per_run`` (``spacing`` apart), heading north."""
+    """Gusts of ``rows`` aircraft in runs of ``per_run`` (``spacing`` apart), heading north: one
+    row per gust sample (every ``GUST_DT`` = 0.1 s of guidance steps ``dt``)."""
     rng = np.random.default_rng(seed)
     R = rows // per_run
     air = turbulence(WindSpec(0.0, 0.0, level, spacing), rows, V, 100.0, dt, rng.standard_normal((R, (per_run + 1) * 5)),
@@ -40,7 +41,7 @@ def _corr(x: np.ndarray, lag: int) -> float:
 def test_the_gusts_have_the_dryden_variance_and_correlation(level):
     """MIL-HDBK-1797 low altitude at 100 m (328 ft): sigma_w = 0.1 W20, sigma_u = sigma_v =
     sigma_w / (0.177 + 0.000823 h)^0.4, L_u = L_v = h / (0.177 + 0.000823 h)^1.2, L_w = h (ft).
-    The sampled gusts (400 aircraft x 120 s, started stationary) match the variances within 5 %
+    The sampled gusts (400 aircraft x 120 s at 10 Hz, started stationary) match the variances within 5 %
     and the correlations ``exp(-V tau / L_u)`` (longitudinal) and ``(1 - V tau / 2 L) exp(-V tau
     / L)`` (lateral, vertical) within 0.03."""
     su, sw, Lu, Lw = dryden_params(level, 100.0)
@@ -49,7 +50,8 @@ def test_the_gusts_have_the_dryden_variance_and_correlation(level):
     g = _gusts(level)
     sd = g.reshape(-1, 3).std(axis=0)
     assert sd == pytest.approx([su, su, sw], rel=0.05)
-    V, dt = 42.0, 0.02
+    V, dt = 42.0, GUST_DT
+    assert turbulence(WindSpec(0.0, 0.0, level, 20.0), 1, V, 100.0, 0.02).every == 5    # 50 Hz guidance, 10 Hz gusts
     for tau in (0.5, 2.0, 5.0):
         lag = int(round(tau / dt))
         x = V * tau
@@ -62,7 +64,7 @@ def test_neighbours_share_the_gusts_as_dryden_correlates_them_at_their_spacing()
     """Pairs 20 m apart (``gust_spacing``): each keeps the Dryden variance, and the two gusts
     correlate as ``exp(-s / L_u)`` (longitudinal) and ``(1 - s / 2L) exp(-s / L)`` (vertical)."""
     su, sw, Lu, Lw = dryden_params("moderate", 100.0)
-    g = _gusts("moderate", rows=400, steps=3000, spacing=20.0, per_run=2)
+    g = _gusts("moderate", rows=400, steps=600, spacing=20.0, per_run=2)
     a, b = g[:, 0::2], g[:, 1::2]
     assert g.reshape(-1, 3).std(axis=0) == pytest.approx([su, su, sw], rel=0.06)
     c = [float(np.mean(a[..., k] * b[..., k]) / np.sqrt(np.mean(a[..., k] ** 2) * np.mean(b[..., k] ** 2))) for k in range(3)]
@@ -183,3 +185,68 @@ def test_the_world_takes_its_wind_from_the_command_line(capsys):
         assert main([f"--wind={bad}", "--duration", "1"]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and f"--wind {bad!r}" in err
+
+
+# ---- rough air (agent/safe/rough_air.py, docs/safety.md "Rough air") ---------------------------
+def test_the_spacing_widens_with_the_briefed_turbulence_and_calm_air_keeps_every_value():
+    from agent.safe.rough_air import spaced
+    base = load_scenario("paper-collision")
+    sf = base.safety
+    assert spaced(sf, "none", 100.0) is sf
+    for level in ("light", "moderate", "severe"):
+        scn = base.override({"wind.turbulence": level})
+        su, sw, _, _ = dryden_params(level, 100.0)
+        f = 1.0 + sf.rough_v * sw / sf.v_sep
+        assert scn.safety.v_sep == pytest.approx(sf.v_sep * f) and scn.safety.layer_h == pytest.approx(sf.layer_h * f)
+        assert scn.safety.d_safe == pytest.approx(sf.d_safe + sf.rough_h * su)
+        assert scn.safety.v_sep > sf.v_sep and scn.safety.layer_h - scn.safety.v_sep > sf.layer_h - sf.v_sep
+        off = base.override({"wind.turbulence": level, "safety.rough_air": False}).safety
+        assert (off.v_sep, off.layer_h, off.d_safe) == (sf.v_sep, sf.layer_h, sf.d_safe)
+    assert base.override({"wind.turbulence": "severe"}).safety.v_sep == pytest.approx(9.0, abs=0.02)   # +3 m
+
+
+# ---- JSBSim's own air, the cross-check (simplant/jsbsim_plant.py ``set_air``) -----------------
+def test_jsbsim_flies_its_own_wind_and_its_gusts_match_ours():
+    """A c172p in a 10 m/s wind from the east weathervanes into it (sideslip < 1 deg): its ground
+    velocity is its air velocity plus the wind it reports. JSBSim's own Dryden turbulence
+    (MIL-F-8785C "Milspec", W20 of the level) at 100 m has our intensities within 10 % and the
+    longitudinal correlation at 2 s within 0.05 (simplant/wind.py)."""
+    pytest.importorskip("jsbsim")
+    from simplant.airframes import make_airframe
+    from simplant.jsbsim_plant import FT
+    af = make_airframe({"model": "jsbsim"})
+    af.set_air(mean_wind(10.0, 90.0), "none", [1])
+    X = af.init_state(np.array([[0.0, 0.0, -100.0]]), np.zeros(1), np.full(1, 42.0))
+    for _ in range(3000):
+        X = af.step(X, np.array([[42.0, 0.0, 100.0]]), 0.01)
+    f = af._fdms[0]
+    g = np.array([f["velocities/v-north-fps"], f["velocities/v-east-fps"]]) * FT
+    air = X[0, 4] * np.array([math.cos(X[0, 3]), math.sin(X[0, 3])])
+    assert af.wind()[0] == pytest.approx([0.0, -10.0, 0.0], abs=1e-9)
+    assert abs(f["aero/beta-deg"]) < 1.0 and np.linalg.norm(g - air - af.wind()[0, :2]) < 0.5
+    n, level = 4, "moderate"
+    af = make_airframe({"model": "jsbsim"})
+    af.set_air(np.zeros(3), level, list(range(1, n + 1)))
+    X = af.init_state(np.column_stack([np.arange(n) * 50.0, np.zeros(n), np.full(n, -100.0)]), np.zeros(n), np.full(n, 42.0))
+    U, W = np.tile([42.0, 0.0, 100.0], (n, 1)), []
+    for k in range(11000):
+        X = af.step(X, U, 0.01)
+        if k >= 1000 and k % 10 == 0:
+            W.append(af.wind())
+    W = np.array(W)
+    su, sw, Lu, _ = dryden_params(level, 100.0)
+    assert W.reshape(-1, 3).std(axis=0) == pytest.approx([su, su, sw], rel=0.10)
+    assert _corr(W[:, :, 0], 20) == pytest.approx(math.exp(-42.0 * 2.0 / Lu), abs=0.05)
+
+
+def test_the_simulator_flies_jsbsim_in_its_own_wind():
+    """fleet-sim with ``airframe.model = "jsbsim"`` and ``[wind]``: no drift or gusts of ours are
+    added; the air data report JSBSim's air, and the safe guidance crabs the c172p into a 10 m/s
+    wind from the east (headings asin(10 / 42) = 14 deg east of north on the straight reference, on
+    average over the aircraft and the last 10 s) and keeps the pairs."""
+    pytest.importorskip("jsbsim")
+    scn = load_scenario("paper-collision").override({"airframe.model": "jsbsim", "wind.speed": 10.0,
+                                                     "wind.from_deg": 90.0, "duration": 60.0})
+    r = simulate(scn, record_dt=1.0)
+    psi = r.rec["psi"][0, -10:]
+    assert float(psi.mean()) == pytest.approx(math.asin(10.0 / 42.0), abs=0.06) and r.d.min() >= R_P

@@ -44,8 +44,11 @@ the peer dead reckoned to now.
 predicted where the plan, common knowledge, holds it (agent/safe/reconfig.py ``settled``): on its
 place in force, at the formation's altitude, moving with the formation, with ``D = d_safe +
 silent_radius`` (how far from its place a partitioned agent flying its plan may be) and the
-whole responsibility. A mover in a transit of its own is not predicted: the plan's layers keep
-it apart. So a partitioned agent and its peers still keep each other's places clear. When no command
+whole responsibility. A silent mover of the change in force is predicted by the plan's phases:
+before the transits may start (``t_go``) it climbs on its old place, so that column is kept
+``d_safe + silent_radius`` clear horizontally at any altitude (:func:`climbing`); after, where
+along its transit it is nobody knows, so its layer is kept ``v_sep`` clear everywhere
+(:func:`layer_row`) and an aircraft squeezed off its own layer stops short of it. So a partitioned agent and its peers still keep each other's places clear. When no command
 meets every enforced constraint the filter falls back to the least violation and says so
 (OUTPUT ``feasible``, ``violation``); with aircraft outside the fleet among the pairs
 (``traffic_last``) it keeps the fleet's pairs first when it can and violates the traffic's least
@@ -157,6 +160,10 @@ def pair_row(c, inp, peer, tn, te, v, side=0.0, alone=False):
         dpn, dpe = inp.pos[0] - peer.plan_pos[0], inp.pos[1] - peer.plan_pos[1]   # on its place, as planned
         dvn, dve = inp.vel[0] - peer.plan_vel[0], inp.vel[1] - peer.plan_vel[1]
         D, fresh = c.d_safe + c.silent_radius, False
+    elif climbing(c, inp, peer):
+        dpn, dpe = inp.pos[0] - peer.plan_old[0], inp.pos[1] - peer.plan_old[1]   # climbing on its old place
+        dvn, dve = inp.vel[0] - peer.plan_old_vel[0], inp.vel[1] - peer.plan_old_vel[1]
+        D, fresh = c.d_safe + c.silent_radius, False
     else:
         return False, 0.0, 0.0, 0.0, np.inf, False, 0.0
     w2 = dvn * dvn + dve * dve
@@ -262,6 +269,39 @@ def vertical_row(c, inp, peer, i_low, alone=False, sense=0.0):
 
 
 @njit
+def silent_mover(c, inp, peer):
+    """A fleet member unheard past ``max_age`` (or never heard) that the plan does not hold on a
+    place: a mover of the change in force, on a layer of its own (module docstring, "Silent
+    peers")."""
+    return (c.layer_keep and c.plan and not peer.traffic and not peer.plan_on and peer.plan_layer != 0.0
+            and not is_usable(c, inp.t, peer.stamp))
+
+
+@njit
+def climbing(c, inp, peer):
+    """A silent mover (:func:`silent_mover`) before the change's transits may start (``t_go``):
+    it climbs to its layer on its old place, so that column is taken at any altitude."""
+    return inp.t < inp.t_go and silent_mover(c, inp, peer)
+
+
+@njit
+def layer_row(c, inp, peer):
+    """The vertical barrier of agent i against the layer of a silent mover (:func:`silent_mover`):
+    ``(cz, bz, hv)`` as :func:`vertical_row`'s, against a level slab at that layer (the
+    formation's altitude plus ``plan_layer``) over the whole plane, with the whole
+    responsibility. Where the mover is along its transit nobody knows, so its layer stays
+    ``v_sep`` clear everywhere: an aircraft the filter pushes off its own layer stops short of it."""
+    z_i, w_i = -inp.pos[2], -inp.vel[2]
+    dz = z_i - (-peer.plan_pos[2] + peer.plan_layer)
+    sg = 1.0 if dz >= 0.0 else -1.0
+    g, gdot = sg * dz, sg * w_i
+    A = max(vertical_room(c, w_i, sg > 0.0), 1e-3)
+    s = math.sqrt(2.0 * A * abs(g - c.v_sep))
+    hv = (s if g >= c.v_sep else -s) + gdot
+    return sg, -c.gamma * hv - A * gdot / max(s, S_MIN), hv
+
+
+@njit
 def traffic_sense(c, inp, peer, sense, inside):
     """The vertical sense of an encounter with an aircraft outside the fleet (module docstring,
     "Traffic"): set when the pair starts alerting (closing on a predicted miss below
@@ -336,7 +376,11 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
         alone = j < 63 and (c.uncoop >> j) & 1 == 1      # a fleet member flying no filter of ours
         use, ct, cn, bj, h, in_h, lat = pair_row(c, inp, peers[m], tn, te, v, p.side, alone)
         p.side = lat                                   # the cone's side, kept while the cone is in force
-        if use:
+        if use and climbing(c, inp, peers[m]):       # its column, at any altitude up to its layer: horizontal only
+            p.ct, p.cn, p.h, p.cz, p.bz, p.hv, p.enforce = ct, cn, h, 0.0, 0.0, np.inf, 1
+            p.b = bj
+            h_min = min(h_min, h)
+        elif use:
             if peers[m].traffic and c.traffic_vertical:
                 p.vsense = traffic_sense(c, inp, peers[m], p.vsense, in_h)
             cz, bz, hv, in_v = vertical_row(c, inp, peers[m], i < j, alone, p.vsense)
@@ -347,6 +391,10 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
             h_min = min(h_min, max(h, hv))
         else:
             p.ct, p.cn, p.b, p.h, p.cz, p.bz, p.hv, p.enforce = 0.0, 0.0, -np.inf, np.inf, 0.0, 0.0, np.inf, 0
+            if silent_mover(c, inp, peers[m]):         # unheard in its transit (after t_go): its layer is taken
+                p.cz, p.bz, p.hv = layer_row(c, inp, peers[m])
+                p.enforce = 2
+                h_min = min(h_min, p.hv)
     alt, v_bind, feasible, violation = vertical_filter(c, inp, pairs, alt_cmd)
     ax, ay, b = pairs.ct, pairs.cn, pairs.b
     a_lat = min(G * math.tan(c.bank_max), v * c.omega_max)     # the box: the physical limit

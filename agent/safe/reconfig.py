@@ -174,9 +174,22 @@ def formation_radius(n: int, spacing: float = PLACE_SPACING, r_min: float = 15.0
 
 
 @njit
+def off_place(c, inp, p):
+    """Was peer ``p`` (unheard now) last heard more than ``silent_radius`` off the place the plan
+    holds it on? Its last report carried on with the formation's velocity (``plan_vel``: a peer
+    flying its plan keeps station) against that place now. The barrier may have moved it off (a
+    neighbour's gust, an encounter), and a peer not heard since cannot be taken to be back."""
+    age = inp.t - p.stamp
+    dn = p.pos[0] + p.plan_vel[0] * age - p.plan_pos[0]
+    de = p.pos[1] + p.plan_vel[1] * age - p.plan_pos[1]
+    return dn * dn + de * de > c.silent_radius * c.silent_radius
+
+
+@njit
 def descent_clear(c, inp, peers, i):
     """May agent ``i`` leave its layer for the formation's altitude now (module docstring)?
-    Every blocker of its plan (``inp.blockers``) must be heard, and every usable peer must be out
+    Every blocker of its plan (``inp.blockers``) must be heard, no unheard peer may have been
+    last heard off its place (:func:`off_place`), and every usable peer must be out
     of its descent column: not vertically between its altitude and the formation's (within
     ``v_sep``), or predicted (dead reckoned, constant velocity) beyond ``d_safe + arrive_tol``
     horizontally over the descent (``|layer| / climb_rate + climb_margin``)."""
@@ -190,6 +203,8 @@ def descent_clear(c, inp, peers, i):
         if not is_usable(c, inp.t, p.stamp):
             if (inp.blockers >> j) & 1:
                 return False                             # a blocker unheard: hold the layer
+            if c.predict_silent and p.plan_on and p.stamp > -np.inf and off_place(c, inp, p):
+                return False                             # last heard off its place: it may be in my column
             continue
         dpn, dpe, dvn, dve = relative_vec(inp, p)
         zp = -p.pos[2]

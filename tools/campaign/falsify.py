@@ -27,7 +27,11 @@ aircraft's ADS-B at 2 Hz, and the search space widened by :data:`FAULT_CATS` and
 one aircraft flying the PID guidance, no filter of ours);
 ``faults-braking`` (the same search, traffic kept by the braking-distance barrier alone: no
 collision cone, no vertical step, predicted on a straight line); ``wind`` (the default's search
-in wind, :data:`WIND_CATS` and :data:`WIND_CONTS`: 0-15 m/s from anywhere, any turbulence level).
+in wind, :data:`WIND_CATS` and :data:`WIND_CONTS`: 0-15 m/s from anywhere, turbulence none,
+light or moderate: the envelope); ``wind-moderate`` (its roughest level alone); ``wind-severe``
+(the same in severe turbulence, outside the envelope); ``wind-spacing-off`` and
+``wind-layers-open`` (``wind-moderate`` without the rough-air spacing, without the kept layers
+of unheard movers: the rules measured side by side).
 """
 from __future__ import annotations
 
@@ -51,7 +55,8 @@ CONTS = {"t_change": (10.0, 150.0), "sigma_pos": (0.0, 5.0), "sigma_psi": (0.0, 
 VARIANTS = {"default": {}, "hybrid": {"guidance.method": "hybrid"},
             "layers-off": {"safety.layers": False}, "dsafe-rp": {"safety.d_safe": 5.0},
             "silent-off": {"safety.predict_silent": False}, "faults": {"network.adsb_rate": 2.0},
-            "wind": {},
+            "wind": {}, "wind-moderate": {}, "wind-severe": {},
+            "wind-spacing-off": {"safety.rough_air": False}, "wind-layers-open": {"safety.layer_keep": False},
             "faults-braking": {"network.adsb_rate": 2.0, "safety.traffic_cone": False, "safety.traffic_vertical": False,
                                "safety.predict_turn": False}}
 #: the variants searching the faults' space too
@@ -59,6 +64,11 @@ FAULT_VARIANTS = ("faults", "faults-braking")
 #: the ``wind`` variant's further dimensions: a mean wind of ``wind_speed`` m/s from ``wind_from``
 #: deg and a Dryden turbulence level (simplant/wind.py)
 WIND_CATS = {"turbulence": ("none", "light", "moderate", "severe")}
+#: the turbulence levels each wind variant searches: ``wind`` the safe guidance's envelope (up to
+#: moderate, docs/safety.md "Rough air"), ``wind-moderate`` its roughest level alone,
+#: ``wind-severe`` severe turbulence alone (outside it)
+WIND_LEVELS = {"wind": ("none", "light", "moderate"), "wind-moderate": ("moderate",), "wind-severe": ("severe",),
+               "wind-spacing-off": ("moderate",), "wind-layers-open": ("moderate",)}
 WIND_CONTS = {"wind_speed": (0.0, 15.0), "wind_from": (0.0, 360.0)}
 #: the ``faults`` variant's further dimensions: a fault of one agent's process (kill, restarted
 #: ``fault_s`` later; freeze for ``fault_s``) at ``t_change + fault_t``, an intruder heard by
@@ -93,10 +103,12 @@ class Sampler:
         if variant in FAULT_VARIANTS:
             cats.update(FAULT_CATS)
             conts.update(FAULT_CONTS)
-        if variant == "wind":
+        if variant in WIND_LEVELS:
             cats.update(WIND_CATS)
             conts.update(WIND_CONTS)
         mask = {k: np.ones(len(v), bool) for k, v in cats.items()}
+        if variant in WIND_LEVELS:
+            mask["turbulence"] = np.isin(np.array(WIND_CATS["turbulence"]), WIND_LEVELS[variant])
         if variant in N_ALLOWED:
             mask["n"] = np.isin(np.array(CATS["n"]), N_ALLOWED[variant])
         probs = {k: mask[k] / mask[k].sum() for k in cats}
@@ -185,7 +197,8 @@ def overrides(case: dict, variant: str = "default") -> dict:
 
 def scenario(case: dict, variant: str = "default"):
     from agent.scenario import load_scenario
-    return load_scenario("paper-collision").override(overrides(case, variant))
+    from tools.campaign.plan import within_envelope
+    return load_scenario("paper-collision").override(within_envelope(overrides(case, variant)))
 
 
 def fly(task: dict) -> dict:
@@ -280,12 +293,13 @@ def write_summary(out: Path, rows: list[dict], history: list[dict], budget: int,
     import tomli_w
 
     from agent.scenario import load_scenario
+    from tools.campaign.plan import within_envelope
 
     rows = sorted(rows, key=lambda r: r["min_distance"])
     (out / "worst").mkdir(exist_ok=True)
     worst = []
     for k, r in enumerate(rows[:5]):
-        raw = load_scenario("paper-collision").override(overrides(r["case"], variant)).raw
+        raw = load_scenario("paper-collision").override(within_envelope(overrides(r["case"], variant))).raw
         raw["name"] = f"falsified-{variant}-{k}"
         p = out / "worst" / f"worst-{k}.toml"
         p.write_text(f"# safety-campaign --falsify --variant {variant}: smallest 3-D separation "

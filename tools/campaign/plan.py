@@ -27,7 +27,8 @@ random situation drawn from the seed:
   leader at a random time in 30-150 s; the fleet's ADS-B at 2 Hz too. Judged like a change at
   that time; a flight's separation is the smaller of the fleet's own and the fleet's to it;
 - ``wind``, ``wjoin``: as ``rperm`` and ``rabreast`` in wind: 0-15 m/s from any direction, Dryden
-  turbulence none, light or moderate (``[wind]``, simplant/wind.py), drawn per case; ``swind``,
+  turbulence none, light or moderate (``[wind]``, simplant/wind.py), drawn per case (a wind beyond
+  the safe guidance's envelope flies at its edge: :func:`within_envelope`); ``swind``,
   ``sjoin``: the same in severe turbulence.
 
 A *flight* is a case under a condition: link (``ideal``, ``guideline`` 10 % loss / 5 ms,
@@ -41,6 +42,7 @@ comes at :data:`T_CHANGE` (the fleet starts on its places; ``start`` has none); 
 from __future__ import annotations
 
 import hashlib
+import math
 import json
 from dataclasses import asdict, dataclass
 
@@ -236,4 +238,17 @@ def scenario(fl: Flight):
     over.update(link_overrides(fl))
     over.update({"guidance.method": "safe", "safety.sense": fl.sense, "sensors.nav_filter": "complementary",
                  "name": f"campaign-n{fl.n}-{fl.kind}-{fl.seed}"})
-    return load_scenario("paper-collision").override(over)
+    return load_scenario("paper-collision").override(within_envelope(over))
+
+
+def within_envelope(over: dict) -> dict:
+    """``over`` (paper-collision overrides) with its mean wind, if any, cut to the strongest the
+    safe guidance's wind envelope accepts from its direction (agent/safe/rough_air.py
+    ``max_wind``): a drawn wind beyond it flies at the envelope's edge, the hardest case inside."""
+    if "wind.speed" not in over:
+        return over
+    from agent.safe.rough_air import max_wind
+    from agent.scenario import load_scenario
+    calm = {k: v for k, v in over.items() if not k.startswith("wind.")}
+    top = max_wind(load_scenario("paper-collision").override(calm), over["wind.from_deg"], upto=over["wind.speed"])
+    return {**over, "wind.speed": min(over["wind.speed"], math.floor(top * 100.0) / 100.0)}
