@@ -422,8 +422,8 @@ class SafetySpec:
                                             "v_max to hold the places (agent/safe/rough_air.py)")
     airspeed_margin: float = knob(5.0, nonneg, "m/s", "the wind envelope's airspeed margin: braking and gusts need room above v_min "
                                                        "(a 15 m/s tailwind on 42 m/s leaves 2 m/s: pairs below r_p)")
-    layer_keep: bool = knob(True, boolean, "", "the layer of a mover unheard in its transit is kept v_sep clear everywhere, so an "
-                                                "aircraft squeezed off its own layer stops short of it (docs/safety.md)")
+    layer_keep: bool = knob(True, boolean, "", "an unheard mover is predicted by the plan's phases: its old column kept clear "
+                                                "before t_go, its layer kept v_sep clear everywhere after (docs/safety.md)")
     settle_after: float = knob(60.0, positive, "s", "a mover is taken to be back on its place this long after its transits may start "
                                                      "(the campaigns re-form >= 99 % within 60 s)")
 

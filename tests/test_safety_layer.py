@@ -549,7 +549,7 @@ def test_a_mover_holds_its_layer_over_a_peer_last_heard_off_its_place():
         assert descent_clear(c, inp[0], peers[0], 0) == clear, off
 
 
-def test_the_wind_envelope_refuses_a_tailwind_that_leaves_no_airspeed_margin():
+def test_the_envelope_refuses_a_tailwind_that_leaves_no_airspeed_margin_and_severe_turbulence():
     """The places of paper-collision move at 42 m/s: a 15 m/s tailwind needs 27 m/s of airspeed,
     2 m/s above the YF-22's v_min (one-line error naming wind.speed); 12 m/s from behind is the
     edge (42 - 25 - 5), 13 m/s ahead the other (60 - 5 - 42); the paper's pipeline and
@@ -566,6 +566,10 @@ def test_the_wind_envelope_refuses_a_tailwind_that_leaves_no_airspeed_margin():
     assert airspeed_span(safe, 10.0, 90.0) == pytest.approx((math.hypot(42.0, 10.0),) * 2)
     SCN.override({"guidance.method": "hybrid", "wind.speed": 15.0, "wind.from_deg": 180.0})
     SCN.override({"guidance.method": "safe", "wind.speed": 15.0, "wind.from_deg": 180.0, "safety.envelope": False})
+    # severe turbulence is outside the envelope too (the falsifier: pairs below r_p at the widened spacing)
+    with pytest.raises(ScenarioError, match=r"^wind.turbulence = 'severe': outside the safe guidance's envelope"):
+        SCN.override({"guidance.method": "safe", "wind.turbulence": "severe"})
+    SCN.override({"guidance.method": "hybrid", "wind.turbulence": "severe"})
 
 
 def test_an_unheard_mover_is_predicted_on_its_old_place_until_the_transits_start():

@@ -194,15 +194,60 @@ def test_the_spacing_widens_with_the_briefed_turbulence_and_calm_air_keeps_every
     sf = base.safety
     assert spaced(sf, "none", 100.0) is sf
     for level in ("light", "moderate", "severe"):
-        scn = base.override({"wind.turbulence": level})
+        scn = base.override({"wind.turbulence": level, "safety.envelope": level != "severe"})
         su, sw, _, _ = dryden_params(level, 100.0)
         f = 1.0 + sf.rough_v * sw / sf.v_sep
         assert scn.safety.v_sep == pytest.approx(sf.v_sep * f) and scn.safety.layer_h == pytest.approx(sf.layer_h * f)
         assert scn.safety.d_safe == pytest.approx(sf.d_safe + sf.rough_h * su)
         assert scn.safety.v_sep > sf.v_sep and scn.safety.layer_h - scn.safety.v_sep > sf.layer_h - sf.v_sep
-        off = base.override({"wind.turbulence": level, "safety.rough_air": False}).safety
+        off = base.override({"wind.turbulence": level, "safety.rough_air": False, "safety.envelope": False}).safety
         assert (off.v_sep, off.layer_h, off.d_safe) == (sf.v_sep, sf.layer_h, sf.d_safe)
-    assert base.override({"wind.turbulence": "severe"}).safety.v_sep == pytest.approx(9.0, abs=0.02)   # +3 m
+    assert base.override({"wind.turbulence": "severe", "safety.envelope": False}).safety.v_sep == pytest.approx(9.0, abs=0.02)   # +3 m
+
+
+#: flights the falsifier found in moderate turbulence with a rule of "Rough air" (docs/safety.md)
+#: switched off (safety-campaign --falsify --variant wind-spacing-off / wind-layers-open, 3000
+#: flights each): line-abreast join-ups with one agent partitioned; (seed, case, the rule's switch)
+ROUGH_AIR_FLIGHTS = {
+    # neighbours gusted into each other's 2 m headroom (layers 8 m, v_sep 6 m): 4.34 m; the spacing
+    # widened for moderate turbulence (10.7 m, 8.0 m)
+    "spacing": (512, {"n": 7, "start": "abreast", "bursts": 0, "part": 5, "sense": "rules", "turbulence": "moderate",
+        "t_change": 10.0, "sigma_pos": 2.1459, "sigma_psi": 0.01, "loss": 0.2026, "delay": 0.0142, "part_t0": 7.9051,
+        "key0": -1.7163, "key1": 1.1083, "key2": 0.4733, "key3": -0.6421, "key4": 0.3102, "key5": -0.4397, "key6": 0.4257,
+        "key7": 0.5858, "key8": -0.1458, "key9": 0.8334, "wind_speed": 2.2495, "wind_from": 105.6468},
+        {"safety.rough_air": False}),
+    # a mover squeezed off its layer into that of a partitioned mover it cannot hear: 1.36 m; the
+    # unheard mover's layer kept clear (layer_keep)
+    "layer_keep": (1158, {"n": 6, "start": "abreast", "bursts": 1, "part": 6, "sense": "decpomdp", "turbulence": "moderate",
+        "t_change": 150.0, "sigma_pos": 3.5299, "sigma_psi": 0.0018, "loss": 0.1839, "delay": 0.0826, "part_t0": 15.1956,
+        "key0": -2.673, "key1": -1.2266, "key2": 1.2191, "key3": -3.0, "key4": -2.6171, "key5": -0.955, "key6": -0.7492,
+        "key7": -2.4334, "key8": -1.9748, "key9": 2.641, "wind_speed": 9.0358, "wind_from": 144.0213},
+        {"safety.layer_keep": False}),
+}
+
+
+@pytest.mark.parametrize("name", list(ROUGH_AIR_FLIGHTS))
+def test_the_falsifiers_rough_air_flights_stay_beyond_r_p(name):
+    from tools.campaign import falsify as F
+    seed, case, off = ROUGH_AIR_FLIGHTS[name]
+    scn = F.scenario(case, "wind-moderate")
+    assert simulate(scn, seed=seed, record_dt=1.0).d.min() >= R_P + 2.0
+    assert simulate(scn.override(off), seed=seed, record_dt=1.0).d.min() < R_P     # the flight the search found
+
+
+@pytest.mark.xfail(strict=True, reason="docs/safety.md 'Rough air': two stayers pushed 20-40 m off their places "
+                                       "while one is partitioned, each predicting the other on its place")
+def test_the_moderate_turbulence_worst_case_stays_beyond_r_p():
+    """The one flight of 3000 (``--variant wind-moderate``) that still comes below r_p: N = 5 on
+    its places, agent 3 partitioned from 0.3 s before the change, 3.8 m of position noise, a
+    14 m/s wind from 239 deg, moderate turbulence (1.6 m)."""
+    from tools.campaign import falsify as F
+    case = {"n": 5, "start": "places", "bursts": 1, "part": 8, "sense": "rules", "turbulence": "moderate",
+            "t_change": 107.7501, "sigma_pos": 3.8442, "sigma_psi": 0.0082, "loss": 0.1645, "delay": 0.0432,
+            "part_t0": -0.2826, "key0": 0.6118, "key1": 0.2493, "key2": 0.3803, "key3": -1.5272, "key4": 0.5799,
+            "key5": 0.8026, "key6": -1.2396, "key7": -0.9769, "key8": 1.1871, "key9": 0.2983, "wind_speed": 13.9509,
+            "wind_from": 238.8876}
+    assert simulate(F.scenario(case, "wind-moderate"), seed=2497, record_dt=1.0).d.min() >= R_P
 
 
 # ---- JSBSim's own air, the cross-check (simplant/jsbsim_plant.py ``set_air``) -----------------

@@ -3,6 +3,7 @@ policy file the safe guidance flies with ``safety.sense = "decpomdp"`` (docs/saf
 
     python3 -m tools.encounter_model --out policy_solver/data/encounter.json     # the shipped file
     python3 -m tools.encounter_model --samples 500 --json                        # a smaller check
+    python3 -m tools.encounter_model --wind 10@90 --turbulence moderate          # in wind, against the same starts in calm air
 
 Two pools of two-agent encounters (the pair about to exchange two places 12 m either side of
 the leader's track, or ahead and behind it in trail, at 36-50 m/s, headings within 30 deg of the track, along-track offsets up to
@@ -103,8 +104,10 @@ def final_classes(scn, res) -> np.ndarray:
     return out
 
 
-def estimate_counts(samples: int, seed: int, progress: bool = True, workers: int = 1) -> tuple[np.ndarray, dict]:
-    """Monte Carlo transition counts ``(25, 9, 9)`` (module docstring) and a summary."""
+def estimate_counts(samples: int, seed: int, progress: bool = True, workers: int = 1,
+                    air: dict | None = None) -> tuple[np.ndarray, dict]:
+    """Monte Carlo transition counts ``(25, 9, 9)`` (module docstring) and a summary; ``air``:
+    ``[wind]`` overrides the encounters fly in (default calm)."""
     from tools.sim.engine import FleetStarts, simulate
 
     rng = np.random.default_rng(seed)
@@ -112,7 +115,7 @@ def estimate_counts(samples: int, seed: int, progress: bool = True, workers: int
     counts = np.zeros((nA * nA, nS, nS), np.int64)
     pools = []
     for layout in LAYOUTS:
-        scn = base_scenario(layout)
+        scn = base_scenario(layout).override(air or {})
         pos, hdg, spd, cls = draw_pool(scn, samples // len(LAYOUTS), rng, layout)
         pools.append((scn, FleetStarts(pos, hdg, spd), cls))
     cls_all = np.concatenate([p[2] for p in pools])
@@ -139,12 +142,13 @@ def estimate_counts(samples: int, seed: int, progress: bool = True, workers: int
     return counts, summary
 
 
-def build(samples: int, seed: int, horizon: int, restarts: int, progress: bool = True, workers: int = 1):
+def build(samples: int, seed: int, horizon: int, restarts: int, progress: bool = True, workers: int = 1,
+          air: dict | None = None):
     """``(SolveResult, model, settings)``: counts by Monte Carlo, the model, its JESP solution."""
     from policy_solver.encounter import EncounterParams, encounter_model
     from policy_solver.jesp import solve_jesp
 
-    counts, summary = estimate_counts(samples, seed, progress, workers)
+    counts, summary = estimate_counts(samples, seed, progress, workers, air)
     params = EncounterParams()
     model = encounter_model(counts, params)
     result = solve_jesp(model, horizon, restarts=restarts, seed=seed)
@@ -152,6 +156,30 @@ def build(samples: int, seed: int, horizon: int, restarts: int, progress: bool =
     settings = {"encounter": {"counts": counts.tolist(), "params": asdict(params)}, "monte_carlo": summary,
                 "restarts": restarts}
     return result, model, settings
+
+
+def transition_distance(counts: np.ndarray, ref: np.ndarray, min_count: int = 50) -> dict:
+    """How far the transitions of ``counts`` are from those of ``ref`` (both ``(25, 9, 9)``):
+    the total-variation distance between the two next-class distributions of every (joint
+    advisory, start class) row both saw at least ``min_count`` times, its largest and its
+    count-weighted mean."""
+    tv, w = [], []
+    for a in range(counts.shape[0]):
+        for k in range(counts.shape[1]):
+            n1, n2 = counts[a, k].sum(), ref[a, k].sum()
+            if n1 >= min_count and n2 >= min_count:
+                tv.append(0.5 * float(np.abs(counts[a, k] / n1 - ref[a, k] / n2).sum()))
+                w.append(float(n1))
+    if not tv:
+        return {"rows": 0, "max_tv": None, "mean_tv": None}
+    return {"rows": len(tv), "max_tv": round(max(tv), 4), "mean_tv": round(float(np.average(tv, weights=w)), 4)}
+
+
+def shipped_counts() -> np.ndarray:
+    """The transition counts the shipped policy file was built from (policy_solver/data/encounter.json)."""
+    from importlib import resources
+    doc = json.loads(resources.files("policy_solver").joinpath("data/encounter.json").read_text())
+    return np.asarray(doc["settings"]["encounter"]["counts"], np.int64)
 
 
 def main(argv=None) -> int:
@@ -165,24 +193,50 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--out", default=None, help="write the policy file here")
     p.add_argument("--json", action="store_true", help="print one JSON object with the results")
+    p.add_argument("--wind", default=None, metavar="SPEED@FROM_DEG", help="fly the encounters in this mean wind "
+                   "(m/s, degrees true) and compare their transitions with the same starts' in calm air")
+    p.add_argument("--turbulence", default="none", choices=("none", "light", "moderate", "severe"),
+                   help="and in this Dryden turbulence (with or without --wind)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
+    air = {}
+    if a.wind is not None:
+        from agent.scenario_specs import parse_wind
+        try:
+            air.update(parse_wind(a.wind))
+        except ValueError as e:
+            p.error(str(e))
+    if a.turbulence != "none":
+        air["wind.turbulence"] = a.turbulence
     for name in ("samples", "horizon", "restarts", "workers"):
         if getattr(a, name) < 1:
             p.error(f"--{name} {getattr(a, name)}: must be >= 1")
-    result, model, settings = build(a.samples, a.seed, a.horizon, a.restarts, not a.no_progress, a.workers)
+    result, model, settings = build(a.samples, a.seed, a.horizon, a.restarts, not a.no_progress, a.workers, air)
     if a.out:
         from policy_solver.policy_file import save_policy
         save_policy(a.out, result, model, settings)
     trees = {f"role{k}": [ACTIONS[x] for x in t.actions[0]] for k, t in enumerate(result.policy.trees)}
     out = {"value": float(result.value), "seconds": float(result.seconds), "roots": trees,
            "monte_carlo": settings["monte_carlo"], "out": a.out}
+    if air:                 # the same starts (same seed) in calm air: what the wind alone changes
+        calm, _ = estimate_counts(a.samples, a.seed, not a.no_progress, a.workers)
+        windy = np.asarray(settings["encounter"]["counts"])
+        out["air"] = air
+        out["against_calm"] = transition_distance(windy, calm)
+        out["calm_against_shipped"] = transition_distance(calm, shipped_counts())
+        out["nmac_rate_calm"] = round(float(calm[:, :, -1].sum() / max(calm.sum(), 1)), 5)
+        out["nmac_rate_wind"] = round(float(windy[:, :, -1].sum() / max(windy.sum(), 1)), 5)
     if a.json:
         print(json.dumps(out))
     else:
         print(f"encounter model: {a.samples} starts x 25 joint advisories in {settings['monte_carlo']['seconds']} s; "
               f"JESP h = {a.horizon}: value {result.value:.3f} in {result.seconds:.2f} s; roots {trees}"
               + (f"; written to {a.out}" if a.out else ""))
+        if air:
+            d, e = out["against_calm"], out["calm_against_shipped"]
+            print(f"in {air}: transitions against the same starts in calm air, total-variation distance over "
+                  f"{d['rows']} rows: largest {d['max_tv']}, mean {d['mean_tv']} (calm against the shipped model's: "
+                  f"{e['max_tv']}, {e['mean_tv']}); NMAC per transition {out['nmac_rate_wind']} (calm {out['nmac_rate_calm']})")
     return 0
 
 

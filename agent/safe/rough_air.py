@@ -25,7 +25,9 @@ gusts take it to the stall limit; within the margin of ``v_max`` it cannot catch
 15 m/s tailwind on the 42 m/s reference leaves the YF-22 at 25-27 m/s (``v_min`` 25) and the
 falsifier finds pairs below r_p there. :func:`check_envelope` refuses a flight of the safe
 guidance whose reference needs an airspeed outside ``[v_min + airspeed_margin, v_max -
-airspeed_margin]`` in its mean wind (``safety.envelope = false`` flies it anyway);
+airspeed_margin]`` in its mean wind, or that is briefed for severe turbulence (the falsifier
+still brings pairs below r_p there at the widened spacing; ``safety.envelope = false`` flies
+either anyway);
 :func:`max_wind` is the strongest wind from a direction that the envelope accepts.
 
 The Dryden intensities are those of MIL-HDBK-1797 sec. 3.7 below 1000 ft (the plant's gusts,
@@ -88,13 +90,25 @@ def _track(scn):
     return reference_trajectory(scn, np.arange(0.0, scn.duration + 1.0, 1.0))
 
 
+#: the turbulence levels the safe guidance flies at its spacing (module docstring): severe
+#: turbulence brings pairs below r_p in the falsifier's search even at the widened spacing
+ENVELOPE_LEVELS = ("none", "light", "moderate")
+
+
 def check_envelope(scn) -> None:
-    """Raise ``ScenarioError`` (one line, naming ``wind.speed``) when an aircraft of ``scn`` flies
-    the safe guidance and its mean wind leaves the wind envelope (module docstring)."""
+    """Raise ``ScenarioError`` (one line, naming ``wind.speed`` or ``wind.turbulence``) when an
+    aircraft of ``scn`` flies the safe guidance and its air leaves the envelope (module
+    docstring): a mean wind that leaves no airspeed margin, or severe turbulence."""
     from ..guidance import filters
     from ..scenario_schema import fail
     sf, w = scn.safety, scn.wind
-    if w.speed == 0.0 or not sf.envelope or not any(filters(m, sf) for m in scn.methods):
+    if not sf.envelope or not any(filters(m, sf) for m in scn.methods):
+        return
+    if w.turbulence not in ENVELOPE_LEVELS:
+        raise fail("wind.turbulence", w.turbulence, "outside the safe guidance's envelope (up to moderate: in severe "
+                   "turbulence the falsifier brings pairs below r_p at 20 m places, docs/safety.md \"Rough air\"); "
+                   "safety.envelope = false flies it anyway")
+    if w.speed == 0.0:
         return
     lo, hi = airspeed_span(scn, w.speed, w.from_deg)
     a_lo, a_hi = scn.airframe.v_min + sf.airspeed_margin, scn.airframe.v_max - sf.airspeed_margin

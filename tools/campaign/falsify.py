@@ -55,7 +55,7 @@ CONTS = {"t_change": (10.0, 150.0), "sigma_pos": (0.0, 5.0), "sigma_psi": (0.0, 
 VARIANTS = {"default": {}, "hybrid": {"guidance.method": "hybrid"},
             "layers-off": {"safety.layers": False}, "dsafe-rp": {"safety.d_safe": 5.0},
             "silent-off": {"safety.predict_silent": False}, "faults": {"network.adsb_rate": 2.0},
-            "wind": {}, "wind-moderate": {}, "wind-severe": {},
+            "wind": {}, "wind-moderate": {}, "wind-severe": {"safety.envelope": False},
             "wind-spacing-off": {"safety.rough_air": False}, "wind-layers-open": {"safety.layer_keep": False},
             "faults-braking": {"network.adsb_rate": 2.0, "safety.traffic_cone": False, "safety.traffic_vertical": False,
                                "safety.predict_turn": False}}

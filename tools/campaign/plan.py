@@ -184,6 +184,8 @@ def situation(n: int, kind: str, seed: int) -> dict:
         levels = ("none", "light", "moderate") if kind in WINDS else ("severe",)
         over.update({"wind.speed": round(float(rng.uniform(0.0, 15.0)), 2), "wind.from_deg": round(float(rng.uniform(0.0, 360.0)), 1),
                      "wind.turbulence": levels[int(rng.integers(0, len(levels)))]})
+        if kind in SEVERE:
+            over["safety.envelope"] = False              # outside the envelope by design: measured, not refused
     # on the places at t = 0 (North, 42 m/s), or perturbed about them
     f = r * np.stack([np.sin(th), np.cos(th)], axis=1)               # (north, east) when pointing North
     pos = np.column_stack([f, np.full(n, -100.0)])
