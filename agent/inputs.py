@@ -56,7 +56,8 @@ def fill_input(inp, peers, lead, i0, agent, t, pos, vel, psi):
     place from ``lead`` (every field written); and in its PEER rows ``peers (M,)`` the plan's
     prediction of each peer (``plan_pos``, ``plan_vel``, ``plan_on``: the peer's place in force,
     at the formation's altitude, moving with the formation; ``plan_layer`` its layer,
-    ``plan_old``, ``plan_old_vel`` its old place; the received fields are the peer table's)."""
+    ``plan_old``, ``plan_old_vel`` its old place, written while it is a mover of the change in
+    force, the only time they are read; the received fields are the peer table's)."""
     inp.t = t
     for a in range(3):
         inp.pos[a] = pos[a]
@@ -84,6 +85,7 @@ def fill_input(inp, peers, lead, i0, agent, t, pos, vel, psi):
         p.plan_vel[0], p.plan_vel[1], p.plan_vel[2] = vn - w * fe, ve + w * fn, 0.0   # d f / dt = omega x f
         p.plan_on = lead.settled[i0, j]
         p.plan_layer = lead.layer[i0, j]
-        gn, ge = lead.f_old[i0, j, 0], lead.f_old[i0, j, 1]
-        p.plan_old[0], p.plan_old[1], p.plan_old[2] = lead.pos[i0, 0] + gn, lead.pos[i0, 1] + ge, lead.pos[i0, 2]
-        p.plan_old_vel[0], p.plan_old_vel[1], p.plan_old_vel[2] = vn - w * ge, ve + w * gn, 0.0
+        if p.plan_layer != 0.0 and not p.plan_on:          # a mover in its change: where it climbs (read only then)
+            gn, ge = lead.f_old[i0, j, 0], lead.f_old[i0, j, 1]
+            p.plan_old[0], p.plan_old[1], p.plan_old[2] = lead.pos[i0, 0] + gn, lead.pos[i0, 1] + ge, lead.pos[i0, 2]
+            p.plan_old_vel[0], p.plan_old_vel[1], p.plan_old_vel[2] = vn - w * ge, ve + w * gn, 0.0
