@@ -27,6 +27,7 @@ from .navigation import as_rows, comm_loss_code, navigate_row, peer_records
 from .pid import PIDGains, anti_windup_code, clip, pid_channel
 from .policy_executor import compile_policy, executor_row, policy_record
 from .safe.reconfig import plan_row
+from .safe.rough_air import filters
 from .records import CONFIG, INPUT, OUTPUT, PAIR, STATE, Policy, empty, records
 from .safe.sense import advisory_row
 from .safe.tracking import lookahead_row
@@ -103,12 +104,6 @@ class GuidanceConfig:
     def hi(self) -> np.ndarray:
         """Upper airframe limits (v_max, omega_max), read-only, built once."""
         return _frozen(np.array([self.v_max, self.omega_max]))
-
-
-def filters(method: str, safety) -> bool:
-    """Does an aircraft flying ``method`` run the safety layer (the safe method, or any with
-    ``filter_all_methods``)?"""
-    return method == "safe" or safety.filter_all_methods
 
 
 def uncoop_mask(scn) -> int:

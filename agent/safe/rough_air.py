@@ -1,6 +1,6 @@
 """The air the safe guidance flies in (docs/safety.md, "Rough air"): its spacing widened for the
 turbulence the flight is briefed for (a scenario's ``[wind] turbulence``), and the envelope of
-mean wind it accepts.
+wind and turbulence it accepts for the aircraft that fly it (:func:`filters`).
 
 The barrier keeps separation against what the aircraft are commanded to do; a gust moves an
 aircraft with the air, and no command takes that back faster than the airframe's climb rate
@@ -41,6 +41,12 @@ import math
 from dataclasses import replace
 
 import numpy as np
+
+
+def filters(method: str, safety) -> bool:
+    """Does an aircraft flying ``method`` run the safety layer (the safe method, or any with
+    ``filter_all_methods``)?"""
+    return method == "safe" or safety.filter_all_methods
 
 FT = 0.3048            #: m per ft
 KT = 0.514444          #: m/s per knot
@@ -99,7 +105,6 @@ def check_envelope(scn) -> None:
     """Raise ``ScenarioError`` (one line, naming ``wind.speed`` or ``wind.turbulence``) when an
     aircraft of ``scn`` flies the safe guidance and its air leaves the envelope (module
     docstring): a mean wind that leaves no airspeed margin, or severe turbulence."""
-    from ..guidance import filters
     from ..scenario_schema import fail
     sf, w = scn.safety, scn.wind
     if not sf.envelope or not any(filters(m, sf) for m in scn.methods):
