@@ -184,16 +184,25 @@ def pair_row(c, inp, peer, tn, te, v, side=0.0, alone=False):
         share = a_i / A if A > 0.0 else 0.5
     else:
         A, share = a_i, 1.0
-    A = max(A, 1e-3)
-    s = math.sqrt(2.0 * A * abs(d - D))
-    h = (s if d >= D else -s) + rdot                    # inside D: negative, the way out is opening
+    h, rhs = braking(c, d, rdot, max(A, 1e-3), D)      # inside D: negative, the way out is opening
     tang = max(dvn * dvn + dve * dve - rdot * rdot, 0.0) / d
-    rhs = -c.gamma * h - A * rdot / max(s, S_MIN)
     if peer.traffic and c.traffic_cone:
         ok, kt, kn, kb, hc, lat = cone_row(c, dpn, dpe, dvn, dve, D, side, tn, te)
         if ok and hc > h:
             return True, kt, kn, kb, hc, d < D, lat
     return True, ct, cn, share * (rhs - tang), h, d < D, 0.0
+
+
+@njit
+def braking(c, g, gdot, A, D):
+    """The braking-distance barrier of one side of a pair (module docstring): with separation
+    ``g``, its rate ``gdot``, the pair's authority ``A`` and the distance to keep ``D``, the value
+    ``h = +-sqrt(2 A |g - D|) + gdot`` (negative inside ``D``) and the right-hand side
+    ``-gamma h - A gdot / sqrt(2 A |g - D|)`` of its constraint (the horizontal one adds its
+    tangential term)."""
+    s = math.sqrt(2.0 * A * abs(g - D))
+    h = (s if g >= D else -s) + gdot
+    return h, -c.gamma * h - A * gdot / max(s, S_MIN)
 
 
 @njit
@@ -261,10 +270,7 @@ def vertical_row(c, inp, peer, i_low, alone=False, sense=0.0):
         share = a_i / A if A > 0.0 else 0.5
     else:
         A, share = a_i, 1.0
-    A = max(A, 1e-3)
-    s = math.sqrt(2.0 * A * abs(g - V))
-    hv = (s if g >= V else -s) + gdot
-    rhs = -c.gamma * hv - A * gdot / max(s, S_MIN)
+    hv, rhs = braking(c, g, gdot, max(A, 1e-3), V)
     return sg, share * rhs, hv, abs(dz) < V
 
 
@@ -295,10 +301,8 @@ def layer_row(c, inp, peer):
     dz = z_i - (-peer.plan_pos[2] + peer.plan_layer)
     sg = 1.0 if dz >= 0.0 else -1.0
     g, gdot = sg * dz, sg * w_i
-    A = max(vertical_room(c, w_i, sg > 0.0), 1e-3)
-    s = math.sqrt(2.0 * A * abs(g - c.v_sep))
-    hv = (s if g >= c.v_sep else -s) + gdot
-    return sg, -c.gamma * hv - A * gdot / max(s, S_MIN), hv
+    hv, rhs = braking(c, g, gdot, max(vertical_room(c, w_i, sg > 0.0), 1e-3), c.v_sep)
+    return sg, rhs, hv
 
 
 @njit
@@ -376,7 +380,8 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
         alone = j < 63 and (c.uncoop >> j) & 1 == 1      # a fleet member flying no filter of ours
         use, ct, cn, bj, h, in_h, lat = pair_row(c, inp, peers[m], tn, te, v, p.side, alone)
         p.side = lat                                   # the cone's side, kept while the cone is in force
-        if use and climbing(c, inp, peers[m]):       # its column, at any altitude up to its layer: horizontal only
+        silent = silent_mover(c, inp, peers[m])
+        if use and silent and inp.t < inp.t_go:     # climbing on its old column, at any altitude up to its layer: horizontal only
             p.ct, p.cn, p.h, p.cz, p.bz, p.hv, p.enforce = ct, cn, h, 0.0, 0.0, np.inf, 1
             p.b = bj
             h_min = min(h_min, h)
@@ -391,7 +396,7 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
             h_min = min(h_min, max(h, hv))
         else:
             p.ct, p.cn, p.b, p.h, p.cz, p.bz, p.hv, p.enforce = 0.0, 0.0, -np.inf, np.inf, 0.0, 0.0, np.inf, 0
-            if silent_mover(c, inp, peers[m]):         # unheard in its transit (after t_go): its layer is taken
+            if silent:                                 # unheard in its transit (after t_go): its layer is taken
                 p.cz, p.bz, p.hv = layer_row(c, inp, peers[m])
                 p.enforce = 2
                 h_min = min(h_min, p.hv)
