@@ -251,7 +251,7 @@ def ground_frame(inp, tau_v):
     return inp.psi + drift, v_a + tau_v * dva, w_ff
 
 
-@njit
+@njit(inline="always")
 def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
     """One guidance period of Fig. 5 for one agent, its state updated in place (module docstring).
 

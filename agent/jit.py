@@ -11,6 +11,12 @@ under a second once one process has compiled), ``nogil=True``, ``error_model="nu
 (x / 0 gives inf or nan as numpy does, no exception), no fastmath (IEEE arithmetic, no
 reassociation).
 
+The per-agent rows that the batch kernel calls once per agent and step (``guidance_row``,
+``safety_row``, ``filter_row``, ``advisory_row``, ``plan_row``, ``navigate_row``,
+``measure_row``) are compiled with ``inline="always"``: numba then inlines them into the
+kernel, which saves each call's argument reference counting and lets LLVM optimise across
+the rows (12-15 % of a 300 s N = 10 flight, bench/bench_safe.py; the same numbers bit for bit).
+
 Cache location: numba checks only the source file of the function it loads, not the files of
 the functions it calls, so after an edit of ``agent/pid.py`` a cached guidance kernel would
 still hold the old PID. The cache therefore lives in a directory named after a hash of every

@@ -142,7 +142,7 @@ def tracking_row(fdn, fde, psi, psi_r):
     return psi_e, e_d, e_psi
 
 
-@njit
+@njit(inline="always")
 def navigate_row(c, inp, peers, fn, fe):
     """Algorithm 1 (repaired, docs/paper.md §2) for one agent: configuration ``c``
     (:data:`agent.records.CONFIG`: r_r, r_d, r_p, r_c, any_missing), its inputs ``inp``

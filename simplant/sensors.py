@@ -150,7 +150,7 @@ class Receivers(NamedTuple):
     rows: np.ndarray      # (B,) RECEIVER
 
 
-@njit
+@njit(inline="always")
 def measure_row(rx, row, y, nz, have_prev, dt_fix, wind):
     """One receiver's fix (module docstring) in place from the true outputs ``y = [n, e, d,
     psi, v, ...]``: ``row.pos_hat`` holds the previous output on entry (used by the filter) and

@@ -361,7 +361,7 @@ def vertical_filter(c, inp, pairs, alt_cmd):
     return z + w_c / c.k_h, True, feasible, violation
 
 
-@njit
+@njit(inline="always")
 def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, i):
     """The filtered command of agent ``i`` (fleet index): ``(v, omega, alt, binding, h_min,
     feasible, violation)`` (module docstring). The upstream ``(v_cmd, omega_cmd)`` as

@@ -11,7 +11,7 @@ from .encounter import policy_row
 from .sense import CLEAR, encounter_row, peer_agent, rule_code, word_set
 
 
-@njit
+@njit(inline="always")
 def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, alt_cmd, bt, bn):
     """The safety layer after the multiplexer (docs/safety.md): the encounter latches and
     advisories (agent/safe/sense.py: the rules of the air; agent/safe/encounter.py: the encounter policy

@@ -185,7 +185,7 @@ def off_place(c, inp, p):
     return dn * dn + de * de > c.silent_radius * c.silent_radius
 
 
-@njit
+@njit(inline="always")
 def descent_clear(c, inp, peers, i):
     """May agent ``i`` leave its layer for the formation's altitude now (module docstring)?
     Every blocker of its plan (``inp.blockers``) must be heard, no unheard peer may have been
@@ -218,7 +218,7 @@ def descent_clear(c, inp, peers, i):
     return True
 
 
-@njit
+@njit(inline="always")
 def plan_row(c, st, inp, peers):
     """The plan phase of one agent (module docstring), ``st`` updated in place: returns the
     place to fly to ``(f_N, f_E)`` and the altitude offset (m, up positive).

@@ -158,7 +158,7 @@ def bias_row(c, code, dpn, dpe, d, tn, te, dz, role0):
     return c.kappa * (bn_ * tn + be_ * te), c.kappa * lat, PSI_BIAS * lat, 0.0
 
 
-@njit
+@njit(inline="always")
 def advisory_row(c, i, pairs, inp, peers):
     """The advisories latched against the peers, composed: ``(a_t, a_n, d_psi, d_alt)``
     (:func:`bias_row`). The accelerations add up; the heading offset counts only against a peer
