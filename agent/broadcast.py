@@ -1,6 +1,7 @@
 """Our estimate to the peers (docs/sitl.md, "Peer link"): one GLOBAL_POSITION_INT per guidance
-step, and with it, in the same packet (lost or delayed together), the safe guidance's advisory
-word as a NAMED_VALUE_INT "ADV" stamped alike (agent/safe/sense.py; agent/peers.py reads it), through
+step, and with it, in the same packet (lost or delayed together), the safe guidance's advisories
+in force, one NAMED_VALUE_INT "ADVTO" each, addressed to the peer it is against and stamped alike
+(:func:`agent.peers.advisory_value`; agent/safe/sense.py; agent/peers.py reads it), through
 the sender-side :class:`~agent.impairment.Impairer`, and in lockstep the end-of-step marker in the
 same datagram.
 
@@ -14,7 +15,7 @@ from __future__ import annotations
 import time
 
 from agent.link.datagram import bundle
-from agent.peers import ADVISORY_NAME
+from agent.peers import ADVISORY_NAME, advisory_value
 
 
 class PeerBroadcaster:
@@ -29,7 +30,9 @@ class PeerBroadcaster:
         self.loop = None           # the event loop (real time: release timer)
         self._release_handle = None
 
-    def send(self, gpi, t: float, advisory: int = 0) -> None:
+    def send(self, gpi, t: float, advisories=()) -> None:
+        """Broadcast our estimate ``gpi`` at guidance time ``t`` with ``advisories``: ``(peer
+        system id, code)`` pairs (module docstring)."""
         # stamp: the vehicle's time_boot_ms (--time-source boot) or the fleet time in ms
         # (vehicle: UTC - t0, what every peer compares with; docs/hardware.md, "Time")
         stamp = self.hw.peer_stamp_ms(gpi.time_boot_ms)
@@ -40,8 +43,9 @@ class PeerBroadcaster:
             msg = self.enc.global_position_int_encode(stamp, gpi.lat, gpi.lon, gpi.alt,
                                                       gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg)
             pkt = msg.pack(self.enc)
-            if advisory:
-                pkt += self.enc.named_value_int_encode(stamp, ADVISORY_NAME.encode(), int(advisory)).pack(self.enc)
+            for sysid, code in advisories:
+                pkt += self.enc.named_value_int_encode(stamp, ADVISORY_NAME.encode(),
+                                                       advisory_value(sysid, code)).pack(self.enc)
         if self.cut:                              # partitioned (--partition): only the marker
             if self.lockstep:
                 self.radio.send(self.enc.system_time_encode(0, gpi.time_boot_ms).pack(self.enc))

@@ -3,7 +3,7 @@
 
 Every block that looks at a peer -- Algorithm 1's neighbourhood N_i, the barrier filter, the
 encounter latch, the advisories, the plan -- reads the peer's report (a
-:data:`agent.records.PEER` row: position, velocity, advisory word, and the ``stamp`` of the time
+:data:`agent.records.PEER` row: position, velocity, the advisory it holds against us, and the ``stamp`` of the time
 it refers to) through these functions, so "how old is it", "is it in N_i", "may the filter use
 it" and "where is it now" are each written once.
 
@@ -13,7 +13,7 @@ Freshness, by age ``t - stamp`` (s):
   1e-9 s tolerance so that a report exactly that old still counts): the peer is in N_i
   (``PEER.valid``, Sec. 2).
 - :func:`is_fresh`: within ``fresh_age``: the peer shares the responsibility for the pair (it
-  runs the same filter on data as fresh as ours) and its advisory word is read.
+  runs the same filter on data as fresh as ours) and its advisory is read.
 - :func:`is_usable`: within ``max_age``: the filter still uses the report (dead reckoned).
 """
 from __future__ import annotations

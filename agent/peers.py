@@ -24,7 +24,7 @@ receipt minus its ``tslc``. Rejected, counted apart (:meth:`adsb_counters`): an 
 in the fleet [unknown_icao] or ours [own_icao], no valid coordinates or altitude [incomplete],
 NaN / out-of-range lat, lon, alt, heading, speeds or tslc [bad_value], [too_far], [old],
 [duplicate]; a queued report replaced by a newer one before :meth:`resolve` [superseded]. Each source keeps its own estimate and age; :meth:`PeerTable.fill` writes the
-fresher (the radio's when it is at least as fresh: it carries the advisory word).
+fresher (the radio's when it is at least as fresh: it carries the advisories).
 
 Geodesy is batched: accepted messages wait as raw (lat, lon, alt) until :meth:`resolve`
 converts all of them, and optionally our own fix, in one ``to_ned`` call (one call costs
@@ -85,7 +85,15 @@ class PeerEstimate:
     turn: float = 0.0      # rad/s, + right: turn rate from this and the previous ADS-B report (agent/traffic.py)
 
 
-ADVISORY_NAME = "ADV"      #: NAMED_VALUE_INT name of the advisory word (agent/safe/sense.py) in a peer's datagram
+ADVISORY_NAME = "ADVTO"    #: NAMED_VALUE_INT name of an advisory (agent/safe/sense.py) in a peer's datagram
+
+
+def advisory_value(sysid: int, code: int) -> int:
+    """The NAMED_VALUE_INT value of an advisory ``code`` (0-7) against system ``sysid`` (1-255):
+    ``sysid << 3 | code`` (docs/interfaces.md, "Advisories")."""
+    if not (1 <= int(sysid) <= 255 and 0 <= int(code) <= 7):
+        raise ValueError(f"advisory: system id {sysid!r} (1-255) / code {code!r} (0-7)")
+    return (int(sysid) << 3) | int(code)
 
 
 def _order(held, t: float) -> str | None:
@@ -116,13 +124,13 @@ class PeerTable:
         self.max_distance = float(max_distance)
         self.max_future = float(max_future)
         self.latest: dict[int, PeerEstimate] = {}
-        self.advisory: dict[int, tuple[float, int]] = {}     # sysid -> (stamp, advisory word)
+        self.advisory: dict[int, tuple[float, int]] = {}     # sysid -> (stamp, the advisory it holds against us)
         self._pending: dict[int, tuple] = {}
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
         self.frames = 0           # position frames parsed from the peer datagrams (a datagram may bundle several;
-        #                           the advisory word riding with an estimate is not a packet of its own)
-        self.advisories = 0       # advisory words (NAMED_VALUE_INT "ADV") parsed
+        #                           the advisories riding with an estimate are not packets of their own)
+        self.advisories = 0       # advisories (NAMED_VALUE_INT "ADVTO") parsed, to us or to others
         self.signing = None    # agent.link.signing.LinkSigning: require signed packets
         self.adsb: dict[int, PeerEstimate] = {}        # sysid -> freshest ADS-B estimate
         self._pending_adsb: dict[int, tuple] = {}
@@ -247,12 +255,18 @@ class PeerTable:
         self._pending_adsb.clear()
 
     def _advisory(self, msg) -> bool:
-        """A peer's advisory word (NAMED_VALUE_INT "ADV", stamped as its estimate): kept with the
-        stamp; it counts only with the estimate of the same stamp (same datagram: lost together).
-        Not counted as an estimate (returns False)."""
+        """A peer's advisory (NAMED_VALUE_INT "ADVTO", stamped as its estimate, value
+        :func:`advisory_value`): the one addressed to us is kept with the stamp; it counts only
+        with the estimate of the same stamp (same datagram: lost together), so a report that
+        came without one reads "none". Those to other aircraft are skipped; a value outside
+        ``1..255 << 3 | 0..7`` is rejected ("bad_advisory"). Not counted as an estimate (returns
+        False)."""
         sysid = msg.get_srcSystem()
-        if sysid in self.slot and sysid != self.own_sysid:
-            self.advisory[sysid] = (msg.time_boot_ms * 1e-3, int(msg.value) & 0x3FFFFFFF)
+        v = int(msg.value)
+        if not (1 << 3) <= v < (256 << 3):
+            return self._reject("bad_advisory")
+        if sysid in self.slot and sysid != self.own_sysid and v >> 3 == self.own_sysid:
+            self.advisory[sysid] = (msg.time_boot_ms * 1e-3, v & 7)
         return False
 
     def resolve(self, own_geo: tuple | None = None, own_pos: np.ndarray | None = None):
@@ -326,7 +340,7 @@ class PeerTable:
         """Write the PEER rows the guidance reads (``peers (M,)`` or ``(1, M)``
         :data:`agent.records.PEER`, slot j = the j-th fleet system id other than ours), in place,
         at peer-link time ``now``: each peer's freshest estimate of either source (the radio's
-        when it is at least as fresh as the ADS-B one; position, velocity, the advisory word that
+        when it is at least as fresh as the ADS-B one; position, velocity, the advisory against us that
         came with a radio estimate, else 0; :attr:`source` says which), ``stamp`` = the time it refers to, and ``valid`` = in N_i
         (:func:`agent.geometry.in_neighbourhood`, ``stale_after``). ``t``: the guidance time
         when its clock differs from the peer link's (``--time-source``, docs/hardware.md): the

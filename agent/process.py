@@ -232,13 +232,13 @@ class AgentProcess(VehicleInput):
         self._last_sp = (t_ms, out["v_cmd"], psi, out["omega_cmd"], out["alt_cmd"])
         vst = self.hw.vehicle_state(gpi, pos, psi)
         if self.cfg.lockstep:        # peers + marker before the setpoint (docs/sitl.md)
-            self.bcast.send(gpi, t, out["advisory"])
+            self.bcast.send(gpi, t, self._addressed(out["advisories"]))
             self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
         else:                        # real time: the setpoint first, it is the latency path
             self.hw.send(t_ms, out["v_cmd"], out["omega_cmd"], out["alt_cmd"], vst)
             lat_s = time.perf_counter() - t_rx
-            self.bcast.send(gpi, t, out["advisory"])
+            self.bcast.send(gpi, t, self._addressed(out["advisories"]))
         if self.n_lat == self._lat.size:
             self._lat = np.concatenate([self._lat, np.zeros(self._lat.size)])
         self._lat[self.n_lat] = lat_s
@@ -250,6 +250,12 @@ class AgentProcess(VehicleInput):
             self._request_stop()
 
     # ------------------------------------------------------------------ main loop
+    def _addressed(self, advisories) -> list:
+        """The guidance's advisories ``(peer slot, code)`` as ``(peer system id, code)``, what the
+        broadcast carries (agent/broadcast.py)."""
+        ids = self.peers.peer_ids
+        return [(ids[m], code) for m, code in advisories if 0 <= m < len(ids)]
+
     @property
     def latencies(self) -> np.ndarray:
         """GLOBAL_POSITION_INT received -> setpoint sent, per step (s)."""

@@ -141,10 +141,10 @@ INPUT = np.dtype([
 PEER = np.dtype([
     ("pos", _F, (3,)),           # the peer's reported position estimate x̂_j
     ("vel", _F, (3,)),           # its reported velocity (NED, m/s)
-    ("advisory", _I),            # its advisory word (agent.safe.sense.pack; 0: none or lost)
+    ("advisory", _I),            # the advisory it holds against me (agent.safe.sense codes; 0: none, or lost)
     ("stamp", _F),               # time that report refers to (s; -inf: never heard)
     ("valid", _B),               # fresh enough to be in N_i
-    ("adsb", _B),                # that report came by ADS-B, not the peer radio (no shared responsibility, no advisory word)
+    ("adsb", _B),                # that report came by ADS-B, not the peer radio (no shared responsibility, no advisory)
     ("traffic", _B),             # the slot is no fleet member: an aircraft heard by ADS-B only (only the barrier reads it)
     ("turn", _F),                # rad/s, + right: its turn rate from its last two ADS-B reports (traffic; agent/traffic.py turn_rate)
     # --- the plan's prediction of the peer (agent.inputs.fill_input; the filter's when the report is too old)
@@ -159,6 +159,9 @@ PEER = np.dtype([
 #: PEER rows an agent process holds after its fleet's, for aircraft outside the fleet (ADS-B only)
 TRAFFIC_SLOTS = 4
 
+#: advisories one broadcast carries at most (one per peer in an encounter; docs/interfaces.md, "Advisories")
+ADV_SLOTS = 16
+
 #: one agent's outputs of one step
 OUTPUT = np.dtype([
     ("v_cmd", _F), ("omega_cmd", _F), ("alt_cmd", _F),   # to the flight controller
@@ -171,7 +174,9 @@ OUTPUT = np.dtype([
     ("violation", _F),           # m/s^2, the fallback's worst constraint shortfall (0 when feasible)
     ("n_alert", _I),             # encounters declared
     ("h_min", _F),               # smallest 3-D barrier value max(h_H, h_V) over the peers (m/s; inf: none)
-    ("advisory", _I),            # advisory word to broadcast (agent.safe.sense.pack)
+    ("n_adv", _I),               # advisories in force to broadcast (agent.safe.sense): the first n_adv of ...
+    ("adv_slot", _I, (ADV_SLOTS,)),   # ... the peer slot each is against ...
+    ("adv_code", _I, (ADV_SLOTS,)),   # ... and its code
 ], align=True)
 
 

@@ -127,7 +127,8 @@ class GuidanceRunner:
 
     def step(self, t: float, pos, vel, psi: float, dt: float, wind=None) -> dict:
         """One guidance period at guidance time ``t`` with the peers as :attr:`peers` holds them;
-        returns the scalar outputs of ``GuidanceOutput`` as a dict.
+        returns the scalar outputs of ``GuidanceOutput`` as a dict, and ``advisories``: the
+        advisories in force to broadcast, ``(peer slot, code)`` each (agent/safe/sense.py).
 
         ``pos (3,)``, ``vel (3,)``: own position and velocity estimate (NED m, m/s; the
         vehicle's GLOBAL_POSITION_INT), ``psi`` its heading, ``wind (3,)`` the autopilot's wind
@@ -144,4 +145,5 @@ class GuidanceRunner:
         o = out[0]
         return {"v_cmd": float(o["v_cmd"]), "omega_cmd": float(o["omega_cmd"]), "alt_cmd": float(o["alt_cmd"]),
                 "e_d": float(o["e_d"]), "e_psi": float(o["e_psi"]), "z": int(o["z"]), "s_s": int(o["s_s"]),
-                "action": int(o["action"]), "filtered": bool(o["filtered"]), "advisory": int(o["advisory"])}
+                "action": int(o["action"]), "filtered": bool(o["filtered"]),
+                "advisories": [(int(o["adv_slot"][e]), int(o["adv_code"][e])) for e in range(int(o["n_adv"]))]}

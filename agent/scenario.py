@@ -142,7 +142,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
     guidance = GuidanceParams(**g)
     if guidance.method == "safe" and n > S.MAX_SAFE_AGENTS:
         raise S.fail("formation.thetas", raw["formation"]["thetas"],
-                     f"{n} agents: the safe guidance coordinates at most {S.MAX_SAFE_AGENTS} (its advisory word)")
+                     f"{n} agents: the safe guidance coordinates at most {S.MAX_SAFE_AGENTS} (its plan's bit masks)")
     dt, gdt = top["dt"], top["guidance_dt"]
     ratio = gdt / dt
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
@@ -164,7 +164,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                       _methods(fl["methods"], n))
     if "safe" in fleet.methods and n > S.MAX_SAFE_AGENTS:
         raise S.fail("fleet.methods", list(fleet.methods),
-                     f"{n} agents: the safe guidance coordinates at most {S.MAX_SAFE_AGENTS} (its advisory word)")
+                     f"{n} agents: the safe guidance coordinates at most {S.MAX_SAFE_AGENTS} (its plan's bit masks)")
     if abs(fleet.altitude + reference.pos0[2]) > 1e-9:
         raise S.fail("fleet.altitude", fleet.altitude,
                      f"must equal the reference altitude -reference.pos0[2] = {-reference.pos0[2]}")

@@ -156,7 +156,7 @@ def _join(path: str, key: str) -> str:
 
 
 # ------------------------------------------------------------------ the scenario's tables
-MAX_SAFE_AGENTS = 10   #: agent.safe.sense.MAX_AGENTS: 3 bits per agent in the int32 advisory word
+MAX_SAFE_AGENTS = 63   #: the plan's and the filter's per-fleet-member bit masks (INPUT blockers, CONFIG uncoop) are int64
 #: {key: (reader, default)}; reader None = checked by agent.scenario (nested tables, shapes). The
 #: flat tables ([guidance], [sensors], [network], [metrics], [safety], [tracking]) are owned by
 #: their dataclasses in agent/scenario_specs.py (``table_schema``)

@@ -37,9 +37,23 @@ def test_safe_default_flies_any_fleet_size_without_a_policy(n):
     assert m["mdba"][0] >= scn.formation.r_p and m["reform_time"][0] <= 60.0, (m["mdba"], m["reform_time"])
 
 
-def test_safe_refuses_more_agents_than_its_advisory_word_carries(tmp_path):
-    with pytest.raises(ScenarioError, match="at most 10"):
-        load_scenario(scaled_scenario(load_scenario("paper-tracking"), 11, tmp_path / "s.toml"))
+@pytest.mark.parametrize("n, kind, reform_s", [(15, "mirror", 50.0), (20, "mirror", 65.0), (20, "rperm", 70.0),
+                                               (50, "rperm", None)])
+def test_safe_default_flies_fleets_beyond_ten(n, kind, reform_s):
+    """Past the ten aircraft the advisories once limited (they are addressed per peer now): every
+    pair beyond r_p; re-formed within ``reform_s`` of the change where the flight is long enough
+    (N = 20: 60.4 s and 63.7 s measured, the layers' climbs and descents; N = 50 does not re-form
+    within its flight, docs/fleet.md)."""
+    scn = scenario(Flight(n, kind, 0, "ideal", "rules"))
+    m = simulate(scn, record_dt=1.0).metrics()
+    assert m["mdba"][0] >= scn.formation.r_p, m["mdba"]
+    if reform_s is not None:
+        assert m["reform_time"][0] <= reform_s, m["reform_time"]
+
+
+def test_safe_refuses_more_agents_than_its_bit_masks_carry(tmp_path):
+    with pytest.raises(ScenarioError, match="at most 63"):
+        load_scenario(scaled_scenario(load_scenario("paper-tracking"), 64, tmp_path / "s.toml"))
 
 
 def test_scaled_scenario_widens_the_circle_for_the_safe_method(tmp_path):

@@ -24,7 +24,7 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
     (["--duration", "0"], "--duration"),
     (["--scenario", "nope"], "--scenario 'nope'"),
     (["--method", "magic"], "--method"),
-    (["--n", "11"], "--n 11"),                   # the safe guidance coordinates at most 10
+    (["--n", "64"], "--n 64"),                   # the safe guidance coordinates at most 63
     (["--fault", "kil:1@140"], "--fault: 'kil:1@140': expected KIND:AGENT@T"),
     (["--fault", "restart:2@10"], "agent 2 is not dead at t = 10 s"),
     (["--fault", "kill:4@10"], "faults[0].agent = 4"),

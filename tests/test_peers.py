@@ -160,28 +160,34 @@ def test_random_traffic_keeps_freshest_valid_estimate(n, own, seed):
             assert not valid[0, j]
 
 
-def test_velocity_age_and_advisory_word_of_a_peer():
+def test_velocity_age_and_advisory_of_a_peer():
     """The safe guidance reads each peer's velocity (GLOBAL_POSITION_INT vx, vy, vz), the age of
-    its estimate and its advisory word (NAMED_VALUE_INT "ADV" in the same datagram, stamped
-    alike); a word without its estimate, or of another stamp, reads 0 (none)."""
-    from agent.peers import ADVISORY_NAME
+    its estimate and the advisory it addressed to us (NAMED_VALUE_INT "ADVTO" in the same
+    datagram, stamped alike, value ``sysid << 3 | code``); those addressed to other aircraft are
+    skipped, hostile values rejected, and an advisory without its estimate, or of another stamp,
+    reads 0 (none)."""
+    from agent.peers import ADVISORY_NAME, advisory_value
 
     tab = table(own=1)
     mav = make_encoder(2)
     lat, lon, alt = ned_to_geo(np.array([10.0, 0.0, -100.0]))
     gpi = encode_estimate(mav, 1.0, lat, lon, alt, alt - HOME[2], vel_ned=(42.0, -1.5, 0.25))
-    adv = mav.named_value_int_encode(1000, ADVISORY_NAME.encode(), 6 << 3).pack(mav)
+    nvi = lambda v: mav.named_value_int_encode(1000, ADVISORY_NAME.encode(), v).pack(mav)
+    # to agent 3 (code 5), to us (code 6), a value no sender may send (to sysid 0, beyond 255, negative)
+    adv = nvi(advisory_value(3, 5)) + nvi(advisory_value(1, 6)) + nvi(5) + nvi(256 << 3) + nvi(-8)
     assert tab.feed_bytes(gpi + adv, now=1.0) == 1
-    # one peer packet (the word rides with it): the measured peer loss counts position frames
-    assert (tab.frames, tab.advisories) == (1, 1)
+    # one peer packet (the advisories ride with it): the measured peer loss counts position frames
+    assert (tab.frames, tab.advisories) == (1, 5) and tab.rejected["bad_advisory"] == 3
+    with pytest.raises(ValueError, match="system id 0"):
+        advisory_value(0, 1)
     from agent.records import PEER, empty
     rows = empty(PEER, (1, 2))
     tab.fill(rows, 1.1, t=11.1)                      # a guidance clock 10 s ahead of the link's
     np.testing.assert_allclose(rows["vel"][0, 0], (42.0, -1.5, 0.25))
     assert rows["stamp"][0, 0] == pytest.approx(11.0) and rows["stamp"][0, 1] == -math.inf
     assert rows["valid"].tolist() == [[True, False]]
-    assert rows["advisory"][0, 0] == 6 << 3 and rows["advisory"][0, 1] == 0
+    assert rows["advisory"][0, 0] == 6 and rows["advisory"][0, 1] == 0
     later = encode_estimate(mav, 1.02, lat, lon, alt, alt - HOME[2], vel_ned=(42.0, 0.0, 0.0))
-    assert tab.feed_bytes(later, now=1.02) == 1                   # the word lost with this one
+    assert tab.feed_bytes(later, now=1.02) == 1                   # no advisory with this one
     tab.fill(rows, 1.04)
     assert rows["advisory"][0, 0] == 0 and rows["vel"][0, 0, 1] == 0.0 and rows["stamp"][0, 0] == pytest.approx(1.02)

@@ -415,13 +415,30 @@ def test_rules_of_the_air():
     assert S.bias_row(c, S.LAYER, 0.0, 5.0, 5.0, 1.0, 0.0, 0.0, True)[3] == SCN.safety.layer_h
 
 
-@given(st.lists(st.integers(0, 7), min_size=10, max_size=10))
-def test_advisory_words_round_trip(codes):
-    w = 0
-    for j, k in enumerate(codes):
-        w = S.word_set(w, j, k)
-    assert [S.word_get(w, j) for j in range(10)] == codes
-    assert 0 <= w < 2**30
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 63), st.data())
+def test_each_receiver_holds_the_advisory_its_sender_addressed_to_it(n, data):
+    """Any fleet size up to the safe guidance's 63: sender i's advisories ``(peer slot, code)``
+    reach each receiver j as the code addressed to j (PEER ``advisory``), none (0) when none was."""
+    from agent.records import ADV_SLOTS, INPUT, OUTPUT, empty
+    from tools.sim.network import PeerNetwork
+
+    net = PeerNetwork(1, n, r_c=1e9, guidance_dt=0.02)
+    inp, out = empty(INPUT, n), empty(OUTPUT, n)
+    want = np.zeros((n, n), np.int64)                 # want[receiver, sender]
+    for i in range(n):
+        slots = data.draw(st.lists(st.integers(0, n - 2), unique=True, max_size=min(ADV_SLOTS, n - 1)))
+        out["n_adv"][i] = len(slots)
+        for e, m in enumerate(slots):
+            code = data.draw(st.integers(1, 7))
+            out["adv_slot"][i, e], out["adv_code"][i, e] = m, code
+            want[net.link.peer_index[i, m], i] = code
+    from tools.sim.network import deliver, send
+    send(0, 0.0, net.link, inp, out, np.zeros((n, 3)), net.uniforms(1), 0)
+    deliver(net.link.lag, net.link)
+    for j in range(n):
+        for m in range(n - 1):
+            assert net.link.table["advisory"][j, m] == want[j, net.link.peer_index[j, m]]
 
 
 # ------------------------------------------------------------------- tracking and plan

@@ -34,7 +34,7 @@ from agent.cli import (METHODS, OneLineParser, add_impairment_options, impairmen
                        scenario_from_args)
 from agent.guidance import load_policy
 from agent.safe.reconfig import PLACE_SPACING
-from agent.safe.sense import MAX_AGENTS
+from agent.scenario_schema import MAX_SAFE_AGENTS as MAX_AGENTS
 from agent.scenario_specs import parse_fault
 from tools.launch import procs, runfolder
 from tools.launch.faults import FaultPlan
@@ -468,7 +468,7 @@ def _run(p, a) -> int:
     out = Path(a.out) if a.out else Path("runs") / time.strftime("fleet-%Y%m%d-%H%M%S")
     method = a.method or scn.guidance.method
     if method == "safe" and a.n > MAX_AGENTS:
-        p.error(f"--n {a.n}: the safe guidance coordinates at most {MAX_AGENTS} agents (its advisory word); "
+        p.error(f"--n {a.n}: the safe guidance coordinates at most {MAX_AGENTS} agents (its plan's bit masks); "
                 f"for more, fly the PID guidance: --method pid")
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -29,7 +29,7 @@ import math
 from ..jit import njit
 from ..policy_executor import tree_step
 from ..geometry import is_fresh, relative
-from .sense import AHEAD, BEHIND, CLEAR, LAYER, RIGHT, latch_row, word_get
+from .sense import AHEAD, BEHIND, CLEAR, LAYER, RIGHT, latch_row
 from policy_solver.encounter import ACTIONS as ACTION_NAMES, STATES  # the vocabulary, written once
 
 CLEAR_S, LEVEL, AHEAD_S, BEHIND_S, LEVEL_BLOCKED, AHEAD_BLOCKED, BEHIND_BLOCKED, VERTICAL, NMAC = range(len(STATES))
@@ -71,14 +71,14 @@ def geometry_class(c, dpn, dpe, dz, d3, role0, alert, blocked, psi_r):
 @njit
 def observation(c, inp, peer, role0, alert, blocked, i):
     """Agent i's observation of the pair: its own class estimate and the peer's last advisory
-    against it (agent/safe/sense.py word; none when the report is not fresh)."""
+    against it (PEER ``advisory``, agent/safe/sense.py; none when the report is not fresh)."""
     dpn, dpe, _, _, _ = relative(inp, peer)
     dz = inp.pos[2] - peer.pos[2]
     d3 = math.sqrt(dpn * dpn + dpe * dpe + dz * dz)
     cls = geometry_class(c, dpn, dpe, dz, d3, role0, alert, blocked, inp.ref_psi)
     sym = 0
     if is_fresh(c, inp.t, peer.stamp):
-        k = action_index(word_get(peer.advisory, i))
+        k = action_index(peer.advisory)
         sym = 0 if k < 0 else 1 + k
     return cls * N_SYMBOLS + sym
 

@@ -8,7 +8,7 @@ from ..geometry import relative_vec
 from ..jit import njit
 from .barrier import filter_row
 from .encounter import policy_row
-from .sense import CLEAR, encounter_row, peer_agent, rule_code, word_set
+from .sense import CLEAR, encounter_row, peer_agent, rule_code
 
 
 @njit(inline="always")
@@ -18,9 +18,10 @@ def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, alt_cmd, bt
     ``enc``) updated for the next step, and the 3-D barrier filter (agent/safe/barrier.py) on the
     command plus the advisory's acceleration bias ``(bt, bn)`` and on the altitude command.
     Returns the command in force ``(v, omega, alt)`` and fills the outputs' ``filtered,
-    feasible, violation, n_alert, h_min, advisory``."""
+    feasible, violation, n_alert, h_min`` and the advisories to broadcast (``n_adv, adv_slot,
+    adv_code``)."""
     i = st.agent
-    word = 0
+    n_adv = 0
     n_alert = 0
     if c.sense > 0:
         for m in range(peers.shape[0]):
@@ -34,10 +35,11 @@ def safety_row(c, enc, st, pairs, inp, peers, out, dt, v_cmd, w_cmd, alt_cmd, bt
                 code = policy_row(c, enc, inp, peers[m], pairs[m], i, j, dt)
             if pairs[m].alert:
                 n_alert += 1
-            if code != CLEAR:
-                word = word_set(word, j, code)
+            if code != CLEAR and n_adv < out.adv_slot.shape[0]:   # broadcast: (peer slot, code), slot order
+                out.adv_slot[n_adv], out.adv_code[n_adv] = m, code
+                n_adv += 1
     v, w, alt, changed, h_min, feasible, violation = filter_row(c, inp, peers, pairs, v_cmd, w_cmd, alt_cmd, bt,
                                                                 bn, i)
-    out.filtered, out.n_alert, out.h_min, out.advisory = changed, n_alert, h_min, word
+    out.filtered, out.n_alert, out.h_min, out.n_adv = changed, n_alert, h_min, n_adv
     out.feasible, out.violation = feasible, violation
     return v, w, alt

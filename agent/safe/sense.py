@@ -10,7 +10,7 @@ small acceleration bias on the command the barrier filter (agent/safe/barrier.py
 safe. The filter guarantees the separation whatever the advisory; the advisory breaks the
 symmetry so that the pair passes instead of blocking.
 
-Advisories (codes, 3 bits each in the broadcast word, :func:`pack`):
+Advisories (codes 0-7):
 ``CLEAR`` 0, ``ROT_POS`` 1 / ``ROT_NEG`` 2 (rotate the relative position: pass the peer on the
 side the sign says), ``AHEAD`` 3, ``BEHIND`` 4, ``RIGHT`` 5, ``LAYER`` 6 (move away
 vertically: the higher climbs, the lower descends, on a tie the lower fleet index climbs, so
@@ -27,10 +27,13 @@ when it is clear (``L > sense_tie``: the pair already passes the other way), oth
 then slows and falls behind, the one on the right passes ahead.
 
 **Coordination** (TCAS / ACAS X coordination messages, RVO2's shared tie rule): every agent
-broadcasts its advisories (its word); an agent that alerts after its peer adopts the peer's
+broadcasts its advisories in force with its position report, each addressed to the peer it is
+against (OUTPUT ``adv_slot``, ``adv_code``; on the radio one NAMED_VALUE_INT "ADVTO" per advisory,
+docs/interfaces.md), so each agent reads the one advisory its peer holds against it (PEER
+``advisory``), whatever the fleet's size; an agent that alerts after its peer adopts the peer's
 sense, and a disagreement while both are latched (both alerted in the same instant from
 slightly different data) goes to the lower fleet index, as TCAS gives it to the lower address.
-A lost word reads "none": then each agent's own evaluation stands, which agrees with the peer's
+A lost advisory reads "none": then each agent's own evaluation stands, which agrees with the peer's
 except within ``sense_tie`` of a tie, where both choose ``ROT_NEG`` anyway.
 """
 from __future__ import annotations
@@ -41,26 +44,12 @@ from ..geometry import course, is_fresh, is_usable, peer_agent, relative, relati
 from ..jit import njit
 
 CLEAR, ROT_POS, ROT_NEG, AHEAD, BEHIND, RIGHT, LAYER = range(7)
-#: the broadcast word carries 3 bits per fleet member in a MAVLink int32 (NAMED_VALUE_INT)
-MAX_AGENTS = 10
 CODES = ("clear", "rot+", "rot-", "ahead", "behind", "right", "layer", "(reserved)")
 #: what the peer must fly for an advisory of mine to be compatible (7: reserved, read as none)
 COMPLEMENT = (CLEAR, ROT_POS, ROT_NEG, BEHIND, AHEAD, RIGHT, LAYER, CLEAR)
 Z_TIE = 0.5   # m: vertical offsets below this are a tie for LAYER
 PSI_BIAS = 0.35  # rad: heading offset of a fully lateral advisory against a blocking peer (20 deg)
 V_MIN_CLOSE = 0.5   # m/s: relative speeds below this never alert (noise, formation flight)
-
-
-@njit
-def word_get(word, j):
-    """The advisory against agent ``j`` in a broadcast word."""
-    return (word >> (3 * j)) & 7
-
-
-@njit
-def word_set(word, j, code):
-    """``word`` with the advisory against agent ``j`` set to ``code``."""
-    return (word & ~(7 << (3 * j))) | (code << (3 * j))
 
 
 @njit
@@ -125,7 +114,7 @@ def encounter_row(c, inp, peer, pair, i, j, dt, code_new):
     state = latch_row(c, inp, peer, pair, dt)
     if state == 0:
         return CLEAR
-    theirs = word_get(peer.advisory, i) if is_fresh(c, inp.t, peer.stamp) else CLEAR
+    theirs = peer.advisory if is_fresh(c, inp.t, peer.stamp) else CLEAR
     if state == 1:
         pair.advisory = COMPLEMENT[theirs] if theirs != CLEAR else code_new
     elif theirs != CLEAR and COMPLEMENT[theirs] != pair.advisory and j < i:

@@ -185,7 +185,7 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used,
             used[0], used[1] = sc, nc
             return n_buf, -1 - bad
         if N >= 2:
-            nc += send(k, tk, link, gd.inp, gd.out.advisory, y[:, 0:3], net_u, nc)
+            nc += send(k, tk, link, gd.inp, gd.out, y[:, 0:3], net_u, nc)
             adsb(k, tk, link, y, rx.rows)
         traffic_adsb(k, tk, link)
         record_step(k, rec, gd, rx, y, U)

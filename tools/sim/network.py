@@ -1,7 +1,8 @@
 """In-process peer network for R runs of N agents (docs/interfaces.md, docs/sitl.md "Peer link").
 
 Each guidance step k (time t_k) every agent broadcasts its own position estimate x̂_j(t_k),
-its velocity estimate and its advisory word (the safe guidance's coordination, agent/safe/sense.py).
+its velocity estimate and its advisories in force, each addressed to one peer (the safe guidance's
+coordination, agent/safe/sense.py): receiver i keeps the one its sender holds against it.
 A packet from j to i is delivered when the true distance ||x_i - x_j|| <= r_c at t_k (Sec. 2:
 beyond r_c UAVs "can no longer communicate") and it survives an independent Bernoulli loss
 with probability ``loss``. It arrives ``L = max(1, ceil(delay / guidance_dt))`` guidance
@@ -25,7 +26,7 @@ import numpy as np
 
 from agent.geometry import in_neighbourhood
 from agent.jit import njit
-from agent.records import INPUT, PEER, records
+from agent.records import ADV_SLOTS, INPUT, OUTPUT, PEER, records
 from agent.traffic import ROW as TRAFFIC_ROW, intruder_state, turn_rate
 from simplant.sensors import RunStreams, draw_uniform
 
@@ -36,7 +37,8 @@ def peer_index(n: int) -> np.ndarray:
 
 
 #: one broadcast in flight (sender row r * N + j of a ring slot)
-PACKET = np.dtype([("pos", np.float64, (3,)), ("vel", np.float64, (3,)), ("advisory", np.int64)], align=True)
+PACKET = np.dtype([("pos", np.float64, (3,)), ("vel", np.float64, (3,)), ("n_adv", np.int64),
+                   ("adv_slot", np.int64, (ADV_SLOTS,)), ("adv_code", np.int64, (ADV_SLOTS,))], align=True)
 
 
 class Link(NamedTuple):
@@ -71,6 +73,7 @@ class Link(NamedTuple):
 def deliver(k, link) -> int:
     """Apply the packets due at step ``k`` (ring slot ``k % lag``, sent ``lag`` steps before),
     in place: receiver i keeps sender j's estimate when it is newer than the one it holds.
+    The advisory held of the sender is the one it addressed to receiver i (none: CLEAR).
     Returns how many (also added to ``link.counts[1]``)."""
     slot = k % link.lag
     if link.q_due[slot] < 0 or link.q_due[slot] > k:
@@ -85,11 +88,16 @@ def deliver(k, link) -> int:
         for m in range(M):
             held = table[b, m]
             if link.q_heard[slot, b, m] and t_sent >= held.stamp:   # >=: the radio wins a tie with ADS-B
-                pk = q[slot, r * N + link.peer_index[i, m]]
+                jj = link.peer_index[i, m]
+                pk = q[slot, r * N + jj]
                 for a in range(3):
                     held.pos[a] = pk.pos[a]
                     held.vel[a] = pk.vel[a]
-                held.advisory = pk.advisory
+                code = 0
+                for e in range(pk.n_adv):
+                    if link.peer_index[jj, pk.adv_slot[e]] == i:
+                        code = pk.adv_code[e]
+                held.advisory = code
                 held.adsb = False
                 held.stamp = t_sent
                 n += 1
@@ -108,10 +116,10 @@ def view(t, link):
 
 
 @njit
-def send(k, t, link, inp, advisory, pos_true, u, u_cursor) -> int:
+def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
     """Queue step k's broadcast in ring slot ``k % lag``, due at step ``k + lag``: every agent's
-    estimate (``inp (B,)`` :data:`agent.records.INPUT`: pos, vel) and its advisory word
-    (``advisory (B,)``); receiver i hears sender j when their true distance
+    estimate (``inp (B,)`` :data:`agent.records.INPUT`: pos, vel) and its advisories
+    (``out (B,)`` :data:`agent.records.OUTPUT`: n_adv, adv_slot, adv_code); receiver i hears sender j when their true distance
     (``pos_true (B, 3)``) is <= r_c and, with ``loss > 0``, its uniform
     ``u[r, u_cursor, i * M + m] >= loss``. Returns the uniform calls used (0 or 1)."""
     slot = k % link.lag
@@ -128,7 +136,10 @@ def send(k, t, link, inp, advisory, pos_true, u, u_cursor) -> int:
         for a in range(3):
             pk.pos[a] = me.pos[a]
             pk.vel[a] = me.vel[a]
-        pk.advisory = advisory[b]
+        o = out[b]
+        pk.n_adv = o.n_adv
+        for e in range(o.n_adv):
+            pk.adv_slot[e], pk.adv_code[e] = o.adv_slot[e], o.adv_code[e]
         for m in range(M):
             jj = link.peer_index[i, m]
             j = r * N + jj
@@ -186,7 +197,7 @@ def adsb(k, t, link, y, rows) -> int:
     true GPS state (position ``y[:, 0:3]``, course and ground speed ``y[:, 3:5]``, the climb of
     its receiver ``rows[:].vel_hat[2]``, down positive), whatever its agent does and whatever the peer radio's partition; every
     other aircraft of the run hears it unless lost (``adsb_loss``), and its agent takes it into
-    the peer table when fresher than what it holds (advisory word none). Heard before the next
+    the peer table when fresher than what it holds (no advisory). Heard before the next
     guidance step, as simplant-world forwards ADSB_VEHICLE. Returns the reports taken."""
     if link.adsb_every <= 0 or k % link.adsb_every != 0:
         return 0
@@ -323,10 +334,9 @@ class PeerNetwork:
             return draw_uniform(self.rng, self.R * self.n, self.per_row).reshape(1, 1, -1)
         return np.zeros((self.R, 1, 1))
 
-    def send(self, k: int, t: float, pos_hat: np.ndarray, pos_true: np.ndarray, vel_hat=None,
-             advisory=None) -> None:
-        """Broadcast step k's estimates ``pos_hat`` (B, 3) (and ``vel_hat`` (B, 3), advisory
-        words (B,); default 0); range from ``pos_true`` (B, 3)."""
+    def send(self, k: int, t: float, pos_hat: np.ndarray, pos_true: np.ndarray, vel_hat=None) -> None:
+        """Broadcast step k's estimates ``pos_hat`` (B, 3) (and ``vel_hat`` (B, 3); no
+        advisories); range from ``pos_true`` (B, 3)."""
         if self.n < 2:
             return
         u = self.uniforms(1)
@@ -335,8 +345,7 @@ class PeerNetwork:
         inp["pos"] = np.asarray(pos_hat, float).reshape(B, 3)
         if vel_hat is not None:
             inp["vel"] = np.asarray(vel_hat, float).reshape(B, 3)
-        adv = np.zeros(B, np.int64) if advisory is None else np.asarray(advisory, np.int64).reshape(B)
-        used = send(int(k), float(t), self.link, inp, adv, np.ascontiguousarray(np.asarray(pos_true, float).reshape(-1, 3)),
+        used = send(int(k), float(t), self.link, inp, records(np.zeros(B, OUTPUT)), np.ascontiguousarray(np.asarray(pos_true, float).reshape(-1, 3)),
                     u, 0)
         if used and isinstance(self.rng, RunStreams):
             self.rng.advance("uniform", self.per_row, used)
