@@ -84,12 +84,14 @@ def test_n10_lockstep_on_the_default_ports_flies_signed(tmp_path):
     assert res["live_min_sep"] == pytest.approx(res["mdba"], abs=1e-6), (res["live_min_sep"], res["mdba"])
 
 
-def test_n11_hint_works_when_followed(tmp_path):
-    r = fleet_launch(["--n", "11", "--out", str(tmp_path / "refused")], 60)
+def test_the_safe_default_flies_past_ten_and_refuses_past_63_with_a_hint(tmp_path):
+    """Its advisories are addressed per peer, so 12 aircraft fly the safe default; 64 exceed its
+    plan's bit masks: one line, exit 2, before anything starts, naming the method that flies more."""
+    r = fleet_launch(["--n", "64", "--out", str(tmp_path / "refused")], 60)
     line = r.stderr.strip()
-    assert r.returncode == 2 and line.count("\n") == 0 and "--method pid" in line, line
-    res, _, _ = _flight(["--n", "11", "--method", "pid", "--lockstep", "--duration", "1"], tmp_path)
-    assert res["failure"] is None and res["n"] == 11 and res["samples"] == 50
+    assert r.returncode == 2 and line.count("\n") == 0 and "at most 63" in line and "--method pid" in line, line
+    res, _, _ = _flight(["--n", "12", "--lockstep", "--duration", "1"], tmp_path)
+    assert res["failure"] is None and res["n"] == 12 and res["method"] == "safe" and res["samples"] == 50
 
 
 def test_a_users_n5_scenario_flies_its_own_n(tmp_path):
