@@ -59,6 +59,25 @@ def formation_offsets(thetas, psi_r, r_r) -> np.ndarray:
     return np.asarray(r_r, dtype=float)[..., None] * np.stack([north, east], axis=-1)
 
 
+def frame_offsets(rf: np.ndarray, psi_r: np.ndarray) -> np.ndarray:
+    """Offsets ``rf (..., 2)`` given in the formation's frame (right, fwd) in North-East, with
+    the formation turned by ``psi_r`` (as agent.navigation.formation_offsets turns its places)."""
+    cp, sp = np.cos(psi_r), np.sin(psi_r)
+    return np.stack([rf[..., 0] * (-sp) + rf[..., 1] * cp, rf[..., 0] * cp + rf[..., 1] * sp], axis=-1)
+
+
+def formation_places(fm, t, psi_r) -> np.ndarray:
+    """The places in force at times ``t (T,)`` in North-East offsets from the leader, ``(T, N, 2)``,
+    the formation turned by ``psi_r (T,)``: the paper's ring (:func:`formation_offsets` of
+    ``thetas_at``) or the scenario's own places (``FormationSpec.offsets``, agent/shapes.py)."""
+    t = np.asarray(t, dtype=float)
+    psi_r = np.asarray(psi_r, dtype=float)
+    if fm.offsets is None:
+        th = fm.thetas_at(t)
+        return formation_offsets(th, psi_r[..., None], np.full(th.shape, fm.r_r))
+    return frame_offsets(fm.places_at(t), psi_r[..., None])
+
+
 @dataclass
 class NavInput:
     """Inputs of Algorithm 1 for a batch: own and peers' estimates, the leader, the offset f_i.

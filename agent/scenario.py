@@ -82,8 +82,16 @@ class Scenario:
         return self.formation.thetas_at(t)
 
     def override(self, changes: dict[str, Any]) -> "Scenario":
-        """A copy with dotted keys replaced (``{"guidance.method": "pid"}``), validated again."""
+        """A copy with dotted keys replaced (``{"guidance.method": "pid"}``), validated again.
+        The places are given one way: setting ``formation.thetas``, ``offsets`` or ``shape``
+        drops the other two (and ``n`` with the shape)."""
         raw = copy.deepcopy(self.raw)
+        ways = {"formation.thetas": ("offsets", "shape", "n"), "formation.offsets": ("thetas", "shape", "n"),
+                "formation.shape": ("thetas", "offsets")}
+        for key in changes:
+            for other in ways.get(key, ()):
+                if f"formation.{other}" not in changes:
+                    raw.get("formation", {}).pop(other, None)
         for key, value in changes.items():
             *head, last = key.split(".")
             node = raw
@@ -100,6 +108,48 @@ def _passthrough(spec: dict) -> dict:
     return {k: ((lambda p, v: v) if r is None else r, d) for k, (r, d) in spec.items()}
 
 
+def _places(fm: dict, given: dict) -> tuple[str, np.ndarray | None]:
+    """The formation's places from exactly one of ``thetas`` (the paper's ring), ``offsets`` or
+    ``shape`` (with ``n`` and ``spacing``; agent/shapes.py): ``fm["thetas"]`` set in place (the
+    places' bearings for offsets and shapes); returns the key that gave them and the offsets
+    (None for a ring)."""
+    from .shapes import shape_offsets
+
+    keys = [k for k in ("thetas", "offsets", "shape") if fm[k] is not None]
+    if len(keys) != 1:
+        raise S.fail("formation", {k: given.get(k) for k in ("thetas", "offsets", "shape")},
+                     "give the places one way: thetas, offsets or shape")
+    if fm["n"] is not None and keys[0] != "shape":
+        raise S.fail("formation.n", fm["n"], "goes with formation.shape (thetas and offsets give their own N)")
+    if keys[0] == "thetas":
+        return "thetas", None
+    if keys[0] == "shape":
+        if fm["n"] is None:
+            raise S.fail("formation.n", None, f"formation.shape = {fm['shape']!r} needs the number of places n")
+        off = shape_offsets(fm["shape"], fm["n"], fm["spacing"])
+    else:
+        off = np.asarray(fm["offsets"], dtype=float)
+    fm["thetas"] = np.arctan2(off[:, 1], off[:, 0])
+    return keys[0], off
+
+
+def _check_spacing(fm: dict, formation, key: str, d_safe: float) -> None:
+    """The safe guidance cannot hold two places closer than 2 D_s (each aircraft keeps D_s from
+    the other): one line naming the field that sets them and the distance."""
+    from .shapes import PLACE_SPACING, closest_pair
+
+    i, j, d = closest_pair(formation.places())
+    if d >= 2.0 * d_safe - 1e-9:
+        return
+    why = f"the safe guidance holds places at least 2 d_safe = {2 * d_safe:g} m apart ({PLACE_SPACING:g} m recommended)"
+    if key == "shape":
+        raise S.fail("formation.spacing", fm["spacing"], why)
+    if key == "offsets":
+        raise S.fail(f"formation.offsets[{j}]", [float(x) for x in formation.offsets[j]],
+                     f"{d:.3g} m from offsets[{i}]; {why}")
+    raise S.fail("formation.r_r", fm["r_r"], f"places {i + 1} and {j + 1} of thetas are {d:.3g} m apart; {why}")
+
+
 def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
     """Validate a parsed TOML document and build the :class:`Scenario` (module docstring)."""
     top = S.section("", raw, _passthrough(TOP))
@@ -108,9 +158,8 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
     reference = ReferenceSpec(ref["psi0"], ref["pos0"], ref["v_r"], ref["omega_r"], sine)
 
     fm = S.section("formation", top["formation"], _passthrough(FORMATION))
+    places_key, offsets = _places(fm, raw["formation"])
     n = fm["thetas"].shape[0]
-    if n < 1:
-        raise S.fail("formation.thetas", raw["formation"]["thetas"], "needs at least one agent")
     if fm["r_c"] <= fm["r_r"]:
         raise S.fail("formation.r_c", fm["r_c"], f"must exceed r_r = {fm['r_r']} (the formation must fit in range)")
     if fm["r_s"] > fm["r_p"]:
@@ -136,7 +185,7 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
             raise S.fail(f"formation.changes[{k}].places", pl, f"expected a permutation of 1..{n}")
         changes.append(Change(d["t"], tuple(pl)))
     formation = FormationSpec(fm["r_r"], fm["r_d"], fm["r_p"], fm["r_c"], fm["r_s"], fm["thetas"], tuple(swaps),
-                              tuple(changes))
+                              tuple(changes), offsets)
 
     g = S.section("guidance", top["guidance"], GUIDANCE)
     guidance = GuidanceParams(**g)
@@ -178,6 +227,12 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
                     TrackingSpec(**S.section("tracking", top["tracking"], TRACKING)),
                     faults=_faults(top["faults"], n, top["duration"]), intruders=_intruders(top["intruders"]),
                     wind=wind, raw=copy.deepcopy(raw))
+    methods = {guidance.method, *(m for m in fleet.methods if m)}
+    if "safe" in methods:
+        _check_spacing(fm, formation, places_key, scn.safety.d_safe)
+    if offsets is not None and methods & {"hybrid", "decpomdp"}:
+        raise S.fail(f"formation.{places_key}", raw["formation"][places_key],
+                     "the paper's policy methods (hybrid, decpomdp) model places on a ring: give formation.thetas")
     check_envelope(scn)
     return scn
 

@@ -170,7 +170,9 @@ REFERENCE = {"psi0": (number, REQUIRED), "pos0": (array((3,)), REQUIRED),
               "omega_sine": (lambda p, v: section(p, v, SINE), None)}
 SINE = {"amplitude": (number, REQUIRED), "frequency": (number, REQUIRED), "start": (nonneg, 0.0)}
 FORMATION = {"r_r": (positive, REQUIRED), "r_d": (positive, REQUIRED), "r_p": (positive, REQUIRED),
-              "r_c": (positive, REQUIRED), "r_s": (positive, REQUIRED), "thetas": (array((None,)), REQUIRED),
+              "r_c": (positive, REQUIRED), "r_s": (positive, REQUIRED), "thetas": (array((None,)), None),
+              "offsets": (array((None, 2)), None), "shape": (choice("ring", "two-rings", "v", "grid", "line"), None),
+              "n": (pos_int, None), "spacing": (positive, 20.0),
               "swaps": (None, []), "changes": (None, [])}
 SWAP = {"t": (nonneg, REQUIRED), "agents": (None, REQUIRED)}
 CHANGE = {"t": (nonneg, REQUIRED), "places": (None, REQUIRED)}

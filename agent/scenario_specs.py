@@ -108,7 +108,9 @@ class Change:
 
 @dataclass(frozen=True)
 class FormationSpec:
-    """Sec. 2 radii and the places theta_i (from the East axis when the formation points North)."""
+    """Sec. 2 radii and the places: the paper's theta_i on a circle of radius r_r (from the East
+    axis when the formation points North), or ``offsets`` ``(N, 2)`` (right, fwd) of any shape
+    (agent/shapes.py; ``thetas`` then holds each place's bearing)."""
     r_r: float
     r_d: float
     r_p: float
@@ -117,6 +119,13 @@ class FormationSpec:
     thetas: np.ndarray
     swaps: tuple[Swap, ...] = ()
     changes: tuple[Change, ...] = ()
+    offsets: np.ndarray | None = None
+
+    def places(self) -> np.ndarray:
+        """The places ``(N, 2)`` in the formation's frame (right, fwd)."""
+        if self.offsets is not None:
+            return np.array(self.offsets, dtype=float)
+        return np.stack([self.r_r * np.cos(self.thetas), self.r_r * np.sin(self.thetas)], axis=1)
 
     def assignments(self) -> list[tuple[float, np.ndarray]]:
         """The changes of places in time order: ``(t, place index of each agent from t on)``.
@@ -137,14 +146,22 @@ class FormationSpec:
             cur = nxt
         return out
 
-    def thetas_at(self, t) -> np.ndarray:
-        """Places in force at time ``t`` (every change with ``t_change <= t`` applied in
-        order, :meth:`assignments`): (N,) or (T, N)."""
+    def place_index_at(self, t) -> np.ndarray:
+        """The place each agent holds at time ``t`` (every change with ``t_change <= t``
+        applied in order, :meth:`assignments`): (N,) or (T, N) indices."""
         tt = np.asarray(t, dtype=float)
         idx = np.broadcast_to(np.arange(self.thetas.shape[0]), tt.shape + self.thetas.shape).copy()
         for tc, assign in self.assignments():
             idx = np.where((tt >= tc)[..., None], assign, idx)
-        return self.thetas[idx]
+        return idx
+
+    def thetas_at(self, t) -> np.ndarray:
+        """Places in force at time ``t`` as bearings theta: (N,) or (T, N)."""
+        return self.thetas[self.place_index_at(t)]
+
+    def places_at(self, t) -> np.ndarray:
+        """Places in force at time ``t`` in the formation's frame (right, fwd): (N, 2) or (T, N, 2)."""
+        return self.places()[self.place_index_at(t)]
 
 
 @dataclass(frozen=True)

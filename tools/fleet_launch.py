@@ -242,12 +242,11 @@ class Launch:
             from agent.reference import reference_trajectory
             grid = np.arange(int(round(self.duration / self.scn.guidance_dt)) + 2) * self.scn.guidance_dt
             self._ref = (grid, reference_trajectory(self.scn, grid))
-        from agent.navigation import formation_offsets
+        from agent.navigation import formation_places
         from tools.sim.metrics import formation_error
         grid, ref = self._ref
         k = min(int(round(t / self.scn.guidance_dt)), grid.size - 1)
-        th = np.asarray(self.scn.thetas_at(grid[k]))
-        f = formation_offsets(th, np.full(th.shape, ref.psi[k]), np.full(th.shape, self.scn.formation.r_r))
+        f = formation_places(self.scn.formation, grid[k], ref.psi[k])
         return formation_error(ref.pos[k][None, :2] + f, self.gcs.pos)
 
     def _agent_block(self, i: int) -> str:

@@ -42,7 +42,8 @@ import numpy as np
 
 from ..geometry import is_usable, peer_agent, relative_vec
 from ..jit import njit
-from ..navigation import formation_offsets
+from ..navigation import formation_offsets, formation_places, frame_offsets  # noqa: F401 (frame_offsets re-exported)
+from ..shapes import PLACE_SPACING, formation_radius  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)
@@ -103,7 +104,7 @@ def plan_change(t: float, old: np.ndarray, new: np.ndarray, safety, movers=None)
 
 def place_points(fm) -> np.ndarray:
     """The formation's places ``(P, 2)`` in its own frame (right, fwd)."""
-    return np.stack([fm.r_r * np.cos(fm.thetas), fm.r_r * np.sin(fm.thetas)], axis=1)
+    return fm.places()
 
 
 def start_points(scn) -> np.ndarray:
@@ -129,24 +130,15 @@ def plan(scn) -> list[Transit]:
     return out
 
 
-def frame_offsets(rf: np.ndarray, psi_r: np.ndarray) -> np.ndarray:
-    """Offsets ``rf (..., 2)`` given in the formation's frame (right, fwd) in North-East, with
-    the formation turned by ``psi_r`` (as agent.navigation.formation_offsets turns its places)."""
-    cp, sp = np.cos(psi_r), np.sin(psi_r)
-    return np.stack([rf[..., 0] * (-sp) + rf[..., 1] * cp, rf[..., 0] * cp + rf[..., 1] * sp], axis=-1)
-
-
 def plan_rows(scn, t, psi_r) -> PlanRows:
     """The plan on the grid ``t (T,)`` with the reference heading ``psi_r (T,)``. An agent is
     ``settled`` (on its place at the formation's altitude) unless it is a mover of the change in
     force and less than ``settle_after`` has passed since that change's ``t_go``: the peers of
     an agent they cannot hear predict it there (agent/safe/barrier.py)."""
     fm = scn.formation
-    n = fm.thetas.shape[0]
     t = np.asarray(t, dtype=float)
     tr = plan(scn)
-    r = np.full((t.size, n), fm.r_r)
-    f = formation_offsets(scn.thetas_at(t), psi_r[:, None], r)
+    f = formation_places(fm, t, psi_r)
     if not tr:
         return PlanRows(f, f.copy(), np.zeros((t.size, n)), np.full(t.size, -1, np.int64), np.zeros(t.size),
                         np.zeros((t.size, n), np.int64), np.ones((t.size, n), bool))
@@ -165,12 +157,6 @@ def plan_rows(scn, t, psi_r) -> PlanRows:
 
 
 SETTLED, CLIMBING, TRANSIT = 0, 1, 2   #: plan phases (STATE.plan_phase)
-PLACE_SPACING = 20.0   #: m: neighbouring places the safe guidance wants (> 2 D_s: formation flight raises no alert)
-
-
-def formation_radius(n: int, spacing: float = PLACE_SPACING, r_min: float = 15.0) -> float:
-    """The radius of N places evenly on a circle at least ``spacing`` apart (and ``r_min``)."""
-    return max(r_min, spacing / (2.0 * math.sin(math.pi / n))) if n > 1 else r_min
 
 
 @njit

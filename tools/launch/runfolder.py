@@ -115,7 +115,7 @@ def write_csvs(run: Path, data: dict) -> None:
 
 def metrics(scn, data: dict) -> tuple[dict, object]:
     """tools.sim.metrics.summarize of the flight (one run), and its MetricParams."""
-    from agent.navigation import formation_offsets
+    from agent.navigation import formation_places
     from agent.reference import reference_trajectory
     from tools.sim.metrics import MetricParams, change_times, formation_error, pair_distances, summarize
 
@@ -124,10 +124,9 @@ def metrics(scn, data: dict) -> tuple[dict, object]:
     grid = t if t.size and t[0] == 0.0 else np.concatenate([[0.0], t])
     ref = reference_trajectory(scn, grid)
     sl = slice(grid.size - t.size, None)
-    thetas = np.asarray(scn.thetas_at(t))
-    if thetas.shape[-1] != n:
-        raise ValueError(f"scenario has {thetas.shape[-1]} places for {n} vehicles")
-    f = formation_offsets(thetas, ref.psi[sl][:, None], np.full((t.size, n), scn.formation.r_r))
+    if scn.n_agents != n:
+        raise ValueError(f"scenario has {scn.n_agents} places for {n} vehicles")
+    f = formation_places(scn.formation, t, ref.psi[sl])
     x_bar = ref.pos[sl][:, None, :2] + f
     e = formation_error(x_bar, pos)
     d = pair_distances(pos)

@@ -57,8 +57,15 @@ def scaled_scenario(scn, n: int, out_path: Path, spacing: float | None = None,
     raw = copy.deepcopy(scn.raw)
     pos, psi, v = fleet_initial(scn, n)
     fm = raw.setdefault("formation", {})
-    fm["thetas"] = [float(x) for x in default_thetas(n)]
-    if spacing is not None:
+    if fm.get("shape") is not None:                  # a shape of N places (agent/shapes.py): N changes
+        fm["n"] = int(n)
+        if spacing is not None:
+            fm["spacing"] = max(float(fm.get("spacing", spacing)), float(spacing))
+    elif fm.get("offsets") is not None:
+        raise ValueError(f"formation.offsets: {len(fm['offsets'])} places given, {n} asked: give a shape to resize")
+    else:
+        fm["thetas"] = [float(x) for x in default_thetas(n)]
+    if spacing is not None and fm.get("thetas") is not None:
         from agent.safe.reconfig import formation_radius
         fm["r_r"] = max(float(fm["r_r"]), formation_radius(n, spacing, float(fm["r_r"])))
     fm["swaps"] = [s for s in fm.get("swaps", []) if max(s["agents"]) <= n]
@@ -79,9 +86,18 @@ def places_start(raw: dict) -> dict:
     from agent.navigation import formation_offsets
 
     ref, fm = raw["reference"], raw["formation"]
-    th = np.asarray(fm["thetas"], float)
-    f = formation_offsets(th[None], np.array([[float(ref["psi0"])]]),
-                          np.full((1, th.size), float(fm["r_r"])))[0]
+    if fm.get("thetas") is not None:
+        th = np.asarray(fm["thetas"], float)
+        f = formation_offsets(th[None], np.array([[float(ref["psi0"])]]),
+                              np.full((1, th.size), float(fm["r_r"])))[0]
+    else:                                            # offsets or a shape (agent/shapes.py)
+        from agent.navigation import frame_offsets
+        from agent.scenario import _places
+        from agent.scenario_schema import section
+        from agent.scenario import FORMATION, _passthrough
+        _, off = _places(section("formation", fm, _passthrough(FORMATION)), fm)
+        f = frame_offsets(off, np.array([float(ref["psi0"])]))
+        th = np.zeros(off.shape[0])
     p0 = np.asarray(ref["pos0"], float)
     pos = [[float(p0[0] + n), float(p0[1] + e), float(p0[2])] for n, e in f]
     return {"fleet.positions": pos, "fleet.headings": [float(ref["psi0"])] * th.size,

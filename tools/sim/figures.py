@@ -100,9 +100,14 @@ def plot_relative(res, run: int = 0, ax=None):
 
     right, fwd = frame(d)
     b_right, b_fwd = frame(db)
-    r_r = res.scenario.formation.r_r
-    th = np.linspace(0, 2 * np.pi, 181)
-    ax.plot(r_r * np.cos(th), r_r * np.sin(th), color="0.7", lw=0.8, label=f"r_r = {r_r:.4g} m")
+    fm = res.scenario.formation
+    if fm.offsets is None:
+        r_r = fm.r_r
+        th = np.linspace(0, 2 * np.pi, 181)
+        ax.plot(r_r * np.cos(th), r_r * np.sin(th), color="0.7", lw=0.8, label=f"r_r = {r_r:.4g} m")
+    else:
+        pl = fm.places()
+        ax.plot(pl[:, 0], pl[:, 1], "o", mfc="none", color="0.6", ms=9, label="places")
     ax.plot(0, 0, "k+", ms=10, label="virtual leader")
     for i in range(pos.shape[1]):
         ln, = ax.plot(right[:, i], fwd[:, i], lw=1.0, label=f"UAV {i + 1}")
