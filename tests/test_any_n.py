@@ -78,3 +78,10 @@ def test_policy_solve_scenario_solves_for_the_scenarios_own_places(tmp_path):
     assert solve(["--agents", "4", "--horizon", "2", "-o", str(other), "--json", "--no-progress"]) == 0
     with pytest.raises(PolicyFileError):                  # the default places of --agents 4 differ
         load_policy(scn.override({"formation.thetas": [0.1, 1.7, 3.3, 4.9]}).override({"guidance.policy": str(out)}))
+
+
+def test_a_scaled_fleet_of_fifty_fits_its_radio_range(tmp_path):
+    """Resized for the safe method, the ring widens (neighbours 20 m apart) and the radio's range
+    with it (r_c >= 4 r_r), so a fleet of 50 loads (fleet-launch --n 50)."""
+    scn = load_scenario(scaled_scenario(load_scenario("paper-collision"), 50, tmp_path / "s.toml", spacing=20.0))
+    assert scn.n_agents == 50 and scn.formation.r_r > 150.0 and scn.formation.r_c >= 4 * scn.formation.r_r

@@ -3,8 +3,9 @@
 The places are ``policy_solver.formation.default_thetas(N)`` (the roles' documented
 generalisation), the extra aircraft start where the world puts them
 (``simplant.world.fleet_initial``), swaps naming agents beyond N are dropped. For the safe
-method the circle widens so that neighbouring places stay more than 2 D_s apart; nothing else
-changes. The paper's methods solve their policy for N != 3 on first use (agent/guidance.py).
+method the circle widens so that neighbouring places stay more than 2 D_s apart, and the
+radio's range ``r_c`` to at least 4 r_r (across the ring twice over, as the campaign's); nothing
+else changes. The paper's methods solve their policy for N != 3 on first use (agent/guidance.py).
 """
 from __future__ import annotations
 
@@ -68,6 +69,8 @@ def scaled_scenario(scn, n: int, out_path: Path, spacing: float | None = None,
     if spacing is not None and fm.get("thetas") is not None:
         from agent.safe.reconfig import formation_radius
         fm["r_r"] = max(float(fm["r_r"]), formation_radius(n, spacing, float(fm["r_r"])))
+        if float(fm.get("r_c", math.inf)) < 4.0 * fm["r_r"]:   # the radio reaches across the wider ring (as the campaign's)
+            fm["r_c"] = 4.0 * fm["r_r"]
     fm["swaps"] = [s for s in fm.get("swaps", []) if max(s["agents"]) <= n]
     fl = raw.setdefault("fleet", {})
     fl["positions"] = [[float(x) for x in p] for p in pos]
