@@ -79,6 +79,10 @@ PROFILES = {
     "wind": {"n": tuple(range(3, 11)), "seeds": 11, "kinds": WINDS, "links": ("ideal", "lossy"), "senses": SENSES},
     "wind-quick": {"n": (3, 6, 10), "seeds": 1, "kinds": WINDS, "links": ("ideal",), "senses": SENSES},
     "wind-severe": {"n": tuple(range(3, 11)), "seeds": 11, "kinds": SEVERE, "links": ("ideal", "lossy"), "senses": SENSES},
+    # fleets beyond ten (docs/fleet.md, "Fleets beyond ten"): the wide campaign's cases at N = 11..50
+    "scale": {"n": (11, 13, 16, 20, 25, 30, 40, 50), "seeds": 11, "kinds": WIDE, "links": ("ideal", "lossy"),
+              "senses": ("decpomdp",)},
+    "scale-quick": {"n": (12, 20, 50), "seeds": 1, "kinds": WIDE, "links": ("ideal",), "senses": ("decpomdp",)},
 }
 
 
