@@ -133,6 +133,16 @@ def _places(fm: dict, given: dict) -> tuple[str, np.ndarray | None]:
     return keys[0], off
 
 
+def raw_places(formation: dict) -> np.ndarray:
+    """The places ``(N, 2)`` (right, fwd) a ``[formation]`` table gives (parsed TOML, checked as
+    the loader checks it): its ring, its offsets or its shape."""
+    fm = S.section("formation", formation, _passthrough(FORMATION))
+    key, off = _places(fm, formation)
+    if off is not None:
+        return off
+    return np.stack([fm["r_r"] * np.cos(fm["thetas"]), fm["r_r"] * np.sin(fm["thetas"])], axis=1)
+
+
 def _check_spacing(fm: dict, formation, key: str, d_safe: float) -> None:
     """The safe guidance cannot hold two places closer than 2 D_s (each aircraft keeps D_s from
     the other): one line naming the field that sets them and the distance."""

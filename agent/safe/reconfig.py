@@ -136,6 +136,7 @@ def plan_rows(scn, t, psi_r) -> PlanRows:
     force and less than ``settle_after`` has passed since that change's ``t_go``: the peers of
     an agent they cannot hear predict it there (agent/safe/barrier.py)."""
     fm = scn.formation
+    n = fm.thetas.shape[0]
     t = np.asarray(t, dtype=float)
     tr = plan(scn)
     f = formation_places(fm, t, psi_r)

@@ -95,10 +95,8 @@ def places_start(raw: dict) -> dict:
                               np.full((1, th.size), float(fm["r_r"])))[0]
     else:                                            # offsets or a shape (agent/shapes.py)
         from agent.navigation import frame_offsets
-        from agent.scenario import _places
-        from agent.scenario_schema import section
-        from agent.scenario import FORMATION, _passthrough
-        _, off = _places(section("formation", fm, _passthrough(FORMATION)), fm)
+        from agent.scenario import raw_places
+        off = raw_places(fm)
         f = frame_offsets(off, np.array([float(ref["psi0"])]))
         th = np.zeros(off.shape[0])
     p0 = np.asarray(ref["pos0"], float)
