@@ -16,20 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import time
 
-
-def flight(scn, method: str, repeat: int) -> float:
-    from tools.sim.engine import simulate
-
-    simulate(scn, method=method, duration=1.0)                      # compiled / loaded
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        simulate(scn, method=method, record_dt=1.0)
-        best = min(best, time.perf_counter() - t0)
-    return best
+from bench_safe import flight  # bench/, the script's folder: best of repeat, compiled first
 
 
 def main(argv=None) -> int:
@@ -55,7 +43,7 @@ def main(argv=None) -> int:
         steps = int(round(a.duration / scn.guidance_dt))
         row = {"n": n}
         for method in ("safe", "pid"):
-            s = flight(scn, method, a.repeat)
+            s = flight(scn, method, a.repeat)["seconds"]
             row[method] = {"seconds": round(s, 4), "realtime_x": round(a.duration / s, 1),
                            "us_per_agent_step": round(s / (steps * n) * 1e6, 3)}
         row["ratio"] = round(row["safe"]["seconds"] / row["pid"]["seconds"], 2)
