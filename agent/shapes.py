@@ -1,6 +1,6 @@
 """Formation shapes: the places of N aircraft as offsets from the virtual leader, in the
 formation's own frame (right, fwd: metres to the right of and ahead of the leader's track),
-centred on the leader (docs/guidance.md, "Places").
+centred on the leader (docs/interfaces.md, "Scenario").
 
 A scenario gives its places one of three ways (``[formation]``, agent/scenario.py):
 

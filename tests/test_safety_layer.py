@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, example, given, settings, strategies as st
 
 from agent.safe import sense as S
 from agent.safe.barrier import barrier_values, filter_row
@@ -65,6 +65,12 @@ def check_qp(u0, lo0, lo1, hi0, hi1, ax, ay, b):
     viol = max([0.0] + [b[k] - ax[k] * x - ay[k] * y for k in range(n)])
     if ref is None:                                  # infeasible, or degenerate within round-off
         assert not ok or viol <= 1e-7, (x, y, viol)
+        if ok != oke:                                # degenerate: infeasible by round-off (a row's b ~ 1e-12
+            #                                          against a corner), which the two may call either way;
+            #                                          then both points meet every row to round-off
+            viol_e = max([0.0] + [b[k] - ax[k] * xe - ay[k] * ye for k in range(n)])
+            assert max(viol, viol_e) <= 1e-9, (x, y, xe, ye, viol, viol_e)
+            return ok
     else:
         assert ok and oke and viol <= 1e-7
         np.testing.assert_allclose([x, y], ref, rtol=0, atol=1e-9)
@@ -82,6 +88,8 @@ def check_qp(u0, lo0, lo1, hi0, hi1, ax, ay, b):
 @given(u0=st.tuples(finite, finite), box=st.tuples(st.floats(0.1, 5), st.floats(0.1, 5), st.floats(0.1, 5),
                                                 st.floats(0.1, 5)),
        rows=st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-6, 6)), min_size=0, max_size=9))
+@example(u0=(0.0, 0.0), box=(1.0, 1.0, 1.0, 1.0),           # infeasible by 1.8e-12 at a corner: degenerate
+         rows=[(-1.0, 0.5, 0.0), (0.0, -1.0, 0.0), (0.75, 0.0, 1.3499192429410946e-12)])
 def test_qp_is_exact_against_quadprog(u0, box, rows):
     """Seidel's solver returns quadprog's optimum (1e-9) and the enumeration's when the QP is
     feasible, says infeasible when quadprog does, and then the least violation (check_qp)."""
