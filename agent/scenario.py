@@ -137,10 +137,8 @@ def raw_places(formation: dict) -> np.ndarray:
     """The places ``(N, 2)`` (right, fwd) a ``[formation]`` table gives (parsed TOML, checked as
     the loader checks it): its ring, its offsets or its shape."""
     fm = S.section("formation", formation, _passthrough(FORMATION))
-    key, off = _places(fm, formation)
-    if off is not None:
-        return off
-    return np.stack([fm["r_r"] * np.cos(fm["thetas"]), fm["r_r"] * np.sin(fm["thetas"])], axis=1)
+    _, off = _places(fm, formation)
+    return FormationSpec(fm["r_r"], fm["r_d"], fm["r_p"], fm["r_c"], fm["r_s"], fm["thetas"], offsets=off).places()
 
 
 def _check_spacing(fm: dict, formation, key: str, d_safe: float) -> None:
@@ -200,7 +198,8 @@ def scenario_from_dict(raw: dict, source: str = "<dict>") -> Scenario:
     g = S.section("guidance", top["guidance"], GUIDANCE)
     guidance = GuidanceParams(**g)
     if guidance.method == "safe" and n > S.MAX_SAFE_AGENTS:
-        raise S.fail("formation.thetas", raw["formation"]["thetas"],
+        size_key = "n" if places_key == "shape" else places_key
+        raise S.fail(f"formation.{size_key}", raw["formation"][size_key],
                      f"{n} agents: the safe guidance coordinates at most {S.MAX_SAFE_AGENTS} (its plan's bit masks)")
     dt, gdt = top["dt"], top["guidance_dt"]
     ratio = gdt / dt

@@ -53,9 +53,9 @@ def shape_offsets(shape: str, n: int, spacing: float) -> np.ndarray:
     elif shape == "v":
         k = (np.arange(n) + 1) // 2                      # 0 (the apex), 1, 1, 2, 2, ...
         side = np.where(np.arange(n) % 2 == 1, 1.0, -1.0)
-        arm = spacing / math.sin(V_HALF_ANGLE) / 2.0     # the two first places behind the apex are spacing apart
-        arm = max(arm, spacing)
-        p = np.stack([side * k * arm * math.sin(V_HALF_ANGLE), -k * arm * math.cos(V_HALF_ANGLE)], axis=1)
+        # places one spacing apart along each arm; across the arms the k-th pair is 2 k spacing
+        # sin(35 deg) = 1.15 k spacing apart
+        p = np.stack([side * k * spacing * math.sin(V_HALF_ANGLE), -k * spacing * math.cos(V_HALF_ANGLE)], axis=1)
     elif shape == "grid":
         cols = int(math.ceil(math.sqrt(n)))
         i = np.arange(n)

@@ -101,7 +101,7 @@ def test_sigma_sweep_summary_covers_every_run(tmp_path, capsys):
 
 def test_distances_of_a_large_fleet_name_the_closest_pairs(tmp_path):
     """N = 10 has 45 pairs: the five closest are named, the others drawn grey under one entry."""
-    from agent.safe.reconfig import PLACE_SPACING
+    from agent.shapes import PLACE_SPACING
     from agent.scenario import load_scenario
     from tools.launch.scaled import scaled_scenario
     from tools.sim.engine import simulate

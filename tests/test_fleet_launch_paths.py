@@ -95,7 +95,7 @@ def test_the_safe_default_flies_past_ten_and_refuses_past_63_with_a_hint(tmp_pat
 
 
 def test_a_users_n5_scenario_flies_its_own_n(tmp_path):
-    from agent.safe.reconfig import PLACE_SPACING
+    from agent.shapes import PLACE_SPACING
     from agent.scenario import load_scenario
     from tools.launch.scaled import scaled_scenario
     my5 = scaled_scenario(load_scenario("paper-collision"), 5, tmp_path / "my5.toml", spacing=PLACE_SPACING)

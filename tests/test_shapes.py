@@ -36,6 +36,7 @@ def _raw(**formation):
     ({"shape": "star", "n": 3}, "formation.shape = 'star': must be one of ring, two-rings, v, grid, line"),
     ({"shape": "v", "n": 3, "thetas": [0.0, 1.0, 2.0]}, "give the places one way: thetas, offsets or shape"),
     ({"offsets": [[0, 0], [20, 0], [0, 30]], "n": 3}, "formation.n = 3: goes with formation.shape"),
+    ({"shape": "grid", "n": 64}, "formation.n = 64: 64 agents: the safe guidance coordinates at most 63"),
 ])
 def test_bad_places_are_one_line_errors_naming_the_field(formation, needle):
     with pytest.raises(ScenarioError) as e:

@@ -33,7 +33,7 @@ import numpy as np
 from agent.cli import (METHODS, OneLineParser, add_impairment_options, impairment_from_args, key_from_args,
                        scenario_from_args)
 from agent.guidance import load_policy
-from agent.safe.reconfig import PLACE_SPACING
+from agent.shapes import PLACE_SPACING
 from agent.scenario_schema import MAX_SAFE_AGENTS as MAX_AGENTS
 from agent.scenario_specs import parse_fault
 from tools.launch import procs, runfolder

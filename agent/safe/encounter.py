@@ -69,7 +69,7 @@ def geometry_class(c, dpn, dpe, dz, d3, role0, alert, blocked, psi_r):
 
 
 @njit
-def observation(c, inp, peer, role0, alert, blocked, i):
+def observation(c, inp, peer, role0, alert, blocked):
     """Agent i's observation of the pair: its own class estimate and the peer's last advisory
     against it (PEER ``advisory``, agent/safe/sense.py; none when the report is not fresh)."""
     dpn, dpe, _, _, _ = relative(inp, peer)
@@ -94,7 +94,7 @@ def policy_row(c, enc, inp, peer, pair, i, j, dt):
     if state == 0:
         return CLEAR
     role0 = i < j
-    z = observation(c, inp, peer, role0, True, pair.blocked, i) if state == 2 else 0
+    z = observation(c, inp, peer, role0, True, pair.blocked) if state == 2 else 0
     pair.ex_depth, pair.ex_q, k, pair.ex_elapsed = tree_step(
         enc, 0 if role0 else 1, state == 1, pair.ex_depth, pair.ex_q, action_index(pair.advisory), pair.ex_elapsed,
         z, dt, PERIOD)

@@ -42,8 +42,7 @@ import numpy as np
 
 from ..geometry import is_usable, peer_agent, relative_vec
 from ..jit import njit
-from ..navigation import formation_offsets, formation_places, frame_offsets  # noqa: F401 (frame_offsets re-exported)
-from ..shapes import PLACE_SPACING, formation_radius  # noqa: F401 (re-exported)
+from ..navigation import formation_places, frame_offsets
 
 
 @dataclass(frozen=True)
@@ -102,11 +101,6 @@ def plan_change(t: float, old: np.ndarray, new: np.ndarray, safety, movers=None)
     return Transit(float(t), old.copy(), new.copy(), layer, float(t_go), blockers, mv.copy())
 
 
-def place_points(fm) -> np.ndarray:
-    """The formation's places ``(P, 2)`` in its own frame (right, fwd)."""
-    return fm.places()
-
-
 def start_points(scn) -> np.ndarray:
     """The fleet's start positions ``(N, 2)`` in the formation's frame at t = 0 (right, fwd)."""
     d = np.asarray(scn.fleet.positions, float)[:, :2] - np.asarray(scn.reference.pos0, float)[:2]
@@ -118,7 +112,7 @@ def plan(scn) -> list[Transit]:
     """The plan of every change of the scenario in time order, the join-up first (when some
     agent starts away from its place)."""
     fm = scn.formation
-    places = place_points(fm)
+    places = fm.places()
     out = []
     cur = np.arange(fm.thetas.shape[0])
     start = start_points(scn)

@@ -42,17 +42,17 @@ from dataclasses import replace
 
 import numpy as np
 
-
-def filters(method: str, safety) -> bool:
-    """Does an aircraft flying ``method`` run the safety layer (the safe method, or any with
-    ``filter_all_methods``)?"""
-    return method == "safe" or safety.filter_all_methods
-
 FT = 0.3048            #: m per ft
 KT = 0.514444          #: m/s per knot
 #: W20, the wind at 20 ft that sets the turbulence intensity (MIL-HDBK-1797 fig. 10)
 W20_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
 LEVELS = tuple(W20_KT)
+
+
+def filters(method: str, safety) -> bool:
+    """Does an aircraft flying ``method`` run the safety layer (the safe method, or any with
+    ``filter_all_methods``)?"""
+    return method == "safe" or safety.filter_all_methods
 
 
 def dryden_params(level: str, altitude_m: float) -> tuple[float, float, float, float]:

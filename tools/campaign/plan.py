@@ -110,7 +110,7 @@ def flights(profile: str) -> list[Flight]:
 def formation_radius(n: int) -> float:
     """r_r of an N-agent formation: 15 m (the paper's) or more, so that neighbouring places on
     the circle are at least :data:`SPACING` apart (agent/safe/reconfig.py)."""
-    from agent.safe.reconfig import formation_radius as radius
+    from agent.shapes import formation_radius as radius
     return radius(n, SPACING, 15.0)
 
 

@@ -67,7 +67,7 @@ def scaled_scenario(scn, n: int, out_path: Path, spacing: float | None = None,
     else:
         fm["thetas"] = [float(x) for x in default_thetas(n)]
     if spacing is not None and fm.get("thetas") is not None:
-        from agent.safe.reconfig import formation_radius
+        from agent.shapes import formation_radius
         fm["r_r"] = max(float(fm["r_r"]), formation_radius(n, spacing, float(fm["r_r"])))
         if float(fm.get("r_c", math.inf)) < 4.0 * fm["r_r"]:   # the radio reaches across the wider ring (as the campaign's)
             fm["r_c"] = 4.0 * fm["r_r"]
@@ -96,12 +96,10 @@ def places_start(raw: dict) -> dict:
     else:                                            # offsets or a shape (agent/shapes.py)
         from agent.navigation import frame_offsets
         from agent.scenario import raw_places
-        off = raw_places(fm)
-        f = frame_offsets(off, np.array([float(ref["psi0"])]))
-        th = np.zeros(off.shape[0])
+        f = frame_offsets(raw_places(fm), np.array([float(ref["psi0"])]))
     p0 = np.asarray(ref["pos0"], float)
     pos = [[float(p0[0] + n), float(p0[1] + e), float(p0[2])] for n, e in f]
-    return {"fleet.positions": pos, "fleet.headings": [float(ref["psi0"])] * th.size,
+    return {"fleet.positions": pos, "fleet.headings": [float(ref["psi0"])] * len(f),
             "fleet.speeds": [float(ref["v_r"][0][1])] * th.size}
 
 
