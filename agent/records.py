@@ -50,6 +50,7 @@ CONFIG = np.dtype([
     ("sense", _I),               # 0 none, 1 rules of the air, 2 Dec-POMDP advisories
     ("plan", _B),                # planned reconfigurations (altitude layers)
     ("layer_keep", _B),          # an unheard mover's layer is kept v_sep clear everywhere (agent/safe/barrier.py layer_row)
+    ("stale_plan", _B),          # a stale report grown past the plan's prediction is replaced by it (agent/safe/barrier.py by_plan)
     ("d_safe", _F),              # m, D_s: separation the barrier keeps (horizontal)
     ("v_sep", _F),               # m, vertical separation that exempts a pair
     ("a_acc", _F), ("a_dec", _F),   # m/s^2, guaranteed along-track acceleration / deceleration

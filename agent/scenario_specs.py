@@ -441,6 +441,9 @@ class SafetySpec:
                                                        "(a 15 m/s tailwind on 42 m/s leaves 2 m/s: pairs below r_p)")
     layer_keep: bool = knob(True, boolean, "", "an unheard mover is predicted by the plan's phases: its old column kept clear "
                                                 "before t_go, its layer kept v_sep clear everywhere after (docs/safety.md)")
+    stale_plan: bool = knob(True, boolean, "", "a stale report (older than fresh_age) whose reachable set has grown past the plan's "
+                                                "prediction (d_safe + silent_radius around its place, or its old column before t_go) "
+                                                "is replaced by that prediction when last heard on it (docs/safety.md)")
     settle_after: float = knob(60.0, positive, "s", "a mover is taken to be back on its place this long after its transits may start "
                                                      "(the campaigns re-form >= 99 % within 60 s)")
 

@@ -235,19 +235,26 @@ def test_the_falsifiers_rough_air_flights_stay_beyond_r_p(name):
     assert simulate(scn.override(off), seed=seed, record_dt=1.0).d.min() < R_P     # the flight the search found
 
 
-@pytest.mark.xfail(strict=True, reason="docs/safety.md 'Rough air': two stayers pushed 20-40 m off their places "
-                                       "while one is partitioned, each predicting the other on its place")
 def test_the_moderate_turbulence_worst_case_stays_beyond_r_p():
-    """The one flight of 3000 (``--variant wind-moderate``) that still comes below r_p: N = 5 on
-    its places, agent 3 partitioned from 0.3 s before the change, 3.8 m of position noise, a
-    14 m/s wind from 239 deg, moderate turbulence (1.6 m)."""
+    """The one flight of 3000 (``--variant wind-moderate``) that came below r_p before
+    ``stale_plan``: N = 5 on its places, agent 3 partitioned from 0.3 s before the change, 3.8 m
+    of position noise, a 14 m/s wind from 239 deg, moderate turbulence. Its neighbours' stale
+    reports grew to 18-22 m about places 20 m apart, its program went infeasible and its least
+    violation pushed it 37 m off its place, and its neighbour (agent 2, whose reports of agent 3
+    grew alike) 23 m off its own: they met at 1.60 m. With the plan's prediction replacing a
+    report grown past it, agent 2 holds its place within 7 m and the flight keeps 9.1 m."""
     from tools.campaign import falsify as F
     case = {"n": 5, "start": "places", "bursts": 1, "part": 8, "sense": "rules", "turbulence": "moderate",
             "t_change": 107.7501, "sigma_pos": 3.8442, "sigma_psi": 0.0082, "loss": 0.1645, "delay": 0.0432,
             "part_t0": -0.2826, "key0": 0.6118, "key1": 0.2493, "key2": 0.3803, "key3": -1.5272, "key4": 0.5799,
             "key5": 0.8026, "key6": -1.2396, "key7": -0.9769, "key8": 1.1871, "key9": 0.2983, "wind_speed": 13.9509,
             "wind_from": 238.8876}
-    assert simulate(F.scenario(case, "wind-moderate"), seed=2497, record_dt=1.0).d.min() >= R_P
+    scn = F.scenario(case, "wind-moderate")
+    on = simulate(scn, seed=2497, record_dt=1.0)
+    off = simulate(scn.override({"safety.stale_plan": False}), seed=2497, record_dt=1.0)
+    after = (on.t > 107.75) & (on.t < 140.0)
+    assert on.d.min() >= R_P + 2.0 and off.d.min() < R_P                  # the flight the search found
+    assert on.e[0][after][:, 1].max() < 10.0 < 20.0 < off.e[0][after][:, 1].max()   # the heard stayer held its place
 
 
 # ---- JSBSim's own air, the cross-check (simplant/jsbsim_plant.py ``set_air``) -----------------

@@ -85,6 +85,7 @@ from ..geometry import course, is_fresh, is_usable, peer_agent, relative, relati
 from ..jit import njit
 from ..traffic import turn_arc
 from .qp2 import solve
+from .reconfig import off_place
 from .sense import alerting
 
 G = 9.80665
@@ -115,6 +116,35 @@ def planned(c, peer):
     """The filter predicts a peer whose report is too old (or that was never heard) on the
     place the plan holds it on (module docstring, "Silent peers")."""
     return c.predict_silent and peer.plan_on and not peer.traffic
+
+
+@njit
+def grown(c, age):
+    """How far a peer's reachable set has grown past ``d_safe`` for a report ``age`` old: it
+    may have accelerated at ``a_peer`` since the report went stale (``fresh_age``)."""
+    return 0.5 * c.a_peer * max(age - c.fresh_age, 0.0) ** 2
+
+
+@njit
+def by_plan(c, inp, peer):
+    """A usable but stale report that the plan's prediction replaces (``stale_plan``; module
+    docstring, "Silent peers"): its reachable set has grown past ``silent_radius`` and the plan
+    holds the peer on a place it was last heard on (:func:`planned`, not
+    :func:`agent.safe.reconfig.off_place`), or it is a mover of the change in force before
+    ``t_go`` last heard on its old column. Both predictions bound where a peer flying its plan
+    is; this one is the smaller, and the one the filter falls to at ``max_age`` anyway."""
+    if not c.stale_plan or peer.traffic or peer.adsb or not is_usable(c, inp.t, peer.stamp):
+        return False
+    age = inp.t - peer.stamp
+    if grown(c, age) <= c.silent_radius:
+        return False
+    if planned(c, peer):
+        return not off_place(c, inp, peer)
+    if c.layer_keep and c.plan and peer.plan_layer != 0.0 and inp.t < inp.t_go:
+        dn = peer.pos[0] + peer.plan_old_vel[0] * age - peer.plan_old[0]
+        de = peer.pos[1] + peer.plan_old_vel[1] * age - peer.plan_old[1]
+        return dn * dn + de * de <= c.silent_radius * c.silent_radius
+    return False
 
 
 @njit
@@ -149,18 +179,19 @@ def pair_row(c, inp, peer, tn, te, v, side=0.0, alone=False):
     side when it is the one returned, else 0. ``alone``: the peer flies no filter of ours (a
     fleet member of another method): the whole responsibility."""
     age = inp.t - peer.stamp
-    if is_usable(c, inp.t, peer.stamp):
+    stale = by_plan(c, inp, peer)
+    if is_usable(c, inp.t, peer.stamp) and not stale:
         if peer.traffic and c.predict_turn and peer.turn != 0.0:
             dpn, dpe, dvn, dve = turning_relative(inp, peer)          # on the line it will pass on
         else:
             dpn, dpe, dvn, dve = relative_vec(inp, peer)              # the peer dead-reckoned to now
-        D = c.d_safe + 0.5 * c.a_peer * max(age - c.fresh_age, 0.0) ** 2
+        D = c.d_safe + grown(c, age)
         fresh = cooperative(c, inp.t, peer) and not alone
     elif planned(c, peer):
         dpn, dpe = inp.pos[0] - peer.plan_pos[0], inp.pos[1] - peer.plan_pos[1]   # on its place, as planned
         dvn, dve = inp.vel[0] - peer.plan_vel[0], inp.vel[1] - peer.plan_vel[1]
         D, fresh = c.d_safe + c.silent_radius, False
-    elif climbing(c, inp, peer):
+    elif climbing(c, inp, peer) or stale:
         dpn, dpe = inp.pos[0] - peer.plan_old[0], inp.pos[1] - peer.plan_old[1]   # climbing on its old place
         dvn, dve = inp.vel[0] - peer.plan_old_vel[0], inp.vel[1] - peer.plan_old_vel[1]
         D, fresh = c.d_safe + c.silent_radius, False
@@ -252,7 +283,7 @@ def vertical_row(c, inp, peer, i_low, alone=False, sense=0.0):
     kept on the other, the separation ``g`` counts negative)."""
     age = max(inp.t - peer.stamp, 0.0)
     z_i = -inp.pos[2]
-    if is_usable(c, inp.t, peer.stamp) or not planned(c, peer):
+    if (is_usable(c, inp.t, peer.stamp) and not by_plan(c, inp, peer)) or not planned(c, peer):
         z_j = -(peer.pos[2] + peer.vel[2] * age)                 # the peer dead-reckoned
         w_i, w_j = -inp.vel[2], -peer.vel[2]
         V = c.v_sep + 0.5 * c.a_vert * max(age - c.fresh_age, 0.0) ** 2
@@ -381,7 +412,7 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
         use, ct, cn, bj, h, in_h, lat = pair_row(c, inp, peers[m], tn, te, v, p.side, alone)
         p.side = lat                                   # the cone's side, kept while the cone is in force
         silent = silent_mover(c, inp, peers[m])
-        if use and silent and inp.t < inp.t_go:     # climbing on its old column, at any altitude up to its layer: horizontal only
+        if use and inp.t < inp.t_go and (silent or (not planned(c, peers[m]) and by_plan(c, inp, peers[m]))):     # climbing on its old column, at any altitude up to its layer: horizontal only
             p.ct, p.cn, p.h, p.cz, p.bz, p.hv, p.enforce = ct, cn, h, 0.0, 0.0, np.inf, 1
             p.b = bj
             h_min = min(h_min, h)
