@@ -138,3 +138,33 @@ def test_reproduce_agents_figure_has_no_negative_distance_and_whole_fleet_ticks(
     assert all(float(t).is_integer() for t in ax.get_xticks())
     assert (tmp_path / "agents_N.png").is_file()
     plt.close("all")
+
+
+def test_figures_of_fifty_aircraft_are_coloured_along_a_bar_not_named_fifty_times(tmp_path):
+    """A fleet beyond ten (fleet-launch --n 50's ring): one colour-map colour per aircraft and a
+    colour bar "UAV" in place of fifty legend entries on every per-aircraft figure, the selecting
+    signal one image of agents by time; a fleet of three keeps its named legend."""
+    from agent.scenario import load_scenario
+    from tools.launch.scaled import scaled_scenario
+    from tools.sim.engine import simulate
+    from agent.shapes import PLACE_SPACING
+    scn = load_scenario(scaled_scenario(load_scenario("paper-collision"), 50, tmp_path / "s.toml", spacing=PLACE_SPACING))
+    res = simulate(scn, duration=20.0)
+    paths = figures.write_figures(res, tmp_path / "figures")
+    assert all(p.is_file() and p.stat().st_size > 10_000 for p in paths)
+    for make in (figures.plot_trajectories, figures.plot_formation_error, figures.plot_altitude):
+        fig = make(res)
+        legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+        assert legends and max(len(lg.get_texts()) for lg in legends) <= 6          # the references, not 50 UAVs
+        bars = [ax for ax in fig.axes if ax.get_ylabel() == "UAV"]
+        assert len(bars) == 1 and bars[0].get_ylim() == (0.5, 50.5)                 # one bar, numbers 1..50
+        colours = {tuple(np.round(matplotlib.colors.to_rgba(ln.get_color()), 3)) for ax in fig.axes
+                   for ln in ax.get_lines() if ln.get_label().startswith("_child") and len(ln.get_xdata()) > 2}
+        assert len(colours) == 50                                                    # each aircraft its own
+        plt.close(fig)
+    fig = figures.plot_selecting_signal(res)
+    assert len(fig.axes) == 2 and fig.get_size_inches()[1] < 8.0 and fig.axes[0].get_images()
+    plt.close(fig)
+    small = figures.plot_formation_error(simulate("paper-collision", duration=5.0))
+    assert [t.get_text() for t in small.axes[0].get_legend().get_texts()][:3] == ["UAV 1", "UAV 2", "UAV 3"]
+    plt.close(small)

@@ -48,7 +48,12 @@ whole responsibility. A silent mover of the change in force is predicted by the 
 before the transits may start (``t_go``) it climbs on its old place, so that column is kept
 ``d_safe + silent_radius`` clear horizontally at any altitude (:func:`climbing`); after, where
 along its transit it is nobody knows, so its layer is kept ``v_sep`` clear everywhere
-(:func:`layer_row`) and an aircraft squeezed off its own layer stops short of it. So a partitioned agent and its peers still keep each other's places clear. When no command
+(:func:`layer_row`) and an aircraft squeezed off its own layer stops short of it. So a partitioned agent and its peers still keep each other's places clear.
+A report that is still usable but stale is replaced by the same prediction once its reachable set
+has grown past ``silent_radius`` and the peer was last heard on the place (or the old column) the
+plan holds it on (``stale_plan``, :func:`by_plan`): both bound where a peer flying its plan is, and
+the grown one (``D`` up to 22.6 m at ``max_age``, about places 20 m apart) made a partitioned
+stayer's program infeasible and its least violation push it off its place. When no command
 meets every enforced constraint the filter falls back to the least violation and says so
 (OUTPUT ``feasible``, ``violation``); with aircraft outside the fleet among the pairs
 (``traffic_last``) it keeps the fleet's pairs first when it can and violates the traffic's least

@@ -13,6 +13,10 @@ written by ``fleet-sim --out DIR`` and ``fleet-launch`` alike into ``DIR/figures
 - ``sweep.png`` (:func:`write_sweep`, ``fleet-sim --sigma a:b:n``): MDBA and SSE of every run
   against sigma.
 Log axes are labelled at 1, 2, 5 per decade. Non-interactive (Agg backend).
+
+Up to :data:`NAMED` aircraft each has a colour of the tab10 cycle and a legend entry; a larger
+fleet is coloured along one colour map by its number, with a colour bar "UAV 1 .. N" in place of
+N legend entries, and its selecting signal is one image (agents by time) instead of N panels.
 """
 from __future__ import annotations
 
@@ -23,6 +27,39 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+
+NAMED = 10          #: fleets up to this size get one legend entry per aircraft
+FLEET_CMAP = "turbo"
+
+
+def fleet_colours(n: int) -> list:
+    """A colour per aircraft: the tab10 cycle up to :data:`NAMED`, else :data:`FLEET_CMAP`
+    sampled by aircraft number (neighbouring numbers get neighbouring colours)."""
+    if n <= NAMED:
+        return [f"C{i % 10}" for i in range(n)]
+    cmap = plt.get_cmap(FLEET_CMAP)
+    return [cmap(0.05 + 0.9 * i / (n - 1)) for i in range(n)]
+
+
+def uav_label(i: int, n: int):
+    """The legend label of aircraft ``i`` (0-based): named in a small fleet, none in a large one
+    (its colour bar says which is which)."""
+    return f"UAV {i + 1}" if n <= NAMED else None
+
+
+def fleet_colourbar(ax, n: int) -> None:
+    """The colour bar "UAV 1 .. N" of a fleet larger than :data:`NAMED` (nothing for a small one)."""
+    if n <= NAMED:
+        return
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    norm = BoundaryNorm(np.arange(0.5, n + 1.5), n)
+    sm = ScalarMappable(norm=norm, cmap=ListedColormap(fleet_colours(n)))
+    cb = ax.figure.colorbar(sm, ax=ax, pad=0.01, fraction=0.04)
+    cb.set_label("UAV", fontsize=8)
+    cb.set_ticks(sorted({1, *range(5, n + 1, 5), n}))
+    cb.ax.tick_params(labelsize=7)
 
 
 def _save(fig, path: Path) -> Path:
@@ -67,17 +104,20 @@ def plot_trajectories(res, run: int = 0, ax=None):
         fig, (ax_rel, ax) = plt.subplots(1, 2, figsize=(12.5, 5.8), gridspec_kw={"width_ratios": [1.0, 1.15]})
         plot_relative(res, run, ax_rel)
     pos = res.rec["pos"][run]                           # (Tr, N, 3)
+    n = pos.shape[1]
+    col = fleet_colours(n)
     ax.plot(res.ref_pos[:, 1], res.ref_pos[:, 0], "k--", lw=1, label="reference")
-    for i in range(pos.shape[1]):
-        ax.plot(pos[:, i, 1], pos[:, i, 0], lw=1.2, label=f"UAV {i + 1}")
-        ax.plot(pos[0, i, 1], pos[0, i, 0], "o", color=ax.lines[-1].get_color(), ms=4)
-        ax.plot(res.x_bar[-1, i, 1], res.x_bar[-1, i, 0], "x", color=ax.lines[-2].get_color())
+    for i in range(n):
+        ax.plot(pos[:, i, 1], pos[:, i, 0], lw=1.2 if n <= NAMED else 0.8, color=col[i], label=uav_label(i, n))
+        ax.plot(pos[0, i, 1], pos[0, i, 0], "o", color=col[i], ms=4 if n <= NAMED else 2.5)
+        ax.plot(res.x_bar[-1, i, 1], res.x_bar[-1, i, 0], "x", color=col[i], ms=6 if n <= NAMED else 4)
     ax.set_xlabel("East (m)")
     ax.set_ylabel("North (m)")
     ax.set_title(f"{res.scenario.name}, {res.method}: North-East trajectories")
     _sized_to(ax, np.concatenate([pos[:, :, 1].ravel(), res.ref_pos[:, 1]]),
               np.concatenate([pos[:, :, 0].ravel(), res.ref_pos[:, 0]]))
     ax.legend(fontsize=8)
+    fleet_colourbar(ax, n)
     return fig
 
 
@@ -109,15 +149,19 @@ def plot_relative(res, run: int = 0, ax=None):
         pl = fm.places()
         ax.plot(pl[:, 0], pl[:, 1], "o", mfc="none", color="0.6", ms=9, label="places")
     ax.plot(0, 0, "k+", ms=10, label="virtual leader")
-    for i in range(pos.shape[1]):
-        ln, = ax.plot(right[:, i], fwd[:, i], lw=1.0, label=f"UAV {i + 1}")
-        ax.plot(right[0, i], fwd[0, i], "o", color=ln.get_color(), ms=4)
-        ax.plot(b_right[-1, i], b_fwd[-1, i], "x", color=ln.get_color(), ms=8)
+    n = pos.shape[1]
+    col = fleet_colours(n)
+    for i in range(n):
+        ax.plot(right[:, i], fwd[:, i], lw=1.0 if n <= NAMED else 0.7, color=col[i], label=uav_label(i, n))
+        ax.plot(right[0, i], fwd[0, i], "o", color=col[i], ms=4 if n <= NAMED else 2.5)
+        ax.plot(b_right[-1, i], b_fwd[-1, i], "x", color=col[i], ms=8 if n <= NAMED else 5)
     ax.set_xlabel("right of the leader's heading (m)")
     ax.set_ylabel("ahead of the leader (m)")
     ax.set_title("seen from the virtual leader (o start, x final place)")
     ax.axis("equal")
     ax.legend(fontsize=8)
+    if fig is not None:
+        fleet_colourbar(ax, n)           # beside the trajectories, one bar serves both panels
     return fig
 
 
@@ -126,8 +170,10 @@ def plot_formation_error(res, run: int = 0, ax=None, sse_window: float | None = 
     if ax is None:
         fig, ax = plt.subplots(figsize=(8, 4))
     step = max(1, res.t.size // 20000)
-    for i in range(res.n_agents):
-        ax.plot(res.t[::step], res.e[run, ::step, i], lw=1, label=f"UAV {i + 1}")
+    n = res.n_agents
+    col = fleet_colours(n)
+    for i in range(n):
+        ax.plot(res.t[::step], res.e[run, ::step, i], lw=1 if n <= NAMED else 0.6, color=col[i], label=uav_label(i, n))
     fm = res.scenario.formation
     ax.axhline(fm.r_d, color="k", ls=":", lw=1, label=f"r_d = {fm.r_d:g} m")
     band = res.metric_params().band
@@ -141,6 +187,7 @@ def plot_formation_error(res, run: int = 0, ax=None, sse_window: float | None = 
     ax.set_ylabel("e_i = ||x̄_i - x_i|| (m)")
     ax.set_title("Formation error")
     ax.legend(fontsize=8)
+    fleet_colourbar(ax, n)
     return fig
 
 
@@ -183,7 +230,22 @@ def plot_distances(res, run: int = 0, ax=None):
 
 
 def plot_selecting_signal(res, run: int = 0):
+    """s_s per agent (Fig. 14): one step panel each up to :data:`NAMED` agents, else one image
+    (agents by time, Dec-POMDP / PID in two colours)."""
     n = res.n_agents
+    if n > NAMED:
+        from matplotlib.colors import ListedColormap
+        fig, ax = plt.subplots(figsize=(9, 1.5 + 0.08 * n))
+        im = ax.imshow(res.s_s[run].T, aspect="auto", interpolation="nearest", origin="lower",
+                       cmap=ListedColormap(["C1", "C0"]), vmin=-1, vmax=1,
+                       extent=(float(res.gt[0]), float(res.gt[-1]), 0.5, n + 0.5))
+        cb = fig.colorbar(im, ax=ax, ticks=[-0.5, 0.5], pad=0.01, fraction=0.04)
+        cb.ax.set_yticklabels(["DecPOMDP", "PID"], fontsize=7)
+        ax.set_yticks(sorted({1, *range(5, n + 1, 5), n}))
+        ax.set_ylabel("UAV")
+        ax.set_xlabel("t (s)")
+        ax.set_title("Selecting signal s_s")
+        return fig
     fig, axes = plt.subplots(n, 1, figsize=(8, 1.2 + 1.0 * n), sharex=True, squeeze=False)
     for i in range(n):
         ax = axes[i, 0]
@@ -253,14 +315,17 @@ def plot_altitude(res, run: int = 0):
     fig = plt.figure(figsize=(11, 4.2 + 3.6 * (rows - 1)))
     gs = fig.add_gridspec(rows, max(1, len(windows)))
     ax = fig.add_subplot(gs[0, :])
-    colours = [f"C{i % 10}" for i in range(n)]
+    colours = fleet_colours(n)
     for i in range(n):
-        ax.plot(t, alt[:, i], lw=1.1, color=colours[i], label=f"UAV {i + 1}")
+        ax.plot(t, alt[:, i], lw=1.1 if n <= NAMED else 0.7, color=colours[i], label=uav_label(i, n))
     ax.axhline(alt0, color="k", lw=0.8, ls="--", label=f"formation {alt0:g} m")
-    for k, dz in enumerate(_layers(res)):
+    layers = _layers(res)
+    every = max(1, -(-len(layers) // 12))              # at most ~12 layer labels: a large fleet has dozens
+    for k, dz in enumerate(layers):
         ax.axhline(alt0 + dz, color="0.6", lw=0.7, ls=":", label="safe layers" if k == 0 else None)
-        ax.annotate(f"{dz:+g} m", (t[0], alt0 + dz), xytext=(2, 1), textcoords="offset points",
-                    fontsize=7, color="0.4")
+        if (k // 2) % every == 0:
+            ax.annotate(f"{dz:+g} m", (t[0], alt0 + dz), xytext=(2, 1), textcoords="offset points",
+                        fontsize=7, color="0.4")
     for k, tc in enumerate(changes):
         ax.axvline(tc, color="m", lw=1.0, ls="-.", label="change of places" if k == 0 else None)
     for (tc, lo, hi) in windows:
@@ -273,7 +338,8 @@ def plot_altitude(res, run: int = 0):
     ax.set_xlabel("t (s)")
     ax.set_ylabel("altitude above home (m)")
     ax.set_title(f"{res.scenario.name}, {res.method}: altitude of every aircraft")
-    ax.legend(fontsize=7, ncol=min(6, n + 3), loc="upper right")
+    ax.legend(fontsize=7, ncol=min(6, n + 3) if n <= NAMED else 3, loc="upper right")
+    fleet_colourbar(ax, n)
     if windows:
         right, ahead = _leader_frame(res, pos[:, :, :2])
         for w, (tc, lo, hi) in enumerate(windows):
@@ -327,14 +393,18 @@ def plot_sweep(sigma, summary, params, name: str = "", method: str = ""):
     a1.set_ylabel("MDBA (m)")
     a1.set_title(f"{name}, {method}: sweep of {sigma.size} runs over GPS sigma")
     a1.legend(fontsize=8)
-    for i in range(sse.shape[1]):
-        a2.plot(sigma, sse[:, i], "o-", ms=2.5, lw=0.7, label=f"UAV {i + 1}")
+    n = sse.shape[1]
+    col = fleet_colours(n)
+    for i in range(n):
+        a2.plot(sigma, sse[:, i], "o-", ms=2.5, lw=0.7, color=col[i], label=uav_label(i, n))
     a2.set_yscale("symlog", linthresh=1.0)
     a2.set_ylim(bottom=0.0)
     _log_ticks(a2)
     a2.set_xlabel("GPS sigma (m)")
     a2.set_ylabel("SSE (m)")
-    a2.legend(fontsize=8, ncol=min(5, sse.shape[1]))
+    if n <= NAMED:
+        a2.legend(fontsize=8, ncol=min(5, n))
+    fleet_colourbar(a2, n)
     return fig
 
 
