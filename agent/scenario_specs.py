@@ -241,6 +241,21 @@ class NetworkSpec:
     adsb_rate: float = knob(0.0, nonneg, "Hz", "in-process ADS-B Out of every aircraft (its true GPS state, heard by all, "
                                                  "independent of the agents and of the partition; simplant-world: --adsb-rate); 0 off")
     adsb_loss: float = knob(0.0, unit_interval, "", "ADS-B report loss probability per receiver")
+    # --- the shared radio channel (tools/sim/radio.py; docs/network.md "Radio at scale")
+    channel: str = knob("none", choice("none", "csma", "aloha"), "", "the peer radio's channel: none (no airtime), csma (one "
+                                                                      "shared carrier-sense channel, 802.11 DCF broadcast) or aloha (no carrier sense)")
+    bitrate: float = knob(1.0e6, positive, "bit/s", "the channel's bit rate (802.11b broadcasts at its 1 Mbit/s basic rate)")
+    preamble: float = knob(192e-6, nonneg, "s", "per-frame PHY preamble and header (802.11b long preamble)")
+    frame_overhead: float = knob(64.0, nonneg, "bytes", "per-frame bytes beyond the MAVLink datagram (802.11 MAC 24 + FCS 4 + LLC/SNAP 8 + IPv4 20 + UDP 8)")
+    slot: float = knob(20e-6, positive, "s", "carrier-sense slot time (802.11b)")
+    cw: int = knob(32, pos_int, "slots", "broadcast contention window (802.11b CWmin + 1; broadcasts are never retried)")
+    rate: str = knob("fixed", choice("fixed", "adaptive"), "", "the position broadcast rate: fixed (every guidance step) or adaptive "
+                                                                "(to the nearest peer's range and the channel's busy ratio)")
+    rate_min: float = knob(2.0, positive, "Hz", "the adaptive rate's floor (ADS-B's 2 Hz position squitter)")
+    rate_far: float = knob(10.0, positive, "Hz", "the adaptive rate when the nearest peer is beyond r_far")
+    r_near: float = knob(60.0, positive, "m", "nearest peer within this: the full guidance rate (range permitting)")
+    r_far: float = knob(200.0, positive, "m", "nearest peer beyond this: rate_far")
+    busy_target: float = knob(0.8, unit_interval, "", "the adaptive rate keeps the channel busy ratio it measures near this (docs/network.md)")
 
 
 FAULT_KINDS = ("kill", "freeze", "restart")

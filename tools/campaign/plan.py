@@ -56,7 +56,9 @@ WINDS = ("wind", "wjoin")
 SEVERE = ("swind", "sjoin")
 LINKS = {"ideal": {}, "guideline": {"network.loss": 0.10, "network.delay": 0.005},
          "bursts": {"network.burst_enter": 0.02, "network.burst_exit": 0.2, "network.burst_loss": 1.0},
-         "lossy": None}    # drawn per flight (:func:`link_overrides`)
+         "lossy": None,    # drawn per flight (:func:`link_overrides`)
+         # the shared channel at 1 Mbit/s (tools/sim/radio.py): every guidance step, or the adaptive rate
+         "csma": {"network.channel": "csma"}, "csma-adaptive": {"network.channel": "csma", "network.rate": "adaptive"}}
 SENSES = ("rules", "decpomdp")
 SIGMAS = (0.0, 0.5, 2.0)
 T_CHANGE = 10.0
@@ -82,6 +84,9 @@ PROFILES = {
     # fleets beyond ten (docs/fleet.md, "Fleets beyond ten"): the wide campaign's cases at N = 11..50
     "scale": {"n": (11, 13, 16, 20, 25, 30, 40, 50), "seeds": 11, "kinds": WIDE, "links": ("ideal", "lossy"),
               "senses": ("decpomdp",)},
+    "radio": {"n": (10, 20, 30, 50), "seeds": 3, "kinds": ("rperm", "rabreast"), "links": ("ideal", "csma", "csma-adaptive"),
+              "senses": ("decpomdp",)},
+    "radio-quick": {"n": (10, 20), "seeds": 1, "kinds": ("rperm",), "links": ("csma", "csma-adaptive"), "senses": ("decpomdp",)},
     "scale-quick": {"n": (12, 20, 50), "seeds": 1, "kinds": WIDE, "links": ("ideal",), "senses": ("decpomdp",)},
 }
 

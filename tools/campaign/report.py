@@ -32,6 +32,10 @@ def rates(rows: list[dict], by: tuple[str, ...]) -> list[dict]:
         item["infeasible_flights"] = int(sum(1 for r in g if r.get("infeasible_fraction", 0.0) > 0.0))
         rt = [r["reform_time"] for r in g if math.isfinite(r["reform_time"])]
         item["reform_median"] = float(np.median(rt)) if rt else None
+        st = [r["stale_fraction"] for r in g if math.isfinite(r.get("stale_fraction", math.nan))]
+        hz = [r["heard_hz"] for r in g if math.isfinite(r.get("heard_hz", math.nan))]
+        item["stale_fraction"] = float(np.mean(st)) if st else None        # peers out of N_i, of every view
+        item["heard_hz"] = float(np.mean(hz)) if hz else None              # reports heard per peer and second
         out.append(item)
     return out
 
@@ -124,6 +128,12 @@ def write(rows: list[dict], out: Path, meta: dict) -> dict:
                            ("Per situation", "by_kind", ("kind",)), ("Per sense", "by_sense", ("sense",)),
                            ("Per noise", "by_sigma", ("sigma_pos",)), ("Per N and sense", "by_n_sense", ("n", "sense"))):
         lines += ["", f"## {title}", ""] + table(summary[key], by)
+    radio = [g for g in summary["by_link"] if g.get("heard_hz") is not None and str(g["link"]).startswith(("csma", "aloha"))]
+    if radio:                            # the shared channel's flights (tools/sim/radio.py)
+        lines += ["", "## The radio (per link)", "", "| link | reports heard per peer (Hz) | peer views out of N_i |",
+                  "|---|---|---|"]
+        lines += [f"| {g['link']} | {g['heard_hz']:.1f} | {100 * g['stale_fraction']:.1f} % |"
+                  for g in summary["by_link"] if g.get("heard_hz") is not None]
     lines += ["", "![campaign](figures/campaign.png)", ""]
     (out / "REPORT.md").write_text("\n".join(lines))
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))

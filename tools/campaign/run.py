@@ -16,7 +16,7 @@ from .plan import REFORM_WITHIN, SIGMAS, Flight, change_time, scenario
 
 FIELDS = ("key", "n", "kind", "seed", "link", "sense", "sigma_pos", "mdba", "below_rs", "below_rp",
           "danger_time", "reform_time", "reformed", "filter_fraction", "alert_fraction", "infeasible_fraction",
-          "sse_max", "traffic_min", "wall_s")
+          "sse_max", "traffic_min", "stale_fraction", "heard_hz", "wall_s")
 
 
 INTS = ("n", "seed", "below_rs", "below_rp", "reformed")
@@ -40,6 +40,9 @@ def fly(task: dict) -> dict:
     rts = m.get("reform_time", np.full(len(SIGMAS), np.nan)) if scn.formation.changes else \
         reform_time(res.t, res.e, fm.r_d, change_time(scn))
     tq = res.traffic_min                 # to intruders (inf: none)
+    ns = res.net_stats                   # the batch's: the same for its runs' rows
+    stale = ns["stale_views"] / ns["views"] if ns.get("views") else 0.0
+    heard = ns["delivered"] / (res.runs * fl.n * max(fl.n - 1, 1) * float(res.t[-1])) if fl.n > 1 else 0.0
     for r, sg in enumerate(SIGMAS):
         rt = float(rts[r])
         sep = min(float(m["mdba"][r]), float(tq[r]))      # the fleet's own and the fleet's to intruders
@@ -51,7 +54,8 @@ def fly(task: dict) -> dict:
                      "filter_fraction": float(np.max(m["filter_fraction"][r])),
                      "alert_fraction": float(np.max(m["alert_fraction"][r])),
                      "infeasible_fraction": float(np.max(m["infeasible_fraction"][r])),
-                     "sse_max": float(np.max(m["sse"][r])), "traffic_min": float(tq[r]), "wall_s": round(wall, 4)})
+                     "sse_max": float(np.max(m["sse"][r])), "traffic_min": float(tq[r]),
+                     "stale_fraction": round(stale, 5), "heard_hz": round(heard, 3), "wall_s": round(wall, 4)})
     return {"key": task["key"], "rows": rows}
 
 
@@ -74,6 +78,8 @@ def read_rows(path: Path) -> list[dict]:
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
             row.setdefault("traffic_min", "inf")        # a campaign flown before intruders were
+            row.setdefault("stale_fraction", "nan")     # ... or before the radio's figures were kept
+            row.setdefault("heard_hz", "nan")
             if len(row) != len(FIELDS) or any(v is None for v in row.values()):
                 continue
             try:

@@ -222,7 +222,8 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                       burst=(nw.burst_enter, nw.burst_exit, nw.burst_loss),
                       partition=None if nw.partition is None else (nw.partition[0] - 1, *nw.partition[1:]),
                       adsb_rate=nw.adsb_rate, adsb_loss=nw.adsb_loss,
-                      adsb_keys=[int(s[1].generate_state(1, np.uint64)[0]) for s in seqs], traffic=traffic)
+                      adsb_keys=[int(s[1].generate_state(1, np.uint64)[0]) for s in seqs], traffic=traffic,
+                      radio=nw)
     guid = guidance_api.Guidance(scn, B, np.tile(np.arange(N), R), X, af, policy)
 
     P = len(pairs(N))
@@ -347,7 +348,17 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
                      ref_psi=lead.psi[ridx], x_bar=x_bar[ridx], wall_s=wall,
                      timing={"loop": wall},
                      dq=dq, net_stats={"sent": net.sent, "delivered": net.delivered,
-                                "adsb_heard": int(net.link.adsb_counts[0]), "adsb_taken": int(net.link.adsb_counts[1])})
+                                "adsb_heard": int(net.link.adsb_counts[0]), "adsb_taken": int(net.link.adsb_counts[1]),
+                                "views": int(net.link.views[0]), "stale_views": int(net.link.views[1]),
+                                **channel_stats(net.link.ch)})
+
+
+def channel_stats(ch) -> dict:
+    """The shared channel's counts (tools/sim/radio.py): broadcasts due at the agents' rates,
+    frames on air, collided, dropped (never on air); the mean busy ratio's last value per run is
+    not kept (it is a state, not a count)."""
+    return {"broadcasts": int(ch.counts[3]), "on_air": int(ch.counts[0]), "collided": int(ch.counts[1]),
+            "dropped": int(ch.counts[2])}
 
 
 def _samples(k0: int, k1: int, every: int) -> int:

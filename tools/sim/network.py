@@ -29,6 +29,7 @@ from agent.jit import njit
 from agent.records import ADV_SLOTS, INPUT, OUTPUT, PEER, records
 from agent.traffic import ROW as TRAFFIC_ROW, intruder_state, turn_rate
 from simplant.sensors import RunStreams, draw_uniform
+from tools.sim.radio import BUSY_TAU, airtime, channel_step, hash_uniform, make_channel, nearest_heard, next_rate  # noqa: F401 (hash_uniform re-exported)
 
 
 def peer_index(n: int) -> np.ndarray:
@@ -67,6 +68,9 @@ class Link(NamedTuple):
     adsb_key: np.ndarray   # (R,) uint64: each run's key of its ADS-B loss draws
     adsb_counts: np.ndarray  # (2,) int64: ADS-B reports heard, taken into the peer tables (fresher than held)
     traffic: np.ndarray    # (K, 9): agent/traffic.py rows (position, velocity at t_cpa, t_cpa, ADS-B period in steps, turn rate)
+    ch: object             # tools/sim/radio.py Channel: the shared channel and the broadcast rates
+    views: np.ndarray      # (2,) int64: (receiver, fleet peer) views by the guidance, and those out of N_i (stale)
+    dt: float              # s, the guidance step
 
 
 @njit
@@ -108,11 +112,18 @@ def deliver(k, link) -> int:
 @njit
 def view(t, link):
     """``table.valid``: the estimate held of each peer refers to at most ``stale_after``
-    before ``t`` (1e-9 s tolerance), i.e. the peer is in N_i."""
+    before ``t`` (1e-9 s tolerance), i.e. the peer is in N_i; ``link.views`` counts the
+    (receiver, fleet peer) views and those out of N_i."""
     table = link.table
+    M = link.peer_index.shape[1]
+    out = 0
     for b in range(table.shape[0]):
         for m in range(table.shape[1]):
             table[b, m].valid = in_neighbourhood(t, table[b, m].stamp, link.stale_after)
+            if m < M and not table[b, m].valid:
+                out += 1
+    link.views[0] += table.shape[0] * M
+    link.views[1] += out
 
 
 @njit
@@ -130,6 +141,9 @@ def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
     bursts = link.burst_enter > 0.0
     W = 2 if bursts else 1
     cut = link.part_agent >= 0 and link.part_t0 <= t < link.part_t1
+    ch = link.ch
+    if ch.kind > 0 or ch.adaptive:
+        radio_step(k, t, link, inp, out, cut)
     for b in range(B):
         r, i = b // N, b % N
         pk, me = link.q[slot, b], inp[b]
@@ -147,7 +161,7 @@ def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
             de = pos_true[j, 1] - pos_true[b, 1]
             dd = pos_true[j, 2] - pos_true[b, 2]
             ok = dn * dn + de * de + dd * dd <= rc2
-            if (cut and (i == link.part_agent or jj == link.part_agent)) or link.down[j]:
+            if (cut and (i == link.part_agent or jj == link.part_agent)) or link.down[j] or not ch.sent[j]:
                 ok = False
             p = loss
             if bursts:
@@ -164,31 +178,45 @@ def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
     return 1 if (loss > 0 or bursts) else 0
 
 
-_M64 = (1 << 64) - 1
-
-
-def _hash_uniform_py(key, k, i, j):
-    """:func:`hash_uniform` in Python integers (``NUMBA_DISABLE_JIT=1``: the same numbers,
-    the 64-bit wrap-around written out)."""
-    x = int(key) ^ (((k + 1) * 0x9E3779B97F4A7C15) & _M64) ^ (i * 65536 + j)
-    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _M64
-    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _M64
-    x = x ^ (x >> 31)
-    return float(x >> 11) * (1.0 / 9007199254740992.0)
-
-
 @njit
-def _hash_uniform_jit(key, k, i, j):
-    x = np.uint64(key) ^ (np.uint64(k + 1) * np.uint64(0x9E3779B97F4A7C15)) ^ np.uint64(i * 65536 + j)
-    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    x = x ^ (x >> np.uint64(31))
-    return float(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+def radio_step(k, t, link, inp, out, cut):
+    """Which broadcasts of step ``k`` go out intact (``link.ch.sent``; tools/sim/radio.py): those
+    due at the agents' broadcast rates, through the shared channel when there is one; then each
+    run's measured busy ratio and, with the adaptive rate, each sender's next rate."""
+    ch = link.ch
+    N = link.peer_index.shape[0]
+    R = inp.shape[0] // N
+    dt = link.dt
+    for r in range(R):
+        n_tx = 0
+        for i in range(N):
+            b = r * N + i
+            due = True
+            if ch.adaptive:
+                ch.credit[b] += ch.rate[b] * dt
+                due = ch.credit[b] >= 1.0 - 1e-9
+                if due:
+                    ch.credit[b] -= 1.0
+            if due:
+                ch.counts[3] += 1
+            ch.sent[b] = ch.due[b] = due
+            if due and ch.kind > 0 and not link.down[b] and not (cut and i == link.part_agent):
+                ch.tx_agent[n_tx], ch.tx_air[n_tx] = i, airtime(ch, out[b].n_adv)
+                n_tx += 1
+        busy = 0.0
+        if ch.kind > 0 and n_tx > 0:
+            busy = channel_step(k, t, dt, ch, r, n_tx, link.adsb_key[r])
+            for a in range(n_tx):
+                if ch.tx_lost[a]:
+                    ch.sent[r * N + ch.tx_agent[a]] = False
+        ch.busy[r] += (busy / dt - ch.busy[r]) * min(dt / BUSY_TAU, 1.0)
+        if ch.adaptive:
+            for i in range(N):
+                b = r * N + i
+                if ch.due[b]:                          # the rate moves once per broadcast
+                    ch.rate[b] = next_rate(ch, ch.rate[b], ch.busy[r], nearest_heard(t, link.table[b], inp[b].pos))
 
 
-#: a uniform draw in [0, 1) that depends only on ``(key, k, i, j)`` (splitmix64): the ADS-B
-#: losses of a run are the same flown alone or in any batch
-hash_uniform = _hash_uniform_py if numba.config.DISABLE_JIT else _hash_uniform_jit
 
 
 @njit
@@ -267,7 +295,7 @@ class PeerNetwork:
     def __init__(self, runs: int, n: int, r_c: float, guidance_dt: float, loss: float = 0.0,
                  delay: float = 0.0, stale_after: float = 0.2, rng: RunStreams | None = None,
                  burst=(0.0, 1.0, 1.0), partition=None, adsb_rate: float = 0.0, adsb_loss: float = 0.0,
-                 adsb_keys=None, traffic=None):
+                 adsb_keys=None, traffic=None, radio=None):
         if not 0.0 <= loss <= 1.0:
             raise ValueError(f"network loss = {loss} must lie in [0, 1]")
         be, bx, bl = (float(x) for x in burst)
@@ -296,7 +324,8 @@ class PeerNetwork:
                          self.stale_after, np.zeros(2, np.int64), be, bx, bl, np.zeros((B, M), bool), pa, p0, p1,
                          np.zeros(B, bool), max(1, int(round(1.0 / (adsb_rate * guidance_dt)))) if adsb_rate > 0 else 0,
                          float(adsb_loss), np.asarray(np.zeros(runs) if adsb_keys is None else adsb_keys, np.uint64),
-                         np.zeros(2, np.int64), np.ascontiguousarray(traffic))
+                         np.zeros(2, np.int64), np.ascontiguousarray(traffic),
+                         make_channel(radio, runs, n, guidance_dt), np.zeros(2, np.int64), float(guidance_dt))
 
     @property
     def sent(self) -> int:
