@@ -29,9 +29,10 @@ one aircraft flying the PID guidance, no filter of ours);
 collision cone, no vertical step, predicted on a straight line); ``wind`` (the default's search
 in wind, :data:`WIND_CATS` and :data:`WIND_CONTS`: 0-15 m/s from anywhere, turbulence none,
 light or moderate: the envelope); ``wind-moderate`` (its roughest level alone); ``wind-severe``
-(the same in severe turbulence, outside the envelope); ``wind-spacing-off`` and
-``wind-layers-open`` (``wind-moderate`` without the rough-air spacing, without the kept layers
-of unheard movers: the rules measured side by side).
+(the same in severe turbulence, outside the envelope); ``wind-spacing-off``,
+``wind-layers-open`` and ``wind-stale-open`` (``wind-moderate`` without the rough-air spacing,
+without the kept layers of unheard movers, without the plan replacing grown stale reports: the
+rules measured side by side).
 """
 from __future__ import annotations
 
@@ -57,6 +58,7 @@ VARIANTS = {"default": {}, "hybrid": {"guidance.method": "hybrid"},
             "silent-off": {"safety.predict_silent": False}, "faults": {"network.adsb_rate": 2.0},
             "wind": {}, "wind-moderate": {}, "wind-severe": {"safety.envelope": False},
             "wind-spacing-off": {"safety.rough_air": False}, "wind-layers-open": {"safety.layer_keep": False},
+            "wind-stale-open": {"safety.stale_plan": False},
             "faults-braking": {"network.adsb_rate": 2.0, "safety.traffic_cone": False, "safety.traffic_vertical": False,
                                "safety.predict_turn": False}}
 #: the variants searching the faults' space too
@@ -68,7 +70,7 @@ WIND_CATS = {"turbulence": ("none", "light", "moderate", "severe")}
 #: moderate, docs/safety.md "Rough air"), ``wind-moderate`` its roughest level alone,
 #: ``wind-severe`` severe turbulence alone (outside it)
 WIND_LEVELS = {"wind": ("none", "light", "moderate"), "wind-moderate": ("moderate",), "wind-severe": ("severe",),
-               "wind-spacing-off": ("moderate",), "wind-layers-open": ("moderate",)}
+               "wind-spacing-off": ("moderate",), "wind-layers-open": ("moderate",), "wind-stale-open": ("moderate",)}
 WIND_CONTS = {"wind_speed": (0.0, 15.0), "wind_from": (0.0, 360.0)}
 #: the ``faults`` variant's further dimensions: a fault of one agent's process (kill, restarted
 #: ``fault_s`` later; freeze for ``fault_s``) at ``t_change + fault_t``, an intruder heard by
