@@ -34,7 +34,7 @@ def build_parser() -> OneLineParser:
                    help="search for the smallest 3-D separation instead (tools/campaign/falsify.py)")
     p.add_argument("--budget", type=int, default=2000, help="--falsify: flights to search (default 2000)")
     p.add_argument("--pop", type=int, default=100, help="--falsify: flights per generation (default 100)")
-    p.add_argument("--variant", default="default", help="--falsify: default, hybrid, layers-off, dsafe-rp, silent-off, faults, faults-braking, wind (turbulence up to moderate), wind-moderate, wind-severe, wind-spacing-off, wind-layers-open, wind-stale-open")
+    p.add_argument("--variant", default="default", help="--falsify: default, hybrid, layers-off, dsafe-rp, silent-off, faults, faults-braking, wind (turbulence up to moderate), wind-moderate, wind-severe, wind-spacing-off, wind-layers-open, wind-stale-open, scale (N = 11..50)")
     p.add_argument("--seed", type=int, default=0, help="--falsify: the search's seed (default 0)")
     p.add_argument("--no-progress", action="store_true")
     return p

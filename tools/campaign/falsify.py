@@ -32,7 +32,8 @@ light or moderate: the envelope); ``wind-moderate`` (its roughest level alone); 
 (the same in severe turbulence, outside the envelope); ``wind-spacing-off``,
 ``wind-layers-open`` and ``wind-stale-open`` (``wind-moderate`` without the rough-air spacing,
 without the kept layers of unheard movers, without the plan replacing grown stale reports: the
-rules measured side by side).
+rules measured side by side); ``scale`` (the default's search over fleets of 11 to 50,
+:data:`SCALE_N`).
 """
 from __future__ import annotations
 
@@ -60,7 +61,11 @@ VARIANTS = {"default": {}, "hybrid": {"guidance.method": "hybrid"},
             "wind-spacing-off": {"safety.rough_air": False}, "wind-layers-open": {"safety.layer_keep": False},
             "wind-stale-open": {"safety.stale_plan": False},
             "faults-braking": {"network.adsb_rate": 2.0, "safety.traffic_cone": False, "safety.traffic_vertical": False,
-                               "safety.predict_turn": False}}
+                               "safety.predict_turn": False},
+            "scale": {}}
+#: the ``scale`` variant searches fleets of 11 to 50 (docs/fleet.md, "Fleets beyond ten"): its
+#: sizes, who may be partitioned, and a permutation key per aircraft
+SCALE_N = (11, 13, 16, 20, 25, 30, 40, 50)
 #: the variants searching the faults' space too
 FAULT_VARIANTS = ("faults", "faults-braking")
 #: the ``wind`` variant's further dimensions: a mean wind of ``wind_speed`` m/s from ``wind_from``
@@ -111,6 +116,10 @@ class Sampler:
         mask = {k: np.ones(len(v), bool) for k, v in cats.items()}
         if variant in WIND_LEVELS:
             mask["turbulence"] = np.isin(np.array(WIND_CATS["turbulence"]), WIND_LEVELS[variant])
+        if variant == "scale":
+            cats.update({"n": SCALE_N, "part": tuple(range(0, SCALE_N[-1] + 1))})
+            conts.update({f"key{k}": (-3.0, 3.0) for k in range(SCALE_N[-1])})
+            mask = {k: np.ones(len(v), bool) for k, v in cats.items()}
         if variant in N_ALLOWED:
             mask["n"] = np.isin(np.array(CATS["n"]), N_ALLOWED[variant])
         probs = {k: mask[k] / mask[k].sum() for k in cats}
