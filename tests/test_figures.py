@@ -141,17 +141,20 @@ def test_reproduce_agents_figure_has_no_negative_distance_and_whole_fleet_ticks(
 
 
 def test_figures_of_fifty_aircraft_are_coloured_along_a_bar_not_named_fifty_times(tmp_path):
-    """A fleet beyond ten (fleet-launch --n 50's ring): one colour-map colour per aircraft and a
+    """``fleet-sim paper-collision --n 50 --out DIR`` (fleet-launch --n 50's ring): one colour-map colour per aircraft and a
     colour bar "UAV" in place of fifty legend entries on every per-aircraft figure, the selecting
     signal one image of agents by time; a fleet of three keeps its named legend."""
+    import warnings
     from agent.scenario import load_scenario
-    from tools.launch.scaled import scaled_scenario
     from tools.sim.engine import simulate
-    from agent.shapes import PLACE_SPACING
-    scn = load_scenario(scaled_scenario(load_scenario("paper-collision"), 50, tmp_path / "s.toml", spacing=PLACE_SPACING))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                                           # no slow legend search either
+        assert cli.main(["paper-collision", "--n", "50", "--duration", "20", "--out", str(tmp_path)]) == 0
+    scn = load_scenario(tmp_path / "scenario.toml")                              # fleet-sim --n wrote what it flew
+    assert scn.n_agents == 50 and scn.formation.r_r > 150.0
+    assert all((tmp_path / "figures" / f).stat().st_size > 10_000 for f in
+               ("trajectories.png", "altitude.png", "formation_error.png", "distances.png", "selecting_signal.png"))
     res = simulate(scn, duration=20.0)
-    paths = figures.write_figures(res, tmp_path / "figures")
-    assert all(p.is_file() and p.stat().st_size > 10_000 for p in paths)
     for make in (figures.plot_trajectories, figures.plot_formation_error, figures.plot_altitude):
         fig = make(res)
         legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]

@@ -58,6 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sigma-psi", type=float, help="heading noise sigma (rad)")
     p.add_argument("--duration", type=float, help="flight duration (s)")
     p.add_argument("--runs", type=int, help="independent runs in the batch (default 1)")
+    p.add_argument("--n", type=int, default=None, metavar="N",
+                   help="fly the scenario re-made for N aircraft, as fleet-launch --n does: its ring (or shape) of N "
+                        "places, 20 m apart for the safe guidance, the fleet started where the world puts it (written "
+                        "to OUT/scenario.toml with --out)")
     p.add_argument("--record-dt", type=float, default=0.1, help="figure-channel decimation (s)")
     p.add_argument("--no-figures", action="store_true", help="with --out: metrics only")
     p.add_argument("--progress", action="store_true", help="progress bar on stderr")
@@ -106,6 +110,27 @@ def sweep_text(sigma, summary) -> str:
     return "\n".join(lines)
 
 
+def _resized(args) -> str:
+    """``--n``: the scenario (its ``--set`` keys applied first) re-made for N aircraft
+    (tools/launch/scaled.py), written to OUT/scenario.toml or a temporary file; its path."""
+    import tempfile
+
+    from agent.scenario import load_scenario
+    from agent.shapes import PLACE_SPACING
+    from tools.launch.scaled import scaled_scenario
+
+    if args.n < 2:
+        raise _BadInput(f"--n {args.n}: a fleet needs at least 2 aircraft")
+    base = load_scenario(args.scenario)
+    if args.set:
+        base = base.override(_overrides(args.set))
+    method = args.method or base.guidance.method
+    out = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="fleet-sim-"))
+    out.mkdir(parents=True, exist_ok=True)
+    return str(scaled_scenario(base, args.n, out / "scenario.toml", spacing=PLACE_SPACING if method == "safe" else None,
+                               method=args.method))
+
+
 def run(args) -> dict:
     from agent.scenario import ScenarioError  # noqa: F401  (import errors surface early)
 
@@ -128,6 +153,8 @@ def run(args) -> dict:
     if args.sigma_psi is not None and args.sigma_psi < 0:
         raise _BadInput(f"--sigma-psi {args.sigma_psi}: must be >= 0")
     scenario = args.scenario
+    if args.n is not None:
+        scenario = _resized(args)
     if args.set or args.fault or args.method_of:
         from agent.scenario import load_scenario
         from agent.scenario_specs import methods_with, parse_fault

@@ -62,6 +62,12 @@ def fleet_colourbar(ax, n: int) -> None:
     cb.ax.tick_params(labelsize=7)
 
 
+def _where(n: int) -> str:
+    """Legend placement: matplotlib's best spot for a small fleet; a fixed corner for a large one
+    (searching thousands of points for the best spot is slow)."""
+    return "best" if n <= NAMED else "upper right"
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -116,7 +122,7 @@ def plot_trajectories(res, run: int = 0, ax=None):
     ax.set_title(f"{res.scenario.name}, {res.method}: North-East trajectories")
     _sized_to(ax, np.concatenate([pos[:, :, 1].ravel(), res.ref_pos[:, 1]]),
               np.concatenate([pos[:, :, 0].ravel(), res.ref_pos[:, 0]]))
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc=_where(n))
     fleet_colourbar(ax, n)
     return fig
 
@@ -159,7 +165,7 @@ def plot_relative(res, run: int = 0, ax=None):
     ax.set_ylabel("ahead of the leader (m)")
     ax.set_title("seen from the virtual leader (o start, x final place)")
     ax.axis("equal")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc=_where(n))
     if fig is not None:
         fleet_colourbar(ax, n)           # beside the trajectories, one bar serves both panels
     return fig
@@ -186,7 +192,7 @@ def plot_formation_error(res, run: int = 0, ax=None, sse_window: float | None = 
     ax.set_xlabel("t (s)")
     ax.set_ylabel("e_i = ||x̄_i - x_i|| (m)")
     ax.set_title("Formation error")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc=_where(n))
     fleet_colourbar(ax, n)
     return fig
 
@@ -225,7 +231,7 @@ def plot_distances(res, run: int = 0, ax=None):
     ax.set_xlabel("t (s)")
     ax.set_ylabel("||x_i - x_j|| (m)")
     ax.set_title(f"Inter-agent distances (MDBA {float(res.d[run].min()):.2f} m)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc=_where(res.n_agents))
     return fig
 
 
