@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from agent.guidance import GuidanceConfig
-from agent.safe.barrier import cone_row
+from agent.safe.traffic import cone_row
 from agent.scenario import load_scenario
 
 SCN = load_scenario("paper-collision").override({"guidance.method": "safe"})
