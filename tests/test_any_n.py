@@ -85,3 +85,24 @@ def test_a_scaled_fleet_of_fifty_fits_its_radio_range(tmp_path):
     with it (r_c >= 4 r_r), so a fleet of 50 loads (fleet-launch --n 50)."""
     scn = load_scenario(scaled_scenario(load_scenario("paper-collision"), 50, tmp_path / "s.toml", spacing=20.0))
     assert scn.n_agents == 50 and scn.formation.r_r > 150.0 and scn.formation.r_c >= 4 * scn.formation.r_r
+
+
+#: the scale falsifier's flight below r_p (safety-campaign --falsify --variant scale, 600 flights,
+#: seed 0; docs/fleet.md "Fleets beyond ten"): N = 50 from a line abreast, the change of places at
+#: 60 s while the join-up (t_go 69.7 s: 200 m layers) is still climbing, agent 11 partitioned
+#: from 69.3 s for 20 s, 3.9 m of position noise, 25 % loss
+SCALE_WORST = (134, {**{'n': 50, 'start': 'abreast', 'bursts': 0, 'part': 11, 'sense': 'decpomdp', 't_change': 10.0, 'sigma_pos': 3.9339, 'sigma_psi': 0.0083, 'loss': 0.2481, 'delay': 0.0094, 'part_t0': 9.3058},
+                     **{f"key{k}": x for k, x in enumerate([-3.0, 1.8778, 0.6328, -1.4518, -2.1667, 1.756, -2.1659, -1.4177, -2.0175, -2.7639, -1.8228, 3.0, -2.8468, -3.0, 1.2988, 3.0, 1.4407, -3.0, -3.0, 2.7851, 1.3004, 1.4618, 0.1423, -1.313, 3.0, 1.2624, -0.7651, -3.0, -2.2087, 3.0, 1.3066, 1.3908, 2.607, 2.0193, -3.0, 0.8525, -2.4439, 0.7766, -0.3965, 1.5851, 1.0465, -0.8975, 1.2196, -0.5822, -2.5576, -0.6899, 0.9976, 1.1971, 0.4979, -1.2037])}})
+
+
+@pytest.mark.xfail(strict=True, reason="docs/fleet.md 'Fleets beyond ten': a change during an unfinished join-up "
+                                       "predicts an unheard mover on its old column while it is still 200 m away")
+def test_a_change_during_an_unfinished_join_up_keeps_a_partitioned_mover_clear():
+    """The change's plan takes every mover to start from its old place; at 60 s the join-up has
+    not brought them there (170-240 m off). Agent 13 descends from its join-up layer (+56 m) to
+    its new one (-48 m) through the altitude of agent 11 (+48 -> -40 m), which it cannot hear and
+    predicts climbing on its old column; they meet at 3.1 m. Without the partition the flight
+    keeps 6.7 m, without the change 8.0 m."""
+    from tools.campaign import falsify as F
+    seed, case = SCALE_WORST
+    assert simulate(F.scenario(case, "scale"), seed=seed, record_dt=1.0).d.min() >= 5.0
