@@ -132,7 +132,9 @@ def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
     estimate (``inp (B,)`` :data:`agent.records.INPUT`: pos, vel) and its advisories
     (``out (B,)`` :data:`agent.records.OUTPUT`: n_adv, adv_slot, adv_code); receiver i hears sender j when their true distance
     (``pos_true (B, 3)``) is <= r_c and, with ``loss > 0``, its uniform
-    ``u[r, u_cursor, i * M + m] >= loss``. Returns the uniform calls used (0 or 1)."""
+    ``u[r, u_cursor, i * M + m] >= loss``; with a shared channel or the adaptive rate, only the
+    broadcasts :func:`radio_step` (called first) left in ``link.ch.sent``. Returns the uniform
+    calls used (0 or 1)."""
     slot = k % link.lag
     N, M = link.peer_index.shape
     B = inp.shape[0]
@@ -142,8 +144,7 @@ def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
     W = 2 if bursts else 1
     cut = link.part_agent >= 0 and link.part_t0 <= t < link.part_t1
     ch = link.ch
-    if ch.kind > 0 or ch.adaptive:
-        radio_step(k, t, link, inp, out, cut)
+    gated = ch.kind > 0 or ch.adaptive                 # link.ch.sent set by radio_step (the caller's, before)
     for b in range(B):
         r, i = b // N, b % N
         pk, me = link.q[slot, b], inp[b]
@@ -161,7 +162,7 @@ def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
             de = pos_true[j, 1] - pos_true[b, 1]
             dd = pos_true[j, 2] - pos_true[b, 2]
             ok = dn * dn + de * de + dd * dd <= rc2
-            if (cut and (i == link.part_agent or jj == link.part_agent)) or link.down[j] or not ch.sent[j]:
+            if (cut and (i == link.part_agent or jj == link.part_agent)) or link.down[j] or (gated and not ch.sent[j]):
                 ok = False
             p = loss
             if bursts:
@@ -374,7 +375,10 @@ class PeerNetwork:
         inp["pos"] = np.asarray(pos_hat, float).reshape(B, 3)
         if vel_hat is not None:
             inp["vel"] = np.asarray(vel_hat, float).reshape(B, 3)
-        used = send(int(k), float(t), self.link, inp, records(np.zeros(B, OUTPUT)), np.ascontiguousarray(np.asarray(pos_true, float).reshape(-1, 3)),
-                    u, 0)
+        out = records(np.zeros(B, OUTPUT))
+        ln = self.link
+        if ln.ch.kind > 0 or ln.ch.adaptive:
+            radio_step(int(k), float(t), ln, inp, out, ln.part_agent >= 0 and ln.part_t0 <= t < ln.part_t1)
+        used = send(int(k), float(t), ln, inp, out, np.ascontiguousarray(np.asarray(pos_true, float).reshape(-1, 3)), u, 0)
         if used and isinstance(self.rng, RunStreams):
             self.rng.advance("uniform", self.per_row, used)
