@@ -264,6 +264,22 @@ def test_a_pair_that_starts_safe_stays_safe(d0, ang, h1, h2, v1, v2, method):
     assert d.min() >= SCN.safety.d_safe - 0.5, (d.min(), h0)
 
 
+@pytest.mark.xfail(strict=True, reason="a fresh hypothesis draw (2026-12-25): the pair's promise D_s - 0.5 m "
+                                       "is missed by 0.07 m (pid upstream) and 0.40 m (safe)")
+def test_a_pair_closing_from_behind_on_converging_headings_keeps_d_safe_less_the_roll_lag():
+    """The draw of ``test_a_pair_that_starts_safe_stays_safe`` that misses its bound: agent 1 10 m
+    behind agent 2, 45 against 37 m/s, headings converging by 0.25 rad, each aiming through the
+    other; h_H = 2.41 m/s >= 0 at the start. The pair comes to 6.93 m (pid and heuristic
+    upstream) and 6.60 m (the safe method) against the promised 7.0 m: still 1.6 m beyond r_p.
+    Why the roll-lag allowance is short here is not yet pinned."""
+    from tools.sim.engine import simulate
+    p1 = np.array([-30.0, 0.0, -100.0])
+    p2 = p1 + np.array([10.0, 0.0, 0.0])
+    for method in ("pid", "safe"):
+        d = simulate(_pair_scenario(p1, p2, 0.125, -0.125, 45.0, 37.0, method=method), record_dt=1.0).d[0, :, 0]
+        assert d.min() >= SCN.safety.d_safe - 0.5, (method, d.min())
+
+
 def _separation_3d(res, D, V):
     """Per recorded step the worst pair's margin ``max(d_h - D, |dz| - V)`` (m; >= 0 separated)."""
     pos = res.rec["pos"][0].astype(float)                  # (T, N, 3)
