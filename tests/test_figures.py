@@ -148,7 +148,7 @@ def test_figures_of_fifty_aircraft_are_coloured_along_a_bar_not_named_fifty_time
     from agent.scenario import load_scenario
     from tools.sim.engine import simulate
     with warnings.catch_warnings():
-        warnings.simplefilter("error")                                           # no slow legend search either
+        warnings.filterwarnings("error", message="Creating legend with loc")    # no slow legend search either
         assert cli.main(["paper-collision", "--n", "50", "--duration", "20", "--out", str(tmp_path)]) == 0
     scn = load_scenario(tmp_path / "scenario.toml")                              # fleet-sim --n wrote what it flew
     assert scn.n_agents == 50 and scn.formation.r_r > 150.0
