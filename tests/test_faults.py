@@ -85,7 +85,7 @@ def agent_rows(out: Path, sysid: int) -> dict:
 
 def test_kill_and_restart_an_agent(tmp_path):
     # 300 s of flight: however long the restart takes in wall time (the world flies on without
-    # the dead agent), the flight is still on when the restarted agent has flown 8 s; the test
+    # the dead agent), the flight is still on when the restarted agent has flown 12 s; the test
     # then stops the world (its summary is written on SIGTERM) instead of waiting for its end
     with Flight(tmp_path, 300.0) as fl:
         fl.until_t(4.0)
@@ -103,7 +103,7 @@ def test_kill_and_restart_an_agent(tmp_path):
         fl.until(lambda: "resynchronised: joining" in new.stderr_text(), "the restarted agent joining")
         import re
         t_join = float(re.search(r"joining a flight in progress at t = ([0-9.]+) s", new.stderr_text()).group(1))
-        fl.until_t(t_join + 8.0)
+        fl.until_t(t_join + 12.0)     # its first step loads the compiled core: up to 3.4 s of flight under the suite's load
         assert fl.gcs.mode == ["GUIDED"] * 3, fl.gcs.mode
         e_after = fl.errors()
         assert e_after[1] <= R_D, (e_failsafe, e_after)
@@ -115,7 +115,7 @@ def test_kill_and_restart_an_agent(tmp_path):
     assert world["vehicles"][1]["failsafe_events"] >= 1
     assert world["vehicles"][0]["failsafe_events"] == world["vehicles"][2]["failsafe_events"] == 0
     t_back = agent_rows(fl.out, 2)["t"][0]   # the restarted agent's first setpoint (its new log)
-    assert t_join <= t_back < t_join + 3.0
+    assert t_join <= t_back < t_join + 6.0    # 0.3-3.4 s measured on 2 cores (the flake of two stops: 3.34 s)
     for sid in (1, 3):     # agent 2's radio went silent, then came back; its aircraft stayed heard
         r = agent_rows(fl.out, sid)   # through its ADS-B (2 Hz): in N_i only within stale_after (0.2 s)
         gone = (r["t"] > t_kill + 0.5) & (r["t"] < t_join - 0.5)   # of each report, 11 steps in 25
