@@ -134,7 +134,7 @@ def by_plan(c, inp, peer):
 
 
 @njit
-def pair_row(c, inp, peer, tn, te, v, side=0.0, alone=False):
+def pair_row(c, inp, peer, tn, te, v, side=0.0, alone=False, stale=-1):
     """The horizontal barrier constraint of one pair on agent i's ``(a_t, a_n)``: returns
     ``(use, ct, cn, b, h, inside, lat)`` with the half-plane ``ct a_t + cn a_n >= b``, the
     barrier value ``h`` (module docstring) and whether the pair is (predicted) horizontally
@@ -142,9 +142,10 @@ def pair_row(c, inp, peer, tn, te, v, side=0.0, alone=False):
     on a place. With traffic (``traffic_cone``), the larger of the braking-distance and the
     collision-cone barrier (:func:`cone_row`, ``side`` its latched side): ``lat`` the cone's
     side when it is the one returned, else 0. ``alone``: the peer flies no filter of ours (a
-    fleet member of another method): the whole responsibility."""
+    fleet member of another method): the whole responsibility. ``stale``: :func:`by_plan`'s
+    verdict when the caller has it (1 / 0), else (-1) it is computed here."""
     age = inp.t - peer.stamp
-    stale = by_plan(c, inp, peer)
+    stale = by_plan(c, inp, peer) if stale < 0 else stale == 1
     if is_usable(c, inp.t, peer.stamp) and not stale:
         if peer.traffic and c.predict_turn and peer.turn != 0.0:
             dpn, dpe, dvn, dve = turning_relative(inp, peer)          # on the line it will pass on
@@ -210,16 +211,17 @@ def vertical_room(c, w, up):
 
 
 @njit
-def vertical_row(c, inp, peer, i_low, alone=False, sense=0.0):
+def vertical_row(c, inp, peer, i_low, alone=False, sense=0.0, stale=-1):
     """The vertical barrier constraint of one pair on agent i's ``a_z`` (up): returns ``(cz,
     bz, hv, inside)`` with the half-line ``cz a_z >= bz``, the barrier value ``hv`` (module
     docstring) and whether the pair is vertically inside ``V``; ``i_low``: agent i has the
     lower fleet index (above on an exact tie); ``alone`` as :func:`pair_row`; ``sense`` (+1 /
     -1) the side to keep, latched for an encounter with traffic (0: the side agent i is on;
-    kept on the other, the separation ``g`` counts negative)."""
+    kept on the other, the separation ``g`` counts negative); ``stale`` as :func:`pair_row`'s."""
     age = max(inp.t - peer.stamp, 0.0)
     z_i = -inp.pos[2]
-    if (is_usable(c, inp.t, peer.stamp) and not by_plan(c, inp, peer)) or not planned(c, peer):
+    stale = by_plan(c, inp, peer) if stale < 0 else stale == 1
+    if (is_usable(c, inp.t, peer.stamp) and not stale) or not planned(c, peer):
         z_j = -(peer.pos[2] + peer.vel[2] * age)                 # the peer dead-reckoned
         w_i, w_j = -inp.vel[2], -peer.vel[2]
         V = c.v_sep + 0.5 * c.a_vert * max(age - c.fresh_age, 0.0) ** 2
@@ -324,17 +326,19 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
         p = pairs[m]
         j = peer_agent(i, m)
         alone = j < 63 and (c.uncoop >> j) & 1 == 1      # a fleet member flying no filter of ours
-        use, ct, cn, bj, h, in_h, lat = pair_row(c, inp, peers[m], tn, te, v, p.side, alone)
+        stale = 1 if by_plan(c, inp, peers[m]) else 0  # once per pair: both rows and the column rule read it
+        use, ct, cn, bj, h, in_h, lat = pair_row(c, inp, peers[m], tn, te, v, p.side, alone, stale)
         p.side = lat                                   # the cone's side, kept while the cone is in force
         silent = silent_mover(c, inp, peers[m])
-        if use and inp.t < inp.t_go and (silent or (not planned(c, peers[m]) and by_plan(c, inp, peers[m]))):     # climbing on its old column, at any altitude up to its layer: horizontal only
+        column = silent or (stale == 1 and not planned(c, peers[m]))   # a mover before t_go, unheard or stale
+        if use and inp.t < inp.t_go and column:        # climbing on its old column, at any altitude up to its layer: horizontal only
             p.ct, p.cn, p.h, p.cz, p.bz, p.hv, p.enforce = ct, cn, h, 0.0, 0.0, np.inf, 1
             p.b = bj
             h_min = min(h_min, h)
         elif use:
             if peers[m].traffic and c.traffic_vertical:
                 p.vsense = traffic_sense(c, inp, peers[m], p.vsense, in_h)
-            cz, bz, hv, in_v = vertical_row(c, inp, peers[m], i < j, alone, p.vsense)
+            cz, bz, hv, in_v = vertical_row(c, inp, peers[m], i < j, alone, p.vsense, stale)
             hand = c.handover
             p.enforce = (1 if (h >= hv - hand or in_v) else 0) | (2 if (hv >= h - hand or in_h or p.vsense != 0.0) else 0)
             p.ct, p.cn, p.h, p.cz, p.bz, p.hv = ct, cn, h, cz, bz, hv
