@@ -355,8 +355,7 @@ def simulate(scenario, method: str | None = None, runs: int = 1, seed: int = 0,
 
 def channel_stats(ch) -> dict:
     """The shared channel's counts (tools/sim/radio.py): broadcasts due at the agents' rates,
-    frames on air, collided, dropped (never on air); the mean busy ratio's last value per run is
-    not kept (it is a state, not a count)."""
+    frames on air, collided, dropped (never on air)."""
     return {"broadcasts": int(ch.counts[3]), "on_air": int(ch.counts[0]), "collided": int(ch.counts[1]),
             "dropped": int(ch.counts[2])}
 

@@ -30,7 +30,8 @@ from simplant.laws import plant_fly, plant_outputs
 from simplant.sensors import measure_batch
 from simplant.wind import drift_rows, gust_rows
 
-from .network import adsb, deliver, radio_step, send, traffic_adsb, view
+from .network import adsb, deliver, send, traffic_adsb, view
+from .radio import radio_on, radio_step
 
 class Plant(NamedTuple):
     """The aircraft of every run: state, parameters, outputs, command, plant grid."""
@@ -185,8 +186,8 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used,
             used[0], used[1] = sc, nc
             return n_buf, -1 - bad
         if N >= 2:
-            if link.ch.kind > 0 or link.ch.adaptive:   # the shared channel and the broadcast rates (tools/sim/radio.py)
-                radio_step(k, tk, link, gd.inp, gd.out, link.part_agent >= 0 and link.part_t0 <= tk < link.part_t1)
+            if radio_on(link.ch):                    # the shared channel and the broadcast rates (tools/sim/radio.py)
+                radio_step(k, tk, link, gd.inp, gd.out)
             nc += send(k, tk, link, gd.inp, gd.out, y[:, 0:3], net_u, nc)
             adsb(k, tk, link, y, rx.rows)
         traffic_adsb(k, tk, link)

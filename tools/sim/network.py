@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from agent.geometry import in_neighbourhood
@@ -29,7 +28,7 @@ from agent.jit import njit
 from agent.records import ADV_SLOTS, INPUT, OUTPUT, PEER, records
 from agent.traffic import ROW as TRAFFIC_ROW, intruder_state, turn_rate
 from simplant.sensors import RunStreams, draw_uniform
-from tools.sim.radio import BUSY_TAU, airtime, channel_step, hash_uniform, make_channel, nearest_heard, next_rate  # noqa: F401 (hash_uniform re-exported)
+from tools.sim.radio import hash_uniform, make_channel, radio_on, radio_step
 
 
 def peer_index(n: int) -> np.ndarray:
@@ -144,7 +143,7 @@ def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
     W = 2 if bursts else 1
     cut = link.part_agent >= 0 and link.part_t0 <= t < link.part_t1
     ch = link.ch
-    gated = ch.kind > 0 or ch.adaptive                 # link.ch.sent set by radio_step (the caller's, before)
+    gated = radio_on(ch)                               # link.ch.sent set by radio_step (the caller's, before)
     for b in range(B):
         r, i = b // N, b % N
         pk, me = link.q[slot, b], inp[b]
@@ -177,45 +176,6 @@ def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
     link.q_due[slot] = k + link.lag
     link.counts[0] += B * M
     return 1 if (loss > 0 or bursts) else 0
-
-
-@njit
-def radio_step(k, t, link, inp, out, cut):
-    """Which broadcasts of step ``k`` go out intact (``link.ch.sent``; tools/sim/radio.py): those
-    due at the agents' broadcast rates, through the shared channel when there is one; then each
-    run's measured busy ratio and, with the adaptive rate, each sender's next rate."""
-    ch = link.ch
-    N = link.peer_index.shape[0]
-    R = inp.shape[0] // N
-    dt = link.dt
-    for r in range(R):
-        n_tx = 0
-        for i in range(N):
-            b = r * N + i
-            due = True
-            if ch.adaptive:
-                ch.credit[b] += ch.rate[b] * dt
-                due = ch.credit[b] >= 1.0 - 1e-9
-                if due:
-                    ch.credit[b] -= 1.0
-            if due:
-                ch.counts[3] += 1
-            ch.sent[b] = ch.due[b] = due
-            if due and ch.kind > 0 and not link.down[b] and not (cut and i == link.part_agent):
-                ch.tx_agent[n_tx], ch.tx_air[n_tx] = i, airtime(ch, out[b].n_adv)
-                n_tx += 1
-        busy = 0.0
-        if ch.kind > 0 and n_tx > 0:
-            busy = channel_step(k, t, dt, ch, r, n_tx, link.adsb_key[r])
-            for a in range(n_tx):
-                if ch.tx_lost[a]:
-                    ch.sent[r * N + ch.tx_agent[a]] = False
-        ch.busy[r] += (busy / dt - ch.busy[r]) * min(dt / BUSY_TAU, 1.0)
-        if ch.adaptive:
-            for i in range(N):
-                b = r * N + i
-                if ch.due[b]:                          # the rate moves once per broadcast
-                    ch.rate[b] = next_rate(ch, ch.rate[b], ch.busy[r], nearest_heard(t, link.table[b], inp[b].pos))
 
 
 
@@ -377,8 +337,8 @@ class PeerNetwork:
             inp["vel"] = np.asarray(vel_hat, float).reshape(B, 3)
         out = records(np.zeros(B, OUTPUT))
         ln = self.link
-        if ln.ch.kind > 0 or ln.ch.adaptive:
-            radio_step(int(k), float(t), ln, inp, out, ln.part_agent >= 0 and ln.part_t0 <= t < ln.part_t1)
+        if radio_on(ln.ch):
+            radio_step(int(k), float(t), ln, inp, out)
         used = send(int(k), float(t), ln, inp, out, np.ascontiguousarray(np.asarray(pos_true, float).reshape(-1, 3)), u, 0)
         if used and isinstance(self.rng, RunStreams):
             self.rng.advance("uniform", self.per_row, used)

@@ -132,6 +132,13 @@ def make_channel(nw, runs: int, n: int, guidance_dt: float) -> Channel:
 
 
 @njit
+def radio_on(ch) -> bool:
+    """Whether the link's broadcasts go through :func:`radio_step`: a shared channel or the
+    adaptive rate (else every broadcast goes out, as without this module)."""
+    return ch.kind > 0 or ch.adaptive
+
+
+@njit
 def airtime(ch, n_adv) -> float:
     """Seconds on air of one broadcast with ``n_adv`` advisories (module docstring)."""
     return ch.preamble + (ch.overhead + GPI_BYTES + ADV_BYTES * n_adv) * 8.0 / ch.bitrate
@@ -268,3 +275,43 @@ def nearest_heard(t, table_row, me) -> float:
             continue
         best = min(best, math.hypot(p.pos[0] - me[0], p.pos[1] - me[1]))
     return best
+
+
+@njit
+def radio_step(k, t, link, inp, out):
+    """Which broadcasts of step ``k`` go out intact (``link.ch.sent``; module docstring): those
+    due at the agents' broadcast rates, through the shared channel when there is one; then each
+    run's measured busy ratio and, with the adaptive rate, each sender's next rate."""
+    ch = link.ch
+    N = link.peer_index.shape[0]
+    R = inp.shape[0] // N
+    dt = link.dt
+    cut = link.part_agent >= 0 and link.part_t0 <= t < link.part_t1   # the partitioned agent sends nothing
+    for r in range(R):
+        n_tx = 0
+        for i in range(N):
+            b = r * N + i
+            due = True
+            if ch.adaptive:
+                ch.credit[b] += ch.rate[b] * dt
+                due = ch.credit[b] >= 1.0 - 1e-9
+                if due:
+                    ch.credit[b] -= 1.0
+            if due:
+                ch.counts[3] += 1
+            ch.sent[b] = ch.due[b] = due
+            if due and ch.kind > 0 and not link.down[b] and not (cut and i == link.part_agent):
+                ch.tx_agent[n_tx], ch.tx_air[n_tx] = i, airtime(ch, out[b].n_adv)
+                n_tx += 1
+        busy = 0.0
+        if ch.kind > 0 and n_tx > 0:
+            busy = channel_step(k, t, dt, ch, r, n_tx, link.adsb_key[r])
+            for a in range(n_tx):
+                if ch.tx_lost[a]:
+                    ch.sent[r * N + ch.tx_agent[a]] = False
+        ch.busy[r] += (busy / dt - ch.busy[r]) * min(dt / BUSY_TAU, 1.0)
+        if ch.adaptive:
+            for i in range(N):
+                b = r * N + i
+                if ch.due[b]:                          # the rate moves once per broadcast
+                    ch.rate[b] = next_rate(ch, ch.rate[b], ch.busy[r], nearest_heard(t, link.table[b], inp[b].pos))
