@@ -69,13 +69,19 @@ def frame_offsets(rf: np.ndarray, psi_r: np.ndarray) -> np.ndarray:
 def formation_places(fm, t, psi_r) -> np.ndarray:
     """The places in force at times ``t (T,)`` in North-East offsets from the leader, ``(T, N, 2)``,
     the formation turned by ``psi_r (T,)``: the paper's ring (:func:`formation_offsets` of
-    ``thetas_at``) or the scenario's own places (``FormationSpec.offsets``, agent/shapes.py)."""
+    ``thetas_at``) or the scenario's own places (``FormationSpec.offsets``, agent/shapes.py).
+    The safe guidance's plan may bring a change into force later (agent.safe.reconfig.places_in_force)."""
     t = np.asarray(t, dtype=float)
-    psi_r = np.asarray(psi_r, dtype=float)
+    return place_offsets(fm, fm.place_index_at(t), np.asarray(psi_r, dtype=float))
+
+
+def place_offsets(fm, idx, psi_r) -> np.ndarray:
+    """The places of index ``idx (..., N)`` in North-East offsets from the leader, the formation
+    turned by ``psi_r (...)`` (:func:`formation_places`)."""
     if fm.offsets is None:
-        th = fm.thetas_at(t)
+        th = fm.thetas[idx]
         return formation_offsets(th, psi_r[..., None], np.full(th.shape, fm.r_r))
-    return frame_offsets(fm.places_at(t), psi_r[..., None])
+    return frame_offsets(fm.places()[idx], psi_r[..., None])
 
 
 @dataclass

@@ -459,6 +459,9 @@ class SafetySpec:
     stale_plan: bool = knob(True, boolean, "", "a stale report (older than fresh_age) whose reachable set has grown past the plan's "
                                                 "prediction (d_safe + silent_radius around its place, or its old column before t_go) "
                                                 "is replaced by that prediction when last heard on it (docs/safety.md)")
+    defer: bool = knob(True, boolean, "", "a change of places ordered before the plan has the previous change's movers settled "
+                                          "(t_go + settle_after) comes into force then: its plan starts every agent from its place "
+                                          "(agent/safe/reconfig.py)")
     settle_after: float = knob(60.0, positive, "s", "a mover is taken to be back on its place this long after its transits may start "
                                                      "(the campaigns re-form >= 99 % within 60 s)")
 

@@ -95,14 +95,19 @@ SCALE_WORST = (134, {**{'n': 50, 'start': 'abreast', 'bursts': 0, 'part': 11, 's
                      **{f"key{k}": x for k, x in enumerate([-3.0, 1.8778, 0.6328, -1.4518, -2.1667, 1.756, -2.1659, -1.4177, -2.0175, -2.7639, -1.8228, 3.0, -2.8468, -3.0, 1.2988, 3.0, 1.4407, -3.0, -3.0, 2.7851, 1.3004, 1.4618, 0.1423, -1.313, 3.0, 1.2624, -0.7651, -3.0, -2.2087, 3.0, 1.3066, 1.3908, 2.607, 2.0193, -3.0, 0.8525, -2.4439, 0.7766, -0.3965, 1.5851, 1.0465, -0.8975, 1.2196, -0.5822, -2.5576, -0.6899, 0.9976, 1.1971, 0.4979, -1.2037])}})
 
 
-@pytest.mark.xfail(strict=True, reason="docs/fleet.md 'Fleets beyond ten': a change during an unfinished join-up "
-                                       "predicts an unheard mover on its old column while it is still 200 m away")
-def test_a_change_during_an_unfinished_join_up_keeps_a_partitioned_mover_clear():
-    """The change's plan takes every mover to start from its old place; at 60 s the join-up has
-    not brought them there (170-240 m off). Agent 13 descends from its join-up layer (+56 m) to
-    its new one (-48 m) through the altitude of agent 11 (+48 -> -40 m), which it cannot hear and
-    predicts climbing on its old column; they meet at 3.1 m. Without the partition the flight
-    keeps 6.7 m, without the change 8.0 m."""
+def test_a_change_during_an_unfinished_join_up_waits_for_it_and_keeps_a_partitioned_mover_clear():
+    """Ordered at 60 s, the change would take every mover to start from its place, which the
+    join-up has not brought it to (170-240 m off): agent 13 descends from its join-up layer
+    (+56 m) to its new one (-48 m) through the altitude of agent 11, which it cannot hear and
+    predicts climbing on its old column, and they meet below r_p. Deferred until the plan has the
+    join-up's movers settled (``safety.defer``, t_go + settle_after = 129.7 s), the flight keeps
+    every pair >= 8 m."""
+    from agent.safe.reconfig import change_delays
     from tools.campaign import falsify as F
     seed, case = SCALE_WORST
-    assert simulate(F.scenario(case, "scale"), seed=seed, record_dt=1.0).d.min() >= 5.0
+    scn = F.scenario(case, "scale")
+    (ordered, in_force), = change_delays(scn)
+    assert ordered == 60.0 and in_force == pytest.approx(3.0 + 200.0 / 3.0 + 60.0)   # the join-up: climb_margin + 200 m / climb_rate, then settle_after
+    assert scn.duration >= in_force + 70.0                     # the falsifier flies the deferred change through
+    assert simulate(scn, seed=seed, record_dt=1.0).d.min() >= 7.5
+    assert simulate(scn.override({"safety.defer": False}), seed=seed, record_dt=1.0).d.min() < scn.formation.r_p

@@ -503,6 +503,33 @@ def test_plan_gives_every_mover_an_altitude_of_its_own(n, seed):
         assert {j for j in range(n) if (tr.blockers[i] >> j) & 1} == below
 
 
+def test_a_change_ordered_before_the_previous_one_settles_comes_into_force_when_it_has():
+    """Two changes of the paper's fleet 20 s apart: the second comes into force once the plan has
+    the first's movers settled (t_go + settle_after), the places switch then (``places_in_force``,
+    the formation error's reference), and the metrics' change times are the in-force ones. The
+    paper's methods fly no plan, and ``safety.defer`` off keeps the scenario's times; changes
+    ordered at one time are one change (both swaps' agents move)."""
+    from agent.navigation import formation_places
+    from agent.safe.reconfig import change_times, places_in_force
+    from tools.sim.metrics import change_times as metric_times
+    changes = [{"t": 150.0, "places": [3, 1, 2]}, {"t": 170.0, "places": [2, 3, 1]}]
+    scn = SCN.override({"guidance.method": "safe", "formation.swaps": [], "formation.changes": changes})
+    first = [x for x in plan(scn) if x.ordered is not None][0]
+    settle = first.t_go + scn.safety.settle_after
+    assert change_times(scn) == [(150.0, 150.0), (170.0, pytest.approx(settle))] and settle > 200.0
+    assert metric_times(scn) == (150.0, pytest.approx(settle))
+    t = np.array([160.0, 171.0, settle - 0.1, settle + 0.1])
+    got, ordered = places_in_force(scn, t, np.zeros(4)), formation_places(scn.formation, t, np.zeros(4))
+    assert np.array_equal(got[[0, 3]], ordered[[0, 3]]) and np.array_equal(got[1], got[0]) and np.array_equal(got[2], got[0])
+    assert not np.allclose(got[1], ordered[1])
+    for over in ({"guidance.method": "hybrid"}, {"safety.defer": False}):
+        assert change_times(scn.override(over)) == [(150.0, 150.0), (170.0, 170.0)]
+    two = SCN.override({"guidance.method": "safe", "formation.swaps": [{"t": 150.0, "agents": [1, 2]},
+                                                                        {"t": 150.0, "agents": [2, 3]}]})
+    swaps = [x for x in plan(two) if x.ordered is not None]
+    assert len(swaps) == 1 and swaps[0].movers.all() and len(set(swaps[0].layer.tolist())) == 3
+
+
 def test_a_silent_peer_is_predicted_where_the_plan_holds_it():
     """A peer never heard (stamp -inf): with ``plan_on`` the barrier keeps d_safe + silent_radius
     from its planned place, with the whole responsibility; without, nothing constrains."""

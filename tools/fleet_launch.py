@@ -242,11 +242,11 @@ class Launch:
             from agent.reference import reference_trajectory
             grid = np.arange(int(round(self.duration / self.scn.guidance_dt)) + 2) * self.scn.guidance_dt
             self._ref = (grid, reference_trajectory(self.scn, grid))
-        from agent.navigation import formation_places
+        from agent.safe.reconfig import places_in_force
         from tools.sim.metrics import formation_error
         grid, ref = self._ref
         k = min(int(round(t / self.scn.guidance_dt)), grid.size - 1)
-        f = formation_places(self.scn.formation, grid[k], ref.psi[k])
+        f = places_in_force(self.scn, grid[k], ref.psi[k])
         return formation_error(ref.pos[k][None, :2] + f, self.gcs.pos)
 
     def _agent_block(self, i: int) -> str:

@@ -26,6 +26,10 @@ all agents to use the same data; here the data is the scenario file):
   its peers, knowing the plan, never share its altitude in transit and never descend through it
   unheard.
 - The altitude band of a change of M movers is +-ceil(M / 2) layer_h.
+- One change at a time (``safety.defer``): a change's plan starts every agent from its place,
+  which is where the plan holds a mover of the previous change only once that change has
+  settled (``t_go + settle_after``). A change ordered earlier comes into force then; changes
+  ordered at one time are one change.
 
 This is how ACAS II resolves encounters (vertically) and what the assignment literature
 (Turpin, Michael & Kumar's CAPT) does for interchangeable robots: give crossing transits
@@ -42,19 +46,22 @@ import numpy as np
 
 from ..geometry import is_usable, peer_agent, relative_vec
 from ..jit import njit
-from ..navigation import formation_places, frame_offsets
+from ..navigation import frame_offsets, place_offsets
+from .rough_air import filters
 
 
 @dataclass(frozen=True)
 class Transit:
     """The plan of one change of places (or of the join-up)."""
-    t: float              # s, the change
+    t: float              # s, the change comes into force
     old: np.ndarray       # (N, 2) each agent's position before, in the formation's frame (right, fwd)
     new: np.ndarray       # (N, 2) its place after
     layer: np.ndarray     # (N,) m, altitude offset of each agent's transit (0: stays level)
     t_go: float           # s, when layered movers may start their transits
     blockers: np.ndarray  # (N,) int: bit j set when agent j may be in this agent's descent column
     movers: np.ndarray    # (N,) bool: the agents whose place changes
+    idx: np.ndarray | None = None   # (N,) int: the place index of each agent after (None: not a formation change)
+    ordered: float | None = None    # s, the scenario's time of the change (``t`` is when it comes into force)
 
 
 class PlanRows(NamedTuple):
@@ -76,7 +83,7 @@ def layer_sequence(k: int, layer_h: float) -> float:
     return float(m * layer_h if k % 2 else -m * layer_h)
 
 
-def plan_change(t: float, old: np.ndarray, new: np.ndarray, safety, movers=None) -> Transit:
+def plan_change(t: float, old: np.ndarray, new: np.ndarray, safety, movers=None, idx=None, ordered=None) -> Transit:
     """The plan of one change (module docstring): ``old``, ``new (N, 2)`` each agent's position
     before and its place after, in the formation's frame (right, fwd); ``safety``: the
     scenario's ``SafetySpec``; ``movers``: which agents move (default: those whose place changes
@@ -98,7 +105,8 @@ def plan_change(t: float, old: np.ndarray, new: np.ndarray, safety, movers=None)
                 blockers[i] |= 1 << j
     h_max = float(np.max(np.abs(layer))) if n else 0.0
     t_go = t + (safety.climb_margin + h_max / safety.climb_rate if h_max > 0 else 0.0)
-    return Transit(float(t), old.copy(), new.copy(), layer, float(t_go), blockers, mv.copy())
+    return Transit(float(t), old.copy(), new.copy(), layer, float(t_go), blockers, mv.copy(),
+                   None if idx is None else np.asarray(idx, int).copy(), None if ordered is None else float(ordered))
 
 
 def start_points(scn) -> np.ndarray:
@@ -108,20 +116,72 @@ def start_points(scn) -> np.ndarray:
     return np.stack([-d[:, 0] * s_ + d[:, 1] * c, d[:, 0] * c + d[:, 1] * s_], axis=1)
 
 
+def plans(scn) -> bool:
+    """Does some aircraft of the fleet fly the plan (the safety layer with ``safety.layers``)?"""
+    return bool(scn.safety.layers) and any(filters(m, scn.safety) for m in scn.methods)
+
+
+def settles_at(tr: Transit, safety) -> float:
+    """When the plan holds every mover of ``tr`` back on its place (``t_go + settle_after``;
+    the change time when nothing moves): :func:`plan_rows` ``settled``."""
+    return tr.t_go + safety.settle_after if tr.movers.any() else tr.t
+
+
 def plan(scn) -> list[Transit]:
     """The plan of every change of the scenario in time order, the join-up first (when some
-    agent starts away from its place)."""
+    agent starts away from its place). Changes ordered at one time are one change. When the
+    fleet flies the plan (:func:`plans`) and ``safety.defer`` is on, a change comes into force only once the plan holds
+    every mover of the previous one settled (:func:`settles_at`): its plan starts each agent
+    from its place, which is where the plan holds it only then (``Transit.ordered`` keeps the
+    scenario's time)."""
     fm = scn.formation
     places = fm.places()
     out = []
     cur = np.arange(fm.thetas.shape[0])
     start = start_points(scn)
     if np.any(np.hypot(*(places[cur] - start).T) > scn.safety.arrive_tol):
-        out.append(plan_change(0.0, start, places[cur], scn.safety))
+        out.append(plan_change(0.0, start, places[cur], scn.safety, idx=cur))
+    merged: list[tuple[float, np.ndarray]] = []
     for t, nxt in fm.assignments():
-        out.append(plan_change(t, places[cur], places[nxt], scn.safety, movers=cur != nxt))
+        if merged and merged[-1][0] == t:
+            merged[-1] = (t, nxt)
+        else:
+            merged.append((t, nxt))
+    defer = scn.safety.defer and plans(scn)
+    for t, nxt in merged:
+        t_in = max(t, settles_at(out[-1], scn.safety)) if defer and out else t
+        out.append(plan_change(t_in, places[cur], places[nxt], scn.safety, movers=cur != nxt, idx=nxt, ordered=t))
         cur = nxt
     return out
+
+
+def place_index(scn, t) -> np.ndarray:
+    """The place each agent holds at times ``t (T,)`` by the plan, ``(T, N)``: the formation's
+    (``FormationSpec.place_index_at``) with every change at the time it comes into force
+    (:func:`plan`)."""
+    t = np.asarray(t, dtype=float)
+    tr = [x for x in plan(scn) if x.idx is not None]
+    idx = np.broadcast_to(np.arange(scn.n_agents), t.shape + (scn.n_agents,)).copy()
+    for x in tr:
+        idx = np.where((t >= x.t)[..., None], x.idx, idx)
+    return idx
+
+
+def places_in_force(scn, t, psi_r) -> np.ndarray:
+    """The places in force by the plan at times ``t (T,)`` in North-East offsets from the leader,
+    ``(T, N, 2)`` (agent.navigation.formation_places with the plan's times, :func:`place_index`)."""
+    return place_offsets(scn.formation, place_index(scn, t), np.asarray(psi_r, dtype=float))
+
+
+def change_times(scn) -> list[tuple[float, float]]:
+    """``(ordered, in force)`` times of each change of places (:func:`plan`; changes ordered at
+    one time are one)."""
+    return [(x.ordered, x.t) for x in plan(scn) if x.ordered is not None]
+
+
+def change_delays(scn) -> list[tuple[float, float]]:
+    """``(ordered, in force)`` times of each change the plan defers (:func:`plan`)."""
+    return [(a, b) for a, b in change_times(scn) if b > a]
 
 
 def plan_rows(scn, t, psi_r) -> PlanRows:
@@ -133,7 +193,7 @@ def plan_rows(scn, t, psi_r) -> PlanRows:
     n = fm.thetas.shape[0]
     t = np.asarray(t, dtype=float)
     tr = plan(scn)
-    f = formation_places(fm, t, psi_r)
+    f = places_in_force(scn, t, psi_r)
     if not tr:
         return PlanRows(f, f.copy(), np.zeros((t.size, n)), np.full(t.size, -1, np.int64), np.zeros(t.size),
                         np.zeros((t.size, n), np.int64), np.ones((t.size, n), bool))

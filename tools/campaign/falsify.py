@@ -208,8 +208,8 @@ def overrides(case: dict, variant: str = "default") -> dict:
 
 def scenario(case: dict, variant: str = "default"):
     from agent.scenario import load_scenario
-    from tools.campaign.plan import within_envelope
-    return load_scenario("paper-collision").override(within_envelope(overrides(case, variant)))
+    from tools.campaign.plan import flown_through, within_envelope
+    return flown_through(load_scenario("paper-collision").override(within_envelope(overrides(case, variant))), 70.0, 30.0)
 
 
 def fly(task: dict) -> dict:

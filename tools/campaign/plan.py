@@ -249,7 +249,20 @@ def scenario(fl: Flight):
     over.update(link_overrides(fl))
     over.update({"guidance.method": "safe", "safety.sense": fl.sense, "sensors.nav_filter": "complementary",
                  "name": f"campaign-n{fl.n}-{fl.kind}-{fl.seed}"})
-    return load_scenario("paper-collision").override(within_envelope(over))
+    return flown_through(load_scenario("paper-collision").override(within_envelope(over)), REFORM_WITHIN + T_TAIL)
+
+
+def flown_through(scn, tail: float, after_go: float = 0.0):
+    """``scn`` lengthened, where needed, to ``tail`` seconds after its last change comes into
+    force (the plan may defer it until the previous change has settled, agent/safe/reconfig.py
+    ``plan``) and ``after_go`` seconds after that change's transits may start."""
+    from agent.safe.reconfig import plan
+
+    tr = [x for x in plan(scn) if x.ordered is not None]
+    if not tr:
+        return scn
+    end = max(tr[-1].t + tail, tr[-1].t_go + after_go)
+    return scn.override({"duration": round(end, 2)}) if end > scn.duration + 1e-9 else scn
 
 
 def within_envelope(over: dict) -> dict:

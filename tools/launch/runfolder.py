@@ -115,7 +115,7 @@ def write_csvs(run: Path, data: dict) -> None:
 
 def metrics(scn, data: dict) -> tuple[dict, object]:
     """tools.sim.metrics.summarize of the flight (one run), and its MetricParams."""
-    from agent.navigation import formation_places
+    from agent.safe.reconfig import places_in_force
     from agent.reference import reference_trajectory
     from tools.sim.metrics import MetricParams, change_times, formation_error, pair_distances, summarize
 
@@ -126,7 +126,7 @@ def metrics(scn, data: dict) -> tuple[dict, object]:
     sl = slice(grid.size - t.size, None)
     if scn.n_agents != n:
         raise ValueError(f"scenario has {scn.n_agents} places for {n} vehicles")
-    f = formation_places(scn.formation, t, ref.psi[sl])
+    f = places_in_force(scn, t, ref.psi[sl])
     x_bar = ref.pos[sl][:, None, :2] + f
     e = formation_error(x_bar, pos)
     d = pair_distances(pos)

@@ -134,6 +134,8 @@ def _resized(args) -> str:
 def run(args) -> dict:
     from agent.scenario import ScenarioError  # noqa: F401  (import errors surface early)
 
+    from agent.safe.reconfig import change_delays, change_times
+
     from .engine import simulate
     from .metrics import table, to_jsonable
 
@@ -183,6 +185,7 @@ def run(args) -> dict:
            "sigma_pos": res.sigma_pos.tolist(), "wall_s": round(res.wall_s, 3),
            "realtime_factor": round(res.scenario.duration * res.runs / max(res.wall_s, 1e-9), 1),
            "faults": [f.label() for f in res.scenario.faults], "network": res.net_stats,
+           "changes": [{"ordered": a, "in_force": round(b, 3)} for a, b in change_times(res.scenario)],
            "metrics": to_jsonable(summary, params)}
     text = table(summary)
     if args.out is not None:
@@ -205,6 +208,9 @@ def run(args) -> dict:
         if res.runs > 1:
             print(sweep_text(res.sigma_pos, summary))
             print(f"run 0 of {res.runs}:")
+        for a, b in change_delays(res.scenario):
+            print(f"the change ordered at {a:g} s came into force at {b:.1f} s, once the plan had the previous "
+                  f"change's movers settled (safety.defer)")
         print(text)
         if args.out is not None:
             print(f"wrote {args.out}/metrics.json, metrics.txt" +

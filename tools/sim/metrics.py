@@ -108,8 +108,11 @@ def agent_danger(d: np.ndarray, n: int, r_p: float) -> np.ndarray:
 
 
 def change_times(scn) -> tuple[float, ...]:
-    """The times of the scenario's changes of places (swaps and permutations), in order."""
-    return tuple(t for t, _ in scn.formation.assignments())
+    """The times the scenario's changes of places (swaps and permutations) come into force, in
+    order: the scenario's own, or later where the safe guidance's plan defers one until the
+    previous change has settled (agent/safe/reconfig.py ``plan``)."""
+    from agent.safe.reconfig import change_times as times
+    return tuple(b for _, b in times(scn))
 
 
 def reform_time(t, e, r_d: float, t_change: float) -> np.ndarray:
