@@ -346,7 +346,7 @@ def guidance_row(c, pol, enc, st, pairs, inp, peers, out, dt) -> bool:
     return True
 
 
-@njit
+@njit(borrowed=True)
 def guidance_kernel(cfg, pol, enc, state, pairs, inp, peers, out, dt) -> int:
     """:func:`guidance_row` for every row of the batch (``cfg`` the CONFIG array, a row per
     method flown, each agent's by its ``STATE.cfg``;

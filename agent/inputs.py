@@ -49,7 +49,7 @@ def leader(scn, t) -> Leader:
     return Leader(*parts)
 
 
-@njit
+@njit(borrowed=True)
 def fill_input(inp, peers, lead, i0, agent, t, pos, vel, psi):
     """Agent ``agent``'s INPUT row ``inp`` at guidance time ``t`` (plant step ``i0``, the grid
     time nearest to it): its estimate (``pos (3,)``, ``vel (3,)``, ``psi``), the leader and its

@@ -17,6 +17,13 @@ The per-agent rows that the batch kernel calls once per agent and step (``guidan
 kernel, which saves each call's argument reference counting and lets LLVM optimise across
 the rows (12-15 % of a 300 s N = 10 flight, bench/bench_safe.py; the same numbers bit for bit).
 
+The kernels that the simulator's loop calls once per step with whole named tuples of arrays (the
+link, the guidance bank, the receivers, the plant, the records) are ``borrowed``: they allocate
+nothing, so they are compiled without numba's reference counting. Otherwise each call would
+take and release a reference to every array of its tuples (about 50 atomic operations for the
+link, 0.3 us a call, 6-8 % of a safe N = 10 flight). The numbers are the same bit for bit, and a
+function that allocates fails to compile instead.
+
 Cache location: numba checks only the source file of the function it loads, not the files of
 the functions it calls, so after an edit of ``agent/pid.py`` a cached guidance kernel would
 still hold the old PID. The cache therefore lives in a directory named after a hash of every
@@ -94,9 +101,25 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
     _prune(numba.config.CACHE_DIR)
 
 
-def njit(*args, **kw):
-    """``numba.njit`` with the core's settings (module docstring)."""
+def _can_borrow() -> bool:
+    """Does this numba take the ``_nrt`` option (:func:`njit` ``borrowed``)?"""
+    try:
+        from numba.core.options import DefaultOptions
+    except ImportError:
+        return False
+    return hasattr(DefaultOptions, "_nrt")
+
+
+CAN_BORROW = _can_borrow()
+
+
+def njit(*args, borrowed: bool = False, **kw):
+    """``numba.njit`` with the core's settings (module docstring). ``borrowed=True``: the
+    function allocates nothing and only borrows its arguments, so it is compiled without
+    reference counting (numba's ``_nrt=False``, where this numba has it; else as usual)."""
     opts = dict(cache=True, nogil=True, error_model="numpy")
+    if borrowed and CAN_BORROW:
+        opts["_nrt"] = False
     opts.update(kw)
     if args and callable(args[0]) and len(args) == 1:
         return numba.njit(**opts)(args[0])

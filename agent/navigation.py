@@ -78,9 +78,10 @@ def formation_places(fm, t, psi_r) -> np.ndarray:
 def place_offsets(fm, idx, psi_r) -> np.ndarray:
     """The places of index ``idx (..., N)`` in North-East offsets from the leader, the formation
     turned by ``psi_r (...)`` (:func:`formation_places`)."""
-    if fm.offsets is None:
-        th = fm.thetas[idx]
-        return formation_offsets(th, psi_r[..., None], np.full(th.shape, fm.r_r))
+    if fm.offsets is None:                      # formation_offsets of thetas[idx], the trig taken once per place
+        c, s = np.cos(fm.thetas)[idx], np.sin(fm.thetas)[idx]
+        cp, sp = np.cos(psi_r)[..., None], np.sin(psi_r)[..., None]
+        return float(fm.r_r) * np.stack([c * (-sp) + s * cp, c * cp + s * sp], axis=-1)
     return frame_offsets(fm.places()[idx], psi_r[..., None])
 
 

@@ -111,6 +111,7 @@ PAIR = np.dtype([
     ("t_alert", _F),             # s since the alert
     ("ex_depth", _I), ("ex_q", _I), ("ex_elapsed", _F),   # the encounter policy's place in its tree
     ("ct", _F), ("cn", _F), ("b", _F),   # the barrier's half-plane of this step: ct a_t + cn a_n >= b
+    ("b_relaxed", _F),           # scratch: b with the traffic's rows relaxed (agent/safe/traffic.py fleet_first)
     ("h", _F),                   # the horizontal barrier value of this step (m/s; inf: report unusable)
     ("cz", _F), ("bz", _F),      # the vertical barrier's half-line of this step: cz a_z >= bz
     ("hv", _F),                  # the vertical barrier value of this step (m/s; inf: report unusable)

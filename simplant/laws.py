@@ -17,7 +17,7 @@ if LAWS != ("yf22", "zhang"):       # the branches below, in order
     raise RuntimeError(f"simplant/laws.py: LAWS = {LAWS}: add the new law's branches to plant_outputs and plant_fly")
 
 
-@njit
+@njit(borrowed=True)
 def plant_outputs(model, X, y):
     """``y (B, 7)`` = [n, e, d, psi, v, omega, phi] of the state X of law ``model``."""
     if model == 0:
@@ -26,7 +26,7 @@ def plant_outputs(model, X, y):
         zhang.outputs(X, y)
 
 
-@njit
+@njit(borrowed=True)
 def plant_fly(model, X, U, p, dt, nsteps, pos_out):
     """``nsteps`` RK4 steps of law ``model`` with U held, positions into ``pos_out``."""
     if model == 0:

@@ -189,7 +189,7 @@ def measure_row(rx, row, y, nz, have_prev, dt_fix, wind):
     return wrap_pi(y[3] + row.sigma_psi * nz[3]) if use_noise else wrap_pi(y[3])
 
 
-@njit
+@njit(borrowed=True)
 def measure_batch(t, y, noise, cursor, rows_per_run, rx, wind) -> int:
     """One call of the sensors at time ``t`` for the batch (true outputs ``y (B, >= 5)`` =
     ``[n, e, d, psi, v, ...]``; ``wind (B, 3)`` the air's velocity at each), in place on ``rx``

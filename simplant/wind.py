@@ -136,7 +136,7 @@ def _advance(air, x, b, nz, r, o):
     return x[b, 0], air.c_v[0] * v0 + air.c_v[1] * v1, air.c_w[0] * w0 + air.c_w[1] * w1
 
 
-@njit
+@njit(borrowed=True)
 def gust_rows(air, psi, noise, W):
     """One sampling step of every aircraft's turbulence (module docstring), in place: the filter
     states advanced with ``noise (R, (N + 1) * 5)`` standard normals (each aircraft's five, then
@@ -157,7 +157,7 @@ def gust_rows(air, psi, noise, W):
         W[b, 2] = air.mean[2] + gw
 
 
-@njit
+@njit(borrowed=True)
 def drift_rows(X, W, dt, nsteps, pos_out):
     """The air mass carries every aircraft (simplant/airframes.py flies them in the air): after
     ``nsteps`` plant steps of ``dt`` with the wind ``W (B, 3)`` held, in place, ``X[:, 0:3] +=

@@ -75,3 +75,40 @@ def test_old_caches_are_pruned(tmp_path):
     jit._prune(str(cur))
     left = sorted(p.name for p in tmp_path.iterdir())
     assert left == sorted(["numba-current", "other"] + [f"numba-old{i}" for i in range(3, jit.KEEP + 3)])
+
+
+def test_the_loops_per_step_kernels_borrow_their_tuples():
+    """The kernels the simulator's loop calls every step with whole named tuples of arrays are
+    compiled without reference counting (agent/jit.py ``borrowed``): one that allocates fails to
+    compile instead of running, and one that only reads computes as usual."""
+    import pytest
+
+    if not jit.CAN_BORROW:
+        pytest.skip("this numba has no _nrt option")
+    from agent.guidance import guidance_kernel
+    from agent.inputs import fill_input
+    from simplant.laws import plant_fly, plant_outputs
+    from simplant.sensors import measure_batch
+    from simplant.wind import drift_rows, gust_rows
+    from tools.sim import loop, network
+
+    kernels = (guidance_kernel, fill_input, plant_fly, plant_outputs, measure_batch, drift_rows, gust_rows,
+               loop.fill_inputs, loop.record_step, loop.autopilot_rows, network.deliver, network.view,
+               network.send, network.adsb)
+    assert [k.__name__ for k in kernels if k.targetoptions.get("_nrt") is not False] == []
+
+    def allocates(n):
+        a = np.empty(n)
+        a[0] = 1.0
+        return a[0]
+
+    def total(a):
+        s = 0.0
+        for x in a:
+            s += x
+        return s
+
+    assert jit.njit(allocates, cache=False)(3) == 1.0
+    with pytest.raises(Exception, match="nopython"):       # no reference counting: no array may be made
+        jit.njit(allocates, borrowed=True, cache=False)(3)
+    assert jit.njit(total, borrowed=True, cache=False)(np.arange(5.0)) == 10.0

@@ -368,7 +368,7 @@ def filter_row(c, inp, peers, pairs, v_cmd, omega_cmd, alt_cmd, bias_t, bias_n, 
     else:
         at, an, ok = solve(at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n)
         if not ok and c.traffic_last:
-            at, an = fleet_first(peers, at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n, at, an)
+            at, an = fleet_first(peers, at0, an0, lo_t, -a_lat, hi_t, a_lat, ax, ay, b, n, at, an, pairs.b_relaxed)
         if not ok:
             feasible = False
             for k in range(n):

@@ -110,17 +110,18 @@ def traffic_sense(c, inp, peer, sense, inside):
 
 
 @njit
-def fleet_first(peers, at0, an0, lo0, lo1, hi0, hi1, ax, ay, b, n, at, an):
+def fleet_first(peers, at0, an0, lo0, lo1, hi0, hi1, ax, ay, b, n, at, an, bf):
     """No command meets every pair's constraint: when one meets the fleet's pairs (the traffic
     rows relaxed), fly the one that also violates the traffic's constraints least, every one
     relaxed by the same normalised slack (bisection on the slack, 16 solves); else the least
-    violation of all (``(at, an)`` as given)."""
+    violation of all (``(at, an)`` as given). ``bf (>= n,)``: scratch for the relaxed rows."""
     has = False
     for k in range(n):
         has = has or peers[k].traffic
     if not has:
         return at, an
-    bf = b.copy()
+    for k in range(n):
+        bf[k] = b[k]
     for k in range(n):
         if peers[k].traffic:
             bf[k] = -np.inf

@@ -83,7 +83,7 @@ class Recorder(NamedTuple):
     rec1: np.ndarray      # (n_rec, B, 9): psi, psi_hat, v, omega, phi, v_cmd, omega_cmd, alt_cmd, e_psi
 
 
-@njit
+@njit(borrowed=True)
 def fill_inputs(gd, rx, lead, i0, N, wind):
     """Each agent's :data:`agent.records.INPUT` of plant step ``i0`` (:func:`agent.inputs.fill_input`):
     its receiver's estimate, the leader and its place, and the wind at it (``wind (B, 3)``: what
@@ -95,7 +95,7 @@ def fill_inputs(gd, rx, lead, i0, N, wind):
             gd.inp[b].wind[a] = wind[b, a]
 
 
-@njit
+@njit(borrowed=True)
 def record_step(k, rec, gd, rx, y, U):
     """The guidance step's discrete signals, the command into ``U``, every ``rec.every``
     steps the figure channels."""
@@ -128,7 +128,7 @@ def record_step(k, rec, gd, rx, y, U):
             rec.rec1[j, b, 8] = o.e_psi
 
 
-@njit
+@njit(borrowed=True)
 def autopilot_rows(k, plant, down, gdt, rec):
     """The command each autopilot flies (simplant/mavlink_vehicle.py): its agent's setpoint;
     with the agent down (a fault), the last one for ``sp_timeout`` s, then CRUISE: the speed of
@@ -190,7 +190,8 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used,
                 radio_step(k, tk, link, gd.inp, gd.out)
             nc += send(k, tk, link, gd.inp, gd.out, y[:, 0:3], net_u, nc)
             adsb(k, tk, link, y, rx.rows)
-        traffic_adsb(k, tk, link)
+        if link.traffic.shape[0] > 0:
+            traffic_adsb(k, tk, link)
         record_step(k, rec, gd, rx, y, U)
         autopilot_rows(k, plant, link.down, gd.gdt, rec)
         if plant.model < 0:

@@ -72,7 +72,7 @@ class Link(NamedTuple):
     dt: float              # s, the guidance step
 
 
-@njit
+@njit(borrowed=True)
 def deliver(k, link) -> int:
     """Apply the packets due at step ``k`` (ring slot ``k % lag``, sent ``lag`` steps before),
     in place: receiver i keeps sender j's estimate when it is newer than the one it holds.
@@ -108,7 +108,7 @@ def deliver(k, link) -> int:
     return n
 
 
-@njit
+@njit(borrowed=True)
 def view(t, link):
     """``table.valid``: the estimate held of each peer refers to at most ``stale_after``
     before ``t`` (1e-9 s tolerance), i.e. the peer is in N_i; ``link.views`` counts the
@@ -125,7 +125,7 @@ def view(t, link):
     link.views[1] += out
 
 
-@njit
+@njit(borrowed=True)
 def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
     """Queue step k's broadcast in ring slot ``k % lag``, due at step ``k + lag``: every agent's
     estimate (``inp (B,)`` :data:`agent.records.INPUT`: pos, vel) and its advisories
@@ -180,7 +180,7 @@ def send(k, t, link, inp, out, pos_true, u, u_cursor) -> int:
 
 
 
-@njit
+@njit(borrowed=True)
 def adsb(k, t, link, y, rows) -> int:
     """ADS-B at step ``k`` (every ``adsb_every`` steps): every aircraft's transponder sends its
     true GPS state (position ``y[:, 0:3]``, course and ground speed ``y[:, 3:5]``, the climb of
@@ -219,6 +219,8 @@ def traffic_adsb(k, t, link) -> int:
     """The intruders' ADS-B at step ``k``: intruder q (peer slot ``M + q`` of every agent, a
     ``traffic`` slot) sends its state every ``traffic[q, 7]`` steps, lost per receiver with
     ``adsb_loss``. Returns the reports taken."""
+    if link.traffic.shape[0] == 0:
+        return 0                                        # no intruders: nothing to allocate or send
     N, M = link.peer_index.shape
     table = link.table
     n = 0
