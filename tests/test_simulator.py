@@ -188,3 +188,19 @@ def test_plant_without_kernels_flies_through_the_same_loop():
     err = batch.rec["pos_hat"] - batch.rec["pos"]
     assert np.all(err[0] == 0) and np.std(err[1]) > 0.5
     assert np.all(batch.e[:, -1].sum(axis=1) < batch.e[:, 0].sum(axis=1) - 5.0)   # the fleet closes in
+
+
+def test_cli_names_a_deferred_change(capsys):
+    """fleet-sim as the README runs it: a swap ordered 10 s after the paper's, before the plan
+    has the first swap's movers settled, comes into force later; the human output says so in
+    one line and ``--json`` lists each change's ordered and in-force times."""
+    swaps = "formation.swaps=[{t = 150.0, agents = [1, 3]}, {t = 160.0, agents = [1, 2]}]"
+    assert cli.main(["paper-collision", "--duration", "170", "--set", swaps, "--json"]) == 0
+    ch = json.loads(capsys.readouterr().out)["changes"]
+    assert [c["ordered"] for c in ch] == [150.0, 160.0] and ch[0]["in_force"] == 150.0
+    assert ch[1]["in_force"] > 160.0 + 50.0                      # t_go of the first swap + settle_after
+    assert cli.main(["paper-collision", "--duration", "170", "--set", swaps]) == 0
+    lines = [x for x in capsys.readouterr().out.splitlines() if "came into force" in x]
+    assert len(lines) == 1 and "ordered at 160 s" in lines[0]
+    assert cli.main(["paper-collision", "--duration", "170", "--method", "pid", "--set", swaps, "--json"]) == 0
+    assert [c["in_force"] for c in json.loads(capsys.readouterr().out)["changes"]] == [150.0, 160.0]
