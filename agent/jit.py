@@ -20,9 +20,10 @@ the rows (12-15 % of a 300 s N = 10 flight, bench/bench_safe.py; the same number
 The kernels that the simulator's loop calls once per step with whole named tuples of arrays (the
 link, the guidance bank, the receivers, the plant, the records) are ``borrowed``: they allocate
 nothing, so they are compiled without numba's reference counting. Otherwise each call would
-take and release a reference to every array of its tuples (about 50 atomic operations for the
-link, 0.3 us a call, 6-8 % of a safe N = 10 flight). The numbers are the same bit for bit, and a
-function that allocates fails to compile instead.
+take and release a reference to every array of its tuples (about 54 atomic operations for the
+link, 0.3 us a call); without them a safe N = 10 flight runs 1.15-1.2x faster (docs/safety.md,
+"Speed"). The numbers are the same bit for bit, and a function that allocates fails to compile
+instead.
 
 Cache location: numba checks only the source file of the function it loads, not the files of
 the functions it calls, so after an edit of ``agent/pid.py`` a cached guidance kernel would
