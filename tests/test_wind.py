@@ -210,12 +210,14 @@ def test_the_spacing_widens_with_the_briefed_turbulence_and_calm_air_keeps_every
 #: flights each): line-abreast join-ups with one agent partitioned; (seed, case, the rule's switch)
 ROUGH_AIR_FLIGHTS = {
     # neighbours gusted into each other's 2 m headroom (layers 8 m, v_sep 6 m): 4.34 m; the spacing
-    # widened for moderate turbulence (10.7 m, 8.0 m)
+    # widened for moderate turbulence (10.7 m, 8.0 m). Its change (60 s) comes before the plan has
+    # the join-up settled: deferred (safety.defer) it keeps 7.09 m even without the widening, so the
+    # flight the search found is the one with both off
     "spacing": (512, {"n": 7, "start": "abreast", "bursts": 0, "part": 5, "sense": "rules", "turbulence": "moderate",
         "t_change": 10.0, "sigma_pos": 2.1459, "sigma_psi": 0.01, "loss": 0.2026, "delay": 0.0142, "part_t0": 7.9051,
         "key0": -1.7163, "key1": 1.1083, "key2": 0.4733, "key3": -0.6421, "key4": 0.3102, "key5": -0.4397, "key6": 0.4257,
         "key7": 0.5858, "key8": -0.1458, "key9": 0.8334, "wind_speed": 2.2495, "wind_from": 105.6468},
-        {"safety.rough_air": False}),
+        {"safety.rough_air": False, "safety.defer": False}),
     # a mover squeezed off its layer into that of a partitioned mover it cannot hear: 1.36 m; the
     # unheard mover's layer kept clear (layer_keep)
     "layer_keep": (1158, {"n": 6, "start": "abreast", "bursts": 1, "part": 6, "sense": "decpomdp", "turbulence": "moderate",
