@@ -204,3 +204,21 @@ def test_cli_names_a_deferred_change(capsys):
     assert len(lines) == 1 and "ordered at 160 s" in lines[0]
     assert cli.main(["paper-collision", "--duration", "170", "--method", "pid", "--set", swaps, "--json"]) == 0
     assert [c["in_force"] for c in json.loads(capsys.readouterr().out)["changes"]] == [150.0, 160.0]
+
+
+def test_cli_refuses_a_fleet_too_large_in_one_line_naming_n(capsys, tmp_path, monkeypatch):
+    """fleet-sim --n beyond what the safe guidance coordinates: one line naming ``--n`` and the
+    reason (not the re-made temporary file), exit 2, and no temporary folder left behind."""
+    import atexit
+    import tempfile
+
+    at_exit = []
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(atexit, "register", lambda f, *a: at_exit.append((f, a)))
+    assert cli.main(["paper-collision", "--n", "64"]) == 2
+    err = capsys.readouterr().err
+    assert err == "fleet-sim: error: --n 64: the safe guidance coordinates at most 63 (its plan's bit masks)\n"
+    assert list(tmp_path.glob("fleet-sim-*"))                 # the re-made scenario's folder, until exit
+    for f, a in at_exit:                                      # what the process does when it exits
+        f(*a)
+    assert not list(tmp_path.glob("fleet-sim-*"))

@@ -125,10 +125,21 @@ def _resized(args) -> str:
     if args.set:
         base = base.override(_overrides(args.set))
     method = args.method or base.guidance.method
-    out = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="fleet-sim-"))
+    temp = args.out is None
+    out = Path(tempfile.mkdtemp(prefix="fleet-sim-")) if temp else args.out
+    if temp:
+        import atexit
+        import shutil
+
+        atexit.register(shutil.rmtree, out, True)
     out.mkdir(parents=True, exist_ok=True)
-    return str(scaled_scenario(base, args.n, out / "scenario.toml", spacing=PLACE_SPACING if method == "safe" else None,
-                               method=args.method))
+    path = scaled_scenario(base, args.n, out / "scenario.toml", spacing=PLACE_SPACING if method == "safe" else None,
+                           method=args.method)
+    try:
+        load_scenario(path)
+    except ValueError as e:                       # the re-made file is ours: name the option, not the file
+        raise _BadInput(f"--n {args.n}: {str(e).splitlines()[0].rsplit(': ', 1)[-1]}") from None
+    return str(path)
 
 
 def run(args) -> dict:
