@@ -130,10 +130,10 @@ def settles_at(tr: Transit, safety) -> float:
 def plan(scn) -> list[Transit]:
     """The plan of every change of the scenario in time order, the join-up first (when some
     agent starts away from its place). Changes ordered at one time are one change. When the
-    fleet flies the plan (:func:`plans`) and ``safety.defer`` is on, a change comes into force only once the plan holds
-    every mover of the previous one settled (:func:`settles_at`): its plan starts each agent
-    from its place, which is where the plan holds it only then (``Transit.ordered`` keeps the
-    scenario's time)."""
+    fleet flies the plan (:func:`plans`) and ``safety.defer`` is on, a change comes into force
+    only once the plan holds every mover of the previous one settled (:func:`settles_at`): its
+    plan starts each agent from its place, which is where the plan holds it only then
+    (``Transit.ordered`` keeps the scenario's time)."""
     fm = scn.formation
     places = fm.places()
     out = []
