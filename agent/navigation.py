@@ -51,9 +51,12 @@ def formation_offsets(thetas, psi_r, r_r) -> np.ndarray:
     reference. The South formation (Table 1's x̄'_i) is ``-f``.
     """
     th = np.asarray(thetas, dtype=float)
-    ps = np.asarray(psi_r, dtype=float)
-    c, s = np.cos(th), np.sin(th)
-    cp, sp = np.cos(ps), np.sin(ps)
+    return _ring_offsets(np.cos(th), np.sin(th), np.asarray(psi_r, dtype=float), r_r)
+
+
+def _ring_offsets(c, s, psi_r, r_r) -> np.ndarray:
+    """:func:`formation_offsets` from ``cos theta``, ``sin theta`` (``c``, ``s``)."""
+    cp, sp = np.cos(psi_r), np.sin(psi_r)
     north = c * (-sp) + s * cp
     east = c * cp + s * sp
     return np.asarray(r_r, dtype=float)[..., None] * np.stack([north, east], axis=-1)
@@ -79,9 +82,7 @@ def place_offsets(fm, idx, psi_r) -> np.ndarray:
     """The places of index ``idx (..., N)`` in North-East offsets from the leader, the formation
     turned by ``psi_r (...)`` (:func:`formation_places`)."""
     if fm.offsets is None:                      # formation_offsets of thetas[idx], the trig taken once per place
-        c, s = np.cos(fm.thetas)[idx], np.sin(fm.thetas)[idx]
-        cp, sp = np.cos(psi_r)[..., None], np.sin(psi_r)[..., None]
-        return float(fm.r_r) * np.stack([c * (-sp) + s * cp, c * cp + s * sp], axis=-1)
+        return _ring_offsets(np.cos(fm.thetas)[idx], np.sin(fm.thetas)[idx], psi_r[..., None], fm.r_r)
     return frame_offsets(fm.places()[idx], psi_r[..., None])
 
 

@@ -94,7 +94,7 @@ def test_the_loops_per_step_kernels_borrow_their_tuples():
 
     kernels = (guidance_kernel, fill_input, plant_fly, plant_outputs, measure_batch, drift_rows, gust_rows,
                loop.fill_inputs, loop.record_step, loop.autopilot_rows, network.deliver, network.view,
-               network.send, network.adsb)
+               network.send, network.adsb, network.traffic_adsb)
     assert [k.__name__ for k in kernels if k.targetoptions.get("_nrt") is not False] == []
 
     def allocates(n):

@@ -155,22 +155,22 @@ def plan(scn) -> list[Transit]:
     return out
 
 
-def place_index(scn, t) -> np.ndarray:
+def place_index(scn, t, transits=None) -> np.ndarray:
     """The place each agent holds at times ``t (T,)`` by the plan, ``(T, N)``: the formation's
     (``FormationSpec.place_index_at``) with every change at the time it comes into force
-    (:func:`plan`)."""
+    (``transits``: :func:`plan`, computed when not given)."""
     t = np.asarray(t, dtype=float)
-    tr = [x for x in plan(scn) if x.idx is not None]
     idx = np.broadcast_to(np.arange(scn.n_agents), t.shape + (scn.n_agents,)).copy()
-    for x in tr:
-        idx = np.where((t >= x.t)[..., None], x.idx, idx)
+    for x in plan(scn) if transits is None else transits:
+        if x.idx is not None:
+            idx = np.where((t >= x.t)[..., None], x.idx, idx)
     return idx
 
 
-def places_in_force(scn, t, psi_r) -> np.ndarray:
+def places_in_force(scn, t, psi_r, transits=None) -> np.ndarray:
     """The places in force by the plan at times ``t (T,)`` in North-East offsets from the leader,
     ``(T, N, 2)`` (agent.navigation.formation_places with the plan's times, :func:`place_index`)."""
-    return place_offsets(scn.formation, place_index(scn, t), np.asarray(psi_r, dtype=float))
+    return place_offsets(scn.formation, place_index(scn, t, transits), np.asarray(psi_r, dtype=float))
 
 
 def change_times(scn) -> list[tuple[float, float]]:
@@ -193,7 +193,7 @@ def plan_rows(scn, t, psi_r) -> PlanRows:
     n = fm.thetas.shape[0]
     t = np.asarray(t, dtype=float)
     tr = plan(scn)
-    f = places_in_force(scn, t, psi_r)
+    f = places_in_force(scn, t, psi_r, tr)
     if not tr:
         return PlanRows(f, f.copy(), np.zeros((t.size, n)), np.full(t.size, -1, np.int64), np.zeros(t.size),
                         np.zeros((t.size, n), np.int64), np.ones((t.size, n), bool))

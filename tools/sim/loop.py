@@ -190,8 +190,7 @@ def fly_chunk(k0, k1, plant, n_buf, rx, noise, link, net_u, gd, lead, rec, used,
                 radio_step(k, tk, link, gd.inp, gd.out)
             nc += send(k, tk, link, gd.inp, gd.out, y[:, 0:3], net_u, nc)
             adsb(k, tk, link, y, rx.rows)
-        if link.traffic.shape[0] > 0:
-            traffic_adsb(k, tk, link)
+        traffic_adsb(k, tk, link)
         record_step(k, rec, gd, rx, y, U)
         autopilot_rows(k, plant, link.down, gd.gdt, rec)
         if plant.model < 0:

@@ -70,6 +70,7 @@ class Link(NamedTuple):
     ch: object             # tools/sim/radio.py Channel: the shared channel and the broadcast rates
     views: np.ndarray      # (2,) int64: (receiver, fleet peer) views by the guidance, and those out of N_i (stale)
     dt: float              # s, the guidance step
+    scratch: np.ndarray    # (6,) an intruder's state of this step (traffic_adsb)
 
 
 @njit(borrowed=True)
@@ -214,17 +215,15 @@ def adsb(k, t, link, y, rows) -> int:
     return n
 
 
-@njit
+@njit(borrowed=True)
 def traffic_adsb(k, t, link) -> int:
     """The intruders' ADS-B at step ``k``: intruder q (peer slot ``M + q`` of every agent, a
     ``traffic`` slot) sends its state every ``traffic[q, 7]`` steps, lost per receiver with
     ``adsb_loss``. Returns the reports taken."""
-    if link.traffic.shape[0] == 0:
-        return 0                                        # no intruders: nothing to allocate or send
     N, M = link.peer_index.shape
     table = link.table
     n = 0
-    x = np.empty(6)
+    x = link.scratch
     for q in range(link.traffic.shape[0]):
         tr = link.traffic[q]
         every = int(tr[7])
@@ -288,7 +287,8 @@ class PeerNetwork:
                          np.zeros(B, bool), max(1, int(round(1.0 / (adsb_rate * guidance_dt)))) if adsb_rate > 0 else 0,
                          float(adsb_loss), np.asarray(np.zeros(runs) if adsb_keys is None else adsb_keys, np.uint64),
                          np.zeros(2, np.int64), np.ascontiguousarray(traffic),
-                         make_channel(radio, runs, n, guidance_dt), np.zeros(2, np.int64), float(guidance_dt))
+                         make_channel(radio, runs, n, guidance_dt), np.zeros(2, np.int64), float(guidance_dt),
+                         np.zeros(6))
 
     @property
     def sent(self) -> int:
